@@ -1,0 +1,153 @@
+"""The one kernel loader: ``kernels/<name>.cl`` + the shared header + ``-D`` defines.
+
+* The source handed to the OpenCL compiler is self-contained: ``kernels/common.h`` is
+  prepended as text, so no ``-I`` path (and no quoting of it) reaches PoCL.
+* Programs are cached per context on ``(source, options)``.
+* :func:`load_kernels` binds every ``__kernel`` of a program **once** and fixes its
+  scalar argument dtypes from the kernel's own signature (queried with
+  ``-cl-kernel-arg-info``), so a Python float can never reach a kernel as a double and
+  nothing is looked up by name on each call.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import logging
+from pathlib import Path
+from types import MappingProxyType
+
+import numpy as np
+
+logger = logging.getLogger(__name__)
+
+HEADER = "common.h"
+
+_SCALAR_TYPES = {
+    "char": np.int8, "uchar": np.uint8, "short": np.int16, "ushort": np.uint16,
+    "int": np.int32, "uint": np.uint32, "long": np.int64, "ulong": np.uint64,
+    "float": np.float32, "double": np.float64,
+    "unsigned char": np.uint8, "unsigned int": np.uint32,
+}
+
+
+class KernelNotFoundError(FileNotFoundError):
+    """A kernel source file (or the kernel directory itself) could not be found."""
+
+
+def kernel_dir() -> Path:
+    """Directory holding the ``.cl`` sources.
+
+    In a wheel it is the package-data directory of ``clfluid.kernels``; in a source
+    checkout (or an editable install) it is ``kernels/`` at the repository top level.
+    """
+    candidates = []
+    spec = importlib.util.find_spec("clfluid.kernels")
+    if spec is not None and spec.submodule_search_locations:
+        candidates.extend(Path(p) for p in spec.submodule_search_locations)
+    candidates.append(Path(__file__).resolve().parents[2] / "kernels")
+    for c in candidates:
+        if (c / HEADER).is_file():
+            return c
+    raise KernelNotFoundError(
+        "clfluid's OpenCL kernel directory was not found (looked in: "
+        + ", ".join(str(c) for c in candidates)
+        + "); reinstall clfluid with `pip install .` so that kernels/ ships as package data"
+    )
+
+
+def read_source(name: str) -> str:
+    """Header + ``kernels/<name>.cl`` as one self-contained source string."""
+    d = kernel_dir()
+    path = d / f"{name}.cl"
+    if not path.is_file():
+        available = sorted(p.stem for p in d.glob("*.cl"))
+        raise KernelNotFoundError(f"no kernel file {path} (available: {available})")
+    header = (d / HEADER).read_text()
+    return f"{header}\n#line 1 \"{name}.cl\"\n{path.read_text()}"
+
+
+def _options(defines: dict | None) -> list[str]:
+    opts = ["-cl-kernel-arg-info"]
+    for key, value in sorted((defines or {}).items()):
+        if isinstance(value, bool):
+            value = int(value)
+        if isinstance(value, float):
+            value = f"{value!r}f"
+        opts.append(f"-D{key}={value}")
+    return opts
+
+
+_PROGRAMS: dict = {}
+
+
+def build(ctx, name: str, defines: dict | None = None):
+    """Build ``kernels/<name>.cl`` for ``ctx`` with ``-D`` ``defines``; cached."""
+    import pyopencl as cl
+
+    source = read_source(name)
+    options = tuple(_options(defines))
+    key = (ctx.int_ptr, source, options)
+    prg = _PROGRAMS.get(key)
+    if prg is None:
+        logger.debug("building %s.cl with %s", name, " ".join(options))
+        try:
+            prg = cl.Program(ctx, source).build(options=list(options))
+        except cl.RuntimeError as exc:  # compile errors: keep the log readable
+            raise RuntimeError(f"OpenCL build of kernels/{name}.cl failed:\n{exc}") from exc
+        _PROGRAMS[key] = prg
+    return prg
+
+
+class KernelSet:
+    """The kernels of one program, bound once, scalar argument dtypes fixed.
+
+    Attribute access returns the bound ``pyopencl.Kernel``; call it as
+    ``ks.name(queue, global_size, local_size, *args)``.
+    """
+
+    def __init__(self, program, name: str):
+        import pyopencl as cl
+
+        self.name = name
+        self.program = program
+        kernels = {}
+        for knl in program.all_kernels():
+            dtypes = []
+            for i in range(knl.num_args):
+                qual = knl.get_arg_info(i, cl.kernel_arg_info.ADDRESS_QUALIFIER)
+                if qual == cl.kernel_arg_address_qualifier.PRIVATE:
+                    tname = knl.get_arg_info(i, cl.kernel_arg_info.TYPE_NAME).strip()
+                    if tname not in _SCALAR_TYPES:
+                        raise TypeError(
+                            f"kernels/{name}.cl: {knl.function_name} argument {i} has "
+                            f"type {tname!r}, which the loader cannot bind"
+                        )
+                    dtypes.append(_SCALAR_TYPES[tname])
+                else:
+                    dtypes.append(None)
+            knl.set_scalar_arg_dtypes(dtypes)
+            kernels[knl.function_name] = knl
+        self.kernels = MappingProxyType(kernels)
+
+    def __getattr__(self, item):
+        try:
+            return self.__dict__["kernels"][item]
+        except KeyError:
+            raise AttributeError(
+                f"kernels/{self.name}.cl has no kernel {item!r} "
+                f"(has: {sorted(self.__dict__.get('kernels', {}))})"
+            ) from None
+
+
+_KERNEL_SETS: dict = {}
+
+
+def load_kernels(ctx, name: str, defines: dict | None = None) -> KernelSet:
+    """Build (cached) and bind all kernels of ``kernels/<name>.cl``."""
+    prg = build(ctx, name, defines)
+    key = id(prg)
+    ks = _KERNEL_SETS.get(key)
+    if ks is None:
+        ks = KernelSet(prg, name)
+        _KERNEL_SETS[key] = ks
+    return ks

@@ -1,0 +1,1 @@
+"""The smoke simulator: a MAC grid stepped by OpenCL kernels."""
