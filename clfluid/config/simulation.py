@@ -1,0 +1,189 @@
+"""Schema of a smoke simulation config (``clfluid simulate CONFIG.yaml``).
+
+Units: lengths in metres, times in seconds, velocities in m/s, densities in arbitrary
+"smoke units", temperatures in kelvin relative to an arbitrary offset. Grid indices
+(the probe) are cell indices ``(i, j, k)`` = ``(x, y, z)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+from clfluid.config.loader import build_dataclass, read_yaml, apply_overrides, to_dict
+
+Vec3 = tuple[float, float, float]
+
+
+def _f(default, doc, **meta):
+    if isinstance(default, (list, dict)):
+        return field(default_factory=lambda: default, metadata={"doc": doc, **meta})
+    return field(default=default, metadata={"doc": doc, **meta})
+
+
+@dataclass(frozen=True)
+class GridConfig:
+    resolution: tuple[int, int, int] = _f((48, 48, 24), "cells (nx, ny, nz): x horizontal/wind axis, y up, z depth (view axis)", min=2)
+    cell_size: float = _f(0.02, "edge length h of a cubic cell, metres", exclusive_min=0.0)
+
+
+@dataclass(frozen=True)
+class TimeConfig:
+    dt: float = _f(0.04, "time step, seconds", exclusive_min=0.0)
+    steps: int = _f(90, "number of time steps", min=1)
+    save_every: int = _f(1, "write a frame every this many steps", min=1)
+    cfl: Optional[float] = _f(None, "optional CFL limit: max cells moved per sub-step; a step whose max velocity*dt/h exceeds it is split into equal sub-steps (null: no limit)", exclusive_min=0.0)
+    max_substeps: int = _f(8, "upper bound on sub-steps per step when cfl is set", min=1)
+
+
+@dataclass(frozen=True)
+class BoundaryConfig:
+    xlo: str = _f("wall", "x = 0 face: wall (no flow through) or open (pressure 0 outside)", choices=("wall", "open"))
+    xhi: str = _f("open", "x = nx face", choices=("wall", "open"))
+    ylo: str = _f("wall", "floor (y = 0)", choices=("wall", "open"))
+    yhi: str = _f("open", "ceiling (y = ny)", choices=("wall", "open"))
+    zlo: str = _f("wall", "front (z = 0)", choices=("wall", "open"))
+    zhi: str = _f("wall", "back (z = nz)", choices=("wall", "open"))
+
+
+@dataclass(frozen=True)
+class AdvectionConfig:
+    scheme: str = _f("semi-lagrangian", "semi-lagrangian (RK2 back-trace, trilinear) or maccormack (with clamping)", choices=("semi-lagrangian", "maccormack"))
+
+
+@dataclass(frozen=True)
+class FluidConfig:
+    buoyancy_alpha: float = _f(0.0, "alpha of Fedkiw 2001: downward acceleration per unit smoke density, m/s^2")
+    buoyancy_beta: float = _f(1.0, "beta of Fedkiw 2001: upward acceleration per kelvin above ambient, m/s^2/K")
+    ambient_temperature: float = _f(0.0, "T_amb, kelvin (same offset as the sources' temperature)")
+    vorticity_epsilon: float = _f(0.3, "vorticity confinement strength epsilon (dimensionless; force = epsilon*h*(N x omega))", min=0.0)
+
+
+@dataclass(frozen=True)
+class ScheduleConfig:
+    kind: str = _f("constant", "constant: value; ramp: linear from start to end between times t0 and t1, held outside", choices=("constant", "ramp"))
+    value: float = _f(0.0, "constant strength (kind: constant)")
+    start: float = _f(0.0, "strength at and before t0 (kind: ramp)")
+    end: float = _f(0.0, "strength at and after t1 (kind: ramp)")
+    t0: float = _f(0.0, "ramp start time, seconds", min=0.0)
+    t1: Optional[float] = _f(None, "ramp end time, seconds (null: the end of the run)", min=0.0)
+
+    def at(self, time: float, end_time: float) -> float:
+        """Strength at ``time`` (seconds); ``end_time`` stands in for a null ``t1``."""
+        if self.kind == "constant":
+            return self.value
+        t1 = end_time if self.t1 is None else self.t1
+        if time <= self.t0 or t1 <= self.t0:
+            return self.start if time <= self.t0 else self.end
+        if time >= t1:
+            return self.end
+        s = (time - self.t0) / (t1 - self.t0)
+        return (1.0 - s) * self.start + s * self.end
+
+    def validate(self):
+        if self.kind == "ramp" and self.t1 is not None and self.t1 < self.t0:
+            raise ValueError(("t1", f"expected t1 >= t0 = {self.t0}, got {self.t1}"))
+
+
+@dataclass(frozen=True)
+class WindConfig:
+    mode: str = _f("force", "force: horizontal acceleration (m/s^2) on the flow; inflow: the x = 0 face (must be a wall) blows in at the scheduled speed (m/s)", choices=("force", "inflow"))
+    strength: ScheduleConfig = _f(ScheduleConfig(), "wind strength over time: m/s^2 (force) or m/s (inflow), +x blows from the left")
+    y_range: Optional[tuple[float, float]] = _f(None, "force mode: only cells whose centre height (metres) lies in [lo, hi] (null: everywhere)")
+
+
+@dataclass(frozen=True)
+class SourceConfig:
+    shape: str = _f("sphere", "sphere or box", choices=("sphere", "box"))
+    centre: Vec3 = _f((0.48, 0.12, 0.24), "centre at time 0, metres (x, y, z)")
+    radius: float = _f(0.06, "sphere radius, metres", exclusive_min=0.0)
+    half_size: Vec3 = _f((0.05, 0.05, 0.05), "box half extents, metres (x, y, z)", exclusive_min=0.0)
+    density_rate: float = _f(4.0, "smoke density injected per second inside the source", min=0.0)
+    temperature: float = _f(1.0, "source temperature, kelvin (same offset as ambient); cells inside are heated to it")
+    velocity: Vec3 = _f((0.0, 0.0, 0.0), "velocity imposed inside the source, m/s (all zero: none)")
+    moving_velocity: Vec3 = _f((0.0, 0.0, 0.0), "velocity of the source itself, m/s: centre(t) = centre + moving_velocity*t")
+    start: float = _f(0.0, "emission starts at this time, seconds", min=0.0)
+    stop: Optional[float] = _f(None, "emission stops at this time, seconds (null: never)", min=0.0)
+
+
+@dataclass(frozen=True)
+class ObstacleConfig:
+    centre: Vec3 = _f((0.0, 0.0, 0.0), "box centre, metres")
+    half_size: Vec3 = _f((0.1, 0.1, 0.1), "box half extents, metres", exclusive_min=0.0)
+
+
+@dataclass(frozen=True)
+class PressureConfig:
+    tolerance: float = _f(1e-4, "stop when ||r||2 / ||b||2 <= tolerance (relative residual)", exclusive_min=0.0, max=1.0)
+    max_iterations: int = _f(100, "iteration cap of the preconditioned conjugate gradient", min=1)
+    preconditioner: str = _f("multigrid", "multigrid (geometric V-cycle, MGPCG), jacobi, or none", choices=("multigrid", "jacobi", "none"))
+
+
+@dataclass(frozen=True)
+class ProbeConfig:
+    cell: Optional[tuple[int, int, int]] = _f(None, "cell index (i, j, k) = (x, y, z) whose speed |u| is recorded every step (null: the first source's initial centre)", min=0)
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    save_velocity: bool = _f(False, "also write cell-centred velocity channels vx, vy, vz (m/s) into each frame")
+    checkpoint_every: int = _f(20, "write a resumable checkpoint every this many steps", min=1)
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """A smoke simulation. Every physical parameter lives here; see each field's doc."""
+
+    name: str = _f("smoke", "a label for the run")
+    grid: GridConfig = _f(GridConfig(), "the grid")
+    time: TimeConfig = _f(TimeConfig(), "time stepping")
+    boundaries: BoundaryConfig = _f(BoundaryConfig(), "kind of each domain face")
+    advection: AdvectionConfig = _f(AdvectionConfig(), "advection scheme")
+    fluid: FluidConfig = _f(FluidConfig(), "buoyancy and vorticity confinement")
+    wind: WindConfig = _f(WindConfig(), "horizontal wind (+x)")
+    sources: tuple[SourceConfig, ...] = _f((SourceConfig(),), "smoke sources")
+    obstacles: tuple[ObstacleConfig, ...] = _f((), "static solid boxes")
+    pressure: PressureConfig = _f(PressureConfig(), "pressure projection solver")
+    probe: ProbeConfig = _f(ProbeConfig(), "speed probe (paper section 6.2)")
+    output: OutputConfig = _f(OutputConfig(), "what is written")
+
+    def validate(self):
+        nx, ny, nz = self.grid.resolution
+        h = self.grid.cell_size
+        if self.probe.cell is not None:
+            for axis, (c, n) in enumerate(zip(self.probe.cell, (nx, ny, nz))):
+                if not 0 <= c < n:
+                    raise ValueError((f"probe.cell[{axis}]", f"expected 0 <= index < {n} (grid resolution {list(self.grid.resolution)}), got {c}"))
+        if self.wind.mode == "inflow" and self.boundaries.xlo != "wall":
+            raise ValueError(("wind.mode", "inflow needs boundaries.xlo: wall (the inflow face), got xlo: open"))
+        extent = (nx * h, ny * h, nz * h)
+        for i, s in enumerate(self.sources):
+            if s.stop is not None and s.stop < s.start:
+                raise ValueError((f"sources[{i}].stop", f"expected stop >= start = {s.start}, got {s.stop}"))
+            if not all(0.0 <= c <= e for c, e in zip(s.centre, extent)):
+                raise ValueError((f"sources[{i}].centre", f"expected a point inside the domain [0, {extent}] metres, got {list(s.centre)}"))
+
+    @property
+    def end_time(self) -> float:
+        return self.time.dt * self.time.steps
+
+    def probe_cell(self) -> tuple[int, int, int]:
+        if self.probe.cell is not None:
+            return self.probe.cell
+        h = self.grid.cell_size
+        c = self.sources[0].centre if self.sources else tuple(n * h / 2 for n in self.grid.resolution)
+        return tuple(min(max(int(ci / h), 0), n - 1) for ci, n in zip(c, self.grid.resolution))
+
+
+def load_simulation_config(path, overrides=()) -> SimulationConfig:
+    """Read, override (``--set a.b=value``) and validate a simulation config."""
+    raw = read_yaml(path)
+    raw = apply_overrides(raw, overrides)
+    return build_dataclass(SimulationConfig, raw, src=path)
+
+
+def simulation_config_from_dict(data: dict, src="<dict>") -> SimulationConfig:
+    return build_dataclass(SimulationConfig, data, src=src)
+
+
+__all__ = ["SimulationConfig", "load_simulation_config", "simulation_config_from_dict", "to_dict"]

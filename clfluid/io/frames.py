@@ -1,0 +1,149 @@
+"""OpenEXR volume frames: one file per saved frame.
+
+Layout of ``frames/density_NNNN.exr``:
+
+* channel ``density`` (float32): the volume ``[z, y, x]`` stacked as an image of
+  ``nz * ny`` rows and ``nx`` columns (row ``k * ny + j`` holds slice ``k``, height ``j``);
+* optional channels ``vx``, ``vy``, ``vz`` (float32, m/s): cell-centred velocity, same layout;
+* header attributes ``volumeShape`` (V3i, ``(nz, ny, nx)``), ``voxelSize`` (V3f, metres,
+  ``(h, h, h)``), ``frame`` (int, the frame index), ``time`` (float, seconds),
+  ``step`` (int, the simulation step); ZIP compression (lossless).
+
+Frames are written atomically: to a temporary file in the same folder, then renamed, so
+an interrupted run never leaves a half-written frame under its final name.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+VELOCITY_CHANNELS = ("vx", "vy", "vz")
+
+
+class FrameError(ValueError):
+    """A frame file is missing, truncated or not in clfluid's layout."""
+
+
+@dataclass
+class Frame:
+    """One volume frame read back from disk."""
+
+    density: np.ndarray            # (nz, ny, nx) float32
+    voxel_size: tuple
+    frame: int
+    time: float
+    step: int = -1
+    velocity: dict = field(default_factory=dict)   # name -> (nz, ny, nx) float32
+    path: Path | None = None
+
+
+def frame_name(index: int, prefix: str = "density") -> str:
+    return f"{prefix}_{index:04d}.exr"
+
+
+def write_frame(path, density, *, voxel_size, frame, time, step=-1, velocity=None):
+    """Write one volume frame atomically.
+
+    Parameters
+    ----------
+    path : path-like
+        Final file name (``.../frames/density_0000.exr``).
+    density : ndarray, shape (nz, ny, nx), float32
+        Smoke density.
+    voxel_size : float or 3 floats
+        Cell size in metres.
+    frame, step : int
+        Frame index and the simulation step it was taken at.
+    time : float
+        Simulated time in seconds.
+    velocity : tuple of 3 ndarrays (nz, ny, nx), optional
+        Cell-centred velocity ``(vx, vy, vz)`` in m/s.
+    """
+    import OpenEXR
+
+    density = np.asarray(density)
+    if density.ndim != 3:
+        raise ValueError(f"density: expected a 3D array (nz, ny, nx), got shape {density.shape}")
+    nz, ny, nx = density.shape
+    channels = {"density": np.ascontiguousarray(density, dtype=np.float32).reshape(nz * ny, nx)}
+    if velocity is not None:
+        for name, comp in zip(VELOCITY_CHANNELS, velocity):
+            comp = np.asarray(comp)
+            if comp.shape != density.shape:
+                raise ValueError(f"velocity {name}: expected shape {density.shape}, got {comp.shape}")
+            channels[name] = np.ascontiguousarray(comp, dtype=np.float32).reshape(nz * ny, nx)
+    vs = np.broadcast_to(np.asarray(voxel_size, dtype=np.float32), (3,)).copy()
+    header = {
+        "compression": OpenEXR.ZIP_COMPRESSION,
+        "type": OpenEXR.scanlineimage,
+        "volumeShape": np.array([nz, ny, nx], dtype=np.int32),
+        "voxelSize": vs,
+        "frame": int(frame),
+        "step": int(step),
+        "time": float(time),
+    }
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".exr.tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        with OpenEXR.File(header, channels) as f:
+            f.write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def read_frame(path, *, velocity=False) -> Frame:
+    """Read a frame written by :func:`write_frame`; raises :class:`FrameError`."""
+    import OpenEXR
+
+    path = Path(path)
+    if not path.is_file():
+        raise FrameError(f"{path}: frame file not found")
+    try:
+        with OpenEXR.File(str(path)) as f:
+            # the header mapping is only valid while the file is open: copy what we need
+            header = {k: f.header()[k] for k in ("volumeShape", "voxelSize", "frame", "time", "step") if k in f.header()}
+            header = {k: (np.array(v).copy() if isinstance(v, np.ndarray) else v) for k, v in header.items()}
+            chans = f.channels()
+            if "density" not in chans:
+                raise FrameError(f"{path}: no 'density' channel (has {sorted(chans)})")
+            shape = tuple(int(s) for s in np.asarray(header.get("volumeShape", ())).ravel())
+            if len(shape) != 3:
+                raise FrameError(f"{path}: header attribute volumeShape missing or not 3 integers")
+            dens = np.asarray(chans["density"].pixels, dtype=np.float32)
+            if dens.size != shape[0] * shape[1] * shape[2]:
+                raise FrameError(f"{path}: density has {dens.size} values, volumeShape {shape} needs {np.prod(shape)}")
+            vel = {}
+            if velocity:
+                for name in VELOCITY_CHANNELS:
+                    if name not in chans:
+                        raise FrameError(f"{path}: velocity channel {name!r} missing (run with output.save_velocity: true)")
+                    vel[name] = np.asarray(chans[name].pixels, dtype=np.float32).reshape(shape)
+    except FrameError:
+        raise
+    except Exception as exc:  # OpenEXR raises plain exceptions on truncated/corrupt files
+        raise FrameError(f"{path}: cannot read OpenEXR frame ({exc})") from None
+    return Frame(
+        density=dens.reshape(shape).copy(),
+        voxel_size=tuple(float(x) for x in np.asarray(header.get("voxelSize", (1, 1, 1))).ravel()),
+        frame=int(header.get("frame", -1)),
+        time=float(header.get("time", float("nan"))),
+        step=int(header.get("step", -1)),
+        velocity=vel,
+        path=path,
+    )
+
+
+def list_frames(run_dir, prefix="density"):
+    """Sorted frame files of a run folder (``RUN/frames/density_*.exr``)."""
+    return sorted((Path(run_dir) / "frames").glob(f"{prefix}_[0-9][0-9][0-9][0-9]*.exr"))
