@@ -1,0 +1,5 @@
+import sys
+
+from clfluid.cli.main import main
+
+sys.exit(main())

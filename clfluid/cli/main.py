@@ -1,0 +1,142 @@
+"""The ``clfluid`` command line.
+
+Exit status: 0 success; 1 the computation failed (e.g. a field became non-finite);
+2 bad input (config, arguments, output folder, missing device); 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from clfluid.cl.runtime import DEVICE_ENV
+
+EPILOG = f"""\
+device selection: --device PLATFORM:DEVICE (e.g. 0:0) or a name substring (e.g. pocl);
+default: ${DEVICE_ENV} if set, else the PoCL CPU device. `clfluid devices` lists them.
+"""
+
+
+def _add_device(p):
+    p.add_argument("--device", default=None,
+                   help=f"OpenCL device: PLATFORM:DEVICE indices or a name substring (default: ${DEVICE_ENV}, else PoCL CPU)")
+
+
+def _parser():
+    parser = argparse.ArgumentParser(
+        prog="clfluid",
+        description="OpenCL smoke simulation and slice-wise MLS interpolation of 3D fluid movies (Tani et al.).",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    s = sub.add_parser("simulate", help="run a smoke simulation from a YAML config",
+                       description="Run a smoke simulation. Writes DIR/frames/density_NNNN.exr (one OpenEXR per "
+                                   "saved frame), DIR/run.json (resolved config, provenance, timings, solver and "
+                                   "probe records) and, while resumable, DIR/checkpoint.npz.",
+                       epilog="example: clfluid simulate experiments/wind_smoke_quick.yaml --out runs/wind --set wind.strength.value=2.0",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    s.add_argument("config", help="simulation config (YAML); see README 'Simulation config'")
+    s.add_argument("--out", required=True, help="output run folder (created)")
+    s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config value, dotted key, YAML value (repeatable), e.g. time.steps=20")
+    s.add_argument("--resume", action="store_true", help="continue an interrupted run from its last checkpoint")
+    s.add_argument("--overwrite", action="store_true", help="replace the frames of an existing run folder")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_device(s)
+
+    b = sub.add_parser("bench", help="benchmarks (print figures; never part of the tests)",
+                       description="Benchmarks. `clfluid bench sim` times the simulator stages on the paper's grids.")
+    b.add_argument("what", choices=["sim"], help="what to benchmark")
+    b.add_argument("--resolution", action="append", default=None, metavar="NX,NY,NZ",
+                   help="grid(s) to time (default: 100,100,50 and 200,200,100)")
+    b.add_argument("--steps", type=int, default=20, help="timed steps per grid after warm-up (default 20)")
+    b.add_argument("--warmup", type=int, default=30, help="untimed steps first, so the plume develops (default 30)")
+    b.add_argument("--tolerance", type=float, default=None, help="pressure relative-residual tolerance (default: config)")
+    b.add_argument("--config", default=None, help="simulation config to base the benchmark on (default: the wind-smoke preset)")
+    b.add_argument("--json", default=None, help="also write the results to this JSON file")
+    _add_device(b)
+
+    d = sub.add_parser("devices", help="list the OpenCL platforms and devices")
+    del d
+    return parser
+
+
+def _die(msg, code=2):
+    print(f"clfluid: error: {msg}", file=sys.stderr)
+    return code
+
+
+def main(argv=None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    if args.command is None:
+        parser.print_help()
+        return 2
+
+    from clfluid.cl.runtime import NoOpenCLDeviceError
+    from clfluid.config.loader import ConfigError
+    from clfluid.io.frames import FrameError
+    from clfluid.sim.runner import Interrupted, RunFolderError
+
+    try:
+        if args.command == "simulate":
+            return _simulate(args)
+        if args.command == "bench":
+            from clfluid.bench.sim import main as bench_sim
+            return bench_sim(args)
+        if args.command == "devices":
+            return _devices()
+    except (ConfigError, RunFolderError, FrameError, NoOpenCLDeviceError) as exc:
+        return _die(str(exc), 2)
+    except Interrupted as exc:
+        print(f"clfluid: {exc}", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print("clfluid: aborted", file=sys.stderr)
+        return 130
+    except FloatingPointError as exc:
+        return _die(str(exc), 1)
+    return 2
+
+
+def _simulate(args) -> int:
+    from clfluid.cl import get_runtime
+    from clfluid.config.simulation import load_simulation_config
+    from clfluid.sim.runner import run_simulation
+
+    cfg = load_simulation_config(args.config, args.overrides)   # refused configs write nothing
+    rt = get_runtime(args.device)
+    rec = run_simulation(cfg, args.out, rt, resume=args.resume, overwrite=args.overwrite,
+                         progress=not args.no_progress)
+    t = rec["timings"]
+    print(f"{rec['status']}: {rec['steps_done']} steps, {rec['frames']['count']} frames in {args.out}/frames; "
+          f"{t['ms_per_step']:.1f} ms/step (advection {t['stages_ms_per_step']['advection']:.1f}, "
+          f"forces {t['stages_ms_per_step']['forces']:.1f}, projection {t['stages_ms_per_step']['projection']:.1f}); "
+          f"mean solver iterations {rec['solver']['mean_iterations']:.1f}; "
+          f"probe mean speed {rec['probe']['mean_speed_m_s']:.4g} m/s")
+    return 0
+
+
+def _devices() -> int:
+    import pyopencl as cl
+
+    try:
+        platforms = cl.get_platforms()
+    except cl.Error:
+        platforms = []
+    if not platforms:
+        print("no OpenCL platform found; install PoCL with `pip install 'pyopencl[pocl]'`")
+        return 2
+    for ip, p in enumerate(platforms):
+        for idev, d in enumerate(p.get_devices()):
+            print(f"{ip}:{idev}  {p.name.strip()} / {d.name.strip()}  ({cl.device_type.to_string(d.type)}, "
+                  f"{d.max_compute_units} compute units, {d.global_mem_size >> 20} MiB)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
