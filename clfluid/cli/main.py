@@ -54,7 +54,6 @@ def _parser():
     b.add_argument("--steps", type=int, default=20, help="timed steps per grid after warm-up (default 20)")
     b.add_argument("--warmup", type=int, default=30, help="untimed steps first, so the plume develops (default 30)")
     b.add_argument("--tolerance", type=float, default=None, help="pressure relative-residual tolerance (default: config)")
-    b.add_argument("--config", default=None, help="simulation config to base the benchmark on (default: the wind-smoke preset)")
     b.add_argument("--json", default=None, help="also write the results to this JSON file")
     _add_device(b)
 

@@ -1,0 +1,132 @@
+"""``clfluid bench sim``: ms per step by stage on the paper's grids, as printed figures.
+
+For each grid: a plume with wind is run for ``--warmup`` untimed steps (so the solver
+sees a developed, warm-started flow), then ``--steps`` timed steps. Printed per grid:
+median ms per step by stage, solver iterations, Mcell/s, max |div u| after projection
+in cells per step (the quantity Mantaflow's default CG accuracy of 1e-3 bounds), the
+projected time for the paper's 180 steps, and the step time in units of a copy kernel
+measured in the same run (memory-bandwidth yardstick).
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import time
+
+from clfluid.bench.bandwidth import copy_bandwidth
+
+PAPER_GRIDS = [(100, 100, 50), (200, 200, 100)]
+PAPER_STEPS = 180
+# Minimal device traffic of one step, in whole-grid float32 fields: advection reads
+# u, v, w, D, T and writes them (10), the sources/forces pass reads D, T and updates
+# u, v, w (~8), one projection iteration is counted separately as ~10 fields per
+# multigrid-preconditioned CG iteration. Used only to express time as a bandwidth fraction.
+FIELDS_PER_STEP_NO_SOLVER = 18
+FIELDS_PER_CG_ITERATION = 10
+
+
+def bench_config(res, tolerance=None):
+    """The benchmark plume at resolution ``res`` (a 1 m wide domain, wind on)."""
+    from clfluid.config.simulation import simulation_config_from_dict
+
+    nx, ny, nz = res
+    h = 1.0 / nx
+    data = {
+        "name": f"bench_{nx}x{ny}x{nz}",
+        "grid": {"resolution": [nx, ny, nz], "cell_size": h},
+        "time": {"dt": 0.04, "steps": 100000},
+        "boundaries": {"xlo": "wall", "xhi": "open", "ylo": "wall", "yhi": "open", "zlo": "wall", "zhi": "wall"},
+        "fluid": {"buoyancy_beta": 2.0, "vorticity_epsilon": 0.25},
+        "wind": {"mode": "force", "strength": {"kind": "constant", "value": 1.0}},
+        "sources": [{"shape": "sphere", "centre": [0.3, 0.1, nz * h / 2], "radius": 0.06,
+                     "density_rate": 4.0, "temperature": 1.0}],
+        "pressure": {"tolerance": 1e-3 if tolerance is None else tolerance, "max_iterations": 100},
+    }
+    return simulation_config_from_dict(data, src="bench")
+
+
+def bench_grid(rt, res, *, steps, warmup, tolerance=None, progress=True) -> dict:
+    from tqdm import tqdm
+
+    from clfluid.sim.simulation import STAGES, Simulation
+
+    cfg = bench_config(res, tolerance)
+    sim = Simulation(cfg, rt)
+    for _ in tqdm(range(warmup), desc=f"warm-up {res}", disable=not progress, leave=False):
+        sim.step()
+    per_stage = {s: [] for s in STAGES}
+    totals, iters, divs = [], [], []
+    for _ in tqdm(range(steps), desc=f"timed {res}", disable=not progress, leave=False):
+        before = dict(sim.timer.totals)
+        t0 = time.perf_counter()
+        rec = sim.step()
+        totals.append(time.perf_counter() - t0)
+        for s in STAGES:
+            per_stage[s].append(sim.timer.totals[s] - before[s])
+        iters.append(rec.iterations)
+        divs.append(sim.solver.max_divergence(sim.u, sim.v, sim.w) * cfg.time.dt / cfg.grid.cell_size)
+    med = statistics.median(totals)
+    nx, ny, nz = res
+    ncells = nx * ny * nz
+    return {
+        "resolution": list(res),
+        "ms_per_step": 1e3 * med,
+        "stages_ms": {s: 1e3 * statistics.median(v) for s, v in per_stage.items()},
+        "iterations_median": statistics.median(iters),
+        "iterations_max": max(iters),
+        "max_div_cells_per_step": max(divs),
+        "mcells_per_s": ncells / med / 1e6,
+        "projected_180_steps_s": PAPER_STEPS * med,
+        "tolerance": cfg.pressure.tolerance,
+        "ncells": ncells,
+    }
+
+
+def _table(results, bw):
+    lines = [f"copy-kernel bandwidth (same run): {bw:.1f} GB/s", ""]
+    head = (f"{'grid (nx,ny,nz)':>16} {'ms/step':>8} {'advect':>7} {'sources':>7} {'forces':>7} {'project':>7} "
+            f"{'checks':>6} {'CG it':>6} {'max|div|':>9} {'Mcell/s':>8} {'BW frac':>7} {'180 st (s)':>10}")
+    lines.append(head)
+    lines.append("-" * len(head))
+    for r in results:
+        field_s = r["ncells"] * 4 * 2 / (bw * 1e9)      # time to copy one field at copy bandwidth
+        fields = FIELDS_PER_STEP_NO_SOLVER + FIELDS_PER_CG_ITERATION * r["iterations_median"]
+        frac = fields * field_s / (r["ms_per_step"] / 1e3) / 2
+        st = r["stages_ms"]
+        lines.append(
+            f"{str(tuple(r['resolution'])):>16} {r['ms_per_step']:8.1f} {st['advection']:7.1f} {st['sources']:7.1f} "
+            f"{st['forces']:7.1f} {st['projection']:7.1f} {st['checks']:6.1f} {r['iterations_median']:6.1f} "
+            f"{r['max_div_cells_per_step']:9.2e} {r['mcells_per_s']:8.1f} {frac:7.2f} {r['projected_180_steps_s']:10.1f}"
+        )
+    lines += ["", "ms are medians over the timed steps; max|div| is after projection, in cells per step "
+              "(Mantaflow's default CG accuracy bounds it by 1e-3); BW frac = modelled minimal traffic "
+              f"({FIELDS_PER_STEP_NO_SOLVER} fields + {FIELDS_PER_CG_ITERATION} per CG iteration, read+write) "
+              "over step time, relative to the copy kernel."]
+    return "\n".join(lines)
+
+
+def main(args) -> int:
+    from clfluid.cl import get_runtime
+
+    rt = get_runtime(args.device)
+    grids = PAPER_GRIDS
+    if args.resolution:
+        grids = []
+        for text in args.resolution:
+            try:
+                nx, ny, nz = (int(s) for s in text.split(","))
+            except ValueError:
+                from clfluid.config.loader import ConfigError
+                raise ConfigError("--resolution", None, f"expected NX,NY,NZ integers, got {text!r}") from None
+            grids.append((nx, ny, nz))
+    bw = copy_bandwidth(rt)
+    results = [bench_grid(rt, g, steps=args.steps, warmup=args.warmup, tolerance=args.tolerance)
+               for g in grids]
+    bw = (bw + copy_bandwidth(rt)) / 2
+    print(f"device: {rt.describe()['device']} ({rt.describe()['platform_version']})")
+    print(_table(results, bw))
+    if args.json:
+        from clfluid.io.run_folder import write_json
+        write_json(args.json, {"copy_bandwidth_GBs": bw, "grids": results, "device": rt.describe()})
+    return 0

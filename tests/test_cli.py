@@ -1,0 +1,89 @@
+"""The CLI as a user meets it: help, bad configs refused with exit 2 and nothing written."""
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+GOOD = """
+name: cli
+grid: {resolution: [12, 12, 6], cell_size: 0.05}
+time: {dt: 0.05, steps: 2}
+sources: [{shape: sphere, centre: [0.3, 0.1, 0.15], radius: 0.08}]
+"""
+
+
+def clfluid(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "clfluid", *args], cwd=REPO, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_help_explains_the_commands():
+    out = clfluid("--help")
+    assert out.returncode == 0
+    assert "simulate" in out.stdout and "CLFLUID_DEVICE" in out.stdout
+    sim = clfluid("simulate", "--help")
+    assert sim.returncode == 0 and "--resume" in sim.stdout and "run.json" in sim.stdout
+
+
+@pytest.mark.parametrize("name, text, expected", [
+    ("unknown key", GOOD + "colour: blue\n", "key 'colour': unknown key"),
+    ("wrong type", GOOD.replace("dt: 0.05", "dt: soon"), "key 'time.dt': expected a number"),
+    ("negative resolution", GOOD.replace("[12, 12, 6]", "[12, -12, 6]"), "key 'grid.resolution[1]'"),
+    ("probe outside", GOOD + "probe: {cell: [3, 40, 2]}\n", "key 'probe.cell[1]'"),
+])
+def test_bad_config_exits_2_with_a_message_and_writes_nothing(tmp_path, name, text, expected):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(textwrap.dedent(text))
+    out_dir = tmp_path / "out"
+    res = clfluid("simulate", str(cfg), "--out", str(out_dir), "--no-progress")
+    assert res.returncode == 2, res.stderr
+    assert str(cfg) in res.stderr and expected in res.stderr
+    assert "Traceback" not in res.stderr
+    assert not out_dir.exists()
+
+
+def test_missing_config_file(tmp_path):
+    res = clfluid("simulate", str(tmp_path / "absent.yaml"), "--out", str(tmp_path / "o"))
+    assert res.returncode == 2 and "absent.yaml: file not found" in res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def test_bad_override_and_occupied_out_dir(tmp_path):
+    cfg = tmp_path / "good.yaml"
+    cfg.write_text(GOOD)
+    res = clfluid("simulate", str(cfg), "--out", str(tmp_path / "o"), "--set", "time.steps=zero")
+    assert res.returncode == 2 and "time.steps" in res.stderr
+    occupied = tmp_path / "occupied"
+    occupied.mkdir()
+    (occupied / "something").write_text("x")
+    res = clfluid("simulate", str(cfg), "--out", str(occupied), "--no-progress")
+    assert res.returncode == 2 and "--overwrite" in res.stderr
+
+
+def test_unknown_device_is_a_clear_error(tmp_path):
+    cfg = tmp_path / "good.yaml"
+    cfg.write_text(GOOD)
+    res = clfluid("simulate", str(cfg), "--out", str(tmp_path / "o"), "--device", "no-such-gpu")
+    assert res.returncode == 2 and "matches nothing" in res.stderr and "found:" in res.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_simulate_writes_frames_and_run_json(tmp_path):
+    import json
+
+    cfg = tmp_path / "good.yaml"
+    cfg.write_text(GOOD)
+    res = clfluid("simulate", str(cfg), "--out", str(tmp_path / "o"), "--no-progress", "--set", "time.steps=3")
+    assert res.returncode == 0, res.stderr
+    rec = json.loads((tmp_path / "o" / "run.json").read_text())
+    assert rec["status"] == "complete" and rec["steps_done"] == 3
+    assert rec["config"]["time"]["steps"] == 3
+    assert len(rec["solver"]["iterations"]) == 3 and len(rec["probe"]["speed_m_s"]) == 3
+    assert set(rec["timings"]["stages_s"]) >= {"advection", "forces", "projection"}
+    assert rec["provenance"]["device"]["platform"]
+    assert sorted(p.name for p in (tmp_path / "o" / "frames").iterdir()) == [f"density_000{i}.exr" for i in range(3)]
