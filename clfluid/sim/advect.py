@@ -1,0 +1,308 @@
+"""Advection of scalars and of the MAC velocity: semi-Lagrangian or MacCormack.
+
+Both schemes back-trace every sample with RK2 (midpoint) through the velocity
+interpolated trilinearly from the MAC components, then sample the advected field
+trilinearly at the departure point. A departure point outside the domain reads the
+nearest sample of the field's lattice (clamp-to-edge per axis), so a constant field
+stays exactly constant. MacCormack (Selle et al. 2008) adds a backward step with
+``-dt`` and corrects by half the round-trip error, then clamps the result into the
+[min, max] of the 8 samples the forward interpolation read, so it never creates new
+extrema. Kernels: ``kernels/advect.cl``; reference: :mod:`clfluid.reference.advect`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+
+from clfluid.cl.loader import load_kernels
+from clfluid.sim.grid import Boundaries, Grid, ndrange
+
+logger = logging.getLogger(__name__)
+
+SCHEMES = ("semi-lagrangian", "maccormack")
+
+
+def _check_field(name, arr, shape):
+    import pyopencl.array as cla
+
+    if not isinstance(arr, cla.Array):
+        raise TypeError(f"{name}: expected a pyopencl.array.Array, got {type(arr).__name__}")
+    if arr.dtype != np.float32:
+        raise TypeError(f"{name}: expected dtype float32, got {arr.dtype}")
+    if tuple(arr.shape) != tuple(shape):
+        raise ValueError(f"{name}: expected shape {tuple(shape)}, got {tuple(arr.shape)}")
+    if not arr.flags.c_contiguous:
+        raise ValueError(f"{name}: expected a C-contiguous array")
+
+
+def _check_distinct(outputs, inputs):
+    """An output may not share memory with any input: every work-item reads the inputs
+    at other samples than the one it writes."""
+    def key(a):
+        return (a.base_data.int_ptr, a.offset)
+
+    used = {key(a): name for name, a in inputs.items()}
+    for name, a in outputs.items():
+        if key(a) in used:
+            raise ValueError(f"{name}: must not be the same array as input {used[key(a)]}")
+        used[key(a)] = name
+
+
+def _check_dt(dt):
+    if not (isinstance(dt, (int, float, np.floating, np.integer)) and math.isfinite(dt)):
+        raise ValueError(f"dt: expected a finite number of seconds, got {dt!r}")
+
+
+def _device_flags(flags, shape, queue):
+    """Validate the solid-cell flags; a NumPy array is copied to the device."""
+    import pyopencl.array as cla
+
+    if flags is None:
+        return None
+    if not isinstance(flags, (np.ndarray, cla.Array)):
+        raise TypeError(
+            f"flags: expected None or a numpy/pyopencl uint8 array, got {type(flags).__name__}"
+        )
+    if tuple(flags.shape) != tuple(shape):
+        raise ValueError(f"flags: expected shape {tuple(shape)}, got {tuple(flags.shape)}")
+    if flags.dtype != np.uint8:
+        raise TypeError(f"flags: expected dtype uint8, got {flags.dtype}")
+    if isinstance(flags, np.ndarray):
+        return cla.to_device(queue, np.ascontiguousarray(flags))
+    if not flags.flags.c_contiguous:
+        raise ValueError("flags: expected a C-contiguous array")
+    return flags
+
+
+class Advector:
+    """Advects cell-centred scalars and the MAC velocity on one grid.
+
+    Parameters
+    ----------
+    rt : clfluid.cl.Runtime
+        OpenCL context and queue.
+    grid : Grid
+        Cell counts ``(nx, ny, nz)`` and cell size ``h`` (metres).
+    boundaries : Boundaries
+        Domain face kinds (passed to the kernels as ``BC_*`` defines; advection itself
+        treats every face alike: clamp-to-edge sampling).
+    scheme : {"semi-lagrangian", "maccormack"}
+        Semi-Lagrangian with an RK2 back-trace, or MacCormack on top of it.
+    flags : numpy.ndarray or pyopencl.array.Array, optional
+        uint8, shape ``(nz, ny, nx)``; cells with ``CELL_SOLID`` (1) are set to 0 in
+        every advected scalar. A device array is kept by reference (updating it in place
+        moves the obstacle); a NumPy array is copied to the device once. Velocities are
+        not masked: the boundary kernels set the faces of solid cells.
+    """
+
+    def __init__(self, rt, grid: Grid, boundaries: Boundaries, *, scheme="semi-lagrangian",
+                 flags=None):
+        import pyopencl.array as cla
+
+        if scheme not in SCHEMES:
+            raise ValueError(f"scheme: expected one of {SCHEMES}, got {scheme!r}")
+        if not isinstance(grid, Grid):
+            raise TypeError(f"grid: expected a clfluid.sim.grid.Grid, got {type(grid).__name__}")
+        if not isinstance(boundaries, Boundaries):
+            raise TypeError(
+                "boundaries: expected a clfluid.sim.grid.Boundaries, "
+                f"got {type(boundaries).__name__}"
+            )
+        self.rt = rt
+        self.grid = grid
+        self.boundaries = boundaries
+        self.scheme = scheme
+        q = rt.queue
+        self.flags = _device_flags(flags, grid.shape, q)
+        # with no flags the kernels get a placeholder argument that they never read
+        self._flags_buf = cla.zeros(q, 1, np.uint8) if flags is None else self.flags
+        mc = scheme == "maccormack"
+        defines = dict(boundaries.defines(), USE_FLAGS=int(flags is not None),
+                       MACCORMACK_BOUNDS=int(mc))
+        self._k = load_kernels(rt.context, "advect", defines)
+        self._row_groups = self._use_row_groups()
+        self._dims = (grid.nx, grid.ny, grid.nz)
+        # MacCormack scratch, allocated once: per field (fwd, lo, hi), its forward SL
+        # result and the bounds of the samples that step read. Under SL the kernels'
+        # lo/hi arguments are never written and get a 1-element placeholder.
+        dummy = cla.empty(q, 1, np.float32)
+        self._s1, self._s2, self._su, self._sv, self._sw = (
+            tuple(cla.empty(q, shape, np.float32) for _ in range(3)) if mc else (dummy,) * 3
+            for shape in (grid.shape, grid.shape, grid.u_shape, grid.v_shape, grid.w_shape)
+        )
+        logger.debug("Advector %s on %s, flags=%s", scheme, grid.resolution, flags is not None)
+
+    def _use_row_groups(self):
+        """Whether to launch one work-group per x-row on this device (see _local)."""
+        import pyopencl as cl
+
+        dev = self.rt.device
+        if not dev.type & cl.device_type.CPU:
+            return False
+        limit = min(
+            knl.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, dev)
+            for knl in self._k.kernels.values()
+        )
+        return self.grid.nx + 1 <= limit
+
+    def _local(self, shape):
+        """Local size of a launch over an array of ``shape``.
+
+        On a CPU device one work-group is one x-row, ``(sx, 1, 1)``: PoCL vectorises a
+        work-group along x, and left to itself it picks ``(1, ...)`` for rows of prime
+        length (such as ``nx + 1 = 101``), which runs the kernel unvectorised, 2-3 times
+        slower. Elsewhere the runtime chooses (None).
+        """
+        return (shape[-1], 1, 1) if self._row_groups else None
+
+    def _check_velocity(self, u, v, w):
+        g = self.grid
+        _check_field("u", u, g.u_shape)
+        _check_field("v", v, g.v_shape)
+        _check_field("w", w, g.w_shape)
+
+    def _vel_args(self, u, v, w):
+        return (u.data, v.data, w.data, *self._dims)
+
+    def _out(self, out, shape):
+        import pyopencl.array as cla
+
+        return cla.empty(self.rt.queue, shape, np.float32) if out is None else out
+
+    def advect_scalar(self, q, u, v, w, dt, *, out=None):
+        """Advect one cell-centred scalar (density or temperature).
+
+        Parameters
+        ----------
+        q : pyopencl.array.Array
+            float32, shape ``(nz, ny, nx)``, any units.
+        u, v, w : pyopencl.array.Array
+            float32 MAC velocity in m/s, shapes ``(nz, ny, nx+1)``, ``(nz, ny+1, nx)``,
+            ``(nz+1, ny, nx)``.
+        dt : float
+            Time step in seconds.
+        out : pyopencl.array.Array, optional
+            float32, shape ``(nz, ny, nx)``, distinct from every input; allocated when
+            None.
+
+        Returns
+        -------
+        out : pyopencl.array.Array
+            The advected scalar (0 in solid cells when flags were given).
+        """
+        g = self.grid
+        _check_field("q", q, g.shape)
+        self._check_velocity(u, v, w)
+        _check_dt(dt)
+        out = self._out(out, g.shape)
+        _check_field("out", out, g.shape)
+        _check_distinct({"out": out}, {"q": q, "u": u, "v": v, "w": w})
+        queue, rng, loc = self.rt.queue, ndrange(g.shape), self._local(g.shape)
+        dt_h = float(dt) / g.h
+        vel = self._vel_args(u, v, w)
+        fl = self._flags_buf.data
+        fwd, lo, hi = self._s1
+        if self.scheme == "semi-lagrangian":
+            self._k.advect_scalar(queue, rng, loc, q.data, *vel, out.data, lo.data, hi.data,
+                                  fl, dt_h)
+        else:
+            self._k.advect_scalar(queue, rng, loc, q.data, *vel, fwd.data, lo.data, hi.data,
+                                  fl, dt_h)
+            self._k.maccormack_scalar(queue, rng, loc, q.data, fwd.data, lo.data, hi.data,
+                                      *vel, out.data, fl, dt_h)
+        return out
+
+    def advect_scalars(self, q1, q2, u, v, w, dt, *, out1=None, out2=None):
+        """Advect two cell-centred scalars (density and temperature) along one shared
+        back-trace; same result as two :meth:`advect_scalar` calls, about half the cost.
+
+        Parameters
+        ----------
+        q1, q2 : pyopencl.array.Array
+            float32, shape ``(nz, ny, nx)``.
+        u, v, w : pyopencl.array.Array
+            float32 MAC velocity in m/s (see :meth:`advect_scalar`).
+        dt : float
+            Time step in seconds.
+        out1, out2 : pyopencl.array.Array, optional
+            float32, shape ``(nz, ny, nx)``, distinct from every input and each other.
+
+        Returns
+        -------
+        (out1, out2) : tuple of pyopencl.array.Array
+        """
+        g = self.grid
+        _check_field("q1", q1, g.shape)
+        _check_field("q2", q2, g.shape)
+        self._check_velocity(u, v, w)
+        _check_dt(dt)
+        out1 = self._out(out1, g.shape)
+        out2 = self._out(out2, g.shape)
+        _check_field("out1", out1, g.shape)
+        _check_field("out2", out2, g.shape)
+        _check_distinct({"out1": out1, "out2": out2}, {"q1": q1, "q2": q2, "u": u, "v": v, "w": w})
+        queue, rng, loc = self.rt.queue, ndrange(g.shape), self._local(g.shape)
+        dt_h = float(dt) / g.h
+        vel = self._vel_args(u, v, w)
+        fl = self._flags_buf.data
+        (f1, lo1, hi1), (f2, lo2, hi2) = self._s1, self._s2
+        if self.scheme == "semi-lagrangian":
+            f1, f2 = out1, out2
+        self._k.advect_scalars2(queue, rng, loc, q1.data, q2.data, *vel,
+                                f1.data, lo1.data, hi1.data, f2.data, lo2.data, hi2.data,
+                                fl, dt_h)
+        if self.scheme == "maccormack":
+            self._k.maccormack_scalars2(queue, rng, loc,
+                                        q1.data, f1.data, lo1.data, hi1.data,
+                                        q2.data, f2.data, lo2.data, hi2.data,
+                                        *vel, out1.data, out2.data, fl, dt_h)
+        return out1, out2
+
+    def advect_velocity(self, u, v, w, dt, *, out_u=None, out_v=None, out_w=None):
+        """Self-advection of the MAC velocity, each component at its own faces.
+
+        Parameters
+        ----------
+        u, v, w : pyopencl.array.Array
+            float32 MAC velocity in m/s, shapes ``(nz, ny, nx+1)``, ``(nz, ny+1, nx)``,
+            ``(nz+1, ny, nx)``; only read.
+        dt : float
+            Time step in seconds.
+        out_u, out_v, out_w : pyopencl.array.Array, optional
+            float32, the shapes of u, v, w, distinct from the inputs.
+
+        Returns
+        -------
+        (out_u, out_v, out_w) : tuple of pyopencl.array.Array
+            The advected components (fixed faces are not treated specially: apply the
+            boundary conditions afterwards).
+        """
+        g = self.grid
+        self._check_velocity(u, v, w)
+        _check_dt(dt)
+        out_u = self._out(out_u, g.u_shape)
+        out_v = self._out(out_v, g.v_shape)
+        out_w = self._out(out_w, g.w_shape)
+        _check_field("out_u", out_u, g.u_shape)
+        _check_field("out_v", out_v, g.v_shape)
+        _check_field("out_w", out_w, g.w_shape)
+        _check_distinct({"out_u": out_u, "out_v": out_v, "out_w": out_w}, {"u": u, "v": v, "w": w})
+        queue, dt_h = self.rt.queue, float(dt) / g.h
+        vel = self._vel_args(u, v, w)
+        k = self._k
+        comps = (
+            (k.advect_u, k.maccormack_u, g.u_shape, out_u, self._su),
+            (k.advect_v, k.maccormack_v, g.v_shape, out_v, self._sv),
+            (k.advect_w, k.maccormack_w, g.w_shape, out_w, self._sw),
+        )
+        for sl, mc, shape, out, (fwd, lo, hi) in comps:
+            rng, loc = ndrange(shape), self._local(shape)
+            if self.scheme == "semi-lagrangian":
+                sl(queue, rng, loc, *vel, out.data, lo.data, hi.data, dt_h)
+            else:
+                sl(queue, rng, loc, *vel, fwd.data, lo.data, hi.data, dt_h)
+                mc(queue, rng, loc, *vel, fwd.data, lo.data, hi.data, out.data, dt_h)
+        return out_u, out_v, out_w

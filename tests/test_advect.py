@@ -1,0 +1,264 @@
+"""Advection kernels versus the NumPy reference, plus invariants of advection."""
+
+import numpy as np
+import pyopencl.array as cla
+import pytest
+
+from clfluid.reference import advect as ref
+from clfluid.sim.advect import Advector
+from clfluid.sim.grid import Boundaries, Grid
+from clfluid.testing import assert_close, random_field
+
+from tests.conftest import AWKWARD
+
+SCHEMES = ["semi-lagrangian", "maccormack"]
+H = 0.05  # cell size (m)
+DT = 0.04  # s; with |U| < 1.5 m/s the departure points are up to 1.2 cells away
+
+
+def _dev(rt, a):
+    return cla.to_device(rt.queue, np.ascontiguousarray(a, dtype=np.float32))
+
+
+def _velocity(rng, grid, scale=1.5):
+    shapes = (grid.u_shape, grid.v_shape, grid.w_shape)
+    return tuple(random_field(rng, s, -scale, scale) for s in shapes)
+
+
+def _limiter_ambiguous(u, v, w, shape, offset, dt_h):
+    """Samples whose departure point lies within 1e-4 of a lattice plane: there the
+    MacCormack limiter's 8 samples (and hence the clamp) may differ between the float32
+    kernel and the float64 reference, a jump rather than a rounding error."""
+    pos = ref.sample_positions(shape, offset)
+    src = ref.backtrace(u, v, w, pos, dt_h)
+    amb = np.zeros(shape, bool)
+    for c, o, n in zip(src, offset, (shape[2], shape[1], shape[0])):
+        lc = c - o
+        m = np.round(lc)
+        amb |= (np.abs(lc - m) < 1e-4) & (m >= 1) & (m <= n - 1)
+    return amb
+
+
+def _compare(actual, expected, name, ambiguous=None, atol=5e-5):
+    if ambiguous is not None:
+        assert ambiguous.mean() < 0.01, f"{name}: too many ambiguous samples"
+        actual = np.where(ambiguous, expected, actual)
+    assert_close(actual, expected, rtol=1e-5, atol=atol, name=name)
+
+
+# ------------------------------------------------------------------ kernels vs reference
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+@pytest.mark.parametrize("res", AWKWARD)
+def test_scalar_matches_reference(rt, rng, res, scheme):
+    g = Grid(*res, h=H)
+    q = random_field(rng, g.shape)
+    u, v, w = _velocity(rng, g)
+    adv = Advector(rt, g, Boundaries(), scheme=scheme)
+    got = adv.advect_scalar(_dev(rt, q), _dev(rt, u), _dev(rt, v), _dev(rt, w), DT).get()
+    exp = ref.advect_scalar(q, u, v, w, DT, H, scheme=scheme)
+    amb = None
+    if scheme == "maccormack":
+        amb = _limiter_ambiguous(u, v, w, g.shape, ref.OFFSETS["scalar"], DT / H)
+    _compare(got, exp, f"{scheme} scalar {res}", amb)
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+@pytest.mark.parametrize("res", AWKWARD)
+def test_two_scalars_match_reference_and_single_calls(rt, rng, res, scheme):
+    g = Grid(*res, h=H)
+    q1 = random_field(rng, g.shape)
+    q2 = random_field(rng, g.shape, 0.0, 300.0)
+    vel = _velocity(rng, g)
+    dvel = [_dev(rt, c) for c in vel]
+    adv = Advector(rt, g, Boundaries(), scheme=scheme)
+    d1, d2 = _dev(rt, q1), _dev(rt, q2)
+    o1, o2 = adv.advect_scalars(d1, d2, *dvel, DT)
+    o1, o2 = o1.get(), o2.get()
+    amb = None
+    if scheme == "maccormack":
+        amb = _limiter_ambiguous(*vel, g.shape, ref.OFFSETS["scalar"], DT / H)
+    _compare(o1, ref.advect_scalar(q1, *vel, DT, H, scheme=scheme), "q1", amb)
+    _compare(o2, ref.advect_scalar(q2, *vel, DT, H, scheme=scheme), "q2", amb, atol=300 * 5e-5)
+    # the fused kernel shares the trace, so it agrees with the single-field kernel
+    assert_close(o1, adv.advect_scalar(d1, *dvel, DT).get(), rtol=0, atol=1e-7, name="q1 fused")
+    assert_close(o2, adv.advect_scalar(d2, *dvel, DT).get(), rtol=1e-7, atol=0, name="q2 fused")
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+@pytest.mark.parametrize("res", AWKWARD)
+def test_velocity_matches_reference(rt, rng, res, scheme):
+    g = Grid(*res, h=H)
+    vel = _velocity(rng, g)
+    adv = Advector(rt, g, Boundaries(), scheme=scheme)
+    got = [a.get() for a in adv.advect_velocity(*(_dev(rt, c) for c in vel), DT)]
+    exp = ref.advect_velocity(*vel, DT, H, scheme=scheme)
+    for name, a, e, shape in zip("uvw", got, exp, (g.u_shape, g.v_shape, g.w_shape)):
+        amb = None
+        if scheme == "maccormack":
+            amb = _limiter_ambiguous(*vel, shape, ref.OFFSETS[name], DT / H)
+        _compare(a, e, f"{scheme} {name} {res}", amb)
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+@pytest.mark.parametrize("as_numpy", [True, False])
+def test_solid_cells_stay_zero(rt, rng, scheme, as_numpy):
+    g = Grid(13, 11, 7, h=H)
+    flags = (rng.random(g.shape) < 0.15).astype(np.uint8)
+    q1 = random_field(rng, g.shape, 0.5, 1.0)
+    q2 = random_field(rng, g.shape, 0.5, 1.0)
+    vel = _velocity(rng, g)
+    dflags = flags if as_numpy else cla.to_device(rt.queue, flags)
+    adv = Advector(rt, g, Boundaries(), scheme=scheme, flags=dflags)
+    dvel = [_dev(rt, c) for c in vel]
+    single = adv.advect_scalar(_dev(rt, q1), *dvel, DT).get()
+    o1, o2 = (a.get() for a in adv.advect_scalars(_dev(rt, q1), _dev(rt, q2), *dvel, DT))
+    solid = flags == 1
+    for name, a, q in (("single", single, q1), ("q1", o1, q1), ("q2", o2, q2)):
+        assert np.all(a[solid] == 0.0), name
+        assert np.all(a[~solid] > 0.0), name
+        exp = ref.advect_scalar(q, *vel, DT, H, scheme=scheme, flags=flags)
+        amb = None
+        if scheme == "maccormack":
+            amb = _limiter_ambiguous(*vel, g.shape, ref.OFFSETS["scalar"], DT / H)
+        _compare(a, exp, f"{scheme} flags {name}", amb)
+
+
+# ------------------------------------------------------------------------- invariants
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_zero_velocity_is_identity_and_nonzero_is_not(rt, rng, scheme):
+    g = Grid(13, 11, 7, h=H)
+    q = random_field(rng, g.shape)
+    vel = _velocity(rng, g)
+    zeros = [np.zeros(s, np.float32) for s in (g.u_shape, g.v_shape, g.w_shape)]
+    adv = Advector(rt, g, Boundaries(), scheme=scheme)
+    dq, dvel, dzero = _dev(rt, q), [_dev(rt, c) for c in vel], [_dev(rt, c) for c in zeros]
+    assert np.array_equal(adv.advect_scalar(dq, *dzero, DT).get(), q)
+    o1, o2 = adv.advect_scalars(dq, _dev(rt, -q), *dzero, DT)
+    assert np.array_equal(o1.get(), q) and np.array_equal(o2.get(), -q)
+    # self-advection: a zero velocity stays zero; a zero dt is the identity
+    for got in adv.advect_velocity(*dzero, DT):
+        assert not np.any(got.get())
+    for got, c in zip(adv.advect_velocity(*dvel, 0.0), vel):
+        assert np.array_equal(got.get(), c)
+    # a real velocity and dt do change the fields
+    assert np.abs(adv.advect_scalar(dq, *dvel, DT).get() - q).max() > 0.1
+    for got, c in zip(adv.advect_velocity(*dvel, DT), vel):
+        assert np.abs(got.get() - c).max() > 0.1
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+@pytest.mark.parametrize("axis", ["x", "y", "z"])
+def test_one_cell_per_step_shifts_by_one_cell(rt, rng, scheme, axis):
+    g = Grid(13, 11, 7, h=0.25)
+    dt = 0.5
+    speed = g.h / dt  # exactly one cell per step
+    q = random_field(rng, g.shape)
+    comps = {"x": 0, "y": 1, "z": 2}
+    vel = [np.zeros(s, np.float32) for s in (g.u_shape, g.v_shape, g.w_shape)]
+    vel[comps[axis]][...] = speed
+    adv = Advector(rt, g, Boundaries(), scheme=scheme)
+    got = adv.advect_scalar(_dev(rt, q), *(_dev(rt, c) for c in vel), dt).get()
+    ax = 2 - comps[axis]  # NumPy axis of x, y, z
+    n = q.shape[ax]
+    # interior: cell i receives cell i-1 (MacCormack: except the last cell, whose
+    # backward step is clamped at the edge)
+    dst = [slice(None)] * 3
+    src = [slice(None)] * 3
+    dst[ax], src[ax] = slice(1, n - 1), slice(0, n - 2)
+    assert np.array_equal(got[tuple(dst)], q[tuple(src)])
+    # the inflow cell reads the edge (clamp-to-edge)
+    dst[ax] = src[ax] = 0
+    assert np.array_equal(got[tuple(dst)], q[tuple(src)])
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_constant_fields_stay_constant(rt, rng, scheme):
+    g = Grid(33, 17, 65, h=H)
+    vel = _velocity(rng, g)
+    adv = Advector(rt, g, Boundaries(), scheme=scheme)
+    c = np.full(g.shape, 0.7317, np.float32)
+    got = adv.advect_scalar(_dev(rt, c), *(_dev(rt, a) for a in vel), DT).get()
+    assert np.array_equal(got, c)
+    # a uniform velocity is carried by itself unchanged
+    shapes = (g.u_shape, g.v_shape, g.w_shape)
+    uni = [np.full(s, val, np.float32) for s, val in zip(shapes, (1.1, -0.6, 0.3))]
+    for got, a in zip(adv.advect_velocity(*(_dev(rt, a) for a in uni), DT), uni):
+        assert np.array_equal(got.get(), a)
+
+
+@pytest.mark.parametrize("res", AWKWARD)
+def test_maccormack_creates_no_new_extrema(rt, rng, res):
+    g = Grid(*res, h=H)
+    q = random_field(rng, g.shape, -2.0, 3.0)
+    vel = _velocity(rng, g)
+    dvel = [_dev(rt, a) for a in vel]
+    mc = Advector(rt, g, Boundaries(), scheme="maccormack")
+    sl = Advector(rt, g, Boundaries(), scheme="semi-lagrangian")
+    got = mc.advect_scalar(_dev(rt, q), *dvel, DT).get()
+    assert got.min() >= q.min() and got.max() <= q.max()
+    # the correction does act (otherwise this would be SL)
+    assert np.abs(got - sl.advect_scalar(_dev(rt, q), *dvel, DT).get()).max() > 1e-3
+    for out, a in zip(mc.advect_velocity(*dvel, DT), vel):
+        out = out.get()
+        assert out.min() >= a.min() and out.max() <= a.max()
+
+
+def _blob(grid, centre, sigma):
+    nz, ny, nx = grid.shape
+    z, y, x = np.meshgrid(np.arange(nz) + 0.5, np.arange(ny) + 0.5, np.arange(nx) + 0.5,
+                          indexing="ij")
+    r2 = (x - centre[0]) ** 2 + (y - centre[1]) ** 2 + (z - centre[2]) ** 2
+    return np.exp(-r2 / (2 * sigma**2))
+
+
+def test_maccormack_is_more_accurate_than_sl_on_a_translated_blob(rt):
+    g = Grid(40, 17, 15, h=0.1)
+    dt, steps = 0.1, 12
+    cells_per_step = (0.31, 0.17, -0.11)  # fractional: SL smears, MacCormack less so
+    vel = [np.full(s, c * g.h / dt, np.float32)
+           for s, c in zip((g.u_shape, g.v_shape, g.w_shape), cells_per_step)]
+    start = np.array([12.0, 7.5, 8.0])
+    q0 = _blob(g, start, 2.5).astype(np.float32)
+    exact = _blob(g, start + steps * np.array(cells_per_step), 2.5)
+    dvel = [_dev(rt, a) for a in vel]
+    err = {}
+    for scheme in SCHEMES:
+        adv = Advector(rt, g, Boundaries(), scheme=scheme)
+        a, b = _dev(rt, q0), cla.empty(rt.queue, g.shape, np.float32)
+        for _ in range(steps):
+            adv.advect_scalar(a, *dvel, dt, out=b)
+            a, b = b, a
+        err[scheme] = np.sqrt(np.mean((a.get() - exact) ** 2))
+    assert err["maccormack"] < 0.5 * err["semi-lagrangian"], err
+
+
+# ---------------------------------------------------------------------------- argument checks
+
+def test_arguments_are_checked(rt, rng):
+    g = Grid(13, 11, 7, h=H)
+    adv = Advector(rt, g, Boundaries())
+    q = _dev(rt, random_field(rng, g.shape))
+    u, v, w = (_dev(rt, a) for a in _velocity(rng, g))
+    with pytest.raises(ValueError, match=r"u: expected shape \(7, 11, 14\), got \(7, 11, 13\)"):
+        adv.advect_scalar(q, q, v, w, DT)
+    with pytest.raises(TypeError, match="q: expected dtype float32, got float64"):
+        adv.advect_scalar(cla.zeros(rt.queue, g.shape, np.float64), u, v, w, DT)
+    with pytest.raises(TypeError, match="q: expected a pyopencl.array.Array, got ndarray"):
+        adv.advect_scalar(np.zeros(g.shape, np.float32), u, v, w, DT)
+    with pytest.raises(ValueError, match="out: must not be the same array as input q"):
+        adv.advect_scalar(q, u, v, w, DT, out=q)
+    with pytest.raises(ValueError, match="out_v: must not be the same array as input v"):
+        adv.advect_velocity(u, v, w, DT, out_v=v)
+    with pytest.raises(ValueError, match="out2: must not be the same array as input out1"):
+        o = cla.empty_like(q)
+        adv.advect_scalars(q, _dev(rt, np.zeros(g.shape)), u, v, w, DT, out1=o, out2=o)
+    with pytest.raises(ValueError, match="dt: expected a finite number"):
+        adv.advect_scalar(q, u, v, w, float("nan"))
+    with pytest.raises(ValueError, match="scheme: expected one of"):
+        Advector(rt, g, Boundaries(), scheme="upwind")
+    with pytest.raises(ValueError, match=r"flags: expected shape \(7, 11, 13\)"):
+        Advector(rt, g, Boundaries(), flags=np.zeros((7, 11, 12), np.uint8))
+    with pytest.raises(TypeError, match="flags: expected dtype uint8, got int32"):
+        Advector(rt, g, Boundaries(), flags=np.zeros(g.shape, np.int32))
