@@ -134,7 +134,8 @@ class Simulation:
         self.source_shapes = [
             SourceShape(shape=s.shape, centre=s.centre, radius=s.radius, half_size=s.half_size,
                         density_rate=s.density_rate, temperature=s.temperature,
-                        velocity=s.velocity, moving_velocity=s.moving_velocity)
+                        velocity=s.velocity if any(s.velocity) else None,
+                        moving_velocity=s.moving_velocity)
             for s in config.sources
         ]
         self.probe_cell = config.probe_cell()
@@ -192,8 +193,8 @@ class Simulation:
         cfg = self.config
         timer.start("advection")
         self.advector.advect_velocity(self.u, self.v, self.w, dt, out_u=self._u2, out_v=self._v2, out_w=self._w2)
-        self.advector.advect_scalar(self.density, self.u, self.v, self.w, dt, out=self._d2)
-        self.advector.advect_scalar(self.temperature, self.u, self.v, self.w, dt, out=self._t2)
+        self.advector.advect_scalars(self.density, self.temperature, self.u, self.v, self.w, dt,
+                                     out1=self._d2, out2=self._t2)
         self.u, self._u2 = self._u2, self.u
         self.v, self._v2 = self._v2, self.v
         self.w, self._w2 = self._w2, self.w
@@ -216,7 +217,8 @@ class Simulation:
         inflow = 0.0
         if cfg.wind.mode == "force":
             if wind != 0.0:
-                self.forces.wind(self.u, acceleration=wind, dt=dt, y_range=cfg.wind.y_range)
+                y_range = None if cfg.wind.y_range is None else tuple(y / self.grid.h for y in cfg.wind.y_range)
+                self.forces.wind(self.u, acceleration=wind, dt=dt, y_range=y_range)
         else:
             inflow = wind
         self.bc.apply(self.u, self.v, self.w, inflow_u=inflow)

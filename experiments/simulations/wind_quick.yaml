@@ -16,8 +16,8 @@ fluid:
   ambient_temperature: 0.0
   vorticity_epsilon: 0.25
 wind:
-  mode: force
-  strength: {kind: ramp, start: 0.0, end: 1.5, t0: 0.0}   # m/s^2, ramp to the end of the run
+  mode: inflow
+  strength: {kind: ramp, start: 0.0, end: 0.6, t0: 0.0}   # m/s blowing in at x = 0, ramp to the end of the run
   y_range: null
 sources:
   - shape: sphere
