@@ -27,18 +27,20 @@ FIELDS_PER_CG_ITERATION = 10
 
 
 def bench_config(res, tolerance=None):
-    """The benchmark plume at resolution ``res`` (a 1 m wide domain, wind on)."""
+    """The wind plume of ``experiments/simulations/wind_paper.yaml`` at resolution ``res``:
+    the same 0.96 m wide box and source, a steady 0.3 m/s inflow wind, dt = 2.08 h s
+    (0.02 s at the paper's grid), so every grid sees the same flow in cells per step."""
     from clfluid.config.simulation import simulation_config_from_dict
 
     nx, ny, nz = res
-    h = 1.0 / nx
+    h = 0.96 / nx
     data = {
         "name": f"bench_{nx}x{ny}x{nz}",
         "grid": {"resolution": [nx, ny, nz], "cell_size": h},
-        "time": {"dt": 0.04, "steps": 100000},
+        "time": {"dt": 0.02 * 100 / nx, "steps": 100000},
         "boundaries": {"xlo": "wall", "xhi": "open", "ylo": "wall", "yhi": "open", "zlo": "wall", "zhi": "wall"},
         "fluid": {"buoyancy_beta": 2.0, "vorticity_epsilon": 0.25},
-        "wind": {"mode": "force", "strength": {"kind": "constant", "value": 1.0}},
+        "wind": {"mode": "inflow", "strength": {"kind": "constant", "value": 0.3}},
         "sources": [{"shape": "sphere", "centre": [0.3, 0.1, nz * h / 2], "radius": 0.06,
                      "density_rate": 4.0, "temperature": 1.0}],
         "pressure": {"tolerance": 1e-3 if tolerance is None else tolerance, "max_iterations": 100},

@@ -1,0 +1,28 @@
+"""The benchmark command runs and prints its table (timings are printed, never asserted)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_bench_sim_prints_stages_and_writes_json(tmp_path):
+    out = tmp_path / "bench.json"
+    res = subprocess.run([sys.executable, "-m", "clfluid", "bench", "sim", "--resolution", "20,20,10",
+                          "--steps", "2", "--warmup", "2", "--json", str(out)],
+                         cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert "copy-kernel bandwidth" in res.stdout and "(20, 20, 10)" in res.stdout
+    data = json.loads(out.read_text())
+    (grid,) = data["grids"]
+    assert grid["resolution"] == [20, 20, 10]
+    assert set(grid["stages_ms"]) >= {"advection", "forces", "projection"}
+    assert grid["ms_per_step"] > 0 and data["copy_bandwidth_GBs"] > 0
+
+
+def test_bench_rejects_a_malformed_resolution():
+    res = subprocess.run([sys.executable, "-m", "clfluid", "bench", "sim", "--resolution", "20x20x10"],
+                         cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "NX,NY,NZ" in res.stderr
