@@ -103,7 +103,7 @@ def test_inflow_needs_a_wall_and_shapes_are_checked(rt):
     with pytest.raises(ValueError, match="inflow_u.*xlo"):
         bc.apply(u, v, w, inflow_u=1.0)
     bc.apply(u, v, w)  # no inflow on an open xlo is fine
-    with pytest.raises(ValueError, match="v: expected float32 array of shape"):
+    with pytest.raises(ValueError, match="v: expected shape"):
         bc.apply(u, w, w)
     with pytest.raises(ValueError, match="flags"):
         BoundaryConditions(rt, g, Boundaries(), np.zeros((7, 11, 12), np.uint8))

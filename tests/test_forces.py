@@ -237,7 +237,7 @@ def test_arguments_are_checked(rt):
     g = Grid(13, 11, 7, h=H)
     f = Forces(rt, g, Boundaries())
     u, v, w = (cla.zeros(rt.queue, s, np.float32) for s in (g.u_shape, g.v_shape, g.w_shape))
-    with pytest.raises(ValueError, match="u: expected float32 array of shape"):
+    with pytest.raises(ValueError, match="u: expected shape"):
         f.wind(v, acceleration=1.0, dt=0.1)
     with pytest.raises(ValueError, match="dt: expected >= 0"):
         f.vorticity_confinement(u, v, w, epsilon=1.0, dt=-0.1)

@@ -1,6 +1,5 @@
 """The kernel loader: every kernels/*.cl builds on PoCL, binding fixes scalar dtypes."""
 
-import numpy as np
 import pytest
 
 from clfluid.cl import kernel_dir, load_kernels

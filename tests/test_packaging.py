@@ -8,7 +8,6 @@ import sysconfig
 import textwrap
 from pathlib import Path
 
-import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 

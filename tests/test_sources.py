@@ -129,7 +129,7 @@ def test_source_outside_the_grid_does_nothing_and_arguments_are_checked(rt, rng)
         assert np.array_equal(a.get(), b)
     with pytest.raises(ValueError, match="temperature: a source sets a temperature"):
         src.inject(dev[0], None, *dev[2:], [s], 0.0, 0.1)
-    with pytest.raises(ValueError, match="density: expected float32 array of shape"):
+    with pytest.raises(ValueError, match="density: expected shape"):
         src.inject(dev[2], *dev[1:], [s], 0.0, 0.1)
     with pytest.raises(ValueError, match="SourceShape.radius"):
         SourceShape("sphere", (0, 0, 0))

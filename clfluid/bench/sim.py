@@ -10,7 +10,6 @@ measured in the same run (memory-bandwidth yardstick).
 
 from __future__ import annotations
 
-import json
 import statistics
 import time
 

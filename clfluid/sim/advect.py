@@ -13,68 +13,16 @@ extrema. Kernels: ``kernels/advect.cl``; reference: :mod:`clfluid.reference.adve
 from __future__ import annotations
 
 import logging
-import math
 
 import numpy as np
 
 from clfluid.cl.loader import load_kernels
 from clfluid.sim.grid import Boundaries, Grid, ndrange
+from clfluid.sim.validate import check_distinct, check_field, check_scalar, device_flags
 
 logger = logging.getLogger(__name__)
 
 SCHEMES = ("semi-lagrangian", "maccormack")
-
-
-def _check_field(name, arr, shape):
-    import pyopencl.array as cla
-
-    if not isinstance(arr, cla.Array):
-        raise TypeError(f"{name}: expected a pyopencl.array.Array, got {type(arr).__name__}")
-    if arr.dtype != np.float32:
-        raise TypeError(f"{name}: expected dtype float32, got {arr.dtype}")
-    if tuple(arr.shape) != tuple(shape):
-        raise ValueError(f"{name}: expected shape {tuple(shape)}, got {tuple(arr.shape)}")
-    if not arr.flags.c_contiguous:
-        raise ValueError(f"{name}: expected a C-contiguous array")
-
-
-def _check_distinct(outputs, inputs):
-    """An output may not share memory with any input: every work-item reads the inputs
-    at other samples than the one it writes."""
-    def key(a):
-        return (a.base_data.int_ptr, a.offset)
-
-    used = {key(a): name for name, a in inputs.items()}
-    for name, a in outputs.items():
-        if key(a) in used:
-            raise ValueError(f"{name}: must not be the same array as input {used[key(a)]}")
-        used[key(a)] = name
-
-
-def _check_dt(dt):
-    if not (isinstance(dt, (int, float, np.floating, np.integer)) and math.isfinite(dt)):
-        raise ValueError(f"dt: expected a finite number of seconds, got {dt!r}")
-
-
-def _device_flags(flags, shape, queue):
-    """Validate the solid-cell flags; a NumPy array is copied to the device."""
-    import pyopencl.array as cla
-
-    if flags is None:
-        return None
-    if not isinstance(flags, (np.ndarray, cla.Array)):
-        raise TypeError(
-            f"flags: expected None or a numpy/pyopencl uint8 array, got {type(flags).__name__}"
-        )
-    if tuple(flags.shape) != tuple(shape):
-        raise ValueError(f"flags: expected shape {tuple(shape)}, got {tuple(flags.shape)}")
-    if flags.dtype != np.uint8:
-        raise TypeError(f"flags: expected dtype uint8, got {flags.dtype}")
-    if isinstance(flags, np.ndarray):
-        return cla.to_device(queue, np.ascontiguousarray(flags))
-    if not flags.flags.c_contiguous:
-        raise ValueError("flags: expected a C-contiguous array")
-    return flags
 
 
 class Advector:
@@ -116,7 +64,7 @@ class Advector:
         self.boundaries = boundaries
         self.scheme = scheme
         q = rt.queue
-        self.flags = _device_flags(flags, grid.shape, q)
+        self.flags = device_flags(q, grid.shape, flags)
         # with no flags the kernels get a placeholder argument that they never read
         self._flags_buf = cla.zeros(q, 1, np.uint8) if flags is None else self.flags
         mc = scheme == "maccormack"
@@ -160,9 +108,9 @@ class Advector:
 
     def _check_velocity(self, u, v, w):
         g = self.grid
-        _check_field("u", u, g.u_shape)
-        _check_field("v", v, g.v_shape)
-        _check_field("w", w, g.w_shape)
+        check_field("u", u, g.u_shape)
+        check_field("v", v, g.v_shape)
+        check_field("w", w, g.w_shape)
 
     def _vel_args(self, u, v, w):
         return (u.data, v.data, w.data, *self._dims)
@@ -194,12 +142,12 @@ class Advector:
             The advected scalar (0 in solid cells when flags were given).
         """
         g = self.grid
-        _check_field("q", q, g.shape)
+        check_field("q", q, g.shape)
         self._check_velocity(u, v, w)
-        _check_dt(dt)
+        check_scalar("dt", dt)
         out = self._out(out, g.shape)
-        _check_field("out", out, g.shape)
-        _check_distinct({"out": out}, {"q": q, "u": u, "v": v, "w": w})
+        check_field("out", out, g.shape)
+        check_distinct({"out": out}, {"q": q, "u": u, "v": v, "w": w})
         queue, rng, loc = self.rt.queue, ndrange(g.shape), self._local(g.shape)
         dt_h = float(dt) / g.h
         vel = self._vel_args(u, v, w)
@@ -235,15 +183,15 @@ class Advector:
         (out1, out2) : tuple of pyopencl.array.Array
         """
         g = self.grid
-        _check_field("q1", q1, g.shape)
-        _check_field("q2", q2, g.shape)
+        check_field("q1", q1, g.shape)
+        check_field("q2", q2, g.shape)
         self._check_velocity(u, v, w)
-        _check_dt(dt)
+        check_scalar("dt", dt)
         out1 = self._out(out1, g.shape)
         out2 = self._out(out2, g.shape)
-        _check_field("out1", out1, g.shape)
-        _check_field("out2", out2, g.shape)
-        _check_distinct({"out1": out1, "out2": out2}, {"q1": q1, "q2": q2, "u": u, "v": v, "w": w})
+        check_field("out1", out1, g.shape)
+        check_field("out2", out2, g.shape)
+        check_distinct({"out1": out1, "out2": out2}, {"q1": q1, "q2": q2, "u": u, "v": v, "w": w})
         queue, rng, loc = self.rt.queue, ndrange(g.shape), self._local(g.shape)
         dt_h = float(dt) / g.h
         vel = self._vel_args(u, v, w)
@@ -282,14 +230,14 @@ class Advector:
         """
         g = self.grid
         self._check_velocity(u, v, w)
-        _check_dt(dt)
+        check_scalar("dt", dt)
         out_u = self._out(out_u, g.u_shape)
         out_v = self._out(out_v, g.v_shape)
         out_w = self._out(out_w, g.w_shape)
-        _check_field("out_u", out_u, g.u_shape)
-        _check_field("out_v", out_v, g.v_shape)
-        _check_field("out_w", out_w, g.w_shape)
-        _check_distinct({"out_u": out_u, "out_v": out_v, "out_w": out_w}, {"u": u, "v": v, "w": w})
+        check_field("out_u", out_u, g.u_shape)
+        check_field("out_v", out_v, g.v_shape)
+        check_field("out_w", out_w, g.w_shape)
+        check_distinct({"out_u": out_u, "out_v": out_v, "out_w": out_w}, {"u": u, "v": v, "w": w})
         queue, dt_h = self.rt.queue, float(dt) / g.h
         vel = self._vel_args(u, v, w)
         k = self._k

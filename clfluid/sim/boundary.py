@@ -6,68 +6,26 @@ velocity: 0 (no flow through walls and obstacles), or, on the ``xlo`` wall, an i
 speed (the wind blowing in from the left: a wall with a prescribed normal velocity).
 Tangential velocities are left alone (free slip). Faces on ``"open"`` domain faces are
 free: the pressure projection updates them.
-
-This module also holds the argument checks shared by the force and source wrappers.
 """
 
 from __future__ import annotations
 
 import logging
-import math
 
 import numpy as np
 import pyopencl.array as cla
 
 from clfluid.cl import load_kernels
 from clfluid.sim.grid import Boundaries, Grid
+from clfluid.sim.validate import check_field, check_scalar, device_flags
 
 logger = logging.getLogger(__name__)
 
 
-def check_field(name, arr, shape, dtype=np.float32):
-    """Raise unless ``arr`` is a C-contiguous ``pyopencl.array.Array`` of ``shape``/``dtype``."""
-    if not isinstance(arr, cla.Array):
-        raise TypeError(f"{name}: expected a pyopencl.array.Array, got {type(arr).__name__}")
-    if tuple(arr.shape) != tuple(shape) or arr.dtype != np.dtype(dtype):
-        raise ValueError(
-            f"{name}: expected {np.dtype(dtype)} array of shape {tuple(shape)}, "
-            f"got {arr.dtype} {tuple(arr.shape)}"
-        )
-    if not arr.flags.c_contiguous:
-        raise ValueError(f"{name}: expected a C-contiguous array, got strides {arr.strides}")
-
-
-def check_scalar(name, value, *, min_value=None):
-    """Return ``value`` as a finite float (``>= min_value`` if given), else raise."""
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name}: expected a real number, got {value!r}") from None
-    if not math.isfinite(x):
-        raise ValueError(f"{name}: expected a finite number, got {value!r}")
-    if min_value is not None and x < min_value:
-        raise ValueError(f"{name}: expected >= {min_value}, got {value!r}")
-    return x
-
-
-def device_flags(rt, grid: Grid, flags):
-    """Cell flags on the device: uint8 ``grid.shape``, 0 fluid / 1 solid.
-
-    ``flags`` may be ``None`` (all fluid), a NumPy array or a ``pyopencl.array.Array``.
-    """
-    if flags is None:
-        return cla.zeros(rt.queue, grid.shape, np.uint8)
-    if isinstance(flags, cla.Array):
-        check_field("flags", flags, grid.shape, np.uint8)
-        return flags
-    host = np.asarray(flags)
-    if host.shape != grid.shape or host.dtype != np.uint8:
-        raise ValueError(
-            f"flags: expected uint8 array of shape {grid.shape}, got {host.dtype} {host.shape}"
-        )
-    if host.size and host.max() > 1:
-        raise ValueError(f"flags: expected values 0 (fluid) or 1 (solid), got max {int(host.max())}")
-    return cla.to_device(rt.queue, np.ascontiguousarray(host))
+def device_flags_or_zeros(rt, grid: Grid, flags):
+    """Cell flags on the device; ``None`` becomes an all-fluid array."""
+    dev = device_flags(rt.queue, grid.shape, flags)
+    return cla.zeros(rt.queue, grid.shape, np.uint8) if dev is None else dev
 
 
 class BoundaryConditions:
@@ -87,7 +45,7 @@ class BoundaryConditions:
         self.rt = rt
         self.grid = grid
         self.boundaries = boundaries
-        self.flags = device_flags(rt, grid, flags)
+        self.flags = device_flags_or_zeros(rt, grid, flags)
         self.k = load_kernels(rt.context, "boundary", boundaries.defines())
 
     def _range(self):

@@ -7,11 +7,7 @@ import pyopencl.array as cla
 
 from clfluid.cl import load_kernels
 from clfluid.sim.grid import Grid, ndrange
-
-
-def _check(name, arr, shape):
-    if tuple(arr.shape) != tuple(shape) or arr.dtype != np.float32:
-        raise ValueError(f"{name}: expected float32 array of shape {tuple(shape)}, got {arr.dtype} {tuple(arr.shape)}")
+from clfluid.sim.validate import check_field
 
 
 class Diagnostics:
@@ -24,9 +20,9 @@ class Diagnostics:
 
     def _check_velocity(self, u, v, w):
         g = self.grid
-        _check("u", u, g.u_shape)
-        _check("v", v, g.v_shape)
-        _check("w", w, g.w_shape)
+        check_field("u", u, g.u_shape)
+        check_field("v", v, g.v_shape)
+        check_field("w", w, g.w_shape)
 
     def probe_speed(self, u, v, w, cell, record, slot):
         """Write the speed |u| (m/s) at ``cell`` = (i, j, k) into ``record[slot]`` on the device.
@@ -56,7 +52,7 @@ class Diagnostics:
         if out is None:
             out = tuple(cla.empty(self.rt.queue, g.shape, np.float32) for _ in range(3))
         for name, o in zip(("vx", "vy", "vz"), out):
-            _check(f"out {name}", o, g.shape)
+            check_field(f"out {name}", o, g.shape)
         self.k.cell_centred_velocity(self.rt.queue, ndrange(g.shape), None, u.data, v.data, w.data,
                                      g.nx, g.ny, g.nz, out[0].data, out[1].data, out[2].data)
         return out

@@ -17,7 +17,8 @@ import numpy as np
 import pyopencl.array as cla
 
 from clfluid.cl import load_kernels
-from clfluid.sim.boundary import check_field, check_scalar, device_flags
+from clfluid.sim.boundary import device_flags_or_zeros
+from clfluid.sim.validate import check_field, check_scalar
 from clfluid.sim.grid import Boundaries, Grid, ndrange
 
 logger = logging.getLogger(__name__)
@@ -42,7 +43,7 @@ class Forces:
         self.rt = rt
         self.grid = grid
         self.boundaries = boundaries
-        self.flags = device_flags(rt, grid, flags)
+        self.flags = device_flags_or_zeros(rt, grid, flags)
         self.k = load_kernels(rt.context, "forces", boundaries.defines())
         self._scratch = None  # vorticity confinement: omega x, y, z and |omega|
 

@@ -125,7 +125,6 @@ def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite
     substeps = list(previous.get("substeps", []))
     stage_prev = previous.get("timings", {}).get("stages_s", {})
     io_s = float(previous.get("timings", {}).get("frame_io_s", 0.0))
-    sim_s_prev = float(previous.get("timings", {}).get("simulate_s", 0.0))
 
     def record(status):
         probe = sim.probe_record()
