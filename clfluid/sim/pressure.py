@@ -1,0 +1,727 @@
+"""Pressure projection: make a MAC velocity field discretely divergence-free.
+
+In grid units (velocities in m/s, no ``h`` anywhere), for every fluid cell
+
+    div_c = (u[i+1] - u[i]) + (v[j+1] - v[j]) + (w[k+1] - w[k])
+
+and ``L`` is the 7-point negative Laplacian on the fluid cells: Neumann across fixed
+faces (walls, faces touching a solid cell), a ghost ``phi = 0`` beyond free faces on
+``open`` domain faces (Dirichlet). :class:`PressureSolver` solves
+
+    L phi = -div u        then sets        u_f <- u_f - (phi_hi - phi_lo)
+
+on every free face; fixed faces are never modified. ``phi`` is the pressure scaled
+as ``phi = p dt / (rho h)`` (m/s). Because ``div(u_new) = div(u) + L phi``, the
+projected field's divergence equals minus the CG residual: a relative residual
+``||r||2 / ||b||2 <= tolerance`` gives ``max|div u_new| <= ||div u_new||2 ~=
+tolerance * ||div u||2`` (plus float32 rounding of the face updates,
+~1e-7 * max|u| per face).
+
+The solver is preconditioned conjugate gradient, matrix-free, with a geometric
+multigrid cycle as preconditioner (MGPCG, McAdams, Sifakis & Teran 2010), or the
+diagonal (``"jacobi"``) or nothing (``"none"``) for comparison. The cycle on level
+``l`` (right-hand side ``b``):
+
+1. pre-smoothing, one damped Jacobi sweep from zero: ``y = w D^-1 b`` (not stored);
+2. ``res = b - L y`` (``smoothed_residual``), restricted to the coarse right-hand
+   side ``b_c = P^T res / 2`` (``restrict_residual``);
+3. ``e_c`` = the cycle of level ``l + 1`` on ``b_c``; for ``cycle="W"`` a second
+   one on the coarse residual is added, ``e_c += cycle(b_c - L_c e_c)``; on the
+   coarsest level (at most ``COARSEST_CELLS`` cells) an exact solve with a dense
+   pseudo-inverse;
+4. ``x = y + P e_c`` (``prolong``), then one damped Jacobi sweep (``jacobi_sweep``).
+
+Coarsening halves every axis rounding up; a coarse cell is fluid if any child is;
+coarse operators are rediscretised with the same boundary kinds. ``P`` is
+cell-centred trilinear interpolation (a coarse neighbour beyond an open face stands
+for ``-e(parent)``, one beyond a wall or outside the system for ``e(parent)``), and
+restriction is ``P^T / 2``. Same smoother before and after, restriction proportional
+to ``P^T`` and a symmetric coarsest solve make the cycle a symmetric positive
+(semi)definite operator, so CG stays valid (the W-cycle's second visit keeps that:
+``2B - B L B`` for a symmetric convergent ``B``).
+
+Why these choices (measured at 100 x 100 x 50 with an obstacle, CG iterations to a
+relative residual of 1e-4 for a smooth right-hand side): piecewise-constant
+prolongation needed 19-26, trilinear 10-11; the W-cycle 6 (the two-grid rate;
+grids whose coarse levels have odd sizes suffer most from the approximate coarse
+solves of a V-cycle). A W-cycle costs ~1.4 V-cycles here (the extra visits are to
+small, launch-bound levels), so it is the default. Details and the reasons for the
+kernel shapes are in ``kernels/pressure.cl``; the dot products go through
+:class:`~clfluid.sim.reduce.Reducer`.
+
+Warm start: ``phi`` of the previous :meth:`PressureSolver.project` is the initial
+guess of the next one (a smoothly changing flow needs few iterations). With
+``warm_start="extrapolate"`` the guess is instead ``2 phi_n - phi_(n-1)``, the linear
+extrapolation of the last two solutions: on a buoyant plume at 100 x 100 x 50 it
+halved the initial residual and saved one of four iterations at tolerance 1e-3. If
+the guess is worse than zero (``||b - L phi|| > ||b||``, e.g. after a large jump in
+the flow or a change of dt) the solve falls back to the plain previous solution,
+then to zero. :meth:`PressureSolver.reset` forgets it; :meth:`warm_start_state` /
+:meth:`load_warm_start_state` save and restore it for bit-identical resumption.
+
+Pure Neumann: when no free face lies on an open domain face, ``L`` is singular (the
+constant is in its null space). The right-hand side is then projected onto the
+range (its mean over the system cells removed) and the search directions are kept
+mean-free, so ``phi`` stays mean-free up to rounding. This treats all system cells
+as one connected region. A fluid pocket sealed off by solids (or by walls) inside a
+domain that is open elsewhere is singular on its own and is *not* projected
+separately: if the velocities prescribed on its fixed faces have a net flux, its
+residual cannot vanish and the solve reports ``converged=False``.
+
+Cells outside the system: solid cells, and fluid cells whose six faces are all fixed.
+They keep ``phi = 0``; such a fluid cell's divergence cannot be changed and still
+counts in ``max_divergence``.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from clfluid.cl import load_kernels
+from clfluid.sim.grid import Boundaries, Grid, ndrange
+
+logger = logging.getLogger(__name__)
+
+PRECONDITIONERS = ("multigrid", "jacobi", "none")
+CYCLES = ("V", "W")
+WARM_STARTS = ("previous", "extrapolate")
+
+#: the coarsest multigrid level has at most this many cells (dense pseudo-inverse)
+COARSEST_CELLS = 512
+#: damped-Jacobi weight of the multigrid smoother (6/7: best smoothing factor of
+#: damped Jacobi for the 7-point Laplacian)
+SMOOTHER_WEIGHT = 6.0 / 7.0
+#: restriction R = RESTRICTION_SCALE * P^T
+RESTRICTION_SCALE = 0.5
+
+# UPD_WG, UPD_ITEMS of update_solution in pressure.cl
+_UPD_WG = 128
+_UPD_ITEMS = 8
+
+# mask bits (pressure.cl)
+_M_FACES = 0x3F
+_FACE_BITS = {"xlo": 0x01, "xhi": 0x02, "ylo": 0x04, "yhi": 0x08, "zlo": 0x10, "zhi": 0x20}
+
+
+@dataclass(frozen=True)
+class SolveStats:
+    """Outcome of one :meth:`PressureSolver.project`.
+
+    Attributes
+    ----------
+    iterations : int
+        CG iterations done.
+    residual : float
+        Final relative residual ``||r||2 / ||b||2`` of CG's (recursively updated)
+        residual; ``b = -div u`` before projection. 0 when ``b`` was 0.
+    converged : bool
+        ``residual <= tolerance`` reached within ``max_iterations``.
+    max_divergence : float
+        ``max |div u|`` over the fluid cells after projection (m/s: the sum of the
+        face-velocity differences of a cell), measured on the projected field.
+    """
+
+    iterations: int
+    residual: float
+    converged: bool
+    max_divergence: float
+
+
+@dataclass
+class MultigridLevel:
+    """One grid of the multigrid hierarchy and its device buffers.
+
+    Attributes
+    ----------
+    resolution : tuple of int
+        ``(nx, ny, nz)`` of this level.
+    flags : pyopencl.array.Array
+        uint8 ``(nz, ny, nx)``, 0 fluid / 1 solid (coarse levels: fluid if any child is).
+    mask : pyopencl.array.Array
+        uint8 ``(nz, ny, nx)`` cell masks (bit layout in ``kernels/pressure.cl``).
+    winv, sysf : pyopencl.array.Array
+        float32 ``(nz, ny, nx)``: smoother weights ``w / diag`` and the system
+        indicator (1 in the system, 0 outside).
+    pw : pyopencl.array.Array or None
+        float32 ``(nz, ny, nx)`` parent weights of the trilinear prolongation to this
+        level (None on the coarsest level).
+    b, x, t : pyopencl.array.Array or None
+        float32 right-hand side, solution and scratch of the cycle on this level
+        (None on the finest level, which uses CG's ``r``, ``z`` and one scratch).
+    b2 : pyopencl.array.Array or None
+        float32 right-hand side of the W-cycle's second visit.
+    """
+
+    resolution: tuple
+    flags: object
+    mask: object
+    winv: object
+    sysf: object
+    pw: object = None
+    b: object = None
+    x: object = None
+    t: object = None
+    b2: object = None
+
+    @property
+    def shape(self):
+        nx, ny, nz = self.resolution
+        return (nz, ny, nx)
+
+    @property
+    def ncells(self) -> int:
+        nx, ny, nz = self.resolution
+        return nx * ny * nz
+
+    @property
+    def nd(self):
+        """NDRange of a cell-wise kernel on this level."""
+        return tuple(self.resolution)
+
+
+def level_resolutions(resolution, coarsest_cells: int = COARSEST_CELLS):
+    """Resolutions ``(nx, ny, nz)`` of the multigrid levels, finest first.
+
+    Each level halves every axis, rounding up, until a level has at most
+    ``coarsest_cells`` cells (or halving stops shrinking it).
+    """
+    levels = [tuple(int(n) for n in resolution)]
+    while math.prod(levels[-1]) > coarsest_cells:
+        nxt = tuple((n + 1) // 2 for n in levels[-1])
+        if nxt == levels[-1]:
+            break
+        levels.append(nxt)
+    return levels
+
+
+@functools.cache
+def work_group(global_size, cap: int = 256, cap_xy: int = 2048):
+    """Local size for a cell-wise NDRange: ``(lx, ly, 1)``, ``lx`` the largest divisor
+    of the x extent up to ``cap`` and ``ly`` the largest divisor of the y extent with
+    ``lx * ly <= cap_xy``.
+
+    PoCL vectorises along dimension 0 of a work-group, but its own choice for
+    ``local_size=None`` puts 1 there for some extents (``(50, 100, 50)`` and
+    ``(101, 100, 50)`` get ``(1, 100, 1)``), which made kernels 2x slower; and
+    small groups cost scheduling time on the coarse levels (a ``(50, 50, 25)`` pass
+    took 157 us in groups of 50 work-items, 101 us in groups of 2500). ``None``
+    (PoCL's choice) only when the x extent has no divisor between 8 and ``cap``.
+    """
+    gx = int(global_size[0])
+    lx = next(d for d in range(min(gx, cap), 0, -1) if gx % d == 0)
+    if lx < 8 and gx > cap:
+        return None
+    if len(global_size) == 1:
+        return (lx,)
+    gy = int(global_size[1])
+    ly = next(d for d in range(max(1, min(gy, cap_xy // lx)), 0, -1) if gy % d == 0)
+    return (lx, ly) + (1,) * (len(global_size) - 2)
+
+
+def _check_device_array(arr, name, shape, dtype=np.float32):
+    import pyopencl.array as cla
+
+    if not isinstance(arr, cla.Array):
+        raise TypeError(f"{name}: expected a pyopencl.array.Array, got {type(arr).__name__}")
+    if arr.dtype != dtype:
+        raise TypeError(f"{name}: expected dtype {np.dtype(dtype).name}, got {arr.dtype}")
+    if tuple(arr.shape) != tuple(shape):
+        raise ValueError(f"{name}: expected shape {tuple(shape)}, got {tuple(arr.shape)}")
+    if not arr.flags.c_contiguous or arr.offset != 0:
+        raise ValueError(f"{name}: expected a C-contiguous array without offset")
+
+
+def operator_matrix(mask: np.ndarray) -> np.ndarray:
+    """Dense ``L`` (float64, ``n x n``) from host cell masks (for the coarsest level)."""
+    nz, ny, nx = mask.shape
+    n = mask.size
+    m = mask.astype(np.int64).ravel()
+    a = np.zeros((n, n))
+    idx = np.arange(n)
+    a[idx, idx] = sum((m >> b) & 1 for b in range(6))
+    i = idx % nx
+    j = (idx // nx) % ny
+    k = idx // (nx * ny)
+    for bit, off, inside in ((0x02, 1, i < nx - 1), (0x08, nx, j < ny - 1), (0x20, nx * ny, k < nz - 1)):
+        c = idx[inside & ((m & bit) != 0)]
+        a[c, c + off] = -1.0
+        a[c + off, c] = -1.0
+    return a
+
+
+def pseudo_inverse(a: np.ndarray) -> np.ndarray:
+    """Symmetric pseudo-inverse (float32) of a symmetric positive semidefinite matrix:
+    eigenvalues below ``1e-9 * max`` (the constants of sealed regions, the empty rows of
+    cells outside the system) are dropped."""
+    lam, vec = np.linalg.eigh(a)
+    keep = lam > 1e-9 * max(lam.max(initial=0.0), 1.0)
+    ainv = (vec[:, keep] / lam[keep]) @ vec[:, keep].T
+    return (0.5 * (ainv + ainv.T)).astype(np.float32)
+
+
+def _padded_rows(a: np.ndarray) -> np.ndarray:
+    """``a`` with its rows zero-padded to a multiple of 8 columns (dense_solve)."""
+    n = a.shape[0]
+    out = np.zeros((n, (n + 7) // 8 * 8), np.float32)
+    out[:, :n] = a
+    return out
+
+
+class PressureSolver:
+    """Matrix-free MGPCG pressure projection on the MAC grid (see module docstring).
+
+    Parameters
+    ----------
+    rt : clfluid.cl.runtime.Runtime
+        OpenCL runtime.
+    grid : Grid
+        Resolution ``(nx, ny, nz)``; ``h`` is not used (everything is in grid units).
+    boundaries : Boundaries
+        Kinds of the six domain faces.
+    flags : numpy.ndarray or pyopencl.array.Array, optional
+        uint8 ``(nz, ny, nx)``: 0 fluid, nonzero solid. None: all fluid.
+    tolerance : float
+        Stop when ``||r||2 / ||b||2 <= tolerance``.
+    max_iterations : int
+        Iteration cap; reaching it returns ``converged=False``.
+    preconditioner : {"multigrid", "jacobi", "none"}
+    cycle : {"W", "V"}
+        Multigrid cycle: "W" visits each coarse level twice per visit of the level
+        above (fewer CG iterations), "V" once.
+    smoother_weight : float
+        Damped-Jacobi weight of the multigrid smoother, in (0, 1) (at 1 the V-cycle
+        loses definiteness on the checkerboard mode).
+    warm_start : {"previous", "extrapolate"}
+        Initial guess: the last solution, or the linear extrapolation of the last two.
+
+    Attributes
+    ----------
+    levels : list of MultigridLevel
+        The hierarchy, finest first (only the finest for "jacobi"/"none").
+    singular : bool
+        No free face on an open domain face: pure Neumann (see module docstring).
+    """
+
+    def __init__(self, rt, grid: Grid, boundaries: Boundaries, flags=None, *,
+                 tolerance: float = 1e-4, max_iterations: int = 200,
+                 preconditioner: str = "multigrid", cycle: str = "W",
+                 smoother_weight: float = SMOOTHER_WEIGHT, warm_start: str = "previous"):
+        import pyopencl.array as cla
+
+        from clfluid.sim.reduce import Reducer
+
+        if not isinstance(grid, Grid):
+            raise TypeError(f"grid: expected a clfluid.sim.grid.Grid, got {type(grid).__name__}")
+        if not isinstance(boundaries, Boundaries):
+            raise TypeError(f"boundaries: expected a clfluid.sim.grid.Boundaries, got {type(boundaries).__name__}")
+        if not (isinstance(tolerance, (int, float)) and 0.0 < tolerance < 1.0):
+            raise ValueError(f"tolerance: expected a number in (0, 1), got {tolerance!r}")
+        if not (isinstance(max_iterations, (int, np.integer)) and max_iterations >= 0):
+            raise ValueError(f"max_iterations: expected an integer >= 0, got {max_iterations!r}")
+        if preconditioner not in PRECONDITIONERS:
+            raise ValueError(f"preconditioner: expected one of {PRECONDITIONERS}, got {preconditioner!r}")
+        if cycle not in CYCLES:
+            raise ValueError(f"cycle: expected one of {CYCLES}, got {cycle!r}")
+        if not (isinstance(smoother_weight, (int, float)) and 0.0 < smoother_weight < 1.0):
+            raise ValueError(f"smoother_weight: expected a number in (0, 1), got {smoother_weight!r}")
+        if warm_start not in WARM_STARTS:
+            raise ValueError(f"warm_start: expected one of {WARM_STARTS}, got {warm_start!r}")
+
+        self.rt = rt
+        self.grid = grid
+        self.boundaries = boundaries
+        self.tolerance = float(tolerance)
+        self.max_iterations = int(max_iterations)
+        self.preconditioner = preconditioner
+        self.cycle = cycle
+        self.smoother_weight = float(smoother_weight)
+        self.warm_start = warm_start
+        self._ks = load_kernels(rt.context, "pressure", boundaries.defines())
+        self._reducer = Reducer(rt)
+
+        q = rt.queue
+        self._res = tuple(np.int32(n) for n in grid.resolution)
+        self._nd = ndrange(grid.shape)
+        shape = grid.shape
+        self._phi = cla.zeros(q, shape, np.float32)
+        self._b = cla.zeros(q, shape, np.float32)
+        self._r = cla.zeros(q, shape, np.float32)
+        self._z = cla.zeros(q, shape, np.float32)
+        self._p = cla.zeros(q, shape, np.float32)
+        self._q = cla.zeros(q, shape, np.float32)
+        self._t = cla.zeros(q, shape, np.float32)  # multigrid scratch on the finest level
+        # the solution before the last one ("extrapolate"); valid once a solve is done
+        self._phi_prev = cla.zeros(q, shape, np.float32) if warm_start == "extrapolate" else None
+        self._prev_valid = False
+        ngroups = -(-grid.ncells // (_UPD_WG * _UPD_ITEMS))
+        self._upd_part = cla.empty(q, (ngroups,), np.float32)  # partials of r.r
+        self._upd_host = np.empty(ngroups, np.float32)
+
+        resolutions = level_resolutions(grid.resolution) if preconditioner == "multigrid" else [grid.resolution]
+        self.levels = []
+        for li, res in enumerate(resolutions):
+            lshape = (res[2], res[1], res[0])
+            lev = MultigridLevel(res, cla.empty(q, lshape, np.uint8), cla.empty(q, lshape, np.uint8),
+                                 cla.empty(q, lshape, np.float32), cla.empty(q, lshape, np.float32))
+            if li > 0:
+                lev.b, lev.x, lev.t, lev.b2 = (cla.zeros(q, lshape, np.float32) for _ in range(4))
+            if li < len(resolutions) - 1:
+                lev.pw = cla.empty(q, lshape, np.float32)
+            self.levels.append(lev)
+        self._ainv = None
+        self.set_flags(flags)
+
+    # --- configuration -------------------------------------------------------------
+    def set_flags(self, flags=None) -> None:
+        """Install new obstacle flags (rebuilds masks and the multigrid hierarchy).
+
+        Parameters
+        ----------
+        flags : numpy.ndarray or pyopencl.array.Array, optional
+            uint8 ``(nz, ny, nx)``: 0 fluid, nonzero solid. None: all fluid.
+
+        Notes
+        -----
+        Also resets the warm start (``phi`` must be 0 on newly solid cells).
+        """
+        import pyopencl as cl
+        import pyopencl.array as cla
+
+        q = self.rt.queue
+        shape = self.grid.shape
+        lev0 = self.levels[0]
+        if flags is None:
+            lev0.flags.fill(np.uint8(0))
+        elif isinstance(flags, cla.Array):
+            _check_device_array(flags, "flags", shape, np.uint8)
+            cl.enqueue_copy(q, lev0.flags.data, flags.data, byte_count=flags.nbytes)
+        else:
+            arr = np.asarray(flags)
+            if arr.dtype != np.uint8:
+                raise TypeError(f"flags: expected dtype uint8, got {arr.dtype}")
+            if arr.shape != shape:
+                raise ValueError(f"flags: expected shape {shape}, got {arr.shape}")
+            lev0.flags.set(np.ascontiguousarray(arr))
+        ks = self._ks
+        for li, lev in enumerate(self.levels):
+            if li > 0:
+                fine = self.levels[li - 1]
+                ks.coarsen_flags(q, lev.nd, work_group(lev.nd), fine.flags.data, lev.flags.data,
+                                 *fine.resolution, *lev.resolution)
+            ks.build_masks(q, lev.nd, work_group(lev.nd), lev.flags.data, lev.mask.data, *lev.resolution)
+            ks.level_weights(q, lev.nd, work_group(lev.nd), lev.mask.data, lev.winv.data, lev.sysf.data,
+                             self.smoother_weight, *lev.resolution)
+        for fine, coarse in zip(self.levels[:-1], self.levels[1:]):
+            ks.parent_weights(q, fine.nd, work_group(fine.nd), fine.mask.data, coarse.sysf.data, fine.pw.data,
+                              *fine.resolution, *coarse.resolution)
+
+        mask0 = lev0.mask.get()
+        self._n_system = int(np.count_nonzero(mask0 & _M_FACES))
+        # open ghost bits sit on the domain faces only
+        ghosts = ((mask0[:, :, 0] & _FACE_BITS["xlo"]).any() or (mask0[:, :, -1] & _FACE_BITS["xhi"]).any()
+                  or (mask0[:, 0, :] & _FACE_BITS["ylo"]).any() or (mask0[:, -1, :] & _FACE_BITS["yhi"]).any()
+                  or (mask0[0] & _FACE_BITS["zlo"]).any() or (mask0[-1] & _FACE_BITS["zhi"]).any())
+        self.singular = not ghosts
+        if self.preconditioner == "multigrid":
+            cmask = mask0 if len(self.levels) == 1 else self.levels[-1].mask.get()
+            self._ainv = cla.to_device(q, _padded_rows(pseudo_inverse(operator_matrix(cmask))))
+        logger.debug("pressure: %d system cells of %d, singular=%s, levels %s", self._n_system,
+                     self.grid.ncells, self.singular, [lv.resolution for lv in self.levels])
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the warm start: the next solve starts from ``phi = 0``."""
+        self._phi.fill(np.float32(0))
+        if self._phi_prev is not None:
+            self._phi_prev.fill(np.float32(0))
+        self._prev_valid = False
+
+    @property
+    def phi(self):
+        """float32 ``(nz, ny, nx)`` device array: the last solution ``p dt / (rho h)``
+        (m/s), 0 outside the system. Read it; writing it changes the warm start."""
+        return self._phi
+
+    def warm_start_state(self) -> np.ndarray:
+        """Host copy of the warm start, for checkpoints: ``phi``, float32
+        ``(nz, ny, nx)``; with ``warm_start="extrapolate"`` the stack ``(2, nz, ny, nx)``
+        of ``phi`` and the solution before it."""
+        phi = self._phi.get()
+        if self._phi_prev is None:
+            return phi
+        return np.stack([phi, self._phi_prev.get() if self._prev_valid else phi])
+
+    def load_warm_start_state(self, state) -> None:
+        """Restore the warm start from :meth:`warm_start_state` (resumes bit-identically).
+
+        Accepts ``(nz, ny, nx)`` or, for "extrapolate", ``(2, nz, ny, nx)``; a single
+        field there stands for both solutions. Values outside the system are set to 0.
+        """
+        arr = np.asarray(state)
+        shape = self.grid.shape
+        if arr.shape == shape:
+            arr = arr[None]
+        if arr.shape[1:] != shape or arr.shape[0] not in (1, 2) or (arr.shape[0] == 2 and self._phi_prev is None):
+            expected = f"{shape}" + (f" or {(2, *shape)}" if self._phi_prev is not None else "")
+            raise ValueError(f"state: expected shape {expected}, got {np.asarray(state).shape}")
+        system = (self.levels[0].mask.get() & _M_FACES) != 0
+        fields = [np.ascontiguousarray(np.where(system, a, 0), dtype=np.float32) for a in arr]
+        self._phi.set(fields[0])
+        if self._phi_prev is not None:
+            self._phi_prev.set(fields[-1])
+            self._prev_valid = True
+
+    # --- public helpers -------------------------------------------------------------
+    def _check_velocity(self, u, v, w):
+        g = self.grid
+        _check_device_array(u, "u", g.u_shape)
+        _check_device_array(v, "v", g.v_shape)
+        _check_device_array(w, "w", g.w_shape)
+
+    def _out(self, out, shape=None):
+        import pyopencl.array as cla
+
+        shape = self.grid.shape if shape is None else shape
+        if out is None:
+            return cla.empty(self.rt.queue, shape, np.float32)
+        _check_device_array(out, "out", shape)
+        return out
+
+    def divergence(self, u, v, w, *, out=None):
+        """Cell divergence ``(u[i+1]-u[i]) + (v[j+1]-v[j]) + (w[k+1]-w[k])``.
+
+        Parameters
+        ----------
+        u, v, w : pyopencl.array.Array
+            float32 face velocities (m/s), shapes ``grid.u_shape``, ``v_shape``,
+            ``w_shape``.
+        out : pyopencl.array.Array, optional
+            float32 ``(nz, ny, nx)``.
+
+        Returns
+        -------
+        out : pyopencl.array.Array
+            float32 ``(nz, ny, nx)`` (m/s per cell); 0 on solid cells.
+        """
+        self._check_velocity(u, v, w)
+        out = self._out(out)
+        self._ks.divergence(self.rt.queue, self._nd, work_group(self._nd), u.data, v.data, w.data,
+                            self.levels[0].mask.data, out.data, *self._res)
+        return out
+
+    def max_divergence(self, u, v, w) -> float:
+        """``max |div|`` over the fluid cells (m/s), see :meth:`divergence`."""
+        self.divergence(u, v, w, out=self._t)
+        return self._reducer.max_abs(self._t)
+
+    def apply_operator(self, x, *, out=None):
+        """``L x`` (7-point negative Laplacian with the solver's boundary rules).
+
+        Parameters
+        ----------
+        x : pyopencl.array.Array
+            float32 ``(nz, ny, nx)``; must be 0 outside the system (solid cells).
+        out : pyopencl.array.Array, optional
+
+        Returns
+        -------
+        out : pyopencl.array.Array
+            float32 ``(nz, ny, nx)``.
+        """
+        _check_device_array(x, "x", self.grid.shape)
+        out = self._out(out)
+        self._ks.apply_operator(self.rt.queue, self._nd, work_group(self._nd), x.data, self.levels[0].mask.data,
+                                out.data, *self._res)
+        return out
+
+    def apply_preconditioner(self, r, *, out=None):
+        """``z = M^-1 r`` for the configured preconditioner (one V-cycle for multigrid).
+
+        Parameters
+        ----------
+        r : pyopencl.array.Array
+            float32 ``(nz, ny, nx)``, 0 outside the system.
+        out : pyopencl.array.Array, optional
+            Must not be ``r``.
+
+        Returns
+        -------
+        out : pyopencl.array.Array
+            float32 ``(nz, ny, nx)``, 0 outside the system.
+        """
+        _check_device_array(r, "r", self.grid.shape)
+        out = self._out(out)
+        if out is r:
+            raise ValueError("out: must not be the input r")
+        self._precondition(r, out)
+        return out
+
+    # --- preconditioners ------------------------------------------------------------
+    def _precondition(self, r, z):
+        """z = M^-1 r."""
+        import pyopencl as cl
+
+        q = self.rt.queue
+        ks = self._ks
+        if self.preconditioner == "none":
+            cl.enqueue_copy(q, z.data, r.data, byte_count=r.nbytes)
+            return
+        if self.preconditioner == "jacobi":
+            ks.jacobi_precondition(q, self._nd, work_group(self._nd), r.data, self.levels[0].mask.data, z.data,
+                                   *self._res)
+            return
+        if len(self.levels) == 1:  # tiny grid: the dense solve is the whole preconditioner
+            self._dense_solve(r, z)
+        else:
+            self._cycle(0, r, z)
+
+    def _dense_solve(self, b, x):
+        n = self.levels[-1].ncells
+        self._ks.dense_solve(self.rt.queue, (self._ainv.shape[1] // 8,), None, self._ainv.data,
+                             b.data, x.data, n, self._ainv.shape[1])
+
+    def _cycle(self, li, b, x, accumulate=False):
+        """Multigrid cycle on level li: x ~= L^-1 b (see the module docstring);
+        ``accumulate``: x += that instead."""
+        q = self.rt.queue
+        ks = self._ks
+        levels = self.levels
+        if li == len(levels) - 1:  # (never with accumulate: see the W-cycle test below)
+            self._dense_solve(b, x)
+            return
+        fine, coarse = levels[li], levels[li + 1]
+        t = self._t if li == 0 else fine.t
+        omega = self.smoother_weight
+        ks.smoothed_residual(q, fine.nd, work_group(fine.nd), b.data, fine.winv.data, fine.mask.data, t.data,
+                             *fine.resolution, omega)
+        ks.restrict_residual(q, coarse.nd, work_group(coarse.nd), t.data, fine.pw.data, coarse.sysf.data,
+                             coarse.b.data, *fine.resolution, *coarse.resolution, RESTRICTION_SCALE)
+        self._cycle(li + 1, coarse.b, coarse.x)
+        if self.cycle == "W" and li + 1 < len(levels) - 1:
+            # second coarse correction: x_c += cycle(b_c - L_c x_c)
+            ks.residual(q, coarse.nd, work_group(coarse.nd), coarse.b.data, coarse.x.data, coarse.mask.data,
+                        coarse.b2.data, *coarse.resolution)
+            self._cycle(li + 1, coarse.b2, coarse.x, accumulate=True)
+        args = (b.data, fine.winv.data, fine.mask.data, fine.pw.data, coarse.x.data, t.data,
+                *fine.resolution, *coarse.resolution)
+        nxf, nyf, nzf = fine.resolution
+        ks.prolong(q, (nxf // 2, nyf, nzf), work_group((nxf // 2, nyf, nzf)), *args)
+        if nxf % 2:  # the last fine column has no odd twin
+            ks.prolong_last_column(q, (1, nyf, nzf), work_group((1, nyf, nzf)), *args)
+        sweep = ks.jacobi_sweep_add if accumulate else ks.jacobi_sweep
+        sweep(q, fine.nd, work_group(fine.nd), t.data, b.data, fine.winv.data, fine.mask.data,
+              x.data, *fine.resolution)
+
+    # --- the projection -------------------------------------------------------------
+    def _update_solution(self, alpha) -> float:
+        """phi += alpha p, r -= alpha q; returns r.r."""
+        import pyopencl as cl
+
+        q = self.rt.queue
+        n = self.grid.ncells
+        ngroups = self._upd_part.size
+        self._ks.update_solution(q, (ngroups * _UPD_WG,), (_UPD_WG,), self._p.data, self._q.data,
+                                 self._phi.data, self._r.data, alpha, self._upd_part.data, n)
+        cl.enqueue_copy(q, self._upd_host, self._upd_part.data, is_blocking=True)
+        return float(self._upd_host.sum(dtype=np.float64))
+
+    def _residual(self, u, v, w):
+        """b = -div u, r = b - L phi (after the warm-start check and the pure-Neumann
+        projection); returns (b.b, r.r)."""
+        import pyopencl as cl
+
+        q = self.rt.queue
+        red = self._reducer
+        mask = self.levels[0].mask
+        self._ks.divergence_residual(q, self._nd, work_group(self._nd), u.data, v.data, w.data, mask.data,
+                                     self._phi.data, self._b.data, self._r.data, *self._res)
+        bb, rr = red.dot(self._b, self._b), red.dot(self._r, self._r)
+        if rr > bb and self._phi_prev is not None and self._prev_valid:
+            # the extrapolated guess is worse than zero: try the plain previous solution
+            cl.enqueue_copy(q, self._phi.data, self._phi_prev.data, byte_count=self._phi.nbytes)
+            self._ks.divergence_residual(q, self._nd, work_group(self._nd), u.data, v.data, w.data, mask.data,
+                                         self._phi.data, self._b.data, self._r.data, *self._res)
+            rr = red.dot(self._r, self._r)
+        if rr > bb:  # the warm start is worse than starting from zero
+            self._phi.fill(np.float32(0))
+            cl.enqueue_copy(q, self._r.data, self._b.data, byte_count=self._b.nbytes)
+            rr = bb
+        if self.singular and self._n_system:
+            # sum(L phi) = 0 without open faces, so sum(r) = sum(b)
+            mean = red.sum(self._b) / self._n_system
+            self._ks.add_on_system(q, self._nd, work_group(self._nd), self._r.data, mask.data, -mean, *self._res)
+            bb = max(bb - self._n_system * mean * mean, 0.0)
+            rr = red.dot(self._r, self._r)
+        return bb, rr
+
+    def project(self, u, v, w) -> SolveStats:
+        """Make ``(u, v, w)`` discretely divergence-free on the fluid cells, in place.
+
+        Parameters
+        ----------
+        u, v, w : pyopencl.array.Array
+            float32 face velocities (m/s), shapes ``grid.u_shape``, ``grid.v_shape``,
+            ``grid.w_shape``; modified in place on the free faces only.
+
+        Returns
+        -------
+        SolveStats
+        """
+        self._check_velocity(u, v, w)
+        q = self.rt.queue
+        ks = self._ks
+        red = self._reducer
+        mask = self.levels[0].mask
+        if self._phi_prev is not None and self._prev_valid:
+            ks.extrapolate_guess(q, self._nd, work_group(self._nd), self._phi.data, self._phi_prev.data,
+                                 *self._res)
+        bb, rr = self._residual(u, v, w)
+        bnorm = math.sqrt(bb)
+        target = self.tolerance * bnorm
+        it = 0
+        converged = bb == 0.0 or math.sqrt(rr) <= target
+        if not converged and self.max_iterations > 0:
+            r, p, qv = self._r, self._p, self._q
+            none = self.preconditioner == "none"
+            z = r if none else self._z
+            singular = self.singular and self._n_system > 0
+            beta, rz = 0.0, 0.0
+            while True:
+                # z = M^-1 r, rho = r.z, and (pure Neumann) the mean of z to remove
+                if not none:
+                    self._precondition(r, z)
+                rz_new = rr if none else red.dot(r, z)
+                zmean = red.sum(z) / self._n_system if singular else 0.0
+                if it > 0:
+                    beta = rz_new / rz
+                rz = rz_new
+                ks.update_search(q, self._nd, work_group(self._nd), z.data, mask.data, p.data, qv.data,
+                                 beta, zmean, int(it == 0), *self._res)
+                pq = red.dot(p, qv)
+                if not (pq > 0.0 and rz > 0.0):  # breakdown: rounding level reached
+                    logger.debug("pressure CG breakdown at iteration %d (p.Lp = %g, r.z = %g)", it, pq, rz)
+                    break
+                rr = self._update_solution(rz / pq)
+                it += 1
+                if math.sqrt(rr) <= target:
+                    converged = True
+                    break
+                if it >= self.max_iterations:
+                    break
+        ks.subtract_gradient(q, self._nd, work_group(self._nd), u.data, v.data, w.data, mask.data,
+                             self._phi.data, *self._res)
+        if self._phi_prev is not None and not self._prev_valid:
+            # after the first solve the only history is this solution: guess it next time
+            import pyopencl as cl
+
+            cl.enqueue_copy(q, self._phi_prev.data, self._phi.data, byte_count=self._phi.nbytes)
+            self._prev_valid = True
+        dmax = self.max_divergence(u, v, w)
+        residual = math.sqrt(rr) / bnorm if bnorm > 0.0 else 0.0
+        return SolveStats(iterations=it, residual=residual, converged=bool(converged),
+                          max_divergence=float(dmax))

@@ -1,0 +1,123 @@
+"""Reductions of float32 device arrays: dot product, sum, max |a|, non-finite count.
+
+Two stages: the kernels of ``kernels/reduce.cl`` reduce blocks of 1024 consecutive
+elements to one float32 partial per work-group (each work-item adds 8 elements, the
+128 work-item values of a group in 8 interleaved chains); the host adds the
+``ceil(n / 1024)`` partials in float64. The result's error is a few float32 ulps of
+the sum of the magnitudes of the terms, independent of ``n`` (about 1e-6 relative to
+``sum |a_i b_i|`` measured on 2e6 elements), so it is fine for CG scalars and for
+diagnostics of fields up to tens of millions of cells.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from clfluid.cl import load_kernels
+
+logger = logging.getLogger(__name__)
+
+WORK_GROUP = 128  # RED_WG in reduce.cl
+BLOCK = 1024  # RED_BLOCK in reduce.cl: elements reduced by one work-group
+
+
+def _check_array(arr, name: str):
+    import pyopencl.array as cla
+
+    if not isinstance(arr, cla.Array):
+        raise TypeError(f"{name}: expected a pyopencl.array.Array, got {type(arr).__name__}")
+    if arr.dtype != np.float32:
+        raise TypeError(f"{name}: expected dtype float32, got {arr.dtype}")
+    if not (arr.flags.c_contiguous or arr.size <= 1):
+        raise ValueError(f"{name}: expected a C-contiguous array, got strides {arr.strides}")
+    if arr.size >= 2**31 - BLOCK:
+        raise ValueError(f"{name}: at most 2**31 - {BLOCK} elements are supported, got {arr.size}")
+
+
+class Reducer:
+    """Reductions of float32 ``pyopencl.array.Array`` of any shape and size.
+
+    Parameters
+    ----------
+    rt : clfluid.cl.runtime.Runtime
+        Context and queue the arrays live on.
+
+    Notes
+    -----
+    Arrays must be C-contiguous; views with an offset are fine. Every method blocks
+    until its (small) partials have been read back, so the returned value is a plain
+    Python number.
+    """
+
+    def __init__(self, rt):
+        self.rt = rt
+        self._ks = load_kernels(rt.context, "reduce")
+        self._partials: dict = {}
+
+    def _partial_buffer(self, ngroups: int, dtype):
+        import pyopencl.array as cla
+
+        key = np.dtype(dtype).str
+        buf = self._partials.get(key)
+        if buf is None or buf.size < ngroups:
+            buf = cla.empty(self.rt.queue, (max(ngroups, 64),), dtype)
+            self._partials[key] = buf
+        return buf
+
+    def _run(self, kernel, arrays, dtype):
+        """Run one stage-1 kernel over ``arrays`` and return the host partials."""
+        n = arrays[0].size
+        ngroups = (n + BLOCK - 1) // BLOCK
+        partial = self._partial_buffer(ngroups, dtype)
+        args = []
+        for a in arrays:
+            args += [a.base_data, a.offset // 4]
+        kernel(self.rt.queue, (ngroups * WORK_GROUP,), (WORK_GROUP,), *args, partial.data, n)
+        host = np.empty(ngroups, dtype)
+        import pyopencl as cl
+
+        cl.enqueue_copy(self.rt.queue, host, partial.data, is_blocking=True)
+        return host
+
+    def dot(self, a, b) -> float:
+        """Dot product ``sum(a * b)`` of two float32 arrays of the same size.
+
+        Parameters
+        ----------
+        a, b : pyopencl.array.Array
+            float32, C-contiguous, same number of elements (shapes may differ).
+
+        Returns
+        -------
+        float
+        """
+        _check_array(a, "a")
+        _check_array(b, "b")
+        if a.size != b.size:
+            raise ValueError(f"b: expected {a.size} elements (the size of a), got {b.size}")
+        if a.size == 0:
+            return 0.0
+        return float(self._run(self._ks.partial_dot, (a, b), np.float32).sum(dtype=np.float64))
+
+    def sum(self, a) -> float:
+        """Sum of the elements of a float32 array."""
+        _check_array(a, "a")
+        if a.size == 0:
+            return 0.0
+        return float(self._run(self._ks.partial_sum, (a,), np.float32).sum(dtype=np.float64))
+
+    def max_abs(self, a) -> float:
+        """``max |a|`` (0 for an empty array). NaNs are ignored, infinities count."""
+        _check_array(a, "a")
+        if a.size == 0:
+            return 0.0
+        return float(self._run(self._ks.partial_max_abs, (a,), np.float32).max())
+
+    def count_nonfinite(self, a) -> int:
+        """Number of elements that are NaN or +-inf."""
+        _check_array(a, "a")
+        if a.size == 0:
+            return 0
+        return int(self._run(self._ks.partial_count_nonfinite, (a,), np.uint32).sum(dtype=np.int64))

@@ -1,0 +1,565 @@
+/* Pressure projection: divergence, the masked 7-point operator, the vector updates
+ * of a matrix-free conjugate gradient, and the kernels of its geometric multigrid
+ * cycle preconditioner (MGPCG). Driven by clfluid/sim/pressure.py; CG's dot
+ * products are taken by kernels/reduce.cl, except r.r, fused into update_solution.
+ *
+ * The system. In grid units, for every fluid cell c
+ *     (L phi)_c = sum over the non-fixed faces f of c of (phi_c - phi_nbr(f))
+ * where phi_nbr is the fluid neighbour across f, or a ghost with phi = 0 beyond an
+ * "open" domain face (Dirichlet). Fixed faces (walls, faces touching a solid cell)
+ * contribute nothing (Neumann). L is symmetric positive (semi)definite. We solve
+ *     L phi = b,   b = -div(u)
+ * and set u_f -= phi_hi - phi_lo on every non-fixed face; then div(u_new) = div(u) +
+ * L phi = -r, minus the CG residual r: the projected field's divergence is the
+ * residual, up to float rounding of the subtraction.
+ *
+ * Cell masks. The boundary kinds, the obstacle flags and the grid edges are folded
+ * once (build_masks) into one uchar per cell:
+ *     bits 0..5  face xlo, xhi, ylo, yhi, zlo, zhi is non-fixed (coupled)
+ *     bit  6     the cell is fluid
+ * A solid cell has mask 0. The diagonal of L is the number of set face bits. A set
+ * bit on a domain face means "open, ghost 0"; a set bit inside means "couple to the
+ * fluid neighbour". So a stencil reads one mask byte per cell instead of six flags
+ * and six boundary tests. Cells with diagonal 0 (solid, or fluid boxed in by fixed
+ * faces) are outside the system: every kernel keeps every vector at exactly 0 there,
+ * which is what makes the unconditional neighbour arithmetic below safe.
+ *
+ * Vectorisation. PoCL runs a work-group as a loop over its work-items and vectorises
+ * that loop along NDRange dimension 0 (x, contiguous), 8 floats wide here. What this
+ * file does for it, each measured on the 2-core CPU:
+ *   - no data-dependent branches in the stencils: a neighbour is loaded under a
+ *     grid-edge test only, then multiplied by its 0/1 coupling bit (selecting on the
+ *     bit instead let the compiler sink the load into the condition: ~2x slower);
+ *   - helpers are forced inline (INLINE): a plain C99 `inline`, or a large
+ *     `static inline` called several times, stayed an out-of-line call, which stops
+ *     vectorisation (3-5x slower);
+ *   - no OpenCL builtin that PoCL implements as a call (fmax, fabs, min, clamp,
+ *     popcount) in a vectorised path: ternaries and bit sums instead;
+ *   - no conditional uchar loads at a stride-2 (coarse-to-fine) pattern: those
+ *     kernels read per-level float arrays (winv, sysf, pw) instead of neighbour
+ *     masks;
+ *   - no work-group reductions in the stencil kernels: a barrier plus the serial sum
+ *     cost ~1 ms per pass at 0.5 Mcell, more than a separate reduction pass.
+ *
+ * Multigrid (see clfluid/sim/pressure.py for the V/W cycle). Level l+1 has ceil(n/2)
+ * cells per axis; coarse cell I covers fine cells 2I and 2I+1 (the latter may lie
+ * outside an odd-sized fine grid). A coarse cell is fluid if any in-domain child is
+ * fluid; its mask is rebuilt from the coarse flags with the same boundary kinds
+ * (rediscretisation). Smoother: one damped Jacobi sweep (weight w) before and one
+ * after the coarse correction; from a zero start the first sweep is y = w D^-1 b,
+ * never stored but recomputed where needed. Prolongation P: cell-centred trilinear
+ * interpolation (see "trilinear transfer" below for the boundary rules). Restriction
+ * R = P^T / 2 (for smooth e, P^T L_f P e ~ 2 L_c e). The same smoother before and
+ * after, R proportional to P^T and a symmetric coarsest solve make the cycle a
+ * symmetric positive (semi)definite operator, as PCG requires.
+ */
+
+#define M_XLO 0x01u
+#define M_XHI 0x02u
+#define M_YLO 0x04u
+#define M_YHI 0x08u
+#define M_ZLO 0x10u
+#define M_ZHI 0x20u
+#define M_FACES 0x3fu
+#define M_FLUID 0x40u
+
+/* helpers must be inlined for PoCL to vectorise the work-item loop (see the top) */
+#define INLINE static inline __attribute__((always_inline))
+
+#define BITF(m, b) ((float)(((m) >> (b)) & 1u))
+
+/* diagonal of L: the number of non-fixed faces (a sum of bits: popcount did not
+ * vectorise and made the stencils ~2x slower) */
+INLINE float diag_of(uint m)
+{
+    return BITF(m, 0) + BITF(m, 1) + BITF(m, 2) + BITF(m, 3) + BITF(m, 4) + BITF(m, 5);
+}
+
+/* Neighbour values of cell c = (i, j, k) of a cell array; 0 outside the domain. */
+#define LOAD_NEIGHBOURS(arr, pre)                                         \
+    const float pre##xl = (i > 0) ? (arr)[c - 1] : 0.0f;                  \
+    const float pre##xh = (i < nx - 1) ? (arr)[c + 1] : 0.0f;             \
+    const float pre##yl = (j > 0) ? (arr)[c - nx] : 0.0f;                 \
+    const float pre##yh = (j < ny - 1) ? (arr)[c + nx] : 0.0f;            \
+    const float pre##zl = (k > 0) ? (arr)[c - sxy] : 0.0f;                \
+    const float pre##zh = (k < nz - 1) ? (arr)[c + sxy] : 0.0f;
+
+/* sum of the coupled neighbour values (ghosts beyond open faces are 0) */
+#define COUPLED_SUM(m, pre)                                               \
+    (BITF(m, 0) * pre##xl + BITF(m, 1) * pre##xh + BITF(m, 2) * pre##yl + \
+     BITF(m, 3) * pre##yh + BITF(m, 4) * pre##zl + BITF(m, 5) * pre##zh)
+
+/* (L x)_c */
+INLINE float apply_at(__global const float* x, uint m, int c, int i, int j, int k,
+                      int nx, int ny, int nz)
+{
+    const int sxy = nx * ny;
+    LOAD_NEIGHBOURS(x, n_)
+    return diag_of(m) * x[c] - COUPLED_SUM(m, n_);
+}
+
+/* ------------------------------------------------------------------------------ */
+/* Setup: masks and coarse flags (run when the obstacle flags change).            */
+
+/* Fold flags, grid edges and the BC_* boundary kinds into the cell mask. */
+__kernel void build_masks(__global const uchar* flags, __global uchar* mask,
+                          int nx, int ny, int nz)
+{
+    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
+    const int sxy = nx * ny;
+    const int c = IDX3(i, j, k, nx, ny);
+    if (flags[c] != CELL_FLUID) {
+        mask[c] = 0;
+        return;
+    }
+    uint m = M_FLUID;
+    if (i > 0) { if (flags[c - 1] == CELL_FLUID) m |= M_XLO; } else if (BC_XLO == BC_OPEN) m |= M_XLO;
+    if (i < nx - 1) { if (flags[c + 1] == CELL_FLUID) m |= M_XHI; } else if (BC_XHI == BC_OPEN) m |= M_XHI;
+    if (j > 0) { if (flags[c - nx] == CELL_FLUID) m |= M_YLO; } else if (BC_YLO == BC_OPEN) m |= M_YLO;
+    if (j < ny - 1) { if (flags[c + nx] == CELL_FLUID) m |= M_YHI; } else if (BC_YHI == BC_OPEN) m |= M_YHI;
+    if (k > 0) { if (flags[c - sxy] == CELL_FLUID) m |= M_ZLO; } else if (BC_ZLO == BC_OPEN) m |= M_ZLO;
+    if (k < nz - 1) { if (flags[c + sxy] == CELL_FLUID) m |= M_ZHI; } else if (BC_ZHI == BC_OPEN) m |= M_ZHI;
+    mask[c] = (uchar)m;
+}
+
+/* Coarse cell (I, J, K) is fluid if any in-domain child (2I+a, 2J+b, 2K+c) is. */
+__kernel void coarsen_flags(__global const uchar* fine, __global uchar* coarse,
+                            int nx, int ny, int nz, int nxc, int nyc, int nzc)
+{
+    const int I = get_global_id(0), J = get_global_id(1), K = get_global_id(2);
+    const int i = 2 * I, j = 2 * J, k = 2 * K;
+    const int hi = (i + 1 < nx), hj = (j + 1 < ny), hk = (k + 1 < nz);
+    const int c = IDX3(i, j, k, nx, ny), sxy = nx * ny;
+    int fluid = fine[c] == CELL_FLUID;
+    fluid |= hi && fine[c + 1] == CELL_FLUID;
+    fluid |= hj && fine[c + nx] == CELL_FLUID;
+    fluid |= hi && hj && fine[c + nx + 1] == CELL_FLUID;
+    fluid |= hk && fine[c + sxy] == CELL_FLUID;
+    fluid |= hk && hi && fine[c + sxy + 1] == CELL_FLUID;
+    fluid |= hk && hj && fine[c + sxy + nx] == CELL_FLUID;
+    fluid |= hk && hi && hj && fine[c + sxy + nx + 1] == CELL_FLUID;
+    coarse[IDX3(I, J, K, nxc, nyc)] = fluid ? CELL_FLUID : CELL_SOLID;
+}
+
+/* ------------------------------------------------------------------------------ */
+/* Velocity side: divergence, gradient subtraction.                               */
+
+/* div_c = (u[i+1]-u[i]) + (v[j+1]-v[j]) + (w[k+1]-w[k]) on fluid cells, 0 on solid.
+ * All six faces count, fixed ones included (a prescribed inflow is a real source). */
+INLINE float divergence_at(__global const float* u, __global const float* v,
+                           __global const float* w, int i, int j, int k,
+                           int nx, int ny, int nz)
+{
+    const int cu = IDX3(i, j, k, nx + 1, ny);
+    const int cv = IDX3(i, j, k, nx, ny + 1);
+    const int cw = IDX3(i, j, k, nx, ny);
+    return (u[cu + 1] - u[cu]) + (v[cv + nx] - v[cv]) + (w[cw + nx * ny] - w[cw]);
+}
+
+__kernel void divergence(__global const float* u, __global const float* v,
+                         __global const float* w, __global const uchar* mask,
+                         __global float* div, int nx, int ny, int nz)
+{
+    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
+    const int c = IDX3(i, j, k, nx, ny);
+    const float d = divergence_at(u, v, w, i, j, k, nx, ny, nz);
+    div[c] = (mask[c] & M_FLUID) ? d : 0.0f;
+}
+
+/* First CG pass, one read of the velocities: b = -div u on system cells (0 elsewhere)
+ * and r = b - L x for the warm start x. */
+__kernel void divergence_residual(__global const float* u, __global const float* v,
+                                  __global const float* w, __global const uchar* mask,
+                                  __global const float* x, __global float* b,
+                                  __global float* r, int nx, int ny, int nz)
+{
+    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
+    const int c = IDX3(i, j, k, nx, ny);
+    const uint m = mask[c];
+    const float bc = (m & M_FACES) ? -divergence_at(u, v, w, i, j, k, nx, ny, nz) : 0.0f;
+    b[c] = bc;
+    r[c] = bc - apply_at(x, m, c, i, j, k, nx, ny, nz);
+}
+
+/* u_f -= phi_hi - phi_lo on every non-fixed face (ghost phi = 0 beyond open faces),
+ * fixed faces untouched. Work-item (i, j, k) owns the low faces u[i], v[j], w[k] of
+ * its cell and, on the last layer, the domain's high faces too, so every face is
+ * written exactly once, and only faces it owns are read (the update is in place, so
+ * reading a neighbour-owned face would race with its owner's write).
+ * The low face of a solid cell may be the high face of a fluid neighbour: its bit is
+ * 0 in the solid cell's mask (0) and in the neighbour's, so both agree it is fixed. */
+__kernel void subtract_gradient(__global float* u, __global float* v, __global float* w,
+                                __global const uchar* mask, __global const float* phi,
+                                int nx, int ny, int nz)
+{
+    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
+    const int sxy = nx * ny;
+    const int c = IDX3(i, j, k, nx, ny);
+    const uint m = mask[c];
+    const float p = phi[c];
+    LOAD_NEIGHBOURS(phi, n_)
+    const int cu = IDX3(i, j, k, nx + 1, ny);
+    const int cv = IDX3(i, j, k, nx, ny + 1);
+    const int cw = IDX3(i, j, k, nx, ny);
+    /* BITF = 0 keeps a fixed face as it is */
+    u[cu] -= BITF(m, 0) * (p - n_xl);
+    v[cv] -= BITF(m, 2) * (p - n_yl);
+    w[cw] -= BITF(m, 4) * (p - n_zl);
+    if (i == nx - 1) u[cu + 1] -= BITF(m, 1) * (n_xh - p);
+    if (j == ny - 1) v[cv + nx] -= BITF(m, 3) * (n_yh - p);
+    if (k == nz - 1) w[cw + sxy] -= BITF(m, 5) * (n_zh - p);
+}
+
+/* ------------------------------------------------------------------------------ */
+/* Operator and CG vector updates.                                                */
+
+/* y = L x */
+__kernel void apply_operator(__global const float* x, __global const uchar* mask,
+                             __global float* y, int nx, int ny, int nz)
+{
+    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
+    const int c = IDX3(i, j, k, nx, ny);
+    y[c] = apply_at(x, mask[c], c, i, j, k, nx, ny, nz);
+}
+
+/* New search direction and its image, fused (one stencil pass instead of an update
+ * of p followed by L p):
+ *     p <- (z - zmean) + beta p,   q <- L z + beta q   (= L p: L 1 = 0 in the
+ * pure-Neumann case, the only one where zmean != 0).
+ * first != 0: p and q are not read (they may hold anything) and beta is ignored.
+ * Cells outside the system get p = q = 0. */
+__kernel void update_search(__global const float* z, __global const uchar* mask,
+                            __global float* p, __global float* q,
+                            float beta, float zmean, int first, int nx, int ny, int nz)
+{
+    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
+    const int c = IDX3(i, j, k, nx, ny);
+    const uint m = mask[c];
+    const float lz = apply_at(z, m, c, i, j, k, nx, ny, nz);
+    const float pold = first ? 0.0f : p[c];
+    const float qold = first ? 0.0f : q[c];
+    const float in_system = (m & M_FACES) ? 1.0f : 0.0f;
+    p[c] = in_system * ((z[c] - zmean) + beta * pold);
+    q[c] = lz + beta * qold;
+}
+
+/* x += alpha p, r -= alpha q, with partial sums of r.r for CG's stopping test.
+ * Elementwise, so it runs on a 1D NDRange in the block layout of kernels/reduce.cl
+ * (work-group g of UPD_WG work-items covers the UPD_BLOCK consecutive cells from
+ * g * UPD_BLOCK; at each t the work-items touch consecutive cells), which makes the
+ * in-group reduction cheap: a work-item adds UPD_ITEMS values, and work-item 0 the
+ * UPD_WG results, into part[g]. (In the 3D stencil kernels one value per
+ * work-item made a group reduction cost more than a separate pass.) */
+#define UPD_WG 128
+#define UPD_ITEMS 8
+#define UPD_BLOCK (UPD_WG * UPD_ITEMS)
+
+__kernel void update_solution(__global const float* p, __global const float* q,
+                              __global float* x, __global float* r, float alpha,
+                              __global float* part, int n)
+{
+    __local float sh[UPD_WG];
+    const int l = get_local_id(0);
+    const int base = get_group_id(0) * UPD_BLOCK + l;
+    float rr = 0.0f;
+#pragma unroll
+    for (int t = 0; t < UPD_ITEMS; ++t) {
+        const int c = base + UPD_WG * t;
+        if (c < n) {
+            x[c] += alpha * p[c];
+            const float rn = r[c] - alpha * q[c];
+            r[c] = rn;
+            rr += rn * rn;
+        }
+    }
+    sh[l] = rr;
+    barrier(CLK_LOCAL_MEM_FENCE);
+    if (l == 0) {  /* 8 independent chains: a single one is latency-bound */
+        float a[8] = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
+        for (int t = 0; t < UPD_WG; t += 8)
+            for (int u = 0; u < 8; ++u)
+                a[u] += sh[t + u];
+        part[get_group_id(0)] = ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]));
+    }
+}
+
+/* Extrapolated warm start: phi <- 2 phi - prev (the linear extrapolation of the last
+ * two solutions), prev <- the old phi. Elementwise. */
+__kernel void extrapolate_guess(__global float* phi, __global float* prev, int nx, int ny, int nz)
+{
+    const int c = IDX3(get_global_id(0), get_global_id(1), get_global_id(2), nx, ny);
+    const float last = phi[c];
+    phi[c] = 2.0f * last - prev[c];
+    prev[c] = last;
+}
+
+/* r += value on system cells (pure Neumann: projects b onto the range of L). */
+__kernel void add_on_system(__global float* r, __global const uchar* mask, float value,
+                            int nx, int ny, int nz)
+{
+    const int c = IDX3(get_global_id(0), get_global_id(1), get_global_id(2), nx, ny);
+    r[c] += (mask[c] & M_FACES) ? value : 0.0f;
+}
+
+/* Jacobi (diagonal) preconditioner z = r / diag (0 outside the system). */
+__kernel void jacobi_precondition(__global const float* r, __global const uchar* mask,
+                                  __global float* z, int nx, int ny, int nz)
+{
+    const int c = IDX3(get_global_id(0), get_global_id(1), get_global_id(2), nx, ny);
+    const float d = diag_of(mask[c]);
+    z[c] = r[c] / ((d > 0.0f) ? d : 1.0f);
+}
+
+/* ------------------------------------------------------------------------------ */
+/* Multigrid V-cycle.                                                             */
+
+/* Per level, once per set of flags: smoother weights winv = w / diag and the system
+ * indicator sysf (1 in the system, else 0), as floats so that the fine-to-coarse
+ * kernels can load them at stride-2 and gather patterns and stay vectorised. */
+__kernel void level_weights(__global const uchar* mask, __global float* winv,
+                            __global float* sysf, float omega, int nx, int ny, int nz)
+{
+    const int c = IDX3(get_global_id(0), get_global_id(1), get_global_id(2), nx, ny);
+    const float d = diag_of(mask[c]);
+    winv[c] = (d > 0.0f) ? omega / d : 0.0f;
+    sysf[c] = (d > 0.0f) ? 1.0f : 0.0f;
+}
+
+/* Residual after the first smoothing sweep from zero, y = w D^-1 b:
+ *     res = b - L y = (1 - w) b_c + sum_coupled winv_n b_n     (0 outside) */
+__kernel void smoothed_residual(__global const float* b, __global const float* winv,
+                                __global const uchar* mask, __global float* res,
+                                int nx, int ny, int nz, float omega)
+{
+    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
+    const int sxy = nx * ny;
+    const int c = IDX3(i, j, k, nx, ny);
+    const uint m = mask[c];
+    LOAD_NEIGHBOURS(b, b_)
+    LOAD_NEIGHBOURS(winv, w_)
+    const float y_xl = b_xl * w_xl, y_xh = b_xh * w_xh;
+    const float y_yl = b_yl * w_yl, y_yh = b_yh * w_yh;
+    const float y_zl = b_zl * w_zl, y_zh = b_zh * w_zh;
+    res[c] = (1.0f - omega) * b[c] + COUPLED_SUM(m, y_);
+}
+
+/* One damped Jacobi sweep  out = x + winv (b - L x)  (0 outside the system). */
+__kernel void jacobi_sweep(__global const float* x, __global const float* b,
+                           __global const float* winv, __global const uchar* mask,
+                           __global float* out, int nx, int ny, int nz)
+{
+    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
+    const int c = IDX3(i, j, k, nx, ny);
+    const uint m = mask[c];
+    const float lx = apply_at(x, m, c, i, j, k, nx, ny, nz);
+    out[c] = (m & M_FACES) ? x[c] + winv[c] * (b[c] - lx) : 0.0f;
+}
+
+/* --- trilinear transfer ---------------------------------------------------------
+ * (P e)_f for a fine cell f with parent C: the parent gets weight 27/64, and the
+ * coarse neighbours on f's sides 9/64 (moved along one axis), 3/64 (two axes) or
+ * 1/64 (three axes). A neighbour N is *usable* when it is inside the coarse grid
+ * and in the coarse system; otherwise it stands for s * e(C), with the stand-in
+ * sign s = -1 beyond an open face (the interpolant then vanishes at the face, as phi
+ * does) and s = +1 beyond a wall or outside the system. Since e is exactly 0 on
+ * coarse cells outside the system, and out-of-grid loads are skipped (0),
+ *     (P e)_f = pw_f e(C) + sum over f's side neighbours N of w_N e(N)
+ * with the parent weight pw_f = 27/64 + sum over the unusable N of w_N s_N, a
+ * property of the flags only. parent_weights computes it once per level (with the
+ * slow but plain sign logic); the V-cycle kernels are then branch-free: a first
+ * version evaluating the signs on the fly spent 60 % of restrict_residual on them.
+ */
+#define W_0 0.421875f /* 27/64: the parent */
+#define W_1 0.140625f /*  9/64: a neighbour along one axis */
+#define W_2 0.046875f /*  3/64: along two axes */
+#define W_3 0.015625f /*  1/64: along three axes */
+
+INLINE int clampi(int a, int n)
+{
+    return (a < 0) ? 0 : ((a >= n) ? n - 1 : a);
+}
+
+/* stand-in sign of coarse cell (I, J, K): 0 usable, -1 beyond an open face, +1 other */
+INLINE float stand_in_sign(__global const float* sysc, int I, int J, int K,
+                           int nxc, int nyc, int nzc)
+{
+    const int inside = (I >= 0) & (I < nxc) & (J >= 0) & (J < nyc) & (K >= 0) & (K < nzc);
+    const float s = sysc[IDX3(clampi(I, nxc), clampi(J, nyc), clampi(K, nzc), nxc, nyc)];
+    const int open_out = ((I < 0) & (BC_XLO == BC_OPEN)) | ((I >= nxc) & (BC_XHI == BC_OPEN))
+                       | ((J < 0) & (BC_YLO == BC_OPEN)) | ((J >= nyc) & (BC_YHI == BC_OPEN))
+                       | ((K < 0) & (BC_ZLO == BC_OPEN)) | ((K >= nzc) & (BC_ZHI == BC_OPEN));
+    return (inside & (s > 0.0f)) ? 0.0f : (open_out ? -1.0f : 1.0f);
+}
+
+/* Setup, per fine level: pw_f (0 outside the fine system). sysc: coarse sysf. */
+__kernel void parent_weights(__global const uchar* mask, __global const float* sysc,
+                             __global float* pw, int nx, int ny, int nz,
+                             int nxc, int nyc, int nzc)
+{
+    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
+    const int I = i >> 1, J = j >> 1, K = k >> 1;
+    const int sx = (i & 1) ? 1 : -1, sy = (j & 1) ? 1 : -1, sz = (k & 1) ? 1 : -1;
+#define SG(a, b, c) stand_in_sign(sysc, I + (a), J + (b), K + (c), nxc, nyc, nzc)
+    const float w = W_0 + W_1 * (SG(sx, 0, 0) + SG(0, sy, 0) + SG(0, 0, sz))
+                  + W_2 * (SG(sx, sy, 0) + SG(sx, 0, sz) + SG(0, sy, sz)) + W_3 * SG(sx, sy, sz);
+#undef SG
+    const int c = IDX3(i, j, k, nx, ny);
+    pw[c] = (mask[c] & M_FACES) ? w : 0.0f;
+}
+
+/* Prolongation and the pre-smoothed start of the post-smoothing:
+ *     x_f = w D^-1 b_f + (P e)_f      (0 outside the fine system)
+ * Work-item (I, j, k) does the two fine cells f = (2I, j, k) and (2I+1, j, k) (the
+ * latter only when there is one), children of coarse cell (I, j >> 1, k >> 1):
+ * coarse loads are at I-1, I, I+1 with offsets that are the same for all work-items
+ * of a vector (j, k fixed), fine accesses at 2I and 2I+1 (a first version with one
+ * work-item per fine cell computed i >> 1 per lane and ran on gathers). No store is
+ * conditional per work-item (PoCL could not vectorise that, nor a condition on a
+ * kernel argument): `prolong` runs over the complete pairs, and for an odd nx
+ * `prolong_last_column` does the last fine column. */
+INLINE void prolong_at(__global const float* b, __global const float* winv,
+                       __global const uchar* mask, __global const float* pw,
+                       __global const float* ec, __global float* x,
+                       int nx, int ny, int nz, int nxc, int nyc, int nzc,
+                       const int I, const int j, const int k, const int pair)
+{
+    const int J = j >> 1, K = k >> 1;
+    const int C = IDX3(I, J, K, nxc, nyc);
+    /* the coarse neighbours on the fine cells' y and z sides (s); along x, m and p */
+    const int Js = (j & 1) ? J + 1 : J - 1, Ks = (k & 1) ? K + 1 : K - 1;
+    const int in_m = I > 0, in_p = I + 1 < nxc;
+    const int in_y = (Js >= 0) & (Js < nyc), in_z = (Ks >= 0) & (Ks < nzc);
+    const int dy = (Js - J) * nxc, dz = (Ks - K) * nxc * nyc;
+    /* e at the 3 x 2 x 2 coarse points, 0 outside the grid (guarded loads) */
+    const float e_0 = ec[C];
+    const float e_m = in_m ? ec[C - 1] : 0.0f, e_p = in_p ? ec[C + 1] : 0.0f;
+    const float e_y = in_y ? ec[C + dy] : 0.0f;
+    const float e_my = (in_m & in_y) ? ec[C - 1 + dy] : 0.0f;
+    const float e_py = (in_p & in_y) ? ec[C + 1 + dy] : 0.0f;
+    const float e_z = in_z ? ec[C + dz] : 0.0f;
+    const float e_mz = (in_m & in_z) ? ec[C - 1 + dz] : 0.0f;
+    const float e_pz = (in_p & in_z) ? ec[C + 1 + dz] : 0.0f;
+    const float e_yz = (in_y & in_z) ? ec[C + dy + dz] : 0.0f;
+    const float e_myz = (in_m & in_y & in_z) ? ec[C - 1 + dy + dz] : 0.0f;
+    const float e_pyz = (in_p & in_y & in_z) ? ec[C + 1 + dy + dz] : 0.0f;
+    /* the parts shared by both children: moves along y and z only */
+    const float yz = W_1 * (e_y + e_z) + W_2 * e_yz;
+    const int f = IDX3(2 * I, j, k, nx, ny);
+    const float pe_m = pw[f] * e_0 + yz + W_1 * e_m + W_2 * (e_my + e_mz) + W_3 * e_myz;
+    x[f] = (mask[f] & M_FACES) ? b[f] * winv[f] + pe_m : 0.0f;
+    if (pair) { /* a constant after inlining */
+        const float pe_p = pw[f + 1] * e_0 + yz + W_1 * e_p + W_2 * (e_py + e_pz) + W_3 * e_pyz;
+        x[f + 1] = (mask[f + 1] & M_FACES) ? b[f + 1] * winv[f + 1] + pe_p : 0.0f;
+    }
+}
+
+__kernel void prolong(__global const float* b, __global const float* winv,
+                      __global const uchar* mask, __global const float* pw,
+                      __global const float* ec, __global float* x,
+                      int nx, int ny, int nz, int nxc, int nyc, int nzc)
+{
+    prolong_at(b, winv, mask, pw, ec, x, nx, ny, nz, nxc, nyc, nzc,
+               get_global_id(0), get_global_id(1), get_global_id(2), 1);
+}
+
+/* the last fine column of an odd nx (coarse column nxc - 1, even child only) */
+__kernel void prolong_last_column(__global const float* b, __global const float* winv,
+                                  __global const uchar* mask, __global const float* pw,
+                                  __global const float* ec, __global float* x,
+                                  int nx, int ny, int nz, int nxc, int nyc, int nzc)
+{
+    prolong_at(b, winv, mask, pw, ec, x, nx, ny, nz, nxc, nyc, nzc,
+               nxc - 1, get_global_id(1), get_global_id(2), 0);
+}
+
+/* Restriction bc = scale * P^T res, one work-item per coarse cell C (fine loads at
+ * 2C + const: stride 2). Column C of P holds the parent weight pw_f of each child
+ * f, and for every other fine cell of the 4 x 4 x 4 block 2C-1 .. 2C+2 (the ring),
+ * which has C as a side neighbour, the separable weight 3/4 (child) or 1/4 (ring)
+ * per axis, provided C is usable: C in the coarse system, else bc = 0 anyway.
+ * res is 0 outside the fine system; cells outside the fine grid are skipped. */
+__kernel void restrict_residual(__global const float* res, __global const float* pw,
+                                __global const float* sysc, __global float* bc,
+                                int nx, int ny, int nz, int nxc, int nyc, int nzc, float scale)
+{
+    const int I = get_global_id(0), J = get_global_id(1), K = get_global_id(2);
+    const int C = IDX3(I, J, K, nxc, nyc);
+    const int sxy = nx * ny;
+    const int f0 = IDX3(2 * I, 2 * J, 2 * K, nx, ny);
+    /* fine offsets -1, 0, 1, 2 along each axis: names n, 0, 1, 2 */
+    const int in_xn = I > 0, in_x0 = 1, in_x1 = 2 * I + 1 < nx, in_x2 = 2 * I + 2 < nx;
+    const int in_yn = J > 0, in_y0 = 1, in_y1 = 2 * J + 1 < ny, in_y2 = 2 * J + 2 < ny;
+    const int in_zn = K > 0, in_z0 = 1, in_z1 = 2 * K + 1 < nz, in_z2 = 2 * K + 2 < nz;
+    const int off_xn = -1, off_x0 = 0, off_x1 = 1, off_x2 = 2;
+    const int off_yn = -nx, off_y0 = 0, off_y1 = nx, off_y2 = 2 * nx;
+    const int off_zn = -sxy, off_z0 = 0, off_z1 = sxy, off_z2 = 2 * sxy;
+#define AT(arr, a, b, c) ((in_x##a & in_y##b & in_z##c) ? (arr)[f0 + off_x##a + off_y##b + off_z##c] : 0.0f)
+#define RES(a, b, c) AT(res, a, b, c)
+    /* ring weight 1/4 per axis where the fine cell is outside the children */
+#define ROW_RING(b, c) (0.25f * (RES(n, b, c) + RES(2, b, c)))
+#define ROW_ALL(b, c) (ROW_RING(b, c) + 0.75f * (RES(0, b, c) + RES(1, b, c)))
+    /* rows through the children (b, c in {0, 1}) without the children themselves */
+#define PLANE_ALL(c) (0.25f * (ROW_ALL(n, c) + ROW_ALL(2, c)) + 0.75f * (ROW_ALL(0, c) + ROW_ALL(1, c)))
+#define PLANE_INNER_RING(c) (0.25f * (ROW_ALL(n, c) + ROW_ALL(2, c)) + 0.75f * (ROW_RING(0, c) + ROW_RING(1, c)))
+    const float ring = 0.25f * (PLANE_ALL(n) + PLANE_ALL(2))
+                     + 0.75f * (PLANE_INNER_RING(0) + PLANE_INNER_RING(1));
+    const float children = AT(pw, 0, 0, 0) * RES(0, 0, 0) + AT(pw, 1, 0, 0) * RES(1, 0, 0)
+                         + AT(pw, 0, 1, 0) * RES(0, 1, 0) + AT(pw, 1, 1, 0) * RES(1, 1, 0)
+                         + AT(pw, 0, 0, 1) * RES(0, 0, 1) + AT(pw, 1, 0, 1) * RES(1, 0, 1)
+                         + AT(pw, 0, 1, 1) * RES(0, 1, 1) + AT(pw, 1, 1, 1) * RES(1, 1, 1);
+#undef PLANE_INNER_RING
+#undef PLANE_ALL
+#undef ROW_ALL
+#undef ROW_RING
+#undef RES
+#undef AT
+    /* sysc is exactly 0 or 1; a select here made the compiler branch around the whole
+     * computation, which it then failed to vectorise */
+    bc[C] = sysc[C] * scale * (ring + children);
+}
+
+/* W-cycle, second visit of a coarse level: its right-hand side
+ * out = b - L x (0 outside the system) ... */
+__kernel void residual(__global const float* b, __global const float* x,
+                       __global const uchar* mask, __global float* out, int nx, int ny, int nz)
+{
+    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
+    const int c = IDX3(i, j, k, nx, ny);
+    const uint m = mask[c];
+    const float lx = apply_at(x, m, c, i, j, k, nx, ny, nz);
+    out[c] = (m & M_FACES) ? b[c] - lx : 0.0f;
+}
+
+/* ... and, instead of the last jacobi_sweep of that second visit,
+ * x += t + winv (b - L t): the sweep and the addition of its result in one pass. */
+__kernel void jacobi_sweep_add(__global const float* t, __global const float* b,
+                               __global const float* winv, __global const uchar* mask,
+                               __global float* x, int nx, int ny, int nz)
+{
+    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
+    const int c = IDX3(i, j, k, nx, ny);
+    const uint m = mask[c];
+    const float lt = apply_at(t, m, c, i, j, k, nx, ny, nz);
+    x[c] += (m & M_FACES) ? t[c] + winv[c] * (b[c] - lt) : 0.0f;
+}
+
+/* Coarsest level: x = A^+ b with the (pseudo-)inverse precomputed on the host as a
+ * dense symmetric matrix, rows padded to a multiple of 8 with zeros (n8 columns).
+ * Work-item g computes rows 8g .. 8g+7 with explicit float8 arithmetic: PoCL does
+ * not vectorise a loop inside a kernel across work-items, so a row-per-work-item
+ * loop ran scalar. A is symmetric, so column `col` of the rows is the contiguous
+ * row `col` of the matrix. */
+__kernel void dense_solve(__global const float* ainv, __global const float* b,
+                          __global float* x, int n, int n8)
+{
+    const int g = get_global_id(0);
+    float8 acc = (float8)(0.0f);
+    for (int col = 0; col < n; ++col)
+        acc += vload8(g, ainv + (size_t)col * n8) * b[col];
+    const int row = 8 * g;
+    /* store only the rows that exist */
+    const float r[8] = {acc.s0, acc.s1, acc.s2, acc.s3, acc.s4, acc.s5, acc.s6, acc.s7};
+    for (int t = 0; t < 8; ++t)
+        if (row + t < n)
+            x[row + t] = r[t];
+}

@@ -1,0 +1,78 @@
+"""Reducer (kernels/reduce.cl) against float64 NumPy, on awkward and block-edge sizes."""
+
+import numpy as np
+import pyopencl.array as cla
+import pytest
+
+from clfluid.reference import reduce as ref
+from clfluid.sim.reduce import BLOCK, Reducer
+from clfluid.testing import random_field
+from tests.conftest import AWKWARD
+
+# Awkward 3D grids, 1D sizes around the 1024-element block (partial last group), and
+# one multi-million array for the accumulation error.
+SHAPES = [(nz, ny, nx) for nx, ny, nz in AWKWARD] + [(1,), (BLOCK - 1,), (BLOCK + 1,), (5 * BLOCK + 77,)]
+
+
+@pytest.fixture(scope="module")
+def red(rt):
+    return Reducer(rt)
+
+
+@pytest.mark.parametrize("shape", SHAPES)
+def test_dot_sum_max_match_float64(rt, red, rng, shape):
+    a = random_field(rng, shape)
+    b = random_field(rng, shape, 0.0, 2.0)
+    da, db = cla.to_device(rt.queue, a), cla.to_device(rt.queue, b)
+    scale = float(np.abs(a.astype(np.float64)).sum())
+    assert abs(red.dot(da, db) - ref.dot(a, b)) <= 1e-6 * 2 * scale + 1e-7
+    assert abs(red.sum(da) - ref.total(a)) <= 1e-6 * scale + 1e-7
+    assert red.max_abs(da) == ref.max_abs(a)
+    assert red.count_nonfinite(da) == 0
+
+
+def test_large_sum_error_stays_small(rt, red, rng):
+    # 2.1e6 positive terms: a naive float32 running sum would be off by ~1e-3 relative.
+    a = rng.uniform(0.0, 1.0, 2_100_001).astype(np.float32)
+    da = cla.to_device(rt.queue, a)
+    exact = ref.total(a)
+    assert abs(red.sum(da) - exact) <= 2e-7 * exact
+    assert abs(red.dot(da, da) - ref.dot(a, a)) <= 2e-7 * ref.dot(a, a)
+
+
+def test_count_nonfinite_and_max_ignores_nan(rt, red, rng):
+    nx, ny, nz = AWKWARD[1]
+    a = random_field(rng, (nz, ny, nx))
+    flat = a.reshape(-1)
+    idx = rng.choice(flat.size, size=37, replace=False)
+    flat[idx[:20]] = np.nan
+    flat[idx[20:30]] = np.inf
+    flat[idx[30:]] = -np.inf
+    da = cla.to_device(rt.queue, a)
+    assert red.count_nonfinite(da) == ref.count_nonfinite(a) == 37
+    assert red.max_abs(da) == np.inf
+    flat[idx[20:]] = 0.5
+    da = cla.to_device(rt.queue, a)
+    assert red.count_nonfinite(da) == 20
+    assert red.max_abs(da) == ref.max_abs(a)
+
+
+def test_views_with_offset_and_empty_arrays(rt, red, rng):
+    a = random_field(rng, (3 * BLOCK + 5,))
+    da = cla.to_device(rt.queue, a)
+    view = da[BLOCK + 3:]
+    assert view.offset > 0
+    assert abs(red.sum(view) - ref.total(a[BLOCK + 3:])) <= 1e-5
+    assert abs(red.dot(view, view) - ref.dot(a[BLOCK + 3:], a[BLOCK + 3:])) <= 1e-4
+    empty = cla.empty(rt.queue, (0,), np.float32)
+    assert red.sum(empty) == 0.0 and red.max_abs(empty) == 0.0 and red.count_nonfinite(empty) == 0
+
+
+def test_bad_arguments_are_named(rt, red):
+    d = cla.zeros(rt.queue, (10,), np.float32)
+    with pytest.raises(TypeError, match="a: expected dtype float32"):
+        red.sum(cla.zeros(rt.queue, (10,), np.float64))
+    with pytest.raises(ValueError, match="b: expected 10 elements"):
+        red.dot(d, cla.zeros(rt.queue, (11,), np.float32))
+    with pytest.raises(TypeError, match="a: expected a pyopencl.array.Array"):
+        red.max_abs(np.zeros(10, np.float32))
