@@ -20,8 +20,8 @@ from clfluid.sim.pressure import (
     PressureSolver,
     SolveStats,
     level_resolutions,
-    work_group,
 )
+from clfluid.cl.launch import work_group
 from clfluid.testing import assert_close, random_field
 from tests.conftest import AWKWARD
 

@@ -116,7 +116,8 @@ class ObstacleConfig:
 class PressureConfig:
     tolerance: float = _f(1e-4, "stop when ||r||2 / ||b||2 <= tolerance (relative residual)", exclusive_min=0.0, max=1.0)
     max_iterations: int = _f(100, "iteration cap of the preconditioned conjugate gradient", min=1)
-    preconditioner: str = _f("multigrid", "multigrid (geometric V-cycle, MGPCG), jacobi, or none", choices=("multigrid", "jacobi", "none"))
+    preconditioner: str = _f("multigrid", "multigrid (geometric W-cycle, MGPCG), jacobi, or none", choices=("multigrid", "jacobi", "none"))
+    warm_start: str = _f("extrapolate", "initial guess: previous (last step's pressure) or extrapolate (2 p_n - p_(n-1)); either falls back to zero when that is better", choices=("previous", "extrapolate"))
 
 
 @dataclass(frozen=True)

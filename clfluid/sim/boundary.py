@@ -16,6 +16,7 @@ import numpy as np
 import pyopencl.array as cla
 
 from clfluid.cl import load_kernels
+from clfluid.cl.launch import work_group
 from clfluid.sim.grid import Boundaries, Grid
 from clfluid.sim.validate import check_field, check_scalar, device_flags
 
@@ -76,7 +77,7 @@ class BoundaryConditions:
         inflow_u = check_scalar("inflow_u", inflow_u)
         if inflow_u != 0.0 and self.boundaries.is_open("xlo"):
             raise ValueError("inflow_u: the inflow face xlo must be of kind 'wall', got 'open'")
-        self.k.enforce_fixed_faces(self.rt.queue, self._range(), None, u.data, v.data, w.data,
+        self.k.enforce_fixed_faces(self.rt.queue, self._range(), work_group(self._range()), u.data, v.data, w.data,
                                    self.flags.data, g.nx, g.ny, g.nz, inflow_u)
         return u, v, w
 
@@ -92,6 +93,6 @@ class BoundaryConditions:
         g = self.grid
         q = self.rt.queue
         masks = [cla.empty(q, s, np.uint8) for s in (g.u_shape, g.v_shape, g.w_shape)]
-        self.k.fixed_face_masks(q, self._range(), None, *(m.data for m in masks),
+        self.k.fixed_face_masks(q, self._range(), work_group(self._range()), *(m.data for m in masks),
                                 self.flags.data, g.nx, g.ny, g.nz)
         return tuple(m.get().astype(bool) for m in masks)

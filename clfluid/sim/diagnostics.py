@@ -6,6 +6,7 @@ import numpy as np
 import pyopencl.array as cla
 
 from clfluid.cl import load_kernels
+from clfluid.cl.launch import work_group
 from clfluid.sim.grid import Grid, ndrange
 from clfluid.sim.validate import check_field
 
@@ -53,6 +54,6 @@ class Diagnostics:
             out = tuple(cla.empty(self.rt.queue, g.shape, np.float32) for _ in range(3))
         for name, o in zip(("vx", "vy", "vz"), out):
             check_field(f"out {name}", o, g.shape)
-        self.k.cell_centred_velocity(self.rt.queue, ndrange(g.shape), None, u.data, v.data, w.data,
+        self.k.cell_centred_velocity(self.rt.queue, ndrange(g.shape), work_group(ndrange(g.shape)), u.data, v.data, w.data,
                                      g.nx, g.ny, g.nz, out[0].data, out[1].data, out[2].data)
         return out

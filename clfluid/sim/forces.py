@@ -17,6 +17,7 @@ import numpy as np
 import pyopencl.array as cla
 
 from clfluid.cl import load_kernels
+from clfluid.cl.launch import work_group
 from clfluid.sim.boundary import device_flags_or_zeros
 from clfluid.sim.validate import check_field, check_scalar
 from clfluid.sim.grid import Boundaries, Grid, ndrange
@@ -87,7 +88,7 @@ class Forces:
         beta = check_scalar("beta", beta)
         ambient = check_scalar("ambient", ambient)
         dt = check_scalar("dt", dt, min_value=0.0)
-        self.k.buoyancy(self.rt.queue, (g.nx, g.ny - 1, g.nz), None, v.data, density.data,
+        self.k.buoyancy(self.rt.queue, (g.nx, g.ny - 1, g.nz), work_group((g.nx, g.ny - 1, g.nz)), v.data, density.data,
                         temperature.data, self.flags.data, g.nx, g.ny, g.nz,
                         alpha, beta, ambient, dt)
         return v
@@ -117,7 +118,7 @@ class Forces:
             raise ValueError(f"out: expected 4 arrays (omega x, y, z, |omega|), got {len(out)}")
         for name, o in zip(("omega_x", "omega_y", "omega_z", "magnitude"), out):
             check_field(f"out {name}", o, g.shape)
-        self.k.vorticity(self.rt.queue, ndrange(g.shape), None, u.data, v.data, w.data,
+        self.k.vorticity(self.rt.queue, ndrange(g.shape), work_group(ndrange(g.shape)), u.data, v.data, w.data,
                          *(o.data for o in out), g.nx, g.ny, g.nz, 1.0 / g.h)
         return tuple(out)
 
@@ -155,9 +156,9 @@ class Forces:
         ox, oy, oz, om = self.vorticity(u, v, w, out=self._scratch)
         q, rng = self.rt.queue, ndrange(g.shape)
         # omega components are overwritten with N x omega
-        self.k.confinement_force(q, rng, None, ox.data, oy.data, oz.data, om.data,
+        self.k.confinement_force(q, rng, work_group(rng), ox.data, oy.data, oz.data, om.data,
                                  g.nx, g.ny, g.nz, 1.0 / g.h)
-        self.k.add_cell_force(q, rng, None, u.data, v.data, w.data, ox.data, oy.data, oz.data,
+        self.k.add_cell_force(q, rng, work_group(rng), u.data, v.data, w.data, ox.data, oy.data, oz.data,
                               self.flags.data, g.nx, g.ny, g.nz, 0.5 * epsilon * g.h * dt)
         return u, v, w
 
@@ -200,6 +201,6 @@ class Forces:
         du = dt * acceleration
         if du == 0.0 or j_hi <= j_lo:
             return u
-        self.k.wind(self.rt.queue, (g.nx - 1, j_hi - j_lo, g.nz), None, u.data,
+        self.k.wind(self.rt.queue, (g.nx - 1, j_hi - j_lo, g.nz), work_group((g.nx - 1, j_hi - j_lo, g.nz)), u.data,
                     self.flags.data, g.nx, g.ny, g.nz, j_lo, du)
         return u

@@ -83,7 +83,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from clfluid.cl import load_kernels
+from clfluid.cl.launch import work_group
 from clfluid.sim.grid import Boundaries, Grid, ndrange
+from clfluid.sim.validate import check_field
 
 logger = logging.getLogger(__name__)
 
@@ -197,43 +199,6 @@ def level_resolutions(resolution, coarsest_cells: int = COARSEST_CELLS):
             break
         levels.append(nxt)
     return levels
-
-
-@functools.cache
-def work_group(global_size, cap: int = 256, cap_xy: int = 2048):
-    """Local size for a cell-wise NDRange: ``(lx, ly, 1)``, ``lx`` the largest divisor
-    of the x extent up to ``cap`` and ``ly`` the largest divisor of the y extent with
-    ``lx * ly <= cap_xy``.
-
-    PoCL vectorises along dimension 0 of a work-group, but its own choice for
-    ``local_size=None`` puts 1 there for some extents (``(50, 100, 50)`` and
-    ``(101, 100, 50)`` get ``(1, 100, 1)``), which made kernels 2x slower; and
-    small groups cost scheduling time on the coarse levels (a ``(50, 50, 25)`` pass
-    took 157 us in groups of 50 work-items, 101 us in groups of 2500). ``None``
-    (PoCL's choice) only when the x extent has no divisor between 8 and ``cap``.
-    """
-    gx = int(global_size[0])
-    lx = next(d for d in range(min(gx, cap), 0, -1) if gx % d == 0)
-    if lx < 8 and gx > cap:
-        return None
-    if len(global_size) == 1:
-        return (lx,)
-    gy = int(global_size[1])
-    ly = next(d for d in range(max(1, min(gy, cap_xy // lx)), 0, -1) if gy % d == 0)
-    return (lx, ly) + (1,) * (len(global_size) - 2)
-
-
-def _check_device_array(arr, name, shape, dtype=np.float32):
-    import pyopencl.array as cla
-
-    if not isinstance(arr, cla.Array):
-        raise TypeError(f"{name}: expected a pyopencl.array.Array, got {type(arr).__name__}")
-    if arr.dtype != dtype:
-        raise TypeError(f"{name}: expected dtype {np.dtype(dtype).name}, got {arr.dtype}")
-    if tuple(arr.shape) != tuple(shape):
-        raise ValueError(f"{name}: expected shape {tuple(shape)}, got {tuple(arr.shape)}")
-    if not arr.flags.c_contiguous or arr.offset != 0:
-        raise ValueError(f"{name}: expected a C-contiguous array without offset")
 
 
 def operator_matrix(mask: np.ndarray) -> np.ndarray:
@@ -398,7 +363,7 @@ class PressureSolver:
         if flags is None:
             lev0.flags.fill(np.uint8(0))
         elif isinstance(flags, cla.Array):
-            _check_device_array(flags, "flags", shape, np.uint8)
+            check_field("flags", flags, shape, np.uint8)
             cl.enqueue_copy(q, lev0.flags.data, flags.data, byte_count=flags.nbytes)
         else:
             arr = np.asarray(flags)
@@ -479,9 +444,9 @@ class PressureSolver:
     # --- public helpers -------------------------------------------------------------
     def _check_velocity(self, u, v, w):
         g = self.grid
-        _check_device_array(u, "u", g.u_shape)
-        _check_device_array(v, "v", g.v_shape)
-        _check_device_array(w, "w", g.w_shape)
+        check_field("u", u, g.u_shape)
+        check_field("v", v, g.v_shape)
+        check_field("w", w, g.w_shape)
 
     def _out(self, out, shape=None):
         import pyopencl.array as cla
@@ -489,7 +454,7 @@ class PressureSolver:
         shape = self.grid.shape if shape is None else shape
         if out is None:
             return cla.empty(self.rt.queue, shape, np.float32)
-        _check_device_array(out, "out", shape)
+        check_field("out", out, shape)
         return out
 
     def divergence(self, u, v, w, *, out=None):
@@ -533,7 +498,7 @@ class PressureSolver:
         out : pyopencl.array.Array
             float32 ``(nz, ny, nx)``.
         """
-        _check_device_array(x, "x", self.grid.shape)
+        check_field("x", x, self.grid.shape)
         out = self._out(out)
         self._ks.apply_operator(self.rt.queue, self._nd, work_group(self._nd), x.data, self.levels[0].mask.data,
                                 out.data, *self._res)
@@ -554,7 +519,7 @@ class PressureSolver:
         out : pyopencl.array.Array
             float32 ``(nz, ny, nx)``, 0 outside the system.
         """
-        _check_device_array(r, "r", self.grid.shape)
+        check_field("r", r, self.grid.shape)
         out = self._out(out)
         if out is r:
             raise ValueError("out: must not be the input r")

@@ -128,7 +128,8 @@ class Simulation:
         self.bc = BoundaryConditions(rt, g, b, flags=self.flags)
         p = config.pressure
         self.solver = PressureSolver(rt, g, b, flags=self.flags, tolerance=p.tolerance,
-                                     max_iterations=p.max_iterations, preconditioner=p.preconditioner)
+                                     max_iterations=p.max_iterations, preconditioner=p.preconditioner,
+                                     warm_start=p.warm_start)
         self.reducer = Reducer(rt)
         self.diagnostics = Diagnostics(rt, g)
         self.source_shapes = [

@@ -19,8 +19,8 @@ def check_field(name, arr, shape, dtype=np.float32):
         raise TypeError(f"{name}: expected dtype {np.dtype(dtype)}, got {arr.dtype}")
     if tuple(arr.shape) != tuple(shape):
         raise ValueError(f"{name}: expected shape {tuple(shape)}, got {tuple(arr.shape)}")
-    if not arr.flags.c_contiguous:
-        raise ValueError(f"{name}: expected a C-contiguous array, got strides {arr.strides}")
+    if not arr.flags.c_contiguous or arr.offset != 0:
+        raise ValueError(f"{name}: expected a C-contiguous array without offset (a whole buffer)")
 
 
 def check_scalar(name, value, *, min_value=None):
