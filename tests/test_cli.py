@@ -87,3 +87,43 @@ def test_simulate_writes_frames_and_run_json(tmp_path):
     assert set(rec["timings"]["stages_s"]) >= {"advection", "forces", "projection"}
     assert rec["provenance"]["device"]["platform"]
     assert sorted(p.name for p in (tmp_path / "o" / "frames").iterdir()) == [f"density_000{i}.exr" for i in range(3)]
+
+
+def test_ctrl_c_leaves_complete_frames_and_resume_matches_an_uninterrupted_run(tmp_path):
+    import signal
+    import time
+
+    import numpy as np
+
+    from clfluid.io.frames import list_frames, read_frame
+
+    cfg = tmp_path / "long.yaml"
+    cfg.write_text(GOOD.replace("steps: 2", "steps: 40") + "output: {checkpoint_every: 5}\n")
+    whole = clfluid("simulate", str(cfg), "--out", str(tmp_path / "whole"), "--no-progress")
+    assert whole.returncode == 0, whole.stderr
+
+    out = tmp_path / "cut"
+    proc = subprocess.Popen([sys.executable, "-m", "clfluid", "simulate", str(cfg), "--out", str(out), "--no-progress"],
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (out / "frames" / "density_0003.exr").exists():
+        assert proc.poll() is None and time.monotonic() < deadline, "the run ended before it could be interrupted"
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    frames = list_frames(out)
+    if proc.returncode == 0:
+        pytest.skip("the run finished before the interrupt arrived")
+    assert proc.returncode == 130, err
+    assert "--resume" in err and "Traceback" not in err
+    assert 4 <= len(frames) < 40
+    for f in frames:                      # every frame on disk is complete and readable
+        read_frame(f)
+    assert not [p for p in (out / "frames").iterdir() if not p.name.startswith("density_")]
+
+    res = clfluid("simulate", str(cfg), "--out", str(out), "--resume", "--no-progress")
+    assert res.returncode == 0, res.stderr
+    a, b = list_frames(tmp_path / "whole"), list_frames(out)
+    assert len(a) == len(b) == 40
+    for fa, fb in zip(a, b):
+        np.testing.assert_array_equal(read_frame(fa).density, read_frame(fb).density)

@@ -143,3 +143,14 @@ def test_resume_after_interruption_gives_the_same_frames(rt, tmp_path):
     assert rest["probe"]["speed_m_s"] == whole["probe"]["speed_m_s"]
     assert rest["solver"]["iterations"] == whole["solver"]["iterations"]
     assert not (tmp_path / "part" / "checkpoint.npz").exists()
+
+
+def test_cfl_limit_splits_fast_steps_into_substeps(rt):
+    fast = plume(boundaries__xhi="open", wind__mode="inflow", wind__strength={"kind": "constant", "value": 2.0},
+                 time={"dt": 0.04, "steps": 6, "cfl": 1.0})
+    sim = run_steps(rt, fast, 6)
+    # 2 m/s * 0.04 s / (1/24 m) = 1.9 cells per step > cfl = 1: at least 2 sub-steps
+    assert max(r.substeps for r in sim.records) >= 2
+    assert sim.time == pytest.approx(6 * 0.04)
+    calm = run_steps(rt, plume(time={"dt": 0.04, "steps": 3, "cfl": 5.0}), 3)
+    assert all(r.substeps == 1 for r in calm.records)
