@@ -36,10 +36,11 @@ def test_wheel_installs_and_simulates_in_a_fresh_venv(tmp_path):
     # path file; clfluid itself comes only from the wheel installed below.
     venv_site = Path(_run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                           cwd=tmp_path, timeout=60).stdout.strip())
-    deps = [p for p in site.getsitepackages() + [sysconfig.get_paths()["purelib"]] if Path(p).is_dir()]
-    (venv_site / "_clfluid_test_deps.pth").write_text("\n".join(dict.fromkeys(deps)) + "\n")
     _run([sys.executable, "-m", "pip", "--python", str(py), "install", "--no-deps", "-q", str(wheel)],
          cwd=tmp_path, timeout=300)
+    # written after the install, so that pip does not see this environment's clfluid
+    deps = [p for p in site.getsitepackages() + [sysconfig.get_paths()["purelib"]] if Path(p).is_dir()]
+    (venv_site / "_clfluid_test_deps.pth").write_text("\n".join(dict.fromkeys(deps)) + "\n")
 
     cfg = tmp_path / "tiny.yaml"
     cfg.write_text(textwrap.dedent("""
