@@ -15,12 +15,12 @@ an interrupted run never leaves a half-written frame under its final name.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from clfluid.io.atomic import atomic_path
 
 VELOCITY_CHANNELS = ("vx", "vy", "vz")
 
@@ -87,19 +87,10 @@ def write_frame(path, density, *, voxel_size, frame, time, step=-1, velocity=Non
         "step": int(step),
         "time": float(time),
     }
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".exr.tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         with OpenEXR.File(header, channels) as f:
             f.write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return Path(path)
 
 
 def read_frame(path, *, velocity=False) -> Frame:

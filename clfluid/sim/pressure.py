@@ -75,7 +75,6 @@ counts in ``max_divergence``.
 
 from __future__ import annotations
 
-import functools
 import logging
 import math
 from dataclasses import dataclass
