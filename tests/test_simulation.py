@@ -154,3 +154,21 @@ def test_cfl_limit_splits_fast_steps_into_substeps(rt):
     assert sim.time == pytest.approx(6 * 0.04)
     calm = run_steps(rt, plume(time={"dt": 0.04, "steps": 3, "cfl": 5.0}), 3)
     assert all(r.substeps == 1 for r in calm.records)
+
+
+def test_obstacle_stays_smoke_free_and_no_flow_crosses_it(rt):
+    # a solid slab in the plume's path: x in [8, 16) cells, y in [8, 10), z in [1, 11)
+    h = 1.0 / 24
+    cfg = plume(obstacles=[{"centre": [12 * h, 9 * h, 6 * h], "half_size": [4 * h, 1 * h, 5 * h]}])
+    sim = run_steps(rt, cfg, 20)
+    solid = sim.flags_host.astype(bool)
+    assert solid.sum() == 8 * 2 * 10
+    d, u, v = sim.density.get(), sim.u.get(), sim.v.get()
+    assert d.max() > 0.1 and d[solid].max() == 0.0
+    # the slab's bottom and top faces carry no vertical flow; its side faces no horizontal flow
+    assert np.abs(v[1:11, 8, 8:16]).max() == 0.0 and np.abs(v[1:11, 10, 8:16]).max() == 0.0
+    assert np.abs(u[1:11, 8:10, 8]).max() == 0.0 and np.abs(u[1:11, 8:10, 16]).max() == 0.0
+    # the plume is deflected: under the slab the smoke spreads sideways, unlike a free plume
+    free = run_steps(rt, plume(), 20).density.get()
+    assert d[:, 6:8, 8:16].sum() > 1.5 * free[:, 6:8, 8:16].sum()
+    assert sim.solver.max_divergence(sim.u, sim.v, sim.w) < 1e-3 * np.abs(v).max()
