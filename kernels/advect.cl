@@ -35,9 +35,17 @@
  * Memory access: work-item dimension 0 is x, the contiguous axis, so the 8 gathers of a
  * trilinear sample of neighbouring work-items hit neighbouring addresses whenever the
  * flow is smooth; reads at the sample itself (U(x), q, fwd, lo, hi) are contiguous.
- * The cost is dominated by the gathers: 32 per RK2 sample (24 for U(x_mid), 8 for q).
- * The sampler is branch-free (compare-and-select only) so PoCL can vectorise the
- * work-group loop across x.
+ * The cost is dominated by the gathers: 32 per RK2 sample (24 for U(x_mid), 8 for q),
+ * each 8-lane vgatherdps about 5 cycles, i.e. bound by the 8 load uops it issues; at
+ * (100, 100, 50) they are over half of the loop's time.  The sampler is branch-free
+ * (compare-and-select only) so PoCL can vectorise the work-group loop across x.
+ * Tried and dropped: reading the x-neighbours c0/c1 of a trilinear sample as one
+ * 64-bit load (half the load uops) makes i64 the widest type in the loop, so LLVM
+ * vectorises 4 wide instead of 8 (no faster overall), and the SLP vectorizer packs
+ * the two halves into <2 x float>, which stops the loop vectorizer altogether.
+ * Sharing the per-axis corner arithmetic of the three staggered lattices in U(x_mid)
+ * (each axis has only the two lattice coordinates p and p - 0.5) needs no code:
+ * LLVM already merges the identical inlined expressions.
  */
 
 #ifndef USE_FLAGS
@@ -99,13 +107,18 @@ INLINE corner_t lattice_corner(const float cx, const float cy, const float cz,
 }
 
 /* The 8 gathers of a trilinear sample; neighbouring work-items read neighbouring
- * addresses as long as the flow is smooth, so the gathers stay within few cache lines. */
+ * addresses as long as the flow is smooth, so the gathers stay within few cache lines.
+ * Every read is q[int index], the array pointer uniform across work-items: the
+ * vectorised gather is then vgatherdps with 32-bit indices off one base register.
+ * Indexing a per-work-item pointer instead (p = q + base; p[dx]) made LLVM build a
+ * vector of 64-bit addresses for every gather (sign-extend, shift, add: 3 extra vector
+ * ops per gather, and vgatherqps, 4 lanes per register); about 5% of advect_velocity. */
 #define LOAD8(q, r)                                                                 \
-    const __global float *p_ = (q) + (r).base;                                      \
-    const float c000 = p_[0], c100 = p_[(r).dx];                                    \
-    const float c010 = p_[(r).dy], c110 = p_[(r).dy + (r).dx];                      \
-    const float c001 = p_[(r).dz], c101 = p_[(r).dz + (r).dx];                      \
-    const float c011 = p_[(r).dz + (r).dy], c111 = p_[(r).dz + (r).dy + (r).dx]
+    const int b_ = (r).base;                                                        \
+    const float c000 = (q)[b_], c100 = (q)[b_ + (r).dx];                            \
+    const float c010 = (q)[b_ + (r).dy], c110 = (q)[b_ + (r).dy + (r).dx];          \
+    const float c001 = (q)[b_ + (r).dz], c101 = (q)[b_ + (r).dz + (r).dx];          \
+    const float c011 = (q)[b_ + (r).dz + (r).dy], c111 = (q)[b_ + (r).dz + (r).dy + (r).dx]
 
 #define TRILERP(r)                                                                  \
     LERP(LERP(LERP(c000, c100, (r).tx), LERP(c010, c110, (r).tx), (r).ty),          \
@@ -172,18 +185,35 @@ INLINE void velocity_at_cell(VEL_ARGS, const int i, const int j, const int k,
     LERP(LERP((q)[(b) + (a0)], (q)[(b) + (a1)], 0.5f), \
          LERP((q)[(b) + (db) + (a0)], (q)[(b) + (db) + (a1)], 0.5f), 0.5f)
 
+/* MEAN4(q, a0, a1, b, db) for the cells a0 = max(i-1, 0), a1 = min(i, nx-1) next to
+ * u-face i, without gathers: a clamped index (max/min of i) is not affine in the
+ * work-item id, so reading q[b + a0] made LLVM gather.  Instead each row is read as
+ * q[b + i - 1] (only where i > 0) and q[b + i] (only where i < nx): both indices are
+ * i plus a uniform offset, so the vectorised loop reads them with contiguous masked
+ * loads, and a masked-off lane reads nothing (q[b - 1] and q[b + nx] may lie outside
+ * the array).  On the boundary faces the missing cell is the clamped one's copy, as
+ * before; the sums are in MEAN4's order, so the result is bit-identical. */
+INLINE float mean4_xclamped(const __global float *restrict q, const int i, const int nx,
+                            const int b, const int db)
+{
+    const float l0 = i > 0 ? q[b + i - 1] : 0.0f, r0 = i < nx ? q[b + i] : 0.0f;
+    const float l1 = i > 0 ? q[b + db + i - 1] : 0.0f, r1 = i < nx ? q[b + db + i] : 0.0f;
+    const float a00 = i > 0 ? l0 : r0, a10 = i < nx ? r0 : l0;
+    const float a01 = i > 0 ? l1 : r1, a11 = i < nx ? r1 : l1;
+    return LERP(LERP(a00, a10, 0.5f), LERP(a01, a11, 0.5f), 0.5f);
+}
+
 /* u-face (i, j, k) at (i, j+.5, k+.5): u is stored there; v and w average the cells
  * i-1 and i, clamped to the domain on the boundary faces i = 0 and i = nx
- * (clamp-to-edge, as trilinear() would do).  The clamped x index makes these 8 reads
- * gathers (the other lattices clamp along y or z, uniform over a row, and stay
- * contiguous). */
+ * (clamp-to-edge, as trilinear() would do).  The clamp is along x, so it is done by
+ * mean4_xclamped with masked contiguous loads (the other lattices clamp along y or z,
+ * uniform over a row, and stay contiguous anyway). */
 INLINE void velocity_at_uface(VEL_ARGS, const int i, const int j, const int k,
                               float *vx, float *vy, float *vz)
 {
-    const int a0 = i > 0 ? i - 1 : 0, a1 = i < nx ? i : nx - 1;
     *vx = u[IDX3(i, j, k, nx + 1, ny)];
-    *vy = MEAN4(v, a0, a1, IDX3(0, j, k, nx, ny + 1), nx);
-    *vz = MEAN4(w, a0, a1, IDX3(0, j, k, nx, ny), nx * ny);
+    *vy = mean4_xclamped(v, i, nx, IDX3(0, j, k, nx, ny + 1), nx);
+    *vz = mean4_xclamped(w, i, nx, IDX3(0, j, k, nx, ny), nx * ny);
 }
 
 /* v-face (i, j, k) at (i+.5, j, k+.5): cells j-1 and j clamped */
@@ -227,9 +257,18 @@ INLINE void backtrace(VEL_ARGS, const float x, const float y, const float z,
 
 /* ---------------------------------------------------------------- semi-Lagrangian */
 
+/* Row padding: on a CPU the host pads the x extent of every launch (and its
+ * work-group, one x-row) to a multiple of the vector width, so PoCL's vectorised
+ * work-item loop covers the whole row; the padding work-items (i >= row length) return
+ * at once, which the loop vectorizer turns into masked loads, gathers and stores.
+ * Unpadded, the last (row length mod 8) samples of each row ran in the scalar
+ * remainder loop, each about as costly as a whole 8-wide iteration: about 8% of the
+ * advection time at nx = 100. */
+
 /* Common start of the cell-centred kernels: the cell, its centre (x, y, z) and U there. */
 #define SCALAR_PROLOGUE                                                             \
     const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);     \
+    if (i >= nx) return; /* row padding */                                          \
     const int idx = IDX3(i, j, k, nx, ny);                                          \
     const float x = i + 0.5f, y = j + 0.5f, z = k + 0.5f;                           \
     float ux, uy, uz;                                                               \
@@ -306,6 +345,7 @@ __kernel void advect_scalars2(const __global float *restrict q1,
  * shape: (nx+1, ny, nz), (nx, ny+1, nz), (nx, ny, nz+1). */
 #define FACE_PROLOGUE(VEL_AT, OFFX, OFFY, OFFZ, SX, SY)                             \
     const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);     \
+    if (i >= (SX)) return; /* row padding */                                        \
     const int idx = IDX3(i, j, k, SX, SY);                                          \
     const float x = i + (OFFX), y = j + (OFFY), z = k + (OFFZ);                     \
     float ux, uy, uz;                                                               \

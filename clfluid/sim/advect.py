@@ -24,6 +24,14 @@ logger = logging.getLogger(__name__)
 
 SCHEMES = ("semi-lagrangian", "maccormack")
 
+# x-rows of CPU work-groups are padded to a multiple of this: PoCL's loop vectorizer
+# runs the work-item loop 8 wide (256-bit AVX, float32) here
+ROW_MULTIPLE = 8
+
+
+def _padded_row(n: int) -> int:
+    return -(-int(n) // ROW_MULTIPLE) * ROW_MULTIPLE
+
 
 class Advector:
     """Advects cell-centred scalars and the MAC velocity on one grid.
@@ -94,17 +102,27 @@ class Advector:
             knl.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, dev)
             for knl in self._k.kernels.values()
         )
-        return self.grid.nx + 1 <= limit
+        return _padded_row(self.grid.nx + 1) <= limit
 
     def _local(self, shape):
         """Local size of a launch over an array of ``shape``.
 
-        On a CPU device one work-group is one x-row, ``(sx, 1, 1)``: PoCL vectorises a
-        work-group along x, and left to itself it picks ``(1, ...)`` for rows of prime
-        length (such as ``nx + 1 = 101``), which runs the kernel unvectorised, 2-3 times
-        slower. Elsewhere the runtime chooses (None).
+        On a CPU device one work-group is one x-row, padded to a multiple of
+        ``ROW_MULTIPLE``: ``(pad(sx), 1, 1)``. PoCL vectorises a work-group along x, and
+        left to itself it picks ``(1, ...)`` for rows of prime length (such as
+        ``nx + 1 = 101``), which runs the kernel unvectorised, 2-3 times slower. The
+        padding lanes (``i >= sx``) return at once in the kernels; without them the
+        ``sx mod 8`` last samples of every row ran in PoCL's scalar remainder loop,
+        each costing about a whole 8-wide vector iteration. Elsewhere the runtime
+        chooses (None).
         """
-        return (shape[-1], 1, 1) if self._row_groups else None
+        return (_padded_row(shape[-1]), 1, 1) if self._row_groups else None
+
+    def _range(self, shape):
+        """Global size of a launch over an array of ``shape``: ``ndrange(shape)``, with
+        x padded like the local size on a CPU device (see _local)."""
+        r = tuple(ndrange(shape))
+        return (_padded_row(r[0]),) + r[1:] if self._row_groups else r
 
     def _check_velocity(self, u, v, w):
         g = self.grid
@@ -148,7 +166,7 @@ class Advector:
         out = self._out(out, g.shape)
         check_field("out", out, g.shape)
         check_distinct({"out": out}, {"q": q, "u": u, "v": v, "w": w})
-        queue, rng, loc = self.rt.queue, ndrange(g.shape), self._local(g.shape)
+        queue, rng, loc = self.rt.queue, self._range(g.shape), self._local(g.shape)
         dt_h = float(dt) / g.h
         vel = self._vel_args(u, v, w)
         fl = self._flags_buf.data
@@ -192,7 +210,7 @@ class Advector:
         check_field("out1", out1, g.shape)
         check_field("out2", out2, g.shape)
         check_distinct({"out1": out1, "out2": out2}, {"q1": q1, "q2": q2, "u": u, "v": v, "w": w})
-        queue, rng, loc = self.rt.queue, ndrange(g.shape), self._local(g.shape)
+        queue, rng, loc = self.rt.queue, self._range(g.shape), self._local(g.shape)
         dt_h = float(dt) / g.h
         vel = self._vel_args(u, v, w)
         fl = self._flags_buf.data
@@ -247,7 +265,7 @@ class Advector:
             (k.advect_w, k.maccormack_w, g.w_shape, out_w, self._sw),
         )
         for sl, mc, shape, out, (fwd, lo, hi) in comps:
-            rng, loc = ndrange(shape), self._local(shape)
+            rng, loc = self._range(shape), self._local(shape)
             if self.scheme == "semi-lagrangian":
                 sl(queue, rng, loc, *vel, out.data, lo.data, hi.data, dt_h)
             else:
