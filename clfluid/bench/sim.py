@@ -27,8 +27,9 @@ FIELDS_PER_CG_ITERATION = 10
 
 def bench_config(res, tolerance=None):
     """The wind plume of ``experiments/simulations/wind_paper.yaml`` at resolution ``res``:
-    the same 0.96 m wide box and source, a steady 0.3 m/s inflow wind, dt = 2.08 h s
-    (0.02 s at the paper's grid), so every grid sees the same flow in cells per step."""
+    the same 0.96 m wide box and source, the inflow wind ramping from 0 to 0.6 m/s over
+    3.6 s, dt = 2.08 h s (0.02 s at the paper's grid, 180 steps for the ramp), so every
+    grid sees the same flow in cells per step."""
     from clfluid.config.simulation import simulation_config_from_dict
 
     nx, ny, nz = res
@@ -39,7 +40,7 @@ def bench_config(res, tolerance=None):
         "time": {"dt": 0.02 * 100 / nx, "steps": 100000},
         "boundaries": {"xlo": "wall", "xhi": "open", "ylo": "wall", "yhi": "open", "zlo": "wall", "zhi": "wall"},
         "fluid": {"buoyancy_beta": 2.0, "vorticity_epsilon": 0.25},
-        "wind": {"mode": "inflow", "strength": {"kind": "constant", "value": 0.3}},
+        "wind": {"mode": "inflow", "strength": {"kind": "ramp", "start": 0.0, "end": 0.6, "t0": 0.0, "t1": 3.6}},
         "sources": [{"shape": "sphere", "centre": [0.3, 0.1, nz * h / 2], "radius": 0.06,
                      "density_rate": 4.0, "temperature": 1.0}],
         "pressure": {"tolerance": 1e-3 if tolerance is None else tolerance, "max_iterations": 100},

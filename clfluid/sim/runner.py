@@ -122,6 +122,7 @@ def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite
     h = config.grid.cell_size
     iterations = list(previous.get("solver", {}).get("iterations", []))
     residuals = list(previous.get("solver", {}).get("residual", []))
+    divergences = list(previous.get("solver", {}).get("max_divergence_cells_per_step", []))
     substeps = list(previous.get("substeps", []))
     stage_prev = previous.get("timings", {}).get("stages_s", {})
     io_s = float(previous.get("timings", {}).get("frame_io_s", 0.0))
@@ -148,6 +149,7 @@ def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite
                         "ms_per_step": 1e3 * sim_s / n, "stages_ms_per_step": {s: 1e3 * v / n for s, v in stages.items()}},
             "solver": {"tolerance": config.pressure.tolerance, "preconditioner": config.pressure.preconditioner,
                        "iterations": iterations, "residual": residuals,
+                       "max_divergence_cells_per_step": divergences,
                        "mean_iterations": float(np.mean(iterations)) if iterations else 0.0},
             "substeps": substeps,
             "probe": {"cell": list(sim.probe_cell), "speed_m_s": probe.tolist(),
@@ -172,6 +174,7 @@ def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite
             rec = sim.step()
             iterations.append(rec.iterations)
             residuals.append(rec.residual)
+            divergences.append(rec.max_divergence)
             substeps.append(rec.substeps)
             if sim.step_index % cfg_t.save_every == 0:
                 t0 = _time.perf_counter()

@@ -50,7 +50,7 @@ class StepRecord:
     iterations: int
     residual: float
     converged: bool
-    probe_speed: float = float("nan")
+    max_divergence: float = float("nan")   # after projection, cells per step
 
 
 @dataclass
@@ -242,6 +242,7 @@ class Simulation:
             iterations += stats.iterations
             residual = stats.residual
             converged = converged and stats.converged
+        max_div = stats.max_divergence * dt / self.grid.h
         timer.start("checks")
         self.step_index += 1
         self.time = self.step_index * cfg.time.dt
@@ -252,7 +253,7 @@ class Simulation:
         if self.step_index <= self._probe.size:
             self.diagnostics.probe_speed(self.u, self.v, self.w, self.probe_cell, self._probe, self.step_index - 1)
         timer.stop()
-        rec = StepRecord(self.step_index, self.time, n_sub, iterations, residual, converged)
+        rec = StepRecord(self.step_index, self.time, n_sub, iterations, residual, converged, max_div)
         self.records.append(rec)
         return rec
 
