@@ -84,6 +84,9 @@ def test_simulate_writes_frames_and_run_json(tmp_path):
     assert rec["status"] == "complete" and rec["steps_done"] == 3
     assert rec["config"]["time"]["steps"] == 3
     assert len(rec["solver"]["iterations"]) == 3 and len(rec["probe"]["speed_m_s"]) == 3
+    divs = rec["solver"]["max_divergence_cells_per_step"]
+    assert len(divs) == 3 and all(0.0 <= d < 1e-2 for d in divs)
+    assert rec["probe"]["mean_speed_m_s"] == pytest.approx(sum(rec["probe"]["speed_m_s"]) / 3)
     assert set(rec["timings"]["stages_s"]) >= {"advection", "forces", "projection"}
     assert rec["provenance"]["device"]["platform"]
     assert sorted(p.name for p in (tmp_path / "o" / "frames").iterdir()) == [f"density_000{i}.exr" for i in range(3)]
