@@ -7,7 +7,7 @@ Device selection, in order of precedence:
 3. the default: the first PoCL CPU device.
 
 A device spec is either ``"PLATFORM:DEVICE"`` with integer indices (``"0:0"``) or a
-case-insensitive substring matched against ``"<platform name> <device name>"``
+case-insensitive substring matched against the platform's name, vendor and version and the device's name
 (``"pocl"``, ``"nvidia"``).
 
 PoCL keeps compiled kernels in ``POCL_CACHE_DIR``; unless the user set it, it is pointed
@@ -129,7 +129,7 @@ def select_device(spec: str | None = None):
     else:
         needle = spec.lower()
         for _, _, p, d in found:
-            if needle in f"{p.name} {d.name}".lower():
+            if needle in f"{p.name} {p.vendor} {p.version} {d.name}".lower():
                 return d
     raise NoOpenCLDeviceError(
         f"device {spec!r} (from --device or {DEVICE_ENV}) matches nothing; "
