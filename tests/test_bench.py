@@ -20,6 +20,7 @@ def test_bench_sim_prints_stages_and_writes_json(tmp_path):
     assert grid["resolution"] == [20, 20, 10]
     assert set(grid["stages_ms"]) >= {"advection", "forces", "projection"}
     assert grid["ms_per_step"] > 0 and data["copy_bandwidth_GBs"] > 0
+    assert grid["numpy_reference"]["speedup"] > 0 and "NumPy reference" in res.stdout
 
 
 def test_bench_rejects_a_malformed_resolution():

@@ -69,6 +69,7 @@ def bench_grid(rt, res, *, steps, warmup, tolerance=None, progress=True) -> dict
         iters.append(rec.iterations)
         divs.append(sim.solver.max_divergence(sim.u, sim.v, sim.w) * cfg.time.dt / cfg.grid.cell_size)
     med = statistics.median(totals)
+    ratio = numpy_ratio(rt, sim)
     nx, ny, nz = res
     ncells = nx * ny * nz
     return {
@@ -82,7 +83,32 @@ def bench_grid(rt, res, *, steps, warmup, tolerance=None, progress=True) -> dict
         "projected_180_steps_s": PAPER_STEPS * med,
         "tolerance": cfg.pressure.tolerance,
         "ncells": ncells,
+        "numpy_reference": ratio,
     }
+
+
+def numpy_ratio(rt, sim, repeats=3) -> dict:
+    """Advection of one scalar: the kernel versus the NumPy reference, same data, same run."""
+    import pyopencl.array as cla
+
+    from clfluid.reference.advect import advect_scalar as ref_advect
+
+    q = rt.queue
+    cfg = sim.config
+    host = [a.get() for a in (sim.density, sim.u, sim.v, sim.w)]
+    out = cla.empty_like(sim.density)
+    kernel_t, numpy_t = [], []
+    for _ in range(repeats):
+        q.finish()
+        t0 = time.perf_counter()
+        sim.advector.advect_scalar(sim.density, sim.u, sim.v, sim.w, cfg.time.dt, out=out)
+        q.finish()
+        kernel_t.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        ref_advect(*host, cfg.time.dt, cfg.grid.cell_size)
+        numpy_t.append(time.perf_counter() - t0)
+    k, n = statistics.median(kernel_t), statistics.median(numpy_t)
+    return {"advect_scalar_kernel_ms": 1e3 * k, "advect_scalar_numpy_ms": 1e3 * n, "speedup": n / k}
 
 
 def _table(results, bw):
@@ -101,6 +127,11 @@ def _table(results, bw):
             f"{st['forces']:7.1f} {st['projection']:7.1f} {st['checks']:6.1f} {r['iterations_median']:6.1f} "
             f"{r['max_div_cells_per_step']:9.2e} {r['mcells_per_s']:8.1f} {frac:7.2f} {r['projected_180_steps_s']:10.1f}"
         )
+    lines.append("")
+    for r in results:
+        n = r["numpy_reference"]
+        lines.append(f"advection of one scalar at {tuple(r['resolution'])}: kernel {n['advect_scalar_kernel_ms']:.1f} ms, "
+                     f"NumPy reference {n['advect_scalar_numpy_ms']:.0f} ms: {n['speedup']:.0f}x")
     lines += ["", "ms are medians over the timed steps; max|div| is after projection, in cells per step "
               "(Mantaflow's default CG accuracy bounds it by 1e-3); BW frac = modelled minimal traffic "
               f"({FIELDS_PER_STEP_NO_SOLVER} fields + {FIELDS_PER_CG_ITERATION} per CG iteration, read+write) "

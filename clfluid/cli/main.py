@@ -112,10 +112,13 @@ def _simulate(args) -> int:
     rec = run_simulation(cfg, args.out, rt, resume=args.resume, overwrite=args.overwrite,
                          progress=not args.no_progress)
     t = rec["timings"]
-    print(f"{rec['status']}: {rec['steps_done']} steps, {rec['frames']['count']} frames in {args.out}/frames; "
-          f"{t['ms_per_step']:.1f} ms/step (advection {t['stages_ms_per_step']['advection']:.1f}, "
-          f"forces {t['stages_ms_per_step']['forces']:.1f}, projection {t['stages_ms_per_step']['projection']:.1f}); "
-          f"mean solver iterations {rec['solver']['mean_iterations']:.1f}; "
+    st = t["stages_ms_per_step"]
+    print(f"{rec['status']}: {rec['steps_done']} steps, {rec['frames']['count']} frames in {args.out}/frames\n"
+          f"  compute {t['simulate_s']:.2f} s (median {t['median_ms_per_step']:.1f} ms/step; mean by stage: "
+          f"advection {st['advection']:.1f}, forces {st['forces']:.1f}, projection {st['projection']:.1f} ms), "
+          f"frame I/O {t['frame_io_s']:.2f} s\n"
+          f"  solver: mean {rec['solver']['mean_iterations']:.1f} iterations, max |div u| "
+          f"{max(rec['solver']['max_divergence_cells_per_step'], default=0.0):.2e} cells/step; "
           f"probe mean speed {rec['probe']['mean_speed_m_s']:.4g} m/s")
     return 0
 

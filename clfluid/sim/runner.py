@@ -123,6 +123,7 @@ def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite
     iterations = list(previous.get("solver", {}).get("iterations", []))
     residuals = list(previous.get("solver", {}).get("residual", []))
     divergences = list(previous.get("solver", {}).get("max_divergence_cells_per_step", []))
+    step_ms = list(previous.get("timings", {}).get("step_ms", []))
     substeps = list(previous.get("substeps", []))
     stage_prev = previous.get("timings", {}).get("stages_s", {})
     io_s = float(previous.get("timings", {}).get("frame_io_s", 0.0))
@@ -146,7 +147,11 @@ def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite
             "frames": {"count": sim.step_index // cfg_t.save_every, "pattern": "frames/density_%04d.exr",
                        "save_every": cfg_t.save_every, "channels": ["density"] + (["vx", "vy", "vz"] if config.output.save_velocity else [])},
             "timings": {"stages_s": stages, "simulate_s": sim_s, "frame_io_s": io_s, "setup_s": setup_s,
-                        "ms_per_step": 1e3 * sim_s / n, "stages_ms_per_step": {s: 1e3 * v / n for s, v in stages.items()}},
+                        "ms_per_step": 1e3 * sim_s / n, "stages_ms_per_step": {s: 1e3 * v / n for s, v in stages.items()},
+                        # PoCL compiles a kernel's work-group function at its first launch, so
+                        # the first step of a fresh cache is slow; the median is the rate
+                        "step_ms": step_ms,
+                        "median_ms_per_step": float(np.median(step_ms)) if step_ms else float("nan")},
             "solver": {"tolerance": config.pressure.tolerance, "preconditioner": config.pressure.preconditioner,
                        "iterations": iterations, "residual": residuals,
                        "max_divergence_cells_per_step": divergences,
@@ -171,7 +176,9 @@ def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite
                                          desc=f"simulate {config.name}", disable=not progress,
                                          dynamic_ncols=True) as bar:
         while sim.step_index < total:
+            t_step = _time.perf_counter()
             rec = sim.step()
+            step_ms.append(1e3 * (_time.perf_counter() - t_step))
             iterations.append(rec.iterations)
             residuals.append(rec.residual)
             divergences.append(rec.max_divergence)
