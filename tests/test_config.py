@@ -58,3 +58,14 @@ def test_missing_file_and_non_mapping(tmp_path):
     p.write_text("- 1\n- 2\n")
     with pytest.raises(ConfigError, match="mapping at the top level"):
         load_simulation_config(p)
+
+
+def test_exponent_without_a_dot_is_a_number_not_a_string(tmp_path):
+    # PyYAML reads "1e-3" as a string (YAML 1.1); the loader takes it as the number it is
+    path = tmp_path / "c.yaml"
+    path.write_text("grid: {resolution: [10, 10, 5], cell_size: 0.1}\nsources: [{centre: [0.5, 0.1, 0.25]}]\n"
+                    "pressure: {tolerance: 1e-3}\n")
+    assert load_simulation_config(path).pressure.tolerance == 1e-3
+    assert load_simulation_config(path, ["pressure.tolerance=2E-4"]).pressure.tolerance == 2e-4
+    with pytest.raises(ConfigError, match="expected a number, got str 'e-3'"):
+        load_simulation_config(path, ["pressure.tolerance=e-3"])

@@ -14,11 +14,15 @@ message names the file, the dotted key, what was expected and what was found.
 from __future__ import annotations
 
 import dataclasses
+import re
 import types
 import typing
 from pathlib import Path
 
 import yaml
+
+
+_YAML11_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 
 
 class ConfigError(ValueError):
@@ -104,6 +108,8 @@ def _convert(tp, value, src, key, meta):
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(src, key, f"expected an integer, got {type(value).__name__} {value!r}")
     elif tp is float:
+        if isinstance(value, str) and _YAML11_FLOAT.fullmatch(value.strip()):
+            value = float(value)  # PyYAML (YAML 1.1) reads 1e-3 as a string; it is a number
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(src, key, f"expected a number, got {type(value).__name__} {value!r}")
         value = float(value)
