@@ -128,6 +128,8 @@ def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite
     stage_prev = previous.get("timings", {}).get("stages_s", {})
     io_s = float(previous.get("timings", {}).get("frame_io_s", 0.0))
 
+    prov = provenance(rt)
+
     def record(status):
         probe = sim.probe_record()
         stages = {s: sim.timer.totals.get(s, 0.0) + float(stage_prev.get(s, 0.0)) for s in STAGES}
@@ -139,7 +141,7 @@ def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite
             "config": resolved,
             "config_hash": config_hash(resolved),
             "resume_key": key,
-            "provenance": provenance(rt),
+            "provenance": prov,
             "grid": {"resolution": list(config.grid.resolution), "cell_size_m": h,
                      "array_shape_zyx": list(sim.grid.shape)},
             "steps_done": sim.step_index,
