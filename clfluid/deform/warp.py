@@ -1,0 +1,203 @@
+"""Slice-wise warp of density fields and their blend (paper section 6, METHOD.md 4).
+
+The deformation is a 2D map over the view plane (x, y), applied unchanged to every
+depth slice ``k`` of a field ``[z, y, x]``: for each output cell ``(i, j)`` the map
+holds the *source* position ``(x, y)`` in cell units (cell centres at ``i + 0.5``) to
+read from, so ``out[k, j, i] = bilinear(field[k], map[j, i])`` (backward mapping).
+
+Outside the grid reads as zero, per corner: of the 2 x 2 cell centres around a sample
+point, those outside the grid contribute 0 and the others keep their bilinear weights
+(no renormalisation). A point up to one cell beyond the outermost centres fades
+linearly to 0; a point further out, or a NaN position, reads 0. This is
+``scipy.ndimage.map_coordinates(order=1, mode="grid-constant", cval=0)`` with index
+``= position - 0.5`` (SciPy's ``mode="constant"`` instead returns 0 for every point
+beyond the outermost centres, a hard edge).
+
+Work decomposition: the map and the bilinear set-up are the same for every slice, so
+one work-item loops over ``slices_per_item`` consecutive slices (NDRange
+``(nx, ny, ceil(nz / slices_per_item))``). Measured on PoCL 3.0, 2 shared cores
+(medians; the machine's speed drifted by up to 2x between runs, so compare within a
+row), ms per warp:
+
+==================  ===============  ===================================  ==========
+field (nx, ny, nz)  no slice loop    ``slices_per_item`` = 1 / 8 / None   copy
+                    (3D NDRange)                                          kernel
+==================  ===============  ===================================  ==========
+(100, 100, 50)      3.2 - 3.9        4.1-5.8 / 1.3 / **0.84**             0.26
+(200, 200, 100)     25 - 31          46-49 / 12 / **9-13**                3.2
+==================  ===============  ===================================  ==========
+
+so the default is the whole depth per work-item. The fused :meth:`SliceWarp.warp_blend`
+took 1.5 ms at (100, 100, 50) against 2.3 ms for two warps and a blend, and 22 ms
+against 28 ms at (200, 200, 100); the NumPy/SciPy reference took 25 ms (warp) and
+58 ms (warp_blend) at (100, 100, 50), 380-460 ms and 580-710 ms at (200, 200, 100).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyopencl.array as cla
+
+from clfluid.cl import load_kernels
+from clfluid.cl.launch import work_group
+from clfluid.sim.validate import check_distinct, check_field, check_scalar
+
+_INT32_MAX = 2**31 - 1
+
+
+def _check_volume(name, arr):
+    """A 3D float32 pyopencl array ``(nz, ny, nx)``; returns its shape."""
+    if not isinstance(arr, cla.Array):
+        raise TypeError(f"{name}: expected a pyopencl.array.Array, got {type(arr).__name__}")
+    if arr.ndim != 3:
+        raise ValueError(f"{name}: expected a 3D array (nz, ny, nx), got shape {tuple(arr.shape)}")
+    if arr.size > _INT32_MAX // 2:
+        raise ValueError(f"{name}: expected fewer than 2**30 cells, got {arr.size}")
+    check_field(name, arr, arr.shape)
+    return tuple(arr.shape)
+
+
+def _check_t(t):
+    t = check_scalar("t", t)
+    if not 0.0 <= t <= 1.0:
+        raise ValueError(f"t: expected 0 <= t <= 1, got {t!r}")
+    return t
+
+
+class SliceWarp:
+    """Kernels of ``kernels/warp.cl``: slice-wise bilinear warp and blend.
+
+    Parameters
+    ----------
+    rt : clfluid.cl.runtime.Runtime
+        Context and queue the kernels are built for and launched on.
+    slices_per_item : int or None
+        Depth slices one work-item processes, reusing its map read and bilinear
+        weights; ``None`` (default, the fastest measured) is the whole depth.
+    """
+
+    def __init__(self, rt, *, slices_per_item=None):
+        if slices_per_item is not None and (
+            isinstance(slices_per_item, bool) or not isinstance(slices_per_item, (int, np.integer))
+            or slices_per_item < 1
+        ):
+            raise ValueError(f"slices_per_item: expected None or an integer >= 1, got {slices_per_item!r}")
+        self.rt = rt
+        self.slices_per_item = None if slices_per_item is None else int(slices_per_item)
+        self.k = load_kernels(rt.context, "warp")
+
+    def _launch_geometry(self, shape):
+        nz, ny, nx = shape
+        chunk = nz if self.slices_per_item is None else min(self.slices_per_item, nz)
+        gsize = (nx, ny, -(-nz // chunk))
+        return chunk, gsize, work_group(gsize)
+
+    def _out(self, out, shape, inputs):
+        if out is None:
+            return cla.empty(self.rt.queue, shape, np.float32)
+        check_field("out", out, shape)
+        check_distinct({"out": out}, inputs)
+        return out
+
+    def warp(self, field, source_xy, *, out=None):
+        """Warp every depth slice of ``field`` with the same 2D map.
+
+        ``out[k, j, i]`` is ``field[k]`` sampled bilinearly at ``source_xy[j, i]``;
+        samples outside the grid read zero (see the module docstring for the rule).
+
+        Parameters
+        ----------
+        field : pyopencl.array.Array, (nz, ny, nx), float32
+            Density (any units; the result has the same).
+        source_xy : pyopencl.array.Array, (ny, nx, 2), float32, cell units
+            For each output view-plane cell ``(i, j)`` the source position ``(x, y)``
+            to read, cell centres at ``i + 0.5``, ``j + 0.5``.
+        out : pyopencl.array.Array, (nz, ny, nx), float32, optional
+            Written in place; must not be ``field``.
+
+        Returns
+        -------
+        out : pyopencl.array.Array, (nz, ny, nx), float32
+        """
+        shape = _check_volume("field", field)
+        nz, ny, nx = shape
+        check_field("source_xy", source_xy, (ny, nx, 2))
+        out = self._out(out, shape, {"field": field})
+        chunk, gsize, lsize = self._launch_geometry(shape)
+        self.k.warp(self.rt.queue, gsize, lsize, field.data, source_xy.data,
+                    nx, ny, nz, chunk, out.data)
+        return out
+
+    def warp_blend(self, field1, map1, field2, map2, t, *, out=None):
+        """Fused ``(1 - t) warp(field1, map1) + t warp(field2, map2)`` in one pass.
+
+        The paper's in-between field ``D_c = (1 - t) D1' + t D2'`` (equation 8)
+        without writing ``D1'`` and ``D2'``; bit for bit equal to
+        ``blend(warp(field1, map1), warp(field2, map2), t)``.
+
+        Parameters
+        ----------
+        field1, field2 : pyopencl.array.Array, (nz, ny, nx), float32
+            The two densities.
+        map1, map2 : pyopencl.array.Array, (ny, nx, 2), float32, cell units
+            Source positions ``(x, y)`` for ``field1`` and ``field2`` (as in :meth:`warp`).
+        t : float in [0, 1]
+            Blend weight: 0 gives the warped ``field1`` exactly, 1 the warped ``field2``.
+        out : pyopencl.array.Array, (nz, ny, nx), float32, optional
+            Written in place; must not be an input.
+
+        Returns
+        -------
+        out : pyopencl.array.Array, (nz, ny, nx), float32
+        """
+        shape = _check_volume("field1", field1)
+        check_field("field2", field2, shape)
+        nz, ny, nx = shape
+        check_field("map1", map1, (ny, nx, 2))
+        check_field("map2", map2, (ny, nx, 2))
+        t = _check_t(t)
+        out = self._out(out, shape, {"field1": field1, "field2": field2})
+        chunk, gsize, lsize = self._launch_geometry(shape)
+        self.k.warp_blend(self.rt.queue, gsize, lsize, field1.data, map1.data,
+                          field2.data, map2.data, t, nx, ny, nz, chunk, out.data)
+        return out
+
+    def blend(self, a, b, t, *, out=None):
+        """Elementwise ``(1 - t) a + t b``.
+
+        Parameters
+        ----------
+        a, b : pyopencl.array.Array, same shape (any), float32
+        t : float in [0, 1]
+            0 gives ``a`` exactly, 1 gives ``b`` exactly.
+        out : pyopencl.array.Array, same shape, float32, optional
+            Written in place; may be ``a`` or ``b`` (each element is read before it
+            is written by the same work-item).
+
+        Returns
+        -------
+        out : pyopencl.array.Array, same shape as ``a``, float32
+        """
+        if not isinstance(a, cla.Array):
+            raise TypeError(f"a: expected a pyopencl.array.Array, got {type(a).__name__}")
+        if a.size > _INT32_MAX:
+            raise ValueError(f"a: expected fewer than 2**31 elements, got {a.size}")
+        check_field("a", a, a.shape)
+        check_field("b", b, a.shape)
+        t = _check_t(t)
+        if out is None:
+            out = cla.empty(self.rt.queue, a.shape, np.float32)
+        check_field("out", out, a.shape)
+        n = int(a.size)
+        if n == 0:
+            return out
+        self.k.blend(self.rt.queue, (n,), work_group((n,)), a.data, b.data, t, n, out.data)
+        return out
+
+
+def cell_centres(nx, ny):
+    """The identity map: cell-centre positions ``(i + 0.5, j + 0.5)``, (ny, nx, 2) float32."""
+    x = np.arange(nx, dtype=np.float32) + np.float32(0.5)
+    y = np.arange(ny, dtype=np.float32) + np.float32(0.5)
+    xx, yy = np.meshgrid(x, y)
+    return np.stack([xx, yy], axis=-1)

@@ -1,0 +1,176 @@
+/* Slice-wise warp of a density field and the blend of two warped fields (paper
+ * section 6, METHOD.md section 4): one 2D view-plane map applied to every depth slice,
+ * D' [k, j, i] = D[k] sampled bilinearly at map[j, i], and D_c = (1 - t) D1' + t D2'.
+ *
+ * Positions are in cell units, cell i's centre at x = i + 0.5, so the lattice
+ * coordinate of a position x is c = x - 0.5 and a map holding the cell centres gives
+ * c = i exactly (i + 0.5 and its difference with 0.5 are exact in float32 for any grid
+ * below 2^22 cells): floor(c) = i, weight 0, the stored value, bit for bit.
+ *
+ * Outside the grid reads as zero, per corner: of the 2 x 2 samples around c, those
+ * whose index lies outside [0, n-1] on either axis read 0 and the others keep their
+ * bilinear weights (no renormalisation). A point within half a cell outside the
+ * outermost centres therefore fades linearly to 0 at one cell beyond them; a point a
+ * whole cell or more beyond them (or a NaN position) reads 0. This is
+ * scipy.ndimage.map_coordinates(order=1, mode="grid-constant", cval=0) and
+ * skimage.transform.warp(order=1, mode="constant", cval=0).
+ *
+ * Work decomposition. The map and the bilinear set-up (floor, weights, validity of the
+ * 4 corners, their in-slice offsets) are the same for every depth slice, so a
+ * work-item computes them once and then loops over `kchunk` consecutive slices:
+ * NDRange (nx, ny, ceil(nz / kchunk)), dimension 0 = x. Per slice a work-item then
+ * does only 4 gathers, 3 lerps and one store; the map (8 bytes per column) is read
+ * nz / kchunk times instead of nz times. The work-group is (lx, ly, 1), so all
+ * work-items of a group share one chunk and the slice loop has a trip count uniform
+ * across the group; PoCL then treats the loop as uniform and still vectorises the
+ * body across x. Measured on PoCL 3.0, 2 cores (table in clfluid/deform/warp.py):
+ * the whole depth per work-item is 3-4x faster than one work-item per voxel at
+ * (100, 100, 50) (0.84 vs 3.2 ms) and 2-3x at (200, 200, 100) (9-13 vs 25-31 ms).
+ *
+ * Memory access: the 4 gathers of a sample are at offsets o, o+1 (x-neighbours, same
+ * cache line mostly) and o+nx, o+nx+1 of the slice; neighbouring work-items have
+ * neighbouring map entries, so for a smooth map their gathers hit the same few cache
+ * lines. The slice loop walks down the depth with stride nx*ny: each slice's gathers
+ * are a fresh set of lines, but the 2D footprint of a work-group is the same in every
+ * slice, which the hardware prefetchers follow well. Stores are contiguous along x.
+ *
+ * FP contraction is off so that the fused warp_blend computes bit for bit the same
+ * samples as warp (and blend the same products): without it LLVM may fuse a*b + c
+ * into an fma in one kernel and not in another.
+ */
+#pragma OPENCL FP_CONTRACT OFF
+
+/* PoCL 3.0 / LLVM 14 calls floor/fmin/fmax out of line, which stops the work-item
+ * loop's vectorisation: helpers are always_inline, clamps are compare-and-select and
+ * floor is a truncation with a correction for negatives. */
+#define INLINE inline __attribute__((always_inline))
+#define MINF(a, b) ((a) < (b) ? (a) : (b))
+#define MAXF(a, b) ((a) > (b) ? (a) : (b))
+
+/* a + t*(b - a): a when t == 0, and a when a == b (a constant region stays exactly
+ * constant, which (1-t)*a + t*b does not guarantee). */
+#define LERP(a, b, t) ((a) + (t) * ((b) - (a)))
+
+/* One axis of the set-up, for position p (cell units) on n >= 1 cells:
+ *   *lo, *hi : in-bounds indices of the two samples (clamped copies, so the gathers
+ *              never leave the array; the validity flags decide whether they count);
+ *   *vlo, *vhi : whether the lower / upper sample is inside the grid;
+ *   returns the weight of the upper sample, in [0, 1).
+ * c is clamped to [-1, n] first: beyond that both samples are outside anyway, the
+ * int conversion cannot overflow, and a NaN (every comparison false) becomes -1, i.e.
+ * outside. Truncation rounds toward zero, so negatives are corrected by one. */
+INLINE float axis_setup(const float p, const int n, int *lo, int *hi, int *vlo, int *vhi)
+{
+    float c = p - 0.5f;
+    c = c > -1.0f ? c : -1.0f; /* also NaN -> -1 */
+    c = MINF(c, (float)n);
+    int i = (int)c;
+    i = c < (float)i ? i - 1 : i; /* floor */
+    const float t = c - (float)i;
+    *vlo = i >= 0 && i <= n - 1;
+    *vhi = i + 1 <= n - 1;          /* i + 1 >= 0 always (i >= -1) */
+    *lo = i < 0 ? 0 : (i > n - 1 ? n - 1 : i);
+    *hi = i + 1 > n - 1 ? n - 1 : i + 1;
+    return t;
+}
+
+/* The per-column part of a bilinear sample: 4 in-slice offsets, 4 validity flags,
+ * 2 weights. */
+typedef struct {
+    int o00, o10, o01, o11;
+    int v00, v10, v01, v11;
+    float tx, ty;
+} bilinear_t;
+
+INLINE bilinear_t bilinear_setup(const __global float *restrict map, const int i,
+                                 const int j, const int nx, const int ny)
+{
+    bilinear_t b;
+    /* the map is (ny, nx, 2) interleaved (x, y): two adjacent loads per work-item,
+     * neighbouring work-items 8 bytes apart */
+    const int m = 2 * (i + nx * j);
+    const float px = map[m], py = map[m + 1];
+    int x0, x1, vx0, vx1, y0, y1, vy0, vy1;
+    b.tx = axis_setup(px, nx, &x0, &x1, &vx0, &vx1);
+    b.ty = axis_setup(py, ny, &y0, &y1, &vy0, &vy1);
+    b.o00 = x0 + nx * y0;
+    b.o10 = x1 + nx * y0;
+    b.o01 = x0 + nx * y1;
+    b.o11 = x1 + nx * y1;
+    b.v00 = vx0 && vy0;
+    b.v10 = vx1 && vy0;
+    b.v01 = vx0 && vy1;
+    b.v11 = vx1 && vy1;
+    return b;
+}
+
+/* Sample slice `s` (pointer offset s = k*nx*ny, applied to the uniform base pointer
+ * inside the index so the gathers stay 32-bit-indexed off one base register).
+ * Loads are unconditional (in-bounds by construction) and then selected, so the
+ * vectorised loop uses plain gathers and blends, no masked loads. */
+INLINE float bilinear_sample(const __global float *restrict q, const int s,
+                             const bilinear_t b)
+{
+    const float a00 = q[s + b.o00], a10 = q[s + b.o10];
+    const float a01 = q[s + b.o01], a11 = q[s + b.o11];
+    const float c00 = b.v00 ? a00 : 0.0f, c10 = b.v10 ? a10 : 0.0f;
+    const float c01 = b.v01 ? a01 : 0.0f, c11 = b.v11 ? a11 : 0.0f;
+    return LERP(LERP(c00, c10, b.tx), LERP(c01, c11, b.tx), b.ty);
+}
+
+/* out[k, j, i] = field[k] sampled at map[j, i], for the kchunk slices of chunk
+ * get_global_id(2). field, out: (nz, ny, nx); map: (ny, nx, 2). */
+__kernel void warp(__global const float *restrict field, __global const float *restrict map,
+                   const int nx, const int ny, const int nz, const int kchunk,
+                   __global float *restrict out)
+{
+    const int i = get_global_id(0), j = get_global_id(1);
+    const int k0 = get_global_id(2) * kchunk;
+    if (i >= nx || j >= ny || k0 >= nz)
+        return;
+    const int k1 = MINF(k0 + kchunk, nz);
+    const bilinear_t b = bilinear_setup(map, i, j, nx, ny);
+    const int slice = nx * ny;
+    for (int k = k0; k < k1; ++k) {
+        const int s = k * slice;
+        out[s + i + nx * j] = bilinear_sample(field, s, b);
+    }
+}
+
+/* Fused D_c = (1 - t) warp(field1, map1) + t warp(field2, map2) in one pass: the two
+ * warped fields are never written (per slice 8 gathers and 1 store instead of
+ * 2 x (4 gathers + 1 store) + 2 reads + 1 store). (1 - t)*a + t*b, not a + t*(b - a),
+ * so that t = 0 gives a and t = 1 gives b exactly. */
+__kernel void warp_blend(__global const float *restrict field1,
+                         __global const float *restrict map1,
+                         __global const float *restrict field2,
+                         __global const float *restrict map2, const float t,
+                         const int nx, const int ny, const int nz, const int kchunk,
+                         __global float *restrict out)
+{
+    const int i = get_global_id(0), j = get_global_id(1);
+    const int k0 = get_global_id(2) * kchunk;
+    if (i >= nx || j >= ny || k0 >= nz)
+        return;
+    const int k1 = MINF(k0 + kchunk, nz);
+    const bilinear_t b1 = bilinear_setup(map1, i, j, nx, ny);
+    const bilinear_t b2 = bilinear_setup(map2, i, j, nx, ny);
+    const float s = 1.0f - t;
+    const int slice = nx * ny;
+    for (int k = k0; k < k1; ++k) {
+        const int o = k * slice;
+        const float a = bilinear_sample(field1, o, b1);
+        const float c = bilinear_sample(field2, o, b2);
+        out[o + i + nx * j] = s * a + t * c;
+    }
+}
+
+/* out = (1 - t) a + t b elementwise over n floats; 1D NDRange, contiguous. */
+__kernel void blend(__global const float *restrict a, __global const float *restrict b,
+                    const float t, const int n, __global float *restrict out)
+{
+    const int g = get_global_id(0);
+    if (g >= n)
+        return;
+    out[g] = (1.0f - t) * a[g] + t * b[g];
+}

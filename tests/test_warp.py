@@ -1,0 +1,178 @@
+"""kernels/warp.cl (slice-wise warp, blend) against clfluid.reference.warp and skimage."""
+
+import numpy as np
+import pyopencl.array as cla
+import pytest
+from skimage.transform import AffineTransform
+from skimage.transform import warp as sk_warp
+
+from clfluid.deform.warp import SliceWarp, cell_centres
+from clfluid.reference import warp as ref
+from clfluid.testing import assert_close, random_field
+from tests.conftest import AWKWARD
+
+
+def _random_map(rng, nx, ny, reach=3.0):
+    """Source positions uniform over the grid extended by ``reach`` cells on each side."""
+    x = rng.uniform(-reach, nx + reach, size=(ny, nx))
+    y = rng.uniform(-reach, ny + reach, size=(ny, nx))
+    return np.stack([x, y], axis=-1).astype(np.float32)
+
+
+def _dev(rt, a):
+    return cla.to_device(rt.queue, np.ascontiguousarray(a))
+
+
+@pytest.fixture(scope="module")
+def sw(rt):
+    return SliceWarp(rt)
+
+
+@pytest.mark.parametrize("slices_per_item", [None, 1, 4])
+@pytest.mark.parametrize("res", AWKWARD)
+def test_warp_matches_reference_with_maps_reaching_outside(rt, rng, res, slices_per_item):
+    nx, ny, nz = res
+    field = random_field(rng, (nz, ny, nx), 0.0, 1.0)
+    xy = _random_map(rng, nx, ny)
+    # and points exactly on the outermost centres and half a cell beyond them
+    xy[0, :4] = [[0.5, 0.5], [nx - 0.5, ny - 0.5], [0.0, 3.0], [nx, 2.5]]
+    got = SliceWarp(rt, slices_per_item=slices_per_item).warp(_dev(rt, field), _dev(rt, xy)).get()
+    assert_close(got, ref.warp(field, xy), atol=2e-6, name="warp")
+    assert np.any(got != 0), "the map must hit the grid somewhere"
+
+
+def test_warp_agrees_with_skimage_affine_warp(rt, rng, sw):
+    """skimage's own Cython bilinear warp (a matrix transform, not map_coordinates)."""
+    nx, ny = 33, 17
+    image = random_field(rng, (ny, nx), 0.0, 1.0)
+    # rotation + shear-free scale + translation, in skimage's (col, row) index space
+    tform = AffineTransform(rotation=0.3, scale=(1.1, 0.9), translation=(2.5, -3.25))
+    col, row = np.meshgrid(np.arange(nx, dtype=np.float64), np.arange(ny, dtype=np.float64))
+    src = tform(np.stack([col.ravel(), row.ravel()], axis=1)).reshape(ny, nx, 2)
+    xy = (src + 0.5).astype(np.float32)  # index -> position in cell units
+    expected = sk_warp(image.astype(np.float64), tform, order=1, mode="constant", cval=0.0,
+                       preserve_range=True, clip=False)
+    got = sw.warp(_dev(rt, image[None]), _dev(rt, xy)).get()[0]
+    assert np.count_nonzero(expected == 0) > 10, "the transform should reach outside"
+    assert_close(got, expected, atol=2e-5, name="warp vs skimage")
+
+
+@pytest.mark.parametrize("res", AWKWARD)
+def test_identity_map_is_exact_and_a_shift_changes_the_field(rt, rng, sw, res):
+    nx, ny, nz = res
+    field = random_field(rng, (nz, ny, nx))
+    f = _dev(rt, field)
+    ident = cell_centres(nx, ny)
+    np.testing.assert_array_equal(sw.warp(f, _dev(rt, ident)).get(), field)
+    moved = sw.warp(f, _dev(rt, ident + np.float32(0.3))).get()
+    assert np.abs(moved - field).max() > 0.1
+
+
+@pytest.mark.parametrize("shift", [(2, 0), (0, -3), (-1, 4)])
+def test_integer_translation_shifts_exactly_and_reads_zero_outside(rt, rng, sw, shift):
+    nx, ny, nz = 13, 11, 7
+    dx, dy = shift
+    field = random_field(rng, (nz, ny, nx), 0.5, 1.0)
+    xy = cell_centres(nx, ny) + np.array([dx, dy], np.float32)
+    got = sw.warp(_dev(rt, field), _dev(rt, xy)).get()
+    # out[k, j, i] = field[k, j + dy, i + dx] where that is inside, else 0
+    expected = np.zeros_like(field)
+    dst = (slice(None), slice(max(0, -dy), ny - max(0, dy)), slice(max(0, -dx), nx - max(0, dx)))
+    src = (slice(None), slice(max(0, dy), ny + min(0, dy)), slice(max(0, dx), nx + min(0, dx)))
+    expected[dst] = field[src]
+    np.testing.assert_array_equal(got, expected)
+
+
+def test_outside_reads_zero_half_cell_fades_and_nan_reads_zero(rt, sw):
+    nx, ny, nz = 13, 11, 3
+    field = np.ones((nz, ny, nx), np.float32)
+    xy = cell_centres(nx, ny)
+    xy[0, 0] = [-0.5, 5.5]           # one cell left of the first centre: 0
+    xy[0, 1] = [0.0, 5.5]            # half a cell left: half weight on the first centre
+    xy[0, 2] = [nx + 10.0, 5.5]      # far right
+    xy[0, 3] = [5.5, -1e6]           # far below
+    xy[0, 4] = [np.nan, 5.5]         # not a position
+    xy[0, 5] = [nx, ny]              # the top-right corner: a quarter of one centre
+    got = sw.warp(_dev(rt, field), _dev(rt, xy)).get()
+    np.testing.assert_array_equal(got[:, 0, :6], np.tile([0, 0.5, 0, 0, 0, 0.25], (nz, 1)))
+
+
+def test_field_constant_per_slice_keeps_its_value_inside_the_grid(rt, rng, sw):
+    nx, ny, nz = 33, 17, 9
+    values = rng.uniform(0.1, 2.0, size=nz).astype(np.float32)
+    field = np.broadcast_to(values[:, None, None], (nz, ny, nx)).copy()
+    xy = _random_map(rng, nx, ny, reach=2.0)
+    got = sw.warp(_dev(rt, field), _dev(rt, xy)).get()
+    inside = ((xy[..., 0] >= 0.5) & (xy[..., 0] <= nx - 0.5)
+              & (xy[..., 1] >= 0.5) & (xy[..., 1] <= ny - 0.5))
+    assert inside.sum() > 100 and (~inside).sum() > 100
+    np.testing.assert_array_equal(got[:, inside], np.broadcast_to(values[:, None], (nz, inside.sum())))
+    assert np.all(got[:, ~inside] < values[:, None] + 1e-6)  # fading outside, never above
+
+
+@pytest.mark.parametrize("res", AWKWARD)
+def test_warp_blend_equals_blend_of_warps_and_reproduces_the_ends(rt, rng, sw, res):
+    nx, ny, nz = res
+    f1, f2 = (random_field(rng, (nz, ny, nx), 0.0, 1.0) for _ in range(2))
+    m1, m2 = (_random_map(rng, nx, ny, reach=2.0) for _ in range(2))
+    d1, d2, dm1, dm2 = (_dev(rt, a) for a in (f1, f2, m1, m2))
+    w1, w2 = sw.warp(d1, dm1), sw.warp(d2, dm2)
+    for t in (0.0, 0.3, 0.5, 1.0):
+        fused = sw.warp_blend(d1, dm1, d2, dm2, t).get()
+        np.testing.assert_array_equal(fused, sw.blend(w1, w2, t).get())
+        assert_close(fused, ref.warp_blend(f1, m1, f2, m2, t), atol=2e-6, name=f"warp_blend t={t}")
+    np.testing.assert_array_equal(sw.warp_blend(d1, dm1, d2, dm2, 0).get(), w1.get())
+    np.testing.assert_array_equal(sw.warp_blend(d1, dm1, d2, dm2, 1).get(), w2.get())
+
+
+def test_blend_matches_reference_and_is_exact_at_the_ends(rt, rng, sw):
+    a, b = random_field(rng, (7, 11, 13)), random_field(rng, (7, 11, 13))
+    da, db = _dev(rt, a), _dev(rt, b)
+    assert_close(sw.blend(da, db, 0.25).get(), ref.blend(a, b, 0.25), name="blend")
+    np.testing.assert_array_equal(sw.blend(da, db, 0.0).get(), a)
+    np.testing.assert_array_equal(sw.blend(da, db, 1.0).get(), b)
+    out = cla.empty_like(da)
+    assert sw.blend(da, db, 0.5, out=out) is out
+
+
+def test_out_argument_is_used_and_returned(rt, rng, sw):
+    nx, ny, nz = 13, 11, 7
+    f = _dev(rt, random_field(rng, (nz, ny, nx)))
+    m = _dev(rt, cell_centres(nx, ny))
+    out = cla.empty_like(f)
+    assert sw.warp(f, m, out=out) is out
+    assert sw.warp_blend(f, m, f, m, 0.5, out=out) is out
+    np.testing.assert_array_equal(out.get(), f.get())
+
+
+def test_argument_validation_names_the_parameter(rt, sw):
+    q = rt.queue
+    nx, ny, nz = 13, 11, 7
+    f = cla.zeros(q, (nz, ny, nx), np.float32)
+    m = cla.zeros(q, (ny, nx, 2), np.float32)
+    with pytest.raises(TypeError, match="field: expected a pyopencl.array.Array, got ndarray"):
+        sw.warp(np.zeros((nz, ny, nx), np.float32), m)
+    with pytest.raises(ValueError, match=r"field: expected a 3D array .* got shape \(11, 13\)"):
+        sw.warp(cla.zeros(q, (ny, nx), np.float32), m)
+    with pytest.raises(TypeError, match="field: expected dtype float32, got float64"):
+        sw.warp(cla.zeros(q, (nz, ny, nx), np.float64), m)
+    with pytest.raises(ValueError, match=r"source_xy: expected shape \(11, 13, 2\), got \(13, 11, 2\)"):
+        sw.warp(f, cla.zeros(q, (nx, ny, 2), np.float32))
+    with pytest.raises(ValueError, match="out: must not be the same array as input field"):
+        sw.warp(f, m, out=f)
+    with pytest.raises(ValueError, match=r"out: expected shape \(7, 11, 13\)"):
+        sw.warp(f, m, out=cla.zeros(q, (nz, ny, nx + 1), np.float32))
+    with pytest.raises(ValueError, match=r"field2: expected shape \(7, 11, 13\), got \(6, 11, 13\)"):
+        sw.warp_blend(f, m, cla.zeros(q, (nz - 1, ny, nx), np.float32), m, 0.5)
+    with pytest.raises(ValueError, match=r"map2: expected shape \(11, 13, 2\)"):
+        sw.warp_blend(f, m, f, cla.zeros(q, (ny, nx), np.float32), 0.5)
+    with pytest.raises(ValueError, match=r"t: expected 0 <= t <= 1, got 1.5"):
+        sw.warp_blend(f, m, f, m, 1.5)
+    with pytest.raises(TypeError, match="t: expected a real number"):
+        sw.blend(f, f, "half")
+    with pytest.raises(ValueError, match="t: expected a finite number"):
+        sw.blend(f, f, float("nan"))
+    with pytest.raises(ValueError, match=r"b: expected shape \(7, 11, 13\)"):
+        sw.blend(f, m, 0.5)
+    with pytest.raises(ValueError, match="slices_per_item: expected None or an integer >= 1, got 0"):
+        SliceWarp(rt, slices_per_item=0)
