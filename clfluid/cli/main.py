@@ -46,6 +46,22 @@ def _parser():
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_device(s)
 
+    i = sub.add_parser("interpolate", help="deform and blend two simulated sequences (the paper's method)",
+                       description="Deform two simulation run folders to a common, interpolated centre line "
+                                   "(slice-wise rigid MLS) and blend them with ratio t, speed-matched. Writes "
+                                   "DIR/frames/density_NNNN.exr (same layout as simulate) and DIR/run.json "
+                                   "(resolved config, t and fractional source indices per output frame, centre "
+                                   "lines, speeds, timings).",
+                       epilog="example: clfluid interpolate experiments/interpolations/wind_quick.yaml --out runs/wind_interp",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    i.add_argument("config", help="interpolation config (YAML); see README 'Interpolation config'")
+    i.add_argument("--out", required=True, help="output run folder (created)")
+    i.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config value, dotted key, YAML value (repeatable), e.g. t.value=0.25")
+    i.add_argument("--overwrite", action="store_true", help="replace the frames of an existing run folder")
+    i.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_device(i)
+
     b = sub.add_parser("bench", help="benchmarks (print figures; never part of the tests)",
                        description="Benchmarks. `clfluid bench sim` times the simulator stages on the paper's grids.")
     b.add_argument("what", choices=["sim"], help="what to benchmark")
@@ -78,18 +94,21 @@ def main(argv=None) -> int:
 
     from clfluid.cl.runtime import NoOpenCLDeviceError
     from clfluid.config.loader import ConfigError
+    from clfluid.deform.centre_line import CentreLineError
     from clfluid.io.frames import FrameError
     from clfluid.sim.runner import Interrupted, RunFolderError
 
     try:
         if args.command == "simulate":
             return _simulate(args)
+        if args.command == "interpolate":
+            return _interpolate(args)
         if args.command == "bench":
             from clfluid.bench.sim import main as bench_sim
             return bench_sim(args)
         if args.command == "devices":
             return _devices()
-    except (ConfigError, RunFolderError, FrameError, NoOpenCLDeviceError) as exc:
+    except (ConfigError, RunFolderError, FrameError, CentreLineError, NoOpenCLDeviceError) as exc:
         return _die(str(exc), 2)
     except Interrupted as exc:
         print(f"clfluid: {exc}", file=sys.stderr)
@@ -120,6 +139,22 @@ def _simulate(args) -> int:
           f"  solver: mean {rec['solver']['mean_iterations']:.1f} iterations, max |div u| "
           f"{max(rec['solver']['max_divergence_cells_per_step'], default=0.0):.2e} cells/step; "
           f"probe mean speed {rec['probe']['mean_speed_m_s']:.4g} m/s")
+    return 0
+
+
+def _interpolate(args) -> int:
+    from clfluid.cl import get_runtime
+    from clfluid.config.interpolation import load_interpolation_config
+    from clfluid.deform.runner import run_interpolation
+
+    cfg = load_interpolation_config(args.config, args.overrides)
+    rt = get_runtime(args.device)
+    rec = run_interpolation(cfg, args.out, rt, src=args.config, overwrite=args.overwrite,
+                            progress=not args.no_progress)
+    t = rec["timings"]
+    print(f"complete: {rec['frames']['count']} frames in {args.out}/frames (t {rec['t'][0]:.3g} -> {rec['t'][-1]:.3g}, "
+          f"speed mode {rec['speed']['mode']}); compute {t['compute_s']:.2f} s "
+          f"({t['compute_ms_per_frame']:.1f} ms/frame), I/O {t['io_s']:.2f} s")
     return 0
 
 

@@ -1,0 +1,248 @@
+"""Run an interpolation into a run folder (``clfluid interpolate``).
+
+Streaming: for each output frame only the (at most four) input frames it reads are in
+memory; frames are written atomically as they are produced, then ``run.json`` with the
+resolved config, t and the fractional source indices of every output frame, the centre
+lines, speeds and timings.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import time as _time
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pyopencl.array as cla
+
+from clfluid.config.interpolation import InterpolationConfig
+from clfluid.config.loader import ConfigError, to_dict
+from clfluid.deform import centre_line as cl_line
+from clfluid.deform import speed as speed_mod
+from clfluid.deform.interpolate import Interpolator
+from clfluid.io.frames import FrameError, frame_name, list_frames, read_frame, write_frame
+from clfluid.io.run_folder import RUN_JSON, config_hash, provenance, read_json, write_json
+from clfluid.sim.runner import RunFolderError
+
+logger = logging.getLogger(__name__)
+
+
+class InputSequence:
+    """One input run folder: its frames, read on demand (two cached)."""
+
+    def __init__(self, run_dir, label, src):
+        self.dir = Path(run_dir)
+        self.label = label
+        if not (self.dir / RUN_JSON).is_file():
+            raise ConfigError(src, f"inputs.{label}", f"{self.dir} is not a run folder (no {RUN_JSON}); run `clfluid simulate` first")
+        self.record = read_json(self.dir / RUN_JSON)
+        self.paths = list_frames(self.dir)
+        if not self.paths:
+            raise ConfigError(src, f"inputs.{label}", f"{self.dir} has no frames (frames/density_NNNN.exr)")
+        expected = [frame_name(i) for i in range(len(self.paths))]
+        if [p.name for p in self.paths] != expected:
+            missing = sorted(set(expected) - {p.name for p in self.paths})
+            raise FrameError(f"{self.dir}/frames: frames are not numbered 0..{len(self.paths) - 1} (missing {missing[:3]})")
+        first = read_frame(self.paths[0])
+        self.shape = first.density.shape
+        self.voxel_size = first.voxel_size
+        self._read = lru_cache(maxsize=2)(self._read_uncached)
+
+    def __len__(self):
+        return len(self.paths)
+
+    def _read_uncached(self, i: int) -> np.ndarray:
+        d = read_frame(self.paths[i]).density
+        if d.shape != self.shape:
+            raise FrameError(f"{self.paths[i]}: volume shape {d.shape} differs from frame 0's {self.shape}")
+        if not np.all(np.isfinite(d)):
+            raise FrameError(f"{self.paths[i]}: density holds NaN or infinite values")
+        return d
+
+    def frame(self, i: int) -> np.ndarray:
+        return self._read(int(i))
+
+    def at(self, index: float) -> np.ndarray:
+        """The density at a fractional frame index (linear between neighbours)."""
+        return speed_mod.sample(self.frame, index, n_frames=len(self))
+
+    def mean_speed(self):
+        return self.record.get("probe", {}).get("mean_speed_m_s")
+
+
+def _t_values(cfg: InterpolationConfig, n: int) -> np.ndarray:
+    t = cfg.t
+    k = np.arange(n, dtype=np.float64)
+    if t.kind == "constant":
+        return np.full(n, t.value)
+    if t.kind == "ramp":
+        return np.full(n, t.start) if n == 1 else t.start + (t.end - t.start) * k / (n - 1)
+    frames = np.array([f for f, _ in t.keys])
+    values = np.array([v for _, v in t.keys])
+    return np.interp(k, frames, values)
+
+
+def _schedule(cfg, n1, n2, v1, v2):
+    """(t, index1, index2) per output frame."""
+    mode = cfg.speed.mode
+    if mode == "none":
+        n = min(n1, n2) if cfg.frames is None else cfg.frames
+        k = np.arange(n, dtype=np.float64)
+        return _t_values(cfg, n), k, k
+    if mode == "paper":
+        sched = speed_mod.playback_indices(n1, n2, v1, v2, mode="paper")
+        n = sched.n_out if cfg.frames is None else cfg.frames
+        return _t_values(cfg, n), sched.index1[:n] if n <= sched.n_out else None, sched.index2[:n] if n <= sched.n_out else None
+    # interpolated: the output length depends on t, and a ramp of t on the length
+    n = min(n1, n2) if cfg.frames is None else cfg.frames
+    for _ in range(50):
+        t = _t_values(cfg, n)
+        sched = speed_mod.playback_indices(n1, n2, v1, v2, mode="interpolated", t=t, n_out=n)
+        if sched.n_out == n or cfg.frames is not None:
+            return t, sched.index1, sched.index2
+        n = sched.n_out
+    return t, sched.index1, sched.index2
+
+
+def _lines(spec, seq: InputSequence, cfg: InterpolationConfig, label, src):
+    """A function frame_index -> control points (n, 2), and a description for run.json."""
+    n = cfg.centre_lines.control_points
+    nz, ny, nx = seq.shape
+    key = f"centre_lines.{label}"
+    auto = cfg.centre_lines.auto
+
+    def checked(points, what):
+        try:
+            cl_line.check_inside(points, nx, ny, f"{key}{what}")
+        except cl_line.CentreLineError as exc:
+            raise ConfigError(src, None, str(exc)) from None
+        return points
+
+    if spec == "auto":
+        if auto.per_frame:
+            def line_at(index):
+                return cl_line.resample(cl_line.extract(seq.at(index), threshold=auto.threshold,
+                                                        smooth=auto.smooth, axis=auto.axis), n)
+            return line_at, {"kind": "auto", "per_frame": True}
+        total = np.zeros(seq.shape)
+        for i in range(len(seq)):
+            total += seq.frame(i)
+        try:
+            poly = cl_line.extract(total / len(seq), threshold=auto.threshold, smooth=auto.smooth, axis=auto.axis)
+        except cl_line.CentreLineError as exc:
+            raise ConfigError(src, key, f"auto extraction from {seq.dir}: {exc}") from None
+        pts = cl_line.resample(poly, n)
+        return (lambda index: pts), {"kind": "auto", "per_frame": False, "polyline": poly.tolist()}
+    try:
+        if isinstance(spec, (list, tuple)) and spec and isinstance(spec[0], dict):
+            keys = []
+            for i, item in enumerate(spec):
+                if set(item) != {"frame", "line"}:
+                    raise ConfigError(src, f"{key}[{i}]", f"expected keys frame and line, got {sorted(item)}")
+                keys.append((item["frame"], checked(cl_line.as_polyline(item["line"], f"{key}[{i}].line"), f"[{i}]")))
+            kf = cl_line.KeyframedLine(keys, key)
+            return (lambda index: kf.at(index, n)), {"kind": "keys", "keys": [[f, np.asarray(l).tolist()] for f, l in keys]}
+        poly = checked(cl_line.as_polyline(spec, key), "")
+    except cl_line.CentreLineError as exc:
+        raise ConfigError(src, None, str(exc)) from None
+    pts = cl_line.resample(poly, n)
+    return (lambda index: pts), {"kind": "polyline", "polyline": poly.tolist()}
+
+
+def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", overwrite=False, progress=True) -> dict:
+    """Deform and blend ``cfg.inputs`` into folder ``out``; returns the run record.
+
+    Everything is validated (inputs, grids, speeds, schedule, centre lines) before any
+    file is written.
+    """
+    t_start = _time.perf_counter()
+    s1 = InputSequence(cfg.inputs.first, "first", src)
+    s2 = InputSequence(cfg.inputs.second, "second", src)
+    if s1.shape != s2.shape:
+        raise ConfigError(src, "inputs", f"the two inputs' grids differ: {s1.dir} has (nz, ny, nx) = {s1.shape}, "
+                                         f"{s2.dir} has {s2.shape}")
+    v1 = cfg.speed.v1 if cfg.speed.v1 is not None else s1.mean_speed()
+    v2 = cfg.speed.v2 if cfg.speed.v2 is not None else s2.mean_speed()
+    if cfg.speed.mode != "none":
+        for name, v in (("v1", v1), ("v2", v2)):
+            if v is None or not np.isfinite(v) or v <= 0:
+                raise ConfigError(src, f"speed.{name}", f"expected a positive probe speed (from the config or run.json), got {v!r}")
+    t_all, index1, index2 = _schedule(cfg, len(s1), len(s2), v1, v2)
+    if index1 is None or (len(index1) and (index1[-1] > len(s1) - 1 + 1e-9 or index2[-1] > len(s2) - 1 + 1e-9)):
+        raise ConfigError(src, "frames", f"{cfg.frames} output frames would read past the inputs' "
+                                         f"{len(s1)} and {len(s2)} frames at these speeds")
+    line1, desc1 = _lines(cfg.centre_lines.first, s1, cfg, "first", src)
+    line2, desc2 = _lines(cfg.centre_lines.second, s2, cfg, "second", src)
+
+    out = Path(out)
+    if out.exists() and any(out.iterdir()) and not overwrite:
+        raise RunFolderError(f"{out}: folder exists and is not empty; use --overwrite to replace it")
+    # Frames go to a staging folder beside DIR, renamed into place only when every frame
+    # is written: an input frame found broken half-way leaves DIR untouched.
+    stage = out.parent / f".{out.name}.partial"
+    if stage.exists():
+        shutil.rmtree(stage)
+    stage.mkdir(parents=True)
+    try:
+        rec = _interpolate_into(cfg, stage, rt, s1, s2, v1, v2, t_all, index1, index2, line1, line2,
+                                desc1, desc2, progress, t_start)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    if out.exists():
+        shutil.rmtree(out)
+    stage.rename(out)
+    return rec
+
+
+def _interpolate_into(cfg, out, rt, s1, s2, v1, v2, t_all, index1, index2, line1, line2, desc1, desc2,
+                      progress, t_start):
+    from tqdm import tqdm
+
+    interp = Interpolator(rt, s1.shape, variant=cfg.deformation.variant, alpha=cfg.deformation.alpha)
+    q = rt.queue
+    d1 = cla.empty(q, s1.shape, np.float32)
+    d2 = cla.empty(q, s1.shape, np.float32)
+    result = cla.empty(q, s1.shape, np.float32)
+    io_s = compute_s = 0.0
+    lines_p, lines_q = [], []
+    for k in tqdm(range(len(t_all)), desc=f"interpolate {cfg.name}", unit="frame", disable=not progress, dynamic_ncols=True):
+        t0 = _time.perf_counter()
+        a, b = s1.at(index1[k]), s2.at(index2[k])
+        d1.set(np.ascontiguousarray(a, np.float32))
+        d2.set(np.ascontiguousarray(b, np.float32))
+        t1 = _time.perf_counter()
+        p, qq = line1(index1[k]), line2(index2[k])
+        interp.frame(d1, d2, p, qq, float(t_all[k]), out=result)
+        host = result.get()
+        t2 = _time.perf_counter()
+        write_frame(out / "frames" / frame_name(k), host, voxel_size=s1.voxel_size, frame=k, time=float(k), step=-1)
+        io_s += (t1 - t0) + (_time.perf_counter() - t2)
+        compute_s += t2 - t1
+        lines_p.append(np.asarray(p).tolist())
+        lines_q.append(np.asarray(qq).tolist())
+    resolved = to_dict(cfg)
+    rec = {
+        "kind": "interpolation",
+        "status": "complete",
+        "config": resolved,
+        "config_hash": config_hash(resolved),
+        "provenance": provenance(rt),
+        "inputs": {"first": {"dir": str(s1.dir), "frames": len(s1), "mean_speed_m_s": v1},
+                   "second": {"dir": str(s2.dir), "frames": len(s2), "mean_speed_m_s": v2}},
+        "frames": {"count": len(t_all), "pattern": "frames/density_%04d.exr", "channels": ["density"]},
+        "t": t_all.tolist(),
+        "source_index": {"first": np.asarray(index1).tolist(), "second": np.asarray(index2).tolist()},
+        "speed": {"mode": cfg.speed.mode, "v1": v1, "v2": v2,
+                  "rate_first": (v2 / v1) if cfg.speed.mode == "paper" else None},
+        "centre_lines": {"first": desc1, "second": desc2, "control_points_first": lines_p,
+                         "control_points_second": lines_q,
+                         "intermediate": [((1 - t) * np.asarray(p) + t * np.asarray(qq)).tolist()
+                                          for t, p, qq in zip(t_all, lines_p, lines_q)]},
+        "timings": {"compute_s": compute_s, "io_s": io_s, "total_s": _time.perf_counter() - t_start,
+                    "compute_ms_per_frame": 1e3 * compute_s / max(len(t_all), 1)},
+    }
+    write_json(out / RUN_JSON, rec)
+    return rec

@@ -1,0 +1,18 @@
+# Interpolation between a calm and a windy quick plume (the paper's Fig. 3b, small).
+# Make the inputs first (paths are relative to where clfluid runs):
+#   clfluid simulate experiments/simulations/wind_quick.yaml --out runs/calm  --set 'wind.strength={kind: constant, value: 0.0}'
+#   clfluid simulate experiments/simulations/wind_quick.yaml --out runs/windy --set 'wind.strength={kind: constant, value: 0.6}'
+# then: clfluid interpolate experiments/interpolations/wind_quick.yaml --out runs/wind_interp
+# Lengths are in cells of the view plane (x right, y up); see clfluid/config/interpolation.py.
+name: wind_quick_interp
+inputs:
+  first: runs/calm              # D1, t = 0
+  second: runs/windy            # D2, t = 1
+centre_lines:
+  first: auto                   # extracted from the time-averaged, depth-integrated density
+  second: auto
+  auto: {threshold: 0.02, smooth: 2.0, axis: y, per_frame: true}
+  control_points: 32
+deformation: {variant: rigid, alpha: 1.0}
+t: {kind: ramp, start: 0.0, end: 1.0}   # over the output frames
+speed: {mode: paper}            # D1 played at v2/v1 times its speed (probe means from run.json)
