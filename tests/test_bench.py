@@ -27,3 +27,15 @@ def test_bench_rejects_a_malformed_resolution():
     res = subprocess.run([sys.executable, "-m", "clfluid", "bench", "sim", "--resolution", "20x20x10"],
                          cwd=REPO, capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and "NX,NY,NZ" in res.stderr
+
+
+def test_bench_deform_prints_map_warp_blend_and_the_numpy_ratio(tmp_path):
+    out = tmp_path / "deform.json"
+    res = subprocess.run([sys.executable, "-m", "clfluid", "bench", "deform", "--resolution", "20,16,6",
+                          "--points", "8", "--repeats", "2", "--json", str(out)],
+                         cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert "(20, 16, 6)" in res.stdout and "warp+blend" in res.stdout
+    (case,) = json.loads(out.read_text())["cases"]
+    assert case["grid"] == [20, 16, 6] and case["n"] == 8
+    assert case["frame_ms"] > 0 and case["numpy_frame_ms"] > 0 and case["speedup"] > 0

@@ -139,20 +139,25 @@ def _table(results, bw):
     return "\n".join(lines)
 
 
+def parse_resolutions(texts):
+    """``["100,100,50", ...]`` -> ``[(100, 100, 50), ...]``; ConfigError on a bad one."""
+    from clfluid.config.loader import ConfigError
+
+    grids = []
+    for text in texts:
+        try:
+            nx, ny, nz = (int(s) for s in text.split(","))
+        except ValueError:
+            raise ConfigError("--resolution", None, f"expected NX,NY,NZ integers, got {text!r}") from None
+        grids.append((nx, ny, nz))
+    return grids
+
+
 def main(args) -> int:
     from clfluid.cl import get_runtime
 
     rt = get_runtime(args.device)
-    grids = PAPER_GRIDS
-    if args.resolution:
-        grids = []
-        for text in args.resolution:
-            try:
-                nx, ny, nz = (int(s) for s in text.split(","))
-            except ValueError:
-                from clfluid.config.loader import ConfigError
-                raise ConfigError("--resolution", None, f"expected NX,NY,NZ integers, got {text!r}") from None
-            grids.append((nx, ny, nz))
+    grids = parse_resolutions(args.resolution) if args.resolution else PAPER_GRIDS
     bw = copy_bandwidth(rt)
     results = [bench_grid(rt, g, steps=args.steps, warmup=args.warmup, tolerance=args.tolerance)
                for g in grids]

@@ -63,13 +63,17 @@ def _parser():
     _add_device(i)
 
     b = sub.add_parser("bench", help="benchmarks (print figures; never part of the tests)",
-                       description="Benchmarks. `clfluid bench sim` times the simulator stages on the paper's grids.")
-    b.add_argument("what", choices=["sim"], help="what to benchmark")
+                       description="Benchmarks. `clfluid bench sim` times the simulator stages on the paper's grids; "
+                                   "`clfluid bench deform` the interpolation per output frame, against NumPy.")
+    b.add_argument("what", choices=["sim", "deform"], help="sim: the simulator's stages; deform: map, warp and blend per interpolated frame")
     b.add_argument("--resolution", action="append", default=None, metavar="NX,NY,NZ",
                    help="grid(s) to time (default: 100,100,50 and 200,200,100)")
     b.add_argument("--steps", type=int, default=20, help="timed steps per grid after warm-up (default 20)")
     b.add_argument("--warmup", type=int, default=30, help="untimed steps first, so the plume develops (default 30)")
     b.add_argument("--tolerance", type=float, default=None, help="pressure relative-residual tolerance (default: config)")
+    b.add_argument("--points", type=int, action="append", default=None, metavar="N",
+                   help="deform: control points per line (default: 32, 64 and 128)")
+    b.add_argument("--repeats", type=int, default=9, help="deform: timed repeats per case (default 9)")
     b.add_argument("--json", default=None, help="also write the results to this JSON file")
     _add_device(b)
 
@@ -104,6 +108,9 @@ def main(argv=None) -> int:
         if args.command == "interpolate":
             return _interpolate(args)
         if args.command == "bench":
+            if args.what == "deform":
+                from clfluid.bench.deform import main as bench_deform
+                return bench_deform(args)
             from clfluid.bench.sim import main as bench_sim
             return bench_sim(args)
         if args.command == "devices":

@@ -1,0 +1,113 @@
+"""``clfluid bench deform``: the interpolation's cost per output frame, as printed figures.
+
+For each grid and number of control points n: the two backward MLS maps (view plane),
+the two slice warps, the blend, and the fused warp+blend that the interpolation uses,
+as medians over repeats; the projected compute time of a 180-frame interpolation; and
+the same computation through the NumPy/SciPy references (vectorised MLS, SciPy
+``map_coordinates`` per slice) timed in the same run. File I/O is not included here
+(``clfluid interpolate`` reports it separately in run.json).
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import numpy as np
+
+GRIDS = [(100, 100, 50), (200, 200, 100)]
+CONTROL_POINTS = [32, 64, 128]
+PAPER_FRAMES = 180
+
+
+def _plume(shape, line, width=3.0):
+    nz, ny, nx = shape
+    y = np.arange(ny)[:, None] + 0.5
+    x = np.arange(nx)[None, :] + 0.5
+    cx = np.interp(y, line[:, 1], line[:, 0])
+    img = np.exp(-0.5 * ((x - cx) / width) ** 2)
+    return np.ascontiguousarray(np.broadcast_to(img, shape) * np.linspace(0.5, 1.0, nz)[:, None, None],
+                                dtype=np.float32)
+
+
+def _median_ms(rt, fn, repeats):
+    fn()
+    rt.queue.finish()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        rt.queue.finish()
+        times.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(times)
+
+
+def bench_case(rt, shape, n, *, repeats=9, numpy_repeats=1, t=0.5) -> dict:
+    import pyopencl.array as cla
+
+    from clfluid.deform.centre_line import resample
+    from clfluid.deform.interpolate import Interpolator
+    from clfluid.reference import mls as ref_mls
+    from clfluid.reference import warp as ref_warp
+
+    nz, ny, nx = shape
+    p = resample([(0.3 * nx, 0.05 * ny), (0.3 * nx, 0.9 * ny)], n)
+    q = resample([(0.3 * nx, 0.05 * ny), (0.55 * nx, 0.5 * ny), (0.9 * nx, 0.9 * ny)], n)
+    h1, h2 = _plume(shape, p), _plume(shape, q)
+    q_ = rt.queue
+    d1, d2 = cla.to_device(q_, h1), cla.to_device(q_, h2)
+    out = cla.empty_like(d1)
+    tmp1, tmp2 = cla.empty_like(d1), cla.empty_like(d1)
+    interp = Interpolator(rt, shape)
+    interp.maps(p, q, t)
+    m1, m2 = interp.map1, interp.map2
+    w = interp.warper
+    res = {
+        "grid": [nx, ny, nz], "n": n,
+        "map_ms": _median_ms(rt, lambda: interp.maps(p, q, t), repeats),
+        "warp_x2_ms": _median_ms(rt, lambda: (w.warp(d1, m1, out=tmp1), w.warp(d2, m2, out=tmp2)), repeats),
+        "blend_ms": _median_ms(rt, lambda: w.blend(tmp1, tmp2, t, out=out), repeats),
+        "warp_blend_ms": _median_ms(rt, lambda: w.warp_blend(d1, m1, d2, m2, t, out=out), repeats),
+    }
+    res["frame_ms"] = res["map_ms"] + res["warp_blend_ms"]
+    res["projected_180_frames_s"] = PAPER_FRAMES * res["frame_ms"] / 1e3
+    # the NumPy route: the same maps and warp+blend through the references
+    r = (1 - t) * p + t * q
+    pts = np.stack(np.meshgrid(np.arange(nx) + 0.5, np.arange(ny) + 0.5), axis=-1).reshape(-1, 2)
+    times = []
+    for _ in range(numpy_repeats):
+        t0 = time.perf_counter()
+        a = ref_mls.mls(pts, r, p).reshape(ny, nx, 2)
+        b = ref_mls.mls(pts, r, q).reshape(ny, nx, 2)
+        ref_warp.warp_blend(h1, a, h2, b, t)
+        times.append(time.perf_counter() - t0)
+    res["numpy_frame_ms"] = 1e3 * statistics.median(times)
+    res["speedup"] = res["numpy_frame_ms"] / res["frame_ms"]
+    return res
+
+
+def main(args) -> int:
+    from clfluid.cl import get_runtime
+
+    rt = get_runtime(args.device)
+    grids = GRIDS
+    if args.resolution:
+        from clfluid.bench.sim import parse_resolutions
+        grids = parse_resolutions(args.resolution)
+    points = args.points or CONTROL_POINTS
+    rows = [bench_case(rt, (nz, ny, nx), n, repeats=args.repeats) for nx, ny, nz in grids for n in points]
+    print(f"device: {rt.describe()['device']} ({rt.describe()['platform_version']})")
+    head = (f"{'grid (nx,ny,nz)':>16} {'n':>4} {'map':>7} {'warp x2':>8} {'blend':>7} {'warp+blend':>10} "
+            f"{'ms/frame':>9} {'180 fr (s)':>10} {'NumPy ms':>9} {'ratio':>6}")
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        print(f"{str(tuple(r['grid'])):>16} {r['n']:4d} {r['map_ms']:7.2f} {r['warp_x2_ms']:8.2f} {r['blend_ms']:7.2f} "
+              f"{r['warp_blend_ms']:10.2f} {r['frame_ms']:9.2f} {r['projected_180_frames_s']:10.2f} "
+              f"{r['numpy_frame_ms']:9.0f} {r['speedup']:6.0f}")
+    print("\nms are medians; ms/frame = the two backward MLS maps + the fused warp+blend (what an output frame "
+          "costs, file I/O excluded); NumPy = the same frame through the NumPy/SciPy references, same run.")
+    if args.json:
+        from clfluid.io.run_folder import write_json
+        write_json(args.json, {"cases": rows, "device": rt.describe()})
+    return 0
