@@ -159,3 +159,25 @@ def test_argument_errors_are_clear(rt, interp):
         Interpolator(rt, (NY, NX))
     with pytest.raises(ValueError, match="variant: expected one of"):
         Interpolator(rt, (NZ, NY, NX), variant="bendy")
+
+
+def test_backward_map_is_close_to_the_inverse_of_the_forward_map(rt):
+    """How close MLS(r -> p) is to the inverse of MLS(p -> r): composing them, measured
+    with the kernel on a 100 x 100 plane (numbers quoted in clfluid/deform/interpolate.py)."""
+    from clfluid.deform.centre_line import resample
+    from clfluid.deform.mls import MLSMap, grid
+
+    mls = MLSMap(rt)
+    p = resample([(30, 5), (30, 90)], 32)
+    r = resample([(30, 5), (55, 50), (90, 90)], 32)
+    pts = grid(100, 100)
+    back = mls.evaluate(pts, r, p)                        # where each output cell reads
+    there_and_back = mls.evaluate(back, p, r).get()      # carried forward again
+    err = np.hypot(*(there_and_back - pts).T)
+    near = np.min(np.hypot(pts[:, None, 0] - r[None, :, 0], pts[:, None, 1] - r[None, :, 1]), axis=1)
+    at_handles = mls.evaluate(mls.evaluate(r, r, p), p, r).get()
+    assert np.abs(at_handles - r).max() < 1e-3          # exact at the control points
+    assert np.median(err[near < 2]) < 0.05               # measured 0.021 cells
+    assert np.median(err[near < 10]) < 0.1               # measured 0.065 cells
+    assert err.max() < 1.5                               # measured 0.90 cells, far from the line
+    assert err.max() > 0.1                               # and it is not an exact inverse

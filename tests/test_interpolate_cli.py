@@ -142,3 +142,17 @@ def test_grids_that_differ_and_broken_frames_are_refused(two_plumes, tmp_path):
                   "--set", f"inputs.second={broken}", "--set", "centre_lines.second=[[8, 1], [12, 20]]")
     assert res.returncode == 2 and "density_0005.exr" in res.stderr and "NaN" in res.stderr, res.stderr
     assert not (tmp_path / "o2").exists() and not (tmp_path / ".o2.partial").exists()
+
+
+def test_a_truncated_input_frame_is_refused_and_leaves_no_output(two_plumes, tmp_path):
+    import shutil
+
+    root = two_plumes
+    cut = tmp_path / "cut"
+    shutil.copytree(root / "windy", cut)
+    frame = list_frames(cut)[7]
+    frame.write_bytes(frame.read_bytes()[:300])
+    res = clfluid("interpolate", str(interp_config(root)), "--out", str(tmp_path / "o"), "--no-progress",
+                  "--set", f"inputs.second={cut}", "--set", "centre_lines.second=[[8, 1], [12, 20]]")
+    assert res.returncode == 2 and "density_0007.exr" in res.stderr and "Traceback" not in res.stderr, res.stderr
+    assert not (tmp_path / "o").exists()

@@ -17,7 +17,11 @@ to read in D1, so every output voxel gets exactly one (bilinearly sampled) value
 there are no holes. ``f_{r -> p}`` is not the exact inverse of ``f_{p -> r}`` — MLS maps
 do not compose to the identity in general — but it is an approximate inverse that is
 exact at the control points: ``f_{r -> p}(r_i) = p_i``, so the voxel on the
-intermediate line at ``r_i`` reads D1 exactly on its line at ``p_i``.
+intermediate line at ``r_i`` reads D1 exactly on its line at ``p_i``. How close it is,
+measured by composing the two maps (a vertical line bent into a curve, n = 32, on a
+100 x 100 plane; ``tests/test_interpolate.py``): ``|f_{p->r}(f_{r->p}(v)) - v|`` has a
+median of 0.02 cells within 2 cells of the line, 0.07 cells within 10 cells, and at
+most 0.9 cells far from it, where the smoke is thin.
 
 Special cases. At ``t = 0``, ``r = p`` exactly (bit for bit), ``map1`` is the MLS map
 with identical handles — the identity up to float32 rounding (about 1e-6 cells) — and
