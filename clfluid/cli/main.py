@@ -23,6 +23,17 @@ def _add_device(p):
                    help=f"OpenCL device: PLATFORM:DEVICE indices or a name substring (default: ${DEVICE_ENV}, else PoCL CPU)")
 
 
+def _add_run_args(p, kind, example):
+    """The arguments every run command shares."""
+    p.add_argument("config", help=f"{kind} config (YAML); see README '{kind.capitalize()} config'")
+    p.add_argument("--out", required=True, help="output run folder (created)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help=f"override a config value, dotted key, YAML value (repeatable), e.g. {example}")
+    p.add_argument("--overwrite", action="store_true", help="replace the frames of an existing run folder")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_device(p)
+
+
 def _parser():
     parser = argparse.ArgumentParser(
         prog="clfluid",
@@ -35,16 +46,10 @@ def _parser():
                        description="Run a smoke simulation. Writes DIR/frames/density_NNNN.exr (one OpenEXR per "
                                    "saved frame), DIR/run.json (resolved config, provenance, timings, solver and "
                                    "probe records) and, while resumable, DIR/checkpoint.npz.",
-                       epilog="example: clfluid simulate experiments/wind_smoke_quick.yaml --out runs/wind --set wind.strength.value=2.0",
+                       epilog="example: clfluid simulate experiments/simulations/wind_quick.yaml --out runs/wind --set wind.strength.end=0.8",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    s.add_argument("config", help="simulation config (YAML); see README 'Simulation config'")
-    s.add_argument("--out", required=True, help="output run folder (created)")
-    s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config value, dotted key, YAML value (repeatable), e.g. time.steps=20")
+    _add_run_args(s, "simulation", "time.steps=20")
     s.add_argument("--resume", action="store_true", help="continue an interrupted run from its last checkpoint")
-    s.add_argument("--overwrite", action="store_true", help="replace the frames of an existing run folder")
-    s.add_argument("--no-progress", action="store_true", help="no progress bar")
-    _add_device(s)
 
     i = sub.add_parser("interpolate", help="deform and blend two simulated sequences (the paper's method)",
                        description="Deform two simulation run folders to a common, interpolated centre line "
@@ -54,13 +59,7 @@ def _parser():
                                    "lines, speeds, timings).",
                        epilog="example: clfluid interpolate experiments/interpolations/wind_quick.yaml --out runs/wind_interp",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    i.add_argument("config", help="interpolation config (YAML); see README 'Interpolation config'")
-    i.add_argument("--out", required=True, help="output run folder (created)")
-    i.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config value, dotted key, YAML value (repeatable), e.g. t.value=0.25")
-    i.add_argument("--overwrite", action="store_true", help="replace the frames of an existing run folder")
-    i.add_argument("--no-progress", action="store_true", help="no progress bar")
-    _add_device(i)
+    _add_run_args(i, "interpolation", "t.value=0.25")
 
     b = sub.add_parser("bench", help="benchmarks (print figures; never part of the tests)",
                        description="Benchmarks. `clfluid bench sim` times the simulator stages on the paper's grids; "

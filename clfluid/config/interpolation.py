@@ -8,14 +8,10 @@ centre at x = i + 0.5); frame indices count the inputs' saved frames.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Optional
 
-from clfluid.config.loader import apply_overrides, build_dataclass, read_yaml
-
-
-def _f(default, doc, **meta):
-    return field(default=default, metadata={"doc": doc, **meta})
+from clfluid.config.loader import load_config, option as _f
 
 
 @dataclass(frozen=True)
@@ -92,5 +88,4 @@ class InterpolationConfig:
 
 
 def load_interpolation_config(path, overrides=()) -> InterpolationConfig:
-    raw = apply_overrides(read_yaml(path), overrides)
-    return build_dataclass(InterpolationConfig, raw, src=path)
+    return load_config(InterpolationConfig, path, overrides)

@@ -130,6 +130,18 @@ def _convert(tp, value, src, key, meta):
     return tp(value) if tp in (int, float, str) else value
 
 
+def option(default, doc, **meta):
+    """A config field: its default, its ``doc`` (with units) and validation ``meta``."""
+    if isinstance(default, (list, dict)):
+        return dataclasses.field(default_factory=lambda: default, metadata={"doc": doc, **meta})
+    return dataclasses.field(default=default, metadata={"doc": doc, **meta})
+
+
+def load_config(cls, path, overrides=()):
+    """Read YAML ``path``, apply ``--set`` overrides, validate into dataclass ``cls``."""
+    return build_dataclass(cls, apply_overrides(read_yaml(path), overrides), src=path)
+
+
 def build_dataclass(cls, data: dict, src="<config>", prefix=""):
     """Build dataclass ``cls`` from the mapping ``data``; refuse unknown keys."""
     hints = typing.get_type_hints(cls)

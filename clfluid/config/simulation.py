@@ -7,18 +7,12 @@ Units: lengths in metres, times in seconds, velocities in m/s, densities in arbi
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Optional
 
-from clfluid.config.loader import build_dataclass, read_yaml, apply_overrides, to_dict
+from clfluid.config.loader import build_dataclass, load_config, option as _f, to_dict
 
 Vec3 = tuple[float, float, float]
-
-
-def _f(default, doc, **meta):
-    if isinstance(default, (list, dict)):
-        return field(default_factory=lambda: default, metadata={"doc": doc, **meta})
-    return field(default=default, metadata={"doc": doc, **meta})
 
 
 @dataclass(frozen=True)
@@ -178,9 +172,7 @@ class SimulationConfig:
 
 def load_simulation_config(path, overrides=()) -> SimulationConfig:
     """Read, override (``--set a.b=value``) and validate a simulation config."""
-    raw = read_yaml(path)
-    raw = apply_overrides(raw, overrides)
-    return build_dataclass(SimulationConfig, raw, src=path)
+    return load_config(SimulationConfig, path, overrides)
 
 
 def simulation_config_from_dict(data: dict, src="<dict>") -> SimulationConfig:
