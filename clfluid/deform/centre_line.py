@@ -146,19 +146,27 @@ def extract(density, *, threshold=0.02, smooth=2.0, axis="y") -> np.ndarray:
     if axis == "x":
         image = image.T                                  # rows are now columns
     mass = image.sum(axis=1)
-    if not mass.max() > 0.0:
+    coord = np.arange(image.shape[1]) + 0.5
+    with np.errstate(invalid="ignore", divide="ignore"):
+        centroid = np.where(mass > 0, (image * coord).sum(axis=1) / np.where(mass > 0, mass, 1.0), 0.0)
+    return line_from_profile(mass, centroid, threshold=threshold, smooth=smooth, axis=axis)
+
+
+def line_from_profile(mass, centroid, *, threshold=0.02, smooth=2.0, axis="y") -> np.ndarray:
+    """The centre line from per-row smoke ``mass`` and density-weighted ``centroid``
+    (rows along ``axis``): the longest run of rows above ``threshold`` of the densest,
+    smoothed. :func:`extract` computes the profile on the host; the interpolation
+    runner computes it on the device (``kernels/frames.cl``)."""
+    mass = np.asarray(mass, dtype=np.float64)
+    centroid = np.asarray(centroid, dtype=np.float64)
+    if not mass.size or not mass.max() > 0.0:
         raise CentreLineError("density: the field holds no smoke, so it has no centre line")
     rows = mass > threshold * mass.max()
-    # longest contiguous run of smoky rows
     edges = np.diff(np.concatenate([[0], rows.astype(np.int8), [0]]))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
     k = int(np.argmax(stops - starts))
     j0, j1 = int(starts[k]), int(stops[k])
     if j1 - j0 < 2:
         raise CentreLineError(f"density: smoke spans only {j1 - j0} row(s) above the threshold {threshold}")
-    coord = np.arange(image.shape[1]) + 0.5
-    centroid = (image[j0:j1] * coord).sum(axis=1) / mass[j0:j1]
-    centroid = _smooth(centroid, smooth)
-    along = np.arange(j0, j1) + 0.5
-    line = np.stack([centroid, along], axis=1)
+    line = np.stack([_smooth(centroid[j0:j1], smooth), np.arange(j0, j1) + 0.5], axis=1)
     return line[:, ::-1].copy() if axis == "x" else line
