@@ -156,7 +156,7 @@ def line_from_profile(mass, centroid, *, threshold=0.02, smooth=2.0, axis="y") -
     """The centre line from per-row smoke ``mass`` and density-weighted ``centroid``
     (rows along ``axis``): the longest run of rows above ``threshold`` of the densest,
     smoothed. :func:`extract` computes the profile on the host; the interpolation
-    runner computes it on the device (``kernels/frames.cl``)."""
+    runner computes it on the device (``kernels/centroids.cl``)."""
     mass = np.asarray(mass, dtype=np.float64)
     centroid = np.asarray(centroid, dtype=np.float64)
     if not mass.size or not mass.max() > 0.0:

@@ -21,6 +21,7 @@ from clfluid.config.interpolation import InterpolationConfig
 from clfluid.config.loader import ConfigError, to_dict
 from clfluid.deform import centre_line as cl_line
 from clfluid.deform import speed as speed_mod
+from clfluid.deform.centroids import FrameKernels
 from clfluid.deform.interpolate import Interpolator
 from clfluid.io.frames import FrameError, frame_name, list_frames, read_frame, write_frame
 from clfluid.io.run_folder import RUN_JSON, config_hash, provenance, read_json, write_json
@@ -65,8 +66,19 @@ class InputSequence:
         return self._read(int(i))
 
     def at(self, index: float) -> np.ndarray:
-        """The density at a fractional frame index (linear between neighbours)."""
+        """The density at a fractional frame index (linear between neighbours), on the host."""
         return speed_mod.sample(self.frame, index, n_frames=len(self))
+
+    def upload(self, index: float, lo, hi):
+        """Copy the two frames around ``index`` into device arrays ``lo``, ``hi``;
+        return the weight ``s`` of ``hi`` (0: ``hi`` was not needed and not copied)."""
+        i0 = min(int(np.floor(index + speed_mod.INDEX_TOLERANCE)), len(self) - 1)
+        s = float(index) - i0
+        lo.set(self.frame(i0))
+        if s <= speed_mod.INDEX_TOLERANCE or i0 == len(self) - 1:
+            return 0.0
+        hi.set(self.frame(i0 + 1))
+        return s
 
     def mean_speed(self):
         return self.record.get("probe", {}).get("mean_speed_m_s")
@@ -106,7 +118,7 @@ def _schedule(cfg, n1, n2, v1, v2):
     return t, sched.index1, sched.index2
 
 
-def _lines(spec, seq: InputSequence, cfg: InterpolationConfig, label, src):
+def _lines(spec, seq: InputSequence, cfg: InterpolationConfig, label, src, rt):
     """A function frame_index -> control points (n, 2), and a description for run.json."""
     n = cfg.centre_lines.control_points
     nz, ny, nx = seq.shape
@@ -122,9 +134,12 @@ def _lines(spec, seq: InputSequence, cfg: InterpolationConfig, label, src):
 
     if spec == "auto":
         if auto.per_frame:
-            def line_at(index):
-                return cl_line.resample(cl_line.extract(seq.at(index), threshold=auto.threshold,
-                                                        smooth=auto.smooth, axis=auto.axis), n)
+            fk = FrameKernels(rt)
+
+            def line_at(index, field):   # the depth profile on the device, the line on the host
+                mass, centroid = fk.row_centroids(field, axis=auto.axis)
+                return cl_line.resample(cl_line.line_from_profile(
+                    mass, centroid, threshold=auto.threshold, smooth=auto.smooth, axis=auto.axis), n)
             return line_at, {"kind": "auto", "per_frame": True}
         total = np.zeros(seq.shape)
         for i in range(len(seq)):
@@ -134,7 +149,7 @@ def _lines(spec, seq: InputSequence, cfg: InterpolationConfig, label, src):
         except cl_line.CentreLineError as exc:
             raise ConfigError(src, key, f"auto extraction from {seq.dir}: {exc}") from None
         pts = cl_line.resample(poly, n)
-        return (lambda index: pts), {"kind": "auto", "per_frame": False, "polyline": poly.tolist()}
+        return (lambda index, field: pts), {"kind": "auto", "per_frame": False, "polyline": poly.tolist()}
     try:
         if isinstance(spec, (list, tuple)) and spec and isinstance(spec[0], dict):
             keys = []
@@ -143,12 +158,12 @@ def _lines(spec, seq: InputSequence, cfg: InterpolationConfig, label, src):
                     raise ConfigError(src, f"{key}[{i}]", f"expected keys frame and line, got {sorted(item)}")
                 keys.append((item["frame"], checked(cl_line.as_polyline(item["line"], f"{key}[{i}].line"), f"[{i}]")))
             kf = cl_line.KeyframedLine(keys, key)
-            return (lambda index: kf.at(index, n)), {"kind": "keys", "keys": [[f, np.asarray(l).tolist()] for f, l in keys]}
+            return (lambda index, field: kf.at(index, n)), {"kind": "keys", "keys": [[f, np.asarray(l).tolist()] for f, l in keys]}
         poly = checked(cl_line.as_polyline(spec, key), "")
     except cl_line.CentreLineError as exc:
         raise ConfigError(src, None, str(exc)) from None
     pts = cl_line.resample(poly, n)
-    return (lambda index: pts), {"kind": "polyline", "polyline": poly.tolist()}
+    return (lambda index, field: pts), {"kind": "polyline", "polyline": poly.tolist()}
 
 
 def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", overwrite=False, progress=True) -> dict:
@@ -173,8 +188,8 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
     if index1 is None or (len(index1) and (index1[-1] > len(s1) - 1 + 1e-9 or index2[-1] > len(s2) - 1 + 1e-9)):
         raise ConfigError(src, "frames", f"{cfg.frames} output frames would read past the inputs' "
                                          f"{len(s1)} and {len(s2)} frames at these speeds")
-    line1, desc1 = _lines(cfg.centre_lines.first, s1, cfg, "first", src)
-    line2, desc2 = _lines(cfg.centre_lines.second, s2, cfg, "second", src)
+    line1, desc1 = _lines(cfg.centre_lines.first, s1, cfg, "first", src, rt)
+    line2, desc2 = _lines(cfg.centre_lines.second, s2, cfg, "second", src, rt)
 
     out = Path(out)
     if out.exists() and any(out.iterdir()) and not overwrite:
@@ -203,19 +218,21 @@ def _interpolate_into(cfg, out, rt, s1, s2, v1, v2, t_all, index1, index2, line1
 
     interp = Interpolator(rt, s1.shape, variant=cfg.deformation.variant, alpha=cfg.deformation.alpha)
     q = rt.queue
-    d1 = cla.empty(q, s1.shape, np.float32)
-    d2 = cla.empty(q, s1.shape, np.float32)
-    result = cla.empty(q, s1.shape, np.float32)
+    fk = FrameKernels(rt)
+    d1, d2, result = (cla.empty(q, s1.shape, np.float32) for _ in range(3))
+    lo1, hi1, lo2, hi2 = (cla.empty(q, s1.shape, np.float32) for _ in range(4))
     io_s = compute_s = 0.0
     lines_p, lines_q = [], []
     for k in tqdm(range(len(t_all)), desc=f"interpolate {cfg.name}", unit="frame", disable=not progress, dynamic_ncols=True):
         t0 = _time.perf_counter()
-        a, b = s1.at(index1[k]), s2.at(index2[k])
-        d1.set(np.ascontiguousarray(a, np.float32))
-        d2.set(np.ascontiguousarray(b, np.float32))
+        w1 = s1.upload(index1[k], lo1, hi1)            # reading and host->device copies count as I/O
+        w2 = s2.upload(index2[k], lo2, hi2)
+        q.finish()
         t1 = _time.perf_counter()
-        p, qq = line1(index1[k]), line2(index2[k])
-        interp.frame(d1, d2, p, qq, float(t_all[k]), out=result)
+        f1 = fk.frame_lerp(lo1, hi1, w1, out=d1) if w1 else lo1   # fractional frame index, on the device
+        f2 = fk.frame_lerp(lo2, hi2, w2, out=d2) if w2 else lo2
+        p, qq = line1(index1[k], f1), line2(index2[k], f2)
+        interp.frame(f1, f2, p, qq, float(t_all[k]), out=result)
         host = result.get()
         t2 = _time.perf_counter()
         write_frame(out / "frames" / frame_name(k), host, voxel_size=s1.voxel_size, frame=k, time=float(k), step=-1)

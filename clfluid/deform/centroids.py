@@ -1,0 +1,187 @@
+"""Device steps of the interpolation pipeline between whole frames (METHOD.md 4).
+
+* :func:`frame_lerp` / :meth:`FrameKernels.frame_lerp`: ``(1 - s) a + s b``, the linear
+  interpolation of two neighbouring source frames at a fractional frame index. It is
+  :meth:`clfluid.deform.warp.SliceWarp.blend` (``kernels/warp.cl: blend``, FP
+  contraction off, so ``s = 0`` gives ``a`` and ``s = 1`` gives ``b`` bit for bit);
+  no second kernel does the same thing.
+* :meth:`FrameKernels.row_centroids`: the profile the automatic centre line is found
+  from (``clfluid.deform.centre_line.line_from_profile``): the depth-integrated image
+  ``I[y, x] = sum_z max(field, 0)`` and per row its mass ``sum_x I`` and
+  density-weighted ``x`` (or per column, ``axis="x"``, the weighted ``y``), in cell
+  units, cell centres at ``i + 0.5`` (``kernels/centroids.cl``).
+
+Measured on PoCL 3.0, 2 shared cores (median of 20, noisy machine), ``row_centroids``
+including the read-back of both profiles: (100, 100, 50) 0.6-1.2 ms; (200, 200, 100)
+2.6-3.7 ms, of which the depth pass is 2.7-4 ms; NumPy float64
+(``clfluid.reference.centroids``) 5-6 ms and 18-190 ms. The depth sums are plain float32
+and the line sums Kahan-compensated (``kernels/centroids.cl`` says why); against float64
+the mass is within 7e-8 and the centroid within 1.1e-7 relative at (200, 200, 100).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyopencl.array as cla
+
+from clfluid.cl import load_kernels
+from clfluid.cl.launch import work_group
+from clfluid.deform.warp import SliceWarp
+from clfluid.sim.validate import check_distinct, check_field, check_scalar
+
+_INT32_MAX = 2**31 - 1
+
+
+def _check_s(s):
+    s = check_scalar("s", s)
+    if not 0.0 <= s <= 1.0:
+        raise ValueError(f"s: expected 0 <= s <= 1, got {s!r}")
+    return s
+
+
+def _check_axis(axis):
+    if axis not in ("x", "y"):
+        raise ValueError(f"axis: expected 'x' or 'y', got {axis!r}")
+    return axis
+
+
+class FrameKernels:
+    """Kernels of ``kernels/centroids.cl`` (and the blend of ``kernels/warp.cl``).
+
+    Parameters
+    ----------
+    rt : clfluid.cl.runtime.Runtime
+        Context and queue the kernels are built for and launched on.
+    """
+
+    def __init__(self, rt):
+        self.rt = rt
+        self.k = load_kernels(rt.context, "centroids")
+        self._warp = SliceWarp(rt)
+
+    def frame_lerp(self, a, b, s, *, out=None):
+        """Elementwise ``(1 - s) a + s b`` (two frames at fractional index ``s``).
+
+        Parameters
+        ----------
+        a, b : pyopencl.array.Array, same shape (any), float32
+            The frames before and after the fractional index.
+        s : float in [0, 1]
+            Fraction past ``a``: 0 gives ``a`` exactly, 1 gives ``b`` exactly.
+        out : pyopencl.array.Array, same shape, float32, optional
+            Written in place; may be ``a`` or ``b``.
+
+        Returns
+        -------
+        out : pyopencl.array.Array, same shape as ``a``, float32
+        """
+        s = _check_s(s)
+        return self._warp.blend(a, b, s, out=out)
+
+    def depth_integral(self, field, *, out=None):
+        """``I[y, x] = sum_z max(field[z, y, x], 0)``: the smoke seen along the view axis.
+
+        Parameters
+        ----------
+        field : pyopencl.array.Array, (nz, ny, nx), float32
+            Density (negative values count as 0).
+        out : pyopencl.array.Array, (ny, nx), float32, optional
+
+        Returns
+        -------
+        out : pyopencl.array.Array, (ny, nx), float32
+            Density times cells of depth.
+        """
+        if not isinstance(field, cla.Array):
+            raise TypeError(f"field: expected a pyopencl.array.Array, got {type(field).__name__}")
+        if field.ndim != 3:
+            raise ValueError(f"field: expected a 3D array (nz, ny, nx), got shape {tuple(field.shape)}")
+        if field.size > _INT32_MAX:
+            raise ValueError(f"field: expected fewer than 2**31 cells, got {field.size}")
+        check_field("field", field, field.shape)
+        nz, ny, nx = (int(n) for n in field.shape)
+        if min(nz, ny, nx) < 1:
+            raise ValueError(f"field: expected every extent >= 1, got shape {tuple(field.shape)}")
+        if out is None:
+            out = cla.empty(self.rt.queue, (ny, nx), np.float32)
+        check_field("out", out, (ny, nx))
+        gsize = (nx, ny)
+        self.k.depth_integral(self.rt.queue, gsize, work_group(gsize),
+                              field.data, nx, ny, nz, out.data)
+        return out
+
+    def row_centroids_device(self, field, axis="y", *, out=None):
+        """Per-line smoke mass and weighted position, left on the device.
+
+        Parameters
+        ----------
+        field : pyopencl.array.Array, (nz, ny, nx), float32
+            Density (negative values count as 0).
+        axis : {"y", "x"}
+            ``"y"``: one value per row ``y`` (sums over ``x``, centroid in ``x``);
+            ``"x"``: one per column ``x`` (sums over ``y``, centroid in ``y``).
+        out : tuple of two pyopencl.array.Array, (n,), float32, optional
+            ``(mass, centroid)`` written in place, ``n = ny`` (axis "y") or ``nx``.
+
+        Returns
+        -------
+        mass : pyopencl.array.Array, (n,), float32
+            Sum of the depth-integrated image along the line (density x cells^2).
+        centroid : pyopencl.array.Array, (n,), float32, cell units
+            ``sum I (e + 0.5) / mass`` along the line; 0 where ``mass`` is 0.
+        """
+        axis = _check_axis(axis)
+        image = self.depth_integral(field)
+        ny, nx = image.shape
+        if axis == "y":
+            n_lines, n_elem, line_stride, elem_stride = ny, nx, nx, 1
+        else:
+            n_lines, n_elem, line_stride, elem_stride = nx, ny, 1, nx
+        if out is None:
+            out = (cla.empty(self.rt.queue, (n_lines,), np.float32),
+                   cla.empty(self.rt.queue, (n_lines,), np.float32))
+        if not isinstance(out, (tuple, list)) or len(out) != 2:
+            raise TypeError(f"out: expected a (mass, centroid) pair of arrays, got {type(out).__name__}")
+        mass, centroid = out
+        check_field("out[0] (mass)", mass, (n_lines,))
+        check_field("out[1] (centroid)", centroid, (n_lines,))
+        check_distinct({"out[0] (mass)": mass, "out[1] (centroid)": centroid}, {"field": field})
+        self.k.line_centroids(self.rt.queue, (n_lines,), work_group((n_lines,)), image.data,
+                              n_lines, n_elem, line_stride, elem_stride,
+                              mass.data, centroid.data)
+        return mass, centroid
+
+    def row_centroids(self, field, axis="y"):
+        """Per-line smoke mass and weighted position, read back to the host.
+
+        Same as :meth:`row_centroids_device`, returned as host float64 arrays for
+        ``clfluid.deform.centre_line.line_from_profile``.
+
+        Returns
+        -------
+        mass : ndarray, (ny,) for axis "y" or (nx,) for "x", float64
+        centroid : ndarray, same shape, float64, cell units (0 where mass is 0)
+        """
+        mass, centroid = self.row_centroids_device(field, axis)
+        return mass.get().astype(np.float64), centroid.get().astype(np.float64)
+
+
+def frame_lerp(a, b, s, *, out=None, rt=None):
+    """Elementwise ``(1 - s) a + s b``; see :meth:`FrameKernels.frame_lerp`.
+
+    ``rt`` (default :func:`clfluid.cl.get_runtime`) must be the runtime ``a`` and
+    ``b`` live on.
+    """
+    if rt is None:
+        from clfluid.cl import get_runtime
+        rt = get_runtime()
+    s = _check_s(s)
+    return SliceWarp(rt).blend(a, b, s, out=out)
+
+
+def row_centroids(field, *, axis="y", rt=None):
+    """Host float64 ``(mass, centroid)`` profiles; see :meth:`FrameKernels.row_centroids`."""
+    if rt is None:
+        from clfluid.cl import get_runtime
+        rt = get_runtime()
+    return FrameKernels(rt).row_centroids(field, axis)
