@@ -27,16 +27,9 @@ import pyopencl.array as cla
 from clfluid.cl import load_kernels
 from clfluid.cl.launch import work_group
 from clfluid.deform.warp import SliceWarp
-from clfluid.sim.validate import check_distinct, check_field, check_scalar
+from clfluid.sim.validate import check_distinct, check_field, check_fraction
 
 _INT32_MAX = 2**31 - 1
-
-
-def _check_s(s):
-    s = check_scalar("s", s)
-    if not 0.0 <= s <= 1.0:
-        raise ValueError(f"s: expected 0 <= s <= 1, got {s!r}")
-    return s
 
 
 def _check_axis(axis):
@@ -75,7 +68,7 @@ class FrameKernels:
         -------
         out : pyopencl.array.Array, same shape as ``a``, float32
         """
-        s = _check_s(s)
+        s = check_fraction("s", s)
         return self._warp.blend(a, b, s, out=out)
 
     def depth_integral(self, field, *, out=None):
@@ -175,7 +168,7 @@ def frame_lerp(a, b, s, *, out=None, rt=None):
     if rt is None:
         from clfluid.cl import get_runtime
         rt = get_runtime()
-    s = _check_s(s)
+    s = check_fraction("s", s)
     return SliceWarp(rt).blend(a, b, s, out=out)
 
 

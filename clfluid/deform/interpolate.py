@@ -34,14 +34,14 @@ from __future__ import annotations
 import numpy as np
 import pyopencl.array as cla
 
-from clfluid.deform.mls import MLSMap, _check_points2d, check_alpha, check_variant
-from clfluid.deform.warp import SliceWarp, _check_t
-from clfluid.sim.validate import check_distinct, check_field
+from clfluid.deform.mls import MLSMap, check_alpha, check_points2d, check_variant
+from clfluid.deform.warp import SliceWarp
+from clfluid.sim.validate import check_distinct, check_field, check_fraction
 
 
 def _check_lines(p, q):
-    p = _check_points2d("p", p, min_count=2)
-    q = _check_points2d("q", q, min_count=2)
+    p = check_points2d("p", p, min_count=2)
+    q = check_points2d("q", q, min_count=2)
     if p.shape != q.shape:
         raise ValueError(
             f"q: expected as many control points as p ({p.shape[0]}), got {q.shape[0]}")
@@ -64,7 +64,7 @@ def intermediate_line(p, q, t):
         returns ``q`` exactly (as float32).
     """
     p, q = _check_lines(p, q)
-    t = _check_t(t)
+    t = check_fraction("t", t)
     r = (1.0 - t) * p.astype(np.float64) + t * q.astype(np.float64)
     return r.astype(np.float32)
 
@@ -161,6 +161,6 @@ class Interpolator:
             check_field("out", out, self.shape)
             check_distinct({"out": out}, {"d1": d1, "d2": d2})
         _check_lines(p, q)
-        t = _check_t(t)
+        t = check_fraction("t", t)
         map1, map2 = self.maps(p, q, t)
         return self.warper.warp_blend(d1, map1, d2, map2, t, out=out)

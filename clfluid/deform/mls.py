@@ -57,7 +57,7 @@ def _check_size(name, value):
     return int(value)
 
 
-def _check_points2d(name, arr, *, min_count=1):
+def check_points2d(name, arr, *, min_count=1):
     """Host (k, 2) array -> C-contiguous float32, finite."""
     if isinstance(arr, cla.Array):
         raise TypeError(f"{name}: expected a host (numpy) array of shape (n, 2), got a pyopencl array")
@@ -76,8 +76,8 @@ def _check_points2d(name, arr, *, min_count=1):
 
 def check_handles(p, q):
     """Validate handles ``p -> q``; return them as C-contiguous float32 (n, 2)."""
-    p = _check_points2d("p", p, min_count=2)
-    q = _check_points2d("q", q, min_count=2)
+    p = check_points2d("p", p, min_count=2)
+    q = check_points2d("q", q, min_count=2)
     if p.shape != q.shape:
         raise ValueError(f"q: expected the shape of p {p.shape}, got {q.shape}")
     if np.all(p == p[0]):
@@ -147,7 +147,7 @@ class MLSMap:
                 raise ValueError("points: expected at least 1 point, got 0")
             pts = points
         else:
-            pts = _check_points2d("points", points)
+            pts = check_points2d("points", points)
         m = pts.shape[0]
         if out is None:
             out = cla.empty(queue, (m, 2), np.float32)

@@ -65,10 +65,6 @@ class InputSequence:
     def frame(self, i: int) -> np.ndarray:
         return self._read(int(i))
 
-    def at(self, index: float) -> np.ndarray:
-        """The density at a fractional frame index (linear between neighbours), on the host."""
-        return speed_mod.sample(self.frame, index, n_frames=len(self))
-
     def upload(self, index: float, lo, hi):
         """Copy the two frames around ``index`` into device arrays ``lo``, ``hi``;
         return the weight ``s`` of ``hi`` (0: ``hi`` was not needed and not copied)."""
@@ -118,7 +114,7 @@ def _schedule(cfg, n1, n2, v1, v2):
     return t, sched.index1, sched.index2
 
 
-def _lines(spec, seq: InputSequence, cfg: InterpolationConfig, label, src, rt):
+def _lines(spec, seq: InputSequence, cfg: InterpolationConfig, label, src, fk):
     """A function frame_index -> control points (n, 2), and a description for run.json."""
     n = cfg.centre_lines.control_points
     nz, ny, nx = seq.shape
@@ -134,8 +130,6 @@ def _lines(spec, seq: InputSequence, cfg: InterpolationConfig, label, src, rt):
 
     if spec == "auto":
         if auto.per_frame:
-            fk = FrameKernels(rt)
-
             def line_at(index, field):   # the depth profile on the device, the line on the host
                 mass, centroid = fk.row_centroids(field, axis=auto.axis)
                 return cl_line.resample(cl_line.line_from_profile(
@@ -188,8 +182,9 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
     if index1 is None or (len(index1) and (index1[-1] > len(s1) - 1 + 1e-9 or index2[-1] > len(s2) - 1 + 1e-9)):
         raise ConfigError(src, "frames", f"{cfg.frames} output frames would read past the inputs' "
                                          f"{len(s1)} and {len(s2)} frames at these speeds")
-    line1, desc1 = _lines(cfg.centre_lines.first, s1, cfg, "first", src, rt)
-    line2, desc2 = _lines(cfg.centre_lines.second, s2, cfg, "second", src, rt)
+    fk = FrameKernels(rt)
+    line1, desc1 = _lines(cfg.centre_lines.first, s1, cfg, "first", src, fk)
+    line2, desc2 = _lines(cfg.centre_lines.second, s2, cfg, "second", src, fk)
 
     out = Path(out)
     if out.exists() and any(out.iterdir()) and not overwrite:
@@ -201,7 +196,7 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
         shutil.rmtree(stage)
     stage.mkdir(parents=True)
     try:
-        rec = _interpolate_into(cfg, stage, rt, s1, s2, v1, v2, t_all, index1, index2, line1, line2,
+        rec = _interpolate_into(cfg, stage, rt, fk, s1, s2, v1, v2, t_all, index1, index2, line1, line2,
                                 desc1, desc2, progress, t_start)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
@@ -212,13 +207,12 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
     return rec
 
 
-def _interpolate_into(cfg, out, rt, s1, s2, v1, v2, t_all, index1, index2, line1, line2, desc1, desc2,
+def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, line1, line2, desc1, desc2,
                       progress, t_start):
     from tqdm import tqdm
 
     interp = Interpolator(rt, s1.shape, variant=cfg.deformation.variant, alpha=cfg.deformation.alpha)
     q = rt.queue
-    fk = FrameKernels(rt)
     d1, d2, result = (cla.empty(q, s1.shape, np.float32) for _ in range(3))
     lo1, hi1, lo2, hi2 = (cla.empty(q, s1.shape, np.float32) for _ in range(4))
     io_s = compute_s = 0.0

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from clfluid.sim.validate import check_scalar
+from clfluid.sim.validate import check_fraction, check_scalar
 
 MODES = ("paper", "interpolated")
 #: an index within this many frames beyond the last frame counts as the last frame
@@ -85,10 +85,7 @@ def _check_t_schedule(t):
         raise ValueError("t: expected a number or an array of t per output frame for "
                          "mode='interpolated', got None")
     if np.ndim(t) == 0:
-        value = check_scalar("t", t)
-        if not 0.0 <= value <= 1.0:
-            raise ValueError(f"t: expected 0 <= t <= 1, got {t!r}")
-        return value
+        return check_fraction("t", t)
     a = np.asarray(t)
     if a.ndim != 1 or a.size < 1:
         raise ValueError(f"t: expected a number or a 1D array with at least 1 value, got shape {a.shape}")

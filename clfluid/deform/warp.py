@@ -40,7 +40,7 @@ import pyopencl.array as cla
 
 from clfluid.cl import load_kernels
 from clfluid.cl.launch import work_group
-from clfluid.sim.validate import check_distinct, check_field, check_scalar
+from clfluid.sim.validate import check_distinct, check_field, check_fraction
 
 _INT32_MAX = 2**31 - 1
 
@@ -55,13 +55,6 @@ def _check_volume(name, arr):
         raise ValueError(f"{name}: expected fewer than 2**30 cells, got {arr.size}")
     check_field(name, arr, arr.shape)
     return tuple(arr.shape)
-
-
-def _check_t(t):
-    t = check_scalar("t", t)
-    if not 0.0 <= t <= 1.0:
-        raise ValueError(f"t: expected 0 <= t <= 1, got {t!r}")
-    return t
 
 
 class SliceWarp:
@@ -155,7 +148,7 @@ class SliceWarp:
         nz, ny, nx = shape
         check_field("map1", map1, (ny, nx, 2))
         check_field("map2", map2, (ny, nx, 2))
-        t = _check_t(t)
+        t = check_fraction("t", t)
         out = self._out(out, shape, {"field1": field1, "field2": field2})
         chunk, gsize, lsize = self._launch_geometry(shape)
         self.k.warp_blend(self.rt.queue, gsize, lsize, field1.data, map1.data,
@@ -184,7 +177,7 @@ class SliceWarp:
             raise ValueError(f"a: expected fewer than 2**31 elements, got {a.size}")
         check_field("a", a, a.shape)
         check_field("b", b, a.shape)
-        t = _check_t(t)
+        t = check_fraction("t", t)
         if out is None:
             out = cla.empty(self.rt.queue, a.shape, np.float32)
         check_field("out", out, a.shape)

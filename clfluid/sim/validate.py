@@ -38,6 +38,14 @@ def check_scalar(name, value, *, min_value=None):
     return x
 
 
+def check_fraction(name, value):
+    """Return ``value`` as a float in [0, 1] (a blend ratio), else raise."""
+    x = check_scalar(name, value)
+    if not 0.0 <= x <= 1.0:
+        raise ValueError(f"{name}: expected 0 <= {name} <= 1, got {value!r}")
+    return x
+
+
 def check_distinct(outputs: dict, inputs: dict):
     """An output may not share memory with an input (kernels read other samples than
     the one they write)."""
