@@ -76,6 +76,9 @@ def _parser():
     b.add_argument("--json", default=None, help="also write the results to this JSON file")
     _add_device(b)
 
+    from clfluid.cli import experiment as _experiment
+    _experiment.add_parsers(sub, _add_device)
+
     d = sub.add_parser("devices", help="list the OpenCL platforms and devices")
     del d
     return parser
@@ -98,6 +101,8 @@ def main(argv=None) -> int:
     from clfluid.cl.runtime import NoOpenCLDeviceError
     from clfluid.config.loader import ConfigError
     from clfluid.deform.centre_line import CentreLineError
+    from clfluid.experiment.report import ReportError
+    from paper_figures import FigureError
     from clfluid.io.frames import FrameError
     from clfluid.sim.runner import Interrupted, RunFolderError
 
@@ -114,7 +119,11 @@ def main(argv=None) -> int:
             return bench_sim(args)
         if args.command == "devices":
             return _devices()
-    except (ConfigError, RunFolderError, FrameError, CentreLineError, NoOpenCLDeviceError) as exc:
+        if args.command in ("run", "figures", "report"):
+            from clfluid.cli import experiment
+            return getattr(experiment, args.command)(args)
+    except (ConfigError, RunFolderError, FrameError, CentreLineError, NoOpenCLDeviceError,
+            ReportError, FigureError) as exc:
         return _die(str(exc), 2)
     except Interrupted as exc:
         print(f"clfluid: {exc}", file=sys.stderr)

@@ -89,3 +89,9 @@ class InterpolationConfig:
 
 def load_interpolation_config(path, overrides=()) -> InterpolationConfig:
     return load_config(InterpolationConfig, path, overrides)
+
+
+def interpolation_config_from_dict(data: dict, src="<dict>") -> InterpolationConfig:
+    from clfluid.config.loader import build_dataclass
+
+    return build_dataclass(InterpolationConfig, data, src=src)

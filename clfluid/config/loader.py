@@ -207,15 +207,32 @@ def apply_overrides(data: dict, overrides, src="--set") -> dict:
         path, value = parse_override(text, src)
         node = data
         for i, part in enumerate(path[:-1]):
-            nxt = node.get(part) if isinstance(node, dict) else None
+            if isinstance(node, list):
+                node = node[_list_index(node, part, path[: i + 1], src)]
+                continue
+            nxt = node.get(part)
             if nxt is None:
                 nxt = {}
                 node[part] = nxt
-            if not isinstance(nxt, dict):
+            if not isinstance(nxt, (dict, list)):
                 raise ConfigError(src, ".".join(path[: i + 1]), f"is not a mapping, cannot set {'.'.join(path)}")
             node = nxt
-        node[path[-1]] = value
+        if isinstance(node, list):
+            node[_list_index(node, path[-1], path, src)] = value
+        else:
+            node[path[-1]] = value
     return data
+
+
+def _list_index(node: list, part: str, path, src) -> int:
+    """``sources.0.radius``: a number after a list's key picks an existing element."""
+    key = ".".join(path)
+    if not part.lstrip("-").isdigit():
+        raise ConfigError(src, key, f"{'.'.join(path[:-1])} is a list; expected an element index 0..{len(node) - 1}, got {part!r}")
+    i = int(part)
+    if not 0 <= i < len(node):
+        raise ConfigError(src, key, f"index {i} is outside the list of {len(node)} element(s)")
+    return i
 
 
 def read_yaml(path) -> dict:

@@ -116,7 +116,12 @@ class PressureConfig:
 
 @dataclass(frozen=True)
 class ProbeConfig:
-    cell: Optional[tuple[int, int, int]] = _f(None, "cell index (i, j, k) = (x, y, z) whose speed |u| is recorded every step (null: the first source's initial centre)", min=0)
+    cell: Optional[tuple[int, int, int]] = _f(None, "cell index (i, j, k) = (x, y, z) whose speed |u| is recorded every step (null: see position)", min=0)
+    position: Optional[Vec3] = _f(None, "or the probe's position in metres (x, y, z), which stays put when the resolution changes (null and no cell: the first source's initial centre)", min=0.0)
+
+    def validate(self):
+        if self.cell is not None and self.position is not None:
+            raise ValueError(("position", "give the probe as cell or as position, not both"))
 
 
 @dataclass(frozen=True)
@@ -152,6 +157,8 @@ class SimulationConfig:
         if self.wind.mode == "inflow" and self.boundaries.xlo != "wall":
             raise ValueError(("wind.mode", "inflow needs boundaries.xlo: wall (the inflow face), got xlo: open"))
         extent = (nx * h, ny * h, nz * h)
+        if self.probe.position is not None and not all(0.0 <= c <= e for c, e in zip(self.probe.position, extent)):
+            raise ValueError(("probe.position", f"expected a point inside the domain [0, {extent}] metres, got {list(self.probe.position)}"))
         for i, s in enumerate(self.sources):
             if s.stop is not None and s.stop < s.start:
                 raise ValueError((f"sources[{i}].stop", f"expected stop >= start = {s.start}, got {s.stop}"))
@@ -166,7 +173,9 @@ class SimulationConfig:
         if self.probe.cell is not None:
             return self.probe.cell
         h = self.grid.cell_size
-        c = self.sources[0].centre if self.sources else tuple(n * h / 2 for n in self.grid.resolution)
+        c = self.probe.position
+        if c is None:
+            c = self.sources[0].centre if self.sources else tuple(n * h / 2 for n in self.grid.resolution)
         return tuple(min(max(int(ci / h), 0), n - 1) for ci, n in zip(c, self.grid.resolution))
 
 

@@ -30,4 +30,4 @@ pressure:
   max_iterations: 100
   preconditioner: multigrid
 probe:
-  cell: [31, 42, 25]            # (i, j, k), the same point as the quick case
+  position: [0.30, 0.41, 0.245] # m: cell (31, 42, 25) here, the same point at any resolution

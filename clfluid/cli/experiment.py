@@ -1,0 +1,159 @@
+"""``clfluid run``, ``clfluid figures`` and ``clfluid report``: experiments end to end."""
+
+from __future__ import annotations
+
+import shutil
+import sys
+from pathlib import Path
+
+RUN_HELP = """\
+Run the stages of an experiment file in dependency order: simulations, the interpolation,
+renders, figures and the timing report. Each stage writes OUT/STAGE; a stage whose resolved
+config (and everything it reads) is unchanged since it last completed is skipped, and a
+changed stage re-runs everything downstream. Ctrl-C stops a simulation after its current
+step; running the same command again resumes it.
+"""
+
+RUN_EPILOG = """\
+overrides (--set, repeatable): TARGET.KEY=VALUE, TARGET a stage name or a stage kind
+(simulate, interpolate, render) for all stages of that kind; KEY a dotted key of the stage's
+own config; TARGET.stage.KEY changes the stage entry itself (e.g. render_interp.stage.frames=0:40:4).
+
+examples:
+  clfluid run experiments/wind_smoke.yaml --quick
+  clfluid run experiments/wind_smoke.yaml --stages fig3_strips
+  clfluid run experiments/locomotive.yaml --set simulate.time.steps=60 --out runs/loco60
+"""
+
+
+def add_parsers(sub, add_device):
+    import argparse
+
+    r = sub.add_parser("run", help="run an experiment file (simulations -> interpolation -> renders -> figures -> report)",
+                       description=RUN_HELP, epilog=RUN_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    r.add_argument("experiment", help="experiment YAML (see experiments/*.yaml and README 'Experiments')")
+    _add_location(r)
+    r.add_argument("--stages", nargs="+", default=None, metavar="STAGE",
+                   help="run only these stages and what they need (default: all)")
+    r.add_argument("--set", dest="overrides", action="append", default=[], metavar="TARGET.KEY=VALUE",
+                   help="override a stage config value (repeatable); see below")
+    r.add_argument("--list", action="store_true", help="print the stages, their order, hashes and state; run nothing")
+    r.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_device(r)
+
+    f = sub.add_parser("figures", help="redraw the figures of experiments from their saved outputs",
+                       description="Redraw every figure and report stage of the given experiments from saved "
+                                   "outputs only (nothing is simulated or rendered). Each argument is an experiment "
+                                   "YAML (its output folder is found as `clfluid run` would, honouring --quick and "
+                                   "--out) or an experiment output folder (holding experiment.json).",
+                       epilog="example: clfluid figures experiments/wind_smoke.yaml --quick --to paper_figures/images",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    f.add_argument("targets", nargs="+", metavar="EXPERIMENT_OR_RUN_DIR")
+    _add_location(f)
+    f.add_argument("--to", default=None, metavar="DIR",
+                   help="also copy each PNG to DIR/EXPERIMENT_STAGE.png (e.g. paper_figures/images)")
+
+    p = sub.add_parser("report", help="write the timing table and bar chart of an experiment run",
+                       description="Write OUT/STAGE/timing.md, timing.json and timing.png for each report stage of "
+                                   "an experiment output folder, from the stages' saved run.json and stage.json, "
+                                   "and print the table.",
+                       epilog="example: clfluid report runs/wind_smoke-quick")
+    p.add_argument("run_dir", metavar="RUN_DIR", help="an experiment output folder (holding experiment.json)")
+
+
+def _add_location(p):
+    p.add_argument("--quick", action="store_true", help="apply the experiment's `quick` overrides (small, about a minute)")
+    p.add_argument("--out", default=None, help="output folder (default: runs/NAME, runs/NAME-quick with --quick)")
+
+
+def run(args) -> int:
+    from clfluid.experiment.plan import load_plan
+    from clfluid.experiment.runner import is_up_to_date, run_experiment
+
+    plan = load_plan(args.experiment, out=args.out, quick=args.quick, overrides=args.overrides)
+    if args.list:
+        todo = {s.name for s in plan.order(args.stages)}
+        for s in plan.stages.values():
+            state = "up to date" if is_up_to_date(s) else "to run"
+            mark = "" if s.name in todo else " (not selected)"
+            ins = ", ".join(f"{r}={'+'.join(n)}" for r, n in s.inputs.items())
+            print(f"{s.name:<18} {s.kind:<11} {s.hash}  {state}{mark}" + (f"  <- {ins}" if ins else ""))
+        return 0
+    from clfluid.cl import get_runtime
+
+    rt = get_runtime(args.device)
+    rec = run_experiment(plan, rt, stages=args.stages, progress=not args.no_progress)
+    done = [n for n, r in rec["runs"].items() if r.get("status") == "complete"]
+    print(f"complete: {len(done)} stage(s) in {plan.out} (record: {plan.out}/experiment.json)")
+    for s in plan.order(args.stages):
+        if s.kind in ("figure", "report"):
+            for f in rec["runs"].get(s.name, {}).get("files", []):
+                if f.endswith((".png", ".md")):
+                    print(f"  {f}")
+    return 0
+
+
+def _experiment_record(target: str, args) -> tuple[Path, dict]:
+    from clfluid.config.loader import ConfigError
+    from clfluid.experiment.plan import load_plan
+    from clfluid.experiment.runner import EXPERIMENT_JSON, plan_record
+    from clfluid.io.run_folder import read_json
+
+    path = Path(target)
+    if path.is_file():
+        plan = load_plan(path, out=getattr(args, "out", None), quick=getattr(args, "quick", False))
+        rec = plan_record(plan)
+        if not (plan.out / EXPERIMENT_JSON).is_file():
+            raise ConfigError(path, None, f"no outputs yet in {plan.out}; run `clfluid run {path}"
+                                          f"{' --quick' if getattr(args, 'quick', False) else ''}` first")
+        return plan.out, rec
+    if (path / EXPERIMENT_JSON).is_file():
+        return path, read_json(path / EXPERIMENT_JSON)
+    raise ConfigError(target, None, "expected an experiment YAML or an experiment output folder holding "
+                                    f"{EXPERIMENT_JSON}")
+
+
+def _draw(out: Path, rec: dict, kinds=("figure", "report")) -> list[tuple[str, Path]]:
+    from clfluid.experiment.report import write_report
+    from paper_figures import draw_figure
+
+    made = []
+    for name, st in rec["stages"].items():
+        if st["kind"] not in kinds:
+            continue
+        inputs = {role: [out / rec["stages"][n]["folder"] for n in names] for role, names in st["inputs"].items()}
+        folder = out / st["folder"]
+        if st["kind"] == "figure":
+            files = draw_figure(st["figure"], inputs, st.get("options") or {}, folder)
+        else:
+            files = write_report(inputs, st.get("options") or {}, folder, title=rec["name"])
+        made += [(name, Path(f)) for f in files]
+    return made
+
+
+def figures(args) -> int:
+    for target in args.targets:
+        out, rec = _experiment_record(target, args)
+        made = _draw(out, rec)
+        for stage, f in made:
+            if f.suffix == ".png":
+                print(f)
+                if args.to:
+                    dest = Path(args.to) / f"{rec['name']}{'-quick' if rec.get('quick') else ''}_{stage}.png"
+                    dest.parent.mkdir(parents=True, exist_ok=True)
+                    shutil.copyfile(f, dest)
+                    print(f"  -> {dest}")
+    return 0
+
+
+def report(args) -> int:
+    out, rec = _experiment_record(args.run_dir, args)
+    made = _draw(out, rec, kinds=("report",))
+    if not made:
+        print(f"clfluid: error: {args.run_dir}: the experiment has no report stage", file=sys.stderr)
+        return 2
+    for _, f in made:
+        if f.suffix == ".md":
+            print(f.read_text())
+        print(f, file=sys.stderr)
+    return 0

@@ -1,0 +1,135 @@
+"""Schema of an experiment file (``clfluid run EXPERIMENT.yaml``).
+
+An experiment is a set of named **stages** that refer to each other by name:
+
+* ``simulate``: a smoke simulation (``config``: a simulation YAML, plus ``set`` overrides);
+* ``interpolate``: the paper's deformation and blend of two simulate stages
+  (``inputs: {first: STAGE, second: STAGE}``, ``config``: an interpolation YAML);
+* ``render``: images of one run stage (``inputs: {run: STAGE}``, optional render ``config``);
+* ``figure``: a paper figure drawn from saved outputs only (``figure``: which one,
+  ``inputs``: the stages it reads, ``options``);
+* ``report``: the timing table and bar chart (``inputs``: the stages timed, ``options``:
+  the paper's figures to compare against).
+
+Every stage writes into ``OUT/STAGE_NAME/``. Paths in ``config`` are relative to the
+experiment file's folder. ``set`` maps dotted keys of the stage's own config to values,
+exactly like ``--set`` on ``clfluid simulate``. ``quick`` holds the overrides that
+``--quick`` applies, keyed ``TARGET.dotted.key`` where TARGET is a stage name or a stage
+kind (all stages of that kind), e.g. ``simulate.time.steps: 30``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Optional
+
+from clfluid.config.loader import ConfigError, build_dataclass, load_config, option as _f
+
+STAGE_KINDS = ("simulate", "interpolate", "render", "figure", "report")
+FIGURES = ("overview", "deformation", "strip", "grid_slices")
+
+# the input roles each kind requires (figure/report inputs are free-form: role -> stage or list)
+REQUIRED_INPUTS = {"simulate": (), "interpolate": ("first", "second"), "render": ("run",)}
+# which stage kinds an input of a kind may name
+INPUT_KINDS = {
+    "interpolate": ("simulate",),
+    "render": ("simulate", "interpolate"),
+    "figure": ("simulate", "interpolate", "render"),
+    "report": ("simulate", "interpolate", "render"),
+}
+
+
+@dataclass(frozen=True)
+class StageConfig:
+    kind: str = _f(None, "what the stage does: simulate, interpolate, render, figure or report", choices=STAGE_KINDS)
+    config: Optional[str] = _f(None, "path of the stage's own config YAML, relative to the experiment file (render: optional)")
+    set: Any = _f(None, "overrides of the stage's config: a mapping of dotted keys to values, as with --set")
+    inputs: Any = _f(None, "the stages this one reads, by name: interpolate {first, second}; render {run}; figure/report: role -> stage name or list of names")
+    frames: Optional[str] = _f(None, "render: which frames, 'a:b:step' like a Python slice (null: all)")
+    figure: Optional[str] = _f(None, f"figure: which figure to draw, one of {list(FIGURES)}", choices=FIGURES)
+    options: Any = _f(None, "figure/report: options (title, frame choices, labels, paper timings); see paper_figures/README.md")
+    description: str = _f("", "a line saying what the stage is for (shown by --help-stages and in reports)")
+
+    def validate(self):
+        if self.kind is None:
+            raise ValueError(("kind", f"missing: one of {list(STAGE_KINDS)}"))
+        if self.kind in ("simulate", "interpolate") and self.config is None:
+            raise ValueError(("config", f"a {self.kind} stage needs its config YAML"))
+        if self.set is not None and not isinstance(self.set, dict):
+            raise ValueError(("set", f"expected a mapping of dotted keys to values, got {type(self.set).__name__}"))
+        if self.options is not None and not isinstance(self.options, dict):
+            raise ValueError(("options", f"expected a mapping, got {type(self.options).__name__}"))
+        inputs = self.inputs or {}
+        if not isinstance(inputs, dict):
+            raise ValueError(("inputs", f"expected a mapping of role -> stage name, got {type(self.inputs).__name__}"))
+        if self.kind == "simulate" and inputs:
+            raise ValueError(("inputs", "a simulate stage reads no other stage"))
+        for role in REQUIRED_INPUTS.get(self.kind, ()):
+            if role not in inputs:
+                raise ValueError((f"inputs.{role}", f"missing: a {self.kind} stage needs inputs {list(REQUIRED_INPUTS[self.kind])}"))
+        for role, ref in inputs.items():
+            names = ref if isinstance(ref, list) else [ref]
+            if not names or not all(isinstance(n, str) for n in names):
+                raise ValueError((f"inputs.{role}", f"expected a stage name or a list of names, got {ref!r}"))
+        if self.kind == "figure" and self.figure is None:
+            raise ValueError(("figure", f"missing: one of {list(FIGURES)}"))
+        if self.frames is not None and self.kind != "render":
+            raise ValueError(("frames", f"only render stages take frames (this is a {self.kind} stage)"))
+
+    def input_names(self) -> list[tuple[str, str]]:
+        """(role, stage name) pairs, lists flattened."""
+        out = []
+        for role, ref in (self.inputs or {}).items():
+            for name in (ref if isinstance(ref, list) else [ref]):
+                out.append((role, name))
+        return out
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Stages of one experiment, in any order; they refer to each other by name."""
+
+    name: str = _f("experiment", "a label; the default output folder is runs/NAME (runs/NAME-quick with --quick)")
+    description: str = _f("", "what the experiment reproduces")
+    stages: dict = _f(None, "stage name -> stage (see StageConfig); names are letters, digits, '_' and '-'")
+    quick: Any = _f(None, "overrides --quick applies: TARGET.dotted.key -> value, TARGET a stage name or kind")
+
+    def validate(self):
+        if not self.stages:
+            raise ValueError(("stages", "missing: an experiment needs at least one stage"))
+        if self.quick is not None and not isinstance(self.quick, dict):
+            raise ValueError(("quick", f"expected a mapping of TARGET.key -> value, got {type(self.quick).__name__}"))
+
+
+def _check_name(src, name):
+    import re
+
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_-]*", name):
+        raise ConfigError(src, f"stages.{name}", "a stage name must be letters, digits, '_' or '-' (it names a folder)")
+    if name in STAGE_KINDS:
+        raise ConfigError(src, f"stages.{name}", f"a stage may not be named like a stage kind {list(STAGE_KINDS)} (--set and quick use those for all stages of a kind)")
+
+
+def build_experiment(data: dict, src) -> ExperimentConfig:
+    """Validate the raw mapping; stages become :class:`StageConfig` objects."""
+    cfg = build_dataclass(ExperimentConfig, data, src=src)
+    if not isinstance(cfg.stages, dict):
+        raise ConfigError(src, "stages", f"expected a mapping of stage name -> stage, got {type(cfg.stages).__name__}")
+    stages = {}
+    for name, raw in cfg.stages.items():
+        _check_name(src, name)
+        if not isinstance(raw, dict):
+            raise ConfigError(src, f"stages.{name}", f"expected a mapping, got {type(raw).__name__}")
+        stages[name] = build_dataclass(StageConfig, raw, src=src, prefix=f"stages.{name}")
+    object.__setattr__(cfg, "stages", stages)
+    return cfg
+
+
+def load_experiment_config(path) -> ExperimentConfig:
+    from clfluid.config.loader import read_yaml
+
+    return build_experiment(read_yaml(path), src=path)
+
+
+__all__ = ["ExperimentConfig", "StageConfig", "STAGE_KINDS", "FIGURES", "INPUT_KINDS",
+           "build_experiment", "load_experiment_config", "load_config"]

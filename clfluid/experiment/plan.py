@@ -1,0 +1,204 @@
+"""Turn an experiment file into a checked plan: stage order, resolved configs, content hashes.
+
+Everything that can be wrong with an experiment file is found here, before any stage
+runs: unknown keys, a stage naming a stage that does not exist or of the wrong kind, a
+dependency cycle, a stage config that does not validate (with the stage, the file and
+the key in the message). The plan holds, for every stage, its resolved config and a
+content hash over that config and the hashes of the stages it reads, so a change
+anywhere upstream changes the hash of everything downstream.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional
+
+from clfluid.config.experiment import (INPUT_KINDS, STAGE_KINDS, ExperimentConfig, StageConfig,
+                                       build_experiment)
+from clfluid.config.loader import ConfigError, apply_overrides, parse_override, read_yaml, to_dict
+from clfluid.io.run_folder import config_hash
+
+
+@dataclass
+class Stage:
+    """One stage of a plan."""
+
+    name: str
+    spec: StageConfig
+    folder: Path
+    inputs: dict[str, list[str]]          # role -> upstream stage names
+    config: Any = None                    # the stage's validated config object (simulate/interpolate/render)
+    resolved: dict = field(default_factory=dict)   # what the hash covers
+    hash: str = ""
+
+    @property
+    def kind(self) -> str:
+        return self.spec.kind
+
+    def upstream(self) -> list[str]:
+        return sorted({n for names in self.inputs.values() for n in names})
+
+
+@dataclass
+class Plan:
+    """A validated experiment: stages in dependency order."""
+
+    path: Path
+    config: ExperimentConfig
+    out: Path
+    quick: bool
+    overrides: list[str]
+    stages: dict[str, Stage]              # in dependency order
+
+    def order(self, wanted: Optional[list[str]] = None) -> list[Stage]:
+        """Stages to run: all, or ``wanted`` and everything upstream of them, in order."""
+        if not wanted:
+            return list(self.stages.values())
+        for w in wanted:
+            if w not in self.stages:
+                raise ConfigError("--stages", None, f"unknown stage {w!r} (stages of {self.path}: {', '.join(self.stages)})")
+        need = set()
+        todo = list(wanted)
+        while todo:
+            n = todo.pop()
+            if n not in need:
+                need.add(n)
+                todo.extend(self.stages[n].upstream())
+        return [s for n, s in self.stages.items() if n in need]
+
+
+def _split_overrides(items, src) -> dict[str, list[str]]:
+    """``TARGET.key=value`` texts -> {TARGET: ["key=value", ...]}."""
+    out: dict[str, list[str]] = {}
+    for text in items:
+        path, _ = parse_override(text, src)
+        if len(path) < 2:
+            raise ConfigError(src, None, f"expected TARGET.KEY=VALUE with TARGET a stage name or kind, got {text!r}")
+        target, rest = text.split(".", 1)
+        out.setdefault(target.strip(), []).append(rest)
+    return out
+
+
+def _quick_items(cfg: ExperimentConfig) -> list[str]:
+    import json
+
+    return [f"{k}={json.dumps(v)}" for k, v in (cfg.quick or {}).items()]
+
+
+def _dotted_items(mapping: dict) -> list[str]:
+    import json
+
+    return [f"{k}={json.dumps(v)}" for k, v in (mapping or {}).items()]
+
+
+def _toposort(src, stages: dict[str, StageConfig]) -> list[str]:
+    for name, st in stages.items():
+        for role, ref in st.input_names():
+            if ref not in stages:
+                raise ConfigError(src, f"stages.{name}.inputs.{role}",
+                                  f"names stage {ref!r}, which does not exist (stages: {', '.join(stages)})")
+            allowed = INPUT_KINDS.get(st.kind, ())
+            if stages[ref].kind not in allowed:
+                raise ConfigError(src, f"stages.{name}.inputs.{role}",
+                                  f"a {st.kind} stage reads {' or '.join(allowed)} stages; {ref!r} is a {stages[ref].kind} stage")
+    order: list[str] = []
+    state: dict[str, int] = {}
+
+    def visit(n, chain):
+        if state.get(n) == 2:
+            return
+        if state.get(n) == 1:
+            cycle = chain[chain.index(n):] + [n]
+            raise ConfigError(src, f"stages.{n}.inputs", f"dependency cycle: {' -> '.join(cycle)}")
+        state[n] = 1
+        for _, ref in stages[n].input_names():
+            visit(ref, chain + [n])
+        state[n] = 2
+        order.append(n)
+
+    for n in stages:
+        visit(n, [])
+    return order
+
+
+def _stage_config(kind, data, src):
+    if kind == "simulate":
+        from clfluid.config.simulation import simulation_config_from_dict
+        return simulation_config_from_dict(data, src=src)
+    if kind == "interpolate":
+        from clfluid.config.interpolation import interpolation_config_from_dict
+        return interpolation_config_from_dict(data, src=src)
+    if kind == "render":
+        from clfluid.config.render import render_config_from_dict
+        return render_config_from_dict(data, src=src)
+    return None
+
+
+def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
+    """Read and check the experiment at ``path``; nothing is run or written."""
+    path = Path(path)
+    raw = read_yaml(path)
+    cfg = build_experiment(raw, src=path)
+    base = path.parent
+    out = Path(out) if out is not None else Path("runs") / (cfg.name + ("-quick" if quick else ""))
+
+    by_target: dict[str, list[str]] = {}
+    for src_name, items in ((f"{path}: quick", _quick_items(cfg) if quick else []), ("--set", list(overrides))):
+        for target, rest in _split_overrides(items, src_name).items():
+            if target not in cfg.stages and target not in STAGE_KINDS:
+                raise ConfigError(src_name, target, f"is neither a stage ({', '.join(cfg.stages)}) nor a stage kind ({', '.join(STAGE_KINDS)})")
+            by_target.setdefault(target, []).extend(rest)
+
+    # stage-level overrides (TARGET.stage.key=value) rebuild the stage entry itself
+    specs: dict[str, StageConfig] = {}
+    stage_items: dict[str, list[str]] = {}
+    for name, spec in cfg.stages.items():
+        items = by_target.get(spec.kind, []) + by_target.get(name, [])
+        own = [i[len("stage."):] for i in items if i.startswith("stage.")]
+        stage_items[name] = [i for i in items if not i.startswith("stage.")]
+        if own:
+            entry = apply_overrides(raw["stages"][name], own, src=f"--set {name}.stage")
+            from clfluid.config.loader import build_dataclass
+            spec = build_dataclass(StageConfig, entry, src=path, prefix=f"stages.{name}")
+        specs[name] = spec
+
+    order = _toposort(path, specs)
+    stages: dict[str, Stage] = {}
+    for name in order:
+        spec = specs[name]
+        inputs: dict[str, list[str]] = {}
+        for role, ref in spec.input_names():
+            inputs.setdefault(role, []).append(ref)
+        st = Stage(name=name, spec=spec, folder=out / name, inputs=inputs)
+        items = stage_items[name]
+        if spec.kind in ("simulate", "interpolate", "render"):
+            data = {}
+            cfg_src = f"{path}: stage '{name}'"
+            if spec.config is not None:
+                cfg_path = base / spec.config
+                if not cfg_path.is_file():
+                    raise ConfigError(path, f"stages.{name}.config", f"file not found: {cfg_path}")
+                data = read_yaml(cfg_path)
+                cfg_src = f"{path}: stage '{name}' ({cfg_path})"
+            data = apply_overrides(data, _dotted_items(spec.set), src=f"{path}: stages.{name}.set")
+            data = apply_overrides(data, items, src=f"{cfg_src} overrides")
+            if spec.kind == "interpolate":
+                data["inputs"] = {"first": str(out / inputs["first"][0]), "second": str(out / inputs["second"][0])}
+            st.config = _stage_config(spec.kind, data, cfg_src)
+            resolved = to_dict(st.config)
+            if spec.kind == "interpolate":   # hash the upstream stages, not where they happen to live
+                resolved["inputs"] = {r: f"stage:{inputs[r][0]}" for r in ("first", "second")}
+        elif items:
+            raise ConfigError("--set", name, f"a {spec.kind} stage has no config of its own; set its entry with {name}.stage.KEY=VALUE")
+        else:
+            resolved = {}
+        st.resolved = {
+            "kind": spec.kind,
+            "config": resolved,
+            "stage": {"frames": spec.frames, "figure": spec.figure, "options": spec.options},
+            "upstream": {role: [stages[n].hash for n in names] for role, names in sorted(inputs.items())},
+        }
+        st.hash = config_hash(st.resolved)
+        stages[name] = st
+    return Plan(path=path, config=cfg, out=out, quick=quick, overrides=list(overrides), stages=stages)

@@ -1,0 +1,148 @@
+"""The timing comparison (paper section 7) from saved run records: a Markdown table and a bar chart.
+
+Times come from the stages' own records, measured when they ran: a simulation's compute
+is the sum of its stage timers (``run.json`` ``timings.simulate_s``) and its I/O the frame
+writing (``frame_io_s``); an interpolation's compute is everything but reading and writing
+OpenEXR files (``compute_s``) and its I/O those (``io_s``); the wall time is the stage's
+whole run as ``clfluid run`` saw it (``stage.json``). Nothing is re-run here.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+from clfluid.io.atomic import atomic_write_bytes
+from clfluid.io.run_folder import RUN_JSON, read_json
+
+ROLE_LABELS = {
+    "varying": "simulation with the parameter varying (the reference)",
+    "reference": "simulation at the in-between parameter (the reference)",
+    "inputs": "the input simulations, together",
+    "interpolation": "deformation + interpolation",
+}
+
+
+class ReportError(ValueError):
+    """A run folder the report needs is missing or incomplete."""
+
+
+def _stage_times(folder: Path) -> dict:
+    run = folder / RUN_JSON
+    if not run.is_file():
+        raise ReportError(f"{folder}: no {RUN_JSON}; run the stage first (clfluid run ... --stages {folder.name})")
+    rec = read_json(run)
+    t = rec.get("timings", {})
+    if rec.get("kind") == "simulation":
+        compute, io_s = t["simulate_s"], t["frame_io_s"]
+        size = f"{rec['steps_done']} steps"
+    elif rec.get("kind") == "interpolation":
+        compute, io_s = t["compute_s"], t["io_s"]
+        size = f"{rec['frames']['count']} frames"
+    else:
+        raise ReportError(f"{folder / RUN_JSON}: expected a simulation or interpolation record, got kind {rec.get('kind')!r}")
+    wall = None
+    stage = folder / "stage.json"
+    if stage.is_file():
+        wall = read_json(stage).get("wall_s")
+    res = rec.get("grid", {}).get("resolution") or rec.get("config", {}).get("grid", {}).get("resolution")
+    return {"stage": folder.name, "kind": rec["kind"], "compute_s": float(compute), "io_s": float(io_s),
+            "wall_s": None if wall is None else float(wall), "size": size, "resolution": res,
+            "device": rec.get("provenance", {}).get("device", {}), "machine": rec.get("provenance", {}).get("machine")}
+
+
+def timing_table(inputs: dict[str, list[Path]], options: dict) -> dict:
+    """Per role: the summed times of its stages and the paper's figure, with ratios."""
+    paper = options.get("paper_s", {}) or {}
+    labels = {**ROLE_LABELS, **(options.get("labels", {}) or {})}
+    rows = []
+    for role, folders in inputs.items():
+        parts = [_stage_times(Path(f)) for f in folders]
+        walls = [p["wall_s"] for p in parts]
+        rows.append({
+            "role": role, "label": labels.get(role, role), "stages": [p["stage"] for p in parts],
+            "compute_s": sum(p["compute_s"] for p in parts), "io_s": sum(p["io_s"] for p in parts),
+            "wall_s": None if any(w is None for w in walls) else sum(walls),
+            "size": ", ".join(p["size"] for p in parts), "paper_s": paper.get(role), "parts": parts,
+        })
+    for r in rows:
+        r["paper_over_ours"] = (r["paper_s"] / r["compute_s"]) if r["paper_s"] and r["compute_s"] > 0 else None
+    interp = next((r for r in rows if r["role"] == "interpolation"), None)
+    if interp is not None:
+        for r in rows:
+            if r is interp:
+                continue
+            r["over_interpolation"] = r["compute_s"] / interp["compute_s"] if interp["compute_s"] > 0 else None
+            r["paper_over_interpolation"] = (r["paper_s"] / interp["paper_s"]) if r["paper_s"] and interp["paper_s"] else None
+    return {"rows": rows, "paper_machine": options.get("paper_machine"), "paper_grid": options.get("paper_grid")}
+
+
+def _fmt(x, unit=" s"):
+    if x is None:
+        return "–"
+    return f"{x:.1f}{unit}" if x >= 10 else f"{x:.2f}{unit}"
+
+
+def markdown(table: dict, title: str) -> str:
+    rows = table["rows"]
+    first = rows[0]["parts"][0] if rows and rows[0]["parts"] else {}
+    dev = first.get("device", {})
+    lines = [f"# Timing: {title}", "",
+             f"Measured on {dev.get('device', '?')} ({dev.get('platform_version', dev.get('platform', '?'))}), "
+             f"{first.get('machine', '?')}; grid {first.get('resolution')}. "
+             f"Paper: {table.get('paper_machine') or 'see METHOD.md section 5'}.", ""]
+    paper_grid = table.get("paper_grid")
+    if paper_grid and first.get("resolution") and list(first["resolution"]) != list(paper_grid):
+        lines += [f"**Not like for like:** this run's grid {list(first['resolution'])} is not the paper's "
+                  f"{list(paper_grid)} (a quick run?); the paper columns are for its grid.", ""]
+    lines += ["| what | stages | size | compute | I/O | wall | paper | paper / ours (compute) | x interpolation | paper: x interpolation |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['label']} | {', '.join(r['stages'])} | {r['size']} | {_fmt(r['compute_s'])} | {_fmt(r['io_s'])} | "
+                     f"{_fmt(r['wall_s'])} | {_fmt(r['paper_s'])} | {_fmt(r['paper_over_ours'], 'x')} | "
+                     f"{_fmt(r.get('over_interpolation'), 'x')} | {_fmt(r.get('paper_over_interpolation'), 'x')} |")
+    lines += ["", "compute: the kernels and host work of the stage, without OpenEXR reading/writing (I/O); "
+              "wall: the whole stage as `clfluid run` timed it. 'x interpolation': how many times longer than "
+              "the deformation + interpolation it replaces.", ""]
+    return "\n".join(lines)
+
+
+def bar_chart(table: dict, title: str) -> bytes:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    rows = table["rows"]
+    y = np.arange(len(rows))
+    fig, ax = plt.subplots(figsize=(7.5, 0.9 + 0.75 * len(rows)), dpi=110)
+    ours = [r["compute_s"] for r in rows]
+    io_s = [r["io_s"] for r in rows]
+    paper = [r["paper_s"] or 0.0 for r in rows]
+    ax.barh(y - 0.2, ours, 0.38, label="clfluid compute", color="#2b6cb0")
+    ax.barh(y - 0.2, io_s, 0.38, left=ours, label="clfluid I/O", color="#90cdf4")
+    ax.barh(y + 0.2, paper, 0.38, label="paper", color="#c05621")
+    ax.set_yticks(y, [r["label"] for r in rows], fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xscale("log")
+    ax.set_xlabel("seconds (log scale)")
+    ax.set_title(f"Timing: {title}", fontsize=10)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def write_report(inputs: dict[str, list[Path]], options: dict, out, *, title="experiment") -> list[Path]:
+    """Write ``timing.md``, ``timing.json`` and ``timing.png`` into ``out``; return their paths."""
+    import json
+
+    table = timing_table(inputs, options)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    md = atomic_write_bytes(out / "timing.md", markdown(table, title).encode())
+    js = atomic_write_bytes(out / "timing.json", (json.dumps(table, indent=2) + "\n").encode())
+    png = atomic_write_bytes(out / "timing.png", bar_chart(table, title))
+    return [Path(md), Path(js), Path(png)]

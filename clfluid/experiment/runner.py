@@ -1,0 +1,159 @@
+"""Run the stages of a plan in dependency order, skipping what is up to date.
+
+A stage is up to date when its folder holds a ``stage.json`` whose hash equals the
+plan's hash for it (its resolved config and the hashes of everything it reads): then it
+is skipped. Otherwise it runs again, replacing its folder, and everything downstream
+sees a new upstream hash and runs too. A simulation stage stopped by Ctrl-C keeps its
+checkpoint; the next ``clfluid run`` resumes it (same hash) and ends with the frames an
+uninterrupted run would have written. Other stages write through staging folders and are
+simply re-run.
+
+``OUT/experiment.json`` records the plan (stages, kinds, inputs, hashes), provenance and,
+for every stage, its status and wall time; each stage folder holds its own
+``stage.json`` and, for simulations and interpolations, the ``run.json`` they write.
+"""
+
+from __future__ import annotations
+
+import logging
+import time as _time
+from datetime import datetime, timezone
+from pathlib import Path
+
+from clfluid.experiment.plan import Plan, Stage
+from clfluid.io.run_folder import CHECKPOINT, provenance, read_json, write_json
+
+logger = logging.getLogger(__name__)
+
+STAGE_JSON = "stage.json"
+EXPERIMENT_JSON = "experiment.json"
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def stage_record(stage: Stage) -> dict | None:
+    path = stage.folder / STAGE_JSON
+    try:
+        return read_json(path) if path.is_file() else None
+    except ValueError:
+        return None
+
+
+def is_up_to_date(stage: Stage) -> bool:
+    rec = stage_record(stage)
+    return bool(rec) and rec.get("hash") == stage.hash and rec.get("status") == "complete"
+
+
+def _frames_slice(text):
+    if text is None:
+        return None
+    parts = str(text).split(":")
+    if len(parts) > 3:
+        raise ValueError(f"expected frames 'a:b:step', got {text!r}")
+    vals = [int(p) if p.strip() else None for p in parts] + [None] * (3 - len(parts))
+    if len(parts) == 1:
+        return [vals[0]]
+    return slice(*vals)
+
+
+def _run_stage(stage: Stage, plan: Plan, rt, *, resume: bool, progress: bool) -> dict:
+    """Run one stage into its folder; return a summary for the records."""
+    folder = stage.folder
+    kind = stage.kind
+    if kind == "simulate":
+        from clfluid.sim.runner import run_simulation
+
+        rec = run_simulation(stage.config, folder, rt, resume=resume, overwrite=not resume, progress=progress)
+        t = rec["timings"]
+        return {"compute_s": t["simulate_s"], "io_s": t["frame_io_s"], "frames": rec["frames"]["count"]}
+    if kind == "interpolate":
+        from clfluid.deform.runner import run_interpolation
+
+        rec = run_interpolation(stage.config, folder, rt, src=f"{plan.path}: stage '{stage.name}'",
+                                overwrite=True, progress=progress)
+        t = rec["timings"]
+        return {"compute_s": t["compute_s"], "io_s": t["io_s"], "frames": rec["frames"]["count"]}
+    if kind == "render":
+        from clfluid.render.runner import render_run
+
+        source = plan.stages[stage.inputs["run"][0]].folder
+        rec = render_run(source, folder, stage.config, rt, frames=_frames_slice(stage.spec.frames),
+                         overwrite=True, progress=progress)
+        return {"images": len(rec.get("frames", [])), "compute_s": rec.get("timings", {}).get("render_s")}
+    inputs = {role: [plan.stages[n].folder for n in names] for role, names in stage.inputs.items()}
+    if kind == "figure":
+        from paper_figures import draw_figure
+
+        files = draw_figure(stage.spec.figure, inputs, stage.spec.options or {}, folder)
+        return {"files": [str(f) for f in files]}
+    if kind == "report":
+        from clfluid.experiment.report import write_report
+
+        files = write_report(inputs, stage.spec.options or {}, folder, title=plan.config.name)
+        return {"files": [str(f) for f in files]}
+    raise AssertionError(kind)
+
+
+def plan_record(plan: Plan) -> dict:
+    return {
+        "experiment": str(plan.path),
+        "name": plan.config.name,
+        "quick": plan.quick,
+        "overrides": plan.overrides,
+        "stages": {n: {"kind": s.kind, "hash": s.hash, "folder": s.folder.name, "inputs": s.inputs,
+                       "figure": s.spec.figure, "options": s.spec.options, "description": s.spec.description,
+                       "resolved": s.resolved}
+                   for n, s in plan.stages.items()},
+    }
+
+
+def run_experiment(plan: Plan, rt, *, stages=None, progress=True, log=print) -> dict:
+    """Run ``plan`` (or the ``stages`` named and what they need); return experiment.json's record."""
+    todo = plan.order(stages)
+    plan.out.mkdir(parents=True, exist_ok=True)
+    exp_path = plan.out / EXPERIMENT_JSON
+    previous = read_json(exp_path) if exp_path.is_file() else {}
+    runs = dict(previous.get("runs", {}))
+    record = {**plan_record(plan), "provenance": provenance(rt), "runs": runs}
+
+    def save():
+        record["updated"] = _now()
+        write_json(exp_path, record)
+
+    for i, st in enumerate(todo, 1):
+        head = f"[{i}/{len(todo)}] {st.kind} {st.name}"
+        if is_up_to_date(st):
+            log(f"{head}: up to date (hash {st.hash}), skipped")
+            runs[st.name] = {**runs.get(st.name, {}), "skipped_at": _now()}
+            continue
+        prev = runs.get(st.name, {})
+        resume = (st.kind == "simulate" and prev.get("hash") == st.hash and prev.get("status") == "interrupted"
+                  and (st.folder / CHECKPOINT).is_file())
+        log(f"{head}: {'resuming' if resume else 'running'} -> {st.folder}")
+        runs[st.name] = {"hash": st.hash, "status": "running", "started": _now()}
+        (st.folder / STAGE_JSON).unlink(missing_ok=True)   # never up to date while half redone
+        save()
+        t0 = _time.perf_counter()
+        try:
+            summary = _run_stage(st, plan, rt, resume=resume, progress=progress)
+        except BaseException as exc:
+            from clfluid.sim.runner import Interrupted
+
+            interrupted = isinstance(exc, (Interrupted, KeyboardInterrupt))
+            runs[st.name].update(status="interrupted" if interrupted else "failed",
+                                 wall_s=_time.perf_counter() - t0, error=str(exc) or type(exc).__name__)
+            save()
+            raise
+        wall = _time.perf_counter() - t0
+        done = {"hash": st.hash, "status": "complete", "started": runs[st.name]["started"], "finished": _now(),
+                "wall_s": wall, **summary}
+        runs[st.name] = done
+        write_json(st.folder / STAGE_JSON, {"stage": st.name, "kind": st.kind, "experiment": str(plan.path),
+                                            "resolved": st.resolved, "inputs": st.inputs,
+                                            "provenance": record["provenance"], **done})
+        save()
+        log(f"{head}: done in {wall:.1f} s")
+    save()
+    return record
