@@ -98,10 +98,6 @@ def _toposort(src, stages: dict[str, StageConfig]) -> list[str]:
             if ref not in stages:
                 raise ConfigError(src, f"stages.{name}.inputs.{role}",
                                   f"names stage {ref!r}, which does not exist (stages: {', '.join(stages)})")
-            allowed = INPUT_KINDS.get(st.kind, ())
-            if stages[ref].kind not in allowed:
-                raise ConfigError(src, f"stages.{name}.inputs.{role}",
-                                  f"a {st.kind} stage reads {' or '.join(allowed)} stages; {ref!r} is a {stages[ref].kind} stage")
     order: list[str] = []
     state: dict[str, int] = {}
 
@@ -119,6 +115,14 @@ def _toposort(src, stages: dict[str, StageConfig]) -> list[str]:
 
     for n in stages:
         visit(n, [])
+    for name in order:           # cycles first: they say more than a wrong kind on the way round
+        st = stages[name]
+        for role, ref in st.input_names():
+            allowed = INPUT_KINDS.get(st.kind, ())
+            if stages[ref].kind not in allowed:
+                article = "an" if st.kind[0] in "aeiou" else "a"
+                raise ConfigError(src, f"stages.{name}.inputs.{role}",
+                                  f"{article} {st.kind} stage reads {' or '.join(allowed)} stages; {ref!r} is a {stages[ref].kind} stage")
     return order
 
 
