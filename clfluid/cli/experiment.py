@@ -78,6 +78,8 @@ def run(args) -> int:
             mark = "" if s.name in todo else " (not selected)"
             ins = ", ".join(f"{r}={'+'.join(n)}" for r, n in s.inputs.items())
             print(f"{s.name:<18} {s.kind:<11} {s.hash}  {state}{mark}" + (f"  <- {ins}" if ins else ""))
+            if s.spec.description:
+                print(f"{'':<18} {s.spec.description}")
         return 0
     from clfluid.cl import get_runtime
 

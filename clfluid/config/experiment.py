@@ -23,7 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Optional
 
-from clfluid.config.loader import ConfigError, build_dataclass, load_config, option as _f
+from clfluid.config.loader import ConfigError, build_dataclass, option as _f
 
 STAGE_KINDS = ("simulate", "interpolate", "render", "figure", "report")
 FIGURES = ("overview", "deformation", "strip", "grid_slices")
@@ -48,7 +48,7 @@ class StageConfig:
     frames: Optional[str] = _f(None, "render: which frames, 'a:b:step' like a Python slice (null: all)")
     figure: Optional[str] = _f(None, f"figure: which figure to draw, one of {list(FIGURES)}", choices=FIGURES)
     options: Any = _f(None, "figure/report: options (title, frame choices, labels, paper timings); see paper_figures/README.md")
-    description: str = _f("", "a line saying what the stage is for (shown by --help-stages and in reports)")
+    description: str = _f("", "a line saying what the stage is for (shown by clfluid run --list)")
 
     def validate(self):
         if self.kind is None:
@@ -132,4 +132,4 @@ def load_experiment_config(path) -> ExperimentConfig:
 
 
 __all__ = ["ExperimentConfig", "StageConfig", "STAGE_KINDS", "FIGURES", "INPUT_KINDS",
-           "build_experiment", "load_experiment_config", "load_config"]
+           "build_experiment", "load_experiment_config"]
