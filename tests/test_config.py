@@ -69,3 +69,26 @@ def test_exponent_without_a_dot_is_a_number_not_a_string(tmp_path):
     assert load_simulation_config(path, ["pressure.tolerance=2E-4"]).pressure.tolerance == 2e-4
     with pytest.raises(ConfigError, match="expected a number, got str 'e-3'"):
         load_simulation_config(path, ["pressure.tolerance=e-3"])
+
+
+def test_probe_position_in_metres_picks_the_same_point_at_any_resolution():
+    coarse = simulation_config_from_dict({**SMALL, "probe": {"position": [0.57, 0.33, 0.27]}})
+    fine = simulation_config_from_dict({**SMALL, "grid": {"resolution": [20, 20, 10], "cell_size": 0.05},
+                                        "probe": {"position": [0.57, 0.33, 0.27]}})
+    assert coarse.probe_cell() == (5, 3, 2)
+    assert fine.probe_cell() == (11, 6, 5)
+    with pytest.raises(ConfigError, match="probe.position.*not both"):
+        simulation_config_from_dict({**SMALL, "probe": {"position": [0.5, 0.5, 0.2], "cell": [1, 1, 1]}})
+    with pytest.raises(ConfigError, match="probe.position.*inside the domain"):
+        simulation_config_from_dict({**SMALL, "probe": {"position": [0.5, 1.5, 0.2]}})
+
+
+def test_overrides_reach_into_lists_by_index():
+    data = {"sources": [{"radius": 0.1}, {"radius": 0.2}]}
+    out = apply_overrides(data, ["sources.1.radius=0.3", "sources.0.moving_velocity=[0.2, 0, 0]"])
+    assert out == {"sources": [{"radius": 0.1, "moving_velocity": [0.2, 0, 0]}, {"radius": 0.3}]}
+    assert data["sources"][1]["radius"] == 0.2            # the input is not modified
+    with pytest.raises(ConfigError, match="index 2 is outside the list of 2"):
+        apply_overrides(data, ["sources.2.radius=1"])
+    with pytest.raises(ConfigError, match="expected an element index"):
+        apply_overrides(data, ["sources.first.radius=1"])
