@@ -64,11 +64,18 @@ INL float8 mls_weight(const float8 d2min, const float8 d2, const float alpha,
     return unit_alpha ? r : exp2(alpha * log2(r));
 }
 
-/* Map 8 points (vx, vy) -> (fx, fy). On return d2min/kmin hold the nearest handle. */
+/* Map 8 points (vx, vy) through handles p_i -> q[t]_i for nt = 1 or 2 targets t that
+ * share the positions p: the weights, p*, P and the nearest handle depend on p only, so
+ * the interpolation's two backward maps r -> p and r -> q (METHOD.md 4) cost one pass
+ * over the handles instead of two (measured in clfluid/deform/mls.py). nt is a constant
+ * at every call site and the helper is always_inline, so the target loops unroll and the
+ * per-target accumulators stay in registers. On return fx[t], fy[t] hold f for target t
+ * and d2min/kmin the nearest handle. */
+#define MLS_MAX_TARGETS 2
 INL void mls8(const float8 vx, const float8 vy, __global const float2 *p,
-              __global const float2 *q, const int n, const float alpha,
-              const int unit_alpha, float8 *fx, float8 *fy, float8 *d2min_out,
-              int8 *kmin_out)
+              __global const float2 *const *q, const int nt, const int n,
+              const float alpha, const int unit_alpha, float8 *fx, float8 *fy,
+              float8 *d2min_out, int8 *kmin_out)
 {
     /* pass 1: nearest handle (compare-and-select, no fmin) */
     float8 d2min = (float8)(INFINITY);
@@ -83,9 +90,12 @@ INL void mls8(const float8 vx, const float8 vy, __global const float2 *p,
     const float8 d2c = select(d2min, (float8)(MLS_EPS2), isless(d2min, (float8)(MLS_EPS2)));
 
     /* pass 2: weighted centroids */
-    float8 sw = 0.0f, spx = 0.0f, spy = 0.0f, sqx = 0.0f, sqy = 0.0f;
+    float8 sw = 0.0f, spx = 0.0f, spy = 0.0f;
+    float8 sqx[MLS_MAX_TARGETS], sqy[MLS_MAX_TARGETS];
+    for (int t = 0; t < nt; ++t)
+        sqx[t] = sqy[t] = 0.0f;
     for (int i = 0; i < n; ++i) {
-        const float2 pi = p[i], qi = q[i];
+        const float2 pi = p[i];
         const float8 dx = (float8)(pi.x) - vx, dy = (float8)(pi.y) - vy;
         float8 d2 = dx * dx + dy * dy;
         d2 = select(d2, (float8)(MLS_EPS2), isless(d2, (float8)(MLS_EPS2)));
@@ -93,73 +103,88 @@ INL void mls8(const float8 vx, const float8 vy, __global const float2 *p,
         sw += w;
         spx += w * pi.x;
         spy += w * pi.y;
-        sqx += w * qi.x;
-        sqy += w * qi.y;
+        for (int t = 0; t < nt; ++t) {
+            const float2 qi = q[t][i];
+            sqx[t] += w * qi.x;
+            sqy[t] += w * qi.y;
+        }
     }
     const float8 inv_w = 1.0f / sw; /* sw >= 1: the nearest handle has weight 1 */
     const float8 psx = spx * inv_w, psy = spy * inv_w;
-    const float8 qsx = sqx * inv_w, qsy = sqy * inv_w;
+    float8 qsx[MLS_MAX_TARGETS], qsy[MLS_MAX_TARGETS];
+    for (int t = 0; t < nt; ++t) {
+        qsx[t] = sqx[t] * inv_w;
+        qsy[t] = sqy[t] * inv_w;
+    }
 
     /* pass 3: moments of the centred handles */
-    float8 cxx = 0.0f, cxy = 0.0f, cyx = 0.0f, cyy = 0.0f;
-    float8 pxx = 0.0f, pxy = 0.0f, pyy = 0.0f, qqq = 0.0f;
+    float8 pxx = 0.0f, pxy = 0.0f, pyy = 0.0f;
+    float8 cxx[MLS_MAX_TARGETS], cxy[MLS_MAX_TARGETS], cyx[MLS_MAX_TARGETS],
+        cyy[MLS_MAX_TARGETS], qqq[MLS_MAX_TARGETS];
+    for (int t = 0; t < nt; ++t)
+        cxx[t] = cxy[t] = cyx[t] = cyy[t] = qqq[t] = 0.0f;
     for (int i = 0; i < n; ++i) {
-        const float2 pi = p[i], qi = q[i];
+        const float2 pi = p[i];
         const float8 dx = (float8)(pi.x) - vx, dy = (float8)(pi.y) - vy;
         float8 d2 = dx * dx + dy * dy;
         d2 = select(d2, (float8)(MLS_EPS2), isless(d2, (float8)(MLS_EPS2)));
         const float8 w = mls_weight(d2c, d2, alpha, unit_alpha);
         const float8 hx = (float8)(pi.x) - psx, hy = (float8)(pi.y) - psy;
-        const float8 gx = (float8)(qi.x) - qsx, gy = (float8)(qi.y) - qsy;
         const float8 whx = w * hx, why = w * hy;
-        cxx += whx * gx;
-        cxy += whx * gy;
-        cyx += why * gx;
-        cyy += why * gy;
 #if MLS_VARIANT == MLS_RIGID
         pxx += whx * hx + why * hy;            /* tr P only */
-        qqq += w * (gx * gx + gy * gy);        /* tr Q only */
 #else
         pxx += whx * hx;
         pxy += whx * hy;
         pyy += why * hy;
 #endif
+        for (int t = 0; t < nt; ++t) {
+            const float2 qi = q[t][i];
+            const float8 gx = (float8)(qi.x) - qsx[t], gy = (float8)(qi.y) - qsy[t];
+            cxx[t] += whx * gx;
+            cxy[t] += whx * gy;
+            cyx[t] += why * gx;
+            cyy[t] += why * gy;
+#if MLS_VARIANT == MLS_RIGID
+            qqq[t] += w * (gx * gx + gy * gy); /* tr Q only */
+#endif
+        }
     }
 
     const float8 ddx = vx - psx, ddy = vy - psy;
-    const float8 a = cxx + cyy, b = cyx - cxy;
-    /* F = (a d_x + b d_y, -b d_x + a d_y) */
-    const float8 Fx = a * ddx + b * ddy, Fy = a * ddy - b * ddx;
+    for (int t = 0; t < nt; ++t) {
+        const float8 a = cxx[t] + cyy[t], b = cyx[t] - cxy[t];
+        /* F = (a d_x + b d_y, -b d_x + a d_y) */
+        const float8 Fx = a * ddx + b * ddy, Fy = a * ddy - b * ddx;
 #if MLS_VARIANT == MLS_RIGID
-    const float8 r2 = a * a + b * b;
-    const int8 ok = isgreater(r2, MLS_RIGID_REL * pxx * qqq)
-        & isgreater(qqq, MLS_QSPREAD_REL * sw * (qsx * qsx + qsy * qsy + 1.0f));
-    const float8 s = rsqrt(select((float8)(1.0f), r2, ok));
-    *fx = select(ddx, Fx * s, ok) + qsx;
-    *fy = select(ddy, Fy * s, ok) + qsy;
+        const float8 r2 = a * a + b * b;
+        const int8 ok = isgreater(r2, MLS_RIGID_REL * pxx * qqq[t])
+            & isgreater(qqq[t], MLS_QSPREAD_REL * sw * (qsx[t] * qsx[t] + qsy[t] * qsy[t] + 1.0f));
+        const float8 s = rsqrt(select((float8)(1.0f), r2, ok));
+        fx[t] = select(ddx, Fx * s, ok) + qsx[t];
+        fy[t] = select(ddy, Fy * s, ok) + qsy[t];
 #else
-#if MLS_VARIANT == MLS_SIMILARITY
-    const float8 mu = pxx + pyy;
-#else
-    const float8 mu = pxx + pyy;
-    const float8 det = pxx * pyy - pxy * pxy;
-    const int8 regular = isgreater(det, MLS_AFFINE_DET_REL * mu * mu);
-    const float8 inv_det = 1.0f / select((float8)(1.0f), det, regular);
-    /* e = d P^-1 (P symmetric), then f - q* = e C */
-    const float8 ex = (ddx * pyy - ddy * pxy) * inv_det;
-    const float8 ey = (ddy * pxx - ddx * pxy) * inv_det;
-    const float8 Ax = ex * cxx + ey * cyx, Ay = ex * cxy + ey * cyy;
-#endif
-    const int8 ok = isgreater(mu, (float8)(0.0f));
-    const float8 inv_mu = 1.0f / select((float8)(1.0f), mu, ok);
-    float8 gx = select(ddx, Fx * inv_mu, ok), gy = select(ddy, Fy * inv_mu, ok);
+        const float8 mu = pxx + pyy;
 #if MLS_VARIANT == MLS_AFFINE
-    gx = select(gx, Ax, regular);
-    gy = select(gy, Ay, regular);
+        const float8 det = pxx * pyy - pxy * pxy;
+        const int8 regular = isgreater(det, MLS_AFFINE_DET_REL * mu * mu);
+        const float8 inv_det = 1.0f / select((float8)(1.0f), det, regular);
+        /* e = d P^-1 (P symmetric), then f - q* = e C */
+        const float8 ex = (ddx * pyy - ddy * pxy) * inv_det;
+        const float8 ey = (ddy * pxx - ddx * pxy) * inv_det;
+        const float8 Ax = ex * cxx[t] + ey * cyx[t], Ay = ex * cxy[t] + ey * cyy[t];
 #endif
-    *fx = gx + qsx;
-    *fy = gy + qsy;
+        const int8 ok = isgreater(mu, (float8)(0.0f));
+        const float8 inv_mu = 1.0f / select((float8)(1.0f), mu, ok);
+        float8 gx = select(ddx, Fx * inv_mu, ok), gy = select(ddy, Fy * inv_mu, ok);
+#if MLS_VARIANT == MLS_AFFINE
+        gx = select(gx, Ax, regular);
+        gy = select(gy, Ay, regular);
 #endif
+        fx[t] = gx + qsx[t];
+        fy[t] = gy + qsy[t];
+#endif
+    }
     *d2min_out = d2min;
     *kmin_out = kmin;
 }
@@ -206,13 +231,14 @@ __kernel void mls_points(__global const float *points, const int m,
         ly[l] = points[2 * idx + 1];
     }
     const float8 vx = vload8(0, lx), vy = vload8(0, ly);
-    float8 fx, fy, d2min;
+    __global const float2 *targets[1] = {q};
+    float8 fx[1], fy[1], d2min;
     int8 kmin;
     if (alpha == 1.0f)
-        mls8(vx, vy, p, q, n, alpha, 1, &fx, &fy, &d2min, &kmin);
+        mls8(vx, vy, p, targets, 1, n, alpha, 1, fx, fy, &d2min, &kmin);
     else
-        mls8(vx, vy, p, q, n, alpha, 0, &fx, &fy, &d2min, &kmin);
-    store8(out, first, m, fx, fy, d2min, kmin, q);
+        mls8(vx, vy, p, targets, 1, n, alpha, 0, fx, fy, &d2min, &kmin);
+    store8(out, first, m, fx[0], fy[0], d2min, kmin, q);
 }
 
 /* MLS map at the cell centres (i + 0.5, j + 0.5) of an nx x ny view plane: out is
@@ -227,12 +253,40 @@ __kernel void mls_grid(const int nx, const int ny, __global const float2 *p,
         return;
     const float8 vx = (float8)(0.5f, 1.5f, 2.5f, 3.5f, 4.5f, 5.5f, 6.5f, 7.5f) + (float)i0;
     const float8 vy = (float8)((float)j + 0.5f);
-    float8 fx, fy, d2min;
+    __global const float2 *targets[1] = {q};
+    float8 fx[1], fy[1], d2min;
     int8 kmin;
     if (alpha == 1.0f)
-        mls8(vx, vy, p, q, n, alpha, 1, &fx, &fy, &d2min, &kmin);
+        mls8(vx, vy, p, targets, 1, n, alpha, 1, fx, fy, &d2min, &kmin);
     else
-        mls8(vx, vy, p, q, n, alpha, 0, &fx, &fy, &d2min, &kmin);
+        mls8(vx, vy, p, targets, 1, n, alpha, 0, fx, fy, &d2min, &kmin);
     /* row j of out starts at point index j*nx; lanes past the row end are dropped */
-    store8(out + 2 * j * nx, i0, nx, fx, fy, d2min, kmin, q);
+    store8(out + 2 * j * nx, i0, nx, fx[0], fy[0], d2min, kmin, q);
+}
+
+/* The interpolation's two backward maps in one pass: handles r -> a (out1) and r -> b
+ * (out2) at the cell centres, as two mls_grid calls would give (the same formulas; the
+ * sums over the shared r are formed once). The handles of one frame are consecutive in
+ * `handles` from float2 index `first`: r[0..n), a[0..n), b[0..n); the runner uploads
+ * every frame's handles as one buffer and passes each frame's offset. Same NDRange as
+ * mls_grid. */
+__kernel void mls_grid_pair(const int nx, const int ny, __global const float2 *handles,
+                            const int first, const int n, const float alpha,
+                            __global float *out1, __global float *out2)
+{
+    const int i0 = get_global_id(0) * MLS_LANES, j = get_global_id(1);
+    if (i0 >= nx || j >= ny)
+        return;
+    const float8 vx = (float8)(0.5f, 1.5f, 2.5f, 3.5f, 4.5f, 5.5f, 6.5f, 7.5f) + (float)i0;
+    const float8 vy = (float8)((float)j + 0.5f);
+    __global const float2 *r = handles + first;
+    __global const float2 *targets[2] = {r + n, r + 2 * n};
+    float8 fx[2], fy[2], d2min;
+    int8 kmin;
+    if (alpha == 1.0f)
+        mls8(vx, vy, r, targets, 2, n, alpha, 1, fx, fy, &d2min, &kmin);
+    else
+        mls8(vx, vy, r, targets, 2, n, alpha, 0, fx, fy, &d2min, &kmin);
+    store8(out1 + 2 * j * nx, i0, nx, fx[0], fy[0], d2min, kmin, targets[0]);
+    store8(out2 + 2 * j * nx, i0, nx, fx[1], fy[1], d2min, kmin, targets[1]);
 }

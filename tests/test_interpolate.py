@@ -181,3 +181,25 @@ def test_backward_map_is_close_to_the_inverse_of_the_forward_map(rt):
     assert np.median(err[near < 10]) < 0.1               # measured 0.065 cells
     assert err.max() < 1.5                               # measured 0.90 cells, far from the line
     assert err.max() > 0.1                               # and it is not an exact inverse
+
+
+def test_frame_device_with_every_frames_handles_in_one_buffer_matches_frame(rt, rng, interp):
+    """The runner's batched path (frame_handles of all frames stacked, one upload) gives
+    Interpolator.frame's result bit for bit, frame by frame."""
+    from clfluid.deform.interpolate import frame_handles
+
+    p, q = _lines()
+    a = _dev(rt, random_field(rng, (NZ, NY, NX), 0.0, 1.0))
+    b = _dev(rt, random_field(rng, (NZ, NY, NX), 0.0, 1.0))
+    ts = [0.0, 0.35, 0.8]
+    qs = [q + np.float32(k) for k in range(len(ts))]          # a line that drifts per frame
+    handles = cla.to_device(rt.queue, np.concatenate([frame_handles(p, qk, t) for qk, t in zip(qs, ts)]))
+    n = p.shape[0]
+    outs = []
+    for k, (qk, t) in enumerate(zip(qs, ts)):
+        got = interp.frame_device(a, b, handles, 3 * n * k, n, t).get()
+        np.testing.assert_array_equal(got, interp.frame(a, b, p, qk, t).get())
+        outs.append(got)
+    assert np.abs(outs[1] - outs[2]).max() > 0.1      # the frames differ: offsets are used
+    with pytest.raises(ValueError, match="collapses to one point"):
+        frame_handles(p, np.repeat(p[:1], n, axis=0), 1.0)

@@ -166,3 +166,47 @@ def test_argument_errors_are_clear(mlsmap):
         mlsmap.evaluate_grid(5, 4, p, p, out=cla.empty(mlsmap.rt.queue, (5, 4, 2), np.float32))
     with pytest.raises(ValueError, match=r"nx: expected >= 1"):
         mlsmap.evaluate_grid(0, 4, p, p)
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+@pytest.mark.parametrize("alpha", [1.0, 1.5])
+def test_grid_pair_matches_reference_and_two_single_maps(mlsmap, rng, variant, alpha):
+    """mls_grid_pair: both maps r -> a and r -> b in one pass, against the NumPy
+    reference, against two mls_grid calls, and exact at the shared handles."""
+    nx, ny = 13, 11
+    r, a = _handles(rng, 7, size=(nx, ny), move=1.5)
+    _, b = _handles(rng, 7, size=(nx, ny), move=2.5)
+    got_a, got_b = (m.get() for m in mlsmap.evaluate_grid_pair(nx, ny, r, a, b, variant=variant, alpha=alpha))
+    for got, target, name in ((got_a, a, "a"), (got_b, b, "b")):
+        expected = ref_mls(grid(nx, ny), r, target, variant, alpha).reshape(ny, nx, 2)
+        assert_close(got, expected, rtol=1e-4, atol=2e-4, name=f"pair map {name} {variant}")
+        single = mlsmap.evaluate_grid(nx, ny, r, target, variant=variant, alpha=alpha).get()
+        assert_close(got, single, rtol=1e-6, atol=1e-5, name=f"pair vs single {name}")
+    assert np.abs(got_a - got_b).max() > 0.5   # two different maps, not one twice
+    # handles on cell centres map exactly onto their targets (the map interpolates)
+    on = np.array([[2.5, 3.5], [9.5, 7.5], [5.5, 1.5]], np.float32)
+    ta, tb = on + (1.0, 0.5), on - (0.5, 1.0)
+    ma, mb = (m.get() for m in mlsmap.evaluate_grid_pair(nx, ny, on, ta, tb, variant=variant, alpha=alpha))
+    ij = (on - 0.5).astype(int)
+    assert_close(ma[ij[:, 1], ij[:, 0]], ta, atol=1e-4, name="map a at its handles")
+    assert_close(mb[ij[:, 1], ij[:, 0]], tb, atol=1e-4, name="map b at its handles")
+
+
+def test_grid_pair_from_one_buffer_of_many_frames(mlsmap, rng):
+    """Every frame's handles uploaded once (pack_pair rows, offset 3 n k) give the maps
+    the per-frame host path gives, bit for bit; a buffer too short is refused."""
+    from clfluid.deform.mls import pack_pair
+
+    nx, ny, n = 21, 9, 6
+    frames = [tuple(_handles(rng, n, size=(nx, ny), move=1.0)) + (_handles(rng, n, size=(nx, ny))[1],)
+              for _ in range(3)]
+    dev = cla.to_device(mlsmap.rt.queue, np.concatenate([pack_pair(*f) for f in frames]))
+    for k, (r, a, b) in enumerate(frames):
+        got = [m.get() for m in mlsmap.evaluate_grid_pair_device(nx, ny, dev, 3 * n * k, n)]
+        want = [m.get() for m in mlsmap.evaluate_grid_pair(nx, ny, r, a, b)]
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])
+    with pytest.raises(ValueError, match="handles: rows"):
+        mlsmap.evaluate_grid_pair_device(nx, ny, dev, 3 * n * 2 + 1, n)
+    with pytest.raises(ValueError, match="q: expected the shape"):
+        mlsmap.evaluate_grid_pair(nx, ny, frames[0][0], frames[0][1], frames[0][2][:4])

@@ -1,6 +1,7 @@
 """``clfluid bench deform``: the interpolation's cost per output frame, as printed figures.
 
-For each grid and number of control points n: the two backward MLS maps (view plane),
+For each grid and number of control points n: the two backward MLS maps (view plane,
+one ``mls_grid_pair`` launch),
 the two slice warps, the blend, and the fused warp+blend that the interpolation uses,
 as medians over repeats; the projected compute time of a 180-frame interpolation; and
 the same computation through the NumPy/SciPy references (vectorised MLS, SciPy
@@ -69,6 +70,8 @@ def bench_case(rt, shape, n, *, repeats=9, numpy_repeats=1, t=0.5) -> dict:
         "blend_ms": _median_ms(rt, lambda: w.blend(tmp1, tmp2, t, out=out), repeats),
         "warp_blend_ms": _median_ms(rt, lambda: w.warp_blend(d1, m1, d2, m2, t, out=out), repeats),
     }
+    # what warp_blend moves at the least: both fields and the output once, both maps
+    res["warp_blend_gb_s"] = (3 * h1.nbytes + 2 * m1.nbytes) / (res["warp_blend_ms"] * 1e-3) / 1e9
     res["frame_ms"] = res["map_ms"] + res["warp_blend_ms"]
     res["projected_180_frames_s"] = PAPER_FRAMES * res["frame_ms"] / 1e3
     # the NumPy route: the same maps and warp+blend through the references
@@ -95,18 +98,28 @@ def main(args) -> int:
         from clfluid.bench.sim import parse_resolutions
         grids = parse_resolutions(args.resolution)
     points = args.points or CONTROL_POINTS
+    from clfluid.bench.bandwidth import copy_bandwidth
+
     rows = [bench_case(rt, (nz, ny, nx), n, repeats=args.repeats) for nx, ny, nz in grids for n in points]
+    copy_gb_s = copy_bandwidth(rt)
+    for r in rows:
+        r["copy_gb_s"] = copy_gb_s
+        r["warp_blend_of_copy"] = r["warp_blend_gb_s"] / copy_gb_s
     print(f"device: {rt.describe()['device']} ({rt.describe()['platform_version']})")
     head = (f"{'grid (nx,ny,nz)':>16} {'n':>4} {'map':>7} {'warp x2':>8} {'blend':>7} {'warp+blend':>10} "
-            f"{'ms/frame':>9} {'180 fr (s)':>10} {'NumPy ms':>9} {'ratio':>6}")
+            f"{'ms/frame':>9} {'180 fr (s)':>10} {'NumPy ms':>9} {'ratio':>6} {'w+b GB/s':>8} {'of copy':>7}")
     print(head)
     print("-" * len(head))
     for r in rows:
         print(f"{str(tuple(r['grid'])):>16} {r['n']:4d} {r['map_ms']:7.2f} {r['warp_x2_ms']:8.2f} {r['blend_ms']:7.2f} "
               f"{r['warp_blend_ms']:10.2f} {r['frame_ms']:9.2f} {r['projected_180_frames_s']:10.2f} "
-              f"{r['numpy_frame_ms']:9.0f} {r['speedup']:6.0f}")
+              f"{r['numpy_frame_ms']:9.0f} {r['speedup']:6.0f} {r['warp_blend_gb_s']:8.1f} "
+              f"{r['warp_blend_of_copy']:7.0%}")
     print("\nms are medians; ms/frame = the two backward MLS maps + the fused warp+blend (what an output frame "
           "costs, file I/O excluded); NumPy = the same frame through the NumPy/SciPy references, same run.")
+    print(f"map = both backward maps in one kernel (mls_grid_pair); w+b GB/s = the bytes warp+blend must move "
+          f"(2 fields, 2 maps, the output) per second, against the copy kernel's {copy_gb_s:.1f} GB/s in this run "
+          "(the warp's 8 gathered reads per voxel, not the bandwidth, bound it).")
     if args.json:
         from clfluid.io.run_folder import write_json
         write_json(args.json, {"cases": rows, "device": rt.describe()})

@@ -103,6 +103,37 @@ class FrameKernels:
                               field.data, nx, ny, nz, out.data)
         return out
 
+    def line_centroids(self, image, axis="y", *, out=None):
+        """Per-line mass and weighted position of a depth-integrated ``image`` (ny, nx);
+        the second pass of :meth:`row_centroids_device`, for an image computed by
+        :meth:`depth_integral` (the interpolation runner keeps the image and the profile
+        in its own buffers). ``out``: a (mass, centroid) pair of (n,) float32 arrays,
+        optional. (A kernel fusing frame_lerp with depth_integral measured slower than
+        the two: the blend's 1D NDRange vectorises fully, the fused depth loop does not.)"""
+        axis = _check_axis(axis)
+        if not isinstance(image, cla.Array) or image.ndim != 2:
+            raise TypeError(f"image: expected a 2D pyopencl array (ny, nx), got {type(image).__name__} "
+                            f"{getattr(image, 'shape', '')}")
+        check_field("image", image, image.shape)
+        ny, nx = image.shape
+        if axis == "y":
+            n_lines, n_elem, line_stride, elem_stride = ny, nx, nx, 1
+        else:
+            n_lines, n_elem, line_stride, elem_stride = nx, ny, 1, nx
+        if out is None:
+            out = (cla.empty(self.rt.queue, (n_lines,), np.float32),
+                   cla.empty(self.rt.queue, (n_lines,), np.float32))
+        if not isinstance(out, (tuple, list)) or len(out) != 2:
+            raise TypeError(f"out: expected a (mass, centroid) pair of arrays, got {type(out).__name__}")
+        mass, centroid = out
+        check_field("out[0] (mass)", mass, (n_lines,))
+        check_field("out[1] (centroid)", centroid, (n_lines,))
+        check_distinct({"out[0] (mass)": mass, "out[1] (centroid)": centroid}, {"image": image})
+        self.k.line_centroids(self.rt.queue, (n_lines,), work_group((n_lines,)), image.data,
+                              n_lines, n_elem, line_stride, elem_stride,
+                              mass.data, centroid.data)
+        return mass, centroid
+
     def row_centroids_device(self, field, axis="y", *, out=None):
         """Per-line smoke mass and weighted position, left on the device.
 
@@ -124,25 +155,9 @@ class FrameKernels:
             ``sum I (e + 0.5) / mass`` along the line; 0 where ``mass`` is 0.
         """
         axis = _check_axis(axis)
-        image = self.depth_integral(field)
-        ny, nx = image.shape
-        if axis == "y":
-            n_lines, n_elem, line_stride, elem_stride = ny, nx, nx, 1
-        else:
-            n_lines, n_elem, line_stride, elem_stride = nx, ny, 1, nx
-        if out is None:
-            out = (cla.empty(self.rt.queue, (n_lines,), np.float32),
-                   cla.empty(self.rt.queue, (n_lines,), np.float32))
-        if not isinstance(out, (tuple, list)) or len(out) != 2:
-            raise TypeError(f"out: expected a (mass, centroid) pair of arrays, got {type(out).__name__}")
-        mass, centroid = out
-        check_field("out[0] (mass)", mass, (n_lines,))
-        check_field("out[1] (centroid)", centroid, (n_lines,))
-        check_distinct({"out[0] (mass)": mass, "out[1] (centroid)": centroid}, {"field": field})
-        self.k.line_centroids(self.rt.queue, (n_lines,), work_group((n_lines,)), image.data,
-                              n_lines, n_elem, line_stride, elem_stride,
-                              mass.data, centroid.data)
-        return mass, centroid
+        if out is not None and isinstance(out, (tuple, list)) and len(out) == 2:
+            check_distinct({"out[0] (mass)": out[0], "out[1] (centroid)": out[1]}, {"field": field})
+        return self.line_centroids(self.depth_integral(field), axis, out=out)
 
     def row_centroids(self, field, axis="y"):
         """Per-line smoke mass and weighted position, read back to the host.

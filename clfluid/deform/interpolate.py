@@ -69,6 +69,24 @@ def intermediate_line(p, q, t):
     return r.astype(np.float32)
 
 
+def frame_handles(p, q, t):
+    """One output frame's MLS handles ``[r; p; q]`` as (3n, 2) float32 rows, ``r`` the
+    intermediate line at ``t`` (:func:`intermediate_line`), for
+    :meth:`Interpolator.frame_device`; stack several frames' with ``numpy.concatenate``
+    (frame ``k`` then starts at row ``3 n k``).
+
+    Raises ValueError as :meth:`Interpolator.maps` does (lines that differ in length,
+    ``t`` outside [0, 1], ``r`` collapsing to one point).
+    """
+    r = intermediate_line(p, q, t)
+    p, q = _check_lines(p, q)
+    if np.all(r == r[0]):
+        raise ValueError(
+            f"t: the intermediate line r = (1 - t) p + t q collapses to one point at t={t!r}; "
+            "expected at least 2 distinct control points")
+    return np.concatenate([r, p, q])
+
+
 class Interpolator:
     """In-between frames of two density fields on one grid (paper section 6).
 
@@ -127,10 +145,48 @@ class Interpolator:
                 f"t: the intermediate line r = (1 - t) p + t q collapses to one point at t={t!r}; "
                 "expected at least 2 distinct control points")
         _, ny, nx = self.shape
-        kw = {"variant": self.variant, "alpha": self.alpha}
-        self.mls.evaluate_grid(nx, ny, r, p, out=self.map1, **kw)
-        self.mls.evaluate_grid(nx, ny, r, q, out=self.map2, **kw)
+        # both maps in one pass over the shared handles r (kernels/mls.cl: mls_grid_pair)
+        self.mls.evaluate_grid_pair(nx, ny, r, p, q, out=(self.map1, self.map2),
+                                    variant=self.variant, alpha=self.alpha)
         return self.map1, self.map2
+
+    def maps_device(self, handles, first, n):
+        """:meth:`maps` from handles already on the device (see :func:`frame_handles`).
+
+        Parameters
+        ----------
+        handles : pyopencl.array.Array, (m, 2) float32, cells
+            Rows ``first .. first + 3n``: ``r``, ``p``, ``q`` of one output frame.
+        first : int
+            Row of that frame's ``r[0]``.
+        n : int
+            Control points per line.
+
+        Returns
+        -------
+        map1, map2 : pyopencl.array.Array, (ny, nx, 2) float32, cells
+            As :meth:`maps` (the object's buffers).
+        """
+        _, ny, nx = self.shape
+        self.mls.evaluate_grid_pair_device(nx, ny, handles, first, n, out=(self.map1, self.map2),
+                                           variant=self.variant, alpha=self.alpha)
+        return self.map1, self.map2
+
+    def frame_device(self, d1, d2, handles, first, n, t, *, out=None):
+        """:meth:`frame` with the control points of the frame already on the device.
+
+        ``handles[first:first + 3n]`` must be :func:`frame_handles` ``(p, q, t)`` for
+        the same ``t``; the result is then :meth:`frame` ``(d1, d2, p, q, t)`` bit for
+        bit (one upload of every frame's handles replaces one per frame).
+        """
+        check_field("d1", d1, self.shape)
+        check_field("d2", d2, self.shape)
+        if out is not None:
+            check_field("out", out, self.shape)
+            check_distinct({"out": out}, {"d1": d1, "d2": d2})
+        t = check_fraction("t", t)
+        map1, map2 = self.maps_device(handles, first, n)
+        return self.warper.warp_blend(d1, map1, d2, map2, t, out=out)
 
     def frame(self, d1, d2, p, q, t, *, out=None):
         """The in-between density ``D_c = (1 - t) D1' + t D2'`` (equations 7-8).

@@ -1,9 +1,14 @@
 """Run an interpolation into a run folder (``clfluid interpolate``).
 
-Streaming: for each output frame only the (at most four) input frames it reads are in
-memory; frames are written atomically as they are produced, then ``run.json`` with the
-resolved config, t and the fractional source indices of every output frame, the centre
-lines, speeds and timings.
+Streaming: every input frame is read once (by a reader thread, in the order needed) and
+kept in one of three device slots per input; output frames are read back into reused
+host buffers and written atomically by a writer thread as they are produced
+(:mod:`clfluid.deform.pipeline`), then ``run.json`` with the resolved config, t and the
+fractional source indices of every output frame, the centre lines, speeds and timings
+(``compute_s``, ``io_s`` = ``read_s`` + ``write_s`` of the threads, ``io_wait_s``,
+``frame_loop_wall_s``). When both centre lines are known before the loop (polylines,
+key frames, time-averaged ``auto``), every frame's MLS handles go to the device in one
+upload.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ from clfluid.deform import centre_line as cl_line
 from clfluid.deform import speed as speed_mod
 from clfluid.deform.centroids import FrameKernels
 from clfluid.deform.interpolate import Interpolator
-from clfluid.io.frames import FrameError, frame_name, list_frames, read_frame, write_frame
+from clfluid.io.frames import FrameError, frame_name, list_frames, read_frame
 from clfluid.io.run_folder import RUN_JSON, config_hash, provenance, read_json, write_json
 from clfluid.sim.runner import RunFolderError
 
@@ -64,6 +69,19 @@ class InputSequence:
 
     def frame(self, i: int) -> np.ndarray:
         return self._read(int(i))
+
+    def read(self, i: int) -> np.ndarray:
+        """Frame ``i`` read from disk and checked (shape, finite), not cached."""
+        return self._read_uncached(int(i))
+
+    def split(self, index: float):
+        """``(i0, s)``: the frame before fractional ``index`` and the weight of the next
+        one (0 when the next is not needed), as :meth:`upload` uses them."""
+        i0 = min(int(np.floor(index + speed_mod.INDEX_TOLERANCE)), len(self) - 1)
+        s = float(index) - i0
+        if s <= speed_mod.INDEX_TOLERANCE or i0 == len(self) - 1:
+            return i0, 0.0
+        return i0, s
 
     def upload(self, index: float, lo, hi):
         """Copy the two frames around ``index`` into device arrays ``lo``, ``hi``;
@@ -132,8 +150,12 @@ def _lines(spec, seq: InputSequence, cfg: InterpolationConfig, label, src, fk):
         if auto.per_frame:
             def line_at(index, field):   # the depth profile on the device, the line on the host
                 mass, centroid = fk.row_centroids(field, axis=auto.axis)
+                return line_from(mass, centroid)
+
+            def line_from(mass, centroid):
                 return cl_line.resample(cl_line.line_from_profile(
                     mass, centroid, threshold=auto.threshold, smooth=auto.smooth, axis=auto.axis), n)
+            line_at.from_profile = line_from   # the runner computes the profile itself
             return line_at, {"kind": "auto", "per_frame": True}
         total = np.zeros(seq.shape)
         for i in range(len(seq)):
@@ -160,11 +182,19 @@ def _lines(spec, seq: InputSequence, cfg: InterpolationConfig, label, src, fk):
     return (lambda index, field: pts), {"kind": "polyline", "polyline": poly.tolist()}
 
 
-def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", overwrite=False, progress=True) -> dict:
+def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", overwrite=False, progress=True,
+                      io_threads=True) -> dict:
     """Deform and blend ``cfg.inputs`` into folder ``out``; returns the run record.
 
     Everything is validated (inputs, grids, speeds, schedule, centre lines) before any
     file is written.
+
+    ``io_threads``: read and write the OpenEXR frames in two threads beside the device
+    work (True, default) or in the frame loop between frames (False). Measured on the
+    2-core test machine (180 frames of 100 x 100 x 50): the frame loop took 4.5-5.7 s
+    with threads, 6.7-7.4 s without; but there the threads share the two cores with
+    the OpenCL workers, so ``compute_s`` with threads (2.8-3.5 s) holds that contention,
+    and the serial run's ``compute_s`` (1.8-2.1 s) is the cost of the computation itself.
     """
     t_start = _time.perf_counter()
     s1 = InputSequence(cfg.inputs.first, "first", src)
@@ -197,7 +227,7 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
     stage.mkdir(parents=True)
     try:
         rec = _interpolate_into(cfg, stage, rt, fk, s1, s2, v1, v2, t_all, index1, index2, line1, line2,
-                                desc1, desc2, progress, t_start)
+                                desc1, desc2, progress, t_start, io_threads)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise
@@ -207,33 +237,147 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
     return rec
 
 
+def _load_plan(seqs, indices, capacity):
+    """Which input frames to read, in order, and where each output frame finds its own.
+
+    Each sequence keeps ``capacity`` frames on the device (least recently used out).
+    Returns ``loads`` = [(sequence number, frame index, device slot), ...] in reading
+    order, ``per_frame`` = for every output frame and sequence ``(loads before it
+    is computed, slot of i0, slot of i0 + 1 or None, s)``.
+    """
+    loads, per_frame = [], []
+    cache = [[] for _ in seqs]      # per sequence: [frame index, slot], most recent last
+    for k in range(len(indices[0])):
+        row = []
+        for j, seq in enumerate(seqs):
+            i0, w = seq.split(indices[j][k])
+            need = [i0] + ([i0 + 1] if w else [])
+            slots = []
+            for i in need:
+                hit = next((e for e in cache[j] if e[0] == i), None)
+                if hit is None:
+                    if len(cache[j]) < capacity:
+                        hit = [i, len(cache[j])]
+                    else:                       # evict the least recently used not needed now
+                        victim = next(e for e in cache[j] if e[0] not in need)
+                        cache[j].remove(victim)
+                        hit = [i, victim[1]]
+                    loads.append((j, i, hit[1]))
+                else:
+                    cache[j].remove(hit)
+                cache[j].append(hit)
+                slots.append(hit[1])
+            row.append((len(loads), slots[0], slots[1] if w else None, w))
+        per_frame.append(row)
+    return loads, per_frame
+
+
 def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, line1, line2, desc1, desc2,
-                      progress, t_start):
+                      progress, t_start, io_threads=True):
+    """The frame loop. Input frames are read by a reader thread (each once, in the order
+    needed) and uploaded without blocking into a few device slots per sequence; output
+    frames are read back into host buffers and written by a writer thread
+    (:mod:`clfluid.deform.pipeline`). Each frame is finished on the device before the
+    next starts, so ``compute_s`` (the main thread's time, its waits for the two threads
+    excluded) holds every device step of the frame: uploads, the fractional-frame blend,
+    the centre-line profiles and lines, the MLS maps, the warp+blend and the read-back."""
+    import pyopencl as cl
     from tqdm import tqdm
 
+    from clfluid.deform.interpolate import frame_handles
+    from clfluid.deform.pipeline import FrameReader, FrameWriter, SerialReader, SerialWriter
+
+    seqs, lines = (s1, s2), (line1, line2)
+    n = cfg.centre_lines.control_points
+    axis = cfg.centre_lines.auto.axis
+    per_frame_lines = [getattr(fn, "from_profile", None) for fn in lines]
     interp = Interpolator(rt, s1.shape, variant=cfg.deformation.variant, alpha=cfg.deformation.alpha)
     q = rt.queue
-    d1, d2, result = (cla.empty(q, s1.shape, np.float32) for _ in range(3))
-    lo1, hi1, lo2, hi2 = (cla.empty(q, s1.shape, np.float32) for _ in range(4))
-    io_s = compute_s = 0.0
-    lines_p, lines_q = [], []
-    for k in tqdm(range(len(t_all)), desc=f"interpolate {cfg.name}", unit="frame", disable=not progress, dynamic_ncols=True):
+    nz, ny, nx = s1.shape
+    n_out = len(t_all)
+    capacity = 3
+    slots = [[cla.empty(q, s1.shape, np.float32) for _ in range(capacity)] for _ in seqs]
+    lerped = [cla.empty(q, s1.shape, np.float32) for _ in seqs]
+    result = cla.empty(q, s1.shape, np.float32)
+    images = [cla.empty(q, (ny, nx), np.float32) for _ in seqs]
+    n_lines = ny if axis == "y" else nx
+    profiles = [(cla.empty(q, (n_lines,), np.float32), cla.empty(q, (n_lines,), np.float32)) for _ in seqs]
+    profile_host = [(np.empty(n_lines, np.float32), np.empty(n_lines, np.float32)) for _ in seqs]
+    loads, plan = _load_plan(seqs, (index1, index2), capacity)
+
+    static_handles = None
+    if not any(per_frame_lines):   # every frame's lines are known: one upload for all of them
+        lines_p = [np.asarray(line1(index1[k], None)) for k in range(n_out)]
+        lines_q = [np.asarray(line2(index2[k], None)) for k in range(n_out)]
+        static_handles = cla.to_device(q, np.concatenate(
+            [frame_handles(lines_p[k], lines_q[k], float(t_all[k])) for k in range(n_out)]))
+    else:
+        lines_p, lines_q = [], []
+
+    threaded = bool(io_threads)
+    reader = (FrameReader if threaded else SerialReader)(
+        [((j, i), (lambda seq=seqs[j], i=i: seq.read(i))) for j, i, _ in loads], depth=4)
+    writer = (FrameWriter if threaded else SerialWriter)(depth=3)
+    in_flight = []             # (event, host array) of uploads not known to be complete
+    wait_s = 0.0
+    n_loaded = 0
+    t_loop = _time.perf_counter()
+    try:
+        for k in tqdm(range(n_out), desc=f"interpolate {cfg.name}", unit="frame", disable=not progress,
+                      dynamic_ncols=True):
+            for _ in range(plan[k][-1][0] - n_loaded):       # the input frames this one needs first
+                j, i, slot = loads[n_loaded]
+                t0 = _time.perf_counter()
+                host = reader.get((j, i))
+                wait_s += _time.perf_counter() - t0
+                in_flight.append((cl.enqueue_copy(q, slots[j][slot].data, host, is_blocking=False), host))
+                n_loaded += 1
+            fields = []
+            for j, (_, lo, hi, w) in enumerate(plan[k]):
+                a = slots[j][lo]
+                profile = per_frame_lines[j] is not None
+                field = fk.frame_lerp(a, slots[j][hi], w, out=lerped[j]) if w else a
+                fields.append(field)
+                if profile:
+                    fk.depth_integral(field, out=images[j])
+                    fk.line_centroids(images[j], axis, out=profiles[j])
+            pq = []
+            for j, idx in enumerate((index1, index2)):
+                if per_frame_lines[j] is None:
+                    pq.append(lines[j](idx[k], None))
+                    continue
+                mass, centroid = profile_host[j]
+                cl.enqueue_copy(q, mass, profiles[j][0].data, is_blocking=False)
+                cl.enqueue_copy(q, centroid, profiles[j][1].data, is_blocking=True)
+                pq.append(per_frame_lines[j](mass.astype(np.float64), centroid.astype(np.float64)))
+            if static_handles is not None:
+                interp.frame_device(fields[0], fields[1], static_handles, 3 * n * k, n, float(t_all[k]), out=result)
+            else:
+                interp.frame(fields[0], fields[1], pq[0], pq[1], float(t_all[k]), out=result)
+                lines_p.append(np.asarray(pq[0]))
+                lines_q.append(np.asarray(pq[1]))
+            host = writer.free_buffer()
+            if host is None:
+                host = np.empty(s1.shape, np.float32)
+            cl.enqueue_copy(q, host, result.data, is_blocking=True)   # the frame is done
+            in_flight.clear()                                          # and so are its uploads
+            t0 = _time.perf_counter()
+            writer.put(out / "frames" / frame_name(k), host, voxel_size=s1.voxel_size, frame=k,
+                       time=float(k), step=-1)
+            wait_s += _time.perf_counter() - t0
         t0 = _time.perf_counter()
-        w1 = s1.upload(index1[k], lo1, hi1)            # reading and host->device copies count as I/O
-        w2 = s2.upload(index2[k], lo2, hi2)
-        q.finish()
-        t1 = _time.perf_counter()
-        f1 = fk.frame_lerp(lo1, hi1, w1, out=d1) if w1 else lo1   # fractional frame index, on the device
-        f2 = fk.frame_lerp(lo2, hi2, w2, out=d2) if w2 else lo2
-        p, qq = line1(index1[k], f1), line2(index2[k], f2)
-        interp.frame(f1, f2, p, qq, float(t_all[k]), out=result)
-        host = result.get()
-        t2 = _time.perf_counter()
-        write_frame(out / "frames" / frame_name(k), host, voxel_size=s1.voxel_size, frame=k, time=float(k), step=-1)
-        io_s += (t1 - t0) + (_time.perf_counter() - t2)
-        compute_s += t2 - t1
-        lines_p.append(np.asarray(p).tolist())
-        lines_q.append(np.asarray(qq).tolist())
+        writer.close()
+        tail_s = _time.perf_counter() - t0
+    except BaseException:
+        writer.abort()
+        raise
+    finally:
+        reader.close()
+    loop_s = _time.perf_counter() - t_loop
+    compute_s = loop_s - wait_s - tail_s
+    io_s = reader.busy_s + writer.busy_s
+    lines_p = [np.asarray(x).tolist() for x in lines_p]
+    lines_q = [np.asarray(x).tolist() for x in lines_q]
     resolved = to_dict(cfg)
     rec = {
         "kind": "interpolation",
@@ -253,7 +397,9 @@ def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, l
                          "intermediate": [((1 - t) * np.asarray(p) + t * np.asarray(qq)).tolist()
                                           for t, p, qq in zip(t_all, lines_p, lines_q)]},
         "timings": {"compute_s": compute_s, "io_s": io_s, "total_s": _time.perf_counter() - t_start,
-                    "compute_ms_per_frame": 1e3 * compute_s / max(len(t_all), 1)},
+                    "compute_ms_per_frame": 1e3 * compute_s / max(len(t_all), 1),
+                    "read_s": reader.busy_s, "write_s": writer.busy_s, "io_wait_s": wait_s + tail_s,
+                    "frame_loop_wall_s": loop_s},
     }
     write_json(out / RUN_JSON, rec)
     return rec

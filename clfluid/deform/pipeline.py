@@ -1,0 +1,209 @@
+"""Frame I/O beside the interpolation's device work: a reader and a writer thread.
+
+``clfluid interpolate`` spends most of its time decoding and encoding OpenEXR frames
+(about 7 ms to read and 11 ms to write a 100 x 100 x 50 frame on the 2-core test
+machine). The OpenEXR codec releases the GIL (two threads read or write 180 frames in
+0.47x / 0.53x the time of one), so the runner reads the next input frames and writes
+the finished output frames in two threads while the main thread drives the device.
+
+* :class:`FrameReader`: reads a fixed list of ``(sequence, index)`` frames in order into
+  a bounded queue (at most ``depth`` frames ahead); a read error (missing, truncated,
+  NaN) is handed over in place of the frame and raised where the main thread asks for
+  that frame, with the reader's message.
+* :class:`FrameWriter`: writes ``(path, array, event, ...)`` jobs in order, each after
+  its device read-back ``event`` completes, through :func:`clfluid.io.frames.write_frame`
+  (atomic: a temporary file, then a rename). The first error stops the writer; the main
+  thread sees it at its next :meth:`FrameWriter.put` or at :meth:`FrameWriter.close`
+  (the run then fails and the runner removes its staging folder, so nothing half-written
+  is left). Host buffers come back through :meth:`FrameWriter.free_buffer` for reuse.
+
+Both record the seconds they were busy (``busy_s``); the main thread's waits for them
+are measured by the runner.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+
+from clfluid.io.frames import write_frame
+
+_STOP = object()
+
+
+class FrameReader:
+    """Read ``plan`` = [(key, load), ...] in order in a thread.
+
+    Parameters
+    ----------
+    plan : list of (hashable, callable)
+        ``load()`` returns the frame (a host array) or raises.
+    depth : int
+        Frames read ahead at most.
+    """
+
+    def __init__(self, plan, depth=3):
+        self._plan = list(plan)
+        self._q = queue.Queue(maxsize=max(1, int(depth)))
+        self._cancel = threading.Event()
+        self.busy_s = 0.0
+        self._next = 0
+        self._thread = threading.Thread(target=self._run, name="clfluid-frame-reader", daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        for key, load in self._plan:
+            if self._cancel.is_set():
+                return
+            t0 = time.perf_counter()
+            try:
+                item = (key, load(), None)
+            except BaseException as exc:  # handed to the main thread, raised there
+                item = (key, None, exc)
+            self.busy_s += time.perf_counter() - t0
+            while not self._cancel.is_set():
+                try:
+                    self._q.put(item, timeout=0.1)
+                    break
+                except queue.Full:
+                    continue
+            if item[2] is not None:
+                return
+
+    def get(self, key):
+        """The next frame of the plan, which must be ``key``; raises its read error."""
+        if self._next >= len(self._plan) or self._plan[self._next][0] != key:
+            want = self._plan[self._next][0] if self._next < len(self._plan) else None
+            raise RuntimeError(f"frame reader: asked for {key!r}, the plan has {want!r} next")
+        self._next += 1
+        got, arr, exc = self._q.get()
+        if exc is not None:
+            raise exc
+        return arr
+
+    def close(self):
+        self._cancel.set()
+        self._thread.join()
+
+
+class FrameWriter:
+    """Write frames in order in a thread; see the module docstring.
+
+    Parameters
+    ----------
+    depth : int
+        Jobs queued at most; :meth:`put` blocks while the queue is full.
+    """
+
+    def __init__(self, depth=3):
+        self._q = queue.Queue(maxsize=max(1, int(depth)))
+        self._free = queue.Queue()
+        self.error = None
+        self.busy_s = 0.0
+        self.written = []
+        self._thread = threading.Thread(target=self._run, name="clfluid-frame-writer", daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        while True:
+            job = self._q.get()
+            if job is _STOP:
+                return
+            if self.error is not None:        # drain after a failure, write nothing more
+                continue
+            path, host, event, kwargs = job
+            t0 = time.perf_counter()
+            try:
+                if event is not None:
+                    event.wait()
+                write_frame(path, host, **kwargs)
+                self.written.append(path)
+            except BaseException as exc:
+                self.error = exc
+            self.busy_s += time.perf_counter() - t0
+            self._free.put(host)
+
+    def _raise(self):
+        if self.error is not None:
+            raise self.error
+
+    def put(self, path, host, event=None, **kwargs):
+        """Queue ``write_frame(path, host, **kwargs)`` after ``event``; raises the
+        writer's first error, if any."""
+        self._raise()
+        self._q.put((path, host, event, kwargs))
+
+    def free_buffer(self, block=False):
+        """A host buffer whose frame is written (None if none is free and not ``block``)."""
+        try:
+            return self._free.get(block=block)
+        except queue.Empty:
+            return None
+
+    def close(self):
+        """Wait for every queued frame; raises the writer's first error, if any."""
+        self._q.put(_STOP)
+        self._thread.join()
+        self._raise()
+
+    def abort(self):
+        """Stop after the current frame (after an error elsewhere); raises nothing."""
+        if self._thread.is_alive():
+            self.error = self.error or RuntimeError("aborted")
+            self._q.put(_STOP)
+            self._thread.join()
+
+
+class SerialReader:
+    """:class:`FrameReader`'s interface, reading in the caller's thread on :meth:`get`."""
+
+    def __init__(self, plan, depth=None):
+        self._plan = list(plan)
+        self._next = 0
+        self.busy_s = 0.0
+
+    def get(self, key):
+        if self._next >= len(self._plan) or self._plan[self._next][0] != key:
+            want = self._plan[self._next][0] if self._next < len(self._plan) else None
+            raise RuntimeError(f"frame reader: asked for {key!r}, the plan has {want!r} next")
+        load = self._plan[self._next][1]
+        self._next += 1
+        t0 = time.perf_counter()
+        try:
+            return load()
+        finally:
+            self.busy_s += time.perf_counter() - t0
+
+    def close(self):
+        pass
+
+
+class SerialWriter:
+    """:class:`FrameWriter`'s interface, writing in the caller's thread on :meth:`put`."""
+
+    def __init__(self, depth=None):
+        self.error = None
+        self.busy_s = 0.0
+        self.written = []
+        self._free = []
+
+    def put(self, path, host, event=None, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            if event is not None:
+                event.wait()
+            write_frame(path, host, **kwargs)
+            self.written.append(path)
+        finally:
+            self.busy_s += time.perf_counter() - t0
+        self._free.append(host)
+
+    def free_buffer(self, block=False):
+        return self._free.pop() if self._free else None
+
+    def close(self):
+        pass
+
+    def abort(self):
+        pass
