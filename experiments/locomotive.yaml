@@ -46,7 +46,8 @@ stages:
     inputs: {rows: [render_slow, render_interp, render_middle, render_fast]}
     options:
       columns: 5
-      labels: ["simulated, 0.2 m/s", "interpolated, t = 0.5", "simulated, 0.3 m/s", "simulated, 0.4 m/s"]
+      labels: ["0.2 m/s", "interpolated", "0.3 m/s", "0.4 m/s"]
+      title: "Trains at 0.2 and 0.4 m/s (simulated), their interpolation at t = 0.5, and a simulation at 0.3 m/s"
   timing:
     kind: report
     description: the paper's timing comparison, measured here

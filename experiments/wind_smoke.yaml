@@ -51,7 +51,8 @@ stages:
     inputs: {rows: [render_gradual, render_interp]}
     options:
       columns: 6
-      labels: ["(a) simulated, wind 0 -> 0.6 m/s", "(b) interpolated, t 0 -> 1"]
+      labels: ["(a) simulated", "(b) interpolated"]
+      title: "(a) a simulation whose wind strengthens 0 -> 0.6 m/s; (b) calm and windy inputs interpolated, t 0 -> 1"
   inputs_strips:
     kind: figure
     figure: strip
@@ -59,7 +60,8 @@ stages:
     inputs: {rows: [render_calm, render_windy]}
     options:
       columns: 6
-      labels: ["D1: no wind", "D2: strong wind"]
+      labels: ["D1: no wind", "D2: 0.6 m/s"]
+      title: "The two inputs"
   timing:
     kind: report
     description: the paper's timing comparison, measured here

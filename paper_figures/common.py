@@ -83,11 +83,11 @@ def draw_line(ax, pts, colour, label=None, marker="o"):
     ax.plot(pts[:, 0], pts[:, 1], marker, color=colour, ms=2.2, lw=0)
 
 
-def save(fig, path: Path) -> Path:
+def save(fig, path: Path, dpi=110) -> Path:
     import matplotlib.pyplot as plt
 
     buf = io.BytesIO()
-    fig.savefig(buf, format="png")
+    fig.savefig(buf, format="png", dpi=dpi)
     plt.close(fig)
     return atomic_write_bytes(path, buf.getvalue())
 

@@ -171,6 +171,12 @@ def test_run_skips_what_is_up_to_date_and_reruns_what_changed(tmp_path):
     assert again.stdout.count("up to date") == 6, again.stdout
     assert _mtimes(out) == before
 
+    forced = clfluid("run", str(exp), "--out", str(out), "--no-progress", *TINY, "--force", "calm")
+    assert forced.returncode == 0, detail(forced)
+    ran = {line.split(":")[0].split()[-1] for line in forced.stdout.splitlines() if ": running" in line}
+    assert ran == {"calm", "interp", "fig1", "fig2", "timing"}      # calm and what reads it
+    before = _mtimes(out)
+
     changed = clfluid("run", str(exp), "--out", str(out), "--no-progress", *TINY,
                       "--set", "windy.wind.strength.value=0.4")
     assert changed.returncode == 0, detail(changed)

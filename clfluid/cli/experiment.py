@@ -10,7 +10,8 @@ RUN_HELP = """\
 Run the stages of an experiment file in dependency order: simulations, the interpolation,
 renders, figures and the timing report. Each stage writes OUT/STAGE; a stage whose resolved
 config (and everything it reads) is unchanged since it last completed is skipped, and a
-changed stage re-runs everything downstream. Ctrl-C stops a simulation after its current
+changed stage re-runs everything downstream (the hash covers configs, not clfluid's code:
+use --force after changing the code). Ctrl-C stops a simulation after its current
 step; running the same command again resumes it.
 """
 
@@ -37,6 +38,9 @@ def add_parsers(sub, add_device):
                    help="run only these stages and what they need (default: all)")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="TARGET.KEY=VALUE",
                    help="override a stage config value (repeatable); see below")
+    r.add_argument("--force", nargs="*", default=None, metavar="STAGE",
+                   help="re-run these stages (and what depends on them) even if up to date, e.g. after changing "
+                        "clfluid's code; no names: every selected stage")
     r.add_argument("--list", action="store_true", help="print the stages, their order, hashes and state; run nothing")
     r.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_device(r)
@@ -84,7 +88,7 @@ def run(args) -> int:
     from clfluid.cl import get_runtime
 
     rt = get_runtime(args.device)
-    rec = run_experiment(plan, rt, stages=args.stages, progress=not args.no_progress)
+    rec = run_experiment(plan, rt, stages=args.stages, force=args.force, progress=not args.no_progress)
     done = [n for n, r in rec["runs"].items() if r.get("status") == "complete"]
     print(f"complete: {len(done)} stage(s) in {plan.out} (record: {plan.out}/experiment.json)")
     for s in plan.order(args.stages):

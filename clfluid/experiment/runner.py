@@ -109,9 +109,30 @@ def plan_record(plan: Plan) -> dict:
     }
 
 
-def run_experiment(plan: Plan, rt, *, stages=None, progress=True, log=print) -> dict:
-    """Run ``plan`` (or the ``stages`` named and what they need); return experiment.json's record."""
+def downstream(plan: Plan, names) -> set[str]:
+    """``names`` and every stage that reads them, directly or not."""
+    out = set(names)
+    for n, st in plan.stages.items():          # dependency order: one pass suffices
+        if out.intersection(st.upstream()):
+            out.add(n)
+    return out
+
+
+def run_experiment(plan: Plan, rt, *, stages=None, force=None, progress=True, log=print) -> dict:
+    """Run ``plan`` (or the ``stages`` named and what they need); return experiment.json's record.
+
+    ``force``: stage names to re-run even when up to date (with everything downstream of
+    them); an empty list forces every selected stage.
+    """
     todo = plan.order(stages)
+    if force is not None:
+        for f in force:
+            if f not in plan.stages:
+                from clfluid.config.loader import ConfigError
+                raise ConfigError("--force", None, f"unknown stage {f!r} (stages of {plan.path}: {', '.join(plan.stages)})")
+        forced = downstream(plan, force) if force else {s.name for s in todo}
+    else:
+        forced = set()
     plan.out.mkdir(parents=True, exist_ok=True)
     exp_path = plan.out / EXPERIMENT_JSON
     previous = read_json(exp_path) if exp_path.is_file() else {}
@@ -124,7 +145,7 @@ def run_experiment(plan: Plan, rt, *, stages=None, progress=True, log=print) -> 
 
     for i, st in enumerate(todo, 1):
         head = f"[{i}/{len(todo)}] {st.kind} {st.name}"
-        if is_up_to_date(st):
+        if st.name not in forced and is_up_to_date(st):
             log(f"{head}: up to date (hash {st.hash}), skipped")
             runs[st.name] = {**runs.get(st.name, {}), "skipped_at": _now()}
             continue
