@@ -29,10 +29,10 @@ stages:
     description: the paper's method, slow and fast blended at t = 0.5 (Fig. 4)
     config: interpolations/locomotive.yaml
     inputs: {first: slow, second: fast}
-  render_slow: {kind: render, inputs: {run: slow}, config: renders/default.yaml}
-  render_fast: {kind: render, inputs: {run: fast}, config: renders/default.yaml}
-  render_middle: {kind: render, inputs: {run: middle}, config: renders/default.yaml}
-  render_interp: {kind: render, inputs: {run: interp}, config: renders/default.yaml}
+  render_slow: {kind: render, inputs: {run: slow}, config: renders/default.yaml, frames: "::3"}
+  render_fast: {kind: render, inputs: {run: fast}, config: renders/default.yaml, frames: "::3"}
+  render_middle: {kind: render, inputs: {run: middle}, config: renders/default.yaml, frames: "::3"}
+  render_interp: {kind: render, inputs: {run: interp}, config: renders/default.yaml, frames: "::3"}
   fig1_overview:
     kind: figure
     figure: overview

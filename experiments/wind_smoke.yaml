@@ -28,10 +28,10 @@ stages:
     description: the paper's method, calm -> windy with t ramping 0 -> 1, speed-matched (Fig. 3b)
     config: interpolations/wind_smoke.yaml
     inputs: {first: calm, second: windy}
-  render_calm: {kind: render, inputs: {run: calm}, config: renders/default.yaml}
-  render_windy: {kind: render, inputs: {run: windy}, config: renders/default.yaml}
-  render_gradual: {kind: render, inputs: {run: gradual}, config: renders/default.yaml}
-  render_interp: {kind: render, inputs: {run: interp}, config: renders/default.yaml}
+  render_calm: {kind: render, inputs: {run: calm}, config: renders/default.yaml, frames: "::3"}
+  render_windy: {kind: render, inputs: {run: windy}, config: renders/default.yaml, frames: "::3"}
+  render_gradual: {kind: render, inputs: {run: gradual}, config: renders/default.yaml, frames: "::3"}
+  render_interp: {kind: render, inputs: {run: interp}, config: renders/default.yaml, frames: "::3"}
   fig1_overview:
     kind: figure
     figure: overview

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from clfluid.experiment import ExperimentError
+
 FIGURES = {
     "overview": "paper_figures.overview",        # Fig. 1
     "deformation": "paper_figures.deformation",  # Fig. 2
@@ -18,7 +20,7 @@ FIGURES = {
 }
 
 
-class FigureError(ValueError):
+class FigureError(ExperimentError):
     """A figure's inputs are missing or not what it needs."""
 
 

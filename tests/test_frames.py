@@ -49,3 +49,17 @@ def test_missing_and_truncated_frames_are_clear_errors(tmp_path):
     bad.write_bytes(data[: len(data) // 2])
     with pytest.raises(FrameError, match="density_0001.exr"):
         read_frame(bad)
+
+
+def test_atomic_writes_get_the_usual_permissions_not_mkstemps_0600(tmp_path):
+    import os
+
+    from clfluid.io.atomic import atomic_write_bytes
+
+    old = os.umask(0o022)
+    try:
+        path = atomic_write_bytes(tmp_path / "x.json", b"{}")
+    finally:
+        os.umask(old)
+    assert path.read_bytes() == b"{}"
+    assert (path.stat().st_mode & 0o777) == 0o644

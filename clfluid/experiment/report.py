@@ -12,6 +12,7 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
+from clfluid.experiment import ExperimentError
 from clfluid.io.atomic import atomic_write_bytes
 from clfluid.io.run_folder import RUN_JSON, read_json
 
@@ -23,7 +24,7 @@ ROLE_LABELS = {
 }
 
 
-class ReportError(ValueError):
+class ReportError(ExperimentError):
     """A run folder the report needs is missing or incomplete."""
 
 
