@@ -9,7 +9,8 @@ import pytest
 from clfluid.cl import kernel_dir, load_kernels
 
 REPO = Path(__file__).resolve().parents[1]
-WRAPPER_DIRS = [REPO / "clfluid" / "sim", REPO / "clfluid" / "deform", REPO / "clfluid" / "bench"]
+WRAPPER_DIRS = [REPO / "clfluid" / "sim", REPO / "clfluid" / "deform", REPO / "clfluid" / "bench",
+                REPO / "clfluid" / "render"]
 
 
 @pytest.mark.parametrize("cl_file", sorted(kernel_dir().glob("*.cl")), ids=lambda p: p.name)

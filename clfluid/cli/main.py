@@ -61,10 +61,32 @@ def _parser():
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     _add_run_args(i, "interpolation", "t.value=0.25")
 
+    r = sub.add_parser("render", help="render the frames of a run folder to OpenEXR and PNG images",
+                       description="Render the density frames of a simulation or interpolation run folder with "
+                                   "the OpenCL volume renderer (ray marching, single scattering, self-shadowing). "
+                                   "Writes DIR/images/frame_NNNN.exr (linear RGBA) and .png (sRGB), optionally "
+                                   "DIR/animation.gif / .mp4, and DIR/render.json (resolved config, frames, camera, "
+                                   "timings).",
+                       epilog="example: clfluid render runs/wind_quick --out renders/wind_quick --frames 0:90:10 "
+                              "--set camera.yaw=20 --set animation.gif=true",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    r.add_argument("run_dir", help="run folder with frames/density_NNNN.exr")
+    r.add_argument("--out", required=True, help="output folder (created)")
+    r.add_argument("--config", default=None, help="render config (YAML; default: the built-in defaults); see README 'Rendering'")
+    r.add_argument("--frames", default=None, metavar="A:B:STEP",
+                   help="frames to render: a slice of the run's frames (e.g. 0:90:10) or indices (e.g. 0,45,89); default all")
+    r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a render config value, dotted key, YAML value (repeatable), e.g. camera.yaw=30")
+    r.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_device(r)
+
     b = sub.add_parser("bench", help="benchmarks (print figures; never part of the tests)",
                        description="Benchmarks. `clfluid bench sim` times the simulator stages on the paper's grids; "
                                    "`clfluid bench deform` the interpolation per output frame, against NumPy.")
-    b.add_argument("what", choices=["sim", "deform"], help="sim: the simulator's stages; deform: map, warp and blend per interpolated frame")
+    b.add_argument("what", choices=["sim", "deform", "render"],
+                   help="sim: the simulator's stages; deform: map, warp and blend per interpolated frame; "
+                        "render: light and view pass per image")
     b.add_argument("--resolution", action="append", default=None, metavar="NX,NY,NZ",
                    help="grid(s) to time (default: 100,100,50 and 200,200,100)")
     b.add_argument("--steps", type=int, default=20, help="timed steps per grid after warm-up (default 20)")
@@ -73,6 +95,7 @@ def _parser():
     b.add_argument("--points", type=int, action="append", default=None, metavar="N",
                    help="deform: control points per line (default: 32, 64 and 128)")
     b.add_argument("--repeats", type=int, default=9, help="deform: timed repeats per case (default 9)")
+    b.add_argument("--image", default=None, metavar="N|WxH", help="render: image size (default 512)")
     b.add_argument("--json", default=None, help="also write the results to this JSON file")
     _add_device(b)
 
@@ -101,9 +124,9 @@ def main(argv=None) -> int:
     from clfluid.cl.runtime import NoOpenCLDeviceError
     from clfluid.config.loader import ConfigError
     from clfluid.deform.centre_line import CentreLineError
-    from clfluid.experiment.report import ReportError
-    from paper_figures import FigureError
+    from clfluid.experiment import ExperimentError
     from clfluid.io.frames import FrameError
+    from clfluid.render.runner import RenderError
     from clfluid.sim.runner import Interrupted, RunFolderError
 
     try:
@@ -111,10 +134,15 @@ def main(argv=None) -> int:
             return _simulate(args)
         if args.command == "interpolate":
             return _interpolate(args)
+        if args.command == "render":
+            return _render(args)
         if args.command == "bench":
             if args.what == "deform":
                 from clfluid.bench.deform import main as bench_deform
                 return bench_deform(args)
+            if args.what == "render":
+                from clfluid.bench.render import main as bench_render
+                return bench_render(args)
             from clfluid.bench.sim import main as bench_sim
             return bench_sim(args)
         if args.command == "devices":
@@ -123,7 +151,7 @@ def main(argv=None) -> int:
             from clfluid.cli import experiment
             return getattr(experiment, args.command)(args)
     except (ConfigError, RunFolderError, FrameError, CentreLineError, NoOpenCLDeviceError,
-            ReportError, FigureError) as exc:
+            ExperimentError, RenderError) as exc:
         return _die(str(exc), 2)
     except Interrupted as exc:
         print(f"clfluid: {exc}", file=sys.stderr)
@@ -170,6 +198,25 @@ def _interpolate(args) -> int:
     print(f"complete: {rec['frames']['count']} frames in {args.out}/frames (t {rec['t'][0]:.3g} -> {rec['t'][-1]:.3g}, "
           f"speed mode {rec['speed']['mode']}); compute {t['compute_s']:.2f} s "
           f"({t['compute_ms_per_frame']:.1f} ms/frame), I/O {t['io_s']:.2f} s")
+    return 0
+
+
+def _render(args) -> int:
+    from clfluid.cl import get_runtime
+    from clfluid.config.render import load_render_config
+    from clfluid.render.runner import parse_frames, render_run
+
+    cfg = load_render_config(args.config, args.overrides)
+    frames = parse_frames(args.frames) if args.frames is not None else None
+    rt = get_runtime(args.device)
+    rec = render_run(args.run_dir, args.out, cfg, rt, frames=frames, overwrite=args.overwrite,
+                     progress=not args.no_progress)
+    t = rec["timings"]
+    anim = ", ".join(rec["animation"].values())
+    print(f"complete: {rec['frames']['count']} images in {args.out}/images"
+          + (f" and {anim}" if anim else "")
+          + f"; render {t['render_s']:.2f} s (median light {t['light_ms_median']:.1f} ms, view "
+            f"{t['view_ms_median']:.1f} ms per frame), I/O {t['io_s']:.2f} s")
     return 0
 
 

@@ -1,0 +1,195 @@
+"""NumPy reference of the volume renderer (kernels/render.cl), in float64.
+
+Written array-wise and independently of the kernels: the light sweep moves the
+dominant light axis to the front of the array (and flips it so that slice 0 faces the
+light) instead of using strides, and the view march advances all rays together, step
+by step, with no empty-space skipping (skipped steps add exactly nothing in the
+kernel, so both give the same image). Sampling is trilinear with clamp-to-edge inside
+the box ``[0, n]`` per axis, voxel centres at ``i + 0.5``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# array axis of the volume axes x, y, z in a [z, y, x] array
+_ARRAY_AXIS = {0: 2, 1: 1, 2: 0}
+
+
+def _axis_weights(p, n):
+    """Clamp-to-edge lattice indices (i0, i1) and the weight of i1 for positions ``p``."""
+    c = np.clip(np.asarray(p, dtype=np.float64) - 0.5, 0.0, n - 1)
+    i0 = np.floor(c).astype(np.int64)
+    i1 = np.minimum(i0 + 1, n - 1)
+    return i0, i1, c - i0
+
+
+def bilinear(img, pr, pc):
+    """Sample the 2D array ``img`` at positions (row, column) in voxel units, clamped."""
+    nr, nc = img.shape
+    r0, r1, tr = _axis_weights(pr, nr)
+    c0, c1, tc = _axis_weights(pc, nc)
+    top = img[r0, c0] * (1 - tc) + img[r0, c1] * tc
+    bot = img[r1, c0] * (1 - tc) + img[r1, c1] * tc
+    return top * (1 - tr) + bot * tr
+
+
+def trilinear(vol, x, y, z):
+    """Sample ``vol[z, y, x]`` at positions (x, y, z) in voxel units, clamp-to-edge."""
+    nz, ny, nx = vol.shape
+    x0, x1, tx = _axis_weights(x, nx)
+    y0, y1, ty = _axis_weights(y, ny)
+    z0, z1, tz = _axis_weights(z, nz)
+
+    def lerp(a, b, t):
+        return a + t * (b - a)
+
+    def plane(zi):
+        return lerp(lerp(vol[zi, y0, x0], vol[zi, y0, x1], tx), lerp(vol[zi, y1, x0], vol[zi, y1, x1], tx), ty)
+
+    return lerp(plane(z0), plane(z1), tz)
+
+
+def light_transmittance(density, light_dir, sigma):
+    """Per-voxel transmittance towards a directional light (the sweep of render.cl:
+    optical depths slice by slice from the light, bilinear in the previous slice, falling
+    to 0 at the face the light enters through).
+
+    Parameters
+    ----------
+    density : ndarray (nz, ny, nx)
+    light_dir : 3 floats, direction towards the light (x, y, z), any length > 0
+    sigma : float
+        Extinction per unit density per voxel length (sigma_t * h).
+
+    Returns
+    -------
+    ndarray (nz, ny, nx) float64 in (0, 1]
+    """
+    d = np.asarray(density, dtype=np.float64)
+    l = np.asarray(light_dir, dtype=np.float64)
+    l = l / np.linalg.norm(l)
+    a = int(np.argmax(np.abs(l)))              # ties: the first of x, y, z, as the wrapper
+    ax = _ARRAY_AXIS[a]
+    lateral = [i for i in (2, 1, 0) if i != a]  # volume axes of the remaining array axes, in array order
+    lateral.sort(key=lambda i: _ARRAY_AXIS[i])
+    vol = np.moveaxis(d, ax, 0)                # (na, n1, n2), the other axes in array order
+    if l[a] > 0:
+        vol = vol[::-1]                        # slice 0 faces the light
+    na, n1, n2 = vol.shape
+    step = l / abs(l[a])                       # one slice towards the light
+    d1, d2 = step[lateral[0]], step[lateral[1]]
+    k = sigma * float(np.linalg.norm(step))
+    p1 = (np.arange(n1) + 0.5)[:, None] * np.ones((1, n2))
+    p2 = (np.arange(n2) + 0.5)[None, :] * np.ones((n1, 1))
+
+    def frac(p, dp, n):
+        if dp > 0:
+            return (n - p) / dp
+        if dp < 0:
+            return p / -dp
+        return np.full(p.shape, np.inf)
+
+    def face_weight(q, dq, n):
+        # within half a voxel of the face the light enters through, tau falls to 0 at the face
+        if dq < 0:
+            return np.minimum(2.0 * q, 1.0)
+        if dq > 0:
+            return np.minimum(2.0 * (n - q), 1.0)
+        return np.ones(q.shape)
+
+    f_lat = np.minimum(frac(p1, d1, n1), frac(p2, d2, n2))
+    q1, q2 = p1 + d1, p2 + d2
+    w = face_weight(q1, d1, n1) * face_weight(q2, d2, n2)
+    tau = np.empty_like(vol)
+    for s in range(na):
+        ds = vol[s]
+        if s == 0:
+            tau[0] = k * np.minimum(f_lat, 0.5) * ds
+            continue
+        dn = bilinear(vol[s - 1], q1, q2)
+        tn = bilinear(tau[s - 1], q1, q2) * w
+        tau[s] = np.where(f_lat >= 1.0, tn + k * 0.5 * (ds + dn), k * np.minimum(f_lat, 1.0) * ds)
+    out = np.exp(-tau)
+    if l[a] > 0:
+        out = out[::-1]
+    return np.ascontiguousarray(np.moveaxis(out, 0, ax))
+
+
+def _box_interval(o, d, shape):
+    """Entry/exit parameters of rays (o, d: (..., 3)) through [0, nx] x [0, ny] x [0, nz]."""
+    nz, ny, nx = shape
+    t0 = np.zeros(o.shape[:-1])
+    t1 = np.full(o.shape[:-1], np.inf)
+    for axis, n in enumerate((nx, ny, nz)):
+        oa, da = o[..., axis], d[..., axis]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ta, tb = (0.0 - oa) / da, (n - oa) / da
+        par = da == 0
+        lo = np.where(par, -np.inf, np.minimum(ta, tb))
+        hi = np.where(par, np.where((oa < 0) | (oa > n), -np.inf, np.inf), np.maximum(ta, tb))
+        t0, t1 = np.maximum(t0, lo), np.minimum(t1, hi)
+    return t0, t1
+
+
+def render(density, light_t, rays, *, step, sigma, albedo, anisotropy, light_dir,
+           min_transmittance, light_rgb, ambient_rgb, background):
+    """Ray-march every pixel (the view pass of render.cl).
+
+    Parameters
+    ----------
+    density, light_t : ndarray (nz, ny, nx)
+        Density and transmittance towards the light (all ones without shadows).
+    rays : (origins, directions), each (H, W, 3), voxel units, unit directions
+    step : float, voxels
+    sigma : float
+        Extinction per unit density per voxel length.
+    albedo, anisotropy : float
+    light_dir : 3 floats, unit vector towards the light
+    min_transmittance : float
+    light_rgb, ambient_rgb : 3 floats (colour times intensity)
+    background : 4 floats, linear RGBA
+
+    Returns
+    -------
+    ndarray (H, W, 4) float32, premultiplied linear RGBA
+    """
+    dens = np.asarray(density, dtype=np.float64)
+    lt = np.asarray(light_t, dtype=np.float64)
+    o = np.asarray(rays[0], dtype=np.float64)
+    d = np.asarray(rays[1], dtype=np.float64)
+    h, w = o.shape[:2]
+    t0, t1 = _box_interval(o, d, dens.shape)
+    hit = t0 < t1
+    nsteps = np.where(hit, np.ceil(np.where(hit, t1 - t0, 0.0) / step), 0).astype(np.int64)
+    T = np.ones((h, w))
+    s_light = np.zeros((h, w))
+    s_amb = np.zeros((h, w))
+    active = hit.copy()
+    for k in range(int(nsteps.max(initial=0))):
+        act = active & (k < nsteps)
+        if not act.any():
+            break
+        ta = t0[act] + k * step
+        tb = np.minimum(ta + step, t1[act])
+        tm = 0.5 * (ta + tb)
+        p = o[act] + tm[:, None] * d[act]
+        x, y, z = p[:, 0], p[:, 1], p[:, 2]
+        dv = np.maximum(trilinear(dens, x, y, z), 0.0)
+        lv = trilinear(lt, x, y, z)
+        dT = np.exp(-sigma * dv * (tb - ta))
+        Ta = T[act]
+        wgt = Ta * (1.0 - dT)
+        s_light[act] += wgt * lv
+        s_amb[act] += wgt
+        T[act] = Ta * dT
+        active[act] = T[act] >= min_transmittance
+    g = float(anisotropy)
+    mu = d @ np.asarray(light_dir, dtype=np.float64)
+    den = 1.0 + g * g - 2.0 * g * mu
+    phase = (1.0 - g * g) / den ** 1.5
+    out = np.empty((h, w, 4))
+    for c in range(3):
+        out[..., c] = albedo * (phase * s_light * light_rgb[c] + s_amb * ambient_rgb[c]) + T * background[c]
+    out[..., 3] = (1.0 - T) + T * background[3]
+    return out.astype(np.float32)

@@ -1,0 +1,233 @@
+"""Render the frames of a run folder (``clfluid render RUN_DIR --out DIR``).
+
+Any folder with ``frames/density_NNNN.exr`` (written by ``clfluid simulate`` or
+``clfluid interpolate``) can be rendered. Output::
+
+    DIR/images/frame_NNNN.exr   linear premultiplied RGBA (NNNN = the source frame index)
+    DIR/images/frame_NNNN.png   8-bit sRGB RGBA
+    DIR/animation.gif / .mp4    when cfg.animation asks for them
+    DIR/render.json             resolved config, source folder, frames, camera, timings
+
+Everything is checked (config, frame selection, first frame) before any file is
+written; images are written into a staging folder beside DIR, which is renamed into
+place only when every frame is rendered, so a broken frame found half-way (or a
+Ctrl-C) leaves DIR as it was.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import time as _time
+from pathlib import Path
+
+import numpy as np
+
+from clfluid.config.loader import to_dict
+from clfluid.config.render import RenderConfig
+from clfluid.io.frames import FrameError, list_frames, read_frame
+from clfluid.io.run_folder import (
+    RUN_JSON,
+    config_hash,
+    provenance,
+    read_json,
+    write_json,
+)
+from clfluid.sim.runner import RunFolderError
+
+logger = logging.getLogger(__name__)
+
+RENDER_JSON = "render.json"
+
+
+class RenderError(ValueError):
+    """The run folder or the frame selection cannot be rendered as asked."""
+
+
+def image_name(index: int, ext: str) -> str:
+    return f"frame_{index:04d}.{ext}"
+
+
+def source_frames(run_dir) -> dict[int, Path]:
+    """Frame index -> file of a run folder's ``frames/density_NNNN.exr``."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise RenderError(f"{run_dir}: run folder not found")
+    paths = list_frames(run_dir)
+    if not paths:
+        raise RenderError(f"{run_dir}: no frames (expected {run_dir}/frames/density_NNNN.exr, "
+                          "as written by clfluid simulate or clfluid interpolate)")
+    out = {}
+    for p in paths:
+        try:
+            out[int(p.stem.split("_", 1)[1])] = p
+        except ValueError:
+            raise RenderError(f"{p}: frame file name is not density_NNNN.exr") from None
+    return dict(sorted(out.items()))
+
+
+def parse_frames(text):
+    """``"a:b:step"`` (any part may be empty, like a Python slice), ``"a,b,c"`` or ``"n"``
+    -> a slice or a list of frame indices."""
+    text = str(text).strip()
+    try:
+        if ":" in text:
+            parts = text.split(":")
+            if len(parts) > 3:
+                raise ValueError
+            vals = [int(p) if p.strip() else None for p in parts]
+            s = slice(*vals)
+            if s.step == 0:
+                raise ValueError
+            return s
+        return [int(p) for p in text.split(",")]
+    except ValueError:
+        raise RenderError(f"--frames: expected a:b:step (a slice of the frames, e.g. 0:90:10) or a list "
+                          f"of frame indices (e.g. 0,45,89), got {text!r}") from None
+
+
+def select_frames(available, frames):
+    """The frame indices to render: ``frames`` None (all), a slice over the available
+    frames in order, or a list of frame indices (each must exist)."""
+    idx = list(available)
+    if frames is None:
+        chosen = idx
+    elif isinstance(frames, slice):
+        chosen = idx[frames]
+    else:
+        try:
+            chosen = [int(f) for f in frames]
+        except (TypeError, ValueError):
+            raise RenderError(f"frames: expected None, a slice or a list of frame indices, got {frames!r}") from None
+        missing = [f for f in chosen if f not in set(idx)]
+        if missing:
+            raise RenderError(f"frames: {missing[:5]} not in the run folder (it has frames "
+                              f"{idx[0]}..{idx[-1]}, {len(idx)} in all)")
+    if not chosen:
+        raise RenderError(f"frames: the selection {frames!r} picks none of the {len(idx)} frames")
+    return chosen
+
+
+def _check_out(run_dir: Path, out: Path, overwrite: bool):
+    r, o = run_dir.resolve(), out.resolve()
+    if o == r or r in o.parents or o in r.parents:
+        raise RunFolderError(f"{out}: the output folder must lie outside the run folder {run_dir} (and not contain it)")
+    if out.exists() and not out.is_dir():
+        raise RunFolderError(f"{out}: exists and is not a folder")
+    if out.exists() and any(out.iterdir()) and not overwrite:
+        raise RunFolderError(f"{out}: folder exists and is not empty; use --overwrite to replace it")
+
+
+def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=False, progress=True) -> dict:
+    """Render frames of ``run_dir`` into ``out_dir``; returns the record also written to
+    ``out_dir/render.json``.
+
+    Parameters
+    ----------
+    run_dir : path
+        A run folder with ``frames/density_NNNN.exr``.
+    out_dir : path
+        Created (its parent too); must be empty unless ``overwrite``.
+    cfg : clfluid.config.render.RenderConfig
+    rt : clfluid.cl.runtime.Runtime
+    frames : None, slice or list of int
+        None: every frame; a slice: over the run's frames in order; a list: frame indices.
+    overwrite : bool
+        Replace a non-empty ``out_dir`` (only once every frame is rendered).
+    progress : bool
+        Show a progress bar.
+    """
+    from tqdm import tqdm
+
+    from clfluid.render.camera import make_camera
+    from clfluid.render.images import write_exr, write_png
+    from clfluid.render.render import VolumeRenderer, render_frame
+
+    if not isinstance(cfg, RenderConfig):
+        raise TypeError(f"cfg: expected a RenderConfig, got {type(cfg).__name__}")
+    t_start = _time.perf_counter()
+    run_dir, out = Path(run_dir), Path(out_dir)
+    available = source_frames(run_dir)
+    chosen = select_frames(available, frames)
+    _check_out(run_dir, out, overwrite)
+    first = read_frame(available[chosen[0]])
+    shape = first.density.shape
+    voxel = first.voxel_size
+    if not (len(set(voxel)) == 1 and voxel[0] > 0):
+        raise FrameError(f"{available[chosen[0]]}: voxelSize {voxel} is not a cube of positive edge")
+    h = float(voxel[0])
+    source = read_json(run_dir / RUN_JSON) if (run_dir / RUN_JSON).is_file() else {}
+    cam = make_camera(cfg.camera, cfg.image, shape)
+    renderer = VolumeRenderer(rt, shape, block=cfg.march.block)
+    resolved = to_dict(cfg)
+
+    stage = out.parent / f".{out.name}.partial"
+    if stage.exists():
+        shutil.rmtree(stage)
+    (stage / "images").mkdir(parents=True)
+    per_frame = []
+    io_s = 0.0
+    pngs = []
+    try:
+        for idx in tqdm(chosen, desc=f"render {cfg.name}", unit="frame", disable=not progress, dynamic_ncols=True):
+            t0 = _time.perf_counter()
+            fr = first if idx == chosen[0] else read_frame(available[idx])
+            d = fr.density
+            if d.shape != shape:
+                raise FrameError(f"{available[idx]}: volume shape {d.shape} differs from frame {chosen[0]}'s {shape}")
+            if not np.all(np.isfinite(d)):
+                raise FrameError(f"{available[idx]}: density holds NaN or infinite values")
+            t1 = _time.perf_counter()
+            rgba, t = render_frame(renderer, d, h, cfg, cam)
+            t2 = _time.perf_counter()
+            meta = {"frame": idx, "source": str(available[idx].resolve()), "time_s": fr.time,
+                    "voxel_size_m": h, "camera": cam.to_dict(), "config_hash": config_hash(resolved)}
+            if cfg.output.exr:
+                write_exr(stage / "images" / image_name(idx, "exr"), rgba, meta)
+            if cfg.output.png:
+                write_png(stage / "images" / image_name(idx, "png"), rgba, meta, exposure=cfg.output.exposure)
+                pngs.append(stage / "images" / image_name(idx, "png"))
+            io_s += (t1 - t0) + (_time.perf_counter() - t2)
+            per_frame.append({"frame": idx, "light_ms": t["light_ms"], "view_ms": t["view_ms"]})
+        anim = {}
+        t0 = _time.perf_counter()
+        if cfg.animation.gif or cfg.animation.mp4:
+            from clfluid.render.animation import write_gif, write_mp4
+
+            if cfg.animation.gif:
+                write_gif(stage / "animation.gif", pngs, cfg.animation.fps)
+                anim["gif"] = "animation.gif"
+            if cfg.animation.mp4:
+                write_mp4(stage / "animation.mp4", pngs, cfg.animation.fps)
+                anim["mp4"] = "animation.mp4"
+        anim_s = _time.perf_counter() - t0
+        light = [p["light_ms"] for p in per_frame]
+        view = [p["view_ms"] for p in per_frame]
+        rec = {
+            "kind": "render",
+            "config": resolved,
+            "config_hash": config_hash(resolved),
+            "source": {"run_dir": str(run_dir.resolve()), "kind": source.get("kind"),
+                       "name": (source.get("config") or {}).get("name"),
+                       "volume_shape_zyx": list(shape), "voxel_size_m": h},
+            "frames": {"indices": chosen, "count": len(chosen),
+                       "images": [f"images/{image_name(i, e)}" for i in chosen
+                                  for e, on in (("exr", cfg.output.exr), ("png", cfg.output.png)) if on]},
+            "camera": cam.to_dict(),
+            "animation": anim,
+            "provenance": provenance(rt),
+            "timings": {
+                "per_frame_ms": per_frame,
+                "light_ms_median": float(np.median(light)), "view_ms_median": float(np.median(view)),
+                "render_s": 1e-3 * (sum(light) + sum(view)), "io_s": io_s, "animation_s": anim_s,
+                "total_s": _time.perf_counter() - t_start,
+            },
+        }
+        write_json(stage / RENDER_JSON, rec)
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    if out.exists():
+        shutil.rmtree(out)
+    stage.rename(out)
+    return rec
