@@ -190,6 +190,12 @@ def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
             if spec.kind == "interpolate":
                 data["inputs"] = {"first": str(out / inputs["first"][0]), "second": str(out / inputs["second"][0])}
             st.config = _stage_config(spec.kind, data, cfg_src)
+            if spec.kind == "render" and spec.frames is not None:
+                from clfluid.render.runner import RenderError, parse_frames
+                try:
+                    parse_frames(spec.frames)
+                except RenderError as exc:
+                    raise ConfigError(path, f"stages.{name}.frames", str(exc).replace("--frames: ", "")) from None
             resolved = to_dict(st.config)
             if spec.kind == "interpolate":   # hash the upstream stages, not where they happen to live
                 resolved["inputs"] = {r: f"stage:{inputs[r][0]}" for r in ("first", "second")}

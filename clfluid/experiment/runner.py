@@ -46,18 +46,6 @@ def is_up_to_date(stage: Stage) -> bool:
     return bool(rec) and rec.get("hash") == stage.hash and rec.get("status") == "complete"
 
 
-def _frames_slice(text):
-    if text is None:
-        return None
-    parts = str(text).split(":")
-    if len(parts) > 3:
-        raise ValueError(f"expected frames 'a:b:step', got {text!r}")
-    vals = [int(p) if p.strip() else None for p in parts] + [None] * (3 - len(parts))
-    if len(parts) == 1:
-        return [vals[0]]
-    return slice(*vals)
-
-
 def _run_stage(stage: Stage, plan: Plan, rt, *, resume: bool, progress: bool) -> dict:
     """Run one stage into its folder; return a summary for the records."""
     folder = stage.folder
@@ -76,12 +64,13 @@ def _run_stage(stage: Stage, plan: Plan, rt, *, resume: bool, progress: bool) ->
         t = rec["timings"]
         return {"compute_s": t["compute_s"], "io_s": t["io_s"], "frames": rec["frames"]["count"]}
     if kind == "render":
-        from clfluid.render.runner import render_run
+        from clfluid.render.runner import parse_frames, render_run
 
         source = plan.stages[stage.inputs["run"][0]].folder
-        rec = render_run(source, folder, stage.config, rt, frames=_frames_slice(stage.spec.frames),
+        frames = None if stage.spec.frames is None else parse_frames(stage.spec.frames)
+        rec = render_run(source, folder, stage.config, rt, frames=frames,
                          overwrite=True, progress=progress)
-        return {"images": len(rec.get("frames", [])), "compute_s": rec.get("timings", {}).get("render_s")}
+        return {"images": rec["frames"]["count"], "compute_s": rec["timings"]["render_s"], "io_s": rec["timings"]["io_s"]}
     inputs = {role: [plan.stages[n].folder for n in names] for role, names in stage.inputs.items()}
     if kind == "figure":
         from paper_figures import draw_figure
