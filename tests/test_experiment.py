@@ -255,3 +255,9 @@ def test_ctrl_c_in_a_simulation_stage_resumes_to_the_uninterrupted_outputs(tmp_p
         assert len(a) == len(b) == 40
         for fa, fb in zip(a, b):
             np.testing.assert_array_equal(read_frame(fa).density, read_frame(fb).density)
+
+
+def test_a_bad_render_frame_range_is_refused_with_the_stage_key():
+    exp = REPO / "experiments" / "wind_smoke.yaml"
+    with pytest.raises(ConfigError, match=r"stages.render_calm.frames'.*a:b:step.*'abc'"):
+        load_plan(exp, overrides=["render_calm.stage.frames=abc"])
