@@ -89,7 +89,8 @@ def markdown(table: dict, title: str) -> str:
     first = rows[0]["parts"][0] if rows and rows[0]["parts"] else {}
     dev = first.get("device", {})
     lines = [f"# Timing: {title}", "",
-             f"Measured on {dev.get('device', '?')} ({dev.get('platform_version', dev.get('platform', '?'))}), "
+             f"Measured on {dev.get('device', '?')} ({dev.get('compute_units', '?')} compute units; "
+             f"{dev.get('platform_version', dev.get('platform', '?'))}), "
              f"{first.get('machine', '?')}; grid {first.get('resolution')}. "
              f"Paper: {table.get('paper_machine') or 'see METHOD.md section 5'}.", ""]
     paper_grid = table.get("paper_grid")
@@ -104,7 +105,12 @@ def markdown(table: dict, title: str) -> str:
                      f"{_fmt(r.get('over_interpolation'), 'x')} | {_fmt(r.get('paper_over_interpolation'), 'x')} |")
     lines += ["", "compute: the kernels and host work of the stage, without OpenEXR reading/writing (I/O); "
               "wall: the whole stage as `clfluid run` timed it. 'x interpolation': how many times longer than "
-              "the deformation + interpolation it replaces.", ""]
+              "the deformation + interpolation it replaces."]
+    overlapped = [r["label"] for r in rows if r["wall_s"] is not None and r["compute_s"] + r["io_s"] > r["wall_s"]]
+    if overlapped:
+        lines += ["", f"For {', '.join(overlapped)}, compute and I/O add up to more than the wall time: the frames "
+                  "are read and written by threads that overlap the compute (and share its cores)."]
+    lines.append("")
     return "\n".join(lines)
 
 
