@@ -16,7 +16,6 @@ FIGURES = {
     "overview": "paper_figures.overview",        # Fig. 1
     "deformation": "paper_figures.deformation",  # Fig. 2
     "strip": "paper_figures.strip",              # Fig. 3 and 4: rendered frames side by side
-    "grid_slices": "paper_figures.deformation",  # Fig. 2 (b) alone
 }
 
 

@@ -34,41 +34,36 @@ def draw(inputs, options, out, name="deformation"):
         if not 0 <= s < nz:
             raise ValueError(f"options.slices: expected depth indices in [0, {nz}), got {s}")
 
-    only_b = name == "grid_slices"
-    rows = 2 if only_b else 3
-    fig = plt.figure(figsize=(2.6 * len(slices), 2.5 * rows + 0.4), dpi=110)
-    gs = fig.add_gridspec(rows, len(slices))
-    landing = None
-    if not only_b:
-        a = fig.add_subplot(gs[0, :])
-        n_lines = int(options.get("grid_lines", 12))
-        fwd = lambda pts: mls(pts, p, r, variant=dcfg["variant"], alpha=dcfg["alpha"])  # noqa: E731
-        dense = np.linspace(0, 1, 200)
-        for g in np.linspace(0, 1, n_lines + 1):
-            for pts in (np.stack([dense * nx, np.full_like(dense, g * ny)], 1),
-                        np.stack([np.full_like(dense, g * nx), dense * ny], 1)):
-                a.plot(pts[:, 0], pts[:, 1], color="#cbd5e0", lw=0.5)
-                m = fwd(pts)
-                a.plot(m[:, 0], m[:, 1], color="#4a5568", lw=0.7)
-        draw_line(a, p, "#3182ce", "p: control points on D1's line")
-        draw_line(a, r, "#38a169", f"r: their targets (t = {t:.2f})")
-        landing = float(np.abs(fwd(p) - r).max())
-        a.set_xlim(-0.1 * nx, 1.1 * nx)
-        a.set_ylim(-0.05 * ny, 1.05 * ny)
-        a.set_aspect("equal")
-        a.legend(fontsize=7, loc="upper left")
-        a.set_title("(a) rigid MLS in the view plane: the grid (light) and its image (dark)", fontsize=8)
+    fig = plt.figure(figsize=(2.6 * len(slices), 2.5 * 3 + 0.4), dpi=110)
+    gs = fig.add_gridspec(3, len(slices))
+    a = fig.add_subplot(gs[0, :])
+    n_lines = int(options.get("grid_lines", 12))
+    fwd = lambda pts: mls(pts, p, r, variant=dcfg["variant"], alpha=dcfg["alpha"])  # noqa: E731
+    dense = np.linspace(0, 1, 200)
+    for g in np.linspace(0, 1, n_lines + 1):
+        for pts in (np.stack([dense * nx, np.full_like(dense, g * ny)], 1),
+                    np.stack([np.full_like(dense, g * nx), dense * ny], 1)):
+            a.plot(pts[:, 0], pts[:, 1], color="#cbd5e0", lw=0.5)
+            m = fwd(pts)
+            a.plot(m[:, 0], m[:, 1], color="#4a5568", lw=0.7)
+    draw_line(a, p, "#3182ce", "p: control points on D1's line")
+    draw_line(a, r, "#38a169", f"r: their targets (t = {t:.2f})")
+    landing = float(np.abs(fwd(p) - r).max())
+    a.set_xlim(-0.1 * nx, 1.1 * nx)
+    a.set_ylim(-0.05 * ny, 1.05 * ny)
+    a.set_aspect("equal")
+    a.legend(fontsize=7, loc="upper left")
+    a.set_title("(a) rigid MLS in the view plane: the grid (light) and its image (dark)", fontsize=8)
     vmax = float(np.percentile(d1[slices], 99.5)) or 1.0
     for j, s in enumerate(slices):
         for i, (field, label, line) in enumerate(((d1, "D1", p), (d1w, "D1'", r))):
-            a = fig.add_subplot(gs[i + (0 if only_b else 1), j])
+            a = fig.add_subplot(gs[i + 1, j])
             a.imshow(field[s], origin="lower", cmap="magma", vmin=0, vmax=vmax, extent=(0, nx, 0, ny))
             draw_line(a, line, "#68d391" if i else "#63b3ed")
             a.set_xticks([])
             a.set_yticks([])
             a.set_title(f"{label}, depth slice z = {s}", fontsize=8)
-    fig.suptitle("(b) the same 2D map applied to every depth slice" if only_b else
-                 "Deformation: (a) the view-plane map, (b) applied to each depth slice", fontsize=9)
+    fig.suptitle("Deformation: (a) the view-plane map, (b) applied to each depth slice", fontsize=9)
     fig.tight_layout()
     png = save(fig, out / f"{name}.png")
     js = save_json({"output_frame": k, "t": t, "slices": slices,

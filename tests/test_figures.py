@@ -1,0 +1,44 @@
+"""The figure helpers: fractional frames, frame choice, and clear errors for missing inputs."""
+
+import numpy as np
+import pytest
+
+from clfluid.io.frames import frame_name, write_frame
+from paper_figures import FigureError, draw_figure
+from paper_figures.common import density, interpolation_frame
+
+
+def _run(tmp_path, frames):
+    for i, d in enumerate(frames):
+        write_frame(tmp_path / "frames" / frame_name(i), d, voxel_size=0.1, frame=i, time=0.1 * i)
+    return tmp_path
+
+
+def test_a_fractional_frame_is_the_blend_of_its_neighbours(tmp_path):
+    rng = np.random.default_rng(3)
+    frames = [rng.random((3, 4, 5), dtype=np.float32) for _ in range(3)]
+    run = _run(tmp_path, frames)
+    np.testing.assert_array_equal(density(run, 1), frames[1])
+    np.testing.assert_allclose(density(run, 1.25), 0.75 * frames[1] + 0.25 * frames[2], rtol=1e-6)
+    np.testing.assert_array_equal(density(run, 7), frames[2])          # clamped to the last frame
+
+
+def test_the_shown_frame_follows_t_or_the_fraction():
+    rec = {"t": list(np.linspace(0, 1, 11))}
+    assert interpolation_frame(rec, {"t": 0.32}) == 3
+    assert interpolation_frame(rec, {"frame": 0.5}) == 5
+    assert interpolation_frame(rec, {"frame": 9}) == 9
+    assert interpolation_frame(rec, {"frame": 40}) == 10
+
+
+def test_missing_inputs_are_named(tmp_path):
+    with pytest.raises(FigureError, match="unknown figure 'sketch'"):
+        draw_figure("sketch", {}, {}, tmp_path / "o")
+    with pytest.raises(FigureError, match="no render.json; run its render stage first"):
+        draw_figure("strip", {"rows": [tmp_path]}, {}, tmp_path / "o")
+    with pytest.raises(FigureError, match="exactly one stage for input 'interpolation'"):
+        draw_figure("overview", {"first": [tmp_path]}, {}, tmp_path / "o")
+    with pytest.raises(FigureError, match="no run.json"):
+        draw_figure("deformation", {"first": [tmp_path], "interpolation": [tmp_path]}, {}, tmp_path / "o")
+    with pytest.raises(FigureError, match="one label per row"):
+        draw_figure("strip", {"rows": [tmp_path]}, {"labels": ["a", "b"]}, tmp_path / "o")
