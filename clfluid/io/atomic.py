@@ -36,3 +36,25 @@ def atomic_write_bytes(path, data: bytes):
     with atomic_path(path) as tmp:
         Path(tmp).write_bytes(data)
     return Path(path)
+
+
+@contextmanager
+def staged_folder(out):
+    """Yield a staging folder ``.NAME.partial`` beside the folder ``out``; when the block
+    succeeds the staging folder replaces ``out`` whole, and on any error (or interrupt)
+    it is removed, so ``out`` is either what it was or complete."""
+    import shutil
+
+    out = Path(out)
+    stage = out.parent / f".{out.name}.partial"
+    if stage.exists():
+        shutil.rmtree(stage)
+    stage.mkdir(parents=True)
+    try:
+        yield stage
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    if out.exists():
+        shutil.rmtree(out)
+    stage.rename(out)

@@ -17,7 +17,6 @@ Ctrl-C) leaves DIR as it was.
 from __future__ import annotations
 
 import logging
-import shutil
 import time as _time
 from pathlib import Path
 
@@ -25,6 +24,7 @@ import numpy as np
 
 from clfluid.config.loader import to_dict
 from clfluid.config.render import RenderConfig
+from clfluid.io.atomic import staged_folder
 from clfluid.io.frames import FrameError, list_frames, read_frame
 from clfluid.io.run_folder import (
     RUN_JSON,
@@ -161,14 +161,11 @@ def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=F
     renderer = VolumeRenderer(rt, shape, block=cfg.march.block)
     resolved = to_dict(cfg)
 
-    stage = out.parent / f".{out.name}.partial"
-    if stage.exists():
-        shutil.rmtree(stage)
-    (stage / "images").mkdir(parents=True)
     per_frame = []
     io_s = 0.0
     pngs = []
-    try:
+    with staged_folder(out) as stage:
+        (stage / "images").mkdir()
         for idx in tqdm(chosen, desc=f"render {cfg.name}", unit="frame", disable=not progress, dynamic_ncols=True):
             t0 = _time.perf_counter()
             fr = first if idx == chosen[0] else read_frame(available[idx])
@@ -224,10 +221,4 @@ def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=F
             },
         }
         write_json(stage / RENDER_JSON, rec)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
-    if out.exists():
-        shutil.rmtree(out)
-    stage.rename(out)
     return rec
