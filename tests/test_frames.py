@@ -63,3 +63,22 @@ def test_atomic_writes_get_the_usual_permissions_not_mkstemps_0600(tmp_path):
         os.umask(old)
     assert path.read_bytes() == b"{}"
     assert (path.stat().st_mode & 0o777) == 0o644
+
+
+def test_a_staged_folder_replaces_the_output_whole_or_not_at_all(tmp_path):
+    import pytest
+
+    from clfluid.io.atomic import staged_folder
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "old.txt").write_text("old")
+    with pytest.raises(RuntimeError):
+        with staged_folder(out) as stage:
+            (stage / "half.txt").write_text("half")
+            raise RuntimeError("broken input")
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]          # no .out.partial left
+    assert [p.name for p in out.iterdir()] == ["old.txt"]
+    with staged_folder(out) as stage:
+        (stage / "new.txt").write_text("new")
+    assert [p.name for p in out.iterdir()] == ["new.txt"]
