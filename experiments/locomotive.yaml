@@ -48,6 +48,11 @@ stages:
       columns: 5
       labels: ["0.2 m/s", "interpolated", "0.3 m/s", "0.4 m/s"]
       title: "Trains at 0.2 and 0.4 m/s (simulated), their interpolation at t = 0.5, and a simulation at 0.3 m/s"
+  compare:
+    kind: figure
+    figure: compare
+    description: the interpolation against the 0.3 m/s simulation, beside a plain cross-fade and the inputs
+    inputs: {first: slow, second: fast, interpolation: interp, reference: middle}
   timing:
     kind: report
     description: the paper's timing comparison, measured here

@@ -62,6 +62,11 @@ stages:
       columns: 6
       labels: ["D1: no wind", "D2: 0.6 m/s"]
       title: "The two inputs"
+  compare:
+    kind: figure
+    figure: compare
+    description: the interpolation against the gradual-wind simulation, beside a plain cross-fade and the inputs
+    inputs: {first: calm, second: windy, interpolation: interp, reference: gradual}
   timing:
     kind: report
     description: the paper's timing comparison, measured here

@@ -16,6 +16,7 @@ FIGURES = {
     "overview": "paper_figures.overview",        # Fig. 1
     "deformation": "paper_figures.deformation",  # Fig. 2
     "strip": "paper_figures.strip",              # Fig. 3 and 4: rendered frames side by side
+    "compare": "paper_figures.compare",          # the interpolation against the simulation it replaces
 }
 
 

@@ -42,3 +42,28 @@ def test_missing_inputs_are_named(tmp_path):
         draw_figure("deformation", {"first": [tmp_path], "interpolation": [tmp_path]}, {}, tmp_path / "o")
     with pytest.raises(FigureError, match="one label per row"):
         draw_figure("strip", {"rows": [tmp_path]}, {"labels": ["a", "b"]}, tmp_path / "o")
+
+
+def test_compare_scores_zero_for_the_reference_itself_and_more_for_the_others(tmp_path):
+    import json
+
+    rng = np.random.default_rng(5)
+    ref = [rng.random((3, 6, 8), dtype=np.float32) for _ in range(4)]
+    d1 = [np.roll(f, 2, axis=2) for f in ref]
+    d2 = [np.roll(f, -2, axis=2) for f in ref]
+    runs = {n: _run(tmp_path / n, frames) for n, frames in (("ref", ref), ("d1", d1), ("d2", d2), ("interp", ref))}
+    (runs["interp"] / "run.json").write_text(json.dumps({
+        "kind": "interpolation", "t": [0.5] * 4, "source_index": {"first": [0, 1, 2, 3], "second": [0, 1, 2, 3]}}))
+    draw_figure("compare", {"first": [runs["d1"]], "second": [runs["d2"]], "interpolation": [runs["interp"]],
+                            "reference": [runs["ref"]]}, {"every": 1}, tmp_path / "fig")
+    rec = json.loads((tmp_path / "fig" / "compare.json").read_text())
+    assert rec["frames"] == [0, 1, 2, 3]
+    assert rec["median"]["interpolation"] == {"image": 0.0, "volume": 0.0}
+    for other in ("cross-fade", "D1 alone", "D2 alone"):
+        assert rec["median"][other]["volume"] > 0.1
+    # the cross-fade of two shifted copies: its distance follows from the definition
+    k = 2
+    fade = 0.5 * d1[k].astype(np.float64) + 0.5 * d2[k]
+    expected = np.abs(fade - ref[k]).sum() / ref[k].sum()
+    assert rec["distance"]["cross-fade"]["volume"][k] == pytest.approx(expected, rel=1e-6)
+    assert (tmp_path / "fig" / "compare.png").stat().st_size > 1000

@@ -26,7 +26,7 @@ from typing import Any, Optional
 from clfluid.config.loader import ConfigError, build_dataclass, option as _f
 
 STAGE_KINDS = ("simulate", "interpolate", "render", "figure", "report")
-FIGURES = ("overview", "deformation", "strip")
+FIGURES = ("overview", "deformation", "strip", "compare")
 
 # the input roles each kind requires (figure/report inputs are free-form: role -> stage or list)
 REQUIRED_INPUTS = {"simulate": (), "interpolate": ("first", "second"), "render": ("run",)}

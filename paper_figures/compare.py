@@ -1,0 +1,72 @@
+"""How close the interpolation comes to the simulation it replaces, against two baselines.
+
+Inputs: ``first`` and ``second`` (the simulated inputs), ``interpolation`` and
+``reference`` (a simulation of the in-between parameter: the run a user would otherwise
+make). For every ``every``-th output frame k (option, default 3), each candidate is
+compared with reference frame k by the relative L1 distance ``sum |A - R| / sum |R|``,
+both of the depth-integrated image (what the camera sees) and of the 3D field:
+
+* the interpolation (the paper's method: deform, then blend);
+* a plain cross-fade ``(1 - t) D1 + t D2`` at the same source frames and t, without the
+  deformation (what the deformation has to beat);
+* D1 and D2 alone (at the source frames the interpolation used).
+
+``compare.json`` holds the per-frame distances and their medians.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from paper_figures.common import column, density, one, pyplot, run_record, save, save_json
+
+CANDIDATES = ("interpolation", "cross-fade", "D1 alone", "D2 alone")
+
+
+def rel_l1(a, ref):
+    a = np.asarray(a, np.float64)
+    ref = np.asarray(ref, np.float64)
+    return float(np.abs(a - ref).sum() / max(np.abs(ref).sum(), 1e-30))
+
+
+def draw(inputs, options, out, name="compare"):
+    from clfluid.io.frames import list_frames, read_frame
+
+    interp_dir, ref_dir = one(inputs, "interpolation"), one(inputs, "reference")
+    first, second = one(inputs, "first"), one(inputs, "second")
+    rec = run_record(interp_dir, "interpolation")
+    out_frames, ref_frames = list_frames(interp_dir), list_frames(ref_dir)
+    every = max(int(options.get("every", 3)), 1)
+    ks = list(range(0, min(len(out_frames), len(ref_frames)), every))
+    dist = {c: {"image": [], "volume": []} for c in CANDIDATES}
+    for k in ks:
+        t = float(rec["t"][k])
+        ref = read_frame(ref_frames[k]).density
+        d1 = density(first, rec["source_index"]["first"][k])
+        d2 = density(second, rec["source_index"]["second"][k])
+        fields = {"interpolation": read_frame(out_frames[k]).density,
+                  "cross-fade": (1 - t) * d1.astype(np.float64) + t * d2, "D1 alone": d1, "D2 alone": d2}
+        ref_img = column(ref)
+        for c, f in fields.items():
+            dist[c]["image"].append(rel_l1(column(f), ref_img))
+            dist[c]["volume"].append(rel_l1(f, ref))
+    medians = {c: {m: float(np.median(v)) for m, v in d.items()} for c, d in dist.items()}
+
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(9.0, 3.2), dpi=110, sharey=True)
+    styles = {"interpolation": ("#2b6cb0", "-"), "cross-fade": ("#c05621", "--"),
+              "D1 alone": ("#718096", ":"), "D2 alone": ("#a0aec0", "-.")}
+    for ax, metric, title in ((axes[0], "image", "depth-integrated image"), (axes[1], "volume", "3D density")):
+        for c in CANDIDATES:
+            colour, ls = styles[c]
+            ax.plot(ks, dist[c][metric], ls, color=colour, lw=1.4,
+                    label=f"{c} (median {medians[c][metric]:.2f})")
+        ax.set_xlabel("output frame")
+        ax.set_title(f"distance to the simulated reference: {title}", fontsize=8)
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel("relative L1 distance")
+    fig.tight_layout()
+    png = save(fig, out / f"{name}.png")
+    js = save_json({"frames": ks, "distance": dist, "median": medians, "reference": str(ref_dir),
+                    "interpolation": str(interp_dir)}, out / f"{name}.json")
+    return [png, js]
