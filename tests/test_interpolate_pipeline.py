@@ -5,6 +5,7 @@ leave nothing half-written."""
 import json
 
 import numpy as np
+import pyopencl.array as cla
 import pytest
 
 from clfluid.config.interpolation import load_interpolation_config
@@ -154,3 +155,105 @@ def test_a_broken_input_frame_read_ahead_by_the_thread_is_reported(rt, tmp_path,
     with pytest.raises(FrameError, match="density_0004.exr.*NaN"):
         run_interpolation(_config(tmp_path, inputs[0], broken), out, rt, progress=False, io_threads=True)
     assert not out.exists() and not (tmp_path / ".o.partial").exists()
+
+
+class _Seq:
+    """Just what runner._load_plan asks of an input sequence."""
+
+    def __init__(self, n):
+        self.n = n
+
+    def __len__(self):
+        return self.n
+
+    def split(self, index):
+        from clfluid.deform.runner import InputSequence
+        return InputSequence.split(self, index)
+
+
+@pytest.mark.parametrize("lookahead", [0, 1, 2, 3])
+@pytest.mark.parametrize("rate", [0.4, 1.0, 1.7, 2.5])
+def test_load_plan_keeps_every_frame_until_its_warp_under_lookahead(lookahead, rate):
+    """Replay the runner's queue order: loads for frame k + L are queued after frame k's
+    warp (L = lookahead; L = 0: at frame k's start), the queue is in order. Every frame
+    must find both its input frames in the slots the plan names when its warp runs."""
+    from clfluid.deform.runner import _load_plan
+
+    n_out = 40
+    seqs = (_Seq(int(np.ceil(rate * n_out)) + 2), _Seq(n_out))
+    indices = (rate * np.arange(n_out), np.arange(n_out, dtype=float))
+    protect = max(1, lookahead)
+    loads, plan = _load_plan(seqs, indices, 2 * protect + 1, protect)
+    content = [{}, {}]                  # slot -> frame index, per sequence
+    done = 0
+
+    def issue(f):
+        nonlocal done
+        for j, i, slot in loads[done:plan[f][-1][0]]:
+            content[j][slot] = i
+        done = plan[f][-1][0]
+
+    for f in range(min(lookahead, n_out)):
+        issue(f)
+    for k in range(n_out):
+        if lookahead == 0:
+            issue(k)
+        for j, (_, lo, hi, w) in enumerate(plan[k]):
+            i0, s = seqs[j].split(indices[j][k])
+            assert content[j][lo] == i0 and s == w
+            if w:
+                assert content[j][hi] == i0 + 1
+        if lookahead and k + lookahead < n_out:
+            issue(k + lookahead)
+    assert done == len(loads)
+    # each input frame is read once when played forward
+    for j in range(2):
+        read = [i for jj, i, _ in loads if jj == j]
+        assert len(read) == len(set(read))
+    with pytest.raises(ValueError, match="capacity"):
+        _load_plan(seqs, indices, 2 * protect - 1, protect)
+
+
+@pytest.mark.parametrize("per_frame", [True, False])
+def test_lookahead_does_not_change_the_frames(rt, tmp_path, inputs, monkeypatch, per_frame):
+    """Loading ahead only reorders the queue: lookahead 0, 1 and 2 give the same bits."""
+    from clfluid.deform import runner
+
+    cfg = _config(tmp_path, *inputs, per_frame=per_frame)
+    got = {}
+    for la in (0, 1, 2):
+        monkeypatch.setattr(runner, "LOOKAHEAD", la)
+        out = tmp_path / f"la{la}"
+        rec = run_interpolation(cfg, out, rt, progress=False, io_threads=la != 1)
+        got[la] = ([read_frame(p).density for p in list_frames(out)], rec["centre_lines"]["control_points_first"])
+    for la in (1, 2):
+        assert got[la][1] == got[0][1]
+        for a, b in zip(got[0][0], got[la][0]):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_blended_profile_is_the_profile_of_the_blended_frame(rt, rng):
+    """The runner profiles each input frame once and blends mass and moment for a
+    fractional frame: for non-negative fields that is the profile of the blended field
+    (float64 reference), and w = 0 returns the first frame's profile unchanged."""
+    from clfluid.deform.centroids import FrameKernels
+    from clfluid.deform.runner import blend_profiles
+    from clfluid.reference import centroids as ref
+
+    fk = FrameKernels(rt)
+    a = rng.uniform(0, 1, (6, 20, 16)).astype(np.float32) ** 3
+    b = np.roll(a, 4, axis=2) * 0.5
+    pa = [x.astype(np.float64) for x in fk.row_centroids(cla.to_device(rt.queue, a))]
+    pb = [x.astype(np.float64) for x in fk.row_centroids(cla.to_device(rt.queue, b))]
+    for w in (0.25, 0.5, 0.9):
+        mass, cen = blend_profiles(pa[0], pa[1], pb[0], pb[1], w)
+        want_m, want_c = ref.row_centroids((1 - w) * a.astype(np.float64) + w * b.astype(np.float64))
+        np.testing.assert_allclose(mass, want_m, rtol=2e-6)
+        np.testing.assert_allclose(cen, want_c, rtol=2e-6)
+        assert not np.allclose(cen, pa[1], rtol=1e-3)      # it moved towards b
+    m0, c0 = blend_profiles(pa[0], pa[1], pb[0], pb[1], 0.0)
+    np.testing.assert_array_equal(m0, pa[0])
+    np.testing.assert_array_equal(c0, pa[1])
+    # an empty row of both frames has mass 0 and centroid 0
+    z = np.zeros(3)
+    np.testing.assert_array_equal(blend_profiles(z, z, z, z, 0.5)[1], z)

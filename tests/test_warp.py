@@ -176,3 +176,22 @@ def test_argument_validation_names_the_parameter(rt, sw):
         sw.blend(f, m, 0.5)
     with pytest.raises(ValueError, match="slices_per_item: expected None or an integer >= 1, got 0"):
         SliceWarp(rt, slices_per_item=0)
+
+
+@pytest.mark.parametrize("gsize", [(100, 100, 1), (13, 100), (200, 200, 1), (7, 3), (104, 100, 1), (50, 50, 1),
+                                   (100, 1, 1), (64,)])
+def test_split_groups_divides_the_launch_into_enough_groups(gsize):
+    from clfluid.cl.launch import work_group
+    from clfluid.deform.warp import MIN_GROUPS, split_groups
+
+    local = split_groups(gsize)
+    assert len(local) == len(gsize)
+    assert all(g % l == 0 for g, l in zip(gsize, local))
+    groups = int(np.prod([g // l for g, l in zip(gsize, local)]))
+    base = work_group(gsize)
+    if len(gsize) == 1:
+        assert local == base
+        return
+    assert local[0] == base[0] and local[1] <= base[1]
+    # enough groups, or rows cannot be split further
+    assert groups >= min(MIN_GROUPS, int(np.prod([g // l for g, l in zip(gsize, base)])) * base[1]) or local[1] == 1

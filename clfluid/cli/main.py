@@ -60,6 +60,10 @@ def _parser():
                        epilog="example: clfluid interpolate experiments/interpolations/wind_quick.yaml --out runs/wind_interp",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     _add_run_args(i, "interpolation", "t.value=0.25")
+    i.add_argument("--io-threads", action=argparse.BooleanOptionalAction, default=True,
+                   help="read and write the OpenEXR frames in two threads beside the device work (default); "
+                        "--no-io-threads does all I/O in the frame loop with the device idle, so compute_s is "
+                        "the computation alone, without the codec threads competing for the cores")
 
     r = sub.add_parser("render", help="render the frames of a run folder to OpenEXR and PNG images",
                        description="Render the density frames of a simulation or interpolation run folder with "
@@ -193,11 +197,19 @@ def _interpolate(args) -> int:
     cfg = load_interpolation_config(args.config, args.overrides)
     rt = get_runtime(args.device)
     rec = run_interpolation(cfg, args.out, rt, src=args.config, overwrite=args.overwrite,
-                            progress=not args.no_progress)
+                            progress=not args.no_progress, io_threads=args.io_threads)
     t = rec["timings"]
+    if args.io_threads:
+        io = (f"I/O threads busy {t['io_s']:.2f} s (read {t['read_s']:.2f}, write {t['write_s']:.2f}), "
+              f"{t['io_hidden_s']:.2f} s of it beside the compute; with threads 'compute' is the loop's time "
+              "outside I/O waits (device work runs on during them), not the computation's cost: "
+              "--no-io-threads measures that")
+    else:
+        io = f"I/O in the loop {t['io_s']:.2f} s (read {t['read_s']:.2f}, write {t['write_s']:.2f}), device idle meanwhile"
     print(f"complete: {rec['frames']['count']} frames in {args.out}/frames (t {rec['t'][0]:.3g} -> {rec['t'][-1]:.3g}, "
-          f"speed mode {rec['speed']['mode']}); compute {t['compute_s']:.2f} s "
-          f"({t['compute_ms_per_frame']:.1f} ms/frame), I/O {t['io_s']:.2f} s")
+          f"speed mode {rec['speed']['mode']}); wall {t['total_s']:.2f} s, frame loop {t['frame_loop_wall_s']:.2f} s "
+          f"= compute {t['compute_s']:.2f} s ({t['compute_ms_per_frame']:.1f} ms/frame) + I/O wait "
+          f"{t['io_wait_s']:.2f} s\n  {io}")
     return 0
 
 

@@ -26,7 +26,7 @@ import pyopencl.array as cla
 
 from clfluid.cl import load_kernels
 from clfluid.cl.launch import work_group
-from clfluid.deform.warp import SliceWarp
+from clfluid.deform.warp import SliceWarp, split_groups
 from clfluid.sim.validate import check_distinct, check_field, check_fraction
 
 _INT32_MAX = 2**31 - 1
@@ -99,7 +99,7 @@ class FrameKernels:
             out = cla.empty(self.rt.queue, (ny, nx), np.float32)
         check_field("out", out, (ny, nx))
         gsize = (nx, ny)
-        self.k.depth_integral(self.rt.queue, gsize, work_group(gsize),
+        self.k.depth_integral(self.rt.queue, gsize, split_groups(gsize),
                               field.data, nx, ny, nz, out.data)
         return out
 

@@ -34,6 +34,7 @@ import pyopencl.array as cla
 
 from clfluid.cl import load_kernels
 from clfluid.cl.launch import work_group
+from clfluid.deform.warp import split_groups
 from clfluid.sim.validate import check_field, check_scalar
 
 VARIANTS = {"rigid": 0, "similarity": 1, "affine": 2}
@@ -195,7 +196,7 @@ class MLSMap:
         check_field("out", out, (ny, nx, 2))
         pd, qd, n, alpha = self._handles(p, q, variant, alpha)
         gsize = (-(-nx // LANES), ny)
-        self._kernels[variant].mls_grid(queue, gsize, work_group(gsize), nx, ny,
+        self._kernels[variant].mls_grid(queue, gsize, split_groups(gsize), nx, ny,
                                         pd.data, qd.data, n, alpha, out.data)
         return out
 
@@ -279,7 +280,7 @@ class MLSMap:
         if out[0].data.int_ptr == out[1].data.int_ptr:
             raise ValueError("out: expected two distinct arrays, got the same one twice")
         gsize = (-(-nx // LANES), ny)
-        self._kernels[variant].mls_grid_pair(queue, gsize, work_group(gsize), nx, ny, handles.data,
+        self._kernels[variant].mls_grid_pair(queue, gsize, split_groups(gsize), nx, ny, handles.data,
                                              first, n, alpha, out[0].data, out[1].data)
         return out[0], out[1]
 

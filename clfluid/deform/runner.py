@@ -5,10 +5,25 @@ kept in one of three device slots per input; output frames are read back into re
 host buffers and written atomically by a writer thread as they are produced
 (:mod:`clfluid.deform.pipeline`), then ``run.json`` with the resolved config, t and the
 fractional source indices of every output frame, the centre lines, speeds and timings
-(``compute_s``, ``io_s`` = ``read_s`` + ``write_s`` of the threads, ``io_wait_s``,
-``frame_loop_wall_s``). When both centre lines are known before the loop (polylines,
-key frames, time-averaged ``auto``), every frame's MLS handles go to the device in one
-upload.
+(below). When both centre lines are known before the loop (polylines, key frames,
+time-averaged ``auto``), every frame's MLS handles go to the device in one upload.
+
+Timings in run.json (seconds, wall clock):
+
+* ``frame_loop_wall_s``: the frame loop, first read to last frame written;
+* ``io_wait_s``: the part of it the main thread spent waiting for frame I/O (the
+  reader or writer thread, or the reads and writes themselves without threads);
+* ``compute_s`` = ``frame_loop_wall_s - io_wait_s``. Without I/O threads
+  (``io_threads=False``, ``clfluid interpolate --no-io-threads``) the device queue is
+  finished before every read and write, so this is the computation alone: uploads,
+  blends, profiles, host line fitting, maps, warps, read-backs. With I/O threads it
+  is the main thread's time outside those waits: device work queued before a wait
+  runs on during it and the codec threads compete for the 2 cores, so it is neither
+  the computation's cost nor comparable with the serial figure; use the wall times;
+* ``read_s``, ``write_s``: busy time of the reader / writer (OpenEXR decoding and
+  encoding, checks); ``io_s`` their sum; ``io_hidden_s = io_s - io_wait_s``, the I/O
+  that ran beside the computation (0 without threads);
+* ``total_s``: the whole call, validation and run.json included.
 """
 
 from __future__ import annotations
@@ -190,11 +205,9 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
     file is written.
 
     ``io_threads``: read and write the OpenEXR frames in two threads beside the device
-    work (True, default) or in the frame loop between frames (False). Measured on the
-    2-core test machine (180 frames of 100 x 100 x 50): the frame loop took 4.5-5.7 s
-    with threads, 6.7-7.4 s without; but there the threads share the two cores with
-    the OpenCL workers, so ``compute_s`` with threads (2.8-3.5 s) holds that contention,
-    and the serial run's ``compute_s`` (1.8-2.1 s) is the cost of the computation itself.
+    work (True, default: the fastest wall time) or in the frame loop with the device
+    idle (False: ``compute_s`` is then the computation alone). See the module
+    docstring for what each timing means, README "Interpolation timing" for figures.
     """
     t_start = _time.perf_counter()
     s1 = InputSequence(cfg.inputs.first, "first", src)
@@ -237,29 +250,36 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
     return rec
 
 
-def _load_plan(seqs, indices, capacity):
+def _load_plan(seqs, indices, capacity, protect=1):
     """Which input frames to read, in order, and where each output frame finds its own.
 
-    Each sequence keeps ``capacity`` frames on the device (least recently used out).
-    Returns ``loads`` = [(sequence number, frame index, device slot), ...] in reading
-    order, ``per_frame`` = for every output frame and sequence ``(loads before it
-    is computed, slot of i0, slot of i0 + 1 or None, s)``.
+    Each sequence keeps ``capacity`` frames on the device (least recently used out);
+    the frames output frame ``k`` needs are loaded while the frames of the ``protect - 1``
+    output frames before it may still be waiting to be used (the runner issues loads
+    ahead of the warps, the queue is in order), so a frame those need is never evicted:
+    ``capacity >= 2 * protect``. Returns ``loads`` = [(sequence number, frame index,
+    device slot), ...] in reading order, ``per_frame`` = for every output frame and
+    sequence ``(loads before it is computed, slot of i0, slot of i0 + 1 or None, s)``.
     """
-    loads, per_frame = [], []
+    if capacity < 2 * protect:
+        raise ValueError(f"capacity: expected at least 2 * protect = {2 * protect} slots, got {capacity}")
+    loads, per_frame, needs = [], [], []
     cache = [[] for _ in seqs]      # per sequence: [frame index, slot], most recent last
     for k in range(len(indices[0])):
-        row = []
+        row, need_k = [], []
         for j, seq in enumerate(seqs):
             i0, w = seq.split(indices[j][k])
             need = [i0] + ([i0 + 1] if w else [])
+            need_k.append(need)
+            keep = set(need).union(*(needs[m][j] for m in range(max(0, k - protect + 1), k)))
             slots = []
             for i in need:
                 hit = next((e for e in cache[j] if e[0] == i), None)
                 if hit is None:
                     if len(cache[j]) < capacity:
                         hit = [i, len(cache[j])]
-                    else:                       # evict the least recently used not needed now
-                        victim = next(e for e in cache[j] if e[0] not in need)
+                    else:                       # evict the least recently used not needed soon
+                        victim = next(e for e in cache[j] if e[0] not in keep)
                         cache[j].remove(victim)
                         hit = [i, victim[1]]
                     loads.append((j, i, hit[1]))
@@ -269,18 +289,58 @@ def _load_plan(seqs, indices, capacity):
                 slots.append(hit[1])
             row.append((len(loads), slots[0], slots[1] if w else None, w))
         per_frame.append(row)
+        needs.append(need_k)
     return loads, per_frame
 
 
+def blend_profiles(mass_lo, centroid_lo, mass_hi, centroid_hi, w):
+    """The depth profile of the fractional frame ``(1 - w) D[i] + w D[i + 1]`` from the
+    profiles (:meth:`~clfluid.deform.centroids.FrameKernels.row_centroids`) of the two
+    frames: mass and first moment (mass x centroid) are linear in the field, so they are
+    blended, in float64, and the centroid is their ratio (0 where the mass is 0). For
+    non-negative fields this is the profile of the blended field up to float rounding;
+    ``w = 0`` returns the first profile unchanged."""
+    mass_lo, centroid_lo = np.asarray(mass_lo, np.float64), np.asarray(centroid_lo, np.float64)
+    if w == 0:
+        return mass_lo, centroid_lo
+    mass_hi, centroid_hi = np.asarray(mass_hi, np.float64), np.asarray(centroid_hi, np.float64)
+    mass = (1.0 - w) * mass_lo + w * mass_hi
+    moment = (1.0 - w) * mass_lo * centroid_lo + w * mass_hi * centroid_hi
+    safe = np.where(mass > 0, mass, 1.0)
+    return mass, np.where(mass > 0, moment / safe, 0.0)
+
+
+#: output frames whose input frames are uploaded (and profiled) ahead of the frame
+#: being computed; see :func:`_interpolate_into`
+LOOKAHEAD = 2
+
+
 def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, line1, line2, desc1, desc2,
-                      progress, t_start, io_threads=True):
-    """The frame loop. Input frames are read by a reader thread (each once, in the order
-    needed) and uploaded without blocking into a few device slots per sequence; output
-    frames are read back into host buffers and written by a writer thread
-    (:mod:`clfluid.deform.pipeline`). Each frame is finished on the device before the
-    next starts, so ``compute_s`` (the main thread's time, its waits for the two threads
-    excluded) holds every device step of the frame: uploads, the fractional-frame blend,
-    the centre-line profiles and lines, the MLS maps, the warp+blend and the read-back."""
+                      progress, t_start, io_threads=True, lookahead=None):
+    """The frame loop.
+
+    Input frames are read by a reader thread (each once, in the order needed) and
+    uploaded without blocking into a few device slots per sequence; output frames are
+    read back without blocking into host buffers that a writer thread writes once the
+    read-back completes (:mod:`clfluid.deform.pipeline`).
+
+    Per-frame centre lines: the depth profile (per line of the view plane the mass and
+    the first moment of the depth-integrated image) is computed ONCE per input frame,
+    right after its upload, and read back without blocking (2 x 100 floats). The
+    profile of a fractional frame ``(1 - s) D[i] + s D[i + 1]`` is the same blend of
+    the two frames' mass and moment, on the host in float64 (the depth integral and the
+    line sums are linear; for non-negative densities, as the simulator writes, this is
+    the profile of the blended field up to float rounding; a negative density counts
+    as 0 in each input frame's integral instead of in the blend's).
+
+    Loads run ``lookahead`` output frames ahead: after frame ``k``'s warp is enqueued,
+    the input frames of frame ``k + lookahead`` are read, uploaded and profiled. With
+    ``lookahead = 2`` the profiles frame ``k + 1`` needs were queued before frame
+    ``k``'s warp, so the host fits frame ``k + 1``'s lines while the device warps
+    frame ``k``, and the only blocking wait per frame is for those two small profiles.
+    ``lookahead = 0`` loads each frame's inputs when it starts (device idle while the
+    host fits lines).
+    """
     import pyopencl as cl
     from tqdm import tqdm
 
@@ -295,15 +355,21 @@ def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, l
     q = rt.queue
     nz, ny, nx = s1.shape
     n_out = len(t_all)
-    capacity = 3
+    lookahead = max(0, int(LOOKAHEAD if lookahead is None else lookahead))
+    protect = max(1, lookahead)
+    capacity = 2 * protect + 1
     slots = [[cla.empty(q, s1.shape, np.float32) for _ in range(capacity)] for _ in seqs]
     lerped = [cla.empty(q, s1.shape, np.float32) for _ in seqs]
     result = cla.empty(q, s1.shape, np.float32)
-    images = [cla.empty(q, (ny, nx), np.float32) for _ in seqs]
+    image = cla.empty(q, (ny, nx), np.float32)
     n_lines = ny if axis == "y" else nx
-    profiles = [(cla.empty(q, (n_lines,), np.float32), cla.empty(q, (n_lines,), np.float32)) for _ in seqs]
-    profile_host = [(np.empty(n_lines, np.float32), np.empty(n_lines, np.float32)) for _ in seqs]
-    loads, plan = _load_plan(seqs, (index1, index2), capacity)
+    # per sequence and slot: the device profile of the frame in that slot
+    dev_profiles = [[(cla.empty(q, (n_lines,), np.float32), cla.empty(q, (n_lines,), np.float32))
+                     for _ in range(capacity)] if per_frame_lines[j] is not None else None
+                    for j in range(len(seqs))]
+    profiles = [{}, {}]          # per sequence: frame index -> (events, mass, centroid) on the host
+    in_slot = [[None] * capacity for _ in seqs]
+    loads, plan = _load_plan(seqs, (index1, index2), capacity, protect)
 
     static_handles = None
     if not any(per_frame_lines):   # every frame's lines are known: one upload for all of them
@@ -318,38 +384,64 @@ def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, l
     reader = (FrameReader if threaded else SerialReader)(
         [((j, i), (lambda seq=seqs[j], i=i: seq.read(i))) for j, i, _ in loads], depth=4)
     writer = (FrameWriter if threaded else SerialWriter)(depth=3)
-    in_flight = []             # (event, host array) of uploads not known to be complete
+    # pyopencl's transfer events keep the host array alive and wait for the transfer
+    # when dropped, so every non-blocking copy's event is kept until it is complete
+    uploads = []               # (event, host array) of uploads not known to be complete
     wait_s = 0.0
     n_loaded = 0
+
+    def issue(f):
+        """Read, upload and profile the input frames output frame f needs first."""
+        nonlocal n_loaded, wait_s
+        for _ in range(plan[f][-1][0] - n_loaded):
+            j, i, slot = loads[n_loaded]
+            if not threaded:
+                q.finish()     # serial: no device work hides behind the read (see compute_s)
+            t0 = _time.perf_counter()
+            host = reader.get((j, i))
+            wait_s += _time.perf_counter() - t0
+            uploads.append((cl.enqueue_copy(q, slots[j][slot].data, host, is_blocking=False), host))
+            profiles[j].pop(in_slot[j][slot], None)      # the evicted frame's profile
+            in_slot[j][slot] = i
+            if dev_profiles[j] is not None:
+                mass_d, cen_d = dev_profiles[j][slot]
+                fk.depth_integral(slots[j][slot], out=image)
+                fk.line_centroids(image, axis, out=(mass_d, cen_d))
+                mass_h, cen_h = np.empty(n_lines, np.float32), np.empty(n_lines, np.float32)
+                ev_m = cl.enqueue_copy(q, mass_h, mass_d.data, is_blocking=False)
+                ev_c = cl.enqueue_copy(q, cen_h, cen_d.data, is_blocking=False)
+                profiles[j][i] = ((ev_m, ev_c), mass_h, cen_h)
+            n_loaded += 1
+
+    def profile_at(j, k):
+        """(mass, centroid) float64 of sequence j's (fractional) frame at output frame k."""
+        w = plan[k][j][3]
+        i0, _ = seqs[j].split((index1, index2)[j][k])
+        parts = []
+        for i in ([i0, i0 + 1] if w else [i0, i0]):
+            events, mass_h, cen_h = profiles[j][i]
+            cl.wait_for_events(list(events))
+            parts += [mass_h, cen_h]
+        return blend_profiles(*parts, w)
+
     t_loop = _time.perf_counter()
     try:
+        for f in range(min(lookahead, n_out)):
+            issue(f)
         for k in tqdm(range(n_out), desc=f"interpolate {cfg.name}", unit="frame", disable=not progress,
                       dynamic_ncols=True):
-            for _ in range(plan[k][-1][0] - n_loaded):       # the input frames this one needs first
-                j, i, slot = loads[n_loaded]
-                t0 = _time.perf_counter()
-                host = reader.get((j, i))
-                wait_s += _time.perf_counter() - t0
-                in_flight.append((cl.enqueue_copy(q, slots[j][slot].data, host, is_blocking=False), host))
-                n_loaded += 1
-            fields = []
-            for j, (_, lo, hi, w) in enumerate(plan[k]):
-                a = slots[j][lo]
-                profile = per_frame_lines[j] is not None
-                field = fk.frame_lerp(a, slots[j][hi], w, out=lerped[j]) if w else a
-                fields.append(field)
-                if profile:
-                    fk.depth_integral(field, out=images[j])
-                    fk.line_centroids(images[j], axis, out=profiles[j])
+            if lookahead == 0:
+                issue(k)
             pq = []
             for j, idx in enumerate((index1, index2)):
                 if per_frame_lines[j] is None:
                     pq.append(lines[j](idx[k], None))
-                    continue
-                mass, centroid = profile_host[j]
-                cl.enqueue_copy(q, mass, profiles[j][0].data, is_blocking=False)
-                cl.enqueue_copy(q, centroid, profiles[j][1].data, is_blocking=True)
-                pq.append(per_frame_lines[j](mass.astype(np.float64), centroid.astype(np.float64)))
+                else:
+                    pq.append(per_frame_lines[j](*profile_at(j, k)))
+            uploads[:] = [u for u in uploads if u[0].command_execution_status != cl.command_execution_status.COMPLETE]
+            fields = []
+            for j, (_, lo, hi, w) in enumerate(plan[k]):
+                fields.append(fk.frame_lerp(slots[j][lo], slots[j][hi], w, out=lerped[j]) if w else slots[j][lo])
             if static_handles is not None:
                 interp.frame_device(fields[0], fields[1], static_handles, 3 * n * k, n, float(t_all[k]), out=result)
             else:
@@ -359,12 +451,19 @@ def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, l
             host = writer.free_buffer()
             if host is None:
                 host = np.empty(s1.shape, np.float32)
-            cl.enqueue_copy(q, host, result.data, is_blocking=True)   # the frame is done
-            in_flight.clear()                                          # and so are its uploads
+            done = cl.enqueue_copy(q, host, result.data, is_blocking=False)
+            if lookahead and k + lookahead < n_out:
+                issue(k + lookahead)       # queued behind this frame's warp
+            if not threaded:
+                done.wait()                # serial: the frame's device work counts as compute
             t0 = _time.perf_counter()
-            writer.put(out / "frames" / frame_name(k), host, voxel_size=s1.voxel_size, frame=k,
+            writer.put(out / "frames" / frame_name(k), host, event=done, voxel_size=s1.voxel_size, frame=k,
                        time=float(k), step=-1)
             wait_s += _time.perf_counter() - t0
+        q.finish()
+        uploads.clear()
+        for p in profiles:
+            p.clear()
         t0 = _time.perf_counter()
         writer.close()
         tail_s = _time.perf_counter() - t0
@@ -376,6 +475,7 @@ def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, l
     loop_s = _time.perf_counter() - t_loop
     compute_s = loop_s - wait_s - tail_s
     io_s = reader.busy_s + writer.busy_s
+    io_wait_s = wait_s + tail_s
     lines_p = [np.asarray(x).tolist() for x in lines_p]
     lines_q = [np.asarray(x).tolist() for x in lines_q]
     resolved = to_dict(cfg)
@@ -398,8 +498,9 @@ def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, l
                                           for t, p, qq in zip(t_all, lines_p, lines_q)]},
         "timings": {"compute_s": compute_s, "io_s": io_s, "total_s": _time.perf_counter() - t_start,
                     "compute_ms_per_frame": 1e3 * compute_s / max(len(t_all), 1),
-                    "read_s": reader.busy_s, "write_s": writer.busy_s, "io_wait_s": wait_s + tail_s,
-                    "frame_loop_wall_s": loop_s},
+                    "read_s": reader.busy_s, "write_s": writer.busy_s, "io_wait_s": io_wait_s,
+                    "io_hidden_s": max(io_s - io_wait_s, 0.0), "frame_loop_wall_s": loop_s,
+                    "io_threads": threaded},
     }
     write_json(out / RUN_JSON, rec)
     return rec

@@ -44,6 +44,35 @@ from clfluid.sim.validate import check_distinct, check_field, check_fraction
 
 _INT32_MAX = 2**31 - 1
 
+#: work-groups a 2D/3D launch of the deform kernels is split into at least (where the
+#: y extent allows): PoCL runs one work-group per worker thread at a time, so
+#: :func:`clfluid.cl.launch.work_group`'s large groups left cores idle on the view
+#: plane, e.g. ``mls_grid_pair`` on 100 x 100 cells was ONE group of (13, 100)
+#: work-items (one core busy: 0.9 ms, 0.5 ms in 10-20 groups) and ``warp_blend`` on
+#: (100, 100, 50) five groups of (100, 20) (2.85 ms, 2.45 ms in 20 groups; medians of
+#: 60 on the 2-core test machine, interleaved).
+MIN_GROUPS = 16
+
+
+def split_groups(global_size, min_groups=MIN_GROUPS):
+    """:func:`~clfluid.cl.launch.work_group` for ``global_size``, with the y extent of
+    the group cut (to a divisor of the global y extent) until there are at least
+    ``min_groups`` work-groups, or one row per group."""
+    local = work_group(tuple(global_size))
+    if local is None or len(global_size) < 2:
+        return local
+    n_other = 1
+    for g, l in zip(global_size, local):
+        n_other *= g // l
+    n_other //= global_size[1] // local[1]          # groups from the other dimensions
+    gy = int(global_size[1])
+    ly = local[1]
+    if n_other * (gy // ly) >= min_groups:
+        return local
+    need = -(-min_groups // n_other)                 # groups wanted along y
+    ly = next((d for d in range(min(ly, max(gy // need, 1)), 0, -1) if gy % d == 0), 1)
+    return (local[0], ly) + tuple(local[2:])
+
 
 def _check_volume(name, arr):
     """A 3D float32 pyopencl array ``(nz, ny, nx)``; returns its shape."""
@@ -83,7 +112,7 @@ class SliceWarp:
         nz, ny, nx = shape
         chunk = nz if self.slices_per_item is None else min(self.slices_per_item, nz)
         gsize = (nx, ny, -(-nz // chunk))
-        return chunk, gsize, work_group(gsize)
+        return chunk, gsize, split_groups(gsize)
 
     def _out(self, out, shape, inputs):
         if out is None:
