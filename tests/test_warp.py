@@ -195,3 +195,15 @@ def test_split_groups_divides_the_launch_into_enough_groups(gsize):
     assert local[0] == base[0] and local[1] <= base[1]
     # enough groups, or rows cannot be split further
     assert groups >= min(MIN_GROUPS, int(np.prod([g // l for g, l in zip(gsize, base)])) * base[1]) or local[1] == 1
+
+
+def test_denormal_densities_read_as_zero_and_normal_ones_exactly(rt, rng, sw):
+    # the warp is built with FLUSH_DENORMALS (clfluid.cl.loader): a smoke field's
+    # sub-1.2e-38 fringe reads as 0, every normal value passes an identity map untouched
+    field = random_field(rng, (4, 6, 8))
+    tiny = rng.random(field.shape) < 0.3
+    field[tiny] = np.float32(3e-39)
+    assert np.all(np.abs(field[tiny]) < np.finfo(np.float32).tiny)
+    out = sw.warp(_dev(rt, field), _dev(rt, cell_centres(8, 6))).get()
+    np.testing.assert_array_equal(out[~tiny], field[~tiny])
+    assert np.all(out[tiny] == 0.0)

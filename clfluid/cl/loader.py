@@ -66,8 +66,21 @@ def read_source(name: str) -> str:
     return f"{header}\n#line 1 \"{name}.cl\"\n{path.read_text()}"
 
 
-def _options(defines: dict | None) -> list[str]:
-    opts = ["-cl-kernel-arg-info"]
+# Programs that read simulated smoke fields in bulk are built with denormals flushed to
+# zero (``load_kernels(..., options=(FLUSH_DENORMALS,))``). A smoke field's thin edge holds
+# float32 denormals (2-3 % of the voxels of a simulated plume, density < 1.2e-38, far below
+# anything visible or physical), and on the CPU every vector operation that touches one
+# takes a slow path: the interpolation's warp+blend of real frames ran 2.5x slower (3.7
+# against 1.45 ms per 100 x 100 x 50 frame) without it, and the 180-frame interpolation's
+# compute 1.20-1.28 s against 0.94-1.08 s; a 512 x 512 image of a simulated (200, 200,
+# 100) frame 106-108 against 116-126 ms. The simulator's kernels are built without it:
+# there it measured 2-5 % slower (45 against 47 ms per step, three interleaved runs).
+# Results change by at most the flushed values themselves (< 1.2e-38).
+FLUSH_DENORMALS = "-cl-denorms-are-zero"
+
+
+def _options(defines: dict | None, extra=()) -> list[str]:
+    opts = ["-cl-kernel-arg-info", *extra]
     for key, value in sorted((defines or {}).items()):
         if isinstance(value, bool):
             value = int(value)
@@ -80,12 +93,13 @@ def _options(defines: dict | None) -> list[str]:
 _PROGRAMS: dict = {}
 
 
-def build(ctx, name: str, defines: dict | None = None):
-    """Build ``kernels/<name>.cl`` for ``ctx`` with ``-D`` ``defines``; cached."""
+def build(ctx, name: str, defines: dict | None = None, options=()):
+    """Build ``kernels/<name>.cl`` for ``ctx`` with ``-D`` ``defines`` and extra compiler
+    ``options`` (e.g. :data:`FLUSH_DENORMALS`); cached."""
     import pyopencl as cl
 
     source = read_source(name)
-    options = tuple(_options(defines))
+    options = tuple(_options(defines, options))
     key = (ctx.int_ptr, source, options)
     prg = _PROGRAMS.get(key)
     if prg is None:
@@ -142,9 +156,9 @@ class KernelSet:
 _KERNEL_SETS: dict = {}
 
 
-def load_kernels(ctx, name: str, defines: dict | None = None) -> KernelSet:
+def load_kernels(ctx, name: str, defines: dict | None = None, options=()) -> KernelSet:
     """Build (cached) and bind all kernels of ``kernels/<name>.cl``."""
-    prg = build(ctx, name, defines)
+    prg = build(ctx, name, defines, options)
     key = id(prg)
     ks = _KERNEL_SETS.get(key)
     if ks is None:

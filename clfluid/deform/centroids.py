@@ -26,6 +26,7 @@ import pyopencl.array as cla
 
 from clfluid.cl import load_kernels
 from clfluid.cl.launch import work_group
+from clfluid.cl.loader import FLUSH_DENORMALS
 from clfluid.deform.warp import SliceWarp, split_groups
 from clfluid.sim.validate import check_distinct, check_field, check_fraction
 
@@ -49,7 +50,7 @@ class FrameKernels:
 
     def __init__(self, rt):
         self.rt = rt
-        self.k = load_kernels(rt.context, "centroids")
+        self.k = load_kernels(rt.context, "centroids", options=(FLUSH_DENORMALS,))   # see clfluid.cl.loader
         self._warp = SliceWarp(rt)
 
     def frame_lerp(self, a, b, s, *, out=None):

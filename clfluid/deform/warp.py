@@ -40,6 +40,7 @@ import pyopencl.array as cla
 
 from clfluid.cl import load_kernels
 from clfluid.cl.launch import work_group
+from clfluid.cl.loader import FLUSH_DENORMALS
 from clfluid.sim.validate import check_distinct, check_field, check_fraction
 
 _INT32_MAX = 2**31 - 1
@@ -106,7 +107,7 @@ class SliceWarp:
             raise ValueError(f"slices_per_item: expected None or an integer >= 1, got {slices_per_item!r}")
         self.rt = rt
         self.slices_per_item = None if slices_per_item is None else int(slices_per_item)
-        self.k = load_kernels(rt.context, "warp")
+        self.k = load_kernels(rt.context, "warp", options=(FLUSH_DENORMALS,))   # see clfluid.cl.loader
 
     def _launch_geometry(self, shape):
         nz, ny, nx = shape

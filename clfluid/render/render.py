@@ -28,6 +28,7 @@ import pyopencl.array as cla
 
 from clfluid.cl import load_kernels
 from clfluid.cl.launch import work_group
+from clfluid.cl.loader import FLUSH_DENORMALS
 from clfluid.render.camera import Camera
 from clfluid.sim.validate import check_field, check_fraction, check_scalar
 
@@ -80,7 +81,7 @@ class VolumeRenderer:
         nz, ny, nx = shape
         b = self.block
         self.blocks = (-(-nz // b), -(-ny // b), -(-nx // b))     # (nbz, nby, nbx)
-        self.k = load_kernels(rt.context, "render")
+        self.k = load_kernels(rt.context, "render", options=(FLUSH_DENORMALS,))   # see clfluid.cl.loader
         q = rt.queue
         self.vol = cla.empty(q, shape + (2,), np.float32)
         self._tau = None        # optical depths of the light sweep, allocated on first use
