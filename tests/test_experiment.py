@@ -202,7 +202,10 @@ def test_report_sums_the_stages_records(tmp_path):
     assert rows["inputs"]["compute_s"] == pytest.approx(sum(t["simulate_s"] for t in sims))
     assert rows["inputs"]["io_s"] == pytest.approx(sum(t["frame_io_s"] for t in sims))
     assert rows["interpolation"]["compute_s"] == pytest.approx(interp["compute_s"])
-    assert rows["inputs"]["over_interpolation"] == pytest.approx(rows["inputs"]["compute_s"] / interp["compute_s"])
+    walls = {n: json.loads((out / n / "stage.json").read_text())["wall_s"] for n in ("calm", "windy", "interp")}
+    assert rows["inputs"]["wall_s"] == pytest.approx(walls["calm"] + walls["windy"])
+    assert rows["inputs"]["over_interpolation"] == pytest.approx(rows["inputs"]["wall_s"] / walls["interp"])
+    assert rows["interpolation"]["paper_over_ours"] == pytest.approx(40 / walls["interp"])
     assert rows["inputs"]["paper_over_interpolation"] == pytest.approx(367 / 40)
     rep = clfluid("report", str(out))
     assert rep.returncode == 0, detail(rep)

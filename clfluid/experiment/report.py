@@ -36,19 +36,21 @@ def _stage_times(folder: Path) -> dict:
     t = rec.get("timings", {})
     if rec.get("kind") == "simulation":
         compute, io_s = t["simulate_s"], t["frame_io_s"]
+        own_total = t["simulate_s"] + t["frame_io_s"] + t.get("setup_s", 0.0)
         size = f"{rec['steps_done']} steps"
     elif rec.get("kind") == "interpolation":
         compute, io_s = t["compute_s"], t["io_s"]
+        own_total = t["total_s"]
         size = f"{rec['frames']['count']} frames"
     else:
         raise ReportError(f"{folder / RUN_JSON}: expected a simulation or interpolation record, got kind {rec.get('kind')!r}")
-    wall = None
+    wall = own_total           # the run's own end-to-end time, unless clfluid run timed the stage
     stage = folder / "stage.json"
-    if stage.is_file():
-        wall = read_json(stage).get("wall_s")
+    if stage.is_file() and read_json(stage).get("wall_s") is not None:
+        wall = read_json(stage)["wall_s"]
     res = rec.get("grid", {}).get("resolution") or rec.get("config", {}).get("grid", {}).get("resolution")
     return {"stage": folder.name, "kind": rec["kind"], "compute_s": float(compute), "io_s": float(io_s),
-            "wall_s": None if wall is None else float(wall), "size": size, "resolution": res,
+            "wall_s": float(wall), "io_threads": bool(t.get("io_threads", False)), "size": size, "resolution": res,
             "device": rec.get("provenance", {}).get("device", {}), "machine": rec.get("provenance", {}).get("machine")}
 
 
@@ -59,21 +61,21 @@ def timing_table(inputs: dict[str, list[Path]], options: dict) -> dict:
     rows = []
     for role, folders in inputs.items():
         parts = [_stage_times(Path(f)) for f in folders]
-        walls = [p["wall_s"] for p in parts]
         rows.append({
             "role": role, "label": labels.get(role, role), "stages": [p["stage"] for p in parts],
             "compute_s": sum(p["compute_s"] for p in parts), "io_s": sum(p["io_s"] for p in parts),
-            "wall_s": None if any(w is None for w in walls) else sum(walls),
+            "wall_s": sum(p["wall_s"] for p in parts), "io_threads": any(p["io_threads"] for p in parts),
             "size": ", ".join(p["size"] for p in parts), "paper_s": paper.get(role), "parts": parts,
         })
+    # ratios compare wall times: what a user waits for, and what the paper's figures are
     for r in rows:
-        r["paper_over_ours"] = (r["paper_s"] / r["compute_s"]) if r["paper_s"] and r["compute_s"] > 0 else None
+        r["paper_over_ours"] = (r["paper_s"] / r["wall_s"]) if r["paper_s"] and r["wall_s"] > 0 else None
     interp = next((r for r in rows if r["role"] == "interpolation"), None)
     if interp is not None:
         for r in rows:
             if r is interp:
                 continue
-            r["over_interpolation"] = r["compute_s"] / interp["compute_s"] if interp["compute_s"] > 0 else None
+            r["over_interpolation"] = r["wall_s"] / interp["wall_s"] if interp["wall_s"] > 0 else None
             r["paper_over_interpolation"] = (r["paper_s"] / interp["paper_s"]) if r["paper_s"] and interp["paper_s"] else None
     return {"rows": rows, "paper_machine": options.get("paper_machine"), "paper_grid": options.get("paper_grid")}
 
@@ -97,19 +99,22 @@ def markdown(table: dict, title: str) -> str:
     if paper_grid and first.get("resolution") and list(first["resolution"]) != list(paper_grid):
         lines += [f"**Not like for like:** this run's grid {list(first['resolution'])} is not the paper's "
                   f"{list(paper_grid)} (a quick run?); the paper columns are for its grid.", ""]
-    lines += ["| what | stages | size | compute | I/O | wall | paper | paper / ours (compute) | x interpolation | paper: x interpolation |",
+    lines += ["| what | stages | size | compute | I/O | wall | paper | paper / ours | x interpolation | paper: x interpolation |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['label']} | {', '.join(r['stages'])} | {r['size']} | {_fmt(r['compute_s'])} | {_fmt(r['io_s'])} | "
                      f"{_fmt(r['wall_s'])} | {_fmt(r['paper_s'])} | {_fmt(r['paper_over_ours'], 'x')} | "
                      f"{_fmt(r.get('over_interpolation'), 'x')} | {_fmt(r.get('paper_over_interpolation'), 'x')} |")
-    lines += ["", "compute: the kernels and host work of the stage, without OpenEXR reading/writing (I/O); "
-              "wall: the whole stage as `clfluid run` timed it. 'x interpolation': how many times longer than "
-              "the deformation + interpolation it replaces."]
-    overlapped = [r["label"] for r in rows if r["wall_s"] is not None and r["compute_s"] + r["io_s"] > r["wall_s"]]
-    if overlapped:
-        lines += ["", f"For {', '.join(overlapped)}, compute and I/O add up to more than the wall time: the frames "
-                  "are read and written by threads that overlap the compute (and share its cores)."]
+    lines += ["", "wall: the whole stage as `clfluid run` timed it, which the ratios compare (the paper's "
+              "figures are whole runs too); compute: the kernels and host work, without OpenEXR reading and "
+              "writing (I/O). 'x interpolation': how many times longer than the deformation + interpolation "
+              "it replaces."]
+    threaded = [r["label"] for r in rows if r["io_threads"]]
+    if threaded:
+        lines += ["", f"{', '.join(threaded).capitalize()}: the frames are read and written by threads that "
+                  "overlap the compute and share its cores, so compute and I/O add up to more than the wall "
+                  "time and compute is only the part not hidden behind I/O; `clfluid interpolate "
+                  "--no-io-threads` measures the compute alone."]
     lines.append("")
     return "\n".join(lines)
 
