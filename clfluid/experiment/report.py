@@ -127,19 +127,24 @@ def bar_chart(table: dict, title: str) -> bytes:
 
     rows = table["rows"]
     y = np.arange(len(rows))
-    fig, ax = plt.subplots(figsize=(7.5, 0.9 + 0.75 * len(rows)), dpi=110)
-    ours = [r["compute_s"] for r in rows]
-    io_s = [r["io_s"] for r in rows]
+    fig, ax = plt.subplots(figsize=(7.5, 1.4 + 0.75 * len(rows)), dpi=110)
+    wall = [r["wall_s"] for r in rows]
+    compute = [r["compute_s"] for r in rows]
     paper = [r["paper_s"] or 0.0 for r in rows]
-    ax.barh(y - 0.2, ours, 0.38, label="clfluid compute", color="#2b6cb0")
-    ax.barh(y - 0.2, io_s, 0.38, left=ours, label="clfluid I/O", color="#90cdf4")
+    ax.barh(y - 0.2, wall, 0.38, label="clfluid, wall", color="#90cdf4")
+    ax.barh(y - 0.2, compute, 0.16, label="clfluid, compute", color="#2b6cb0")
     ax.barh(y + 0.2, paper, 0.38, label="paper", color="#c05621")
+    for yi, w in zip(y, wall):
+        ax.text(w, yi - 0.2, f" {_fmt(w)}", va="center", fontsize=7)
+    for yi, p in zip(y, paper):
+        if p:
+            ax.text(p, yi + 0.2, f" {_fmt(p)}", va="center", fontsize=7)
     ax.set_yticks(y, [r["label"] for r in rows], fontsize=8)
     ax.invert_yaxis()
     ax.set_xscale("log")
     ax.set_xlabel("seconds (log scale)")
     ax.set_title(f"Timing: {title}", fontsize=10)
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.28), ncol=3, frameon=False)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
