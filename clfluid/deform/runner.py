@@ -29,7 +29,6 @@ Timings in run.json (seconds, wall clock):
 from __future__ import annotations
 
 import logging
-import shutil
 import time as _time
 from functools import lru_cache
 from pathlib import Path
@@ -43,8 +42,15 @@ from clfluid.deform import centre_line as cl_line
 from clfluid.deform import speed as speed_mod
 from clfluid.deform.centroids import FrameKernels
 from clfluid.deform.interpolate import Interpolator
+from clfluid.io.atomic import staged_folder
 from clfluid.io.frames import FrameError, frame_name, list_frames, read_frame
-from clfluid.io.run_folder import RUN_JSON, config_hash, provenance, read_json, write_json
+from clfluid.io.run_folder import (
+    RUN_JSON,
+    config_hash,
+    provenance,
+    read_json,
+    write_json,
+)
 from clfluid.sim.runner import RunFolderError
 
 logger = logging.getLogger(__name__)
@@ -150,7 +156,7 @@ def _schedule(cfg, n1, n2, v1, v2):
 def _lines(spec, seq: InputSequence, cfg: InterpolationConfig, label, src, fk):
     """A function frame_index -> control points (n, 2), and a description for run.json."""
     n = cfg.centre_lines.control_points
-    nz, ny, nx = seq.shape
+    _, ny, nx = seq.shape
     key = f"centre_lines.{label}"
     auto = cfg.centre_lines.auto
 
@@ -234,19 +240,9 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
         raise RunFolderError(f"{out}: folder exists and is not empty; use --overwrite to replace it")
     # Frames go to a staging folder beside DIR, renamed into place only when every frame
     # is written: an input frame found broken half-way leaves DIR untouched.
-    stage = out.parent / f".{out.name}.partial"
-    if stage.exists():
-        shutil.rmtree(stage)
-    stage.mkdir(parents=True)
-    try:
+    with staged_folder(out) as stage:
         rec = _interpolate_into(cfg, stage, rt, fk, s1, s2, v1, v2, t_all, index1, index2, line1, line2,
                                 desc1, desc2, progress, t_start, io_threads)
-    except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise
-    if out.exists():
-        shutil.rmtree(out)
-    stage.rename(out)
     return rec
 
 
@@ -345,7 +341,12 @@ def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, l
     from tqdm import tqdm
 
     from clfluid.deform.interpolate import frame_handles
-    from clfluid.deform.pipeline import FrameReader, FrameWriter, SerialReader, SerialWriter
+    from clfluid.deform.pipeline import (
+        FrameReader,
+        FrameWriter,
+        SerialReader,
+        SerialWriter,
+    )
 
     seqs, lines = (s1, s2), (line1, line2)
     n = cfg.centre_lines.control_points
@@ -353,7 +354,7 @@ def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, l
     per_frame_lines = [getattr(fn, "from_profile", None) for fn in lines]
     interp = Interpolator(rt, s1.shape, variant=cfg.deformation.variant, alpha=cfg.deformation.alpha)
     q = rt.queue
-    nz, ny, nx = s1.shape
+    _, ny, nx = s1.shape
     n_out = len(t_all)
     lookahead = max(0, int(LOOKAHEAD if lookahead is None else lookahead))
     protect = max(1, lookahead)
