@@ -1,6 +1,6 @@
 # The paper's steam-locomotive case (Tani et al., Fig. 4 and its timing).
 #   clfluid run experiments/locomotive.yaml            # paper resolution, (200, 200, 100), 180 steps
-#   clfluid run experiments/locomotive.yaml --quick    # (64, 64, 32), 90 steps: about a minute on 2 cores
+#   clfluid run experiments/locomotive.yaml --quick    # (64, 64, 32), 90 steps: about 25 s on 2 cores
 # Stages refer to each other by name; each writes OUT/STAGE (OUT = runs/locomotive[-quick]).
 name: locomotive
 description: >

@@ -66,7 +66,7 @@ def add_parsers(sub, add_device):
 
 
 def _add_location(p):
-    p.add_argument("--quick", action="store_true", help="apply the experiment's `quick` overrides (small, about a minute)")
+    p.add_argument("--quick", action="store_true", help="apply the experiment's `quick` overrides (small: under a minute on 2 cores)")
     p.add_argument("--out", default=None, help="output folder (default: runs/NAME, runs/NAME-quick with --quick)")
 
 
