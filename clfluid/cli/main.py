@@ -163,6 +163,10 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("clfluid: aborted", file=sys.stderr)
         return 130
+    except BrokenPipeError:          # stdout piped into e.g. `head`, which has exited
+        import os
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except FloatingPointError as exc:
         return _die(str(exc), 1)
     return 2
