@@ -71,7 +71,7 @@ def _parser():
                                    "Writes DIR/images/frame_NNNN.exr (linear RGBA) and .png (sRGB), optionally "
                                    "DIR/animation.gif / .mp4, and DIR/render.json (resolved config, frames, camera, "
                                    "timings).",
-                       epilog="example: clfluid render runs/wind_quick --out renders/wind_quick --frames 0:90:10 "
+                       epilog="example: clfluid render runs/wind_smoke-quick/gradual --out runs/gradual_yaw20 --frames 0:90:10 "
                               "--set camera.yaw=20 --set animation.gif=true",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     r.add_argument("run_dir", help="run folder with frames/density_NNNN.exr")
