@@ -169,6 +169,25 @@ def test_render_run_validates_before_writing(rt, tmp_path):
     assert not list(tmp_path.glob(".o3*"))                # the staging folder is gone too
 
 
+def test_a_failed_image_write_in_the_writer_thread_stops_the_render_and_leaves_nothing(rt, tmp_path, monkeypatch):
+    run = _run_folder(tmp_path / "run")
+    cfg = load_render_config(None, TINY)
+    real = images.write_png
+    written = []
+
+    def flaky(path, rgba, meta, **kw):
+        if meta["frame"] == 1:
+            raise OSError("disk full")
+        written.append(meta["frame"])
+        return real(path, rgba, meta, **kw)
+
+    monkeypatch.setattr(images, "write_png", flaky)
+    with pytest.raises(OSError, match="disk full"):
+        render_run(run, tmp_path / "out", cfg, rt, progress=False)
+    assert written[0] == 0 and 1 not in written            # in order; the failed frame never landed
+    assert not (tmp_path / "out").exists() and not list(tmp_path.glob(".out*"))
+
+
 def test_parse_frames():
     assert parse_frames("0:90:10") == slice(0, 90, 10)
     assert parse_frames("::2") == slice(None, None, 2)

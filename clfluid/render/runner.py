@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import time as _time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +39,7 @@ from clfluid.sim.runner import RunFolderError
 logger = logging.getLogger(__name__)
 
 RENDER_JSON = "render.json"
+WRITE_AHEAD = 2          # rendered frames that may wait for the writer thread
 
 
 class RenderError(ValueError):
@@ -164,8 +166,22 @@ def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=F
     per_frame = []
     io_s = 0.0
     pngs = []
-    with staged_folder(out) as stage:
+
+    def write(stage, idx, rgba, meta):
+        """Encode and write one frame's images (in the writer thread); returns seconds."""
+        t0 = _time.perf_counter()
+        if cfg.output.exr:
+            write_exr(stage / "images" / image_name(idx, "exr"), rgba, meta)
+        if cfg.output.png:
+            write_png(stage / "images" / image_name(idx, "png"), rgba, meta, exposure=cfg.output.exposure)
+        return _time.perf_counter() - t0
+
+    # Images are encoded in one writer thread while the next frame renders (zlib and the
+    # PNG encoder release the GIL); at most WRITE_AHEAD frames wait, and a failed write
+    # surfaces at the next frame and removes the staging folder.
+    with staged_folder(out) as stage, ThreadPoolExecutor(1, thread_name_prefix="clfluid-render-writer") as pool:
         (stage / "images").mkdir()
+        pending = []
         for idx in tqdm(chosen, desc=f"render {cfg.name}", unit="frame", disable=not progress, dynamic_ncols=True):
             t0 = _time.perf_counter()
             fr = first if idx == chosen[0] else read_frame(available[idx])
@@ -176,16 +192,17 @@ def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=F
                 raise FrameError(f"{available[idx]}: density holds NaN or infinite values")
             t1 = _time.perf_counter()
             rgba, t = render_frame(renderer, d, h, cfg, cam)
-            t2 = _time.perf_counter()
             meta = {"frame": idx, "source": str(available[idx].resolve()), "time_s": fr.time,
                     "voxel_size_m": h, "camera": cam.to_dict(), "config_hash": config_hash(resolved)}
-            if cfg.output.exr:
-                write_exr(stage / "images" / image_name(idx, "exr"), rgba, meta)
+            pending.append(pool.submit(write, stage, idx, rgba, meta))
             if cfg.output.png:
-                write_png(stage / "images" / image_name(idx, "png"), rgba, meta, exposure=cfg.output.exposure)
                 pngs.append(stage / "images" / image_name(idx, "png"))
-            io_s += (t1 - t0) + (_time.perf_counter() - t2)
+            io_s += t1 - t0
+            while len(pending) > WRITE_AHEAD:
+                io_s += pending.pop(0).result()
             per_frame.append({"frame": idx, "light_ms": t["light_ms"], "view_ms": t["view_ms"]})
+        for f in pending:
+            io_s += f.result()
         anim = {}
         t0 = _time.perf_counter()
         if cfg.animation.gif or cfg.animation.mp4:
