@@ -138,12 +138,7 @@ class Interpolator:
             reads in D1; ``map2`` likewise with ``r -> q`` for D2. These are the
             object's buffers, overwritten by the next call.
         """
-        r = intermediate_line(p, q, t)
-        p, q = _check_lines(p, q)
-        if np.all(r == r[0]):
-            raise ValueError(
-                f"t: the intermediate line r = (1 - t) p + t q collapses to one point at t={t!r}; "
-                "expected at least 2 distinct control points")
+        r, p, q = np.split(frame_handles(p, q, t), 3)   # checked: lengths, t, r not one point
         _, ny, nx = self.shape
         # both maps in one pass over the shared handles r (kernels/mls.cl: mls_grid_pair)
         self.mls.evaluate_grid_pair(nx, ny, r, p, q, out=(self.map1, self.map2),
