@@ -62,13 +62,7 @@
  * plain comparisons (selects), floor is a truncation after clamping to >= 0, and the
  * math is scalar per axis (the loop vectorizer widens scalar code across work-items;
  * float3 code would stay 3-wide). */
-#define INLINE inline __attribute__((always_inline))
 
-/* a + t*(b - a): returns a exactly when a == b (a constant field stays constant) and
- * when t == 0 (a sample at a lattice point is the stored value). */
-#define LERP(a, b, t) ((a) + (t) * ((b) - (a)))
-#define MINF(a, b) ((a) < (b) ? (a) : (b))
-#define MAXF(a, b) ((a) > (b) ? (a) : (b))
 
 /* One axis of a trilinear lookup on a lattice of n >= 2 samples: lattice coordinate c
  * -> lower sample index (returned), step *d to the upper sample and its weight *t.

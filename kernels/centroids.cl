@@ -43,7 +43,6 @@
  */
 #pragma OPENCL FP_CONTRACT OFF
 
-#define INLINE inline __attribute__((always_inline))
 
 /* Kahan step: add x to the running sum *s with compensation *c. */
 INLINE void kahan_add(float *s, float *c, const float x)

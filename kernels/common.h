@@ -41,4 +41,15 @@
 #define BC_ZHI BC_WALL
 #endif
 
+/* Helpers are always inlined: PoCL vectorises a kernel's work-item loop only across
+ * code it can see, so a helper left as a call keeps the kernel scalar. */
+#define INLINE static inline __attribute__((always_inline))
+/* compare-and-select min/max (PoCL calls fmin/fmax out of line, which stops the
+ * vectorisation of the work-item loop) */
+#define MINF(a, b) ((a) < (b) ? (a) : (b))
+#define MAXF(a, b) ((a) > (b) ? (a) : (b))
+/* a + t*(b - a): a exactly when t == 0 and when a == b (a constant region stays
+ * constant, which (1-t)*a + t*b does not guarantee) */
+#define LERP(a, b, t) ((a) + (t) * ((b) - (a)))
+
 #endif

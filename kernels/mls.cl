@@ -54,9 +54,8 @@
 #define MLS_RIGID_REL 1e-10f
 #define MLS_QSPREAD_REL 1e-12f
 
-#define INL inline __attribute__((always_inline))
 
-INL float8 mls_weight(const float8 d2min, const float8 d2, const float alpha,
+INLINE float8 mls_weight(const float8 d2min, const float8 d2, const float alpha,
                       const int unit_alpha)
 {
     /* d2 >= MLS_EPS2 by the clamp of the caller, so the ratio is in (0, 1] */
@@ -72,7 +71,7 @@ INL float8 mls_weight(const float8 d2min, const float8 d2, const float alpha,
  * per-target accumulators stay in registers. On return fx[t], fy[t] hold f for target t
  * and d2min/kmin the nearest handle. */
 #define MLS_MAX_TARGETS 2
-INL void mls8(const float8 vx, const float8 vy, __global const float2 *p,
+INLINE void mls8(const float8 vx, const float8 vy, __global const float2 *p,
               __global const float2 *const *q, const int nt, const int n,
               const float alpha, const int unit_alpha, float8 *fx, float8 *fy,
               float8 *d2min_out, int8 *kmin_out)
@@ -192,7 +191,7 @@ INL void mls8(const float8 vx, const float8 vy, __global const float2 *p,
 /* Store lane results to out[2*idx], out[2*idx+1] for lanes with idx < count; a point on
  * a handle takes that handle's q. Per-lane scalar stores: 16 per 8 points, negligible
  * against the 3n-iteration handle loops. */
-INL void store8(__global float *out, const int first, const int count, const float8 fx,
+INLINE void store8(__global float *out, const int first, const int count, const float8 fx,
                 const float8 fy, const float8 d2min, const int8 kmin,
                 __global const float2 *q)
 {
@@ -212,6 +211,18 @@ INL void store8(__global float *out, const int first, const int count, const flo
             out[2 * idx + 1] = f.y;
         }
     }
+}
+
+/* mls8 with the alpha = 1 case (w = 1/d^2, no pow) specialised: the branch is uniform
+ * across the launch and each arm is inlined with unit_alpha a constant. */
+INLINE void mls8_alpha(const float8 vx, const float8 vy, __global const float2 *p,
+                       __global const float2 *const *q, const int nt, const int n,
+                       const float alpha, float8 *fx, float8 *fy, float8 *d2min, int8 *kmin)
+{
+    if (alpha == 1.0f)
+        mls8(vx, vy, p, q, nt, n, alpha, 1, fx, fy, d2min, kmin);
+    else
+        mls8(vx, vy, p, q, nt, n, alpha, 0, fx, fy, d2min, kmin);
 }
 
 /* MLS map of m arbitrary points: points and out are (m, 2) float (x, y) interleaved.
@@ -234,10 +245,7 @@ __kernel void mls_points(__global const float *points, const int m,
     __global const float2 *targets[1] = {q};
     float8 fx[1], fy[1], d2min;
     int8 kmin;
-    if (alpha == 1.0f)
-        mls8(vx, vy, p, targets, 1, n, alpha, 1, fx, fy, &d2min, &kmin);
-    else
-        mls8(vx, vy, p, targets, 1, n, alpha, 0, fx, fy, &d2min, &kmin);
+    mls8_alpha(vx, vy, p, targets, 1, n, alpha, fx, fy, &d2min, &kmin);
     store8(out, first, m, fx[0], fy[0], d2min, kmin, q);
 }
 
@@ -256,10 +264,7 @@ __kernel void mls_grid(const int nx, const int ny, __global const float2 *p,
     __global const float2 *targets[1] = {q};
     float8 fx[1], fy[1], d2min;
     int8 kmin;
-    if (alpha == 1.0f)
-        mls8(vx, vy, p, targets, 1, n, alpha, 1, fx, fy, &d2min, &kmin);
-    else
-        mls8(vx, vy, p, targets, 1, n, alpha, 0, fx, fy, &d2min, &kmin);
+    mls8_alpha(vx, vy, p, targets, 1, n, alpha, fx, fy, &d2min, &kmin);
     /* row j of out starts at point index j*nx; lanes past the row end are dropped */
     store8(out + 2 * j * nx, i0, nx, fx[0], fy[0], d2min, kmin, q);
 }
@@ -283,10 +288,7 @@ __kernel void mls_grid_pair(const int nx, const int ny, __global const float2 *h
     __global const float2 *targets[2] = {r + n, r + 2 * n};
     float8 fx[2], fy[2], d2min;
     int8 kmin;
-    if (alpha == 1.0f)
-        mls8(vx, vy, r, targets, 2, n, alpha, 1, fx, fy, &d2min, &kmin);
-    else
-        mls8(vx, vy, r, targets, 2, n, alpha, 0, fx, fy, &d2min, &kmin);
+    mls8_alpha(vx, vy, r, targets, 2, n, alpha, fx, fy, &d2min, &kmin);
     store8(out1 + 2 * j * nx, i0, nx, fx[0], fy[0], d2min, kmin, targets[0]);
     store8(out2 + 2 * j * nx, i0, nx, fx[1], fy[1], d2min, kmin, targets[1]);
 }

@@ -64,7 +64,6 @@
 #define M_FLUID 0x40u
 
 /* helpers must be inlined for PoCL to vectorise the work-item loop (see the top) */
-#define INLINE static inline __attribute__((always_inline))
 
 #define BITF(m, b) ((float)(((m) >> (b)) & 1u))
 

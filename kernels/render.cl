@@ -90,10 +90,6 @@
  * levels of a 1/8-voxel step).
  */
 
-#define INLINE inline __attribute__((always_inline))
-#define MINF(a, b) ((a) < (b) ? (a) : (b))
-#define MAXF(a, b) ((a) > (b) ? (a) : (b))
-#define LERP(a, b, t) ((a) + (t) * ((b) - (a)))
 
 /* exp(x) inlined. PoCL 3.0 calls exp out of line, which stops the vectorisation of
  * the light sweep ("instruction return type cannot be vectorized") and cost the view

@@ -43,13 +43,7 @@
 /* PoCL 3.0 / LLVM 14 calls floor/fmin/fmax out of line, which stops the work-item
  * loop's vectorisation: helpers are always_inline, clamps are compare-and-select and
  * floor is a truncation with a correction for negatives. */
-#define INLINE inline __attribute__((always_inline))
-#define MINF(a, b) ((a) < (b) ? (a) : (b))
-#define MAXF(a, b) ((a) > (b) ? (a) : (b))
 
-/* a + t*(b - a): a when t == 0, and a when a == b (a constant region stays exactly
- * constant, which (1-t)*a + t*b does not guarantee). */
-#define LERP(a, b, t) ((a) + (t) * ((b) - (a)))
 
 /* One axis of the set-up, for position p (cell units) on n >= 1 cells:
  *   *lo, *hi : in-bounds indices of the two samples (clamped copies, so the gathers
