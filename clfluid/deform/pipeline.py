@@ -32,6 +32,20 @@ from clfluid.io.frames import write_frame
 _STOP = object()
 
 
+def _check_next(plan, nxt, key):
+    """Frames must be asked for in the plan's order."""
+    if nxt >= len(plan) or plan[nxt][0] != key:
+        want = plan[nxt][0] if nxt < len(plan) else None
+        raise RuntimeError(f"frame reader: asked for {key!r}, the plan has {want!r} next")
+
+
+def _write(path, host, event, kwargs):
+    """One write job: wait for the device copy into ``host`` (if any), then write the frame."""
+    if event is not None:
+        event.wait()
+    write_frame(path, host, **kwargs)
+
+
 class FrameReader:
     """Read ``plan`` = [(key, load), ...] in order in a thread.
 
@@ -73,9 +87,7 @@ class FrameReader:
 
     def get(self, key):
         """The next frame of the plan, which must be ``key``; raises its read error."""
-        if self._next >= len(self._plan) or self._plan[self._next][0] != key:
-            want = self._plan[self._next][0] if self._next < len(self._plan) else None
-            raise RuntimeError(f"frame reader: asked for {key!r}, the plan has {want!r} next")
+        _check_next(self._plan, self._next, key)
         self._next += 1
         got, arr, exc = self._q.get()
         if exc is not None:
@@ -115,9 +127,7 @@ class FrameWriter:
             path, host, event, kwargs = job
             t0 = time.perf_counter()
             try:
-                if event is not None:
-                    event.wait()
-                write_frame(path, host, **kwargs)
+                _write(path, host, event, kwargs)
                 self.written.append(path)
             except BaseException as exc:
                 self.error = exc
@@ -164,9 +174,7 @@ class SerialReader:
         self.busy_s = 0.0
 
     def get(self, key):
-        if self._next >= len(self._plan) or self._plan[self._next][0] != key:
-            want = self._plan[self._next][0] if self._next < len(self._plan) else None
-            raise RuntimeError(f"frame reader: asked for {key!r}, the plan has {want!r} next")
+        _check_next(self._plan, self._next, key)
         load = self._plan[self._next][1]
         self._next += 1
         t0 = time.perf_counter()
@@ -191,9 +199,7 @@ class SerialWriter:
     def put(self, path, host, event=None, **kwargs):
         t0 = time.perf_counter()
         try:
-            if event is not None:
-                event.wait()
-            write_frame(path, host, **kwargs)
+            _write(path, host, event, kwargs)
             self.written.append(path)
         finally:
             self.busy_s += time.perf_counter() - t0
