@@ -46,8 +46,8 @@ def _stage_times(folder: Path) -> dict:
         raise ReportError(f"{folder / RUN_JSON}: expected a simulation or interpolation record, got kind {rec.get('kind')!r}")
     wall = own_total           # the run's own end-to-end time, unless clfluid run timed the stage
     stage = folder / "stage.json"
-    if stage.is_file() and read_json(stage).get("wall_s") is not None:
-        wall = read_json(stage)["wall_s"]
+    if stage.is_file():
+        wall = read_json(stage).get("wall_s", wall)
     res = rec.get("grid", {}).get("resolution") or rec.get("config", {}).get("grid", {}).get("resolution")
     return {"stage": folder.name, "kind": rec["kind"], "compute_s": float(compute), "io_s": float(io_s),
             "wall_s": float(wall), "io_threads": bool(t.get("io_threads", False)), "size": size, "resolution": res,
