@@ -159,6 +159,37 @@ __kernel void warp_blend(__global const float *restrict field1,
     }
 }
 
+/* warp_blend with a weight per view-plane column instead of (1 - t) and t:
+ * out[k, j, i] = w1[j, i] * warp(field1, map1) + w2[j, i] * warp(field2, map2).
+ * The tube deformation passes (1 - t) |det J1| and t |det J2| (kernels/tube.cl:
+ * map_weights), so each warped input keeps its mass; with w1 = 1 - t and w2 = t it is
+ * warp_blend bit for bit. w1, w2: (ny, nx). */
+__kernel void warp_blend_weighted(__global const float *restrict field1,
+                                  __global const float *restrict map1,
+                                  __global const float *restrict w1,
+                                  __global const float *restrict field2,
+                                  __global const float *restrict map2,
+                                  __global const float *restrict w2,
+                                  const int nx, const int ny, const int nz, const int kchunk,
+                                  __global float *restrict out)
+{
+    const int i = get_global_id(0), j = get_global_id(1);
+    const int k0 = get_global_id(2) * kchunk;
+    if (i >= nx || j >= ny || k0 >= nz)
+        return;
+    const int k1 = MINF(k0 + kchunk, nz);
+    const bilinear_t b1 = bilinear_setup(map1, i, j, nx, ny);
+    const bilinear_t b2 = bilinear_setup(map2, i, j, nx, ny);
+    const float s = w1[i + nx * j], t = w2[i + nx * j];
+    const int slice = nx * ny;
+    for (int k = k0; k < k1; ++k) {
+        const int o = k * slice;
+        const float a = bilinear_sample(field1, o, b1);
+        const float c = bilinear_sample(field2, o, b2);
+        out[o + i + nx * j] = s * a + t * c;
+    }
+}
+
 /* out = (1 - t) a + t b elementwise over n floats; 1D NDRange, contiguous. */
 __kernel void blend(__global const float *restrict a, __global const float *restrict b,
                     const float t, const int n, __global float *restrict out)

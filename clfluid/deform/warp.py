@@ -185,6 +185,24 @@ class SliceWarp:
                           field2.data, map2.data, t, nx, ny, nz, chunk, out.data)
         return out
 
+    def warp_blend_weighted(self, field1, map1, w1, field2, map2, w2, *, out=None):
+        """``w1 * warp(field1, map1) + w2 * warp(field2, map2)`` in one pass, with a
+        weight per view-plane column: ``w1``, ``w2`` (ny, nx) float32 (the tube
+        deformation's ``(1 - t) |det J|``, :mod:`clfluid.deform.tube`). Constant
+        weights ``1 - t`` and ``t`` give :meth:`warp_blend` bit for bit."""
+        shape = _check_volume("field1", field1)
+        check_field("field2", field2, shape)
+        nz, ny, nx = shape
+        for name, a in (("map1", map1), ("map2", map2)):
+            check_field(name, a, (ny, nx, 2))
+        for name, a in (("w1", w1), ("w2", w2)):
+            check_field(name, a, (ny, nx))
+        out = self._out(out, shape, {"field1": field1, "field2": field2})
+        chunk, gsize, lsize = self._launch_geometry(shape)
+        self.k.warp_blend_weighted(self.rt.queue, gsize, lsize, field1.data, map1.data, w1.data,
+                                   field2.data, map2.data, w2.data, nx, ny, nz, chunk, out.data)
+        return out
+
     def blend(self, a, b, t, *, out=None):
         """Elementwise ``(1 - t) a + t b``.
 

@@ -9,12 +9,12 @@ The map. Two curves are given as samples at the *same* arc-length stations from 
 source, ``r[k]`` on the target curve (the in-between's) and ``p[k]`` on the source
 curve (an input's), ``k = 0 .. m-1``. For an output point ``x``:
 
-1. **Foot point.** The nearest point of ``r`` taken as a polyline whose first and last
-   segments continue as rays beyond the ends: segment ``k`` (``r[k] -> r[k+1]``) with
-   parameter ``u`` in ``[0, 1]`` (``u < 0`` allowed on the first segment, ``u > 1`` on
-   the last). Its fractional station is ``sigma = k + u`` and the foot
-   ``F_r = r[k] + u (r[k+1] - r[k])``; the same station on the source curve is
-   ``F_p = p[k] + u (p[k+1] - p[k])``. Ties go to the lowest ``k``.
+1. **Foot point.** The nearest point of the polyline ``r``: segment ``k``
+   (``r[k] -> r[k+1]``) with parameter ``u`` in ``[0, 1]``. Its fractional station is
+   ``sigma = k + u`` and the foot ``F_r = r[k] + u (r[k+1] - r[k])``; the same station
+   on the source curve is ``F_p = p[k] + u (p[k+1] - p[k])``. Ties go to the lowest
+   ``k``. (With ``rays=True`` the first and last segments continue as rays beyond the
+   ends, ``u < 0`` on the first and ``u > 1`` on the last.)
 2. **Frame.** The unit tangents ``T_r``, ``T_p`` at ``sigma``: the normalised linear
    blend of the vertex tangents (central differences, one-sided at the ends) of the
    two stations around it, held beyond the ends. ``Q`` is the minimal rotation taking
@@ -25,10 +25,13 @@ curve (an input's), ``k = 0 .. m-1``. For an output point ``x``:
    so a wider target plume reads a narrower source stretched to its width.
 4. **Far field.** ``lam(|o|)`` is 1 within ``inner(sigma)`` of the curve and falls to
    0 at ``outer(sigma)`` (a smoothstep); the source position is
-   ``F_p + lam Q (o_t + scale o_n) + (1 - lam) o``: near the curve, the point keeps its
-   station, its side and its (scaled) distance; far from it, the map is the foot
-   points' translation ``x + F_p - F_r``, with no rotation that could swing distant
-   cells across each other.
+   ``lam (F_p + Q (o_t + scale o_n)) + (1 - lam) far(x)``: near the curve, the point
+   keeps its station, its side and its (scaled) distance; far from it, a smooth map
+   takes over. The foot point jumps where two parts of the curve are equally near (the
+   medial axis, on the inner side of a bend), so the far field must not depend on it:
+   the interpolation passes the rigid MLS map of the stations (smooth everywhere, and
+   close to the tube rule near the curve); ``far=None`` is the foot points'
+   translation ``x + F_p - F_r``.
 
 Within the tube where the nearest foot is unique (closer to the curve than its radius
 of curvature), each piece is smooth and one-to-one, so the map has no folds there by
@@ -88,11 +91,11 @@ def rotate_minimal(a, b, o):
     return out
 
 
-def foot_points(x, r):
-    """For points ``x`` ``(N, D)``, the nearest point of polyline ``r`` ``(m, D)`` whose
-    end segments continue as rays. Returns ``(k, u, dist2)``: segment index (int),
-    parameter on it (``u < 0`` only for ``k = 0``, ``u > 1`` only for ``k = m - 2``) and
-    the squared distance."""
+def foot_points(x, r, rays=False):
+    """For points ``x`` ``(N, D)``, the nearest point of polyline ``r`` ``(m, D)`` (its
+    end segments continued as rays when ``rays``). Returns ``(k, u, dist2)``: segment
+    index (int), parameter on it (in [0, 1]; with rays ``u < 0`` is possible for
+    ``k = 0`` and ``u > 1`` for ``k = m - 2``) and the squared distance."""
     x = np.asarray(x, np.float64)
     r = np.asarray(r, np.float64)
     m = r.shape[0]
@@ -105,8 +108,8 @@ def foot_points(x, r):
         e = r[k + 1] - r[k]
         ee = float(e @ e)
         u = ((x - r[k]) @ e) / ee if ee > 0 else np.zeros(x.shape[0])
-        lo = -np.inf if k == 0 else 0.0
-        hi = np.inf if k == m - 2 else 1.0
+        lo = -np.inf if (rays and k == 0) else 0.0
+        hi = np.inf if (rays and k == m - 2) else 1.0
         u = np.clip(u, lo, hi)
         d2 = np.sum((x - (r[k] + u[:, None] * e)) ** 2, axis=1)
         better = d2 < best
@@ -133,7 +136,7 @@ def smoothstep_falloff(dist, inner, outer):
     return 1.0 - s * s * (3.0 - 2.0 * s)
 
 
-def tube_map(x, r, p, *, scale=None, inner=None, outer=None):
+def tube_map(x, r, p, *, scale=None, inner=None, outer=None, far=None, rays=False):
     """Source positions ``(N, D)`` of output points ``x`` ``(N, D)`` (module docstring).
 
     Parameters
@@ -143,6 +146,8 @@ def tube_map(x, r, p, *, scale=None, inner=None, outer=None):
     scale : (m,) width of the source over the target per station (None: 1)
     inner, outer : (m,) far-field fall-off distances in cells (None: infinite, i.e.
         the tube rule everywhere)
+    far : (N, D) the far field's source positions of ``x`` (None: ``x + F_p - F_r``)
+    rays : continue the end segments of ``r`` as rays (step 1)
     """
     x = np.asarray(x, np.float64)
     r = np.asarray(r, np.float64)
@@ -150,7 +155,7 @@ def tube_map(x, r, p, *, scale=None, inner=None, outer=None):
     if r.shape != p.shape or r.ndim != 2 or r.shape[1] != x.shape[1]:
         raise ValueError(f"r, p: expected two (m, {x.shape[1]}) curves, got {r.shape} and {p.shape}")
     m = r.shape[0]
-    k, u, d2 = foot_points(x, r)
+    k, u, d2 = foot_points(x, r, rays)
     fr = r[k] + u[:, None] * (r[k + 1] - r[k])
     fp = p[k] + u[:, None] * (p[k + 1] - p[k])
     tr, tp = vertex_tangents(r), vertex_tangents(p)
@@ -168,17 +173,26 @@ def tube_map(x, r, p, *, scale=None, inner=None, outer=None):
     else:
         lam = smoothstep_falloff(np.sqrt(d2), _at_station(np.broadcast_to(inner, (m,)), k, u),
                                  _at_station(np.broadcast_to(outer, (m,)), k, u))
-    return fp + lam[:, None] * near + (1.0 - lam)[:, None] * o
+    far = x + (fp - fr) if far is None else np.asarray(far, np.float64)
+    return lam[:, None] * (fp + near) + (1.0 - lam)[:, None] * far
 
 
-def tube_map_grid(shape, r, p, **kw):
-    """:func:`tube_map` at every cell centre of a grid: ``shape`` = ``(ny, nx)`` gives a
-    view-plane map ``(ny, nx, 2)`` of ``(x, y)``; ``(nz, ny, nx)`` a volume map
-    ``(nz, ny, nx, 3)`` of ``(x, y, z)``."""
+def cell_centres(shape):
+    """Positions of every cell centre of a grid ``(ny, nx)`` or ``(nz, ny, nx)`` as
+    ``(N, D)`` rows of ``(x, y[, z])``, in array order."""
     axes = [np.arange(n) + 0.5 for n in shape]
     grids = np.meshgrid(*axes, indexing="ij")          # [z], y, x order
-    pts = np.stack([g.ravel() for g in reversed(grids)], axis=1)   # (x, y[, z]) columns
-    return tube_map(pts, r, p, **kw).reshape(tuple(shape) + (len(shape),))
+    return np.stack([g.ravel() for g in reversed(grids)], axis=1)
+
+
+def tube_map_grid(shape, r, p, *, far=None, **kw):
+    """:func:`tube_map` at every cell centre of a grid: ``shape`` = ``(ny, nx)`` gives a
+    view-plane map ``(ny, nx, 2)`` of ``(x, y)``; ``(nz, ny, nx)`` a volume map
+    ``(nz, ny, nx, 3)`` of ``(x, y, z)``. ``far``, if given, is a map of that shape."""
+    pts = cell_centres(shape)
+    if far is not None:
+        far = np.asarray(far, np.float64).reshape(pts.shape)
+    return tube_map(pts, r, p, far=far, **kw).reshape(tuple(shape) + (len(shape),))
 
 
 def jacobian_det(source_map):

@@ -1,0 +1,262 @@
+"""Centre curves that follow a plume in any direction, and their correspondence.
+
+A *centre curve* is a polyline of stations equally spaced in arc length from the
+source, in view-plane cell units (x right, y up; cell ``i``'s centre at ``i + 0.5``),
+with a width per station and a flag saying how it ends: ``"ended"`` where the smoke
+thins out inside the grid, ``"leaving"`` where the plume crosses the grid's edge (its
+true length is unknown; it is continued straight beyond the edge, not treated as the
+smoke's end).
+
+:func:`track` follows the smoke's ridge in the depth-integrated image from the source:
+predict a step along the current direction, take the smoke's cross-section there
+(perpendicular to the direction, sampled bilinearly), move to its density-weighted
+centre and turn towards it. The cross-section also gives the plume's line density and
+its width (standard deviation across the curve). Unlike a row centroid (one point per
+height row), this follows a plume bent past horizontal or curling back, and it needs
+no axis choice: the same tracker serves a rising plume and a trailing smoke.
+
+:func:`correspond` resamples two curves at common *physical* arc-length stations from
+the source, continuing the shorter (or leaving) one straight along its end tangent, so
+the in-between curve ``(1 - t) P + t Q`` is as long as the blend of the two lengths
+and never stops where the shorter input's curve happens to end.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from clfluid.deform.centre_line import CentreLineError, _smooth
+
+
+@dataclass
+class Curve:
+    """A tracked centre curve: ``points`` (m, 2) at spacing ``step`` cells from the
+    source, ``width`` (m,) cells, ``mass`` (m,) line density, and how it ``end``\\ s:
+    ``"ended"`` or ``"leaving"``."""
+
+    points: np.ndarray
+    width: np.ndarray
+    mass: np.ndarray
+    end: str = "ended"
+    step: float = 1.0
+    info: dict = field(default_factory=dict)
+
+    @property
+    def length(self) -> float:
+        return self.step * (len(self.points) - 1)
+
+    def to_record(self) -> dict:
+        return {"points": np.round(self.points, 4).tolist(), "width": np.round(self.width, 4).tolist(),
+                "end": self.end, "length": self.length}
+
+
+def _bilinear(image, x, y):
+    """``image`` (ny, nx) sampled at positions ``(x, y)`` in cell units; outside reads 0."""
+    ny, nx = image.shape
+    cx, cy = np.asarray(x, np.float64) - 0.5, np.asarray(y, np.float64) - 0.5
+    i0, j0 = np.floor(cx).astype(np.int64), np.floor(cy).astype(np.int64)
+    fx, fy = cx - i0, cy - j0
+    out = np.zeros(np.shape(cx))
+    for di, wx in ((0, 1.0 - fx), (1, fx)):
+        for dj, wy in ((0, 1.0 - fy), (1, fy)):
+            i, j = i0 + di, j0 + dj
+            ok = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
+            out += np.where(ok, image[np.clip(j, 0, ny - 1), np.clip(i, 0, nx - 1)], 0.0) * wx * wy
+    return out
+
+
+def _inside(p, nx, ny):
+    return 0.0 <= p[0] <= nx and 0.0 <= p[1] <= ny
+
+
+def _start_direction(image, start, radius):
+    """Unit vector from ``start`` towards the density-weighted centre of the smoke in
+    the ring of radii [radius, 2 radius] around it (straight up when there is none)."""
+    ny, nx = image.shape
+    yy, xx = np.mgrid[0:ny, 0:nx] + 0.5
+    d = np.hypot(xx - start[0], yy - start[1])
+    w = np.where((d >= radius) & (d <= 2.0 * radius), image, 0.0)
+    total = w.sum()
+    if not total > 0:
+        return np.array([0.0, 1.0])
+    v = np.array([(w * xx).sum() / total - start[0], (w * yy).sum() / total - start[1]])
+    n = np.hypot(*v)
+    return v / n if n > 0 else np.array([0.0, 1.0])
+
+
+def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max_turn=0.12,
+          direction=None, max_length=None) -> Curve:
+    """Follow the plume in a depth-integrated ``image`` (ny, nx) from ``start`` (x, y).
+
+    Parameters
+    ----------
+    image : (ny, nx) array, the density summed along the view axis (negative values
+        count as 0)
+    start : (x, y), cells: the source (where the curve begins)
+    half_width : float, cells: how far across the curve a cross-section looks
+    threshold : float: the curve ends where the cross-section's line density falls
+        below this fraction of its largest value so far
+    step : float, cells: station spacing
+    smooth : float, stations: Gaussian smoothing of the stations after tracking
+    max_turn : float, radians: the largest turn between two stations (0.12 per cell:
+        a radius of curvature of at least 8 cells)
+    direction : (dx, dy) or None: the initial direction (None: towards the smoke
+        around the start)
+    max_length : float or None, cells (None: twice the view plane's diagonal)
+
+    Returns
+    -------
+    Curve
+    """
+    img = np.clip(np.asarray(image, np.float64), 0.0, None)
+    if img.ndim != 2:
+        raise CentreLineError(f"image: expected a 2D depth-integrated image (ny, nx), got shape {img.shape}")
+    ny, nx = img.shape
+    if not img.max() > 0:
+        raise CentreLineError("image: holds no smoke, so it has no centre curve")
+    if not half_width > 0 or not step > 0:
+        raise CentreLineError(f"half_width and step: expected positive cell counts, got {half_width!r}, {step!r}")
+    c = np.asarray(start, np.float64)
+    if not _inside(c, nx, ny):
+        raise CentreLineError(f"start: ({c[0]:.3g}, {c[1]:.3g}) lies outside the view plane [0, {nx}] x [0, {ny}]")
+    d = _start_direction(img, c, max(2.0 * step, 0.5 * half_width)) if direction is None \
+        else np.asarray(direction, np.float64) / np.hypot(*direction)
+    offsets = np.arange(-half_width, half_width + 1e-9, 0.5)
+    max_length = 2.0 * np.hypot(nx, ny) if max_length is None else float(max_length)
+    pts, widths, masses = [c.copy()], [], []
+    peak = 0.0
+    end = "ended"
+    cos_max, sin_max = np.cos(max_turn), np.sin(max_turn)
+
+    def section(centre, direc):
+        n = np.array([-direc[1], direc[0]])
+        vals = _bilinear(img, centre[0] + offsets * n[0], centre[1] + offsets * n[1])
+        m = vals.sum()
+        if not m > 0:
+            return 0.0, 0.0, 0.0, n
+        mu = (vals * offsets).sum() / m
+        var = max((vals * (offsets - mu) ** 2).sum() / m, 0.0)
+        return m * 0.5, mu, np.sqrt(var), n
+
+    m0, _, w0, _ = section(c, d)
+    widths.append(w0)
+    masses.append(m0)
+    peak = m0
+    while (len(pts) - 1) * step < max_length:
+        guess = pts[-1] + step * d
+        if not _inside(guess, nx, ny):
+            end = "leaving"
+            break
+        m, mu, w, n = section(guess, d)
+        peak = max(peak, m)
+        if m <= threshold * peak or m <= 0:
+            break
+        new = guess + mu * n
+        v = new - pts[-1]
+        v /= max(np.hypot(*v), 1e-12)
+        # limit the turn: a cross-section hit by another branch must not swing the curve
+        cos_a = float(np.clip(v @ d, -1.0, 1.0))
+        if cos_a < cos_max:
+            sgn = 1.0 if (d[0] * v[1] - d[1] * v[0]) >= 0 else -1.0
+            v = np.array([cos_max * d[0] - sgn * sin_max * d[1], sgn * sin_max * d[0] + cos_max * d[1]])
+        new = pts[-1] + step * v
+        if not _inside(new, nx, ny):
+            end = "leaving"
+            break
+        # a curve that comes back to its own earlier part (a curling cap) ends there
+        back = len(pts) - int(np.ceil(2.0 * half_width / step))
+        if back > 0 and np.min(np.hypot(*(np.array(pts[:back]) - new).T)) < 0.5 * half_width:
+            break
+        pts.append(new)
+        widths.append(w)
+        masses.append(m)
+        d = v
+    if len(pts) < 3:
+        raise CentreLineError(f"image: the smoke from ({c[0]:.3g}, {c[1]:.3g}) spans fewer than 3 stations")
+    pts = np.array(pts)
+    sm = np.stack([_smooth(pts[:, 0], smooth), _smooth(pts[:, 1], smooth)], axis=1)
+    sm[0] = pts[0]
+    stations = resample_stations(sm, step)
+
+    def per_station(values):
+        return np.interp(np.linspace(0.0, 1.0, len(stations)), np.linspace(0.0, 1.0, len(values)), values)
+
+    return Curve(stations, per_station(_smooth(np.array(widths), smooth)), per_station(np.array(masses)), end, step)
+
+
+def resample_stations(points, step):
+    """``points`` (m, D) resampled at arc-length spacing ``step`` from the first point
+    (the last station at or before the end; at least 2)."""
+    p = np.asarray(points, np.float64)
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] <= 0:
+        raise CentreLineError("curve: has zero length")
+    target = np.arange(0.0, s[-1] + 1e-9, step)
+    if target.size < 2:
+        target = np.array([0.0, s[-1]])
+    return np.stack([np.interp(target, s, p[:, k]) for k in range(p.shape[1])], axis=1)
+
+
+def extend(points, n_total, *, tail=4):
+    """Stations ``points`` (m, D) continued straight to ``n_total`` stations along the
+    mean direction of the last ``tail`` segments, at the same spacing."""
+    p = np.asarray(points, np.float64)
+    m = len(p)
+    if n_total <= m:
+        return p[:n_total].copy()
+    k = min(tail, m - 1)
+    direc = (p[-1] - p[-1 - k]) / k
+    extra = p[-1] + np.arange(1, n_total - m + 1)[:, None] * direc
+    return np.concatenate([p, extra])
+
+
+def extend_values(values, n_total):
+    """Per-station values continued by holding the last one."""
+    v = np.asarray(values, np.float64)
+    return np.concatenate([v, np.full(max(n_total - len(v), 0), v[-1])])[:n_total]
+
+
+def effective_lengths(c1: Curve, c2: Curve):
+    """The lengths two curves are matched over: a curve that ends inside the grid has
+    its own length; one that leaves the grid is at least as long as the other (its
+    smoke goes on beyond the edge)."""
+    l1, l2 = c1.length, c2.length
+    return (l1 if c1.end == "ended" else max(l1, l2)), (l2 if c2.end == "ended" else max(l1, l2))
+
+
+def _at_lengths(c: Curve, s):
+    """Points and widths of curve ``c`` at arc lengths ``s`` from its source, continued
+    straight (width held) beyond its last station."""
+    n_needed = int(np.ceil(s[-1] / c.step)) + 2
+    pts = extend(c.points, max(n_needed, len(c.points)))
+    wid = extend_values(c.width, len(pts))
+    idx = np.arange(len(pts)) * c.step
+    return (np.stack([np.interp(s, idx, pts[:, k]) for k in range(pts.shape[1])], axis=1),
+            np.interp(s, idx, wid))
+
+
+def correspond(c1: Curve, c2: Curve, *, rule="fraction", step=None):
+    """Both curves at corresponding stations: ``(p, q, w1, w2)``, ``(m, D)`` / ``(m,)``.
+
+    ``rule="fraction"`` (default): station ``k`` lies at the same fraction of each
+    curve's :func:`effective_lengths`, so the front of one plume meets the front of the
+    other (the paper's equal arc-length fractions) while a curve that leaves the grid
+    is matched over the other's length where that is longer, instead of being
+    squeezed into its own in-grid part. ``rule="arc"``: at the same physical arc length
+    from the source, the shorter curve continued straight. Stations are ``step`` cells
+    apart on the longer curve (default: the curves' own spacing).
+    """
+    if rule not in ("fraction", "arc"):
+        raise CentreLineError(f"rule: expected 'fraction' or 'arc', got {rule!r}")
+    step = c1.step if step is None else float(step)
+    l1, l2 = effective_lengths(c1, c2)
+    if rule == "arc":
+        l1 = l2 = max(l1, l2)
+    m = max(int(np.ceil(max(l1, l2) / step)), 1) + 1
+    f = np.linspace(0.0, 1.0, m)
+    p, w1 = _at_lengths(c1, f * l1)
+    q, w2 = _at_lengths(c2, f * l2)
+    return p, q, w1, w2
