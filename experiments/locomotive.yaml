@@ -6,8 +6,9 @@ name: locomotive
 description: >
   Smoke from the chimney of a train moving to the right through still air. A slow (0.2 m/s)
   and a fast (0.4 m/s) train are simulated once; the smoke of a train at the speed in between
-  comes from the paper's deformation and blend at t = 0.5, and is compared with a simulation
-  at 0.3 m/s (the run it replaces).
+  comes from the paper's deformation and blend at t = 0.5 (interp_paper) and from clfluid's
+  default, tracked curves and the tube map (interp), and is compared with a simulation at
+  0.3 m/s (the run it replaces).
 stages:
   slow:
     kind: simulate
@@ -24,14 +25,20 @@ stages:
     description: the reference a user would otherwise run, train at 0.3 m/s
     config: simulations/locomotive.yaml
     set: {sources.0.moving_velocity: [0.3, 0.0, 0.0]}
-  interp:
+  interp_paper:
     kind: interpolate
     description: the paper's method, slow and fast blended at t = 0.5 (Fig. 4)
+    config: interpolations/locomotive_paper.yaml
+    inputs: {first: slow, second: fast}
+  interp:
+    kind: interpolate
+    description: clfluid's default, tracked centre curves and the tube deformation, at t = 0.5
     config: interpolations/locomotive.yaml
     inputs: {first: slow, second: fast}
   render_slow: {kind: render, inputs: {run: slow}, config: renders/default.yaml, frames: "::3"}
   render_fast: {kind: render, inputs: {run: fast}, config: renders/default.yaml, frames: "::3"}
   render_middle: {kind: render, inputs: {run: middle}, config: renders/default.yaml, frames: "::3"}
+  render_interp_paper: {kind: render, inputs: {run: interp_paper}, config: renders/default.yaml, frames: "::3"}
   render_interp: {kind: render, inputs: {run: interp}, config: renders/default.yaml, frames: "::3"}
   fig1_overview:
     kind: figure
@@ -42,21 +49,26 @@ stages:
   fig4_strips:
     kind: figure
     figure: strip
-    description: Fig. 4, slow / interpolated / simulated in-between / fast trains over time
-    inputs: {rows: [render_slow, render_interp, render_middle, render_fast]}
+    description: Fig. 4, slow / interpolated (paper's method, clfluid default) / simulated in-between / fast trains over time
+    inputs: {rows: [render_slow, render_interp_paper, render_interp, render_middle, render_fast]}
     options:
       columns: 5
-      labels: ["0.2 m/s", "interpolated", "0.3 m/s", "0.4 m/s"]
+      labels: ["0.2 m/s", "paper's method", "clfluid default", "0.3 m/s", "0.4 m/s"]
       title: "Trains at 0.2 and 0.4 m/s (simulated), their interpolation at t = 0.5, and a simulation at 0.3 m/s"
   compare:
     kind: figure
     figure: compare
     description: the interpolation against the 0.3 m/s simulation, beside a plain cross-fade and the inputs
     inputs: {first: slow, second: fast, interpolation: interp, reference: middle}
+  compare_paper:
+    kind: figure
+    figure: compare
+    description: the same for the paper's method
+    inputs: {first: slow, second: fast, interpolation: interp_paper, reference: middle}
   timing:
     kind: report
     description: the paper's timing comparison, measured here
-    inputs: {reference: middle, inputs: [slow, fast], interpolation: interp}
+    inputs: {reference: middle, inputs: [slow, fast], interpolation: interp_paper}
     options:
       # the paper gives "simulation 40 min" without saying for how many runs; it is put
       # beside one simulation here

@@ -7,7 +7,8 @@ name: wind_smoke
 description: >
   A hot smoke plume in a wind blowing in from the left. Two inputs (no wind, strong wind) are
   simulated once; the in-between smoke with t ramping 0 -> 1 comes from the paper's deformation
-  and blend, and is compared with a simulation whose wind strengthens gradually (Fig. 3a).
+  and blend (interp_paper) and from clfluid's default, tracked curves and the tube map (interp),
+  and is compared with a simulation whose wind strengthens gradually (Fig. 3a).
 stages:
   calm:
     kind: simulate
@@ -23,36 +24,48 @@ stages:
     kind: simulate
     description: the reference a user would otherwise run, wind ramping 0 -> 0.6 m/s over the run (Fig. 3a)
     config: simulations/wind_paper.yaml
-  interp:
+  interp_paper:
     kind: interpolate
     description: the paper's method, calm -> windy with t ramping 0 -> 1, speed-matched (Fig. 3b)
+    config: interpolations/wind_smoke_paper.yaml
+    inputs: {first: calm, second: windy}
+  interp:
+    kind: interpolate
+    description: clfluid's default, tracked centre curves and the tube deformation, t ramping 0 -> 1
     config: interpolations/wind_smoke.yaml
     inputs: {first: calm, second: windy}
   render_calm: {kind: render, inputs: {run: calm}, config: renders/default.yaml, frames: "::3"}
   render_windy: {kind: render, inputs: {run: windy}, config: renders/default.yaml, frames: "::3"}
   render_gradual: {kind: render, inputs: {run: gradual}, config: renders/default.yaml, frames: "::3"}
+  render_interp_paper: {kind: render, inputs: {run: interp_paper}, config: renders/default.yaml, frames: "::3"}
   render_interp: {kind: render, inputs: {run: interp}, config: renders/default.yaml, frames: "::3"}
   fig1_overview:
     kind: figure
     figure: overview
     description: Fig. 1, two inputs -> centre lines -> deformed fields -> blend
+    inputs: {first: calm, second: windy, interpolation: interp_paper}
+    options: {frame: 0.75, t: 0.5}
+  overview_default:
+    kind: figure
+    figure: overview
+    description: Fig. 1 for clfluid's default, the curves and the tube deformation
     inputs: {first: calm, second: windy, interpolation: interp}
     options: {frame: 0.75, t: 0.5}
   fig2_deformation:
     kind: figure
     figure: deformation
     description: Fig. 2, (a) the view-plane rigid MLS map on a grid, (b) applied to every depth slice
-    inputs: {first: calm, interpolation: interp}
+    inputs: {first: calm, interpolation: interp_paper}
     options: {frame: 0.75, t: 0.5}
   fig3_strips:
     kind: figure
     figure: strip
-    description: Fig. 3, (a) simulated with the wind strengthening, (b) interpolated calm -> windy
-    inputs: {rows: [render_gradual, render_interp]}
+    description: Fig. 3, (a) simulated with the wind strengthening, (b) interpolated calm -> windy (the paper's method), (c) the same with clfluid's default
+    inputs: {rows: [render_gradual, render_interp_paper, render_interp]}
     options:
       columns: 6
-      labels: ["(a) simulated", "(b) interpolated"]
-      title: "(a) a simulation whose wind strengthens 0 -> 0.6 m/s; (b) calm and windy inputs interpolated, t 0 -> 1"
+      labels: ["(a) simulated", "(b) paper's method", "(c) clfluid default"]
+      title: "(a) a simulation whose wind strengthens 0 -> 0.6 m/s; (b, c) calm and windy inputs interpolated, t 0 -> 1"
   inputs_strips:
     kind: figure
     figure: strip
@@ -67,10 +80,15 @@ stages:
     figure: compare
     description: the interpolation against the gradual-wind simulation, beside a plain cross-fade and the inputs
     inputs: {first: calm, second: windy, interpolation: interp, reference: gradual}
+  compare_paper:
+    kind: figure
+    figure: compare
+    description: the same for the paper's method
+    inputs: {first: calm, second: windy, interpolation: interp_paper, reference: gradual}
   timing:
     kind: report
     description: the paper's timing comparison, measured here
-    inputs: {varying: gradual, inputs: [calm, windy], interpolation: interp}
+    inputs: {varying: gradual, inputs: [calm, windy], interpolation: interp_paper}
     options:
       paper_s: {varying: 174, inputs: 367, interpolation: 40}
       paper_grid: [100, 100, 50]

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from paper_figures.common import density, draw_line, interpolation_frame, one, pyplot, run_record, save, save_json
+from paper_figures.common import (density, draw_line, figure_error, interpolation_frame, one, pyplot, run_record, save,
+                                  save_json)
 from paper_figures.overview import deformed
 
 
@@ -21,6 +22,10 @@ def draw(inputs, options, out, name="deformation"):
 
     plt = pyplot()
     rec = run_record(one(inputs, "interpolation"), "interpolation")
+    if rec["config"]["deformation"].get("method", "mls") != "mls":
+        raise figure_error(f"{one(inputs, 'interpolation')}: the deformation figure draws the paper's MLS map; "
+                         f"expected an interpolation with deformation.method: mls, got "
+                         f"{rec['config']['deformation']['method']}")
     k = interpolation_frame(rec, options)
     t = float(rec["t"][k])
     p = np.asarray(rec["centre_lines"]["control_points_first"][k])

@@ -3,9 +3,10 @@ centre line, the two deformed fields and their blend, for one output frame.
 
 Inputs: ``first`` and ``second`` (the simulate stages) and ``interpolation``. Options:
 ``t`` (show the output frame whose t is nearest) or ``frame``. The deformed fields D1' and
-D2' are recomputed from the saved input frames and the saved control points with the
-NumPy reference of the warp (clfluid.reference); their blend is compared with the saved
-output frame, and the largest difference is written to ``overview.json``.
+D2' are recomputed from the saved input frames and the saved control points (the
+paper's MLS) or centre curves (the tube deformation) with the NumPy references
+(clfluid.reference); their blend is compared with the saved output frame, and the
+largest difference is written to ``overview.json``.
 """
 
 from __future__ import annotations
@@ -28,6 +29,24 @@ def deformed(d, frm, to, variant, alpha):
     return warp(d, src)
 
 
+def tube_deformed(d1, d2, lines, k, t, dcfg, correspondence):
+    """D1', D2' (each already weighted by its |det J|, not by t) and the three curves of
+    output frame ``k`` of a tube interpolation, from its recorded curves."""
+    from clfluid.deform import curves
+    from clfluid.deform.tube import frame_geometry
+    from clfluid.reference.tube import view_plane_frame
+
+    c1 = curves.Curve.from_record(lines["curves_first"][k])
+    c2 = curves.Curve.from_record(lines["curves_second"][k])
+    p, q, w1, w2 = curves.correspond(c1, c2, rule=correspondence)
+    geo = frame_geometry(p, q, w1, w2, t, width=dcfg["width"], falloff=tuple(dcfg["falloff"]))
+    conserve = dcfg["conserve_mass"]
+    # each input alone: the other weighted 0 (t = 0 or 1 keeps only one map)
+    d1w, _ = view_plane_frame(d1, d2, geo.stations, geo.handles, 0.0, conserve_mass=conserve)
+    d2w, _ = view_plane_frame(d1, d2, geo.stations, geo.handles, 1.0, conserve_mass=conserve)
+    return d1w, d2w, c1.points, c2.points, geo.r
+
+
 def draw(inputs, options, out, name="overview"):
     from clfluid.io.frames import list_frames, read_frame
 
@@ -38,14 +57,17 @@ def draw(inputs, options, out, name="overview"):
     t = float(rec["t"][k])
     i1, i2 = rec["source_index"]["first"][k], rec["source_index"]["second"][k]
     lines = rec["centre_lines"]
-    p = np.asarray(lines["control_points_first"][k])
-    q = np.asarray(lines["control_points_second"][k])
-    r = np.asarray(lines["intermediate"][k])
     dcfg = rec["config"]["deformation"]
     d1 = density(one(inputs, "first"), i1)
     d2 = density(one(inputs, "second"), i2)
-    d1w = deformed(d1, p, r, dcfg["variant"], dcfg["alpha"])
-    d2w = deformed(d2, q, r, dcfg["variant"], dcfg["alpha"])
+    if dcfg.get("method", "mls") == "tube":
+        d1w, d2w, p, q, r = tube_deformed(d1, d2, lines, k, t, dcfg, rec["config"]["centre_lines"]["correspondence"])
+    else:
+        p = np.asarray(lines["control_points_first"][k])
+        q = np.asarray(lines["control_points_second"][k])
+        r = np.asarray(lines["intermediate"][k])
+        d1w = deformed(d1, p, r, dcfg["variant"], dcfg["alpha"])
+        d2w = deformed(d2, q, r, dcfg["variant"], dcfg["alpha"])
     blend = read_frame(list_frames(interp_dir)[k]).density
     recomputed = (1 - t) * d1w.astype(np.float64) + t * d2w
     diff = float(np.abs(recomputed - blend).max())

@@ -17,7 +17,7 @@ from clfluid.experiment.plan import load_plan
 
 REPO = Path(__file__).resolve().parents[1]
 SIM = REPO / "experiments" / "simulations" / "wind_paper.yaml"
-INTERP = REPO / "experiments" / "interpolations" / "wind_smoke.yaml"
+INTERP = REPO / "experiments" / "interpolations" / "wind_smoke_paper.yaml"
 TINY = ["--set", "simulate.grid.resolution=[24, 24, 12]", "--set", "simulate.grid.cell_size=0.04",
         "--set", "simulate.time.dt=0.08", "--set", "simulate.time.steps=8"]
 

@@ -44,16 +44,10 @@ def two_plumes(tmp_path_factory):
 
 
 def interp_config(root, **extra):
-    text = f"""
-    name: test
-    inputs: {{first: {root / 'calm'}, second: {root / 'windy'}}}
-    centre_lines: {{first: auto, second: auto, control_points: 16}}
-    t: {{kind: constant, value: 0.5}}
-    speed: {{mode: none}}
-    """
-    data = textwrap.dedent(text)
-    for key, value in extra.items():
-        data += f"{key}: {value}\n"
+    lines = {"name": "test", "inputs": f"{{first: {root / 'calm'}, second: {root / 'windy'}}}",
+             "centre_lines": "{first: auto, second: auto, control_points: 16}",
+             "t": "{kind: constant, value: 0.5}", "speed": "{mode: none}", **extra}
+    data = "".join(f"{key}: {value}\n" for key, value in lines.items())
     path = root / "interp.yaml"
     path.write_text(data)
     return path
@@ -64,13 +58,25 @@ def mean_x(line, y_lo, y_hi):
     return float(line[sel, 0].mean())
 
 
-def test_interpolated_plume_lies_between_its_inputs(two_plumes, tmp_path):
+#: the default (tracked curves, tube deformation) and the paper's setting (rows, rigid MLS)
+SETTINGS = {"tube": {}, "mls": {"deformation": "{method: mls}",
+                                "centre_lines": "{first: auto, second: auto, control_points: 16, "
+                                                "auto: {method: rows, threshold: 0.02}}"}}
+
+
+@pytest.mark.parametrize("method", ["tube", "mls"])
+def test_interpolated_plume_lies_between_its_inputs(two_plumes, tmp_path, method):
     root = two_plumes
-    res = clfluid("interpolate", str(interp_config(root)), "--out", str(tmp_path / "mid"), "--no-progress")
+    res = clfluid("interpolate", str(interp_config(root, **SETTINGS[method])), "--out", str(tmp_path / "mid"),
+                  "--no-progress")
     assert res.returncode == 0, res.stderr
     rec = json.loads((tmp_path / "mid" / "run.json").read_text())
     assert rec["frames"]["count"] == 24 and rec["t"] == [0.5] * 24
-    assert len(rec["centre_lines"]["intermediate"][0]) == 16
+    if method == "mls":
+        assert len(rec["centre_lines"]["intermediate"][0]) == 16
+    else:
+        assert len(rec["centre_lines"]["intermediate"][0]) >= 3
+        assert rec["diagnostics"]["max_fold_fraction"] == 0.0
     last = [read_frame(list_frames(root / name)[-1]).density for name in ("calm", "windy")]
     mid = read_frame(list_frames(tmp_path / "mid")[-1]).density
     lines = [extract(d) for d in last + [mid]]

@@ -39,9 +39,15 @@ def inputs(tmp_path_factory):
     return _plume_frames(root, "a", 5.0, 0.0), _plume_frames(root, "b", 4.0, 0.3)
 
 
-def _config(tmp_path, a, b, per_frame=True, **extra):
+#: the paper's setting (rows + MLS) and the default (tracked curves + tube)
+METHODS = {"mls": "{method: rows, threshold: 0.02, per_frame: %s}", "tube": "{method: track, per_frame: %s}"}
+
+
+def _config(tmp_path, a, b, per_frame=True, method="mls", **extra):
+    auto = METHODS[method] % str(per_frame).lower()
     text = (f"name: pipe\ninputs: {{first: {a}, second: {b}}}\n"
-            f"centre_lines: {{first: auto, second: auto, control_points: 8, auto: {{per_frame: {str(per_frame).lower()}}}}}\n"
+            f"centre_lines: {{first: auto, second: auto, control_points: 8, auto: {auto}}}\n"
+            f"deformation: {{method: {method}}}\n"
             "t: {kind: ramp, start: 0.0, end: 1.0}\n"
             "speed: {mode: paper, v1: 2.0, v2: 1.0}\n")   # fractional frames of the first input
     for k, v in extra.items():
@@ -49,6 +55,14 @@ def _config(tmp_path, a, b, per_frame=True, **extra):
     path = tmp_path / "interp.yaml"
     path.write_text(text)
     return load_interpolation_config(path)
+
+
+def _lines(rec):
+    """What a run recorded of its centre lines (MLS control points, or tube curves)."""
+    c = rec["centre_lines"]
+    if "curves_first" in c:
+        return [c["curves_first"], c["curves_second"]]
+    return [c["control_points_first"], c["control_points_second"]]
 
 
 def test_writer_writes_every_frame_in_order(tmp_path, rng):
@@ -98,9 +112,10 @@ def test_reader_delivers_in_plan_order_and_raises_at_the_failing_frame(reader_cl
     r2.close()
 
 
+@pytest.mark.parametrize("method", ["mls", "tube"])
 @pytest.mark.parametrize("per_frame", [True, False])
-def test_threaded_and_serial_io_give_the_same_frames(rt, tmp_path, inputs, per_frame):
-    cfg = _config(tmp_path, *inputs, per_frame=per_frame)
+def test_threaded_and_serial_io_give_the_same_frames(rt, tmp_path, inputs, per_frame, method):
+    cfg = _config(tmp_path, *inputs, per_frame=per_frame, method=method)
     recs = {}
     for threads in (True, False):
         out = tmp_path / f"out_{threads}"
@@ -110,8 +125,7 @@ def test_threaded_and_serial_io_give_the_same_frames(rt, tmp_path, inputs, per_f
     assert len(a) == 6
     for pa, pb in zip(a, b):
         np.testing.assert_array_equal(read_frame(pa).density, read_frame(pb).density)
-    for key in ("control_points_first", "control_points_second"):
-        assert recs[True]["centre_lines"][key] == recs[False]["centre_lines"][key]
+    assert _lines(recs[True]) == _lines(recs[False])
     idx = recs[True]["source_index"]["first"]
     assert idx[1] == 0.5                       # the fractional-frame blend was exercised
     # the frames are the interpolation, not a copy of an input: t = 0 gives input a's
@@ -214,18 +228,19 @@ def test_load_plan_keeps_every_frame_until_its_warp_under_lookahead(lookahead, r
         _load_plan(seqs, indices, 2 * protect - 1, protect)
 
 
+@pytest.mark.parametrize("method", ["mls", "tube"])
 @pytest.mark.parametrize("per_frame", [True, False])
-def test_lookahead_does_not_change_the_frames(rt, tmp_path, inputs, monkeypatch, per_frame):
+def test_lookahead_does_not_change_the_frames(rt, tmp_path, inputs, monkeypatch, per_frame, method):
     """Loading ahead only reorders the queue: lookahead 0, 1 and 2 give the same bits."""
     from clfluid.deform import runner
 
-    cfg = _config(tmp_path, *inputs, per_frame=per_frame)
+    cfg = _config(tmp_path, *inputs, per_frame=per_frame, method=method)
     got = {}
     for la in (0, 1, 2):
         monkeypatch.setattr(runner, "LOOKAHEAD", la)
         out = tmp_path / f"la{la}"
         rec = run_interpolation(cfg, out, rt, progress=False, io_threads=la != 1)
-        got[la] = ([read_frame(p).density for p in list_frames(out)], rec["centre_lines"]["control_points_first"])
+        got[la] = ([read_frame(p).density for p in list_frames(out)], _lines(rec))
     for la in (1, 2):
         assert got[la][1] == got[0][1]
         for a, b in zip(got[0][0], got[la][0]):

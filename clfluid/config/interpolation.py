@@ -27,10 +27,14 @@ class InputsConfig:
 
 @dataclass(frozen=True)
 class AutoLineConfig:
-    threshold: float = _f(0.02, "rows whose integrated density exceeds this fraction of the densest row's form the line", exclusive_min=0.0, max=1.0)
-    smooth: float = _f(2.0, "Gaussian smoothing of the line, in rows", min=0.0)
-    axis: str = _f("y", "y: one point per height row (rising plumes); x: one per column (trailing smoke)", choices=("x", "y"))
-    per_frame: bool = _f(False, "extract from every frame (true) or once from the time-averaged density (false)")
+    method: str = _f("track", "track: follow the plume from its source in any direction, to where the smoke ends or leaves the grid (clfluid/deform/curves.py); rows: one density-weighted point per height row or column (axis), the paper's setting", choices=("track", "rows"))
+    threshold: float = _f(0.1, "track: the curve ends where the smoke's line density falls below this fraction of its largest; rows: rows whose integrated density exceeds this fraction of the densest row's form the line (the paper's setting uses 0.02)", exclusive_min=0.0, max=1.0)
+    smooth: float = _f(2.0, "Gaussian smoothing of the line, in rows (rows) or stations (track)", min=0.0)
+    axis: str = _f("y", "rows only: y, one point per height row (rising plumes); x, one per column (trailing smoke)", choices=("x", "y"))
+    per_frame: bool = _f(True, "extract from every frame (true) or once from the time-averaged density (false)")
+    start: Optional[tuple[float, float]] = _f(None, "track: where each curve starts, (x, y) in cells (null: the input simulation's first source, where it is at that frame)")
+    half_width: float = _f(0.15, "track: how far across the curve a cross-section looks, as a fraction of the view plane's larger side", exclusive_min=0.0, max=1.0)
+    min_radius: float = _f(0.125, "track: the tightest bend the curve may take, radius as a fraction of the view plane's larger side (a plume's rolled-up cap is not followed)", exclusive_min=0.0)
 
 
 @dataclass(frozen=True)
@@ -38,13 +42,24 @@ class CentreLinesConfig:
     first: Any = _f("auto", "D1's centre line: 'auto', a polyline [[x, y], ...] in cells, or key frames [{frame: F, line: [[x, y], ...]}, ...]")
     second: Any = _f("auto", "D2's centre line, same forms")
     auto: AutoLineConfig = _f(AutoLineConfig(), "how 'auto' lines are extracted")
-    control_points: int = _f(32, "n: control points per line, equally spaced in arc length", min=2)
+    control_points: int = _f(32, "mls: n control points per line, equally spaced in arc length", min=2)
+    correspondence: str = _f("fraction", "tube: which stations of the two curves meet: fraction, the same fraction of each curve's length, a curve that leaves the grid counting as at least as long as the other; arc, the same arc length from the source, the shorter curve continued straight", choices=("fraction", "arc"))
+    step: float = _f(1.0, "tube: spacing of the curves' stations, cells", exclusive_min=0.0)
 
 
 @dataclass(frozen=True)
 class DeformationConfig:
-    variant: str = _f("rigid", "MLS variant: rigid (the paper's), similarity or affine", choices=("rigid", "similarity", "affine"))
-    alpha: float = _f(1.0, "weight exponent alpha of w_i = 1 / |p_i - v|^(2 alpha)", exclusive_min=0.0)
+    method: str = _f("tube", "tube: each cell keeps its station, side and distance along the centre curves, fold-free near them (clfluid/deform/tube.py); mls: the paper's moving-least-squares map over control points", choices=("tube", "mls"))
+    variant: str = _f("rigid", "mls: variant, rigid (the paper's), similarity or affine", choices=("rigid", "similarity", "affine"))
+    alpha: float = _f(1.0, "mls: weight exponent alpha of w_i = 1 / |p_i - v|^(2 alpha)", exclusive_min=0.0)
+    width: bool = _f(True, "tube: scale each input's distances from its curve to the in-between plume's width (widths measured along the curves)")
+    conserve_mass: bool = _f(True, "tube: weight each warped input by its map's area change |det J|, so the blend's mass is the blend of the inputs' masses")
+    falloff: tuple[float, float] = _f((3.0, 6.0), "tube: [inner, outer] distances from the curve, in plume widths (standard deviations across the curve): the tube rule holds within inner and gives way to a smooth translation by outer", exclusive_min=0.0)
+    space: str = _f("view-plane", "view-plane: one 2D map applied to every depth slice (the paper's); volume: a 3D map on 3D centre curves (depth motion)", choices=("view-plane", "volume"))
+
+    def validate(self):
+        if self.falloff[1] <= self.falloff[0]:
+            raise ValueError(("falloff", f"expected inner < outer, got {list(self.falloff)}"))
 
 
 @dataclass(frozen=True)
@@ -69,7 +84,7 @@ class TScheduleConfig:
 
 @dataclass(frozen=True)
 class SpeedConfig:
-    mode: str = _f("paper", "none: frame k of both; paper: D1 played at v2/v1 times its speed (section 6.2); interpolated: both resampled to (1 - t) v1 + t v2", choices=("none", "paper", "interpolated"))
+    mode: str = _f("none", "none: frame k of both, the same simulated time (the best measured for inputs whose sources start together: docs/validation.md); paper: D1 played at v2/v1 times its speed (section 6.2), v from the probe; interpolated: both resampled to (1 - t) v1 + t v2", choices=("none", "paper", "interpolated"))
     v1: Optional[float] = _f(None, "D1's mean probe speed, m/s (null: read from its run.json)", exclusive_min=0.0)
     v2: Optional[float] = _f(None, "D2's mean probe speed, m/s (null: read from its run.json)", exclusive_min=0.0)
 

@@ -49,7 +49,14 @@ class Curve:
 
     def to_record(self) -> dict:
         return {"points": np.round(self.points, 4).tolist(), "width": np.round(self.width, 4).tolist(),
-                "end": self.end, "length": self.length}
+                "end": self.end, "length": self.length, "step": self.step}
+
+    @classmethod
+    def from_record(cls, rec) -> "Curve":
+        """The curve :meth:`to_record` wrote (to 4 decimals; without its masses)."""
+        pts = np.asarray(rec["points"], np.float64)
+        return cls(pts, np.asarray(rec["width"], np.float64), np.zeros(len(pts)), rec["end"],
+                   float(rec.get("step", 1.0)))
 
 
 def _bilinear(image, x, y):
@@ -65,6 +72,40 @@ def _bilinear(image, x, y):
             ok = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
             out += np.where(ok, image[np.clip(j, 0, ny - 1), np.clip(i, 0, nx - 1)], 0.0) * wx * wy
     return out
+
+
+def cross_section(image, centre, direction, offsets):
+    """The smoke across a curve: ``image`` sampled along the normal of unit
+    ``direction`` through ``centre`` at signed ``offsets`` (cells, spacing 0.5).
+    Returns ``(mass, mean offset, width, normal)``: the line density, the
+    density-weighted offset, its standard deviation and the unit normal."""
+    n = np.array([-direction[1], direction[0]])
+    vals = _bilinear(image, centre[0] + offsets * n[0], centre[1] + offsets * n[1])
+    m = vals.sum()
+    if not m > 0:
+        return 0.0, 0.0, 0.0, n
+    mu = (vals * offsets).sum() / m
+    var = max((vals * (offsets - mu) ** 2).sum() / m, 0.0)
+    return m * 0.5, mu, np.sqrt(var), n
+
+
+def measured(image, polyline, *, half_width, step=1.0, smooth=2.0) -> Curve:
+    """A given polyline (by hand or key-framed) as a :class:`Curve`: stations at
+    ``step`` from its first point, the width of the smoke of ``image`` across it at
+    each station; it is ``"leaving"`` when its last point lies within a cell of the
+    view plane's edge."""
+    img = np.clip(np.asarray(image, np.float64), 0.0, None)
+    ny, nx = img.shape
+    pts = resample_stations(polyline, step)
+    offsets = np.arange(-half_width, half_width + 1e-9, 0.5)
+    tang = np.gradient(pts, axis=0)
+    tang /= np.maximum(np.linalg.norm(tang, axis=1, keepdims=True), 1e-12)
+    sec = [cross_section(img, c, d, offsets) for c, d in zip(pts, tang)]
+    width = _smooth(np.array([w for _, _, w, _ in sec]), smooth)
+    mass = np.array([m for m, _, _, _ in sec])
+    x, y = pts[-1]
+    end = "leaving" if min(x, y, nx - x, ny - y) <= 1.0 else "ended"
+    return Curve(pts, width, mass, end, step)
 
 
 def _inside(p, nx, ny):
@@ -114,8 +155,6 @@ def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max
     if img.ndim != 2:
         raise CentreLineError(f"image: expected a 2D depth-integrated image (ny, nx), got shape {img.shape}")
     ny, nx = img.shape
-    if not img.max() > 0:
-        raise CentreLineError("image: holds no smoke, so it has no centre curve")
     if not half_width > 0 or not step > 0:
         raise CentreLineError(f"half_width and step: expected positive cell counts, got {half_width!r}, {step!r}")
     c = np.asarray(start, np.float64)
@@ -131,14 +170,7 @@ def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max
     cos_max, sin_max = np.cos(max_turn), np.sin(max_turn)
 
     def section(centre, direc):
-        n = np.array([-direc[1], direc[0]])
-        vals = _bilinear(img, centre[0] + offsets * n[0], centre[1] + offsets * n[1])
-        m = vals.sum()
-        if not m > 0:
-            return 0.0, 0.0, 0.0, n
-        mu = (vals * offsets).sum() / m
-        var = max((vals * (offsets - mu) ** 2).sum() / m, 0.0)
-        return m * 0.5, mu, np.sqrt(var), n
+        return cross_section(img, centre, direc, offsets)
 
     m0, _, w0, _ = section(c, d)
     widths.append(w0)
@@ -174,7 +206,12 @@ def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max
         masses.append(m)
         d = v
     if len(pts) < 3:
-        raise CentreLineError(f"image: the smoke from ({c[0]:.3g}, {c[1]:.3g}) spans fewer than 3 stations")
+        # a puff that has not risen yet (or no smoke at all): a stub along the start
+        # direction, so the deformation stays defined; the deformation of a stub by a
+        # stub is close to the identity
+        stub = c + step * np.arange(3)[:, None] * d
+        w = np.full(3, widths[0] if widths[0] > 0 else 1.0)
+        return Curve(stub, w, np.full(3, masses[0]), "ended", step, {"stub": True})
     pts = np.array(pts)
     sm = np.stack([_smooth(pts[:, 0], smooth), _smooth(pts[:, 1], smooth)], axis=1)
     sm[0] = pts[0]

@@ -34,14 +34,15 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+import pyopencl as cl
 import pyopencl.array as cla
 
 from clfluid.config.interpolation import InterpolationConfig
 from clfluid.config.loader import ConfigError, to_dict
-from clfluid.deform import centre_line as cl_line
 from clfluid.deform import speed as speed_mod
 from clfluid.deform.centroids import FrameKernels
 from clfluid.deform.interpolate import Interpolator
+from clfluid.deform.line_sources import line_source
 from clfluid.io.atomic import staged_folder
 from clfluid.io.frames import FrameError, frame_name, list_frames, read_frame
 from clfluid.io.run_folder import (
@@ -118,6 +119,25 @@ class InputSequence:
     def mean_speed(self):
         return self.record.get("probe", {}).get("mean_speed_m_s")
 
+    def source_xy(self, index):
+        """Where the simulation's first source is at (fractional) frame ``index``, in
+        view-plane cells ``(x, y)``, or None when the run records no source. Frame ``i``
+        of a simulation is taken after step ``(i + 1) * save_every``."""
+        cfg = self.record.get("config") or {}
+        sources = cfg.get("sources") or []
+        try:
+            h = float(cfg["grid"]["cell_size"])
+            dt = float(cfg["time"]["dt"])
+            every = int(cfg["time"].get("save_every", 1))
+            centre = np.asarray(sources[0]["centre"], np.float64)
+            moving = np.asarray(sources[0].get("moving_velocity", (0.0, 0.0, 0.0)), np.float64)
+        except (KeyError, IndexError, TypeError, ValueError):
+            return None
+        time = (float(index) + 1.0) * every * dt
+        pos = (centre + moving * time) / h
+        _, ny, nx = self.shape
+        return np.array([min(max(pos[0], 0.0), nx), min(max(pos[1], 0.0), ny)])
+
 
 def _t_values(cfg: InterpolationConfig, n: int) -> np.ndarray:
     t = cfg.t
@@ -153,56 +173,6 @@ def _schedule(cfg, n1, n2, v1, v2):
     return t, sched.index1, sched.index2
 
 
-def _lines(spec, seq: InputSequence, cfg: InterpolationConfig, label, src, fk):
-    """A function frame_index -> control points (n, 2), and a description for run.json."""
-    n = cfg.centre_lines.control_points
-    _, ny, nx = seq.shape
-    key = f"centre_lines.{label}"
-    auto = cfg.centre_lines.auto
-
-    def checked(points, what):
-        try:
-            cl_line.check_inside(points, nx, ny, f"{key}{what}")
-        except cl_line.CentreLineError as exc:
-            raise ConfigError(src, None, str(exc)) from None
-        return points
-
-    if spec == "auto":
-        if auto.per_frame:
-            def line_at(index, field):   # the depth profile on the device, the line on the host
-                mass, centroid = fk.row_centroids(field, axis=auto.axis)
-                return line_from(mass, centroid)
-
-            def line_from(mass, centroid):
-                return cl_line.resample(cl_line.line_from_profile(
-                    mass, centroid, threshold=auto.threshold, smooth=auto.smooth, axis=auto.axis), n)
-            line_at.from_profile = line_from   # the runner computes the profile itself
-            return line_at, {"kind": "auto", "per_frame": True}
-        total = np.zeros(seq.shape)
-        for i in range(len(seq)):
-            total += seq.frame(i)
-        try:
-            poly = cl_line.extract(total / len(seq), threshold=auto.threshold, smooth=auto.smooth, axis=auto.axis)
-        except cl_line.CentreLineError as exc:
-            raise ConfigError(src, key, f"auto extraction from {seq.dir}: {exc}") from None
-        pts = cl_line.resample(poly, n)
-        return (lambda index, field: pts), {"kind": "auto", "per_frame": False, "polyline": poly.tolist()}
-    try:
-        if isinstance(spec, (list, tuple)) and spec and isinstance(spec[0], dict):
-            keys = []
-            for i, item in enumerate(spec):
-                if set(item) != {"frame", "line"}:
-                    raise ConfigError(src, f"{key}[{i}]", f"expected keys frame and line, got {sorted(item)}")
-                keys.append((item["frame"], checked(cl_line.as_polyline(item["line"], f"{key}[{i}].line"), f"[{i}]")))
-            kf = cl_line.KeyframedLine(keys, key)
-            return (lambda index, field: kf.at(index, n)), {"kind": "keys", "keys": [[f, np.asarray(l).tolist()] for f, l in keys]}
-        poly = checked(cl_line.as_polyline(spec, key), "")
-    except cl_line.CentreLineError as exc:
-        raise ConfigError(src, None, str(exc)) from None
-    pts = cl_line.resample(poly, n)
-    return (lambda index, field: pts), {"kind": "polyline", "polyline": poly.tolist()}
-
-
 def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", overwrite=False, progress=True,
                       io_threads=True) -> dict:
     """Deform and blend ``cfg.inputs`` into folder ``out``; returns the run record.
@@ -232,8 +202,8 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
         raise ConfigError(src, "frames", f"{cfg.frames} output frames would read past the inputs' "
                                          f"{len(s1)} and {len(s2)} frames at these speeds")
     fk = FrameKernels(rt)
-    line1, desc1 = _lines(cfg.centre_lines.first, s1, cfg, "first", src, fk)
-    line2, desc2 = _lines(cfg.centre_lines.second, s2, cfg, "second", src, fk)
+    src1 = line_source(cfg.centre_lines.first, s1, cfg, "first", src)
+    src2 = line_source(cfg.centre_lines.second, s2, cfg, "second", src)
 
     out = Path(out)
     if out.exists() and any(out.iterdir()) and not overwrite:
@@ -241,8 +211,8 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
     # Frames go to a staging folder beside DIR, renamed into place only when every frame
     # is written: an input frame found broken half-way leaves DIR untouched.
     with staged_folder(out) as stage:
-        rec = _interpolate_into(cfg, stage, rt, fk, s1, s2, v1, v2, t_all, index1, index2, line1, line2,
-                                desc1, desc2, progress, t_start, io_threads)
+        rec = _interpolate_into(cfg, stage, rt, fk, s1, s2, v1, v2, t_all, index1, index2, src1, src2,
+                                progress, t_start, io_threads)
     return rec
 
 
@@ -311,175 +281,303 @@ def blend_profiles(mass_lo, centroid_lo, mass_hi, centroid_hi, w):
 LOOKAHEAD = 2
 
 
-def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, line1, line2, desc1, desc2,
-                      progress, t_start, io_threads=True, lookahead=None):
-    """The frame loop.
+class FrameLoop:
+    """The frame loop of one interpolation, its state in one object and each step a
+    method: :meth:`issue` (read, upload and analyse the input frames an output frame
+    needs), :meth:`analysis` (an input's profile or image at an output frame),
+    :meth:`fields` (the inputs on the device, fractional frames blended),
+    :meth:`deform` (the deformation and blend of one output frame) and :meth:`emit`
+    (its read-back and write); :meth:`run` drives them.
 
     Input frames are read by a reader thread (each once, in the order needed) and
     uploaded without blocking into a few device slots per sequence; output frames are
     read back without blocking into host buffers that a writer thread writes once the
     read-back completes (:mod:`clfluid.deform.pipeline`).
 
-    Per-frame centre lines: the depth profile (per line of the view plane the mass and
-    the first moment of the depth-integrated image) is computed ONCE per input frame,
-    right after its upload, and read back without blocking (2 x 100 floats). The
-    profile of a fractional frame ``(1 - s) D[i] + s D[i + 1]`` is the same blend of
-    the two frames' mass and moment, on the host in float64 (the depth integral and the
-    line sums are linear; for non-negative densities, as the simulator writes, this is
-    the profile of the blended field up to float rounding; a negative density counts
+    Per-frame centre lines need, per input frame, either the depth profile (per line of
+    the view plane the mass and first moment of the depth-integrated image: the paper's
+    ``rows`` extraction) or the depth-integrated image itself (curve tracking, and the
+    tube deformation's width measurement). Either is computed ONCE per input frame,
+    right after its upload, and read back without blocking. That of a fractional frame
+    ``(1 - s) D[i] + s D[i + 1]`` is the same blend of the two frames' (the depth
+    integral and the line sums are linear; for non-negative densities, as the
+    simulator writes, this is exact up to float rounding; a negative density counts
     as 0 in each input frame's integral instead of in the blend's).
 
     Loads run ``lookahead`` output frames ahead: after frame ``k``'s warp is enqueued,
-    the input frames of frame ``k + lookahead`` are read, uploaded and profiled. With
-    ``lookahead = 2`` the profiles frame ``k + 1`` needs were queued before frame
-    ``k``'s warp, so the host fits frame ``k + 1``'s lines while the device warps
-    frame ``k``, and the only blocking wait per frame is for those two small profiles.
+    the input frames of frame ``k + lookahead`` are read, uploaded and analysed. With
+    ``lookahead = 2`` the analyses frame ``k + 1`` needs were queued before frame
+    ``k``'s warp, so the host fits frame ``k + 1``'s lines while the device warps frame
+    ``k``, and the only blocking wait per frame is for those small read-backs.
     ``lookahead = 0`` loads each frame's inputs when it starts (device idle while the
     host fits lines).
     """
-    import pyopencl as cl
-    from tqdm import tqdm
 
-    from clfluid.deform.interpolate import frame_handles
-    from clfluid.deform.pipeline import (
-        FrameReader,
-        FrameWriter,
-        SerialReader,
-        SerialWriter,
-    )
+    def __init__(self, cfg, rt, fk, seqs, t_all, indices, sources, *, io_threads=True, lookahead=None):
+        from clfluid.deform.pipeline import FrameReader, FrameWriter, SerialReader, SerialWriter
 
-    seqs, lines = (s1, s2), (line1, line2)
-    n = cfg.centre_lines.control_points
-    axis = cfg.centre_lines.auto.axis
-    per_frame_lines = [getattr(fn, "from_profile", None) for fn in lines]
-    interp = Interpolator(rt, s1.shape, variant=cfg.deformation.variant, alpha=cfg.deformation.alpha)
-    q = rt.queue
-    _, ny, nx = s1.shape
-    n_out = len(t_all)
-    lookahead = max(0, int(LOOKAHEAD if lookahead is None else lookahead))
-    protect = max(1, lookahead)
-    capacity = 2 * protect + 1
-    slots = [[cla.empty(q, s1.shape, np.float32) for _ in range(capacity)] for _ in seqs]
-    lerped = [cla.empty(q, s1.shape, np.float32) for _ in seqs]
-    result = cla.empty(q, s1.shape, np.float32)
-    image = cla.empty(q, (ny, nx), np.float32)
-    n_lines = ny if axis == "y" else nx
-    # per sequence and slot: the device profile of the frame in that slot
-    dev_profiles = [[(cla.empty(q, (n_lines,), np.float32), cla.empty(q, (n_lines,), np.float32))
-                     for _ in range(capacity)] if per_frame_lines[j] is not None else None
-                    for j in range(len(seqs))]
-    profiles = [{}, {}]          # per sequence: frame index -> (events, mass, centroid) on the host
-    in_slot = [[None] * capacity for _ in seqs]
-    loads, plan = _load_plan(seqs, (index1, index2), capacity, protect)
+        self.cfg, self.rt, self.fk, self.q = cfg, rt, fk, rt.queue
+        self.seqs, self.t_all, self.indices, self.sources = seqs, t_all, indices, sources
+        self.shape = seqs[0].shape
+        _, ny, nx = self.shape
+        self.n_out = len(t_all)
+        self.axis = cfg.centre_lines.auto.axis
+        self.n_lines = ny if self.axis == "y" else nx
+        self.lookahead = max(0, int(LOOKAHEAD if lookahead is None else lookahead))
+        protect = max(1, self.lookahead)
+        capacity = 2 * protect + 1
+        q = self.q
+        self.slots = [[cla.empty(q, self.shape, np.float32) for _ in range(capacity)] for _ in seqs]
+        self.lerped = [cla.empty(q, self.shape, np.float32) for _ in seqs]
+        self.result = cla.empty(q, self.shape, np.float32)
+        # one device image serves every analysis: the queue is in order, so its read-back
+        # completes before the next depth integral overwrites it
+        self.image = cla.empty(q, (ny, nx), np.float32)
+        # per sequence and slot: the device profile of the frame in that slot
+        self.dev_profiles = [[(cla.empty(q, (self.n_lines,), np.float32), cla.empty(q, (self.n_lines,), np.float32))
+                              for _ in range(capacity)] if src.needs == "profile" else None for src in sources]
+        self.analyses = [{}, {}]     # per sequence: frame index -> (events, host arrays)
+        self.in_slot = [[None] * capacity for _ in seqs]
+        self.loads, self.plan = _load_plan(seqs, indices, capacity, protect)
+        self.threaded = bool(io_threads)
+        self.reader = (FrameReader if self.threaded else SerialReader)(
+            [((j, i), (lambda seq=seqs[j], i=i: seq.read(i))) for j, i, _ in self.loads], depth=4)
+        self.writer = (FrameWriter if self.threaded else SerialWriter)(depth=3)
+        # pyopencl's transfer events keep the host array alive and wait for the transfer
+        # when dropped, so every non-blocking copy's event is kept until it is complete
+        self.uploads = []
+        self.wait_s = 0.0
+        self.n_loaded = 0
+        self.deformer = (TubeFrames if cfg.deformation.method == "tube" else MLSFrames)(self)
 
-    static_handles = None
-    if not any(per_frame_lines):   # every frame's lines are known: one upload for all of them
-        lines_p = [np.asarray(line1(index1[k], None)) for k in range(n_out)]
-        lines_q = [np.asarray(line2(index2[k], None)) for k in range(n_out)]
-        static_handles = cla.to_device(q, np.concatenate(
-            [frame_handles(lines_p[k], lines_q[k], float(t_all[k])) for k in range(n_out)]))
-    else:
-        lines_p, lines_q = [], []
+    # -- input frames ---------------------------------------------------------------
+    def _analyse(self, j, i, slot):
+        """Queue the profile or image of input frame ``i`` (in ``slot``) and its read-back."""
+        needs = self.sources[j].needs
+        if needs is None:
+            return
+        field = self.slots[j][slot]
+        if needs == "profile":
+            mass_d, cen_d = self.dev_profiles[j][slot]
+            self.fk.depth_integral(field, out=self.image)
+            self.fk.line_centroids(self.image, self.axis, out=(mass_d, cen_d))
+            host = (np.empty(self.n_lines, np.float32), np.empty(self.n_lines, np.float32))
+            events = (cl.enqueue_copy(self.q, host[0], mass_d.data, is_blocking=False),
+                      cl.enqueue_copy(self.q, host[1], cen_d.data, is_blocking=False))
+        else:
+            self.fk.depth_integral(field, out=self.image)
+            host = (np.empty(self.image.shape, np.float32),)
+            events = (cl.enqueue_copy(self.q, host[0], self.image.data, is_blocking=False),)
+        self.analyses[j][i] = (events, host)
 
-    threaded = bool(io_threads)
-    reader = (FrameReader if threaded else SerialReader)(
-        [((j, i), (lambda seq=seqs[j], i=i: seq.read(i))) for j, i, _ in loads], depth=4)
-    writer = (FrameWriter if threaded else SerialWriter)(depth=3)
-    # pyopencl's transfer events keep the host array alive and wait for the transfer
-    # when dropped, so every non-blocking copy's event is kept until it is complete
-    uploads = []               # (event, host array) of uploads not known to be complete
-    wait_s = 0.0
-    n_loaded = 0
-
-    def issue(f):
-        """Read, upload and profile the input frames output frame f needs first."""
-        nonlocal n_loaded, wait_s
-        for _ in range(plan[f][-1][0] - n_loaded):
-            j, i, slot = loads[n_loaded]
-            if not threaded:
-                q.finish()     # serial: no device work hides behind the read (see compute_s)
+    def issue(self, f):
+        """Read, upload and analyse the input frames output frame ``f`` needs first."""
+        for _ in range(self.plan[f][-1][0] - self.n_loaded):
+            j, i, slot = self.loads[self.n_loaded]
+            if not self.threaded:
+                self.q.finish()     # serial: no device work hides behind the read (see compute_s)
             t0 = _time.perf_counter()
-            host = reader.get((j, i))
-            wait_s += _time.perf_counter() - t0
-            uploads.append((cl.enqueue_copy(q, slots[j][slot].data, host, is_blocking=False), host))
-            profiles[j].pop(in_slot[j][slot], None)      # the evicted frame's profile
-            in_slot[j][slot] = i
-            if dev_profiles[j] is not None:
-                mass_d, cen_d = dev_profiles[j][slot]
-                fk.depth_integral(slots[j][slot], out=image)
-                fk.line_centroids(image, axis, out=(mass_d, cen_d))
-                mass_h, cen_h = np.empty(n_lines, np.float32), np.empty(n_lines, np.float32)
-                ev_m = cl.enqueue_copy(q, mass_h, mass_d.data, is_blocking=False)
-                ev_c = cl.enqueue_copy(q, cen_h, cen_d.data, is_blocking=False)
-                profiles[j][i] = ((ev_m, ev_c), mass_h, cen_h)
-            n_loaded += 1
+            host = self.reader.get((j, i))
+            self.wait_s += _time.perf_counter() - t0
+            self.uploads.append((cl.enqueue_copy(self.q, self.slots[j][slot].data, host, is_blocking=False), host))
+            self.analyses[j].pop(self.in_slot[j][slot], None)      # the evicted frame's
+            self.in_slot[j][slot] = i
+            self._analyse(j, i, slot)
+            self.n_loaded += 1
 
-    def profile_at(j, k):
-        """(mass, centroid) float64 of sequence j's (fractional) frame at output frame k."""
-        w = plan[k][j][3]
-        i0, _ = seqs[j].split((index1, index2)[j][k])
+    def analysis(self, j, k):
+        """Sequence ``j``'s analysis at output frame ``k`` (a fractional frame's is the
+        blend of its two frames'): ``(mass, centroid)`` float64 for ``profile``, the
+        depth-integrated image float64 for ``image``, None when nothing is needed."""
+        needs = self.sources[j].needs
+        if needs is None:
+            return None
+        w = self.plan[k][j][3]
+        i0, _ = self.seqs[j].split(self.indices[j][k])
         parts = []
-        for i in ([i0, i0 + 1] if w else [i0, i0]):
-            events, mass_h, cen_h = profiles[j][i]
+        for i in ([i0, i0 + 1] if w else [i0]):
+            events, host = self.analyses[j][i]
             cl.wait_for_events(list(events))
-            parts += [mass_h, cen_h]
-        return blend_profiles(*parts, w)
+            parts.append(host)
+        if needs == "profile":
+            lo = parts[0]
+            hi = parts[1] if w else parts[0]
+            return blend_profiles(lo[0], lo[1], hi[0], hi[1], w)
+        img = parts[0][0].astype(np.float64)
+        return img if not w else (1.0 - w) * img + w * parts[1][0].astype(np.float64)
 
-    t_loop = _time.perf_counter()
-    try:
-        for f in range(min(lookahead, n_out)):
-            issue(f)
-        for k in tqdm(range(n_out), desc=f"interpolate {cfg.name}", unit="frame", disable=not progress,
-                      dynamic_ncols=True):
-            if lookahead == 0:
-                issue(k)
-            pq = []
-            for j, idx in enumerate((index1, index2)):
-                if per_frame_lines[j] is None:
-                    pq.append(lines[j](idx[k], None))
-                else:
-                    pq.append(per_frame_lines[j](*profile_at(j, k)))
-            uploads[:] = [u for u in uploads if u[0].command_execution_status != cl.command_execution_status.COMPLETE]
-            fields = []
-            for j, (_, lo, hi, w) in enumerate(plan[k]):
-                fields.append(fk.frame_lerp(slots[j][lo], slots[j][hi], w, out=lerped[j]) if w else slots[j][lo])
-            if static_handles is not None:
-                interp.frame_device(fields[0], fields[1], static_handles, 3 * n * k, n, float(t_all[k]), out=result)
-            else:
-                interp.frame(fields[0], fields[1], pq[0], pq[1], float(t_all[k]), out=result)
-                lines_p.append(np.asarray(pq[0]))
-                lines_q.append(np.asarray(pq[1]))
-            host = writer.free_buffer()
-            if host is None:
-                host = np.empty(s1.shape, np.float32)
-            done = cl.enqueue_copy(q, host, result.data, is_blocking=False)
-            if lookahead and k + lookahead < n_out:
-                issue(k + lookahead)       # queued behind this frame's warp
-            if not threaded:
-                done.wait()                # serial: the frame's device work counts as compute
-            t0 = _time.perf_counter()
-            writer.put(out / "frames" / frame_name(k), host, event=done, voxel_size=s1.voxel_size, frame=k,
-                       time=float(k), step=-1)
-            wait_s += _time.perf_counter() - t0
-        q.finish()
-        uploads.clear()
-        for p in profiles:
-            p.clear()
+    def fields(self, k):
+        """The two inputs at output frame ``k`` on the device (fractional: blended)."""
+        out = []
+        for j, (_, lo, hi, w) in enumerate(self.plan[k]):
+            out.append(self.fk.frame_lerp(self.slots[j][lo], self.slots[j][hi], w, out=self.lerped[j])
+                       if w else self.slots[j][lo])
+        return out
+
+    # -- output frames --------------------------------------------------------------
+    def emit(self, k, out_dir):
+        """Read frame ``k`` back without blocking and hand it to the writer."""
+        host = self.writer.free_buffer()
+        if host is None:
+            host = np.empty(self.shape, np.float32)
+        done = cl.enqueue_copy(self.q, host, self.result.data, is_blocking=False)
+        self.deformer.after_readback(k, host, done)
+        if self.lookahead and k + self.lookahead < self.n_out:
+            self.issue(k + self.lookahead)       # queued behind this frame's warp
+        if not self.threaded:
+            done.wait()                          # serial: the frame's device work counts as compute
         t0 = _time.perf_counter()
-        writer.close()
-        tail_s = _time.perf_counter() - t0
-    except BaseException:
-        writer.abort()
-        raise
-    finally:
-        reader.close()
-    loop_s = _time.perf_counter() - t_loop
-    compute_s = loop_s - wait_s - tail_s
-    io_s = reader.busy_s + writer.busy_s
-    io_wait_s = wait_s + tail_s
-    lines_p = [np.asarray(x).tolist() for x in lines_p]
-    lines_q = [np.asarray(x).tolist() for x in lines_q]
+        self.writer.put(out_dir / "frames" / frame_name(k), host, event=done, voxel_size=self.seqs[0].voxel_size,
+                        frame=k, time=float(k), step=-1)
+        self.wait_s += _time.perf_counter() - t0
+
+    def run(self, out_dir, progress=True, label="interpolate"):
+        """All output frames into ``out_dir``; returns the timings (see the module doc)."""
+        from tqdm import tqdm
+
+        t_loop = _time.perf_counter()
+        try:
+            for f in range(min(self.lookahead, self.n_out)):
+                self.issue(f)
+            for k in tqdm(range(self.n_out), desc=label, unit="frame", disable=not progress, dynamic_ncols=True):
+                if self.lookahead == 0:
+                    self.issue(k)
+                data = [self.analysis(j, k) for j in range(len(self.seqs))]
+                self.uploads[:] = [u for u in self.uploads
+                                   if u[0].command_execution_status != cl.command_execution_status.COMPLETE]
+                self.deformer.deform(k, self.fields(k), data)
+                self.emit(k, out_dir)
+            self.q.finish()
+            self.uploads.clear()
+            for a in self.analyses:
+                a.clear()
+            t0 = _time.perf_counter()
+            self.writer.close()
+            tail_s = _time.perf_counter() - t0
+        except BaseException:
+            self.writer.abort()
+            raise
+        finally:
+            self.reader.close()
+        loop_s = _time.perf_counter() - t_loop
+        io_s = self.reader.busy_s + self.writer.busy_s
+        io_wait_s = self.wait_s + tail_s
+        compute_s = loop_s - io_wait_s
+        return {"compute_s": compute_s, "io_s": io_s, "compute_ms_per_frame": 1e3 * compute_s / max(self.n_out, 1),
+                "read_s": self.reader.busy_s, "write_s": self.writer.busy_s, "io_wait_s": io_wait_s,
+                "io_hidden_s": max(io_s - io_wait_s, 0.0), "frame_loop_wall_s": loop_s,
+                "io_threads": self.threaded}
+
+
+class MLSFrames:
+    """The paper's deformation: rigid (or similarity, affine) MLS maps of the control
+    points, both maps in one pass, the fused warp and blend (:class:`Interpolator`).
+    When both lines are known before the loop, every frame's handles go to the device
+    in one upload."""
+
+    def __init__(self, loop):
+        from clfluid.deform.interpolate import frame_handles
+
+        cfg = loop.cfg
+        self.loop = loop
+        self.n = cfg.centre_lines.control_points
+        self.interp = Interpolator(loop.rt, loop.shape, variant=cfg.deformation.variant, alpha=cfg.deformation.alpha)
+        self.lines_p, self.lines_q = [], []
+        self.static = None
+        if all(src.needs is None for src in loop.sources):
+            self.lines_p = [np.asarray(loop.sources[0].line(loop.indices[0][k], None)) for k in range(loop.n_out)]
+            self.lines_q = [np.asarray(loop.sources[1].line(loop.indices[1][k], None)) for k in range(loop.n_out)]
+            self.static = cla.to_device(loop.q, np.concatenate(
+                [frame_handles(self.lines_p[k], self.lines_q[k], float(loop.t_all[k])) for k in range(loop.n_out)]))
+
+    def deform(self, k, fields, data):
+        loop = self.loop
+        t = float(loop.t_all[k])
+        if self.static is not None:
+            self.interp.frame_device(fields[0], fields[1], self.static, 3 * self.n * k, self.n, t, out=loop.result)
+            return
+        p = np.asarray(loop.sources[0].line(loop.indices[0][k], data[0]))
+        q = np.asarray(loop.sources[1].line(loop.indices[1][k], data[1]))
+        self.interp.frame(fields[0], fields[1], p, q, t, out=loop.result)
+        self.lines_p.append(p)
+        self.lines_q.append(q)
+
+    def after_readback(self, k, host, event):
+        pass
+
+    def record(self):
+        t_all = self.loop.t_all
+        lines_p = [np.asarray(x).tolist() for x in self.lines_p]
+        lines_q = [np.asarray(x).tolist() for x in self.lines_q]
+        return {"control_points_first": lines_p, "control_points_second": lines_q,
+                "intermediate": [((1 - t) * np.asarray(p) + t * np.asarray(qq)).tolist()
+                                 for t, p, qq in zip(t_all, lines_p, lines_q)]}, {}
+
+
+class TubeFrames:
+    """The tube deformation (:mod:`clfluid.deform.tube`): per output frame the two
+    inputs' centre curves, matched station by station, the in-between curve and
+    widths, both maps over an MLS far field, the |det J| weights and the weighted
+    warp and blend; the fold fraction of every frame."""
+
+    def __init__(self, loop):
+        from clfluid.deform.tube import TubeDeform
+
+        self.loop = loop
+        self.cfg = loop.cfg
+        self.td = TubeDeform(loop.rt, loop.shape)
+        self.curves = []          # per output frame: (curve first, curve second, in-between r)
+        self.folds = []           # per output frame: [fold mask, its read-back event], then the fraction
+
+    def deform(self, k, fields, data):
+        from clfluid.deform import curves
+        from clfluid.deform.tube import frame_geometry
+
+        loop, cfg = self.loop, self.cfg
+        t = float(loop.t_all[k])
+        c1 = loop.sources[0].curve(loop.indices[0][k], data[0])
+        c2 = loop.sources[1].curve(loop.indices[1][k], data[1])
+        p, q, w1, w2 = curves.correspond(c1, c2, rule=cfg.centre_lines.correspondence)
+        geo = frame_geometry(p, q, w1, w2, t, width=cfg.deformation.width, falloff=cfg.deformation.falloff)
+        td = self.td
+        map1, map2 = td.maps(geo.stations, geo.handles)
+        w1d, w2d, fold_d = td.weights(map1, map2, t, conserve_mass=cfg.deformation.conserve_mass)
+        # the fold flags are read back ahead of the warp, so waiting for them does not
+        # wait for the warp
+        fold = np.empty(fold_d.shape, np.uint8)
+        self.folds.append([fold, cl.enqueue_copy(loop.q, fold, fold_d.data, is_blocking=False)])
+        td.warper.warp_blend_weighted(fields[0], map1, w1d, fields[1], map2, w2d, out=loop.result)
+        self.curves.append((c1, c2, geo.r))
+
+    def after_readback(self, k, host, event):
+        """The fold fraction needs the frame itself only when some column folded."""
+        from clfluid.deform.tube import fold_fraction
+
+        fold, ev = self.folds[k]
+        ev.wait()
+        if fold.any():
+            event.wait()
+            self.folds[k] = fold_fraction(host, fold)
+        else:
+            self.folds[k] = 0.0
+
+    def record(self):
+        rec = {"curves_first": [c1.to_record() for c1, _, _ in self.curves],
+               "curves_second": [c2.to_record() for _, c2, _ in self.curves],
+               "intermediate": [np.round(r, 4).tolist() for _, _, r in self.curves]}
+        folds = [float(f) for f in self.folds]
+        return rec, {"fold_fraction": folds, "max_fold_fraction": max(folds) if folds else 0.0}
+
+
+def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, src1, src2,
+                      progress, t_start, io_threads=True, lookahead=None):
+    """Run the :class:`FrameLoop` into staging folder ``out`` and write its run.json."""
+    loop = FrameLoop(cfg, rt, fk, (s1, s2), t_all, (index1, index2), (src1, src2),
+                     io_threads=io_threads, lookahead=lookahead)
+    timings = loop.run(out, progress=progress, label=f"interpolate {cfg.name}")
+    lines, diagnostics = loop.deformer.record()
     resolved = to_dict(cfg)
+    timings["total_s"] = _time.perf_counter() - t_start
     rec = {
         "kind": "interpolation",
         "status": "complete",
@@ -493,15 +591,9 @@ def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, l
         "source_index": {"first": np.asarray(index1).tolist(), "second": np.asarray(index2).tolist()},
         "speed": {"mode": cfg.speed.mode, "v1": v1, "v2": v2,
                   "rate_first": (v2 / v1) if cfg.speed.mode == "paper" else None},
-        "centre_lines": {"first": desc1, "second": desc2, "control_points_first": lines_p,
-                         "control_points_second": lines_q,
-                         "intermediate": [((1 - t) * np.asarray(p) + t * np.asarray(qq)).tolist()
-                                          for t, p, qq in zip(t_all, lines_p, lines_q)]},
-        "timings": {"compute_s": compute_s, "io_s": io_s, "total_s": _time.perf_counter() - t_start,
-                    "compute_ms_per_frame": 1e3 * compute_s / max(len(t_all), 1),
-                    "read_s": reader.busy_s, "write_s": writer.busy_s, "io_wait_s": io_wait_s,
-                    "io_hidden_s": max(io_s - io_wait_s, 0.0), "frame_loop_wall_s": loop_s,
-                    "io_threads": threaded},
+        "centre_lines": {"first": src1.desc, "second": src2.desc, **lines},
+        "diagnostics": diagnostics,
+        "timings": timings,
     }
     write_json(out / RUN_JSON, rec)
     return rec

@@ -210,3 +210,30 @@ def jacobian_det(source_map):
         for a in range(dim):
             jac[..., c, a] = grads[dim - 1 - a]
     return np.linalg.det(jac)
+
+
+def view_plane_frame(d1, d2, stations, handles, t, *, conserve_mass=True):
+    """The whole view-plane tube frame in NumPy, as ``clfluid.deform.tube.TubeDeform``
+    computes it: the far field (rigid MLS of ``handles`` ``[H; G1; G2]``), both tube maps
+    from the packed ``stations`` (m, 16), the |det J| weights and the blend of the two
+    warped fields (nz, ny, nx). Returns ``(out, fold)``, ``fold`` (ny, nx) bool."""
+    from clfluid.reference.mls import mls
+    from clfluid.reference.warp import warp
+
+    nz, ny, nx = np.shape(d1)
+    st = np.asarray(stations, np.float64)
+    h = np.asarray(handles, np.float64)
+    hr, h1, h2 = np.split(h, 3)
+    pts = cell_centres((ny, nx))
+    out = np.zeros((nz, ny, nx))
+    fold = np.zeros((ny, nx), bool)
+    for d, off, sc, g, w in ((d1, 2, 12, h1, 1.0 - t), (d2, 4, 13, h2, t)):
+        far = mls(pts, hr, g, "rigid")
+        m = tube_map(pts, st[:, 0:2], st[:, off:off + 2], scale=st[:, sc], inner=st[:, 14], outer=st[:, 15],
+                     far=far).reshape(ny, nx, 2)
+        det = jacobian_det(m)
+        if w > 0:
+            fold |= det <= 0
+        weight = w * np.abs(det) if conserve_mass else np.full((ny, nx), w)
+        out += weight[None] * warp(np.asarray(d, np.float64), m)
+    return out, fold

@@ -1,15 +1,17 @@
-# The interpolation stage of experiments/locomotive.yaml (the paper's Fig. 4): the smoke of
-# a slow and a fast train deformed to a common trail and blended at t = 0.5, i.e. by speed.
-# The experiment fills in `inputs`. The trail lies along x, so the centre line has one
-# point per column (axis x), extracted from every frame (the trail grows as the train
-# moves). Frame k of both inputs is used (speed: none): the chimney's position is tied to
-# the time, and the interpolated line puts it in between.
+# clfluid's default interpolation of the locomotive case (the stage interp of
+# experiments/locomotive.yaml; the experiment fills in `inputs`): the smoke of a slow and a
+# fast train, each trail's centre curve tracked from the chimney (where the train is at
+# that frame) along the trail, matched station by station, deformed by the tube map and
+# blended at t = 0.5, i.e. by speed, frame k with frame k (the chimney's position is tied
+# to the time). Why these settings: docs/validation.md. The paper's own setting is
+# interpolations/locomotive_paper.yaml.
 name: locomotive_interp
 centre_lines:
   first: auto
   second: auto
-  auto: {threshold: 0.02, smooth: 2.0, axis: x, per_frame: true}
-  control_points: 32
-deformation: {variant: rigid, alpha: 1.0}
+  auto: {method: track, threshold: 0.1, smooth: 2.0, per_frame: true, half_width: 0.15, min_radius: 0.125}
+  correspondence: fraction
+  step: 1.0
+deformation: {method: tube, width: true, conserve_mass: true, falloff: [3.0, 6.0], space: view-plane}
 t: {kind: constant, value: 0.5}
 speed: {mode: none}

@@ -9,10 +9,9 @@ inputs:
   first: runs/calm              # D1, t = 0
   second: runs/windy            # D2, t = 1
 centre_lines:
-  first: auto                   # extracted from the time-averaged, depth-integrated density
+  first: auto                   # a curve tracked from the source in every frame
   second: auto
-  auto: {threshold: 0.02, smooth: 2.0, axis: y, per_frame: true}
-  control_points: 32
-deformation: {variant: rigid, alpha: 1.0}
+  auto: {method: track, threshold: 0.1, smooth: 2.0, per_frame: true}
+deformation: {method: tube}     # clfluid's default; {method: mls, variant: rigid} with auto.method: rows is the paper's
 t: {kind: ramp, start: 0.0, end: 1.0}   # over the output frames
-speed: {mode: paper}            # D1 played at v2/v1 times its speed (probe means from run.json)
+speed: {mode: none}             # frame k of both inputs

@@ -1,13 +1,18 @@
-# The interpolation stage of experiments/wind_smoke.yaml (the paper's Fig. 3b): the calm
-# and the windy plume deformed to a common centre line and blended with t ramping 0 -> 1,
-# speed-matched. The experiment fills in `inputs` from its simulate stages.
+# clfluid's default interpolation of the wind-smoke case (the stage interp of
+# experiments/wind_smoke.yaml; the experiment fills in `inputs`): the calm and the windy
+# plume, each with a centre curve tracked from its source to where its smoke ends or
+# leaves the grid, matched station by station, deformed by the tube map (fold-free near
+# the curves, mass kept) and blended with t ramping 0 -> 1, frame k with frame k.
+# Why these settings: docs/validation.md (measured against held-out simulations).
+# The paper's own setting is interpolations/wind_smoke_paper.yaml.
 # Lengths are in cells of the view plane (x right, y up); see clfluid/config/interpolation.py.
 name: wind_smoke_interp
 centre_lines:
   first: auto
   second: auto
-  auto: {threshold: 0.02, smooth: 2.0, axis: y, per_frame: true}   # one line per frame: the plume grows
-  control_points: 32
-deformation: {variant: rigid, alpha: 1.0}
+  auto: {method: track, threshold: 0.1, smooth: 2.0, per_frame: true, half_width: 0.15, min_radius: 0.125}
+  correspondence: fraction      # fronts meet fronts; a curve that leaves the grid is at least as long as the other
+  step: 1.0
+deformation: {method: tube, width: true, conserve_mass: true, falloff: [3.0, 6.0], space: view-plane}
 t: {kind: ramp, start: 0.0, end: 1.0}   # calm at the first frame, windy at the last, like Fig. 3a's ramp
-speed: {mode: paper}            # D1 played at v2/v1 times its speed (probe means from run.json)
+speed: {mode: none}             # the same simulated time from both inputs: the best alignment measured
