@@ -59,28 +59,42 @@ class Curve:
                    float(rec.get("step", 1.0)))
 
 
+class _Sampler:
+    """Bilinear samples of an image (ny, nx) at positions in cell units, outside reading
+    0: the image is padded with a ring of zeros once, so a sample needs 4 gathers and
+    no bounds tests (positions are clamped into the ring)."""
+
+    def __init__(self, image):
+        self.ny, self.nx = image.shape
+        self.w = self.nx + 2
+        self.flat = np.pad(np.asarray(image, np.float64), 1).ravel()
+
+    def __call__(self, x, y):
+        cx = np.clip(np.asarray(x, np.float64) + 0.5, 0.0, self.nx + 1 - 1e-9)   # padded index
+        cy = np.clip(np.asarray(y, np.float64) + 0.5, 0.0, self.ny + 1 - 1e-9)
+        i, j = cx.astype(np.int64), cy.astype(np.int64)
+        fx, fy = cx - i, cy - j
+        o = j * self.w + i
+        f = self.flat
+        lo = f[o] + (f[o + 1] - f[o]) * fx
+        hi = f[o + self.w] + (f[o + self.w + 1] - f[o + self.w]) * fx
+        return lo + (hi - lo) * fy
+
+
 def _bilinear(image, x, y):
     """``image`` (ny, nx) sampled at positions ``(x, y)`` in cell units; outside reads 0."""
-    ny, nx = image.shape
-    cx, cy = np.asarray(x, np.float64) - 0.5, np.asarray(y, np.float64) - 0.5
-    i0, j0 = np.floor(cx).astype(np.int64), np.floor(cy).astype(np.int64)
-    fx, fy = cx - i0, cy - j0
-    out = np.zeros(np.shape(cx))
-    for di, wx in ((0, 1.0 - fx), (1, fx)):
-        for dj, wy in ((0, 1.0 - fy), (1, fy)):
-            i, j = i0 + di, j0 + dj
-            ok = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
-            out += np.where(ok, image[np.clip(j, 0, ny - 1), np.clip(i, 0, nx - 1)], 0.0) * wx * wy
-    return out
+    return _Sampler(image)(x, y)
 
 
 def cross_section(image, centre, direction, offsets):
-    """The smoke across a curve: ``image`` sampled along the normal of unit
-    ``direction`` through ``centre`` at signed ``offsets`` (cells, spacing 0.5).
-    Returns ``(mass, mean offset, width, normal)``: the line density, the
-    density-weighted offset, its standard deviation and the unit normal."""
+    """The smoke across a curve: ``image`` (an array, or a :class:`_Sampler` of one)
+    sampled along the normal of unit ``direction`` through ``centre`` at signed
+    ``offsets`` (cells, spacing 0.5). Returns ``(mass, mean offset, width, normal)``: the
+    line density, the density-weighted offset, its standard deviation and the unit
+    normal."""
+    sample = image if isinstance(image, _Sampler) else _Sampler(image)
     n = np.array([-direction[1], direction[0]])
-    vals = _bilinear(image, centre[0] + offsets * n[0], centre[1] + offsets * n[1])
+    vals = sample(centre[0] + offsets * n[0], centre[1] + offsets * n[1])
     m = vals.sum()
     if not m > 0:
         return 0.0, 0.0, 0.0, n
@@ -165,12 +179,17 @@ def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max
     offsets = np.arange(-half_width, half_width + 1e-9, 0.5)
     max_length = 2.0 * np.hypot(nx, ny) if max_length is None else float(max_length)
     pts, widths, masses = [c.copy()], [], []
+    trail = np.empty((int(max_length / step) + 3, 2))    # the stations so far, for the self-approach test
+    trail[0] = c
+    back_gap = int(np.ceil(2.0 * half_width / step))
     peak = 0.0
     end = "ended"
     cos_max, sin_max = np.cos(max_turn), np.sin(max_turn)
 
+    sampler = _Sampler(img)
+
     def section(centre, direc):
-        return cross_section(img, centre, direc, offsets)
+        return cross_section(sampler, centre, direc, offsets)
 
     m0, _, w0, _ = section(c, d)
     widths.append(w0)
@@ -198,9 +217,10 @@ def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max
             end = "leaving"
             break
         # a curve that comes back to its own earlier part (a curling cap) ends there
-        back = len(pts) - int(np.ceil(2.0 * half_width / step))
-        if back > 0 and np.min(np.hypot(*(np.array(pts[:back]) - new).T)) < 0.5 * half_width:
+        back = len(pts) - back_gap
+        if back > 0 and np.min(np.sum((trail[:back] - new) ** 2, axis=1)) < (0.5 * half_width) ** 2:
             break
+        trail[len(pts)] = new
         pts.append(new)
         widths.append(w)
         masses.append(m)
