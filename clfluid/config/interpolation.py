@@ -44,7 +44,7 @@ class CentreLinesConfig:
     auto: AutoLineConfig = _f(AutoLineConfig(), "how 'auto' lines are extracted")
     control_points: int = _f(32, "mls: n control points per line, equally spaced in arc length", min=2)
     correspondence: str = _f("fraction", "tube: which stations of the two curves meet: fraction, the same fraction of each curve's length, a curve that leaves the grid counting as at least as long as the other; arc, the same arc length from the source, the shorter curve continued straight", choices=("fraction", "arc"))
-    step: float = _f(1.0, "tube: spacing of the curves' stations, cells", exclusive_min=0.0)
+    step: float = _f(2.0, "tube: spacing of the curves' stations, cells", exclusive_min=0.0)
 
 
 @dataclass(frozen=True)

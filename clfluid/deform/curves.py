@@ -130,9 +130,12 @@ def _start_direction(image, start, radius):
     """Unit vector from ``start`` towards the density-weighted centre of the smoke in
     the ring of radii [radius, 2 radius] around it (straight up when there is none)."""
     ny, nx = image.shape
-    yy, xx = np.mgrid[0:ny, 0:nx] + 0.5
+    r2 = int(np.ceil(2.0 * radius)) + 1
+    j0, j1 = max(int(start[1]) - r2, 0), min(int(start[1]) + r2 + 1, ny)
+    i0, i1 = max(int(start[0]) - r2, 0), min(int(start[0]) + r2 + 1, nx)
+    yy, xx = np.mgrid[j0:j1, i0:i1] + 0.5
     d = np.hypot(xx - start[0], yy - start[1])
-    w = np.where((d >= radius) & (d <= 2.0 * radius), image, 0.0)
+    w = np.where((d >= radius) & (d <= 2.0 * radius), image[j0:j1, i0:i1], 0.0)
     total = w.sum()
     if not total > 0:
         return np.array([0.0, 1.0])

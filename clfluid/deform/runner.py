@@ -447,6 +447,7 @@ class FrameLoop:
                                    if u[0].command_execution_status != cl.command_execution_status.COMPLETE]
                 self.deformer.deform(k, self.fields(k), data)
                 self.emit(k, out_dir)
+            self.deformer.finish()
             self.q.finish()
             self.uploads.clear()
             for a in self.analyses:
@@ -505,6 +506,9 @@ class MLSFrames:
     def after_readback(self, k, host, event):
         pass
 
+    def finish(self):
+        pass
+
     def record(self):
         t_all = self.loop.t_all
         lines_p = [np.asarray(x).tolist() for x in self.lines_p]
@@ -528,6 +532,7 @@ class TubeFrames:
         self.td = TubeDeform(loop.rt, loop.shape)
         self.curves = []          # per output frame: (curve first, curve second, in-between r)
         self.folds = []           # per output frame: [fold mask, its read-back event], then the fraction
+        self._pending = None      # the last frame's (k, host frame, its read-back event)
 
     def deform(self, k, fields, data):
         from clfluid.deform import curves
@@ -539,6 +544,7 @@ class TubeFrames:
         c2 = loop.sources[1].curve(loop.indices[1][k], data[1])
         p, q, w1, w2 = curves.correspond(c1, c2, rule=cfg.centre_lines.correspondence)
         geo = frame_geometry(p, q, w1, w2, t, width=cfg.deformation.width, falloff=cfg.deformation.falloff)
+        self.finish()             # the previous frame's folds, now that its device work had time
         td = self.td
         map1, map2 = td.maps(geo.stations, geo.handles)
         w1d, w2d, fold_d = td.weights(map1, map2, t, conserve_mass=cfg.deformation.conserve_mass)
@@ -550,9 +556,18 @@ class TubeFrames:
         self.curves.append((c1, c2, geo.r))
 
     def after_readback(self, k, host, event):
-        """The fold fraction needs the frame itself only when some column folded."""
+        self._pending = (k, host, event)
+
+    def finish(self):
+        """The fold fraction of the pending frame: it needs the frame itself only when
+        some column folded. Called before the next frame's read-back is issued, so the
+        writer cannot have handed the frame's host buffer out again."""
         from clfluid.deform.tube import fold_fraction
 
+        if self._pending is None:
+            return
+        k, host, event = self._pending
+        self._pending = None
         fold, ev = self.folds[k]
         ev.wait()
         if fold.any():
