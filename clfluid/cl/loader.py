@@ -18,6 +18,8 @@ from types import MappingProxyType
 
 import numpy as np
 
+from clfluid.errors import ClfluidError
+
 logger = logging.getLogger(__name__)
 
 HEADER = "common.h"
@@ -30,7 +32,7 @@ _SCALAR_TYPES = {
 }
 
 
-class KernelNotFoundError(FileNotFoundError):
+class KernelNotFoundError(ClfluidError, FileNotFoundError):
     """A kernel source file (or the kernel directory itself) could not be found."""
 
 

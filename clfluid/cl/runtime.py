@@ -23,12 +23,14 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from clfluid.errors import ClfluidError
+
 logger = logging.getLogger(__name__)
 
 DEVICE_ENV = "CLFLUID_DEVICE"
 
 
-class NoOpenCLDeviceError(RuntimeError):
+class NoOpenCLDeviceError(ClfluidError, RuntimeError):
     """No usable OpenCL platform/device matched the request."""
 
 

@@ -1,7 +1,10 @@
 """The ``clfluid`` command line.
 
 Exit status: 0 success; 1 the computation failed (e.g. a field became non-finite);
-2 bad input (config, arguments, output folder, missing device); 130 interrupted.
+2 bad input or environment (config, arguments, output folder, locks, permissions, disk
+full, memory, missing device); 130 / 143 interrupted by SIGINT / SIGTERM. The mapping
+lives in :func:`clfluid.errors.exit_code_of`; ``main`` catches :class:`ClfluidError`,
+``OSError`` and ``MemoryError`` and prints one line, never a traceback.
 """
 
 from __future__ import annotations
@@ -125,50 +128,53 @@ def main(argv=None) -> int:
         parser.print_help()
         return 2
 
-    from clfluid.cl.runtime import NoOpenCLDeviceError
-    from clfluid.config.loader import ConfigError
-    from clfluid.deform.centre_line import CentreLineError
-    from clfluid.experiment import ExperimentError
-    from clfluid.io.frames import FrameError
-    from clfluid.render.runner import RenderError
-    from clfluid.sim.runner import Interrupted, RunFolderError
+    from clfluid.errors import ClfluidError, Interrupted, describe_os_error, exit_code_of
 
     try:
-        if args.command == "simulate":
-            return _simulate(args)
-        if args.command == "interpolate":
-            return _interpolate(args)
-        if args.command == "render":
-            return _render(args)
-        if args.command == "bench":
-            if args.what == "deform":
-                from clfluid.bench.deform import main as bench_deform
-                return bench_deform(args)
-            if args.what == "render":
-                from clfluid.bench.render import main as bench_render
-                return bench_render(args)
-            from clfluid.bench.sim import main as bench_sim
-            return bench_sim(args)
-        if args.command == "devices":
-            return _devices()
-        if args.command in ("run", "figures", "report"):
-            from clfluid.cli import experiment
-            return getattr(experiment, args.command)(args)
-    except (ConfigError, RunFolderError, FrameError, CentreLineError, NoOpenCLDeviceError,
-            ExperimentError, RenderError) as exc:
-        return _die(str(exc), 2)
+        return _dispatch(args)
     except Interrupted as exc:
         print(f"clfluid: {exc}", file=sys.stderr)
-        return 130
+        return exc.exit_code
+    except ClfluidError as exc:
+        return _die(str(exc), exc.exit_code)
     except KeyboardInterrupt:
         print("clfluid: aborted", file=sys.stderr)
-        return 130
+        return exit_code_of(KeyboardInterrupt())
     except BrokenPipeError:          # stdout piped into e.g. `head`, which has exited
         import os
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
+    except OSError as exc:
+        return _die(describe_os_error(exc), exit_code_of(exc))
+    except MemoryError:
+        return _die("out of memory (the run needs more than the host could give; use a smaller grid)",
+                    exit_code_of(MemoryError()))
     except FloatingPointError as exc:
-        return _die(str(exc), 1)
+        return _die(str(exc), exit_code_of(exc))
+
+
+def _dispatch(args) -> int:
+    if args.command == "simulate":
+        return _simulate(args)
+    if args.command == "interpolate":
+        return _interpolate(args)
+    if args.command == "render":
+        return _render(args)
+    if args.command == "bench":
+        if args.what == "deform":
+            from clfluid.bench.deform import main as bench_deform
+            return bench_deform(args)
+        if args.what == "render":
+            from clfluid.bench.render import main as bench_render
+            return bench_render(args)
+        from clfluid.bench.sim import main as bench_sim
+        return bench_sim(args)
+    if args.command == "devices":
+        return _devices()
+    if args.command in ("run", "figures", "report"):
+        from clfluid.cli import experiment
+        return getattr(experiment, args.command)(args)
+    return 2
     return 2
 
 

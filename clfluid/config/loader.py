@@ -8,7 +8,13 @@ Every field of a config dataclass may carry ``metadata`` with
 * ``length``: exact length of a list/tuple field.
 
 Unknown keys, wrong types and out-of-range values raise :class:`ConfigError`, whose
-message names the file, the dotted key, what was expected and what was found.
+message names the file, the dotted key, what was expected and what was found (a value is
+quoted as a short excerpt, never in full).
+
+YAML is read with bounded work (:func:`load_yaml_text`): files larger than
+:data:`MAX_CONFIG_BYTES` are refused unread, and so are documents whose aliases would
+expand to more than :data:`MAX_NODES` nodes (a "billion laughs" bomb), recursive
+aliases, nesting deeper than :data:`MAX_DEPTH`, duplicate keys and non-text files.
 """
 
 from __future__ import annotations
@@ -21,11 +27,22 @@ from pathlib import Path
 
 import yaml
 
+from clfluid.errors import ClfluidError
+
+
+#: a config file larger than this is refused without being parsed
+MAX_CONFIG_BYTES = 1 << 20
+#: nodes a document may hold once its aliases are expanded
+MAX_NODES = 100_000
+#: how deeply mappings and lists may nest
+MAX_DEPTH = 64
+#: characters of a value quoted in an error message
+EXCERPT = 60
 
 _YAML11_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 
 
-class ConfigError(ValueError):
+class ConfigError(ClfluidError, ValueError):
     """A config file or override is invalid. ``str(err)`` is meant for the user."""
 
     def __init__(self, source, key, message):
@@ -33,6 +50,45 @@ class ConfigError(ValueError):
         self.key = key
         where = f"{self.source}: " + (f"key '{key}': " if key else "")
         super().__init__(where + message)
+
+
+def excerpt(value, limit=EXCERPT) -> str:
+    """``repr(value)`` cut to about ``limit`` characters, for error messages.
+
+    Containers are summarised element by element, so a value that shares sub-lists
+    many times over (a YAML alias bomb) is never expanded in full."""
+    out, budget = [], [limit]
+
+    def walk(v):
+        if budget[0] <= 0:
+            return
+        if isinstance(v, (list, tuple, dict)):
+            opened, closed = ("{", "}") if isinstance(v, dict) else ("[", "]")
+            out.append(opened)
+            budget[0] -= 1
+            items = list(v.items()) if isinstance(v, dict) else list(v)
+            for i, item in enumerate(items):
+                if budget[0] <= 0:
+                    break
+                if i:
+                    out.append(", ")
+                    budget[0] -= 2
+                if isinstance(v, dict):
+                    walk(item[0])
+                    out.append(": ")
+                    budget[0] -= 2
+                    walk(item[1])
+                else:
+                    walk(item)
+            out.append(closed)
+            return
+        r = repr(v)
+        out.append(r[:max(budget[0], 0)])
+        budget[0] -= len(r)
+
+    walk(value)
+    text = "".join(out)
+    return text if budget[0] >= 0 else text + "..."
 
 
 def _type_name(tp) -> str:
@@ -71,7 +127,7 @@ def _convert(tp, value, src, key, meta):
     origin = typing.get_origin(tp)
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
-            raise ConfigError(src, key, f"expected a mapping, got {type(value).__name__} {value!r}")
+            raise ConfigError(src, key, f"expected a mapping, got {type(value).__name__} {excerpt(value)}")
         return build_dataclass(tp, value, src, key)
     if origin in (typing.Union, types.UnionType):
         errors = []
@@ -80,21 +136,21 @@ def _convert(tp, value, src, key, meta):
                 return _convert(alt, value, src, key, meta)
             except ConfigError as exc:
                 errors.append(str(exc))
-        raise ConfigError(src, key, f"got {value!r}, which matches none of the allowed forms")
+        raise ConfigError(src, key, f"got {excerpt(value)}, which matches none of the allowed forms")
     if origin in (tuple, list):
         if not isinstance(value, (list, tuple)):
-            raise ConfigError(src, key, f"expected a list, got {type(value).__name__} {value!r}")
+            raise ConfigError(src, key, f"expected a list, got {type(value).__name__} {excerpt(value)}")
         args = typing.get_args(tp)
         if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
             elem_types = [args[0]] * len(value)
         elif origin is tuple and args:
             elem_types = list(args)
             if len(elem_types) != len(value):
-                raise ConfigError(src, key, f"expected a list of {len(elem_types)} values, got {len(value)}: {value!r}")
+                raise ConfigError(src, key, f"expected a list of {len(elem_types)} values, got {len(value)}: {excerpt(value)}")
         else:
             elem_types = [args[0] if args else typing.Any] * len(value)
         if "length" in meta and len(value) != meta["length"]:
-            raise ConfigError(src, key, f"expected a list of {meta['length']} values, got {len(value)}: {value!r}")
+            raise ConfigError(src, key, f"expected a list of {meta['length']} values, got {len(value)}: {excerpt(value)}")
         sub_meta = {k: v for k, v in meta.items() if k in ("min", "max", "exclusive_min", "choices")}
         out = [_convert(t, v, src, f"{key}[{i}]", sub_meta) for i, (t, v) in enumerate(zip(elem_types, value))]
         return tuple(out)
@@ -102,31 +158,31 @@ def _convert(tp, value, src, key, meta):
         return value
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(src, key, f"expected true/false, got {value!r}")
+            raise ConfigError(src, key, f"expected true/false, got {excerpt(value)}")
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(src, key, f"expected an integer, got {type(value).__name__} {value!r}")
+            raise ConfigError(src, key, f"expected an integer, got {type(value).__name__} {excerpt(value)}")
     elif tp is float:
         if isinstance(value, str) and _YAML11_FLOAT.fullmatch(value.strip()):
             value = float(value)  # PyYAML (YAML 1.1) reads 1e-3 as a string; it is a number
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(src, key, f"expected a number, got {type(value).__name__} {value!r}")
+            raise ConfigError(src, key, f"expected a number, got {type(value).__name__} {excerpt(value)}")
         value = float(value)
         if value != value or value in (float("inf"), float("-inf")):
-            raise ConfigError(src, key, f"expected a finite number, got {value!r}")
+            raise ConfigError(src, key, f"expected a finite number, got {excerpt(value)}")
     elif tp is str:
         if not isinstance(value, str):
-            raise ConfigError(src, key, f"expected a string, got {type(value).__name__} {value!r}")
+            raise ConfigError(src, key, f"expected a string, got {type(value).__name__} {excerpt(value)}")
     if "choices" in meta and value not in meta["choices"]:
-        raise ConfigError(src, key, f"expected one of {list(meta['choices'])}, got {value!r}")
+        raise ConfigError(src, key, f"expected one of {list(meta['choices'])}, got {excerpt(value)}")
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         if "min" in meta and value < meta["min"]:
-            raise ConfigError(src, key, f"expected a value >= {meta['min']}, got {value!r}")
+            raise ConfigError(src, key, f"expected a value >= {meta['min']}, got {excerpt(value)}")
         if "exclusive_min" in meta and value <= meta["exclusive_min"]:
-            raise ConfigError(src, key, f"expected a value > {meta['exclusive_min']}, got {value!r}")
+            raise ConfigError(src, key, f"expected a value > {meta['exclusive_min']}, got {excerpt(value)}")
         if "max" in meta and value > meta["max"]:
-            raise ConfigError(src, key, f"expected a value <= {meta['max']}, got {value!r}")
+            raise ConfigError(src, key, f"expected a value <= {meta['max']}, got {excerpt(value)}")
     return tp(value) if tp in (int, float, str) else value
 
 
@@ -148,7 +204,8 @@ def build_dataclass(cls, data: dict, src="<config>", prefix=""):
     fields = {f.name: f for f in dataclasses.fields(cls)}
     for k in data:
         if k not in fields:
-            key = f"{prefix}.{k}" if prefix else str(k)
+            name = str(k) if len(str(k)) <= EXCERPT else excerpt(str(k))
+            key = f"{prefix}.{name}" if prefix else name
             raise ConfigError(src, key, f"unknown key (allowed here: {', '.join(sorted(fields))})")
     kwargs = {}
     for name, f in fields.items():
@@ -186,15 +243,12 @@ def to_dict(obj):
 def parse_override(text: str, src="--set"):
     """``"a.b.c=value"`` -> (["a","b","c"], value parsed as YAML)."""
     if "=" not in text:
-        raise ConfigError(src, None, f"expected KEY=VALUE (e.g. time.steps=20), got {text!r}")
+        raise ConfigError(src, None, f"expected KEY=VALUE (e.g. time.steps=20), got {excerpt(text)}")
     key, raw = text.split("=", 1)
     key = key.strip()
     if not key or any(not part for part in key.split(".")):
-        raise ConfigError(src, None, f"expected KEY=VALUE with a dotted key, got {text!r}")
-    try:
-        value = yaml.safe_load(raw)
-    except yaml.YAMLError as exc:
-        raise ConfigError(src, key, f"value {raw!r} is not valid YAML: {exc}") from None
+        raise ConfigError(src, None, f"expected KEY=VALUE with a dotted key, got {excerpt(text)}")
+    value = load_yaml_text(raw, src, key=key, what=f"value {excerpt(raw)}")
     return key.split("."), value
 
 
@@ -228,24 +282,109 @@ def _list_index(node: list, part: str, path, src) -> int:
     """``sources.0.radius``: a number after a list's key picks an existing element."""
     key = ".".join(path)
     if not part.lstrip("-").isdigit():
-        raise ConfigError(src, key, f"{'.'.join(path[:-1])} is a list; expected an element index 0..{len(node) - 1}, got {part!r}")
+        raise ConfigError(src, key, f"{'.'.join(path[:-1])} is a list; expected an element index 0..{len(node) - 1}, got {excerpt(part)}")
     i = int(part)
     if not 0 <= i < len(node):
         raise ConfigError(src, key, f"index {i} is outside the list of {len(node)} element(s)")
     return i
 
 
+class _BoundedLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, refusing duplicate keys (the last one would win silently)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                dup = key in seen
+            except TypeError:          # unhashable: PyYAML refuses it below
+                continue
+            if dup:
+                raise yaml.constructor.ConstructorError(
+                    "while constructing a mapping", node.start_mark,
+                    f"found duplicate key {excerpt(key)}", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+def _expanded_size(node, src, key):
+    """Nodes of the document with every alias expanded, counted without expanding them;
+    refuses recursion, nesting deeper than MAX_DEPTH and more than MAX_NODES nodes."""
+    sizes = {}
+    active = set()
+
+    def size(n, depth):
+        if id(n) in sizes:
+            return sizes[id(n)]
+        if depth > MAX_DEPTH:
+            raise ConfigError(src, key, f"nested more than {MAX_DEPTH} levels deep")
+        if id(n) in active:
+            raise ConfigError(src, key, "a YAML alias refers to a node that contains it (recursive alias)")
+        active.add(id(n))
+        total = 1
+        if isinstance(n, yaml.SequenceNode):
+            total += sum(size(c, depth + 1) for c in n.value)
+        elif isinstance(n, yaml.MappingNode):
+            total += sum(size(k, depth + 1) + size(v, depth + 1) for k, v in n.value)
+        active.discard(id(n))
+        sizes[id(n)] = total
+        if total > MAX_NODES:
+            raise ConfigError(src, key, f"expands to more than {MAX_NODES} values once its aliases are expanded "
+                                        "(a YAML alias bomb?); write the values out or use fewer aliases")
+        return total
+
+    return size(node, 0)
+
+
+def load_yaml_text(text: str, src, key=None, what="not valid YAML"):
+    """Parse one YAML document with bounded work (see the module docstring)."""
+    what = "not valid YAML" if what == "not valid YAML" else f"{what} is not valid YAML"
+    if len(text) > MAX_CONFIG_BYTES:
+        raise ConfigError(src, key, f"{len(text)} characters, more than the {MAX_CONFIG_BYTES} a config may hold")
+    loader = _BoundedLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _expanded_size(node, src, key)
+        return loader.construct_document(node)
+    except yaml.YAMLError as exc:
+        raise ConfigError(src, key, f"{what}: {str(exc)[:400]}") from None
+    except RecursionError:
+        raise ConfigError(src, key, f"nested more than {MAX_DEPTH} levels deep") from None
+    except ValueError as exc:     # e.g. an integer of more digits than Python converts
+        raise ConfigError(src, key, f"{what}: {str(exc)[:200]}") from None
+    finally:
+        loader.dispose()
+
+
 def read_yaml(path) -> dict:
-    """Read a YAML mapping, with errors naming the file."""
+    """Read a YAML mapping, with errors naming the file; bounded work (see the module docstring)."""
     path = Path(path)
+    if path.is_dir():
+        raise ConfigError(path, None, "is a folder, expected a YAML file")
     if not path.is_file():
         raise ConfigError(path, None, "file not found")
     try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError(path, None, f"not valid YAML: {exc}") from None
+        size = path.stat().st_size
+        if size > MAX_CONFIG_BYTES:
+            raise ConfigError(path, None, f"{size} bytes, more than the {MAX_CONFIG_BYTES} a config file may hold")
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(path, None, f"cannot read it ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(path, None, f"not a text file: byte {exc.start} (0x{raw[exc.start]:02x}) is not UTF-8; "
+                                      "expected a YAML config") from None
+    if "\x00" in text:
+        raise ConfigError(path, None, f"not a text file: it holds a NUL byte at offset {text.index(chr(0))}; "
+                                      "expected a YAML config")
+    data = load_yaml_text(text, path)
     if data is None:
-        data = {}
+        raise ConfigError(path, None, "the file is empty (no YAML mapping); write the sections to set, "
+                                      "or `{}` to run every default on purpose")
     if not isinstance(data, dict):
-        raise ConfigError(path, None, f"expected a mapping at the top level, got {type(data).__name__}")
+        raise ConfigError(path, None, f"expected a mapping at the top level, got {type(data).__name__} {excerpt(data)}")
     return data

@@ -29,6 +29,11 @@ class TimeConfig:
     cfl: Optional[float] = _f(None, "optional CFL limit: max cells moved per sub-step; a step whose max velocity*dt/h exceeds it is split into equal sub-steps (null: no limit)", exclusive_min=0.0)
     max_substeps: int = _f(8, "upper bound on sub-steps per step when cfl is set", min=1)
 
+    def validate(self):
+        if self.save_every > self.steps:
+            raise ValueError(("save_every", f"expected at most time.steps = {self.steps} (else no frame is written), "
+                                            f"got {self.save_every}"))
+
 
 @dataclass(frozen=True)
 class BoundaryConfig:

@@ -20,8 +20,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from clfluid.errors import ClfluidError
 
-class CentreLineError(ValueError):
+
+class CentreLineError(ClfluidError, ValueError):
     """A centre line is unusable (too few points, zero length, outside the grid...)."""
 
 

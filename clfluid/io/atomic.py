@@ -42,12 +42,29 @@ def atomic_write_bytes(path, data: bytes):
 def staged_folder(out):
     """Yield a staging folder ``.NAME.partial`` beside the folder ``out``; when the block
     succeeds the staging folder replaces ``out`` whole, and on any error (or interrupt)
-    it is removed, so ``out`` is either what it was or complete."""
+    it is removed, so ``out`` is either what it was or complete.
+
+    ``out`` is resolved first (a symlink is followed: the folder it points to is
+    replaced). The old folder is renamed aside (``.NAME.old``) before the new one is
+    renamed into place and removed only after, so no moment holds neither; a
+    ``.NAME.old`` left by a process killed between the two renames is put back (or
+    removed, when the new folder made it) by the next call. The caller holds the
+    folder's lock (:func:`clfluid.io.guard.claim_output_folder`), so the leftovers of a
+    killed run are never another live run's.
+    """
     import shutil
 
-    out = Path(out)
+    out = Path(os.path.realpath(out))
     stage = out.parent / f".{out.name}.partial"
-    if stage.exists():
+    old = out.parent / f".{out.name}.old"
+    if old.is_dir():
+        if out.exists():
+            shutil.rmtree(old)
+        else:
+            old.rename(out)
+    if stage.is_symlink() or stage.is_file():
+        stage.unlink()
+    elif stage.exists():
         shutil.rmtree(stage)
     stage.mkdir(parents=True)
     try:
@@ -55,6 +72,13 @@ def staged_folder(out):
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise
-    if out.exists():
-        shutil.rmtree(out)
-    stage.rename(out)
+    try:
+        if out.exists():
+            out.rename(old)
+        stage.rename(out)
+    except BaseException:
+        if old.exists() and not out.exists():
+            old.rename(out)
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    shutil.rmtree(old, ignore_errors=True)

@@ -20,12 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
+from clfluid.errors import ClfluidError, DiskFullError, is_disk_full
 from clfluid.io.atomic import atomic_path
 
 VELOCITY_CHANNELS = ("vx", "vy", "vz")
 
 
-class FrameError(ValueError):
+class FrameError(ClfluidError, ValueError):
     """A frame file is missing, truncated or not in clfluid's layout."""
 
 
@@ -88,8 +89,13 @@ def write_frame(path, density, *, voxel_size, frame, time, step=-1, velocity=Non
         "time": float(time),
     }
     with atomic_path(path) as tmp:
-        with OpenEXR.File(header, channels) as f:
-            f.write(tmp)
+        try:
+            with OpenEXR.File(header, channels) as f:
+                f.write(tmp)
+        except RuntimeError as exc:     # OpenEXR reports I/O failures as RuntimeError
+            if is_disk_full(exc):
+                raise DiskFullError(f"{path}: no space left on device while writing the frame") from None
+            raise FrameError(f"{path}: cannot write the OpenEXR frame ({str(exc)[:300]})") from None
     return Path(path)
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from clfluid.errors import RecordError
 from clfluid.io.atomic import atomic_write_bytes
 
 RUN_JSON = "run.json"
@@ -26,8 +27,28 @@ def write_json(path, obj):
     return atomic_write_bytes(path, (json.dumps(obj, indent=2, allow_nan=True) + "\n").encode())
 
 
-def read_json(path):
-    return json.loads(Path(path).read_text())
+#: a record larger than this is not one clfluid wrote (the largest are a few MB)
+MAX_RECORD_BYTES = 256 << 20
+
+
+def read_json(path) -> dict:
+    """Read a JSON record (an object); a damaged one raises :class:`~clfluid.errors.RecordError`
+    naming the file and what is wrong with it."""
+    path = Path(path)
+    size = path.stat().st_size
+    if size > MAX_RECORD_BYTES:
+        raise RecordError(f"{path}: {size} bytes, more than any record clfluid writes ({MAX_RECORD_BYTES} bytes); "
+                          "not a clfluid record")
+    try:
+        obj = json.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise RecordError(f"{path}: not a text file (byte {exc.start} is not UTF-8); the record is damaged") from None
+    except json.JSONDecodeError as exc:
+        raise RecordError(f"{path}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg}); "
+                          "the record is damaged") from None
+    if not isinstance(obj, dict):
+        raise RecordError(f"{path}: expected a JSON object, got {type(obj).__name__}; the record is damaged")
+    return obj
 
 
 def config_hash(resolved: dict) -> str:
@@ -76,7 +97,19 @@ def save_checkpoint(path, state: dict, meta: dict):
 
 
 def load_checkpoint(path):
-    with np.load(path) as z:
-        meta = json.loads(bytes(z["__meta__"]).decode())
-        state = {k: z[k].copy() for k in z.files if k != "__meta__"}
+    """``(state, meta)`` saved by :func:`save_checkpoint`; a damaged file raises
+    :class:`~clfluid.errors.RecordError`."""
+    import zipfile
+
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(bytes(z["__meta__"]).decode())
+            state = {k: z[k].copy() for k in z.files if k != "__meta__"}
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        if isinstance(exc, OSError) and exc.errno is not None:
+            raise
+        raise RecordError(f"{path}: the checkpoint is damaged ({type(exc).__name__}: {str(exc)[:200]}); "
+                          "it cannot be resumed: run again with --overwrite") from None
+    if not isinstance(meta, dict):
+        raise RecordError(f"{path}: the checkpoint's metadata is not a JSON object; run again with --overwrite")
     return state, meta

@@ -22,13 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
+from clfluid.errors import ClfluidError
 from clfluid.io.atomic import atomic_path
 
 PNG_META_KEY = "clfluid:render"
 EXR_CHANNELS = ("R", "G", "B", "A")
 
 
-class ImageError(ValueError):
+class ImageError(ClfluidError, ValueError):
     """An image file is missing or not in the layout written here."""
 
 

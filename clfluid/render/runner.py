@@ -25,6 +25,7 @@ import numpy as np
 
 from clfluid.config.loader import to_dict
 from clfluid.config.render import RenderConfig
+from clfluid.errors import ClfluidError
 from clfluid.io.atomic import staged_folder
 from clfluid.io.frames import FrameError, list_frames, read_frame
 from clfluid.io.run_folder import (
@@ -42,7 +43,7 @@ RENDER_JSON = "render.json"
 WRITE_AHEAD = 2          # rendered frames that may wait for the writer thread
 
 
-class RenderError(ValueError):
+class RenderError(ClfluidError, ValueError):
     """The run folder or the frame selection cannot be rendered as asked."""
 
 

@@ -1,13 +1,19 @@
 """Run a simulation into a run folder: frames as they are produced, checkpoints, run.json.
 
 Memory stays bounded by the device state plus one host frame, whatever the number of
-steps. The first Ctrl-C finishes the current step, writes its frame and a checkpoint and
-stops (exit status 130); ``--resume`` then continues from the last checkpoint and gives
-the same frames as an uninterrupted run (all kernels are deterministic).
+steps; it is estimated and checked against the device and the host before anything is
+allocated. The output folder is claimed (checked and locked) for the whole run
+(:mod:`clfluid.io.guard`). The first Ctrl-C (or SIGTERM) finishes the current step,
+writes its frame and a checkpoint and stops (exit status 130, or 143); ``--resume`` then
+continues from the last checkpoint and gives the same frames as an uninterrupted run
+(all kernels are deterministic). A schedule that runs "to the end of the run" is
+resolved to absolute times when the run starts, so extending a run cannot change the
+steps already taken: such an extension is refused with the explicit value to set.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import signal
 import time as _time
@@ -18,43 +24,58 @@ import numpy as np
 
 from clfluid.config.loader import to_dict
 from clfluid.config.simulation import SimulationConfig
-from clfluid.io.frames import frame_name, write_frame
+from clfluid.errors import DiskFullError, Interrupted, RecordError, RunFolderError, is_disk_full
+from clfluid.io.frames import frame_name, list_frames, write_frame
+from clfluid.io.guard import claim_output_folder
 from clfluid.io.run_folder import (CHECKPOINT, RUN_JSON, config_hash, load_checkpoint, provenance,
                                    read_json, save_checkpoint, write_json)
 
 logger = logging.getLogger(__name__)
 
 
-class RunFolderError(RuntimeError):
-    """The output folder cannot be used as asked (exists, or nothing to resume)."""
+__all__ = ["Interrupted", "RunFolderError", "load_run", "prepare_out_dir", "resolve_schedules", "run_simulation"]
 
-
-class Interrupted(Exception):
-    """The run stopped on Ctrl-C after saving a checkpoint."""
+_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 @contextmanager
 def _deferred_sigint():
-    """First SIGINT sets a flag (checked between steps); a second one interrupts at once."""
-    state = {"hit": False}
-    previous = signal.getsignal(signal.SIGINT)
+    """The first SIGINT or SIGTERM sets a flag (checked between steps) and records which;
+    a second one interrupts at once."""
+    state = {"hit": False, "signum": None}
+    previous = {s: signal.getsignal(s) for s in _SIGNALS}
 
     def handler(signum, frame):
         if state["hit"]:
-            signal.signal(signal.SIGINT, previous)
+            for s, h in previous.items():
+                signal.signal(s, h)
             raise KeyboardInterrupt
-        state["hit"] = True
-        logger.warning("interrupt: finishing the current step and writing a checkpoint (Ctrl-C again to abort)")
+        state["hit"], state["signum"] = True, signum
+        logger.warning("%s: finishing the current step and writing a checkpoint (again to abort)",
+                       signal.Signals(signum).name)
 
     try:
-        signal.signal(signal.SIGINT, handler)
+        for s in _SIGNALS:
+            signal.signal(s, handler)
     except ValueError:  # not in the main thread
         yield state
         return
     try:
         yield state
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def resolve_schedules(config: SimulationConfig) -> SimulationConfig:
+    """``config`` with every time tied to the run's length made absolute: a wind ramp with
+    ``t1: null`` ("to the end of the run") gets ``t1 = dt * steps``. The run uses and
+    records this config, so its record says what held throughout."""
+    s = config.wind.strength
+    if s.kind == "ramp" and s.t1 is None:
+        strength = dataclasses.replace(s, t1=config.end_time)
+        return dataclasses.replace(config, wind=dataclasses.replace(config.wind, strength=strength))
+    return config
 
 
 def _resume_key(resolved: dict) -> str:
@@ -66,17 +87,20 @@ def _resume_key(resolved: dict) -> str:
     return config_hash(r)
 
 
-def prepare_out_dir(out: Path, *, resume: bool, overwrite: bool):
+def prepare_out_dir(out: Path, *, resume: bool, overwrite: bool, shown=None):
+    """Under the folder's lock: check there is something to resume, or remove the
+    previous run's frames, checkpoint and run.json (``overwrite``; the claim has checked
+    the folder is clfluid's)."""
     out = Path(out)
+    shown = out if shown is None else shown
     if resume:
         if not (out / CHECKPOINT).is_file():
-            raise RunFolderError(f"{out}: nothing to resume (no {CHECKPOINT}); run without --resume")
+            done = (out / RUN_JSON).is_file()
+            raise RunFolderError(f"{shown}: nothing to resume (no {CHECKPOINT}"
+                                 + ("; the run is complete: a completed run is not resumable" if done else "")
+                                 + "); run without --resume")
         return
-    if out.exists() and any(out.iterdir()):
-        if not overwrite:
-            raise RunFolderError(
-                f"{out}: folder exists and is not empty; use --resume to continue it or --overwrite to replace its frames"
-            )
+    if overwrite and out.is_dir():
         for f in (out / "frames").glob("*.exr"):
             f.unlink()
         for name in (CHECKPOINT, RUN_JSON):
@@ -91,12 +115,68 @@ def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite
     ``max_steps`` stops after that many steps of this call (tests use it to simulate an
     interruption); the run can then be resumed.
     """
+    from clfluid.cl.memory import check_fits
+    from clfluid.sim.simulation import memory_estimate
+
+    check_fits(memory_estimate(config), rt, hint="use a smaller grid.resolution (or fewer time.steps)")
+    shown = out
+    hint = "use --resume to continue it or --overwrite to replace its frames"
+    with claim_output_folder(out, overwrite=overwrite and not resume, resume=resume, hint=hint) as real:
+        prepare_out_dir(real, resume=resume, overwrite=overwrite, shown=shown)
+        return _run_locked(config, real, shown, rt, resume=resume, progress=progress, max_steps=max_steps,
+                           extra_meta=extra_meta)
+
+
+def _check_resumable(config: SimulationConfig, meta: dict, shown) -> None:
+    """Refuse a resume whose config differs from the checkpoint's beyond ``time.steps``,
+    naming the first key that differs; and an extension of a schedule tied to the run's
+    length, with the explicit value that keeps it."""
+    before = (meta.get("record") or {}).get("config") or {}
+    s = config.wind.strength
+    t1_then = ((before.get("wind") or {}).get("strength") or {}).get("t1")
+    if s.kind == "ramp" and s.t1 is None and t1_then is not None and t1_then != config.end_time:
+        raise RunFolderError(
+            f"{shown}: wind.strength ramps to the end of the run (t1: null), which for this run was "
+            f"t1 = {t1_then!r} s when it started; resuming with time.steps = {config.time.steps} would move the "
+            f"ramp's end to {config.end_time!r} s and change the wind of the steps already taken. To extend the "
+            f"run with the ramp as it ran, add --set wind.strength.t1={t1_then!r}; or start again with --overwrite")
+    now = to_dict(resolve_schedules(config))
+    if meta.get("resume_key") == _resume_key(now):
+        return
+    diff = _first_difference(before, now, skip={("time", "steps")})
+    raise RunFolderError(f"{shown}: the checkpoint was made with a different config (only time.steps may change "
+                         f"to resume)" + (f": {diff}" if diff else ""))
+
+
+def _first_difference(a, b, skip=(), prefix=()):
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            if prefix + (k,) in skip:
+                continue
+            d = _first_difference(a.get(k), b.get(k), skip, prefix + (k,))
+            if d:
+                return d
+        return None
+    if a != b:
+        return f"{'.'.join(map(str, prefix))} was {str(a)[:60]}, is now {str(b)[:60]}"
+    return None
+
+
+def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, extra_meta) -> dict:
     from tqdm import tqdm
 
     from clfluid.sim.simulation import STAGES, Simulation
 
-    out = Path(out)
-    prepare_out_dir(out, resume=resume, overwrite=overwrite)
+    meta = None
+    if resume:
+        state, meta = load_checkpoint(out / CHECKPOINT)
+        _check_resumable(config, meta, shown)
+        if "step_index" not in state:
+            raise RecordError(f"{shown}/{CHECKPOINT}: the checkpoint is damaged (no step_index); run again with --overwrite")
+        if int(state["step_index"]) > config.time.steps:
+            raise RunFolderError(f"{shown}: checkpoint is at step {int(state['step_index'])}, beyond "
+                                 f"time.steps = {config.time.steps}; resume with time.steps >= {int(state['step_index'])}")
+    config = resolve_schedules(config)
     resolved = to_dict(config)
     key = _resume_key(resolved)
     t_setup = _time.perf_counter()
@@ -105,14 +185,11 @@ def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite
 
     previous = {}
     if resume:
-        state, meta = load_checkpoint(out / CHECKPOINT)
-        if meta.get("resume_key") != key:
-            raise RunFolderError(
-                f"{out}: the checkpoint was made with a different config (only time.steps may change to resume)"
-            )
-        if int(state["step_index"]) > config.time.steps:
-            raise RunFolderError(f"{out}: checkpoint is at step {int(state['step_index'])}, beyond time.steps = {config.time.steps}")
-        sim.load_state(state)
+        try:
+            sim.load_state(state)
+        except (KeyError, ValueError, TypeError) as exc:
+            raise RecordError(f"{shown}/{CHECKPOINT}: the checkpoint is damaged ({type(exc).__name__}: "
+                              f"{str(exc)[:200]}); run again with --overwrite") from None
         previous = meta.get("record", {})
         logger.info("resuming %s at step %d", out, sim.step_index)
 
@@ -174,43 +251,65 @@ def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite
     total = cfg_t.steps
     done_this_call = 0
     status = "running"
-    with _deferred_sigint() as sig, tqdm(total=total, initial=sim.step_index, unit="step",
-                                         desc=f"simulate {config.name}", disable=not progress,
-                                         dynamic_ncols=True) as bar:
-        while sim.step_index < total:
-            t_step = _time.perf_counter()
-            rec = sim.step()
-            step_ms.append(1e3 * (_time.perf_counter() - t_step))
-            iterations.append(rec.iterations)
-            residuals.append(rec.residual)
-            divergences.append(rec.max_divergence)
-            substeps.append(rec.substeps)
-            if sim.step_index % cfg_t.save_every == 0:
-                t0 = _time.perf_counter()
-                idx = sim.step_index // cfg_t.save_every - 1
-                vel = sim.cell_velocity() if config.output.save_velocity else None
-                write_frame(frames_dir / frame_name(idx), sim.density.get(), voxel_size=h,
-                            frame=idx, time=sim.time, step=sim.step_index, velocity=vel)
-                io_s += _time.perf_counter() - t0
-            bar.update(1)
-            bar.set_postfix(it=rec.iterations, refresh=False)
-            done_this_call += 1
-            stop = sig["hit"] or (max_steps is not None and done_this_call >= max_steps)
-            if sim.step_index % config.output.checkpoint_every == 0 or (stop and sim.step_index < total):
-                checkpoint("interrupted" if stop else "running")
-            if stop and sim.step_index < total:
-                status = "interrupted"
-                break
-        else:
-            status = "complete"
-
-    rec = record(status)
-    write_json(out / RUN_JSON, rec)
+    try:
+        if not resume:       # the folder's record from the start: --overwrite recognises it
+            write_json(out / RUN_JSON, record("running"))
+        with _deferred_sigint() as sig, tqdm(total=total, initial=sim.step_index, unit="step",
+                                             desc=f"simulate {config.name}", disable=not progress,
+                                             dynamic_ncols=True) as bar:
+            while sim.step_index < total:
+                t_step = _time.perf_counter()
+                rec = sim.step()
+                step_ms.append(1e3 * (_time.perf_counter() - t_step))
+                iterations.append(rec.iterations)
+                residuals.append(rec.residual)
+                divergences.append(rec.max_divergence)
+                substeps.append(rec.substeps)
+                if sim.step_index % cfg_t.save_every == 0:
+                    t0 = _time.perf_counter()
+                    idx = sim.step_index // cfg_t.save_every - 1
+                    vel = sim.cell_velocity() if config.output.save_velocity else None
+                    write_frame(frames_dir / frame_name(idx), sim.density.get(), voxel_size=h,
+                                frame=idx, time=sim.time, step=sim.step_index, velocity=vel)
+                    io_s += _time.perf_counter() - t0
+                bar.update(1)
+                bar.set_postfix(it=rec.iterations, refresh=False)
+                done_this_call += 1
+                stop = sig["hit"] or (max_steps is not None and done_this_call >= max_steps)
+                if sim.step_index % config.output.checkpoint_every == 0 or (stop and sim.step_index < total):
+                    checkpoint("interrupted" if stop else "running")
+                if stop and sim.step_index < total:
+                    status = "interrupted"
+                    break
+            else:
+                status = "complete"
+        rec = record(status)
+        write_json(out / RUN_JSON, rec)
+    except (OSError, DiskFullError) as exc:
+        if isinstance(exc, DiskFullError) or is_disk_full(exc):
+            raise DiskFullError(_disk_full_message(exc, out, shown)) from None
+        raise
     if status == "complete" and (out / CHECKPOINT).exists():
         (out / CHECKPOINT).unlink()
     if status == "interrupted" and sig["hit"]:
-        raise Interrupted(f"interrupted at step {sim.step_index}; continue with --resume")
+        raise Interrupted(f"interrupted ({signal.Signals(sig['signum']).name}) at step {sim.step_index}; "
+                          "continue with --resume", signum=sig["signum"])
     return rec
+
+
+def _disk_full_message(exc, out: Path, shown) -> str:
+    """What was kept and how to go on, after the disk filled up."""
+    kept = f"{len(list_frames(out))} complete frame(s) kept in {shown}/frames"
+    if (out / CHECKPOINT).is_file():
+        try:
+            _, meta = load_checkpoint(out / CHECKPOINT)
+            at = f" (step {meta.get('record', {}).get('steps_done', '?')})"
+        except Exception:       # noqa: BLE001 - the message itself must not fail
+            at = ""
+        how = f"the last checkpoint{at} is intact: free some space and run the same command with --resume"
+    else:
+        how = "no checkpoint was written yet: free some space and run again with --overwrite"
+    return f"disk full: {exc}; {kept}; {how}"
 
 
 def load_run(run_dir) -> dict:

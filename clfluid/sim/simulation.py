@@ -23,6 +23,7 @@ import numpy as np
 import pyopencl.array as cla
 
 from clfluid.config.simulation import SimulationConfig
+from clfluid.errors import ComputationError
 from clfluid.sim.advect import Advector
 from clfluid.sim.boundary import BoundaryConditions
 from clfluid.sim.diagnostics import Diagnostics
@@ -38,7 +39,7 @@ STAGES = ("advection", "sources", "forces", "projection", "checks")
 FIELDS = ("u", "v", "w", "density", "temperature")
 
 
-class NonFiniteFieldError(FloatingPointError):
+class NonFiniteFieldError(ComputationError, FloatingPointError):
     """A field became NaN or infinite; the message names the step and the field."""
 
 
@@ -269,3 +270,27 @@ class Simulation:
     def cell_velocity(self):
         """Host cell-centred velocity (vx, vy, vz), each (nz, ny, nx), m/s."""
         return tuple(a.get() for a in self.diagnostics.cell_centred_velocity(self.u, self.v, self.w))
+
+
+def memory_estimate(config: SimulationConfig):
+    """What a :class:`Simulation` of ``config`` and its runner allocate, before allocating it.
+
+    Device: about 30 float32 arrays of the grid (velocity faces and their copies,
+    density, temperature, the pressure solver's vectors and multigrid levels, force and
+    diagnostic scratch; MacCormack adds 16), the probe record (one float per step) and
+    about 1 MiB of small buffers. Host: one frame read back (4 velocity channels with
+    ``output.save_velocity``) and a checkpoint (the state copied to the host, then
+    compressed into memory: ~24 floats per cell). ``tests/test_faults.py`` checks the
+    device figure against what a simulation actually holds.
+    """
+    from clfluid.cl.memory import MemoryEstimate
+
+    nx, ny, nz = (int(n) for n in config.grid.resolution)
+    cells = nx * ny * nz
+    faces = (nx + 1) * ny * nz + nx * (ny + 1) * nz + nx * ny * (nz + 1)
+    per_cell = 120 + (64 if config.advection.scheme == "maccormack" else 0)
+    device = cells * per_cell + 8 * (faces - 3 * cells) + 4 * config.time.steps + (1 << 20)
+    largest = 4 * max((nx + 1) * ny * nz, nx * (ny + 1) * nz, nx * ny * (nz + 1))
+    host = cells * (4 * (4 if config.output.save_velocity else 1) + 96) + 16 * config.time.steps
+    return MemoryEstimate(device=device, largest_buffer=largest, host=host,
+                          what=f"a simulation of grid.resolution {[nx, ny, nz]}")

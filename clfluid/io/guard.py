@@ -1,0 +1,206 @@
+"""Output-folder safety: what an output folder may be, what ``--overwrite`` may remove, and
+one writer at a time.
+
+Every command that writes a folder (simulate, interpolate, render, run) claims it with
+:func:`claim_output_folder`, which
+
+1. resolves the path (``.``, ``..``, symlinks) and refuses a file, a path under a file, a
+   dangling symlink, and a folder that is, holds or lies inside one of the command's
+   inputs;
+2. takes an exclusive lock (:func:`folder_lock`, ``fcntl.flock`` on ``.NAME.lock`` beside
+   the folder) for as long as the command runs, so a second writer is refused, naming
+   the process that holds the lock. The kernel drops the lock when its process dies,
+   so the lock file of a killed run never blocks a resume;
+3. under the lock, refuses a non-empty folder unless ``overwrite``, and with
+   ``overwrite`` removes nothing but a folder clfluid wrote (recognised by its record
+   file), never the file system root, the home folder, the working folder or one of its
+   ancestors.
+
+Folders created on the way to the output are removed again when the claim fails, so a
+refused command leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import json
+import os
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+from clfluid.errors import FolderLockedError, RunFolderError
+
+#: files whose presence (as a JSON object) marks a folder as written by clfluid
+RECORD_FILES = ("run.json", "render.json", "stage.json", "experiment.json")
+#: a resumable simulation that has not written its run.json yet holds this
+CHECKPOINT_FILE = "checkpoint.npz"
+
+
+def _shown(given, real: Path) -> str:
+    given = str(given)
+    return given if Path(given).absolute() == real else f"{given} (-> {real})"
+
+
+def lock_path(folder: Path) -> Path:
+    return folder.parent / f".{folder.name}.lock"
+
+
+def resolve_output(out, *, inputs=(), removing=False, replaces_whole=False) -> Path:
+    """``out`` resolved, after the checks that need no lock (see the module docstring).
+
+    ``removing``: the command may delete what is in the folder (``--overwrite``);
+    ``replaces_whole``: the finished output replaces the folder itself (staged commands).
+    """
+    given = out
+    out = Path(out)
+    if str(given) == "":
+        raise RunFolderError("--out: expected a folder path, got an empty string")
+    if out.is_symlink() and not out.exists():
+        raise RunFolderError(f"{given}: is a symbolic link to {os.readlink(out)}, which does not exist; "
+                             "remove the link or point it at a folder")
+    real = Path(os.path.realpath(out))
+    shown = _shown(given, real)
+    if real.exists() and not real.is_dir():
+        raise RunFolderError(f"{shown}: exists and is a file, not a folder; choose another --out")
+    for parent in real.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise RunFolderError(f"{shown}: {parent} is a file, not a folder; choose another --out")
+            break
+    for inp in inputs:
+        if inp is None:
+            continue
+        r = Path(os.path.realpath(inp))
+        if r == real or real in r.parents or r in real.parents:
+            raise RunFolderError(f"{shown}: the output folder must lie outside the input {inp} "
+                                 "(and not contain it); choose another --out")
+    if removing or replaces_whole:
+        cwd = Path(os.path.realpath(os.getcwd()))
+        home = Path(os.path.realpath(os.path.expanduser("~")))
+        if real == Path(real.anchor):
+            raise RunFolderError(f"{shown}: refusing to replace the root of the file system; choose a subfolder")
+        if real == home:
+            raise RunFolderError(f"{shown}: refusing to replace the home folder; choose a subfolder")
+        if real == cwd or real in cwd.parents:
+            raise RunFolderError(f"{shown}: refusing to replace the working folder or one of its ancestors; "
+                                 "choose a subfolder")
+    return real
+
+
+def is_clfluid_folder(folder: Path) -> bool:
+    """Whether ``folder`` holds a record clfluid writes (a JSON object in one of
+    :data:`RECORD_FILES`, or a simulation checkpoint)."""
+    folder = Path(folder)
+    if (folder / CHECKPOINT_FILE).is_file():
+        return True
+    for name in RECORD_FILES:
+        p = folder / name
+        if p.is_file() and not p.is_symlink():
+            try:
+                if p.stat().st_size < 64 << 20 and isinstance(json.loads(p.read_bytes()), dict):
+                    return True
+            except (OSError, ValueError):
+                continue
+    return False
+
+
+def check_contents(real: Path, given, *, overwrite: bool, hint="use --overwrite to replace it"):
+    """Refuse a non-empty folder unless ``overwrite``, and one clfluid did not write."""
+    if not real.is_dir():
+        return
+    entries = sorted(p.name for p in real.iterdir())
+    if not entries:
+        return
+    shown = _shown(given, real)
+    if not overwrite:
+        raise RunFolderError(f"{shown}: folder exists and is not empty; {hint}")
+    if not is_clfluid_folder(real):
+        listing = ", ".join(entries[:5]) + (", ..." if len(entries) > 5 else "")
+        raise RunFolderError(
+            f"{shown}: --overwrite replaces only a folder clfluid wrote (holding one of {', '.join(RECORD_FILES)}); "
+            f"this one holds {len(entries)} other entr{'y' if len(entries) == 1 else 'ies'} ({listing}); "
+            "remove it yourself or choose another --out")
+
+
+def _holder(path: Path) -> str:
+    try:
+        info = json.loads(path.read_text())
+        return (f"process {info.get('pid')} (`{info.get('command', '?')}`, since {info.get('started', '?')})")
+    except (OSError, ValueError):
+        return "another process"
+
+
+@contextmanager
+def folder_lock(folder: Path, given=None):
+    """Hold an exclusive lock on output folder ``folder`` (resolved) for the block.
+
+    Raises :class:`~clfluid.errors.FolderLockedError` naming the holder when another
+    process has it. The lock file is removed on release.
+    """
+    folder = Path(folder)
+    path = lock_path(folder)
+    shown = _shown(given if given is not None else folder, folder)
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            os.close(fd)
+            if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise
+            raise FolderLockedError(f"{shown}: another clfluid command is writing this folder: {_holder(path)} "
+                                    f"holds {path}; wait for it to finish or stop it") from None
+        try:      # the holder before us may have removed the file after we opened it
+            same = os.fstat(fd).st_ino == os.stat(path, follow_symlinks=False).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    try:
+        info = {"pid": os.getpid(), "command": " ".join(["clfluid", *sys.argv[1:]])[:300],
+                "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        os.ftruncate(fd, 0)
+        os.write(fd, json.dumps(info).encode())
+        yield path
+    finally:
+        try:
+            os.unlink(path)
+        except FileNotFoundError:
+            pass
+        os.close(fd)
+
+
+def _make_parents(folder: Path) -> list[Path]:
+    """Create the missing ancestors of ``folder``; return the ones created (outermost first)."""
+    missing = [p for p in reversed(folder.parents) if not p.exists()]
+    for p in missing:
+        try:
+            p.mkdir()
+        except FileExistsError:
+            pass
+    return missing
+
+
+@contextmanager
+def claim_output_folder(out, *, overwrite=False, resume=False, inputs=(), replaces_whole=False,
+                        hint="use --overwrite to replace it"):
+    """Check, lock and (under the lock) check the contents of output folder ``out``;
+    yield its resolved path. See the module docstring."""
+    real = resolve_output(out, inputs=inputs, removing=overwrite, replaces_whole=replaces_whole)
+    created = _make_parents(real)
+    try:
+        with folder_lock(real, out):
+            if not resume:
+                check_contents(real, out, overwrite=overwrite, hint=hint)
+            yield real
+    except BaseException:
+        for p in reversed(created):        # leave no empty folders behind a refused command
+            try:
+                p.rmdir()
+            except OSError:
+                break
+        raise
