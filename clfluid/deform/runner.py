@@ -44,6 +44,7 @@ from clfluid.deform.centroids import FrameKernels
 from clfluid.deform.interpolate import Interpolator
 from clfluid.io.atomic import staged_folder
 from clfluid.io.frames import FrameError, frame_name, list_frames, read_frame
+from clfluid.io.guard import claim_output_folder
 from clfluid.io.run_folder import (
     RUN_JSON,
     config_hash,
@@ -51,7 +52,6 @@ from clfluid.io.run_folder import (
     read_json,
     write_json,
 )
-from clfluid.sim.runner import RunFolderError
 
 logger = logging.getLogger(__name__)
 
@@ -216,8 +216,18 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
     docstring for what each timing means, README "Interpolation timing" for figures.
     """
     t_start = _time.perf_counter()
+    inputs = [cfg.inputs.first, cfg.inputs.second] + ([src] if Path(str(src)).is_file() else [])
+    with claim_output_folder(out, overwrite=overwrite, inputs=inputs, replaces_whole=True) as real:
+        return _run_claimed(cfg, out, real, rt, src=src, progress=progress, io_threads=io_threads, t_start=t_start)
+
+
+def _run_claimed(cfg, out, real, rt, *, src, progress, io_threads, t_start):
+    """:func:`run_interpolation` once its output folder ``real`` is checked and locked."""
+    from clfluid.cl.memory import check_fits
+
     s1 = InputSequence(cfg.inputs.first, "first", src)
     s2 = InputSequence(cfg.inputs.second, "second", src)
+    check_fits(interpolation_memory(s1.shape), rt, hint="interpolate smaller inputs")
     if s1.shape != s2.shape:
         raise ConfigError(src, "inputs", f"the two inputs' grids differ: {s1.dir} has (nz, ny, nx) = {s1.shape}, "
                                          f"{s2.dir} has {s2.shape}")
@@ -235,15 +245,24 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
     line1, desc1 = _lines(cfg.centre_lines.first, s1, cfg, "first", src, fk)
     line2, desc2 = _lines(cfg.centre_lines.second, s2, cfg, "second", src, fk)
 
-    out = Path(out)
-    if out.exists() and any(out.iterdir()) and not overwrite:
-        raise RunFolderError(f"{out}: folder exists and is not empty; use --overwrite to replace it")
     # Frames go to a staging folder beside DIR, renamed into place only when every frame
     # is written: an input frame found broken half-way leaves DIR untouched.
-    with staged_folder(out) as stage:
+    with staged_folder(real) as stage:
         rec = _interpolate_into(cfg, stage, rt, fk, s1, s2, v1, v2, t_all, index1, index2, line1, line2,
                                 desc1, desc2, progress, t_start, io_threads)
     return rec
+
+
+def interpolation_memory(shape):
+    """What the frame loop allocates for inputs of ``shape`` (nz, ny, nx): on the device
+    2 x 5 input slots, 2 blended inputs, the result and the MLS scratch (~16 floats per
+    cell); on the host the reader's and writer's queues, the cached frames and the
+    time-averaged centre-line sum (~20 floats per cell)."""
+    from clfluid.cl.memory import MemoryEstimate
+
+    cells = int(np.prod([int(n) for n in shape]))
+    return MemoryEstimate(device=64 * cells + (2 << 20), largest_buffer=4 * cells, host=80 * cells,
+                          what=f"an interpolation of grid (nz, ny, nx) = {tuple(int(n) for n in shape)}")
 
 
 def _load_plan(seqs, indices, capacity, protect=1):

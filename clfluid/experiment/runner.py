@@ -21,6 +21,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from clfluid.experiment.plan import Plan, Stage
+from clfluid.io.guard import claim_output_folder
 from clfluid.io.run_folder import CHECKPOINT, provenance, read_json, write_json
 
 logger = logging.getLogger(__name__)
@@ -122,6 +123,12 @@ def run_experiment(plan: Plan, rt, *, stages=None, force=None, progress=True, lo
         forced = downstream(plan, force) if force else {s.name for s in todo}
     else:
         forced = set()
+    with claim_output_folder(plan.out, keep_contents=True):
+        return _run_todo(plan, rt, todo, forced, progress, log)
+
+
+def _run_todo(plan: Plan, rt, todo, forced, progress, log) -> dict:
+    """Run stages ``todo`` of ``plan`` while holding the lock of its output folder."""
     plan.out.mkdir(parents=True, exist_ok=True)
     exp_path = plan.out / EXPERIMENT_JSON
     previous = read_json(exp_path) if exp_path.is_file() else {}

@@ -75,8 +75,9 @@ def resolve_output(out, *, inputs=(), removing=False, replaces_whole=False) -> P
             continue
         r = Path(os.path.realpath(inp))
         if r == real or real in r.parents or r in real.parents:
-            raise RunFolderError(f"{shown}: the output folder must lie outside the input {inp} "
-                                 "(and not contain it); choose another --out")
+            kind = "config file" if r.is_file() else "run folder"
+            raise RunFolderError(f"{shown}: the output folder must lie outside the {kind} {inp} this command "
+                                 "reads (and not contain it); choose another --out")
     if removing or replaces_whole:
         cwd = Path(os.path.realpath(os.getcwd()))
         home = Path(os.path.realpath(os.path.expanduser("~")))
@@ -186,15 +187,18 @@ def _make_parents(folder: Path) -> list[Path]:
 
 
 @contextmanager
-def claim_output_folder(out, *, overwrite=False, resume=False, inputs=(), replaces_whole=False,
+def claim_output_folder(out, *, overwrite=False, keep_contents=False, inputs=(), replaces_whole=False,
                         hint="use --overwrite to replace it"):
     """Check, lock and (under the lock) check the contents of output folder ``out``;
-    yield its resolved path. See the module docstring."""
+    yield its resolved path. See the module docstring.
+
+    ``keep_contents``: the command continues what the folder holds (``--resume``, an
+    experiment's output), so a non-empty folder is not refused."""
     real = resolve_output(out, inputs=inputs, removing=overwrite, replaces_whole=replaces_whole)
     created = _make_parents(real)
     try:
         with folder_lock(real, out):
-            if not resume:
+            if not keep_contents:
                 check_contents(real, out, overwrite=overwrite, hint=hint)
             yield real
     except BaseException:

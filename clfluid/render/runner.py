@@ -35,7 +35,8 @@ from clfluid.io.run_folder import (
     read_json,
     write_json,
 )
-from clfluid.sim.runner import RunFolderError
+from clfluid.io.guard import claim_output_folder
+from clfluid.sim.runner import RunFolderError  # noqa: F401 - imported from here by callers
 
 logger = logging.getLogger(__name__)
 
@@ -111,16 +112,6 @@ def select_frames(available, frames):
     return chosen
 
 
-def _check_out(run_dir: Path, out: Path, overwrite: bool):
-    r, o = run_dir.resolve(), out.resolve()
-    if o == r or r in o.parents or o in r.parents:
-        raise RunFolderError(f"{out}: the output folder must lie outside the run folder {run_dir} (and not contain it)")
-    if out.exists() and not out.is_dir():
-        raise RunFolderError(f"{out}: exists and is not a folder")
-    if out.exists() and any(out.iterdir()) and not overwrite:
-        raise RunFolderError(f"{out}: folder exists and is not empty; use --overwrite to replace it")
-
-
 def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=False, progress=True) -> dict:
     """Render frames of ``run_dir`` into ``out_dir``; returns the record also written to
     ``out_dir/render.json``.
@@ -140,20 +131,32 @@ def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=F
     progress : bool
         Show a progress bar.
     """
-    from tqdm import tqdm
-
-    from clfluid.render.camera import make_camera
-    from clfluid.render.images import write_exr, write_png
-    from clfluid.render.render import VolumeRenderer, render_frame
-
     if not isinstance(cfg, RenderConfig):
         raise TypeError(f"cfg: expected a RenderConfig, got {type(cfg).__name__}")
     t_start = _time.perf_counter()
     run_dir, out = Path(run_dir), Path(out_dir)
     available = source_frames(run_dir)
     chosen = select_frames(available, frames)
-    _check_out(run_dir, out, overwrite)
+    with claim_output_folder(out, overwrite=overwrite, inputs=[run_dir], replaces_whole=True) as real:
+        return _render_claimed(run_dir, real, cfg, rt, available, chosen, progress, t_start)
+
+
+def _render_claimed(run_dir, out, cfg, rt, available, chosen, progress, t_start) -> dict:
+    """:func:`render_run` once its output folder ``out`` is checked and locked."""
+    from tqdm import tqdm
+
+    from clfluid.cl.memory import MemoryEstimate, check_fits
+    from clfluid.render.camera import make_camera
+    from clfluid.render.images import write_exr, write_png
+    from clfluid.render.render import VolumeRenderer, render_frame
+
     first = read_frame(available[chosen[0]])
+    cells = int(first.density.size)
+    pixels = int(cfg.image.width) * int(cfg.image.height)
+    check_fits(MemoryEstimate(device=16 * cells + 64 * pixels + (2 << 20), largest_buffer=4 * max(cells, 4 * pixels),
+                              host=12 * cells + 64 * pixels * (WRITE_AHEAD + 2),
+                              what=f"a render of grid (nz, ny, nx) = {first.density.shape} to {cfg.image.width} x "
+                                   f"{cfg.image.height} images"), rt, hint="use smaller images")
     shape = first.density.shape
     voxel = first.voxel_size
     if not (len(set(voxel)) == 1 and voxel[0] > 0):

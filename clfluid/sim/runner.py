@@ -121,7 +121,7 @@ def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite
     check_fits(memory_estimate(config), rt, hint="use a smaller grid.resolution (or fewer time.steps)")
     shown = out
     hint = "use --resume to continue it or --overwrite to replace its frames"
-    with claim_output_folder(out, overwrite=overwrite and not resume, resume=resume, hint=hint) as real:
+    with claim_output_folder(out, overwrite=overwrite and not resume, keep_contents=resume, hint=hint) as real:
         prepare_out_dir(real, resume=resume, overwrite=overwrite, shown=shown)
         return _run_locked(config, real, shown, rt, resume=resume, progress=progress, max_steps=max_steps,
                            extra_meta=extra_meta)
