@@ -70,14 +70,6 @@ def resolve_output(out, *, inputs=(), removing=False, replaces_whole=False) -> P
             if not parent.is_dir():
                 raise RunFolderError(f"{shown}: {parent} is a file, not a folder; choose another --out")
             break
-    for inp in inputs:
-        if inp is None:
-            continue
-        r = Path(os.path.realpath(inp))
-        if r == real or real in r.parents or r in real.parents:
-            kind = "config file" if r.is_file() else "run folder"
-            raise RunFolderError(f"{shown}: the output folder must lie outside the {kind} {inp} this command "
-                                 "reads (and not contain it); choose another --out")
     if removing or replaces_whole:
         cwd = Path(os.path.realpath(os.getcwd()))
         home = Path(os.path.realpath(os.path.expanduser("~")))
@@ -88,6 +80,14 @@ def resolve_output(out, *, inputs=(), removing=False, replaces_whole=False) -> P
         if real == cwd or real in cwd.parents:
             raise RunFolderError(f"{shown}: refusing to replace the working folder or one of its ancestors; "
                                  "choose a subfolder")
+    for inp in inputs:
+        if inp is None:
+            continue
+        r = Path(os.path.realpath(inp))
+        if r == real or real in r.parents or r in real.parents:
+            kind = "config file" if r.is_file() else "run folder"
+            raise RunFolderError(f"{shown}: the output folder must lie outside the {kind} {inp} this command "
+                                 "reads (and not contain it); choose another --out")
     return real
 
 
