@@ -72,6 +72,11 @@ class Interrupted(ClfluidError):
         return 128 + int(self.signum)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM outside a simulation's step loop: unwinds like Ctrl-C (staging folders are
+    removed, locks released) and exits with 143."""
+
+
 #: errno values that mean "no space left": the disk, or the user's quota
 DISK_FULL_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT})
 
@@ -106,6 +111,8 @@ def exit_code_of(exc: BaseException) -> int:
     """The exit status for ``exc``: the one place where failure classes meet exit codes."""
     if isinstance(exc, ClfluidError):
         return exc.exit_code
+    if isinstance(exc, Terminated):
+        return EXIT_SIGTERM
     if isinstance(exc, KeyboardInterrupt):
         return EXIT_SIGINT
     if isinstance(exc, FloatingPointError):
@@ -114,5 +121,5 @@ def exit_code_of(exc: BaseException) -> int:
 
 
 __all__ = ["ClfluidError", "ComputationError", "DiskFullError", "FolderLockedError", "Interrupted",
-           "RecordError", "ResourceError", "RunFolderError", "describe_os_error", "exit_code_of",
+           "RecordError", "ResourceError", "RunFolderError", "Terminated", "describe_os_error", "exit_code_of",
            "is_disk_full", "EXIT_COMPUTATION", "EXIT_INPUT", "EXIT_SIGINT", "EXIT_SIGTERM"]

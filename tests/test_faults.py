@@ -653,6 +653,26 @@ def test_a_signal_then_resume_gives_the_frames_of_an_uninterrupted_run(tmp_path,
     assert not no_leftovers(out)
 
 
+def test_sigterm_during_a_render_leaves_the_old_output_and_no_staging_folder(tmp_path, runs):
+    old = tmp_path / "out"
+    write(old / "render.json", '{"kind": "render"}')     # a previous render, to be kept
+    before = snapshot(old)
+    p = subprocess.Popen([sys.executable, "-m", "clfluid", "render", str(runs / "calm"), "--out", str(old), "--overwrite",
+                          "--set", "image.width=384", "--set", "image.height=384", "--no-progress"],
+                         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (tmp_path / ".out.partial").exists():
+        assert p.poll() is None and time.monotonic() < deadline, "the render ended before it could be stopped"
+        time.sleep(0.005)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    if p.returncode == 0:
+        pytest.skip("the render finished before the signal arrived")
+    assert p.returncode == 143, err
+    assert "terminated (SIGTERM)" in err and "Traceback" not in err, err
+    assert snapshot(old) == before and not no_leftovers(old)
+
+
 # --- a full disk -----------------------------------------------------------------------------
 
 @pytest.fixture

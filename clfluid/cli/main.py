@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
 
 from clfluid.cl.runtime import DEVICE_ENV
@@ -128,8 +129,15 @@ def main(argv=None) -> int:
         parser.print_help()
         return 2
 
-    from clfluid.errors import ClfluidError, Interrupted, describe_os_error, exit_code_of
+    from clfluid.errors import ClfluidError, Interrupted, Terminated, describe_os_error, exit_code_of
 
+    def terminate(signum, frame):
+        raise Terminated
+
+    try:
+        previous = signal.signal(signal.SIGTERM, terminate)
+    except ValueError:               # not in the main thread: leave SIGTERM alone
+        previous = None
     try:
         return _dispatch(args)
     except Interrupted as exc:
@@ -137,9 +145,9 @@ def main(argv=None) -> int:
         return exc.exit_code
     except ClfluidError as exc:
         return _die(str(exc), exc.exit_code)
-    except KeyboardInterrupt:
-        print("clfluid: aborted", file=sys.stderr)
-        return exit_code_of(KeyboardInterrupt())
+    except KeyboardInterrupt as exc:
+        print("clfluid: " + ("terminated (SIGTERM)" if isinstance(exc, Terminated) else "aborted"), file=sys.stderr)
+        return exit_code_of(exc)
     except BrokenPipeError:          # stdout piped into e.g. `head`, which has exited
         import os
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
@@ -151,6 +159,9 @@ def main(argv=None) -> int:
                     exit_code_of(MemoryError()))
     except FloatingPointError as exc:
         return _die(str(exc), exit_code_of(exc))
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _dispatch(args) -> int:

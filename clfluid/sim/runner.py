@@ -24,7 +24,7 @@ import numpy as np
 
 from clfluid.config.loader import to_dict
 from clfluid.config.simulation import SimulationConfig
-from clfluid.errors import DiskFullError, Interrupted, RecordError, RunFolderError, is_disk_full
+from clfluid.errors import DiskFullError, Interrupted, RecordError, RunFolderError, Terminated, is_disk_full
 from clfluid.io.frames import frame_name, list_frames, write_frame
 from clfluid.io.guard import claim_output_folder
 from clfluid.io.run_folder import (CHECKPOINT, RUN_JSON, config_hash, load_checkpoint, provenance,
@@ -49,7 +49,7 @@ def _deferred_sigint():
         if state["hit"]:
             for s, h in previous.items():
                 signal.signal(s, h)
-            raise KeyboardInterrupt
+            raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
         state["hit"], state["signum"] = True, signum
         logger.warning("%s: finishing the current step and writing a checkpoint (again to abort)",
                        signal.Signals(signum).name)
