@@ -240,6 +240,11 @@ def test_a_grid_under_an_address_space_limit_is_refused_not_a_segfault(tmp_path,
     assert not (tmp_path / "out").exists()
 
 
+def test_bench_refuses_a_grid_too_large_before_running(capsys):
+    code, err = cli(capsys, "bench", "sim", "--resolution", "3000,3000,3000", "--steps", "1", "--warmup", "0")
+    assert code == 2 and "needs about" in err and "--resolution" in err, err
+
+
 def test_the_smallest_grid_runs(capsys, tmp_path):
     cfg = write(tmp_path / "tiny.yaml", """\
         grid: {resolution: [2, 2, 2], cell_size: 0.05}
@@ -500,6 +505,19 @@ def test_clfluid_run_holds_its_output_folder(capsys, tmp_path, sim_yaml):
     assert code == 0, err
 
 
+@pytest.mark.parametrize("command", ["interpolate", "render"])
+def test_an_input_still_being_written_is_refused(capsys, tmp_path, runs, command):
+    from clfluid.io.guard import folder_lock
+
+    calm = copy_run(runs, "calm", tmp_path / "calm")
+    args = {"interpolate": ["interpolate", interp_yaml(tmp_path / "i.yaml", calm, runs / "windy")],
+            "render": ["render", calm]}[command]
+    with folder_lock(calm.resolve()):
+        code, err = cli(capsys, *args, "--out", tmp_path / "out", "--no-progress")
+    assert code == 2 and "is being written by process" in err and str(calm) in err, err
+    assert not (tmp_path / "out").exists() and not no_leftovers(tmp_path / "out")
+
+
 # --- damaged records and inputs ----------------------------------------------------------
 
 @pytest.mark.parametrize("damage, expected", [
@@ -559,6 +577,15 @@ def test_a_damaged_checkpoint_is_refused_on_resume(capsys, tmp_path, rt, damage,
     before = snapshot(out)
     code, err = cli(capsys, "simulate", cfg, "--out", out, "--resume", "--no-progress")
     assert code == 2 and "checkpoint.npz" in err and expected in err and "--overwrite" in err, err
+    assert snapshot(out) == before
+
+
+def test_overwrite_of_a_folder_whose_record_is_damaged_says_so(capsys, tmp_path, runs, sim_yaml):
+    out = copy_run(runs, "calm", tmp_path / "out")
+    (out / "run.json").write_text("{truncated")
+    before = snapshot(out)
+    code, err = cli(capsys, "simulate", sim_yaml, "--out", out, "--overwrite", "--no-progress")
+    assert code == 2 and "run.json is damaged" in err, err
     assert snapshot(out) == before
 
 

@@ -158,6 +158,11 @@ def main(args) -> int:
 
     rt = get_runtime(args.device)
     grids = parse_resolutions(args.resolution) if args.resolution else PAPER_GRIDS
+    from clfluid.cl.memory import check_fits
+    from clfluid.sim.simulation import memory_estimate
+
+    for g in grids:                  # every grid checked before the first one runs
+        check_fits(memory_estimate(bench_config(g, args.tolerance)), rt, hint="use a smaller --resolution")
     bw = copy_bandwidth(rt)
     results = [bench_grid(rt, g, steps=args.steps, warmup=args.warmup, tolerance=args.tolerance)
                for g in grids]

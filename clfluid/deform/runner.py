@@ -44,7 +44,7 @@ from clfluid.deform.centroids import FrameKernels
 from clfluid.deform.interpolate import Interpolator
 from clfluid.io.atomic import staged_folder
 from clfluid.io.frames import FrameError, frame_name, list_frames, read_frame
-from clfluid.io.guard import claim_output_folder
+from clfluid.io.guard import check_not_being_written, claim_output_folder
 from clfluid.io.run_folder import (
     RUN_JSON,
     config_hash,
@@ -225,6 +225,8 @@ def _run_claimed(cfg, out, real, rt, *, src, progress, io_threads, t_start):
     """:func:`run_interpolation` once its output folder ``real`` is checked and locked."""
     from clfluid.cl.memory import check_fits
 
+    for label in ("first", "second"):
+        check_not_being_written(getattr(cfg.inputs, label), what=f"input inputs.{label}")
     s1 = InputSequence(cfg.inputs.first, "first", src)
     s2 = InputSequence(cfg.inputs.second, "second", src)
     check_fits(interpolation_memory(s1.shape), rt, hint="interpolate smaller inputs")

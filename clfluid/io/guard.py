@@ -99,13 +99,46 @@ def is_clfluid_folder(folder: Path) -> bool:
         return True
     for name in RECORD_FILES:
         p = folder / name
-        if p.is_file() and not p.is_symlink():
-            try:
-                if p.stat().st_size < 64 << 20 and isinstance(json.loads(p.read_bytes()), dict):
-                    return True
-            except (OSError, ValueError):
-                continue
+        if p.is_file() and not p.is_symlink() and is_clfluid_folder_file(p):
+            return True
     return False
+
+
+def damaged_records(folder: Path) -> list[str]:
+    """The record files of ``folder`` that exist but are not a JSON object."""
+    out = []
+    for name in RECORD_FILES:
+        p = Path(folder) / name
+        if p.is_file() and not is_clfluid_folder_file(p):
+            out.append(name)
+    return out
+
+
+def is_clfluid_folder_file(p: Path) -> bool:
+    try:
+        return p.stat().st_size < 64 << 20 and isinstance(json.loads(p.read_bytes()), dict)
+    except (OSError, ValueError):
+        return False
+
+
+def check_not_being_written(folder, what="input"):
+    """Refuse to read ``folder`` while another clfluid command holds its lock (its frames
+    would be those of a run still going on)."""
+    real = Path(os.path.realpath(folder))
+    path = lock_path(real)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+    except OSError:
+        return                       # no lock file (or unreadable): nobody holds it
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except OSError as exc:
+        if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+            raise FolderLockedError(f"{folder}: the {what} is being written by {_holder(path)}; "
+                                    "wait for it to finish") from None
+        raise
+    finally:
+        os.close(fd)
 
 
 def check_contents(real: Path, given, *, overwrite: bool, hint="use --overwrite to replace it"):
@@ -119,6 +152,11 @@ def check_contents(real: Path, given, *, overwrite: bool, hint="use --overwrite 
     if not overwrite:
         raise RunFolderError(f"{shown}: folder exists and is not empty; {hint}")
     if not is_clfluid_folder(real):
+        damaged = damaged_records(real)
+        if damaged:
+            raise RunFolderError(
+                f"{shown}: its {', '.join(damaged)} is damaged (not a JSON object), so clfluid cannot tell the "
+                "folder is its own and --overwrite leaves it alone; remove the folder yourself or choose another --out")
         listing = ", ".join(entries[:5]) + (", ..." if len(entries) > 5 else "")
         raise RunFolderError(
             f"{shown}: --overwrite replaces only a folder clfluid wrote (holding one of {', '.join(RECORD_FILES)}); "

@@ -35,7 +35,7 @@ from clfluid.io.run_folder import (
     read_json,
     write_json,
 )
-from clfluid.io.guard import claim_output_folder
+from clfluid.io.guard import check_not_being_written, claim_output_folder
 from clfluid.sim.runner import RunFolderError  # noqa: F401 - imported from here by callers
 
 logger = logging.getLogger(__name__)
@@ -150,6 +150,7 @@ def _render_claimed(run_dir, out, cfg, rt, available, chosen, progress, t_start)
     from clfluid.render.images import write_exr, write_png
     from clfluid.render.render import VolumeRenderer, render_frame
 
+    check_not_being_written(run_dir, what="run folder")
     first = read_frame(available[chosen[0]])
     cells = int(first.density.size)
     pixels = int(cfg.image.width) * int(cfg.image.height)
