@@ -188,7 +188,7 @@ def test_a_yaml_alias_bomb_in_a_config_is_refused_quickly_with_a_short_message(t
     cfg = write(tmp_path / "bomb.yaml", "\n".join(billion_laughs()[:-1] + ["name: " + billion_laughs()[-1].split(": ", 1)[1]]) + "\n")
     res = proc("simulate", cfg, "--out", tmp_path / "out", "--no-progress", timeout=60)
     assert res.returncode == 2, res.stderr
-    assert "alias bomb" in res.stderr and str(cfg) in res.stderr
+    assert "alias bomb" in res.stderr and res.stderr.count(str(cfg)) == 1 and "not valid YAML" not in res.stderr
     assert len(res.stderr) < 1500 and "Traceback" not in res.stderr
     assert not (tmp_path / "out").exists()
 
@@ -353,6 +353,21 @@ def test_overwrite_removes_only_a_folder_clfluid_wrote(capsys, tmp_path, runs, s
     code, err = cli(capsys, *args, "--out", mine.parent, "--overwrite", "--no-progress")
     assert code == 2 and "replaces only a folder clfluid wrote" in err and "thesis.tex" in err, err
     assert snapshot(tmp_path / "mine") == before
+
+
+@pytest.mark.parametrize("foreign", ["run_json", "checkpoint_npz"])
+def test_overwrite_is_not_fooled_by_another_tools_files_of_the_same_name(capsys, tmp_path, runs, foreign):
+    other = tmp_path / "ml_project"
+    if foreign == "run_json":
+        write(other / "run.json", '{"kind": "simulation", "epochs": 90}')
+    else:
+        other.mkdir()
+        np.savez(other / "checkpoint.npz", weights=np.zeros(4), step=np.int64(3))
+    write(other / "model.py", "print('years of work')")
+    before = snapshot(other)
+    code, err = cli(capsys, "render", runs / "calm", "--out", other, "--overwrite", "--no-progress")
+    assert code == 2 and "replaces only a folder clfluid wrote" in err, err
+    assert snapshot(other) == before
 
 
 def test_overwrite_replaces_a_folder_clfluid_wrote(capsys, tmp_path, runs):
@@ -682,7 +697,7 @@ def test_a_signal_then_resume_gives_the_frames_of_an_uninterrupted_run(tmp_path,
 
 def test_sigterm_during_a_render_leaves_the_old_output_and_no_staging_folder(tmp_path, runs):
     old = tmp_path / "out"
-    write(old / "render.json", '{"kind": "render"}')     # a previous render, to be kept
+    write(old / "render.json", '{"kind": "render", "provenance": {"clfluid": "0"}}')   # a previous render, to be kept
     before = snapshot(old)
     p = subprocess.Popen([sys.executable, "-m", "clfluid", "render", str(runs / "calm"), "--out", str(old), "--overwrite",
                           "--set", "image.width=384", "--set", "image.height=384", "--no-progress"],

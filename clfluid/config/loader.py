@@ -349,6 +349,8 @@ def load_yaml_text(text: str, src, key=None, what="not valid YAML"):
             return None
         _expanded_size(node, src, key)
         return loader.construct_document(node)
+    except ConfigError:
+        raise
     except yaml.YAMLError as exc:
         raise ConfigError(src, key, f"{what}: {str(exc)[:400]}") from None
     except RecursionError:

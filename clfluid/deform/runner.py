@@ -218,10 +218,10 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
     t_start = _time.perf_counter()
     inputs = [cfg.inputs.first, cfg.inputs.second] + ([src] if Path(str(src)).is_file() else [])
     with claim_output_folder(out, overwrite=overwrite, inputs=inputs, replaces_whole=True) as real:
-        return _run_claimed(cfg, out, real, rt, src=src, progress=progress, io_threads=io_threads, t_start=t_start)
+        return _run_claimed(cfg, real, rt, src=src, progress=progress, io_threads=io_threads, t_start=t_start)
 
 
-def _run_claimed(cfg, out, real, rt, *, src, progress, io_threads, t_start):
+def _run_claimed(cfg, real, rt, *, src, progress, io_threads, t_start):
     """:func:`run_interpolation` once its output folder ``real`` is checked and locked."""
     from clfluid.cl.memory import check_fits
 

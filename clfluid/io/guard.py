@@ -33,7 +33,7 @@ from pathlib import Path
 
 from clfluid.errors import FolderLockedError, RunFolderError
 
-#: files whose presence (as a JSON object) marks a folder as written by clfluid
+#: files whose presence (a JSON object naming clfluid in its provenance) marks a folder as clfluid's
 RECORD_FILES = ("run.json", "render.json", "stage.json", "experiment.json")
 #: a resumable simulation that has not written its run.json yet holds this
 CHECKPOINT_FILE = "checkpoint.npz"
@@ -91,34 +91,51 @@ def resolve_output(out, *, inputs=(), removing=False, replaces_whole=False) -> P
     return real
 
 
+def _is_record(p: Path) -> bool:
+    """Whether file ``p`` is a record clfluid wrote: a JSON object whose ``provenance``
+    names the clfluid version (every record carries it)."""
+    try:
+        if p.is_symlink() or not p.is_file() or p.stat().st_size > 64 << 20:
+            return False
+        obj = json.loads(p.read_bytes())
+    except (OSError, ValueError):
+        return False
+    return isinstance(obj, dict) and isinstance(obj.get("provenance"), dict) and "clfluid" in obj["provenance"]
+
+
+def _is_checkpoint(p: Path) -> bool:
+    """Whether ``p`` is a simulation checkpoint (an .npz holding clfluid's metadata and
+    step index), without reading its arrays."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(p) as z:
+            names = set(z.namelist())
+    except (OSError, zipfile.BadZipFile, ValueError):
+        return False
+    return {"__meta__.npy", "step_index.npy"} <= names
+
+
 def is_clfluid_folder(folder: Path) -> bool:
-    """Whether ``folder`` holds a record clfluid writes (a JSON object in one of
-    :data:`RECORD_FILES`, or a simulation checkpoint)."""
+    """Whether ``folder`` holds a record clfluid writes (one of :data:`RECORD_FILES`, see
+    :func:`_is_record`, or a simulation checkpoint)."""
     folder = Path(folder)
-    if (folder / CHECKPOINT_FILE).is_file():
-        return True
-    for name in RECORD_FILES:
-        p = folder / name
-        if p.is_file() and not p.is_symlink() and is_clfluid_folder_file(p):
-            return True
-    return False
+    return (_is_checkpoint(folder / CHECKPOINT_FILE) and not (folder / CHECKPOINT_FILE).is_symlink()) \
+        or any(_is_record(folder / name) for name in RECORD_FILES)
 
 
 def damaged_records(folder: Path) -> list[str]:
-    """The record files of ``folder`` that exist but are not a JSON object."""
+    """The record files of ``folder`` that exist but are not valid JSON objects."""
     out = []
     for name in RECORD_FILES:
         p = Path(folder) / name
-        if p.is_file() and not is_clfluid_folder_file(p):
+        try:
+            if p.is_file():
+                if not isinstance(json.loads(p.read_bytes()), dict):
+                    out.append(name)
+        except (OSError, ValueError):
             out.append(name)
     return out
-
-
-def is_clfluid_folder_file(p: Path) -> bool:
-    try:
-        return p.stat().st_size < 64 << 20 and isinstance(json.loads(p.read_bytes()), dict)
-    except (OSError, ValueError):
-        return False
 
 
 def check_not_being_written(folder, what="input"):
