@@ -754,16 +754,18 @@ def test_a_full_disk_keeps_the_frames_and_the_checkpoint_resumes(capsys, tmp_pat
         np.testing.assert_array_equal(x, y)
 
 
-def test_a_full_disk_during_an_interpolation_leaves_the_old_output(capsys, tmp_path, runs, small_disk):
+@pytest.mark.parametrize("command", ["interpolate", "render"])
+def test_a_full_disk_during_a_staged_command_leaves_the_old_output(capsys, tmp_path, runs, small_disk, command):
     old = copy_run(runs, "calm", small_disk / "out")      # fills most of the disk: no room for another copy
-    cfg = interp_yaml(tmp_path / "i.yaml", runs / "calm", runs / "windy")
+    args = {"interpolate": ["interpolate", interp_yaml(tmp_path / "i.yaml", runs / "calm", runs / "windy")],
+            "render": ["render", runs / "windy", "--set", "image.width=64", "--set", "image.height=64"]}[command]
     filler = small_disk / "filler"
     free = shutil.disk_usage(small_disk).free
     filler.write_bytes(b"\0" * max(free - 8192, 0))
     before = snapshot(old)
-    code, err = cli(capsys, "interpolate", cfg, "--out", old, "--overwrite", "--no-progress")
+    code, err = cli(capsys, *args, "--out", old, "--overwrite", "--no-progress")
     assert code == 2, err
-    assert "No space left on device" in err or "no space left" in err, err
+    assert f"disk full while writing {old}" in err and "is as it was before" in err, err
     assert snapshot(old) == before
     assert not no_leftovers(old)
 

@@ -44,7 +44,7 @@ from clfluid.deform.centroids import FrameKernels
 from clfluid.deform.interpolate import Interpolator
 from clfluid.io.atomic import staged_folder
 from clfluid.io.frames import FrameError, frame_name, list_frames, read_frame
-from clfluid.io.guard import check_not_being_written, claim_output_folder
+from clfluid.io.guard import check_not_being_written, claim_output_folder, staged_disk_full
 from clfluid.io.run_folder import (
     RUN_JSON,
     config_hash,
@@ -217,7 +217,8 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
     """
     t_start = _time.perf_counter()
     inputs = [cfg.inputs.first, cfg.inputs.second] + ([src] if Path(str(src)).is_file() else [])
-    with claim_output_folder(out, overwrite=overwrite, inputs=inputs, replaces_whole=True) as real:
+    with staged_disk_full(out), \
+            claim_output_folder(out, overwrite=overwrite, inputs=inputs, replaces_whole=True) as real:
         return _run_claimed(cfg, real, rt, src=src, progress=progress, io_threads=io_threads, t_start=t_start)
 
 

@@ -31,7 +31,7 @@ import time
 from contextlib import contextmanager
 from pathlib import Path
 
-from clfluid.errors import FolderLockedError, RunFolderError
+from clfluid.errors import DiskFullError, FolderLockedError, RunFolderError, is_disk_full
 
 #: files whose presence (a JSON object naming clfluid in its provenance) marks a folder as clfluid's
 RECORD_FILES = ("run.json", "render.json", "stage.json", "experiment.json")
@@ -262,4 +262,19 @@ def claim_output_folder(out, *, overwrite=False, keep_contents=False, inputs=(),
                 p.rmdir()
             except OSError:
                 break
+        raise
+
+
+@contextmanager
+def staged_disk_full(given):
+    """For commands that write through a staging folder: a full disk ends in a
+    :class:`~clfluid.errors.DiskFullError` that says the output folder ``given`` is as it
+    was, and how to go on."""
+    try:
+        yield
+    except (OSError, DiskFullError) as exc:
+        if isinstance(exc, DiskFullError) or is_disk_full(exc):
+            raise DiskFullError(f"disk full while writing {given}: {exc}; {given} is as it was before (nothing "
+                                "was replaced, the partial output is removed); free some space and run the same "
+                                "command again") from None
         raise

@@ -35,7 +35,7 @@ from clfluid.io.run_folder import (
     read_json,
     write_json,
 )
-from clfluid.io.guard import check_not_being_written, claim_output_folder
+from clfluid.io.guard import check_not_being_written, claim_output_folder, staged_disk_full
 from clfluid.sim.runner import RunFolderError  # noqa: F401 - imported from here by callers
 
 logger = logging.getLogger(__name__)
@@ -137,7 +137,8 @@ def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=F
     run_dir, out = Path(run_dir), Path(out_dir)
     available = source_frames(run_dir)
     chosen = select_frames(available, frames)
-    with claim_output_folder(out, overwrite=overwrite, inputs=[run_dir], replaces_whole=True) as real:
+    with staged_disk_full(out), \
+            claim_output_folder(out, overwrite=overwrite, inputs=[run_dir], replaces_whole=True) as real:
         return _render_claimed(run_dir, real, cfg, rt, available, chosen, progress, t_start)
 
 
