@@ -256,6 +256,15 @@ def test_the_smallest_grid_runs(capsys, tmp_path):
     assert len(list_frames(tmp_path / "out")) == 2
 
 
+def test_a_computation_that_fails_exits_1_and_its_record_says_why(capsys, tmp_path, sim_yaml):
+    code, err = cli(capsys, "simulate", sim_yaml, "--out", tmp_path / "out", "--set", "time.dt=1e308", "--no-progress")
+    assert code == 1 and "non-finite" in err and "time.dt" in err, err
+    rec = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert rec["status"] == "failed" and "non-finite" in rec["error"]
+    for f in list_frames(tmp_path / "out"):
+        read_frame(f)
+
+
 def test_the_memory_estimate_covers_what_a_simulation_holds(rt):
     import gc
 

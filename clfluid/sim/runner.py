@@ -24,7 +24,7 @@ import numpy as np
 
 from clfluid.config.loader import to_dict
 from clfluid.config.simulation import SimulationConfig
-from clfluid.errors import DiskFullError, Interrupted, RecordError, RunFolderError, Terminated, is_disk_full
+from clfluid.errors import ComputationError, DiskFullError, Interrupted, RecordError, RunFolderError, Terminated, is_disk_full
 from clfluid.io.frames import frame_name, list_frames, write_frame
 from clfluid.io.guard import claim_output_folder
 from clfluid.io.run_folder import (CHECKPOINT, RUN_JSON, config_hash, load_checkpoint, provenance,
@@ -288,6 +288,9 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
     except (OSError, DiskFullError) as exc:
         if isinstance(exc, DiskFullError) or is_disk_full(exc):
             raise DiskFullError(_disk_full_message(exc, out, shown)) from None
+        raise
+    except ComputationError as exc:       # the record says why the frames stop where they do
+        write_json(out / RUN_JSON, {**record("failed"), "error": str(exc)})
         raise
     if status == "complete" and (out / CHECKPOINT).exists():
         (out / CHECKPOINT).unlink()
