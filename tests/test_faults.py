@@ -185,7 +185,9 @@ def billion_laughs(levels=9, width=9):
 
 
 def test_a_yaml_alias_bomb_in_a_config_is_refused_quickly_with_a_short_message(tmp_path):
-    cfg = write(tmp_path / "bomb.yaml", "\n".join(billion_laughs()[:-1] + ["name: " + billion_laughs()[-1].split(": ", 1)[1]]) + "\n")
+    lines = billion_laughs()              # a0 .. a9: 9 ** 9 values once expanded
+    lines[-1] = "name: " + lines[-1].split(": ", 1)[1]
+    cfg = write(tmp_path / "bomb.yaml", "\n".join(lines) + "\n")
     res = proc("simulate", cfg, "--out", tmp_path / "out", "--no-progress", timeout=60)
     assert res.returncode == 2, res.stderr
     assert "alias bomb" in res.stderr and res.stderr.count(str(cfg)) == 1 and "not valid YAML" not in res.stderr
@@ -740,9 +742,13 @@ def small_disk(tmp_path):
 
 
 def test_a_full_disk_keeps_the_frames_and_the_checkpoint_resumes(capsys, tmp_path, small_disk):
-    text = SIM.replace("steps: 3", "steps: 60") + "output: {checkpoint_every: 4}\nsources: [{shape: box, centre: [0.2, 0.1, 0.2], half_size: [0.2, 0.1, 0.2]}]\n"
-    text = text.replace("sources: [{shape: sphere, centre: [0.2, 0.1, 0.2], radius: 0.1}]\n", "")
-    cfg = write(tmp_path / "sim.yaml", text)
+    # a box of smoke filling the grid: frames that compress badly, so the 160 KiB disk fills mid-run
+    cfg = write(tmp_path / "sim.yaml", """\
+        grid: {resolution: [8, 8, 8], cell_size: 0.05}
+        time: {dt: 0.05, steps: 60}
+        sources: [{shape: box, centre: [0.2, 0.1, 0.2], half_size: [0.2, 0.1, 0.2]}]
+        output: {checkpoint_every: 4}
+        """)
     out = small_disk / "out"
     code, err = cli(capsys, "simulate", cfg, "--out", out, "--no-progress")
     assert code == 2, err

@@ -24,7 +24,8 @@ import numpy as np
 
 from clfluid.config.loader import to_dict
 from clfluid.config.simulation import SimulationConfig
-from clfluid.errors import ComputationError, DiskFullError, Interrupted, RecordError, RunFolderError, Terminated, is_disk_full
+from clfluid.errors import (ComputationError, DiskFullError, Interrupted, RecordError, RunFolderError, Terminated,
+                            is_disk_full)
 from clfluid.io.frames import frame_name, list_frames, write_frame
 from clfluid.io.guard import claim_output_folder
 from clfluid.io.run_folder import (CHECKPOINT, RUN_JSON, config_hash, load_checkpoint, provenance,
@@ -172,7 +173,8 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
         state, meta = load_checkpoint(out / CHECKPOINT)
         _check_resumable(config, meta, shown)
         if "step_index" not in state:
-            raise RecordError(f"{shown}/{CHECKPOINT}: the checkpoint is damaged (no step_index); run again with --overwrite")
+            raise RecordError(f"{shown}/{CHECKPOINT}: the checkpoint is damaged (no step_index); "
+                              "run again with --overwrite")
         if int(state["step_index"]) > config.time.steps:
             raise RunFolderError(f"{shown}: checkpoint is at step {int(state['step_index'])}, beyond "
                                  f"time.steps = {config.time.steps}; resume with time.steps >= {int(state['step_index'])}")
