@@ -45,6 +45,7 @@ from clfluid.deform.interpolate import Interpolator
 from clfluid.deform.line_sources import line_source
 from clfluid.io.atomic import staged_folder
 from clfluid.io.frames import FrameError, frame_name, list_frames, read_frame
+from clfluid.io.guard import check_not_being_written, claim_output_folder, staged_disk_full
 from clfluid.io.run_folder import (
     RUN_JSON,
     config_hash,
@@ -52,7 +53,6 @@ from clfluid.io.run_folder import (
     read_json,
     write_json,
 )
-from clfluid.sim.runner import RunFolderError
 
 logger = logging.getLogger(__name__)
 
@@ -186,8 +186,21 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
     docstring for what each timing means, README "Interpolation timing" for figures.
     """
     t_start = _time.perf_counter()
+    inputs = [cfg.inputs.first, cfg.inputs.second] + ([src] if Path(str(src)).is_file() else [])
+    with staged_disk_full(out), \
+            claim_output_folder(out, overwrite=overwrite, inputs=inputs, replaces_whole=True) as real:
+        return _run_claimed(cfg, real, rt, src=src, progress=progress, io_threads=io_threads, t_start=t_start)
+
+
+def _run_claimed(cfg, real, rt, *, src, progress, io_threads, t_start):
+    """:func:`run_interpolation` once its output folder ``real`` is checked and locked."""
+    from clfluid.cl.memory import check_fits
+
+    for label in ("first", "second"):
+        check_not_being_written(getattr(cfg.inputs, label), what=f"input inputs.{label}")
     s1 = InputSequence(cfg.inputs.first, "first", src)
     s2 = InputSequence(cfg.inputs.second, "second", src)
+    check_fits(interpolation_memory(s1.shape), rt, hint="interpolate smaller inputs")
     if s1.shape != s2.shape:
         raise ConfigError(src, "inputs", f"the two inputs' grids differ: {s1.dir} has (nz, ny, nx) = {s1.shape}, "
                                          f"{s2.dir} has {s2.shape}")
@@ -205,15 +218,24 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
     src1 = line_source(cfg.centre_lines.first, s1, cfg, "first", src)
     src2 = line_source(cfg.centre_lines.second, s2, cfg, "second", src)
 
-    out = Path(out)
-    if out.exists() and any(out.iterdir()) and not overwrite:
-        raise RunFolderError(f"{out}: folder exists and is not empty; use --overwrite to replace it")
     # Frames go to a staging folder beside DIR, renamed into place only when every frame
     # is written: an input frame found broken half-way leaves DIR untouched.
-    with staged_folder(out) as stage:
+    with staged_folder(real) as stage:
         rec = _interpolate_into(cfg, stage, rt, fk, s1, s2, v1, v2, t_all, index1, index2, src1, src2,
                                 progress, t_start, io_threads)
     return rec
+
+
+def interpolation_memory(shape):
+    """What the frame loop allocates for inputs of ``shape`` (nz, ny, nx): on the device
+    2 x 5 input slots, 2 blended inputs, the result and the MLS scratch (~16 floats per
+    cell); on the host the reader's and writer's queues, the cached frames and the
+    time-averaged centre-line sum (~20 floats per cell)."""
+    from clfluid.cl.memory import MemoryEstimate
+
+    cells = int(np.prod([int(n) for n in shape]))
+    return MemoryEstimate(device=64 * cells + (2 << 20), largest_buffer=4 * cells, host=80 * cells,
+                          what=f"an interpolation of grid (nz, ny, nx) = {tuple(int(n) for n in shape)}")
 
 
 def _load_plan(seqs, indices, capacity, protect=1):

@@ -25,6 +25,7 @@ import numpy as np
 
 from clfluid.config.loader import to_dict
 from clfluid.config.render import RenderConfig
+from clfluid.errors import ClfluidError
 from clfluid.io.atomic import staged_folder
 from clfluid.io.frames import FrameError, list_frames, read_frame
 from clfluid.io.run_folder import (
@@ -34,7 +35,8 @@ from clfluid.io.run_folder import (
     read_json,
     write_json,
 )
-from clfluid.sim.runner import RunFolderError
+from clfluid.io.guard import check_not_being_written, claim_output_folder, staged_disk_full
+from clfluid.sim.runner import RunFolderError  # noqa: F401 - imported from here by callers
 
 logger = logging.getLogger(__name__)
 
@@ -42,7 +44,7 @@ RENDER_JSON = "render.json"
 WRITE_AHEAD = 2          # rendered frames that may wait for the writer thread
 
 
-class RenderError(ValueError):
+class RenderError(ClfluidError, ValueError):
     """The run folder or the frame selection cannot be rendered as asked."""
 
 
@@ -110,16 +112,6 @@ def select_frames(available, frames):
     return chosen
 
 
-def _check_out(run_dir: Path, out: Path, overwrite: bool):
-    r, o = run_dir.resolve(), out.resolve()
-    if o == r or r in o.parents or o in r.parents:
-        raise RunFolderError(f"{out}: the output folder must lie outside the run folder {run_dir} (and not contain it)")
-    if out.exists() and not out.is_dir():
-        raise RunFolderError(f"{out}: exists and is not a folder")
-    if out.exists() and any(out.iterdir()) and not overwrite:
-        raise RunFolderError(f"{out}: folder exists and is not empty; use --overwrite to replace it")
-
-
 def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=False, progress=True) -> dict:
     """Render frames of ``run_dir`` into ``out_dir``; returns the record also written to
     ``out_dir/render.json``.
@@ -139,20 +131,34 @@ def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=F
     progress : bool
         Show a progress bar.
     """
-    from tqdm import tqdm
-
-    from clfluid.render.camera import make_camera
-    from clfluid.render.images import write_exr, write_png
-    from clfluid.render.render import VolumeRenderer, render_frame
-
     if not isinstance(cfg, RenderConfig):
         raise TypeError(f"cfg: expected a RenderConfig, got {type(cfg).__name__}")
     t_start = _time.perf_counter()
     run_dir, out = Path(run_dir), Path(out_dir)
     available = source_frames(run_dir)
     chosen = select_frames(available, frames)
-    _check_out(run_dir, out, overwrite)
+    with staged_disk_full(out), \
+            claim_output_folder(out, overwrite=overwrite, inputs=[run_dir], replaces_whole=True) as real:
+        return _render_claimed(run_dir, real, cfg, rt, available, chosen, progress, t_start)
+
+
+def _render_claimed(run_dir, out, cfg, rt, available, chosen, progress, t_start) -> dict:
+    """:func:`render_run` once its output folder ``out`` is checked and locked."""
+    from tqdm import tqdm
+
+    from clfluid.cl.memory import MemoryEstimate, check_fits
+    from clfluid.render.camera import make_camera
+    from clfluid.render.images import write_exr, write_png
+    from clfluid.render.render import VolumeRenderer, render_frame
+
+    check_not_being_written(run_dir, what="run folder")
     first = read_frame(available[chosen[0]])
+    cells = int(first.density.size)
+    pixels = int(cfg.image.width) * int(cfg.image.height)
+    check_fits(MemoryEstimate(device=16 * cells + 64 * pixels + (2 << 20), largest_buffer=4 * max(cells, 4 * pixels),
+                              host=12 * cells + 64 * pixels * (WRITE_AHEAD + 2),
+                              what=f"a render of grid (nz, ny, nx) = {first.density.shape} to {cfg.image.width} x "
+                                   f"{cfg.image.height} images"), rt, hint="use smaller images")
     shape = first.density.shape
     voxel = first.voxel_size
     if not (len(set(voxel)) == 1 and voxel[0] > 0):
