@@ -141,3 +141,42 @@ __kernel void map_weights(const int nx, const int ny, __global const float *map1
     w2[o] = conserve ? t * fabs(d2) : t;
     fold[o] = ((d1 <= 0.0f && s > 0.0f) || (d2 <= 0.0f && t > 0.0f)) ? 1 : 0;
 }
+
+/* One Jacobi step of unfolding a (ny, nx, 2) backward map, from `in` to `out`: a cell
+ * within one cell of a cell whose determinant is <= min_det takes the mean displacement
+ * (map minus the cell centre) of its 4 neighbours (edge cells repeat themselves); every
+ * other cell is copied. Repeated, this smooths the displacement only around folds,
+ * until every determinant there is above min_det (reference: clfluid.reference.tube.
+ * unfold). */
+__kernel void unfold_step(const int nx, const int ny, __global const float *in,
+                          const float min_det, __global float *out)
+{
+    const int i = get_global_id(0), j = get_global_id(1);
+    if (i >= nx || j >= ny)
+        return;
+    int near_fold = 0;
+    for (int dj = -1; dj <= 1; ++dj)
+        for (int di = -1; di <= 1; ++di) {
+            const int ii = i + di, jj = j + dj;
+            if (ii >= 0 && ii < nx && jj >= 0 && jj < ny && map_det(in, ii, jj, nx, ny) <= min_det)
+                near_fold = 1;
+        }
+    const int o = 2 * (i + nx * j);
+    if (!near_fold) {
+        out[o] = in[o];
+        out[o + 1] = in[o + 1];
+        return;
+    }
+    const int il = i > 0 ? i - 1 : i, ih = i < nx - 1 ? i + 1 : i;
+    const int jl = j > 0 ? j - 1 : j, jh = j < ny - 1 ? j + 1 : j;
+    const int n[4] = {2 * (il + nx * j), 2 * (ih + nx * j), 2 * (i + nx * jl), 2 * (i + nx * jh)};
+    const float cx[4] = {(float)il, (float)ih, (float)i, (float)i};
+    const float cy[4] = {(float)j, (float)j, (float)jl, (float)jh};
+    float ux = 0.0f, uy = 0.0f;
+    for (int a = 0; a < 4; ++a) {
+        ux += in[n[a]] - (cx[a] + 0.5f);
+        uy += in[n[a] + 1] - (cy[a] + 0.5f);
+    }
+    out[o] = (float)i + 0.5f + 0.25f * ux;
+    out[o + 1] = (float)j + 0.5f + 0.25f * uy;
+}

@@ -176,7 +176,7 @@ def test_mass_is_conserved_with_the_jacobian_weights(rt, td_factory):
     target = 0.5 * d1.sum() + 0.5 * d2.sum()
     assert abs(kept.sum() / target - 1.0) < 0.03
     assert abs(plain.sum() / target - 1.0) > abs(kept.sum() / target - 1.0)
-    assert fold_fraction(kept, td.fold.get()) == 0.0
+    assert fold_fraction(kept, td.fold_host) == 0.0 and td.unfold_steps == 0
 
 
 def test_tube_interpolation_of_two_synthetic_plumes_beats_a_cross_fade(rt, td_factory):
@@ -229,3 +229,39 @@ def test_bad_arguments_are_refused(rt, td_factory):
         td.far_maps(np.zeros((4, 2), np.float32))
     with pytest.raises(ValueError, match="t"):
         frame_geometry(c, c, np.ones(len(c)), np.ones(len(c)), 1.5)
+
+
+def _folded_map(nx, ny):
+    """A smooth map with a fold: a displacement bump strong enough to turn cells over."""
+    base = cell_centres(nx, ny).astype(np.float64)
+    yy, xx = base[..., 1], base[..., 0]
+    bump = 6.0 * np.exp(-((xx - 0.5 * nx) ** 2 + (yy - 0.5 * ny) ** 2) / (2 * 2.0 ** 2))
+    return base + np.stack([bump * np.sign(xx - 0.5 * nx) * -1.0, np.zeros_like(bump)], axis=-1)
+
+
+def test_unfold_step_matches_reference_and_leaves_fold_free_maps_alone(rt, td_factory):
+    nx, ny = 29, 23
+    td = td_factory((1, ny, nx))
+    folded = _folded_map(nx, ny)
+    assert np.any(ref.jacobian_det(folded) <= 0), "the test map must fold"
+    td.map1.set(folded.astype(np.float32))
+    td.map2.set(cell_centres(nx, ny))
+    td.unfold(2)
+    want = ref.unfold_step(ref.unfold_step(folded.astype(np.float32), 0.05), 0.05)
+    assert_close(td.map1.get(), want, atol=2e-5, name="two unfold steps")
+    assert np.array_equal(td.map2.get(), cell_centres(nx, ny)), "a map without folds is unchanged"
+
+
+def test_fold_free_weights_unfold_until_no_column_folds(rt, td_factory):
+    nx, ny = 29, 23
+    td = td_factory((1, ny, nx))
+    folded = _folded_map(nx, ny)
+    td.map1.set(folded.astype(np.float32))
+    td.map2.set(folded.astype(np.float32))
+    w1, w2, fold, steps = td.fold_free_weights(0.5)
+    assert steps > 0 and not fold.any()
+    assert np.all(ref.jacobian_det(td.map1.get()) > 0)
+    fixed, ref_steps = ref.unfold(folded, 0.05, 64)
+    assert np.all(ref.jacobian_det(fixed) > 0) and ref_steps <= steps
+    far = np.hypot(*(cell_centres(nx, ny) - [0.5 * nx, 0.5 * ny]).transpose(2, 0, 1)) > 12
+    assert np.array_equal(td.map1.get()[far], folded.astype(np.float32)[far]), "only the fold's surroundings change"

@@ -553,7 +553,8 @@ class TubeFrames:
         self.cfg = loop.cfg
         self.td = TubeDeform(loop.rt, loop.shape)
         self.curves = []          # per output frame: (curve first, curve second, in-between r)
-        self.folds = []           # per output frame: [fold mask, its read-back event], then the fraction
+        self.folds = []           # per output frame: the fold mask left after unfolding, then the fraction
+        self.unfold_steps = []    # per output frame: unfolding steps taken
         self._pending = None      # the last frame's (k, host frame, its read-back event)
 
     def deform(self, k, fields, data):
@@ -569,11 +570,9 @@ class TubeFrames:
         self.finish()             # the previous frame's folds, now that its device work had time
         td = self.td
         map1, map2 = td.maps(geo.stations, geo.handles)
-        w1d, w2d, fold_d = td.weights(map1, map2, t, conserve_mass=cfg.deformation.conserve_mass)
-        # the fold flags are read back ahead of the warp, so waiting for them does not
-        # wait for the warp
-        fold = np.empty(fold_d.shape, np.uint8)
-        self.folds.append([fold, cl.enqueue_copy(loop.q, fold, fold_d.data, is_blocking=False)])
+        w1d, w2d, fold, steps = td.fold_free_weights(t, conserve_mass=cfg.deformation.conserve_mass)
+        self.folds.append(fold)
+        self.unfold_steps.append(steps)
         td.warper.warp_blend_weighted(fields[0], map1, w1d, fields[1], map2, w2d, out=loop.result)
         self.curves.append((c1, c2, geo.r))
 
@@ -590,8 +589,7 @@ class TubeFrames:
             return
         k, host, event = self._pending
         self._pending = None
-        fold, ev = self.folds[k]
-        ev.wait()
+        fold = self.folds[k]
         if fold.any():
             event.wait()
             self.folds[k] = fold_fraction(host, fold)
@@ -603,7 +601,8 @@ class TubeFrames:
                "curves_second": [c2.to_record() for _, c2, _ in self.curves],
                "intermediate": [np.round(r, 4).tolist() for _, _, r in self.curves]}
         folds = [float(f) for f in self.folds]
-        return rec, {"fold_fraction": folds, "max_fold_fraction": max(folds) if folds else 0.0}
+        return rec, {"fold_fraction": folds, "max_fold_fraction": max(folds) if folds else 0.0,
+                     "unfold_steps": self.unfold_steps}
 
 
 def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, src1, src2,

@@ -13,8 +13,11 @@ Mass: a backward map ``phi`` that stretches the smoke thins it. Each warped inpu
 weighted by ``|det J_phi|`` per view-plane column (``map_weights``), so the warp keeps
 each input's mass and the blend's total is the blend of the inputs' totals (up to smoke
 mapped in from outside the grid, which reads 0). A column where a map's determinant is
-<= 0 is a fold; :func:`fold_fraction` reports the share of smoke-carrying cells in
-folded columns.
+<= 0 is a fold. Near the curves the tube rule is one-to-one, but the polyline's vertex
+wedges and the blend to the far field can still fold a few columns in a tight bend;
+there the map's displacement is smoothed (Jacobi steps on the folded neighbourhood
+only, :meth:`TubeDeform.unfold`) until no column folds, and :func:`fold_fraction`
+reports the share of smoke-carrying cells in any column still folded.
 """
 
 from __future__ import annotations
@@ -41,6 +44,11 @@ FAR_EVERY = 4
 FAR_OFFSET = 2.0
 #: width scales are kept within [1 / MAX_SCALE, MAX_SCALE]
 MAX_SCALE = 2.0
+#: unfolding smooths a map around cells whose determinant is at most this
+UNFOLD_MIN_DET = 0.05
+#: unfolding runs in chunks of this many steps, up to UNFOLD_MAX_STEPS
+UNFOLD_CHUNK = 8
+UNFOLD_MAX_STEPS = 64
 
 
 def unit_tangents(curve):
@@ -183,6 +191,7 @@ class TubeDeform:
         self.w1 = cla.empty(q, (ny, nx), np.float32)
         self.w2 = cla.empty(q, (ny, nx), np.float32)
         self.fold = cla.empty(q, (ny, nx), np.uint8)
+        self._scratch = cla.empty(q, (ny, nx, 2), np.float32)
         self._stations = None
         self._pending = None
 
@@ -236,11 +245,43 @@ class TubeDeform:
                            1 if conserve_mass else 0, self.w1.data, self.w2.data, self.fold.data)
         return self.w1, self.w2, self.fold
 
+    def unfold(self, steps=UNFOLD_CHUNK, min_det=UNFOLD_MIN_DET):
+        """``steps`` (even) Jacobi steps of unfolding on both maps in place: each map's
+        displacement is smoothed around its cells of determinant <= ``min_det`` only
+        (``kernels/tube.cl: unfold_step``); a map without folds is unchanged."""
+        if steps % 2 or steps < 0:
+            raise ValueError(f"steps: expected an even number >= 0, got {steps!r}")
+        _, ny, nx = self.shape
+        gsize = (nx, ny)
+        lsize = split_groups(gsize)
+        for m in (self.map1, self.map2):
+            a, b = m, self._scratch
+            for _ in range(steps):
+                self.k.unfold_step(self.rt.queue, gsize, lsize, nx, ny, a.data, np.float32(min_det), b.data)
+                a, b = b, a
+        return self.map1, self.map2
+
+    def fold_free_weights(self, t, *, conserve_mass=True, max_steps=UNFOLD_MAX_STEPS):
+        """:meth:`weights` of the current maps, unfolding them first where they fold
+        (chunks of :data:`UNFOLD_CHUNK` steps until no column folds, at most
+        ``max_steps``). Waits for the maps. Returns ``(w1, w2, fold mask on the host,
+        steps taken)``."""
+        steps = 0
+        while True:
+            w1, w2, fold_d = self.weights(self.map1, self.map2, t, conserve_mass=conserve_mass)
+            fold = fold_d.get()
+            if not fold.any() or steps >= max_steps:
+                return w1, w2, fold, steps
+            self.unfold(UNFOLD_CHUNK)
+            steps += UNFOLD_CHUNK
+
     def frame(self, d1, d2, geometry: TubeFrame, t, *, conserve_mass=True, out=None):
         """The in-between density ``w1 D1(phi1) + w2 D2(phi2)`` (device, (nz, ny, nx))
-        for one frame's ``geometry`` (:func:`frame_geometry` at the same ``t``).
+        for one frame's ``geometry`` (:func:`frame_geometry` at the same ``t``), its maps
+        unfolded where they fold (:meth:`fold_free_weights`).
 
-        The fold flags of the frame stay in :attr:`fold` until the next call."""
+        The frame's fold flags stay in :attr:`fold_host` (what is left after unfolding)
+        and the unfolding steps in :attr:`unfold_steps` until the next call."""
         check_field("d1", d1, self.shape)
         check_field("d2", d2, self.shape)
         if out is None:
@@ -248,7 +289,7 @@ class TubeDeform:
         check_field("out", out, self.shape)
         check_distinct({"out": out}, {"d1": d1, "d2": d2})
         map1, map2 = self.maps(geometry.stations, geometry.handles)
-        w1, w2, _ = self.weights(map1, map2, t, conserve_mass=conserve_mass)
+        w1, w2, self.fold_host, self.unfold_steps = self.fold_free_weights(t, conserve_mass=conserve_mass)
         return self.warper.warp_blend_weighted(d1, map1, w1, d2, map2, w2, out=out)
 
 

@@ -66,8 +66,9 @@ def staged_folder(out):
         stage.unlink()
     elif stage.exists():
         shutil.rmtree(stage)
-    stage.mkdir(parents=True)
     try:
+        # inside the try: a signal that lands just after the folder is made removes it too
+        stage.mkdir(parents=True)
         yield stage
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)

@@ -237,3 +237,34 @@ def view_plane_frame(d1, d2, stations, handles, t, *, conserve_mass=True):
         weight = w * np.abs(det) if conserve_mass else np.full((ny, nx), w)
         out += weight[None] * warp(np.asarray(d, np.float64), m)
     return out, fold
+
+
+def unfold_step(source_map, min_det):
+    """One step of :func:`unfold` (``kernels/tube.cl: unfold_step``): cells within one
+    cell of a determinant <= ``min_det`` take the mean displacement of their 4
+    neighbours (edges repeat themselves); the others keep theirs. ``(ny, nx, 2)``."""
+    m = np.asarray(source_map, np.float64)
+    ny, nx = m.shape[:2]
+    bad = jacobian_det(m) <= min_det
+    pad = np.pad(bad, 1)
+    near = np.zeros_like(bad)
+    for dj in (0, 1, 2):
+        for di in (0, 1, 2):
+            near |= pad[dj:dj + ny, di:di + nx]
+    x = cell_centres((ny, nx)).reshape(ny, nx, 2)
+    u = np.pad(m - x, ((1, 1), (1, 1), (0, 0)), mode="edge")
+    avg = 0.25 * (u[1:-1, :-2] + u[1:-1, 2:] + u[:-2, 1:-1] + u[2:, 1:-1])
+    out = m.copy()
+    out[near] = (x + avg)[near]
+    return out
+
+
+def unfold(source_map, min_det=0.05, iterations=48):
+    """Smooth a backward map's displacement around its folds until every determinant
+    is above ``min_det`` (or ``iterations`` steps); returns ``(map, steps taken)``."""
+    m = np.asarray(source_map, np.float64)
+    for k in range(iterations):
+        if not np.any(jacobian_det(m) <= min_det):
+            return m, k
+        m = unfold_step(m, min_det)
+    return m, iterations
