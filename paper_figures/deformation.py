@@ -40,19 +40,24 @@ def draw(inputs, options, out, name="deformation"):
     n_lines = int(options.get("grid_lines", 12))
     fwd = lambda pts: mls(pts, p, r, variant=dcfg["variant"], alpha=dcfg["alpha"])  # noqa: E731
     dense = np.linspace(0, 1, 200)
+    drawn = [np.array([[0.0, 0.0], [nx, ny]])]
     for g in np.linspace(0, 1, n_lines + 1):
         for pts in (np.stack([dense * nx, np.full_like(dense, g * ny)], 1),
                     np.stack([np.full_like(dense, g * nx), dense * ny], 1)):
             a.plot(pts[:, 0], pts[:, 1], color="#cbd5e0", lw=0.5)
             m = fwd(pts)
             a.plot(m[:, 0], m[:, 1], color="#4a5568", lw=0.7)
+            drawn.append(m)
     draw_line(a, p, "#3182ce", "p: control points on D1's line")
     draw_line(a, r, "#38a169", f"r: their targets (t = {t:.2f})")
     landing = float(np.abs(fwd(p) - r).max())
-    a.set_xlim(-0.1 * nx, 1.1 * nx)
-    a.set_ylim(-0.05 * ny, 1.05 * ny)
+    # the limits hold the grid and all of its image, which the map may carry past the volume
+    lo, hi = np.concatenate(drawn).min(0), np.concatenate(drawn).max(0)
+    pad = 0.03 * max(nx, ny)
+    a.set_xlim(lo[0] - pad, hi[0] + pad)
+    a.set_ylim(lo[1] - pad, hi[1] + pad)
     a.set_aspect("equal")
-    a.legend(fontsize=7, loc="upper left")
+    a.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)   # beside, not over, the grid
     a.set_title("(a) rigid MLS in the view plane: the grid (light) and its image (dark)", fontsize=8)
     vmax = float(np.percentile(d1[slices], 99.5)) or 1.0
     for j, s in enumerate(slices):
@@ -62,7 +67,7 @@ def draw(inputs, options, out, name="deformation"):
             draw_line(a, line, "#68d391" if i else "#63b3ed")
             a.set_xticks([])
             a.set_yticks([])
-            a.set_title(f"{label}, depth slice z = {s}", fontsize=8)
+            a.set_title(f"{'(b) ' if (i, j) == (0, 0) else ''}{label}, depth slice z = {s}", fontsize=8)
     fig.suptitle("Deformation: (a) the view-plane map, (b) applied to each depth slice", fontsize=9)
     fig.tight_layout()
     png = save(fig, out / f"{name}.png")

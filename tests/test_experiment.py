@@ -202,14 +202,22 @@ def test_report_sums_the_stages_records(tmp_path):
     assert rows["inputs"]["compute_s"] == pytest.approx(sum(t["simulate_s"] for t in sims))
     assert rows["inputs"]["io_s"] == pytest.approx(sum(t["frame_io_s"] for t in sims))
     assert rows["interpolation"]["compute_s"] == pytest.approx(interp["compute_s"])
-    walls = {n: json.loads((out / n / "stage.json").read_text())["wall_s"] for n in ("calm", "windy", "interp")}
+    stages = {n: json.loads((out / n / "stage.json").read_text()) for n in ("calm", "windy", "interp")}
+    # the kernels' compilation is timed apart and kept out of the walls the report compares:
+    # inside a simulation's stage (its warm-up steps), before an interpolation's
+    compile_s = {n: t["compile_s"] for n, t in zip(("calm", "windy"), sims)}
+    assert all(c > 0 for c in compile_s.values()) and stages["interp"]["warmup_s"] > 0
+    walls = {n: st["wall_s"] - compile_s.get(n, 0.0) for n, st in stages.items()}
     assert rows["inputs"]["wall_s"] == pytest.approx(walls["calm"] + walls["windy"])
+    assert rows["inputs"]["compile_s"] == pytest.approx(sum(compile_s.values()))
+    assert rows["interpolation"]["compile_s"] == pytest.approx(stages["interp"]["warmup_s"])
     assert rows["inputs"]["over_interpolation"] == pytest.approx(rows["inputs"]["wall_s"] / walls["interp"])
     assert rows["interpolation"]["paper_over_ours"] == pytest.approx(40 / walls["interp"])
     assert rows["inputs"]["paper_over_interpolation"] == pytest.approx(367 / 40)
     rep = clfluid("report", str(out))
     assert rep.returncode == 0, detail(rep)
     assert "| the input simulations, together | calm, windy |" in rep.stdout and "367.0 s" in rep.stdout
+    assert "Kept out of the table: OpenCL kernel compilation" in rep.stdout
     # every figure stage can be drawn from the saved outputs, even those `run` skipped
     figs = clfluid("figures", str(out), "--to", str(tmp_path / "copies"))
     assert figs.returncode == 0, detail(figs)

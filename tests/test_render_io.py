@@ -17,7 +17,7 @@ from clfluid.config.render import (
 )
 from clfluid.io.frames import FrameError, write_frame
 from clfluid.render import animation, images, layout
-from clfluid.render.runner import RenderError, parse_frames, render_run
+from clfluid.render.runner import RenderError, parse_frames, render_run, select_frames
 from clfluid.sim.runner import RunFolderError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -186,6 +186,17 @@ def test_a_failed_image_write_in_the_writer_thread_stops_the_render_and_leaves_n
         render_run(run, tmp_path / "out", cfg, rt, progress=False)
     assert written[0] == 0 and 1 not in written            # in order; the failed frame never landed
     assert not (tmp_path / "out").exists() and not list(tmp_path.glob(".out*"))
+
+
+def test_a_slice_past_the_last_frame_is_refused_not_cut_short():
+    available = {i: f"density_{i:04d}.exr" for i in range(90)}
+    assert select_frames(available, parse_frames("0:90:10")) == list(range(0, 90, 10))
+    assert select_frames(available, parse_frames("::30")) == [0, 30, 60]
+    assert select_frames(available, parse_frames("-10:")) == list(range(80, 90))
+    with pytest.raises(RenderError, match=r"0:200:10 reaches past the run's 90 frames .* only 9 of them"):
+        select_frames(available, parse_frames("0:200:10"))
+    with pytest.raises(RenderError, match="reaches past"):
+        select_frames(available, parse_frames("95:"))
 
 
 def test_parse_frames():

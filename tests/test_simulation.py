@@ -131,6 +131,25 @@ def test_two_runs_give_bit_identical_frames(rt, tmp_path):
         np.testing.assert_array_equal(fa, fb)
 
 
+def test_the_warm_up_is_timed_apart_and_changes_no_frame(rt, tmp_path):
+    cfg = plume(steps=5)
+    warm = run_simulation(cfg, tmp_path / "warm", rt, progress=False)
+    cold = run_simulation(cfg, tmp_path / "none", rt, progress=False, warm_up_steps=0)
+    for fa, fb in zip(_frames(tmp_path / "warm"), _frames(tmp_path / "none"), strict=True):
+        np.testing.assert_array_equal(fa, fb)
+    assert warm["probe"]["speed_m_s"] == cold["probe"]["speed_m_s"]
+    assert len(warm["timings"]["step_ms"]) == 5            # the throwaway steps are not in the record
+    assert warm["timings"]["compile_s"] > 0 and cold["timings"]["compile_s"] == 0.0
+    assert 0.0 <= warm["timings"]["kernel_build_s"] <= warm["timings"]["compile_s"]
+
+
+def test_the_progress_bar_is_named_after_the_run_folder(rt, tmp_path, capsys):
+    run_simulation(plume(steps=2), tmp_path / "calm", rt, progress=True)
+    err = capsys.readouterr().err
+    assert "simulate calm: compiling OpenCL kernels (first run of a grid size only" in err
+    assert "simulate calm:" in err.replace("\r", "\n").splitlines()[-1]
+
+
 def test_resume_after_interruption_gives_the_same_frames(rt, tmp_path):
     cfg = plume(steps=8, output={"checkpoint_every": 3})
     whole = run_simulation(cfg, tmp_path / "whole", rt, progress=False)

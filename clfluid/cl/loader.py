@@ -3,6 +3,9 @@
 * The source handed to the OpenCL compiler is self-contained: ``kernels/common.h`` is
   prepended as text, so no ``-I`` path (and no quoting of it) reaches PoCL.
 * Programs are cached per context on ``(source, options)``.
+* Every build is timed (:func:`build_seconds`): a fresh PoCL cache compiles each program
+  here and each kernel's work-group function at its first launch, which is why the
+  runners warm up before they time anything (see ``clfluid.sim.runner``).
 * :func:`load_kernels` binds every ``__kernel`` of a program **once** and fixes its
   scalar argument dtypes from the kernel's own signature (queried with
   ``-cl-kernel-arg-info``), so a Python float can never reach a kernel as a double and
@@ -13,6 +16,7 @@ from __future__ import annotations
 
 import importlib.util
 import logging
+import time
 from pathlib import Path
 from types import MappingProxyType
 
@@ -91,6 +95,12 @@ def _options(defines: dict | None, extra=()) -> list[str]:
 
 
 _PROGRAMS: dict = {}
+_BUILD_SECONDS = [0.0]
+
+
+def build_seconds() -> float:
+    """Seconds this process has spent in OpenCL program builds so far (cache hits cost ~0)."""
+    return _BUILD_SECONDS[0]
 
 
 def build(ctx, name: str, defines: dict | None = None, options=()):
@@ -104,10 +114,14 @@ def build(ctx, name: str, defines: dict | None = None, options=()):
     prg = _PROGRAMS.get(key)
     if prg is None:
         logger.debug("building %s.cl with %s", name, " ".join(options))
+        t0 = time.perf_counter()
         try:
             prg = cl.Program(ctx, source).build(options=list(options))
         except cl.RuntimeError as exc:  # compile errors: keep the log readable
             raise RuntimeError(f"OpenCL build of kernels/{name}.cl failed:\n{exc}") from exc
+        finally:
+            _BUILD_SECONDS[0] += time.perf_counter() - t0
+        logger.debug("built %s.cl in %.2f s", name, time.perf_counter() - t0)
         _PROGRAMS[key] = prg
     return prg
 

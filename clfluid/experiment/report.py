@@ -4,7 +4,10 @@ Times come from the stages' own records, measured when they ran: a simulation's 
 is the sum of its stage timers (``run.json`` ``timings.simulate_s``) and its I/O the frame
 writing (``frame_io_s``); an interpolation's compute is everything but reading and writing
 OpenEXR files (``compute_s``) and its I/O those (``io_s``); the wall time is the stage's
-whole run as ``clfluid run`` saw it (``stage.json``). Nothing is re-run here.
+whole run as ``clfluid run`` saw it (``stage.json``), less the OpenCL kernel compilation:
+a simulation's warm-up (``run.json`` ``timings.compile_s``) is subtracted, an
+interpolation's warm-up ran before its stage was timed (``stage.json`` ``warmup_s``).
+Both are listed apart in the report. Nothing is re-run here.
 """
 
 from __future__ import annotations
@@ -34,10 +37,12 @@ def _stage_times(folder: Path) -> dict:
         raise ReportError(f"{folder}: no {RUN_JSON}; run the stage first (clfluid run ... --stages {folder.name})")
     rec = read_json(run)
     t = rec.get("timings", {})
+    compile_in_wall = 0.0
     if rec.get("kind") == "simulation":
         compute, io_s = t["simulate_s"], t["frame_io_s"]
         own_total = t["simulate_s"] + t["frame_io_s"] + t.get("setup_s", 0.0)
         size = f"{rec['steps_done']} steps"
+        compile_in_wall = float(t.get("compile_s", 0.0))
     elif rec.get("kind") == "interpolation":
         compute, io_s = t["compute_s"], t["io_s"]
         own_total = t["total_s"]
@@ -45,12 +50,19 @@ def _stage_times(folder: Path) -> dict:
     else:
         raise ReportError(f"{folder / RUN_JSON}: expected a simulation or interpolation record, got kind {rec.get('kind')!r}")
     wall = own_total           # the run's own end-to-end time, unless clfluid run timed the stage
+    compile_s = compile_in_wall
     stage = folder / "stage.json"
     if stage.is_file():
-        wall = read_json(stage).get("wall_s", wall)
+        srec = read_json(stage)
+        if "wall_s" in srec:
+            wall = srec["wall_s"] - compile_in_wall
+        compile_s += float(srec.get("warmup_s", 0.0))
+    recorded = "compile_s" in t if rec["kind"] == "simulation" else stage.is_file() and "warmup_s" in srec
+    if not recorded:       # made before clfluid timed the compilation apart: in the wall time
+        compile_s = None
     res = rec.get("grid", {}).get("resolution") or rec.get("config", {}).get("grid", {}).get("resolution")
     return {"stage": folder.name, "kind": rec["kind"], "compute_s": float(compute), "io_s": float(io_s),
-            "wall_s": float(wall), "io_threads": bool(t.get("io_threads", False)), "size": size, "resolution": res,
+            "wall_s": float(wall), "compile_s": compile_s, "io_threads": bool(t.get("io_threads", False)), "size": size, "resolution": res,
             "device": rec.get("provenance", {}).get("device", {}), "machine": rec.get("provenance", {}).get("machine")}
 
 
@@ -64,7 +76,9 @@ def timing_table(inputs: dict[str, list[Path]], options: dict) -> dict:
         rows.append({
             "role": role, "label": labels.get(role, role), "stages": [p["stage"] for p in parts],
             "compute_s": sum(p["compute_s"] for p in parts), "io_s": sum(p["io_s"] for p in parts),
-            "wall_s": sum(p["wall_s"] for p in parts), "io_threads": any(p["io_threads"] for p in parts),
+            "wall_s": sum(p["wall_s"] for p in parts), "compile_s": (None if any(p["compile_s"] is None for p in parts)
+                                                        else sum(p["compile_s"] for p in parts)),
+            "io_threads": any(p["io_threads"] for p in parts),
             "size": ", ".join(p["size"] for p in parts), "paper_s": paper.get(role), "parts": parts,
         })
     # ratios compare wall times: what a user waits for, and what the paper's figures are
@@ -105,10 +119,22 @@ def markdown(table: dict, title: str) -> str:
         lines.append(f"| {r['label']} | {', '.join(r['stages'])} | {r['size']} | {_fmt(r['compute_s'])} | {_fmt(r['io_s'])} | "
                      f"{_fmt(r['wall_s'])} | {_fmt(r['paper_s'])} | {_fmt(r['paper_over_ours'], 'x')} | "
                      f"{_fmt(r.get('over_interpolation'), 'x')} | {_fmt(r.get('paper_over_interpolation'), 'x')} |")
-    lines += ["", "wall: the whole stage as `clfluid run` timed it, which the ratios compare (the paper's "
-              "figures are whole runs too); compute: the kernels and host work, without OpenEXR reading and "
-              "writing (I/O). 'x interpolation': how many times longer than the deformation + interpolation "
-              "it replaces."]
+    lines += ["", "wall: the whole stage as `clfluid run` timed it, less the kernel compilation below, which "
+              "the ratios compare (the paper's figures are whole runs too); compute: the kernels and host work, "
+              "without OpenEXR reading and writing (I/O). 'x interpolation': how many times longer than the "
+              "deformation + interpolation it replaces."]
+    compiled = [(p["stage"], p["compile_s"]) for r in rows for p in r["parts"]]
+    missing = [name for name, c in compiled if c is None]
+    if missing:
+        lines += ["", f"**Kernel compilation not recorded** for {', '.join(missing)} (made by an older clfluid): "
+                  "their wall times include it, which on a fresh kernel cache is seconds per grid size."]
+    else:
+        lines += ["", "Kept out of the table: OpenCL kernel compilation and warm-up, "
+              + ", ".join(f"{name} {_fmt(c)}" for name, c in compiled)
+              + f" ({_fmt(sum(c for _, c in compiled))} in all). PoCL compiles the kernels on the first run of "
+              "each grid size and caches them on disk, so a second run compiles next to nothing; each simulation "
+              "first runs two throwaway steps and the interpolation two throwaway frames, timed apart, so the "
+              "table measures the computation, not the compiler."]
     threaded = [r["label"] for r in rows if r["io_threads"]]
     if threaded:
         lines += ["", f"{', '.join(threaded).capitalize()}: the frames are read and written by threads that "
@@ -127,13 +153,13 @@ def bar_chart(table: dict, title: str) -> bytes:
 
     rows = table["rows"]
     y = np.arange(len(rows))
-    fig, ax = plt.subplots(figsize=(7.5, 1.4 + 0.75 * len(rows)), dpi=110)
+    fig, ax = plt.subplots(figsize=(7.5, 1.8 + 0.75 * len(rows)), dpi=110)
     wall = [r["wall_s"] for r in rows]
     compute = [r["compute_s"] for r in rows]
     paper = [r["paper_s"] or 0.0 for r in rows]
     ax.barh(y - 0.2, wall, 0.38, label="clfluid, wall", color="#90cdf4")
     ax.barh(y - 0.2, compute, 0.16, label="clfluid, compute", color="#2b6cb0")
-    ax.barh(y + 0.2, paper, 0.38, label="paper", color="#c05621")
+    ax.barh(y + 0.2, paper, 0.38, label="paper (its machine, its grid)", color="#c05621")
     for yi, w in zip(y, wall):
         ax.text(w, yi - 0.2, f" {_fmt(w)}", va="center", fontsize=7)
     for yi, p in zip(y, paper):
@@ -144,8 +170,13 @@ def bar_chart(table: dict, title: str) -> bytes:
     ax.set_xscale("log")
     ax.set_xlabel("seconds (log scale)")
     ax.set_title(f"Timing: {title}", fontsize=10)
+    machine = table.get("paper_machine") or "its own machine"
+    grid = table.get("paper_grid")
+    note = (f"paper: its own times, on its machine ({machine})" + (f" and grid {list(grid)}" if grid else "")
+            + ";\nclfluid: this run on this machine, kernel compilation left out")
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.28), ncol=3, frameon=False)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.09, 1, 1))
+    fig.text(0.01, 0.01, note, fontsize=6.5, va="bottom")
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     plt.close(fig)

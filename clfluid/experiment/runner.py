@@ -11,6 +11,12 @@ simply re-run.
 ``OUT/experiment.json`` records the plan (stages, kinds, inputs, hashes), provenance and,
 for every stage, its status and wall time; each stage folder holds its own
 ``stage.json`` and, for simulations and interpolations, the ``run.json`` they write.
+
+Kernel compilation is kept out of the stage times the report compares: a simulation
+warms up inside :func:`clfluid.sim.runner.run_simulation` (``run.json``
+``timings.compile_s``, part of the stage's ``wall_s``), and an interpolation stage is
+preceded by :func:`warm_up_interpolation`, timed apart as ``stage.json`` ``warmup_s``
+and not part of its ``wall_s``.
 """
 
 from __future__ import annotations
@@ -46,6 +52,36 @@ def is_up_to_date(stage: Stage) -> bool:
     return bool(rec) and rec.get("hash") == stage.hash and rec.get("status") == "complete"
 
 
+WARM_UP_FRAMES = 2
+
+
+def warm_up_interpolation(cfg, rt, src="<config>") -> float:
+    """Run ``cfg`` for :data:`WARM_UP_FRAMES` output frames into a temporary folder (deleted)
+    so that its kernels are built and first launched; return the wall seconds.
+
+    On a fresh PoCL cache this is where the interpolation's kernels compile (see
+    :mod:`clfluid.sim.runner`); with a warm cache it costs two frames and their reads.
+    """
+    import dataclasses
+    import tempfile
+
+    from clfluid.deform.runner import run_interpolation
+
+    from clfluid.config.loader import ConfigError
+
+    t0 = _time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="clfluid-warm-up-") as tmp:
+        for n in range(WARM_UP_FRAMES, 0, -1):
+            try:
+                run_interpolation(dataclasses.replace(cfg, frames=n), Path(tmp) / f"run{n}", rt,
+                                  src=src, progress=False)
+                break
+            except ConfigError:   # short inputs played at a ratio of speeds may give fewer frames
+                if n == 1:
+                    raise
+    return _time.perf_counter() - t0
+
+
 def _run_stage(stage: Stage, plan: Plan, rt, *, resume: bool, progress: bool) -> dict:
     """Run one stage into its folder; return a summary for the records."""
     folder = stage.folder
@@ -53,9 +89,11 @@ def _run_stage(stage: Stage, plan: Plan, rt, *, resume: bool, progress: bool) ->
     if kind == "simulate":
         from clfluid.sim.runner import run_simulation
 
-        rec = run_simulation(stage.config, folder, rt, resume=resume, overwrite=not resume, progress=progress)
+        rec = run_simulation(stage.config, folder, rt, resume=resume, overwrite=not resume, progress=progress,
+                             label=stage.name)
         t = rec["timings"]
-        return {"compute_s": t["simulate_s"], "io_s": t["frame_io_s"], "frames": rec["frames"]["count"]}
+        return {"compute_s": t["simulate_s"], "io_s": t["frame_io_s"], "frames": rec["frames"]["count"],
+                "compile_s": t["compile_s"]}
     if kind == "interpolate":
         from clfluid.deform.runner import run_interpolation
 
@@ -69,7 +107,7 @@ def _run_stage(stage: Stage, plan: Plan, rt, *, resume: bool, progress: bool) ->
         source = plan.stages[stage.inputs["run"][0]].folder
         frames = None if stage.spec.frames is None else parse_frames(stage.spec.frames)
         rec = render_run(source, folder, stage.config, rt, frames=frames,
-                         overwrite=True, progress=progress)
+                         overwrite=True, progress=progress, label=stage.name)
         return {"images": rec["frames"]["count"], "compute_s": rec["timings"]["render_s"], "io_s": rec["timings"]["io_s"]}
     inputs = {role: [plan.stages[n].folder for n in names] for role, names in stage.inputs.items()}
     if kind == "figure":
@@ -145,8 +183,14 @@ def run_experiment(plan: Plan, rt, *, stages=None, force=None, progress=True, lo
         runs[st.name] = {"hash": st.hash, "status": "running", "started": _now()}
         (st.folder / STAGE_JSON).unlink(missing_ok=True)   # never up to date while half redone
         save()
+        warmup_s = None
         t0 = _time.perf_counter()
         try:
+            if st.kind == "interpolate":   # compile its kernels before the stage is timed
+                if progress:
+                    log(f"{head}: compiling OpenCL kernels (first run of a grid size only, then cached) ...")
+                warmup_s = warm_up_interpolation(st.config, rt, src=f"{plan.path}: stage '{st.name}'")
+                t0 = _time.perf_counter()
             summary = _run_stage(st, plan, rt, resume=resume, progress=progress)
         except BaseException as exc:
             from clfluid.sim.runner import Interrupted
@@ -159,11 +203,16 @@ def run_experiment(plan: Plan, rt, *, stages=None, force=None, progress=True, lo
         wall = _time.perf_counter() - t0
         done = {"hash": st.hash, "status": "complete", "started": runs[st.name]["started"], "finished": _now(),
                 "wall_s": wall, **summary}
+        if warmup_s is not None:
+            done["warmup_s"] = warmup_s
         runs[st.name] = done
         write_json(st.folder / STAGE_JSON, {"stage": st.name, "kind": st.kind, "experiment": str(plan.path),
                                             "resolved": st.resolved, "inputs": st.inputs,
                                             "provenance": record["provenance"], **done})
         save()
-        log(f"{head}: done in {wall:.1f} s")
+        compiled = done.get("compile_s") or done.get("warmup_s") or 0.0
+        log(f"{head}: done in {wall:.1f} s" + (f" (+ {compiled:.1f} s compiling kernels, not timed)"
+                                               if "warmup_s" in done else
+                                               f" ({compiled:.1f} s of it compiling kernels)" if compiled >= 0.5 else ""))
     save()
     return record

@@ -95,6 +95,14 @@ def select_frames(available, frames):
     if frames is None:
         chosen = idx
     elif isinstance(frames, slice):
+        # a slice reaching past the run would be cut short in silence: refuse it instead
+        beyond = [v for v in (frames.start, frames.stop) if v is not None and v > len(idx)]
+        if beyond:
+            text = ":".join("" if v is None else str(v) for v in (frames.start, frames.stop, frames.step))
+            step = "" if frames.step is None else frames.step
+            raise RenderError(f"frames: the slice {text} reaches past the run's {len(idx)} frames (positions "
+                              f"0..{len(idx) - 1}) and would render only {len(idx[frames])} of them; use a stop "
+                              f"<= {len(idx)} (e.g. {frames.start or 0}:{len(idx)}:{step}) or leave it empty")
         chosen = idx[frames]
     else:
         try:
@@ -120,7 +128,8 @@ def _check_out(run_dir: Path, out: Path, overwrite: bool):
         raise RunFolderError(f"{out}: folder exists and is not empty; use --overwrite to replace it")
 
 
-def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=False, progress=True) -> dict:
+def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=False, progress=True,
+               label=None) -> dict:
     """Render frames of ``run_dir`` into ``out_dir``; returns the record also written to
     ``out_dir/render.json``.
 
@@ -138,6 +147,8 @@ def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=F
         Replace a non-empty ``out_dir`` (only once every frame is rendered).
     progress : bool
         Show a progress bar.
+    label : str, optional
+        The progress bar's name (default: ``out_dir``'s folder name, e.g. the stage).
     """
     from tqdm import tqdm
 
@@ -182,7 +193,7 @@ def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=F
     with staged_folder(out) as stage, ThreadPoolExecutor(1, thread_name_prefix="clfluid-render-writer") as pool:
         (stage / "images").mkdir()
         pending = []
-        for idx in tqdm(chosen, desc=f"render {cfg.name}", unit="frame", disable=not progress, dynamic_ncols=True):
+        for idx in tqdm(chosen, desc=f"render {label or out.name}", unit="frame", disable=not progress, dynamic_ncols=True):
             t0 = _time.perf_counter()
             fr = first if idx == chosen[0] else read_frame(available[idx])
             d = fr.density

@@ -4,6 +4,13 @@ Memory stays bounded by the device state plus one host frame, whatever the numbe
 steps. The first Ctrl-C finishes the current step, writes its frame and a checkpoint and
 stops (exit status 130); ``--resume`` then continues from the last checkpoint and gives
 the same frames as an uninterrupted run (all kernels are deterministic).
+
+Before the timed run, :func:`warm_up` steps a throwaway simulation of the same config
+twice. On a fresh PoCL cache that is where the kernels compile: each program at its build
+and each kernel's work-group function at its first launch (seconds per kernel, once per
+grid size; later runs read them from the cache on disk). Its wall time is recorded apart
+as ``timings.compile_s``, so the step timings and the timing report measure simulation
+only.
 """
 
 from __future__ import annotations
@@ -84,13 +91,44 @@ def prepare_out_dir(out: Path, *, resume: bool, overwrite: bool):
                 (out / name).unlink()
 
 
+WARM_UP_STEPS = 2   # the second step launches what the first cannot (the solver's extrapolated warm start)
+
+COMPILING = "compiling OpenCL kernels (first run of a grid size only, then cached)"
+
+
+def warm_up(config: SimulationConfig, rt, steps: int = WARM_UP_STEPS) -> dict:
+    """Build and first-launch every kernel ``config`` uses, on a throwaway simulation.
+
+    Runs ``steps`` steps of a separate :class:`~clfluid.sim.simulation.Simulation` of
+    ``config`` (deleted afterwards, so the real run starts from its own untouched
+    state). Kernels that only launch later (a source that starts late, wind that is
+    zero at t = 0) compile when first launched. Returns ``{"compile_s": wall seconds,
+    "kernel_build_s": the part spent building programs}``.
+    """
+    from clfluid.cl.loader import build_seconds
+    from clfluid.sim.simulation import Simulation
+
+    t0, b0 = _time.perf_counter(), build_seconds()
+    sim = Simulation(config, rt)
+    for _ in range(min(steps, config.time.steps)):
+        sim.step()
+    rt.queue.finish()
+    del sim
+    return {"compile_s": _time.perf_counter() - t0, "kernel_build_s": build_seconds() - b0}
+
+
 def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite=False,
-                   progress=True, max_steps=None, extra_meta=None) -> dict:
+                   progress=True, max_steps=None, extra_meta=None, label=None,
+                   warm_up_steps=WARM_UP_STEPS) -> dict:
     """Run ``config`` into folder ``out``; return the run record (also in ``out/run.json``).
 
-    ``max_steps`` stops after that many steps of this call (tests use it to simulate an
-    interruption); the run can then be resumed.
+    ``label`` names the progress bar (default: the folder's name, e.g. the stage).
+    ``warm_up_steps`` throwaway steps first (:func:`warm_up`; 0: none), timed apart as
+    ``timings.compile_s``. ``max_steps`` stops after that many steps of this call (tests
+    use it to simulate an interruption); the run can then be resumed.
     """
+    import sys
+
     from tqdm import tqdm
 
     from clfluid.sim.simulation import STAGES, Simulation
@@ -99,6 +137,15 @@ def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite
     prepare_out_dir(out, resume=resume, overwrite=overwrite)
     resolved = to_dict(config)
     key = _resume_key(resolved)
+    label = f"simulate {label or out.name}"
+    compile_rec = {"compile_s": 0.0, "kernel_build_s": 0.0}
+    if warm_up_steps > 0:
+        if progress:
+            print(f"{label}: {COMPILING} ...", end="", file=sys.stderr, flush=True)
+        compile_rec = warm_up(config, rt, warm_up_steps)
+        if progress:
+            print(f" {compile_rec['compile_s']:.1f} s", file=sys.stderr, flush=True)
+        logger.info("%s: kernels ready in %.2f s", label, compile_rec["compile_s"])
     t_setup = _time.perf_counter()
     sim = Simulation(config, rt)
     setup_s = _time.perf_counter() - t_setup
@@ -148,10 +195,10 @@ def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite
             "time_s": sim.time,
             "frames": {"count": sim.step_index // cfg_t.save_every, "pattern": "frames/density_%04d.exr",
                        "save_every": cfg_t.save_every, "channels": ["density"] + (["vx", "vy", "vz"] if config.output.save_velocity else [])},
+            # compile_s: the warm-up of this call (kernel builds and first launches), not in the others
             "timings": {"stages_s": stages, "simulate_s": sim_s, "frame_io_s": io_s, "setup_s": setup_s,
+                        **compile_rec,
                         "ms_per_step": 1e3 * sim_s / n, "stages_ms_per_step": {s: 1e3 * v / n for s, v in stages.items()},
-                        # PoCL compiles a kernel's work-group function at its first launch, so
-                        # the first step of a fresh cache is slow; the median is the rate
                         "step_ms": step_ms,
                         "median_ms_per_step": float(np.median(step_ms)) if step_ms else float("nan")},
             "solver": {"tolerance": config.pressure.tolerance, "preconditioner": config.pressure.preconditioner,
@@ -175,7 +222,7 @@ def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite
     done_this_call = 0
     status = "running"
     with _deferred_sigint() as sig, tqdm(total=total, initial=sim.step_index, unit="step",
-                                         desc=f"simulate {config.name}", disable=not progress,
+                                         desc=label, disable=not progress,
                                          dynamic_ncols=True) as bar:
         while sim.step_index < total:
             t_step = _time.perf_counter()
