@@ -30,6 +30,32 @@ def test_help_explains_the_commands():
     assert sim.returncode == 0 and "--resume" in sim.stdout and "run.json" in sim.stdout
 
 
+def test_version_and_each_benchmark_has_its_own_options():
+    from importlib.metadata import version
+
+    out = clfluid("--version")
+    assert out.returncode == 0 and out.stdout.strip() == f"clfluid {version('clfluid')}"
+    sim, deform, render = (clfluid("bench", what, "--help") for what in ("sim", "deform", "render"))
+    assert all(r.returncode == 0 for r in (sim, deform, render))
+    assert "--steps" in sim.stdout and "--points" not in sim.stdout and "--image" not in sim.stdout
+    assert "--points" in deform.stdout and "--steps" not in deform.stdout
+    assert "--image" in render.stdout and "--points" not in render.stdout
+    bad = clfluid("bench", "sim", "--points", "8")
+    assert bad.returncode == 2 and "unrecognized arguments: --points" in bad.stderr
+
+
+def test_every_page_the_help_points_at_exists():
+    import re
+
+    pages = set()
+    for cmd in ([], ["run"], ["simulate"], ["interpolate"], ["render"], ["bench"]):
+        out = clfluid(*cmd, "--help")
+        assert out.returncode == 0, out.stderr
+        pages |= set(re.findall(r"docs/[\w.-]+\.md", out.stdout.replace("\n", " ")))
+        assert "README '" not in out.stdout          # no section names that can go stale
+    assert pages and all((REPO / p).is_file() for p in pages), sorted(pages)
+
+
 @pytest.mark.parametrize("name, text, expected", [
     ("unknown key", GOOD + "colour: blue\n", "key 'colour': unknown key"),
     ("wrong type", GOOD.replace("dt: 0.05", "dt: soon"), "key 'time.dt': expected a number"),

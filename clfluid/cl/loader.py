@@ -72,14 +72,12 @@ def read_source(name: str) -> str:
 
 # Programs that read simulated smoke fields in bulk are built with denormals flushed to
 # zero (``load_kernels(..., options=(FLUSH_DENORMALS,))``). A smoke field's thin edge holds
-# float32 denormals (2-3 % of the voxels of a simulated plume, density < 1.2e-38, far below
-# anything visible or physical), and on the CPU every vector operation that touches one
-# takes a slow path: the interpolation's warp+blend of real frames ran 2.5x slower (3.7
-# against 1.45 ms per 100 x 100 x 50 frame) without it, and the 180-frame interpolation's
-# compute 1.20-1.28 s against 0.94-1.08 s; a 512 x 512 image of a simulated (200, 200,
-# 100) frame 106-108 against 116-126 ms. The simulator's kernels are built without it:
-# there it measured 2-5 % slower (45 against 47 ms per step, three interleaved runs).
-# Results change by at most the flushed values themselves (< 1.2e-38).
+# float32 denormals (a few per cent of the voxels of a simulated plume, density < 1.2e-38,
+# far below anything visible or physical), and on the CPU every vector operation that
+# touches one takes a slow path (a microcode assist), so the warp, centroid and render
+# programs are several times faster on real frames with the flush. The simulator's
+# kernels are built without it: there it measured slightly slower. Results change by at
+# most the flushed values themselves (< 1.2e-38). Measurements: docs/benchmarks.md.
 FLUSH_DENORMALS = "-cl-denorms-are-zero"
 
 

@@ -32,7 +32,7 @@ def add_parsers(sub, add_device):
 
     r = sub.add_parser("run", help="run an experiment file (simulations -> interpolation -> renders -> figures -> report)",
                        description=RUN_HELP, epilog=RUN_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    r.add_argument("experiment", help="experiment YAML (see experiments/*.yaml and README 'Experiments')")
+    r.add_argument("experiment", help="experiment YAML (see experiments/*.yaml; the format: docs/experiments.md)")
     _add_location(r)
     r.add_argument("--stages", nargs="+", default=None, metavar="STAGE",
                    help="run only these stages and what they need (default: all)")

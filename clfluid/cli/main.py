@@ -25,7 +25,7 @@ def _add_device(p):
 
 def _add_run_args(p, kind, example):
     """The arguments every run command shares."""
-    p.add_argument("config", help=f"{kind} config (YAML); see README '{kind.capitalize()} config'")
+    p.add_argument("config", help=f"{kind} config (YAML); keys and units: docs/configuration.md")
     p.add_argument("--out", required=True, help="output run folder (created)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help=f"override a config value, dotted key, YAML value (repeatable), e.g. {example}")
@@ -34,12 +34,64 @@ def _add_run_args(p, kind, example):
     _add_device(p)
 
 
+def _add_bench_parsers(sub):
+    """``clfluid bench sim|deform|render``, each with its own options."""
+    b = sub.add_parser("bench", help="benchmarks (print figures; never part of the tests)",
+                       description="Benchmarks: print timing tables (never asserted by the tests). "
+                                   "`clfluid bench WHAT --help` lists the options of each; docs/benchmarks.md "
+                                   "gives the numbers measured so far and the commands that made them.")
+    bsub = b.add_subparsers(dest="what", metavar="WHAT", required=True)
+
+    def grid_options(p, default):
+        p.add_argument("--resolution", action="append", default=None, metavar="NX,NY,NZ",
+                       help=f"grid to time, repeatable (default: {default})")
+        p.add_argument("--json", default=None, help="also write the results to this JSON file")
+        _add_device(p)
+
+    s = bsub.add_parser("sim", help="the simulator's stages, ms per step",
+                        description="Time the simulator's stages (advection, sources, forces, projection) per "
+                                    "step on the paper's grids, with solver iterations, max |div u|, Mcell/s, the "
+                                    "copy-kernel bandwidth and the advection kernel against its NumPy reference.",
+                        epilog="example: clfluid bench sim --resolution 100,100,50 --steps 30 --warmup 30")
+    grid_options(s, "100,100,50 and 200,200,100")
+    s.add_argument("--steps", type=int, default=20, help="timed steps per grid after warm-up (default 20)")
+    s.add_argument("--warmup", type=int, default=30, help="untimed steps first, so the plume develops (default 30)")
+    s.add_argument("--tolerance", type=float, default=None, help="pressure relative-residual tolerance (default: config)")
+
+    d = bsub.add_parser("deform", help="the interpolation per output frame (maps, warp, blend), against NumPy",
+                        description="Time one interpolated output frame: the two backward MLS maps and the fused "
+                                    "warp + blend, file I/O excluded, against the NumPy reference route.",
+                        epilog="example: clfluid bench deform --resolution 100,100,50 --points 32 --repeats 5")
+    grid_options(d, "100,100,50 and 200,200,100")
+    d.add_argument("--points", type=int, action="append", default=None, metavar="N",
+                   help="control points per line, repeatable (default: 32, 64 and 128)")
+    d.add_argument("--repeats", type=int, default=9, help="timed repeats per case (default 9)")
+
+    r = bsub.add_parser("render", help="the renderer per image (light and view pass), against NumPy",
+                        description="Time the light pass and the view pass of one image of a procedural plume, "
+                                    "against the NumPy reference renderer.",
+                        epilog="example: clfluid bench render --resolution 100,100,50 --repeats 7")
+    grid_options(r, "100,100,50 and 200,200,100")
+    r.add_argument("--repeats", type=int, default=9, help="timed repeats per grid (default 9)")
+    r.add_argument("--image", default=None, metavar="N|WxH", help="image size (default 512)")
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("clfluid")
+    except PackageNotFoundError:   # run from a source tree without an install
+        return "unknown (not installed)"
+
+
 def _parser():
     parser = argparse.ArgumentParser(
         prog="clfluid",
         description="OpenCL smoke simulation and slice-wise MLS interpolation of 3D fluid movies (Tani et al.).",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    parser.add_argument("--version", action="version", version=f"clfluid {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     s = sub.add_parser("simulate", help="run a smoke simulation from a YAML config",
@@ -76,7 +128,7 @@ def _parser():
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     r.add_argument("run_dir", help="run folder with frames/density_NNNN.exr")
     r.add_argument("--out", required=True, help="output folder (created)")
-    r.add_argument("--config", default=None, help="render config (YAML; default: the built-in defaults); see README 'Rendering'")
+    r.add_argument("--config", default=None, help="render config (YAML; default: the built-in defaults); keys: docs/configuration.md")
     r.add_argument("--frames", default=None, metavar="A:B:STEP",
                    help="frames to render: a slice of the run's frames (e.g. 0:90:10) or indices (e.g. 0,45,89); default all")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -85,23 +137,7 @@ def _parser():
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_device(r)
 
-    b = sub.add_parser("bench", help="benchmarks (print figures; never part of the tests)",
-                       description="Benchmarks. `clfluid bench sim` times the simulator stages on the paper's grids; "
-                                   "`clfluid bench deform` the interpolation per output frame, against NumPy.")
-    b.add_argument("what", choices=["sim", "deform", "render"],
-                   help="sim: the simulator's stages; deform: map, warp and blend per interpolated frame; "
-                        "render: light and view pass per image")
-    b.add_argument("--resolution", action="append", default=None, metavar="NX,NY,NZ",
-                   help="grid(s) to time (default: 100,100,50 and 200,200,100)")
-    b.add_argument("--steps", type=int, default=20, help="timed steps per grid after warm-up (default 20)")
-    b.add_argument("--warmup", type=int, default=30, help="untimed steps first, so the plume develops (default 30)")
-    b.add_argument("--tolerance", type=float, default=None, help="pressure relative-residual tolerance (default: config)")
-    b.add_argument("--points", type=int, action="append", default=None, metavar="N",
-                   help="deform: control points per line (default: 32, 64 and 128)")
-    b.add_argument("--repeats", type=int, default=9, help="deform: timed repeats per case (default 9)")
-    b.add_argument("--image", default=None, metavar="N|WxH", help="render: image size (default 512)")
-    b.add_argument("--json", default=None, help="also write the results to this JSON file")
-    _add_device(b)
+    _add_bench_parsers(sub)
 
     from clfluid.cli import experiment as _experiment
     _experiment.add_parsers(sub, _add_device)

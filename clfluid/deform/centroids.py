@@ -11,12 +11,12 @@
   density-weighted ``x`` (or per column, ``axis="x"``, the weighted ``y``), in cell
   units, cell centres at ``i + 0.5`` (``kernels/centroids.cl``).
 
-Measured on PoCL 3.0, 2 shared cores (median of 20, noisy machine), ``row_centroids``
-including the read-back of both profiles: (100, 100, 50) 0.6-1.2 ms; (200, 200, 100)
-2.6-3.7 ms, of which the depth pass is 2.7-4 ms; NumPy float64
-(``clfluid.reference.centroids``) 5-6 ms and 18-190 ms. The depth sums are plain float32
-and the line sums Kahan-compensated (``kernels/centroids.cl`` says why); against float64
-the mass is within 7e-8 and the centroid within 1.1e-7 relative at (200, 200, 100).
+``row_centroids`` costs a few milliseconds per frame at the paper's grids, including the
+read-back of both profiles, well under the NumPy float64 reference
+(``clfluid.reference.centroids``; timings in docs/benchmarks.md). The depth sums are
+plain float32 and the line sums Kahan-compensated (``kernels/centroids.cl`` says why);
+against float64 the mass is within 7e-8 and the centroid within 1.1e-7 relative at
+(200, 200, 100).
 """
 
 from __future__ import annotations

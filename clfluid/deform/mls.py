@@ -11,9 +11,8 @@ inverse that is exact at the handles). That choice is the caller's.
 
 :meth:`MLSMap.evaluate_grid_pair` evaluates two maps that share the handle positions
 (the interpolation's ``r -> p`` and ``r -> q``) in one pass: bit for bit the two
-single maps, measured on PoCL 3.0, 2 cores (median of 30): 1.1 against 1.9 ms on a
-100 x 100 plane with n = 32, 4.6 against 5.9 ms with n = 128; 2.7 against 3.9 ms and
-6.6 against 10.5 ms on 200 x 200.
+single maps, and cheaper, since the weights depend only on the shared positions and are
+computed once (timings in docs/benchmarks.md).
 
 Degenerate cases, the same in the kernel and in :mod:`clfluid.reference.mls`:
 

@@ -1,10 +1,10 @@
 """Frame I/O beside the interpolation's device work: a reader and a writer thread.
 
 ``clfluid interpolate`` spends most of its time decoding and encoding OpenEXR frames
-(about 7 ms to read and 11 ms to write a 100 x 100 x 50 frame on the 2-core test
-machine). The OpenEXR codec releases the GIL (two threads read or write 180 frames in
-0.47x / 0.53x the time of one), so the runner reads the next input frames and writes
-the finished output frames in two threads while the main thread drives the device.
+(more than in the computation; docs/benchmarks.md). The OpenEXR codec releases the GIL
+(two threads read or write a sequence in about half the time of one), so the runner
+reads the next input frames and writes the finished output frames in two threads while
+the main thread drives the device.
 
 * :class:`FrameReader`: reads a fixed list of ``(sequence, index)`` frames in order into
   a bounded queue (at most ``depth`` frames ahead); a read error (missing, truncated,

@@ -213,7 +213,7 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
     ``io_threads``: read and write the OpenEXR frames in two threads beside the device
     work (True, default: the fastest wall time) or in the frame loop with the device
     idle (False: ``compute_s`` is then the computation alone). See the module
-    docstring for what each timing means, README "Interpolation timing" for figures.
+    docstring for what each timing means, docs/benchmarks.md for figures.
     """
     t_start = _time.perf_counter()
     s1 = InputSequence(cfg.inputs.first, "first", src)

@@ -15,22 +15,12 @@ beyond the outermost centres, a hard edge).
 
 Work decomposition: the map and the bilinear set-up are the same for every slice, so
 one work-item loops over ``slices_per_item`` consecutive slices (NDRange
-``(nx, ny, ceil(nz / slices_per_item))``). Measured on PoCL 3.0, 2 shared cores
-(medians; the machine's speed drifted by up to 2x between runs, so compare within a
-row), ms per warp:
-
-==================  ===============  ===================================  ==========
-field (nx, ny, nz)  no slice loop    ``slices_per_item`` = 1 / 8 / None   copy
-                    (3D NDRange)                                          kernel
-==================  ===============  ===================================  ==========
-(100, 100, 50)      3.2 - 3.9        4.1-5.8 / 1.3 / **0.84**             0.26
-(200, 200, 100)     25 - 31          46-49 / 12 / **9-13**                3.2
-==================  ===============  ===================================  ==========
-
-so the default is the whole depth per work-item. The fused :meth:`SliceWarp.warp_blend`
-took 1.5 ms at (100, 100, 50) against 2.3 ms for two warps and a blend, and 22 ms
-against 28 ms at (200, 200, 100); the NumPy/SciPy reference took 25 ms (warp) and
-58 ms (warp_blend) at (100, 100, 50), 380-460 ms and 580-710 ms at (200, 200, 100).
+``(nx, ny, ceil(nz / slices_per_item))``). Looping over the whole depth in one
+work-item was the fastest of the decompositions measured (one work-item per voxel, a
+few slices per item, the whole depth), several times faster than a 3D NDRange, so it is
+the default. The fused :meth:`SliceWarp.warp_blend` reads each map once for both
+inputs and writes the blend directly, which beats two warps and a blend. The
+measurements are in docs/benchmarks.md ("Design measurements").
 """
 
 from __future__ import annotations
@@ -49,9 +39,8 @@ _INT32_MAX = 2**31 - 1
 #: y extent allows): PoCL runs one work-group per worker thread at a time, so
 #: :func:`clfluid.cl.launch.work_group`'s large groups left cores idle on the view
 #: plane, e.g. ``mls_grid_pair`` on 100 x 100 cells was ONE group of (13, 100)
-#: work-items (one core busy: 0.9 ms, 0.5 ms in 10-20 groups) and ``warp_blend`` on
-#: (100, 100, 50) five groups of (100, 20) (2.85 ms, 2.45 ms in 20 groups; medians of
-#: 60 on the 2-core test machine, interleaved).
+#: work-items (one core busy) and ``warp_blend`` on (100, 100, 50) five groups of
+#: (100, 20); both got faster in 16-20 groups (docs/benchmarks.md).
 MIN_GROUPS = 16
 
 

@@ -9,7 +9,7 @@ inputs:
   first: runs/calm              # D1, t = 0
   second: runs/windy            # D2, t = 1
 centre_lines:
-  first: auto                   # extracted from the time-averaged, depth-integrated density
+  first: auto                   # extracted from each frame's depth-integrated density (per_frame: true)
   second: auto
   auto: {threshold: 0.02, smooth: 2.0, axis: y, per_frame: true}
   control_points: 32
