@@ -1,6 +1,7 @@
 # The paper's wind-smoke case (Tani et al., Fig. 1-3 and the timing comparison).
 #   clfluid run experiments/wind_smoke.yaml            # paper resolution, (100, 100, 50), 180 steps
-#   clfluid run experiments/wind_smoke.yaml --quick    # (48, 48, 24), 90 steps: about 25 s on 2 cores
+#   clfluid run experiments/wind_smoke.yaml --quick    # (48, 48, 24), 90 steps: 20-40 s on 2 cores
+#     (about 10 s more on the very first run, while PoCL compiles the kernels)
 # Stages refer to each other by name; each writes OUT/STAGE (OUT = runs/wind_smoke[-quick]).
 # A stage whose resolved config is unchanged since its last run is skipped.
 name: wind_smoke

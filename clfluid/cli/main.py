@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from pathlib import Path
 
 from clfluid.cl.runtime import DEVICE_ENV
 
@@ -233,9 +234,16 @@ def _interpolate(args) -> int:
     from clfluid.cl import get_runtime
     from clfluid.config.interpolation import load_interpolation_config
     from clfluid.deform.runner import run_interpolation
+    from clfluid.experiment.runner import warm_up_interpolation
 
     cfg = load_interpolation_config(args.config, args.overrides)
     rt = get_runtime(args.device)
+    if not args.no_progress:   # compile the kernels first, so that the timings below leave it out
+        print(f"interpolate {Path(args.out).name}: compiling OpenCL kernels (first run of a grid size only, "
+              "then cached) ...", end="", file=sys.stderr, flush=True)
+    warmup_s = warm_up_interpolation(cfg, rt, src=args.config)
+    if not args.no_progress:
+        print(f" {warmup_s:.1f} s", file=sys.stderr, flush=True)
     rec = run_interpolation(cfg, args.out, rt, src=args.config, overwrite=args.overwrite,
                             progress=not args.no_progress, io_threads=args.io_threads)
     t = rec["timings"]
@@ -249,7 +257,7 @@ def _interpolate(args) -> int:
     print(f"complete: {rec['frames']['count']} frames in {args.out}/frames (t {rec['t'][0]:.3g} -> {rec['t'][-1]:.3g}, "
           f"speed mode {rec['speed']['mode']}); wall {t['total_s']:.2f} s, frame loop {t['frame_loop_wall_s']:.2f} s "
           f"= compute {t['compute_s']:.2f} s ({t['compute_ms_per_frame']:.1f} ms/frame) + I/O wait "
-          f"{t['io_wait_s']:.2f} s\n  {io}")
+          f"{t['io_wait_s']:.2f} s (kernel compilation before it: {warmup_s:.2f} s, not included)\n  {io}")
     return 0
 
 
