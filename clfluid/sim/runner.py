@@ -15,6 +15,7 @@ only.
 
 from __future__ import annotations
 
+import gc
 import logging
 import signal
 import time as _time
@@ -114,6 +115,7 @@ def warm_up(config: SimulationConfig, rt, steps: int = WARM_UP_STEPS) -> dict:
         sim.step()
     rt.queue.finish()
     del sim
+    gc.collect()   # free its device fields now (a cycle would keep them until later), before the real run allocates
     return {"compile_s": _time.perf_counter() - t0, "kernel_build_s": build_seconds() - b0}
 
 
