@@ -3,6 +3,9 @@
 * The source handed to the OpenCL compiler is self-contained: ``kernels/common.h`` is
   prepended as text, so no ``-I`` path (and no quoting of it) reaches PoCL.
 * Programs are cached per context on ``(source, options)``.
+* Every build is timed (:func:`build_seconds`): a fresh PoCL cache compiles each program
+  here and each kernel's work-group function at its first launch, which is why the
+  runners warm up before they time anything (see ``clfluid.sim.runner``).
 * :func:`load_kernels` binds every ``__kernel`` of a program **once** and fixes its
   scalar argument dtypes from the kernel's own signature (queried with
   ``-cl-kernel-arg-info``), so a Python float can never reach a kernel as a double and
@@ -13,6 +16,7 @@ from __future__ import annotations
 
 import importlib.util
 import logging
+import time
 from pathlib import Path
 from types import MappingProxyType
 
@@ -70,14 +74,12 @@ def read_source(name: str) -> str:
 
 # Programs that read simulated smoke fields in bulk are built with denormals flushed to
 # zero (``load_kernels(..., options=(FLUSH_DENORMALS,))``). A smoke field's thin edge holds
-# float32 denormals (2-3 % of the voxels of a simulated plume, density < 1.2e-38, far below
-# anything visible or physical), and on the CPU every vector operation that touches one
-# takes a slow path: the interpolation's warp+blend of real frames ran 2.5x slower (3.7
-# against 1.45 ms per 100 x 100 x 50 frame) without it, and the 180-frame interpolation's
-# compute 1.20-1.28 s against 0.94-1.08 s; a 512 x 512 image of a simulated (200, 200,
-# 100) frame 106-108 against 116-126 ms. The simulator's kernels are built without it:
-# there it measured 2-5 % slower (45 against 47 ms per step, three interleaved runs).
-# Results change by at most the flushed values themselves (< 1.2e-38).
+# float32 denormals (a few per cent of the voxels of a simulated plume, density < 1.2e-38,
+# far below anything visible or physical), and on the CPU every vector operation that
+# touches one takes a slow path (a microcode assist), so the warp, centroid and render
+# programs are several times faster on real frames with the flush. The simulator's
+# kernels are built without it: there it measured slightly slower. Results change by at
+# most the flushed values themselves (< 1.2e-38). Measurements: docs/benchmarks.md.
 FLUSH_DENORMALS = "-cl-denorms-are-zero"
 
 
@@ -93,6 +95,12 @@ def _options(defines: dict | None, extra=()) -> list[str]:
 
 
 _PROGRAMS: dict = {}
+_BUILD_SECONDS = [0.0]
+
+
+def build_seconds() -> float:
+    """Seconds this process has spent in OpenCL program builds so far (cache hits cost ~0)."""
+    return _BUILD_SECONDS[0]
 
 
 def build(ctx, name: str, defines: dict | None = None, options=()):
@@ -106,10 +114,14 @@ def build(ctx, name: str, defines: dict | None = None, options=()):
     prg = _PROGRAMS.get(key)
     if prg is None:
         logger.debug("building %s.cl with %s", name, " ".join(options))
+        t0 = time.perf_counter()
         try:
             prg = cl.Program(ctx, source).build(options=list(options))
         except cl.RuntimeError as exc:  # compile errors: keep the log readable
             raise RuntimeError(f"OpenCL build of kernels/{name}.cl failed:\n{exc}") from exc
+        finally:
+            _BUILD_SECONDS[0] += time.perf_counter() - t0
+        logger.debug("built %s.cl in %.2f s", name, time.perf_counter() - t0)
         _PROGRAMS[key] = prg
     return prg
 

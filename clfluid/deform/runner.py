@@ -183,16 +183,17 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
     ``io_threads``: read and write the OpenEXR frames in two threads beside the device
     work (True, default: the fastest wall time) or in the frame loop with the device
     idle (False: ``compute_s`` is then the computation alone). See the module
-    docstring for what each timing means, README "Interpolation timing" for figures.
+    docstring for what each timing means, docs/benchmarks.md for figures.
     """
     t_start = _time.perf_counter()
     inputs = [cfg.inputs.first, cfg.inputs.second] + ([src] if Path(str(src)).is_file() else [])
     with staged_disk_full(out), \
             claim_output_folder(out, overwrite=overwrite, inputs=inputs, replaces_whole=True) as real:
-        return _run_claimed(cfg, real, rt, src=src, progress=progress, io_threads=io_threads, t_start=t_start)
+        return _run_claimed(cfg, real, rt, src=src, progress=progress, io_threads=io_threads, t_start=t_start,
+                            label=f"interpolate {Path(out).name}")
 
 
-def _run_claimed(cfg, real, rt, *, src, progress, io_threads, t_start):
+def _run_claimed(cfg, real, rt, *, src, progress, io_threads, t_start, label):
     """:func:`run_interpolation` once its output folder ``real`` is checked and locked."""
     from clfluid.cl.memory import check_fits
 
@@ -222,7 +223,7 @@ def _run_claimed(cfg, real, rt, *, src, progress, io_threads, t_start):
     # is written: an input frame found broken half-way leaves DIR untouched.
     with staged_folder(real) as stage:
         rec = _interpolate_into(cfg, stage, rt, fk, s1, s2, v1, v2, t_all, index1, index2, src1, src2,
-                                progress, t_start, io_threads)
+                                progress, t_start, io_threads, label=label)
     return rec
 
 
@@ -606,11 +607,11 @@ class TubeFrames:
 
 
 def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, src1, src2,
-                      progress, t_start, io_threads=True, lookahead=None):
+                      progress, t_start, io_threads=True, lookahead=None, label=None):
     """Run the :class:`FrameLoop` into staging folder ``out`` and write its run.json."""
     loop = FrameLoop(cfg, rt, fk, (s1, s2), t_all, (index1, index2), (src1, src2),
                      io_threads=io_threads, lookahead=lookahead)
-    timings = loop.run(out, progress=progress, label=f"interpolate {cfg.name}")
+    timings = loop.run(out, progress=progress, label=label or f"interpolate {cfg.name}")
     lines, diagnostics = loop.deformer.record()
     resolved = to_dict(cfg)
     timings["total_s"] = _time.perf_counter() - t_start

@@ -97,6 +97,14 @@ def select_frames(available, frames):
     if frames is None:
         chosen = idx
     elif isinstance(frames, slice):
+        # a slice reaching past the run would be cut short in silence: refuse it instead
+        beyond = [v for v in (frames.start, frames.stop) if v is not None and v > len(idx)]
+        if beyond:
+            text = ":".join("" if v is None else str(v) for v in (frames.start, frames.stop, frames.step))
+            step = "" if frames.step is None else frames.step
+            raise RenderError(f"frames: the slice {text} reaches past the run's {len(idx)} frames (positions "
+                              f"0..{len(idx) - 1}) and would render only {len(idx[frames])} of them; use a stop "
+                              f"<= {len(idx)} (e.g. {frames.start or 0}:{len(idx)}:{step}) or leave it empty")
         chosen = idx[frames]
     else:
         try:
@@ -112,7 +120,8 @@ def select_frames(available, frames):
     return chosen
 
 
-def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=False, progress=True) -> dict:
+def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=False, progress=True,
+               label=None) -> dict:
     """Render frames of ``run_dir`` into ``out_dir``; returns the record also written to
     ``out_dir/render.json``.
 
@@ -130,6 +139,8 @@ def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=F
         Replace a non-empty ``out_dir`` (only once every frame is rendered).
     progress : bool
         Show a progress bar.
+    label : str, optional
+        The progress bar's name (default: ``out_dir``'s folder name, e.g. the stage).
     """
     if not isinstance(cfg, RenderConfig):
         raise TypeError(f"cfg: expected a RenderConfig, got {type(cfg).__name__}")
@@ -139,10 +150,11 @@ def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=F
     chosen = select_frames(available, frames)
     with staged_disk_full(out), \
             claim_output_folder(out, overwrite=overwrite, inputs=[run_dir], replaces_whole=True) as real:
-        return _render_claimed(run_dir, real, cfg, rt, available, chosen, progress, t_start)
+        return _render_claimed(run_dir, real, cfg, rt, available, chosen, progress, t_start,
+                               label or Path(out).name)
 
 
-def _render_claimed(run_dir, out, cfg, rt, available, chosen, progress, t_start) -> dict:
+def _render_claimed(run_dir, out, cfg, rt, available, chosen, progress, t_start, label) -> dict:
     """:func:`render_run` once its output folder ``out`` is checked and locked."""
     from tqdm import tqdm
 
@@ -188,7 +200,7 @@ def _render_claimed(run_dir, out, cfg, rt, available, chosen, progress, t_start)
     with staged_folder(out) as stage, ThreadPoolExecutor(1, thread_name_prefix="clfluid-render-writer") as pool:
         (stage / "images").mkdir()
         pending = []
-        for idx in tqdm(chosen, desc=f"render {cfg.name}", unit="frame", disable=not progress, dynamic_ncols=True):
+        for idx in tqdm(chosen, desc=f"render {label}", unit="frame", disable=not progress, dynamic_ncols=True):
             t0 = _time.perf_counter()
             fr = first if idx == chosen[0] else read_frame(available[idx])
             d = fr.density

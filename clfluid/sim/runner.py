@@ -9,11 +9,19 @@ continues from the last checkpoint and gives the same frames as an uninterrupted
 (all kernels are deterministic). A schedule that runs "to the end of the run" is
 resolved to absolute times when the run starts, so extending a run cannot change the
 steps already taken: such an extension is refused with the explicit value to set.
+
+Before the timed run, :func:`warm_up` steps a throwaway simulation of the same config
+twice. On a fresh PoCL cache that is where the kernels compile: each program at its build
+and each kernel's work-group function at its first launch (seconds per kernel, once per
+grid size; later runs read them from the cache on disk). Its wall time is recorded apart
+as ``timings.compile_s``, so the step timings and the timing report measure simulation
+only.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import gc
 import logging
 import signal
 import time as _time
@@ -109,12 +117,42 @@ def prepare_out_dir(out: Path, *, resume: bool, overwrite: bool, shown=None):
                 (out / name).unlink()
 
 
+WARM_UP_STEPS = 2   # the second step launches what the first cannot (the solver's extrapolated warm start)
+
+COMPILING = "compiling OpenCL kernels (first run of a grid size only, then cached)"
+
+
+def warm_up(config: SimulationConfig, rt, steps: int = WARM_UP_STEPS) -> dict:
+    """Build and first-launch every kernel ``config`` uses, on a throwaway simulation.
+
+    Runs ``steps`` steps of a separate :class:`~clfluid.sim.simulation.Simulation` of
+    ``config`` (deleted afterwards, so the real run starts from its own untouched
+    state). Kernels that only launch later (a source that starts late, wind that is
+    zero at t = 0) compile when first launched. Returns ``{"compile_s": wall seconds,
+    "kernel_build_s": the part spent building programs}``.
+    """
+    from clfluid.cl.loader import build_seconds
+    from clfluid.sim.simulation import Simulation
+
+    t0, b0 = _time.perf_counter(), build_seconds()
+    sim = Simulation(config, rt)
+    for _ in range(min(steps, config.time.steps)):
+        sim.step()
+    rt.queue.finish()
+    del sim
+    gc.collect()   # free its device fields now (a cycle would keep them until later), before the real run allocates
+    return {"compile_s": _time.perf_counter() - t0, "kernel_build_s": build_seconds() - b0}
+
+
 def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite=False,
-                   progress=True, max_steps=None, extra_meta=None) -> dict:
+                   progress=True, max_steps=None, extra_meta=None, label=None,
+                   warm_up_steps=WARM_UP_STEPS) -> dict:
     """Run ``config`` into folder ``out``; return the run record (also in ``out/run.json``).
 
-    ``max_steps`` stops after that many steps of this call (tests use it to simulate an
-    interruption); the run can then be resumed.
+    ``label`` names the progress bar (default: the folder's name, e.g. the stage).
+    ``warm_up_steps`` throwaway steps first (:func:`warm_up`; 0: none), timed apart as
+    ``timings.compile_s``. ``max_steps`` stops after that many steps of this call (tests
+    use it to simulate an interruption); the run can then be resumed.
     """
     from clfluid.cl.memory import check_fits
     from clfluid.sim.simulation import memory_estimate
@@ -125,7 +163,7 @@ def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite
     with claim_output_folder(out, overwrite=overwrite and not resume, keep_contents=resume, hint=hint) as real:
         prepare_out_dir(real, resume=resume, overwrite=overwrite, shown=shown)
         return _run_locked(config, real, shown, rt, resume=resume, progress=progress, max_steps=max_steps,
-                           extra_meta=extra_meta)
+                           extra_meta=extra_meta, label=label, warm_up_steps=warm_up_steps)
 
 
 def _check_resumable(config: SimulationConfig, meta: dict, shown) -> None:
@@ -163,7 +201,10 @@ def _first_difference(a, b, skip=(), prefix=()):
     return None
 
 
-def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, extra_meta) -> dict:
+def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, extra_meta, label,
+                warm_up_steps) -> dict:
+    import sys
+
     from tqdm import tqdm
 
     from clfluid.sim.simulation import STAGES, Simulation
@@ -181,6 +222,15 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
     config = resolve_schedules(config)
     resolved = to_dict(config)
     key = _resume_key(resolved)
+    label = f"simulate {label or Path(shown).name}"
+    compile_rec = {"compile_s": 0.0, "kernel_build_s": 0.0}
+    if warm_up_steps > 0:
+        if progress:
+            print(f"{label}: {COMPILING} ...", end="", file=sys.stderr, flush=True)
+        compile_rec = warm_up(config, rt, warm_up_steps)
+        if progress:
+            print(f" {compile_rec['compile_s']:.1f} s", file=sys.stderr, flush=True)
+        logger.info("%s: kernels ready in %.2f s", label, compile_rec["compile_s"])
     t_setup = _time.perf_counter()
     sim = Simulation(config, rt)
     setup_s = _time.perf_counter() - t_setup
@@ -227,10 +277,10 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
             "time_s": sim.time,
             "frames": {"count": sim.step_index // cfg_t.save_every, "pattern": "frames/density_%04d.exr",
                        "save_every": cfg_t.save_every, "channels": ["density"] + (["vx", "vy", "vz"] if config.output.save_velocity else [])},
+            # compile_s: the warm-up of this call (kernel builds and first launches), not in the others
             "timings": {"stages_s": stages, "simulate_s": sim_s, "frame_io_s": io_s, "setup_s": setup_s,
+                        **compile_rec,
                         "ms_per_step": 1e3 * sim_s / n, "stages_ms_per_step": {s: 1e3 * v / n for s, v in stages.items()},
-                        # PoCL compiles a kernel's work-group function at its first launch, so
-                        # the first step of a fresh cache is slow; the median is the rate
                         "step_ms": step_ms,
                         "median_ms_per_step": float(np.median(step_ms)) if step_ms else float("nan")},
             "solver": {"tolerance": config.pressure.tolerance, "preconditioner": config.pressure.preconditioner,
@@ -257,7 +307,7 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
         if not resume:       # the folder's record from the start: --overwrite recognises it
             write_json(out / RUN_JSON, record("running"))
         with _deferred_sigint() as sig, tqdm(total=total, initial=sim.step_index, unit="step",
-                                             desc=f"simulate {config.name}", disable=not progress,
+                                             desc=label, disable=not progress,
                                              dynamic_ncols=True) as bar:
             while sim.step_index < total:
                 t_step = _time.perf_counter()

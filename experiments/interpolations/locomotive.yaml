@@ -11,7 +11,7 @@ centre_lines:
   second: auto
   auto: {method: track, threshold: 0.1, smooth: 2.0, per_frame: true, half_width: 0.15, min_radius: 0.125}
   correspondence: fraction
-  step: 1.0
+  step: 2.0
 deformation: {method: tube, width: true, conserve_mass: true, falloff: [3.0, 6.0], space: view-plane}
 t: {kind: constant, value: 0.5}
 speed: {mode: none}

@@ -9,7 +9,7 @@ inputs:
   first: runs/calm              # D1, t = 0
   second: runs/windy            # D2, t = 1
 centre_lines:
-  first: auto                   # a curve tracked from the source in every frame
+  first: auto                   # a curve tracked from the source in each frame's depth-integrated density
   second: auto
   auto: {method: track, threshold: 0.1, smooth: 2.0, per_frame: true}
 deformation: {method: tube}     # clfluid's default; {method: mls, variant: rigid} with auto.method: rows is the paper's
