@@ -39,7 +39,8 @@ def tube_deformed(d1, d2, lines, k, t, dcfg, correspondence):
     c1 = curves.Curve.from_record(lines["curves_first"][k])
     c2 = curves.Curve.from_record(lines["curves_second"][k])
     p, q, w1, w2 = curves.correspond(c1, c2, rule=correspondence)
-    geo = frame_geometry(p, q, w1, w2, t, width=dcfg["width"], falloff=tuple(dcfg["falloff"]))
+    geo = frame_geometry(p, q, w1, w2, t, width=dcfg["width"], falloff=tuple(dcfg["falloff"]),
+                         stretch=lines["stretch"][k])
     conserve = dcfg["conserve_mass"]
     # each input alone: the other weighted 0 (t = 0 or 1 keeps only one map)
     d1w, _ = view_plane_frame(d1, d2, geo.stations, geo.handles, 0.0, conserve_mass=conserve)

@@ -107,3 +107,27 @@ def test_records_round_trip():
     back = cv.Curve.from_record(c.to_record())
     np.testing.assert_allclose(back.points, c.points, atol=1e-4)
     assert back.end == "leaving" and back.step == c.step
+
+
+def test_leaving_degree_grows_continuously_towards_the_edge():
+    near = _curve([[10, 10], [10, 37]])          # ends 3 cells below the top of a 40-high plane
+    far = _curve([[10, 10], [10, 20]])
+    assert cv.leaving_degree(far, 30, 40, reach=6.0) == 0.0
+    assert cv.leaving_degree(near, 30, 40, reach=6.0) == pytest.approx(0.5)
+    assert cv.leaving_degree(_curve([[10, 10], [10, 20]], "leaving"), 30, 40, reach=6.0) == 1.0
+
+
+def test_stretch_scales_the_in_between_curve_to_the_blended_length():
+    from clfluid.deform.tube import frame_geometry
+
+    up = cv.resample_stations(np.array([[0.0, 0.0], [0.0, 40.0]]), 1.0)
+    side = cv.resample_stations(np.array([[0.0, 0.0], [40.0, 0.0]]), 1.0)
+    w = np.ones(len(up))
+    length = lambda c: np.sum(np.linalg.norm(np.diff(c, axis=0), axis=1))  # noqa: E731
+    plain = frame_geometry(up, side, w, w, 0.5).r
+    assert length(plain) == pytest.approx(40.0 / np.sqrt(2.0), rel=1e-6)       # the chord of the two
+    full = frame_geometry(up, side, w, w, 0.5, stretch=1.0).r
+    assert length(full) == pytest.approx(40.0, rel=1e-6)
+    np.testing.assert_allclose(full[0], plain[0])
+    half = frame_geometry(up, side, w, w, 0.5, stretch=0.5).r
+    assert length(plain) < length(half) < length(full)

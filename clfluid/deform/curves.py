@@ -279,6 +279,17 @@ def extend_values(values, n_total):
     return np.concatenate([v, np.full(max(n_total - len(v), 0), v[-1])])[:n_total]
 
 
+def leaving_degree(c: Curve, nx, ny, reach) -> float:
+    """How far ``c`` has reached the view plane's edge: 1 for a curve leaving the grid,
+    else ``1 - d / reach`` for its end at distance ``d`` from the nearest edge (0 beyond
+    ``reach`` cells), so the degree grows continuously as a plume approaches the edge."""
+    if c.end == "leaving":
+        return 1.0
+    x, y = c.points[-1]
+    d = min(x, y, nx - x, ny - y)
+    return float(np.clip(1.0 - d / max(reach, 1e-9), 0.0, 1.0))
+
+
 def effective_lengths(c1: Curve, c2: Curve):
     """The lengths two curves are matched over: a curve that ends inside the grid has
     its own length; one that leaves the grid is at least as long as the other (its

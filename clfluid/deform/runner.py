@@ -556,6 +556,7 @@ class TubeFrames:
         self.curves = []          # per output frame: (curve first, curve second, in-between r)
         self.folds = []           # per output frame: the fold mask left after unfolding, then the fraction
         self.unfold_steps = []    # per output frame: unfolding steps taken
+        self.stretch = []         # per output frame: how far the in-between curve was stretched (0..1)
         self._pending = None      # the last frame's (k, host frame, its read-back event)
 
     def deform(self, k, fields, data):
@@ -567,7 +568,13 @@ class TubeFrames:
         c1 = loop.sources[0].curve(loop.indices[0][k], data[0])
         c2 = loop.sources[1].curve(loop.indices[1][k], data[1])
         p, q, w1, w2 = curves.correspond(c1, c2, rule=cfg.centre_lines.correspondence)
-        geo = frame_geometry(p, q, w1, w2, t, width=cfg.deformation.width, falloff=cfg.deformation.falloff)
+        stretch = 0.0
+        if cfg.centre_lines.stretch_leaving:
+            _, ny, nx = loop.shape
+            reach = cfg.centre_lines.auto.half_width * max(nx, ny)
+            stretch = max(curves.leaving_degree(c, nx, ny, reach) for c in (c1, c2))
+        geo = frame_geometry(p, q, w1, w2, t, width=cfg.deformation.width, falloff=cfg.deformation.falloff,
+                             stretch=stretch)
         self.finish()             # the previous frame's folds, now that its device work had time
         td = self.td
         map1, map2 = td.maps(geo.stations, geo.handles)
@@ -576,6 +583,7 @@ class TubeFrames:
         self.unfold_steps.append(steps)
         td.warper.warp_blend_weighted(fields[0], map1, w1d, fields[1], map2, w2d, out=loop.result)
         self.curves.append((c1, c2, geo.r))
+        self.stretch.append(stretch)
 
     def after_readback(self, k, host, event):
         self._pending = (k, host, event)
@@ -600,7 +608,8 @@ class TubeFrames:
     def record(self):
         rec = {"curves_first": [c1.to_record() for c1, _, _ in self.curves],
                "curves_second": [c2.to_record() for _, c2, _ in self.curves],
-               "intermediate": [np.round(r, 4).tolist() for _, _, r in self.curves]}
+               "intermediate": [np.round(r, 4).tolist() for _, _, r in self.curves],
+               "stretch": [round(float(g), 6) for g in self.stretch]}
         folds = [float(f) for f in self.folds]
         return rec, {"fold_fraction": folds, "max_fold_fraction": max(folds) if folds else 0.0,
                      "unfold_steps": self.unfold_steps}

@@ -147,15 +147,31 @@ class TubeFrame:
     handles: np.ndarray
 
 
-def frame_geometry(p, q, w1, w2, t, *, width=True, falloff=(3.0, 6.0)) -> TubeFrame:
+def _length(curve):
+    return float(np.sum(np.linalg.norm(np.diff(curve, axis=0), axis=1)))
+
+
+def frame_geometry(p, q, w1, w2, t, *, width=True, falloff=(3.0, 6.0), stretch=0.0) -> TubeFrame:
     """The tube deformation of one frame from the two inputs' curves at common stations
     (:func:`clfluid.deform.curves.correspond`) and their widths: the in-between curve
     ``r = (1 - t) p + t q`` and width ``(1 - t) w1 + t w2``; each input's width scale
     ``w / w_r`` (clipped to [1/2, 2]; 1 without ``width``); the fall-off distances
-    ``falloff`` x the in-between width (at least one cell)."""
+    ``falloff`` x the in-between width (at least one cell).
+
+    ``stretch`` in [0, 1]: the point blend of two curves that head different ways is
+    shorter than either; with ``stretch`` 1, ``r`` is scaled about its first station to
+    the blend of the two curves' lengths, ``(1 - t) |p| + t |q|`` (0: not at all; in
+    between, part of the way). The interpolation stretches as far as a curve has
+    reached the grid's edge (:func:`clfluid.deform.curves.leaving_degree`): there the
+    inputs' smoke beyond the edge is not seen and the blended curve would stop short."""
     p, q = np.asarray(p, np.float64), np.asarray(q, np.float64)
     t = check_fraction("t", t)
     r = (1.0 - t) * p + t * q
+    if stretch > 0:
+        lr = _length(r)
+        if lr > 0:
+            factor = 1.0 + float(stretch) * (((1.0 - t) * _length(p) + t * _length(q)) / lr - 1.0)
+            r = r[0] + (r - r[0]) * factor
     w1, w2 = np.asarray(w1, np.float64), np.asarray(w2, np.float64)
     wr = (1.0 - t) * w1 + t * w2
     base = np.maximum(wr, 1.0)
