@@ -131,6 +131,25 @@ __kernel void warp(__global const float *restrict field, __global const float *r
     }
 }
 
+/* The depth column (i, j), slices k0..k1, of wa * warp(field1, map1) + wb * warp(field2,
+ * map2): the two maps' bilinear set-up once, then per slice 8 gathers and 1 store. */
+INLINE void warp_blend_column(__global const float *restrict field1, __global const float *restrict map1,
+                              const float wa, __global const float *restrict field2,
+                              __global const float *restrict map2, const float wb, const int i,
+                              const int j, const int nx, const int ny, const int k0, const int k1,
+                              __global float *restrict out)
+{
+    const bilinear_t b1 = bilinear_setup(map1, i, j, nx, ny);
+    const bilinear_t b2 = bilinear_setup(map2, i, j, nx, ny);
+    const int slice = nx * ny;
+    for (int k = k0; k < k1; ++k) {
+        const int o = k * slice;
+        const float a = bilinear_sample(field1, o, b1);
+        const float c = bilinear_sample(field2, o, b2);
+        out[o + i + nx * j] = wa * a + wb * c;
+    }
+}
+
 /* Fused D_c = (1 - t) warp(field1, map1) + t warp(field2, map2) in one pass: the two
  * warped fields are never written (per slice 8 gathers and 1 store instead of
  * 2 x (4 gathers + 1 store) + 2 reads + 1 store). (1 - t)*a + t*b, not a + t*(b - a),
@@ -146,17 +165,7 @@ __kernel void warp_blend(__global const float *restrict field1,
     const int k0 = get_global_id(2) * kchunk;
     if (i >= nx || j >= ny || k0 >= nz)
         return;
-    const int k1 = MINF(k0 + kchunk, nz);
-    const bilinear_t b1 = bilinear_setup(map1, i, j, nx, ny);
-    const bilinear_t b2 = bilinear_setup(map2, i, j, nx, ny);
-    const float s = 1.0f - t;
-    const int slice = nx * ny;
-    for (int k = k0; k < k1; ++k) {
-        const int o = k * slice;
-        const float a = bilinear_sample(field1, o, b1);
-        const float c = bilinear_sample(field2, o, b2);
-        out[o + i + nx * j] = s * a + t * c;
-    }
+    warp_blend_column(field1, map1, 1.0f - t, field2, map2, t, i, j, nx, ny, k0, MINF(k0 + kchunk, nz), out);
 }
 
 /* warp_blend with a weight per view-plane column instead of (1 - t) and t:
@@ -177,17 +186,8 @@ __kernel void warp_blend_weighted(__global const float *restrict field1,
     const int k0 = get_global_id(2) * kchunk;
     if (i >= nx || j >= ny || k0 >= nz)
         return;
-    const int k1 = MINF(k0 + kchunk, nz);
-    const bilinear_t b1 = bilinear_setup(map1, i, j, nx, ny);
-    const bilinear_t b2 = bilinear_setup(map2, i, j, nx, ny);
-    const float s = w1[i + nx * j], t = w2[i + nx * j];
-    const int slice = nx * ny;
-    for (int k = k0; k < k1; ++k) {
-        const int o = k * slice;
-        const float a = bilinear_sample(field1, o, b1);
-        const float c = bilinear_sample(field2, o, b2);
-        out[o + i + nx * j] = s * a + t * c;
-    }
+    warp_blend_column(field1, map1, w1[i + nx * j], field2, map2, w2[i + nx * j], i, j, nx, ny, k0,
+                      MINF(k0 + kchunk, nz), out);
 }
 
 /* out = (1 - t) a + t b elementwise over n floats; 1D NDRange, contiguous. */

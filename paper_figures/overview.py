@@ -91,7 +91,7 @@ def draw(inputs, options, out, name="overview"):
     a.set_aspect("equal")
     draw_line(a, p, "#3182ce", "p (D1)")
     draw_line(a, q, "#dd6b20", "q (D2)")
-    draw_line(a, r, "#38a169", f"r = (1 - t) p + t q")
+    draw_line(a, r, "#38a169", "r = (1 - t) p + t q")
     a.legend(fontsize=7, loc="upper left")
     a.set_title(f"centre lines, t = {t:.2f}", fontsize=8)
     a.set_xticks([])
