@@ -3,7 +3,8 @@
 Inputs: ``first`` and ``second`` (the simulated inputs), ``interpolation`` and
 ``reference`` (a simulation of the in-between parameter: the run a user would otherwise
 make). For every ``every``-th output frame k (option, default 3), each candidate is
-compared with reference frame k by the relative L1 distance ``sum |A - R| / sum |R|``,
+compared with reference frame k by the relative L1 distance ``sum |A - R| / sum |R|``
+(:mod:`clfluid.validation.metrics`),
 both of the depth-integrated image (what the camera sees) and of the 3D field:
 
 * the interpolation (the paper's method: deform, then blend);
@@ -18,15 +19,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from paper_figures.common import column, density, one, pyplot, run_record, save, save_json
+from clfluid.validation.metrics import crossfade, image_rel_l1, volume_rel_l1
+from paper_figures.common import density, one, pyplot, run_record, save, save_json
 
 CANDIDATES = ("interpolation", "cross-fade", "D1 alone", "D2 alone")
-
-
-def rel_l1(a, ref):
-    a = np.asarray(a, np.float64)
-    ref = np.asarray(ref, np.float64)
-    return float(np.abs(a - ref).sum() / max(np.abs(ref).sum(), 1e-30))
 
 
 def draw(inputs, options, out, name="compare"):
@@ -45,11 +41,10 @@ def draw(inputs, options, out, name="compare"):
         d1 = density(first, rec["source_index"]["first"][k])
         d2 = density(second, rec["source_index"]["second"][k])
         fields = {"interpolation": read_frame(out_frames[k]).density,
-                  "cross-fade": (1 - t) * d1.astype(np.float64) + t * d2, "D1 alone": d1, "D2 alone": d2}
-        ref_img = column(ref)
+                  "cross-fade": crossfade(d1, d2, t), "D1 alone": d1, "D2 alone": d2}
         for c, f in fields.items():
-            dist[c]["image"].append(rel_l1(column(f), ref_img))
-            dist[c]["volume"].append(rel_l1(f, ref))
+            dist[c]["image"].append(image_rel_l1(f, ref))
+            dist[c]["volume"].append(volume_rel_l1(f, ref))
     medians = {c: {m: float(np.median(v)) for m, v in d.items()} for c, d in dist.items()}
 
     plt = pyplot()
