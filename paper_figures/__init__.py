@@ -17,6 +17,7 @@ FIGURES = {
     "deformation": "paper_figures.deformation",  # Fig. 2
     "strip": "paper_figures.strip",              # Fig. 3 and 4: rendered frames side by side
     "compare": "paper_figures.compare",          # the interpolation against the simulation it replaces
+    "validation": "paper_figures.validation",    # the validation study's cases, one row each
 }
 
 

@@ -117,3 +117,15 @@ def test_window_median_picks_the_inclusive_frame_range_and_skips_missing_values(
     assert M.window_median(values, frames, (20, 30)) is None
     with pytest.raises(ValueError, match="3 values for 10 frames"):
         M.window_median([1, 2, 3], frames, (0, 9))
+
+
+def test_frame_metrics_with_a_cached_reference_equal_the_single_metric_functions():
+    rng = np.random.default_rng(13)
+    z, y, x = np.indices(SHAPE)
+    r = np.exp(-((x - 4.0) ** 2 + (y - 6.0) ** 2 + (z - 3.0) ** 2) / 6.0) * (1 + 0.1 * rng.random(SHAPE))
+    a = np.roll(r, 3, axis=2) * 0.7 + 0.01 * rng.random(SHAPE)
+    got = M.frame_metrics(a, M.Reference(r))
+    want = {"image_l1": M.image_rel_l1(a, r), "volume_l1": M.volume_rel_l1(a, r), "iou": M.iou(a, r),
+            "centroid_cells": M.centroid_distance(a, r), "mass_ratio": M.mass_ratio(a, r)}
+    assert got == pytest.approx(want, rel=1e-12)
+    assert 0 < got["iou"] < 1 and got["centroid_cells"] > 1 and got["mass_ratio"] < 1

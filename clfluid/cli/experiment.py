@@ -57,10 +57,11 @@ def add_parsers(sub, add_device):
     f.add_argument("--to", default=None, metavar="DIR",
                    help="also copy each PNG to DIR/EXPERIMENT_STAGE.png (e.g. paper_figures/images)")
 
-    p = sub.add_parser("report", help="write the timing table and bar chart of an experiment run",
+    p = sub.add_parser("report", help="write the timing and validation tables of an experiment run",
                        description="Write OUT/STAGE/timing.md, timing.json and timing.png for each report stage of "
                                    "an experiment output folder, from the stages' saved run.json and stage.json, "
-                                   "and print the table.",
+                                   "and OUT/STAGE/validation.md and validation_table.json for each validate stage, "
+                                   "from its saved validation.json; print the tables.",
                        epilog="example: clfluid report runs/wind_smoke-quick")
     p.add_argument("run_dir", metavar="RUN_DIR", help="an experiment output folder (holding experiment.json)")
 
@@ -92,7 +93,7 @@ def run(args) -> int:
     done = [n for n, r in rec["runs"].items() if r.get("status") == "complete"]
     print(f"complete: {len(done)} stage(s) in {plan.out} (record: {plan.out}/experiment.json)")
     for s in plan.order(args.stages):
-        if s.kind in ("figure", "report"):
+        if s.kind in ("figure", "report", "validate"):
             for f in rec["runs"].get(s.name, {}).get("files", []):
                 if f.endswith((".png", ".md")):
                     print(f"  {f}")
@@ -121,6 +122,7 @@ def _experiment_record(target: str, args) -> tuple[Path, dict]:
 
 def _draw(out: Path, rec: dict, kinds=("figure", "report")) -> list[tuple[str, Path]]:
     from clfluid.experiment.report import write_report
+    from clfluid.validation.table import write_table
     from paper_figures import draw_figure
 
     made = []
@@ -131,6 +133,8 @@ def _draw(out: Path, rec: dict, kinds=("figure", "report")) -> list[tuple[str, P
         folder = out / st["folder"]
         if st["kind"] == "figure":
             files = draw_figure(st["figure"], inputs, st.get("options") or {}, folder)
+        elif st["kind"] == "validate":
+            files = write_table(folder)
         else:
             files = write_report(inputs, st.get("options") or {}, folder, title=rec["name"])
         made += [(name, Path(f)) for f in files]
@@ -154,9 +158,9 @@ def figures(args) -> int:
 
 def report(args) -> int:
     out, rec = _experiment_record(args.run_dir, args)
-    made = _draw(out, rec, kinds=("report",))
+    made = _draw(out, rec, kinds=("report", "validate"))
     if not made:
-        print(f"clfluid: error: {args.run_dir}: the experiment has no report stage", file=sys.stderr)
+        print(f"clfluid: error: {args.run_dir}: the experiment has no report or validate stage", file=sys.stderr)
         return 2
     for _, f in made:
         if f.suffix == ".md":

@@ -9,7 +9,10 @@ An experiment is a set of named **stages** that refer to each other by name:
 * ``figure``: a paper figure drawn from saved outputs only (``figure``: which one,
   ``inputs``: the stages it reads, ``options``);
 * ``report``: the timing table and bar chart (``inputs``: the stages timed, ``options``:
-  the paper's figures to compare against).
+  the paper's figures to compare against);
+* ``validate``: interpolations scored against a held-out simulation, beside a cross-fade
+  and the inputs (``inputs: {first, second, reference: STAGE, interpolation: STAGE or
+  list}``, ``options``: frame windows and labels; see :mod:`clfluid.validation.study`).
 
 Every stage writes into ``OUT/STAGE_NAME/``. Paths in ``config`` are relative to the
 experiment file's folder. ``set`` maps dotted keys of the stage's own config to values,
@@ -25,29 +28,40 @@ from typing import Any, Optional
 
 from clfluid.config.loader import ConfigError, build_dataclass, option as _f
 
-STAGE_KINDS = ("simulate", "interpolate", "render", "figure", "report")
-FIGURES = ("overview", "deformation", "strip", "compare")
+STAGE_KINDS = ("simulate", "interpolate", "render", "figure", "report", "validate")
+FIGURES = ("overview", "deformation", "strip", "compare", "validation")
 
 # the input roles each kind requires (figure/report inputs are free-form: role -> stage or list)
-REQUIRED_INPUTS = {"simulate": (), "interpolate": ("first", "second"), "render": ("run",)}
-# which stage kinds an input of a kind may name
+REQUIRED_INPUTS = {"simulate": (), "interpolate": ("first", "second"), "render": ("run",),
+                   "validate": ("first", "second", "reference", "interpolation")}
+# which stage kinds an input of a kind may name (a mapping: per role)
 INPUT_KINDS = {
     "interpolate": ("simulate",),
     "render": ("simulate", "interpolate"),
-    "figure": ("simulate", "interpolate", "render"),
+    "figure": ("simulate", "interpolate", "render", "validate"),
     "report": ("simulate", "interpolate", "render"),
+    "validate": {"first": ("simulate",), "second": ("simulate",), "reference": ("simulate",),
+                 "interpolation": ("interpolate",)},
 }
+# roles that name exactly one stage
+SINGLE_INPUTS = {"interpolate": ("first", "second"), "render": ("run",), "validate": ("first", "second", "reference")}
+
+
+def input_kinds(kind: str, role: str) -> tuple:
+    """The stage kinds an input ``role`` of a ``kind`` stage may name."""
+    allowed = INPUT_KINDS.get(kind, ())
+    return allowed.get(role, ()) if isinstance(allowed, dict) else allowed
 
 
 @dataclass(frozen=True)
 class StageConfig:
-    kind: str = _f(None, "what the stage does: simulate, interpolate, render, figure or report", choices=STAGE_KINDS)
+    kind: str = _f(None, "what the stage does: simulate, interpolate, render, figure, report or validate", choices=STAGE_KINDS)
     config: Optional[str] = _f(None, "path of the stage's own config YAML, relative to the experiment file (render: optional)")
     set: Any = _f(None, "overrides of the stage's config: a mapping of dotted keys to values, as with --set")
-    inputs: Any = _f(None, "the stages this one reads, by name: interpolate {first, second}; render {run}; figure/report: role -> stage name or list of names")
+    inputs: Any = _f(None, "the stages this one reads, by name: interpolate {first, second}; render {run}; validate {first, second, reference, interpolation (one or a list)}; figure/report: role -> stage name or list of names")
     frames: Optional[str] = _f(None, "render: which frames, 'a:b:step' like a Python slice (null: all)")
     figure: Optional[str] = _f(None, f"figure: which figure to draw, one of {list(FIGURES)}", choices=FIGURES)
-    options: Any = _f(None, "figure/report: options (title, frame choices, labels, paper timings); see paper_figures/README.md")
+    options: Any = _f(None, "figure/report/validate: options (title, frame choices, labels, paper timings, frame windows); see paper_figures/README.md and clfluid/validation/study.py")
     description: str = _f("", "a line saying what the stage is for (shown by clfluid run --list)")
 
     def validate(self):
@@ -71,6 +85,8 @@ class StageConfig:
             names = ref if isinstance(ref, list) else [ref]
             if not names or not all(isinstance(n, str) for n in names):
                 raise ValueError((f"inputs.{role}", f"expected a stage name or a list of names, got {ref!r}"))
+            if role in SINGLE_INPUTS.get(self.kind, ()) and len(names) != 1:
+                raise ValueError((f"inputs.{role}", f"a {self.kind} stage reads exactly one stage as {role}, got {ref!r}"))
         if self.kind == "figure" and self.figure is None:
             raise ValueError(("figure", f"missing: one of {list(FIGURES)}"))
         if self.frames is not None and self.kind != "render":
@@ -131,5 +147,5 @@ def load_experiment_config(path) -> ExperimentConfig:
     return build_experiment(read_yaml(path), src=path)
 
 
-__all__ = ["ExperimentConfig", "StageConfig", "STAGE_KINDS", "FIGURES", "INPUT_KINDS",
+__all__ = ["ExperimentConfig", "StageConfig", "STAGE_KINDS", "FIGURES", "INPUT_KINDS", "input_kinds",
            "build_experiment", "load_experiment_config"]

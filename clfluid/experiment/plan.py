@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
 
-from clfluid.config.experiment import (INPUT_KINDS, STAGE_KINDS, ExperimentConfig, StageConfig,
-                                       build_experiment)
+from clfluid.config.experiment import (STAGE_KINDS, ExperimentConfig, StageConfig, build_experiment,
+                                       input_kinds)
 from clfluid.config.loader import ConfigError, apply_overrides, parse_override, read_yaml, to_dict
 from clfluid.io.run_folder import config_hash
 
@@ -118,7 +118,7 @@ def _toposort(src, stages: dict[str, StageConfig]) -> list[str]:
     for name in order:           # cycles first: they say more than a wrong kind on the way round
         st = stages[name]
         for role, ref in st.input_names():
-            allowed = INPUT_KINDS.get(st.kind, ())
+            allowed = input_kinds(st.kind, role)
             if stages[ref].kind not in allowed:
                 article = "an" if st.kind[0] in "aeiou" else "a"
                 raise ConfigError(src, f"stages.{name}.inputs.{role}",
@@ -137,6 +137,25 @@ def _stage_config(kind, data, src):
         from clfluid.config.render import render_config_from_dict
         return render_config_from_dict(data, src=src)
     return None
+
+
+def _check_validate(src, name, spec: StageConfig, specs: dict[str, StageConfig]):
+    """A validate stage's options, and its interpolations read its first and second inputs."""
+    from clfluid.validation.study import check_options
+
+    try:
+        check_options(spec.options)
+    except ValueError as exc:
+        key, msg = exc.args[0]
+        raise ConfigError(src, f"stages.{name}.options.{key}", msg) from None
+    ins = dict(spec.input_names())
+    for _, interp in (p for p in spec.input_names() if p[0] == "interpolation"):
+        reads = dict(specs[interp].input_names())
+        for role in ("first", "second"):
+            if reads.get(role) != ins[role]:
+                raise ConfigError(src, f"stages.{name}.inputs.{role}",
+                                  f"is {ins[role]!r}, but the interpolation {interp!r} it scores reads {role} = "
+                                  f"{reads.get(role)!r}: the cross-fade and the inputs must be that interpolation's")
 
 
 def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
@@ -203,6 +222,8 @@ def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
             raise ConfigError("--set", name, f"a {spec.kind} stage has no config of its own; set its entry with {name}.stage.KEY=VALUE")
         else:
             resolved = {}
+        if spec.kind == "validate":
+            _check_validate(path, name, spec, specs)
         st.resolved = {
             "kind": spec.kind,
             "config": resolved,

@@ -77,6 +77,13 @@ def _run_stage(stage: Stage, plan: Plan, rt, *, resume: bool, progress: bool) ->
 
         files = draw_figure(stage.spec.figure, inputs, stage.spec.options or {}, folder)
         return {"files": [str(f) for f in files]}
+    if kind == "validate":
+        from clfluid.validation.study import VALIDATION_JSON, validate
+        from clfluid.validation.table import write_table
+
+        validate(inputs, stage.spec.options or {}, folder, progress=progress)
+        files = [folder / VALIDATION_JSON, *write_table(folder)]
+        return {"files": [str(f) for f in files]}
     if kind == "report":
         from clfluid.experiment.report import write_report
 

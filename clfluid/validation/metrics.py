@@ -133,12 +133,46 @@ def mass_ratio(candidate, reference) -> float:
     return mass(candidate) / m_ref if m_ref > 0 else float("nan")
 
 
+class Reference:
+    """A reference frame with what every candidate is compared against computed once:
+    its image, norms, mask and centroid (:func:`frame_metrics` of several candidates)."""
+
+    def __init__(self, field, fraction=MASK_FRACTION):
+        self.field = _field(field, "reference")
+        self.image = self.field.sum(axis=0)
+        self.mass = float(self.field.sum())
+        self.image_norm = float(np.abs(self.image).sum())
+        self.volume_norm = float(np.abs(self.field).sum())
+        self.threshold = fraction * self.image.max()
+        self.mask = smoke_mask(self.image, self.threshold)
+        self.centroid = centroid(self.field)
+
+    @property
+    def shape(self):
+        return self.field.shape
+
+
 def frame_metrics(candidate, reference) -> dict:
-    """Every metric of :data:`METRICS` for one frame."""
-    a, r = _field(candidate, "candidate"), _field(reference, "reference")
-    _same_shape(a, r)
-    return {"image_l1": image_rel_l1(a, r), "volume_l1": volume_rel_l1(a, r), "iou": iou(a, r),
-            "centroid_cells": centroid_distance(a, r), "mass_ratio": mass_ratio(a, r)}
+    """Every metric of :data:`METRICS` for one frame; ``reference`` an array or a
+    :class:`Reference`. The same numbers as the single-metric functions."""
+    ref = reference if isinstance(reference, Reference) else Reference(reference)
+    a = _field(candidate, "candidate")
+    _same_shape(a, ref.field)
+    nan = float("nan")
+    img = a.sum(axis=0)
+    empty = not ref.mass > 0
+    if empty or not ref.threshold > 0:
+        overlap = nan
+    else:
+        mask = smoke_mask(img, ref.threshold)
+        overlap = float(np.logical_and(mask, ref.mask).sum() / np.logical_or(mask, ref.mask).sum())
+    return {
+        "image_l1": float(np.abs(img - ref.image).sum() / ref.image_norm) if ref.image_norm > 0 else nan,
+        "volume_l1": float(np.abs(a - ref.field).sum() / ref.volume_norm) if ref.volume_norm > 0 else nan,
+        "iou": overlap,
+        "centroid_cells": float(np.linalg.norm(centroid(a) - ref.centroid)),
+        "mass_ratio": float(a.sum()) / ref.mass if not empty else nan,
+    }
 
 
 def crossfade(first, second, t) -> np.ndarray:
@@ -172,4 +206,4 @@ def window_median(values, frames, window):
 
 __all__ = ["MASK_FRACTION", "METRICS", "METRIC_LABELS", "centroid", "centroid_distance", "crossfade",
            "depth_integrated", "frame_metrics", "image_rel_l1", "iou", "mass", "mass_loss_floor",
-           "mass_ratio", "rel_l1", "smoke_mask", "volume_rel_l1", "window_median"]
+           "mass_ratio", "Reference", "rel_l1", "smoke_mask", "volume_rel_l1", "window_median"]

@@ -1,0 +1,110 @@
+# The validation study (issue #13): does an in-between look like the simulation it replaces?
+#   clfluid run experiments/validation.yaml            # paper grids: wind (100, 100, 50), locomotive (200, 200, 100)
+#   clfluid run experiments/validation.yaml --quick    # (48, 48, 24) and (64, 64, 32), 90 steps: a couple of minutes
+#   clfluid run experiments/validation.yaml --stages wind_validate   # one case
+#   clfluid report runs/validation                     # the tables again, from validation.json
+# Each case simulates a family of three, interpolates the outer two at t = 0.5 and scores the
+# interpolations, a cross-fade and each input against the held-out middle member
+# (clfluid/validation/study.py; docs/validation.md says how to add a case).
+name: validation
+description: >
+  Interpolations at t = 0.5 scored against held-out simulations of the in-between parameter:
+  the wind family (constant inflow 0 / 0.3 / 0.6 m/s) and the locomotive (0.2 / 0.3 / 0.4 m/s).
+stages:
+  # --- wind: 0 and 0.6 m/s interpolated, 0.3 m/s held out ---------------------------------
+  wind_calm:
+    kind: simulate
+    description: wind D1, no wind
+    config: simulations/wind_paper.yaml
+    set: {wind.strength: {kind: constant, value: 0.0}}
+  wind_mid:
+    kind: simulate
+    description: wind reference (held out), constant 0.3 m/s inflow
+    config: simulations/wind_paper.yaml
+    set: {wind.strength: {kind: constant, value: 0.3}}
+  wind_windy:
+    kind: simulate
+    description: wind D2, constant 0.6 m/s inflow
+    config: simulations/wind_paper.yaml
+    set: {wind.strength: {kind: constant, value: 0.6}}
+  wind_interp:
+    kind: interpolate
+    description: the interpolation config's own settings, t = 0.5
+    config: interpolations/wind_smoke.yaml
+    inputs: {first: wind_calm, second: wind_windy}
+    set: {t: {kind: constant, value: 0.5}}
+  wind_interp_paper:
+    kind: interpolate
+    description: the paper's setting (rigid MLS, D1 played at v2/v1 its speed), t = 0.5
+    config: interpolations/wind_smoke.yaml
+    inputs: {first: wind_calm, second: wind_windy}
+    set: {t: {kind: constant, value: 0.5}, deformation.variant: rigid, speed.mode: paper}
+  wind_validate:
+    kind: validate
+    description: the wind interpolations against the 0.3 m/s simulation
+    inputs: {first: wind_calm, second: wind_windy, reference: wind_mid,
+             interpolation: [wind_interp, wind_interp_paper]}
+    options:
+      title: "wind 0 and 0.6 m/s at t = 0.5 vs 0.3 m/s"
+      # before the smoke leaves the grid (30..75), and most of the run (30..177)
+      windows: {early: [30, 75], late: [30, 177]}
+      windows_at: 180
+      labels: {wind_interp: "interpolation (default)", wind_interp_paper: "interpolation (paper setting)"}
+
+  # --- locomotive: 0.2 and 0.4 m/s interpolated, 0.3 m/s held out --------------------------
+  loco_slow:
+    kind: simulate
+    description: locomotive D1, train at 0.2 m/s
+    config: simulations/locomotive.yaml
+    set: {sources.0.moving_velocity: [0.2, 0.0, 0.0]}
+  loco_mid:
+    kind: simulate
+    description: locomotive reference (held out), train at 0.3 m/s
+    config: simulations/locomotive.yaml
+    set: {sources.0.moving_velocity: [0.3, 0.0, 0.0]}
+  loco_fast:
+    kind: simulate
+    description: locomotive D2, train at 0.4 m/s
+    config: simulations/locomotive.yaml
+    set: {sources.0.moving_velocity: [0.4, 0.0, 0.0]}
+  loco_interp:
+    kind: interpolate
+    description: the interpolation config's own settings (t = 0.5)
+    config: interpolations/locomotive.yaml
+    inputs: {first: loco_slow, second: loco_fast}
+  loco_interp_paper:
+    kind: interpolate
+    description: the paper's setting (rigid MLS, frame k of both inputs), t = 0.5
+    config: interpolations/locomotive.yaml
+    inputs: {first: loco_slow, second: loco_fast}
+    set: {t: {kind: constant, value: 0.5}, deformation.variant: rigid, speed.mode: none}
+  loco_validate:
+    kind: validate
+    description: the locomotive interpolations against the 0.3 m/s simulation
+    inputs: {first: loco_slow, second: loco_fast, reference: loco_mid,
+             interpolation: [loco_interp, loco_interp_paper]}
+    options:
+      title: "locomotive 0.2 and 0.4 m/s at t = 0.5 vs 0.3 m/s"
+      windows: {early: [30, 75], late: [30, 177]}
+      windows_at: 180
+      labels: {loco_interp: "interpolation (default)", loco_interp_paper: "interpolation (paper setting)"}
+
+  # --- all cases -------------------------------------------------------------------------
+  validation_figure:
+    kind: figure
+    figure: validation
+    description: per case D1, D2, reference, interpolation, cross-fade, difference, and image L1 over frames
+    inputs: {cases: [wind_validate, loco_validate]}
+    options: {frame: 0.75}
+quick:
+  simulate.grid.resolution: [48, 48, 24]
+  simulate.grid.cell_size: 0.02
+  simulate.time.dt: 0.04
+  simulate.time.steps: 90
+  # the locomotive's box is twice as wide: its own quick grid
+  loco_slow.grid.resolution: [64, 64, 32]
+  loco_slow.grid.cell_size: 0.03
+  loco_mid.grid.resolution: [64, 64, 32]
+  loco_mid.grid.cell_size: 0.03
+  loco_fast.grid.resolution: [64, 64, 32]
+  loco_fast.grid.cell_size: 0.03
