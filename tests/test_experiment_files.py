@@ -11,19 +11,37 @@ from clfluid.experiment.plan import load_plan
 
 REPO = Path(__file__).resolve().parents[1]
 EXPERIMENTS = sorted((REPO / "experiments").glob("*.yaml"))
-# cell sizes that keep each experiment's physical box on a (24, 24, 12) grid
-TINY_CELL = {"wind_smoke": 0.04, "locomotive": 0.08}
+# cell sizes that keep each experiment's physical box on a (24, 24, 12) grid: one for all
+# simulate stages, or a mapping of override target (a stage kind or name) -> cell size
+TINY_CELL = {"wind_smoke": 0.04, "locomotive": 0.08,
+             "validation": {"simulate": 0.04, "loco_slow": 0.08, "loco_mid": 0.08, "loco_fast": 0.08}}
+# the grid of every simulate stage at full size: one for all, or stage-name prefix -> grid
+PAPER_GRID = {"wind_smoke": (100, 100, 50), "locomotive": (200, 200, 100),
+              "validation": {"wind_": (100, 100, 50), "loco_": (200, 200, 100)}}
+# the figures (and report or validate stages) each experiment must have
+FIGURES = {"wind_smoke": {"overview", "strip"}, "locomotive": {"overview", "strip"}, "validation": {"validation"}}
+SUMMARY_KIND = {"wind_smoke": "report", "locomotive": "report", "validation": "validate"}
 
 
 def tiny(name):
-    return ["--set", "simulate.grid.resolution=[24, 24, 12]", "--set", f"simulate.grid.cell_size={TINY_CELL[name]}",
-            "--set", "simulate.time.dt=0.08", "--set", "simulate.time.steps=8",
+    cells = TINY_CELL[name] if isinstance(TINY_CELL[name], dict) else {"simulate": TINY_CELL[name]}
+    grid = []
+    for target, cell in cells.items():
+        grid += ["--set", f"{target}.grid.resolution=[24, 24, 12]", "--set", f"{target}.grid.cell_size={cell}"]
+    return [*grid, "--set", "simulate.time.dt=0.08", "--set", "simulate.time.steps=8",
             "--set", "render.image.width=40", "--set", "render.image.height=32"]
 
 
+def paper_grid(name, stage):
+    grids = PAPER_GRID[name]
+    if isinstance(grids, tuple):
+        return grids
+    return next(g for prefix, g in grids.items() if stage.startswith(prefix))
+
+
 def test_the_paper_experiments_are_here():
-    assert {p.stem for p in EXPERIMENTS} >= {"wind_smoke", "locomotive"}
-    assert set(TINY_CELL) == {p.stem for p in EXPERIMENTS}
+    assert {p.stem for p in EXPERIMENTS} >= {"wind_smoke", "locomotive", "validation"}
+    assert set(TINY_CELL) == set(PAPER_GRID) == set(FIGURES) == {p.stem for p in EXPERIMENTS}
 
 
 @pytest.mark.parametrize("path", EXPERIMENTS, ids=[p.stem for p in EXPERIMENTS])
@@ -32,8 +50,8 @@ def test_experiment_plans_at_paper_and_quick_size(path):
     quick = load_plan(path, quick=True)
     sims = [s for s in full.stages.values() if s.kind == "simulate"]
     assert len(sims) >= 3 and any(s.kind == "interpolate" for s in full.stages.values())
-    expected = {"wind_smoke": (100, 100, 50), "locomotive": (200, 200, 100)}[path.stem]
     for s in sims:
+        expected = paper_grid(path.stem, s.name)
         assert s.config.grid.resolution == expected
         q = quick.stages[s.name].config
         assert q.grid.resolution != expected
@@ -41,8 +59,8 @@ def test_experiment_plans_at_paper_and_quick_size(path):
         assert q.grid.resolution[0] * q.grid.cell_size == pytest.approx(expected[0] * s.config.grid.cell_size, rel=0.01)
     assert str(quick.out).endswith("-quick")
     figures = {s.spec.figure for s in full.stages.values() if s.kind == "figure"}
-    assert {"overview", "strip"} <= figures
-    assert any(s.kind == "report" for s in full.stages.values())
+    assert FIGURES[path.stem] <= figures
+    assert any(s.kind == SUMMARY_KIND[path.stem] for s in full.stages.values())
 
 
 @pytest.mark.parametrize("path", EXPERIMENTS, ids=[p.stem for p in EXPERIMENTS])
@@ -63,6 +81,10 @@ def test_experiment_runs_end_to_end_on_a_tiny_grid(tmp_path, path):
             assert list((folder / "images").glob("frame_*.png")) and list((folder / "images").glob("frame_*.exr"))
         elif st["kind"] == "figure":
             assert (folder / f"{st['figure']}.png").stat().st_size > 1000, name
+        elif st["kind"] == "validate":
+            val = json.loads((folder / "validation.json").read_text())
+            assert set(val["candidates"]) >= {"cross-fade", "D1", "D2", *st["inputs"]["interpolation"]}
+            assert "| cross-fade" in (folder / "validation.md").read_text()
         else:
             assert "| deformation + interpolation |" in (folder / "timing.md").read_text()
 

@@ -92,6 +92,10 @@ def _dotted_items(mapping: dict) -> list[str]:
     return [f"{k}={json.dumps(v)}" for k, v in (mapping or {}).items()]
 
 
+def _article(word: str) -> str:
+    return "an" if word[0] in "aeiou" else "a"
+
+
 def _toposort(src, stages: dict[str, StageConfig]) -> list[str]:
     for name, st in stages.items():
         for role, ref in st.input_names():
@@ -120,9 +124,9 @@ def _toposort(src, stages: dict[str, StageConfig]) -> list[str]:
         for role, ref in st.input_names():
             allowed = input_kinds(st.kind, role)
             if stages[ref].kind not in allowed:
-                article = "an" if st.kind[0] in "aeiou" else "a"
                 raise ConfigError(src, f"stages.{name}.inputs.{role}",
-                                  f"{article} {st.kind} stage reads {' or '.join(allowed)} stages; {ref!r} is a {stages[ref].kind} stage")
+                                  f"{_article(st.kind)} {st.kind} stage reads {' or '.join(allowed)} stages; "
+                                  f"{ref!r} is {_article(stages[ref].kind)} {stages[ref].kind} stage")
     return order
 
 
