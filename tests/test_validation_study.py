@@ -239,3 +239,13 @@ def test_a_validate_stage_runs_is_skipped_when_up_to_date_and_reruns_alone(tmp_p
                          text=True, timeout=120)
     assert rep.returncode == 0, rep.stderr
     assert "## Validation: check" in rep.stdout and (out / "check" / "validation.md").is_file()
+
+
+def test_frames_an_input_lacks_are_missing_not_scored(case):
+    short = _run(case["root"] / "short", case["d1"][:4], "simulation")
+    rec = validate({**case["inputs"], "first": [short]}, {}, case["root"] / "check")
+    c = rec["candidates"]
+    assert c["D1"]["per_frame"]["image_l1"][4:] == [None, None]
+    assert c["cross-fade"]["per_frame"]["image_l1"][4:] == [None, None]
+    assert rec["mass_loss_floor"]["per_frame"][4:] == [None, None]
+    assert c["exact"]["per_frame"]["image_l1"] == [0.0] * N       # the interpolation has them all

@@ -195,7 +195,10 @@ def validate(inputs: dict, options: dict, out, *, progress=False) -> dict:
         ref = reference.density(k)
         d1, d2 = first.density(k), second.density(k)
         fields = {r.name: r.density(k) for r in interps}
-        fields[CROSSFADE] = M.crossfade(d1, d2, t[k]) if d1 is not None and d2 is not None and t[k] is not None else None
+        try:
+            fields[CROSSFADE] = M.crossfade(d1, d2, t[k]) if not any(x is None for x in (d1, d2, t[k])) else None
+        except ValueError as exc:
+            raise ValidationError(f"frame {k} of {first.folder} and {second.folder}: {exc}") from None
         fields[FIRST], fields[SECOND] = d1, d2
         reference_k = M.Reference(ref)
         for c, f in fields.items():
