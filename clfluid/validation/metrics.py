@@ -140,16 +140,27 @@ class Reference:
     def __init__(self, field, fraction=MASK_FRACTION):
         self.field = _field(field, "reference")
         self.image = self.field.sum(axis=0)
-        self.mass = float(self.field.sum())
+        self.mass = float(self.image.sum())
         self.image_norm = float(np.abs(self.image).sum())
         self.volume_norm = float(np.abs(self.field).sum())
         self.threshold = fraction * self.image.max()
         self.mask = smoke_mask(self.image, self.threshold)
-        self.centroid = centroid(self.field)
+        self.centroid = _centroid_of(self.image, self.field.sum(axis=(1, 2)))
 
     @property
     def shape(self):
         return self.field.shape
+
+
+def _centroid_of(image, depth_profile) -> np.ndarray:
+    """:func:`centroid` from the image ``sum_z D`` and the profile ``sum_{y,x} D``: two
+    passes over a field instead of four (the fields of the locomotive case are 4 M cells)."""
+    m = image.sum()
+    if not m > 0:
+        return np.full(3, np.nan)
+    return np.array([(image.sum(axis=0) * np.arange(image.shape[1])).sum(),
+                     (image.sum(axis=1) * np.arange(image.shape[0])).sum(),
+                     (depth_profile * np.arange(depth_profile.size)).sum()]) / m
 
 
 def frame_metrics(candidate, reference) -> dict:
@@ -166,12 +177,14 @@ def frame_metrics(candidate, reference) -> dict:
     else:
         mask = smoke_mask(img, ref.threshold)
         overlap = float(np.logical_and(mask, ref.mask).sum() / np.logical_or(mask, ref.mask).sum())
+    diff = np.subtract(a, ref.field)
+    np.abs(diff, out=diff)
     return {
         "image_l1": float(np.abs(img - ref.image).sum() / ref.image_norm) if ref.image_norm > 0 else nan,
-        "volume_l1": float(np.abs(a - ref.field).sum() / ref.volume_norm) if ref.volume_norm > 0 else nan,
+        "volume_l1": float(diff.sum() / ref.volume_norm) if ref.volume_norm > 0 else nan,
         "iou": overlap,
-        "centroid_cells": float(np.linalg.norm(centroid(a) - ref.centroid)),
-        "mass_ratio": float(a.sum()) / ref.mass if not empty else nan,
+        "centroid_cells": float(np.linalg.norm(_centroid_of(img, a.sum(axis=(1, 2))) - ref.centroid)),
+        "mass_ratio": float(img.sum()) / ref.mass if not empty else nan,
     }
 
 
