@@ -35,7 +35,7 @@ def draw(inputs, options, out, name="validation"):
         raise figure_error("the validation figure needs input 'cases': a list of validate stages")
     plt = pyplot()
     ncol = 7
-    fig = plt.figure(figsize=(2.0 * ncol + 1.2, 2.3 * len(cases) + 0.5), dpi=110)
+    fig = plt.figure(figsize=(2.0 * ncol + 3.2, 2.3 * len(cases) + 0.5), dpi=110)
     grid = fig.add_gridspec(len(cases), ncol, width_ratios=[1] * 6 + [1.6])
     shown = []
     for row, folder in enumerate(cases):
@@ -79,13 +79,16 @@ def draw(inputs, options, out, name="validation"):
             vals = [np.nan if v is None else v for v in c["per_frame"]["image_l1"]]
             ax.plot(rec["frames"], vals, STYLES.get(c["kind"], "-"), lw=1.1, label=c["label"])
         ax.axvline(k, color="#718096", lw=0.6)
-        for w in rec["windows"].values():
-            ax.axvspan(w["frames"][0], w["frames"][1], color="#edf2f7", zorder=0)
+        for j, (wname, w) in enumerate(rec["windows"].items()):    # each window a bracket under the axis top
+            y = 0.98 - 0.05 * j
+            ax.plot(w["frames"], [y, y], "-|", color="#a0aec0", lw=0.8, ms=3, transform=ax.get_xaxis_transform())
+            ax.text(w["frames"][1], y, f" {wname}", transform=ax.get_xaxis_transform(), fontsize=5,
+                    va="center", color="#718096")
         ax.set_xlabel("frame", fontsize=7)
         ax.set_ylabel("image rel. L1", fontsize=7)
         ax.set_title(rec["title"], fontsize=7)
         ax.tick_params(labelsize=6)
-        ax.legend(fontsize=5, loc="upper left")
+        ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.02, 1.0), frameon=False)
         shown.append({"case": rec["case"], "frame": k, "t": t, "interpolation": which,
                       "image_l1": {key: c["per_frame"]["image_l1"][i] for key, c in rec["candidates"].items()}})
     if options.get("title"):

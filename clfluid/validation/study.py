@@ -35,8 +35,6 @@ import logging
 import math
 from pathlib import Path
 
-import numpy as np
-
 from clfluid.experiment import ExperimentError
 from clfluid.validation import metrics as M
 
@@ -228,6 +226,8 @@ def validate(inputs: dict, options: dict, out, *, progress=False) -> dict:
         folds[c] = [0.0] * len(frames)
 
     windows = scale_windows(opts["windows"], opts["windows_at"], count)
+    logger.info("validate %s: %d of %d reference frames, %d candidates, windows %s", Path(out).name, len(frames),
+                count, len(cands), windows)
     medians, floor_median = {}, {}
     for w, span in windows.items():
         floor_median[w] = M.window_median(floor, frames, span)
