@@ -35,10 +35,10 @@ stages:
     set: {t: {kind: constant, value: 0.5}}
   wind_interp_paper:
     kind: interpolate
-    description: the paper's setting (rigid MLS, D1 played at v2/v1 its speed), t = 0.5
-    config: interpolations/wind_smoke.yaml
+    description: the paper's setting (row-by-row lines, rigid MLS, D1 played at v2/v1 its speed), t = 0.5
+    config: interpolations/wind_smoke_paper.yaml
     inputs: {first: wind_calm, second: wind_windy}
-    set: {t: {kind: constant, value: 0.5}, deformation.variant: rigid, speed.mode: paper}
+    set: {t: {kind: constant, value: 0.5}}
   wind_validate:
     kind: validate
     description: the wind interpolations against the 0.3 m/s simulation
@@ -74,10 +74,9 @@ stages:
     inputs: {first: loco_slow, second: loco_fast}
   loco_interp_paper:
     kind: interpolate
-    description: the paper's setting (rigid MLS, frame k of both inputs), t = 0.5
-    config: interpolations/locomotive.yaml
+    description: the paper's setting (column-by-column lines, rigid MLS, frame k of both inputs), t = 0.5
+    config: interpolations/locomotive_paper.yaml
     inputs: {first: loco_slow, second: loco_fast}
-    set: {t: {kind: constant, value: 0.5}, deformation.variant: rigid, speed.mode: none}
   loco_validate:
     kind: validate
     description: the locomotive interpolations against the 0.3 m/s simulation
