@@ -272,3 +272,24 @@ def test_blended_profile_is_the_profile_of_the_blended_frame(rt, rng):
     # an empty row of both frames has mass 0 and centroid 0
     z = np.zeros(3)
     np.testing.assert_array_equal(blend_profiles(z, z, z, z, 0.5)[1], z)
+
+
+def test_hand_given_lines_drive_the_tube_deformation_with_widths_measured_in_the_frames(rt, tmp_path, inputs):
+    """A polyline for one input and key frames for the other: the tube curves follow
+    them, with each frame's width measured in its image."""
+    a, b = inputs
+    text = (f"name: hand\ninputs: {{first: {a}, second: {b}}}\n"
+            "centre_lines:\n  first: [[5.0, 0.5], [5.0, 19.5]]\n"
+            "  second: [{frame: 0, line: [[4.0, 0.5], [10.0, 19.5]]}, {frame: 5, line: [[4.5, 0.5], [10.5, 19.5]]}]\n"
+            "t: {kind: constant, value: 0.5}\nspeed: {mode: none}\n")
+    path = tmp_path / "hand.yaml"
+    path.write_text(text)
+    rec = run_interpolation(load_interpolation_config(path), tmp_path / "out", rt, progress=False)
+    first, second = rec["centre_lines"]["curves_first"], rec["centre_lines"]["curves_second"]
+    assert rec["centre_lines"]["first"]["kind"] == "polyline" and rec["centre_lines"]["second"]["kind"] == "keys"
+    assert np.allclose(np.asarray(first[0]["points"])[:, 0], 5.0)
+    assert first[0]["end"] == "leaving"                     # it runs to the top edge
+    # the plume of _plume_frames has a Gaussian cross-section of 1.5 cells
+    assert 1.0 < np.median(first[0]["width"]) < 2.0
+    np.testing.assert_allclose(np.asarray(second[5]["points"])[0], [4.5, 0.5], atol=1e-3)
+    assert rec["diagnostics"]["max_fold_fraction"] == 0.0

@@ -106,8 +106,8 @@ def cross_section(image, centre, direction, offsets):
 def measured(image, polyline, *, half_width, step=1.0, smooth=2.0) -> Curve:
     """A given polyline (by hand or key-framed) as a :class:`Curve`: stations at
     ``step`` from its first point, the width of the smoke of ``image`` across it at
-    each station; it is ``"leaving"`` when its last point lies within a cell of the
-    view plane's edge."""
+    each station; it is ``"leaving"`` when the polyline's last point lies within a cell
+    of the view plane's edge."""
     img = np.clip(np.asarray(image, np.float64), 0.0, None)
     ny, nx = img.shape
     pts = resample_stations(polyline, step)
@@ -117,7 +117,7 @@ def measured(image, polyline, *, half_width, step=1.0, smooth=2.0) -> Curve:
     sec = [cross_section(img, c, d, offsets) for c, d in zip(pts, tang)]
     width = _smooth(np.array([w for _, _, w, _ in sec]), smooth)
     mass = np.array([m for m, _, _, _ in sec])
-    x, y = pts[-1]
+    x, y = np.asarray(polyline, np.float64)[-1]
     end = "leaving" if min(x, y, nx - x, ny - y) <= 1.0 else "ended"
     return Curve(pts, width, mass, end, step)
 
