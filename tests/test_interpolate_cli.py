@@ -72,6 +72,8 @@ def test_interpolated_plume_lies_between_its_inputs(two_plumes, tmp_path, method
     assert res.returncode == 0, res.stderr
     rec = json.loads((tmp_path / "mid" / "run.json").read_text())
     assert rec["frames"]["count"] == 24 and rec["t"] == [0.5] * 24
+    folds = rec["diagnostics"]["fold_fraction"]
+    assert len(folds) == 24 and all(0.0 <= f <= 1.0 for f in folds)     # recorded for both deformations
     if method == "mls":
         assert len(rec["centre_lines"]["intermediate"][0]) == 16
     else:

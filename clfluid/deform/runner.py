@@ -43,6 +43,7 @@ from clfluid.deform import speed as speed_mod
 from clfluid.deform.centroids import FrameKernels
 from clfluid.deform.interpolate import Interpolator
 from clfluid.deform.line_sources import line_source
+from clfluid.deform.tube import MapWeights
 from clfluid.io.atomic import staged_folder
 from clfluid.io.frames import FrameError, frame_name, list_frames, read_frame
 from clfluid.io.guard import check_not_being_written, claim_output_folder, staged_disk_full
@@ -493,6 +494,43 @@ class FrameLoop:
                 "io_threads": self.threaded}
 
 
+class FoldRecord:
+    """The fold fraction of every output frame (:func:`clfluid.deform.tube.fold_fraction`)
+    from its fold mask, resolved with the frame itself only when some column folded,
+    and only before the next frame's read-back is issued, so the writer cannot have
+    handed the frame's host buffer out again."""
+
+    def __init__(self):
+        self.values = []          # per output frame: [fold mask, its read-back event or None], then the fraction
+        self._pending = None      # (k, host frame, its read-back event)
+
+    def add(self, fold, event=None):
+        self.values.append([fold, event])
+
+    def read_back(self, k, host, event):
+        self._pending = (k, host, event)
+
+    def resolve(self):
+        from clfluid.deform.tube import fold_fraction
+
+        if self._pending is None:
+            return
+        k, host, event = self._pending
+        self._pending = None
+        fold, ev = self.values[k]
+        if ev is not None:
+            ev.wait()
+        if fold.any():
+            event.wait()
+            self.values[k] = fold_fraction(host, fold)
+        else:
+            self.values[k] = 0.0
+
+    def record(self):
+        folds = [float(f) for f in self.values]
+        return {"fold_fraction": folds, "max_fold_fraction": max(folds) if folds else 0.0}
+
+
 class MLSFrames:
     """The paper's deformation: rigid (or similarity, affine) MLS maps of the control
     points, both maps in one pass, the fused warp and blend (:class:`Interpolator`).
@@ -508,6 +546,8 @@ class MLSFrames:
         self.interp = Interpolator(loop.rt, loop.shape, variant=cfg.deformation.variant, alpha=cfg.deformation.alpha)
         self.lines_p, self.lines_q = [], []
         self.static = None
+        self.folds = FoldRecord()
+        self.weights = MapWeights(loop.rt, loop.shape)
         if all(src.needs is None for src in loop.sources):
             self.lines_p = [np.asarray(loop.sources[0].line(loop.indices[0][k], None)) for k in range(loop.n_out)]
             self.lines_q = [np.asarray(loop.sources[1].line(loop.indices[1][k], None)) for k in range(loop.n_out)]
@@ -518,19 +558,25 @@ class MLSFrames:
         loop = self.loop
         t = float(loop.t_all[k])
         if self.static is not None:
+            self.folds.resolve()      # the previous frame's, now that its device work had time
             self.interp.frame_device(fields[0], fields[1], self.static, 3 * self.n * k, self.n, t, out=loop.result)
-            return
-        p = np.asarray(loop.sources[0].line(loop.indices[0][k], data[0]))
-        q = np.asarray(loop.sources[1].line(loop.indices[1][k], data[1]))
-        self.interp.frame(fields[0], fields[1], p, q, t, out=loop.result)
-        self.lines_p.append(p)
-        self.lines_q.append(q)
+        else:
+            p = np.asarray(loop.sources[0].line(loop.indices[0][k], data[0]))
+            q = np.asarray(loop.sources[1].line(loop.indices[1][k], data[1]))
+            self.folds.resolve()
+            self.interp.frame(fields[0], fields[1], p, q, t, out=loop.result)
+            self.lines_p.append(p)
+            self.lines_q.append(q)
+        # the MLS maps' folds (their weights are not used: the paper's blend is (1 - t), t)
+        _, _, fold_d = self.weights(self.interp.map1, self.interp.map2, t, conserve_mass=False)
+        fold = np.empty(fold_d.shape, np.uint8)
+        self.folds.add(fold, cl.enqueue_copy(loop.q, fold, fold_d.data, is_blocking=False))
 
     def after_readback(self, k, host, event):
-        pass
+        self.folds.read_back(k, host, event)
 
     def finish(self):
-        pass
+        self.folds.resolve()
 
     def record(self):
         t_all = self.loop.t_all
@@ -538,7 +584,7 @@ class MLSFrames:
         lines_q = [np.asarray(x).tolist() for x in self.lines_q]
         return {"control_points_first": lines_p, "control_points_second": lines_q,
                 "intermediate": [((1 - t) * np.asarray(p) + t * np.asarray(qq)).tolist()
-                                 for t, p, qq in zip(t_all, lines_p, lines_q)]}, {}
+                                 for t, p, qq in zip(t_all, lines_p, lines_q)]}, self.folds.record()
 
 
 class TubeFrames:
@@ -554,10 +600,9 @@ class TubeFrames:
         self.cfg = loop.cfg
         self.td = TubeDeform(loop.rt, loop.shape)
         self.curves = []          # per output frame: (curve first, curve second, in-between r)
-        self.folds = []           # per output frame: the fold mask left after unfolding, then the fraction
+        self.folds = FoldRecord()  # the fold masks left after unfolding
         self.unfold_steps = []    # per output frame: unfolding steps taken
         self.stretch = []         # per output frame: how far the in-between curve was stretched (0..1)
-        self._pending = None      # the last frame's (k, host frame, its read-back event)
 
     def deform(self, k, fields, data):
         from clfluid.deform import curves
@@ -575,44 +620,28 @@ class TubeFrames:
             stretch = max(curves.leaving_degree(c, nx, ny, reach) for c in (c1, c2))
         geo = frame_geometry(p, q, w1, w2, t, width=cfg.deformation.width, falloff=cfg.deformation.falloff,
                              stretch=stretch)
-        self.finish()             # the previous frame's folds, now that its device work had time
+        self.folds.resolve()      # the previous frame's, now that its device work had time
         td = self.td
         map1, map2 = td.maps(geo.stations, geo.handles)
         w1d, w2d, fold, steps = td.fold_free_weights(t, conserve_mass=cfg.deformation.conserve_mass)
-        self.folds.append(fold)
+        self.folds.add(fold)
         self.unfold_steps.append(steps)
         td.warper.warp_blend_weighted(fields[0], map1, w1d, fields[1], map2, w2d, out=loop.result)
         self.curves.append((c1, c2, geo.r))
         self.stretch.append(stretch)
 
     def after_readback(self, k, host, event):
-        self._pending = (k, host, event)
+        self.folds.read_back(k, host, event)
 
     def finish(self):
-        """The fold fraction of the pending frame: it needs the frame itself only when
-        some column folded. Called before the next frame's read-back is issued, so the
-        writer cannot have handed the frame's host buffer out again."""
-        from clfluid.deform.tube import fold_fraction
-
-        if self._pending is None:
-            return
-        k, host, event = self._pending
-        self._pending = None
-        fold = self.folds[k]
-        if fold.any():
-            event.wait()
-            self.folds[k] = fold_fraction(host, fold)
-        else:
-            self.folds[k] = 0.0
+        self.folds.resolve()
 
     def record(self):
         rec = {"curves_first": [c1.to_record() for c1, _, _ in self.curves],
                "curves_second": [c2.to_record() for _, c2, _ in self.curves],
                "intermediate": [np.round(r, 4).tolist() for _, _, r in self.curves],
                "stretch": [round(float(g), 6) for g in self.stretch]}
-        folds = [float(f) for f in self.folds]
-        return rec, {"fold_fraction": folds, "max_fold_fraction": max(folds) if folds else 0.0,
-                     "unfold_steps": self.unfold_steps}
+        return rec, {**self.folds.record(), "unfold_steps": self.unfold_steps}
 
 
 def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, src1, src2,

@@ -185,6 +185,35 @@ def frame_geometry(p, q, w1, w2, t, *, width=True, falloff=(3.0, 6.0), stretch=0
     return TubeFrame(r, p, q, wr, st, far_handles(r, p, q, wr, sp, sq))
 
 
+class MapWeights:
+    """``kernels/tube.cl: map_weights`` for any pair of view-plane backward maps (the
+    tube's or the paper's MLS maps): per-column blend weights and fold flags, in this
+    object's buffers ``w1``, ``w2`` (float32) and ``fold`` (uint8), (ny, nx)."""
+
+    def __init__(self, rt, shape, kernels=None):
+        self.rt = rt
+        _, ny, nx = (int(s) for s in shape)
+        self.nx, self.ny = nx, ny
+        self.k = kernels if kernels is not None else load_kernels(rt.context, "tube", options=(FLUSH_DENORMALS,))
+        q = rt.queue
+        self.w1 = cla.empty(q, (ny, nx), np.float32)
+        self.w2 = cla.empty(q, (ny, nx), np.float32)
+        self.fold = cla.empty(q, (ny, nx), np.uint8)
+
+    def __call__(self, map1, map2, t, *, conserve_mass=True):
+        """``(w1, w2, fold)``: ``w1 = (1 - t) |det J1|``, ``w2 = t |det J2|`` (``1 - t``
+        and ``t`` without mass conservation); a column folds where a map of non-zero
+        weight has ``det J <= 0``."""
+        nx, ny = self.nx, self.ny
+        check_field("map1", map1, (ny, nx, 2))
+        check_field("map2", map2, (ny, nx, 2))
+        t = check_fraction("t", t)
+        gsize = (nx, ny)
+        self.k.map_weights(self.rt.queue, gsize, split_groups(gsize), nx, ny, map1.data, map2.data, t,
+                           1 if conserve_mass else 0, self.w1.data, self.w2.data, self.fold.data)
+        return self.w1, self.w2, self.fold
+
+
 class TubeDeform:
     """Kernels of ``kernels/tube.cl`` and the weighted warp of ``kernels/warp.cl``.
 
@@ -204,9 +233,7 @@ class TubeDeform:
         q = rt.queue
         self.map1 = cla.empty(q, (ny, nx, 2), np.float32)
         self.map2 = cla.empty(q, (ny, nx, 2), np.float32)
-        self.w1 = cla.empty(q, (ny, nx), np.float32)
-        self.w2 = cla.empty(q, (ny, nx), np.float32)
-        self.fold = cla.empty(q, (ny, nx), np.uint8)
+        self._weights = MapWeights(rt, shape, self.k)
         self._scratch = cla.empty(q, (ny, nx, 2), np.float32)
         self._stations = None
         self._pending = None
@@ -249,17 +276,9 @@ class TubeDeform:
         return self.map1, self.map2
 
     def weights(self, map1, map2, t, *, conserve_mass=True):
-        """Per-column blend weights ``(w1, w2)`` and the fold flags (ny, nx) uint8:
-        ``w1 = (1 - t) |det J1|``, ``w2 = t |det J2|`` (``1 - t`` and ``t`` without mass
-        conservation); the object's buffers."""
-        _, ny, nx = self.shape
-        check_field("map1", map1, (ny, nx, 2))
-        check_field("map2", map2, (ny, nx, 2))
-        t = check_fraction("t", t)
-        gsize = (nx, ny)
-        self.k.map_weights(self.rt.queue, gsize, split_groups(gsize), nx, ny, map1.data, map2.data, t,
-                           1 if conserve_mass else 0, self.w1.data, self.w2.data, self.fold.data)
-        return self.w1, self.w2, self.fold
+        """Per-column blend weights ``(w1, w2)`` and the fold flags (ny, nx) uint8
+        (:class:`MapWeights`); the object's buffers."""
+        return self._weights(map1, map2, t, conserve_mass=conserve_mass)
 
     def unfold(self, steps=UNFOLD_CHUNK, min_det=UNFOLD_MIN_DET):
         """``steps`` (even) Jacobi steps of unfolding on both maps in place: each map's
