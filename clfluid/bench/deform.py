@@ -1,7 +1,13 @@
 """``clfluid bench deform``: the interpolation's cost per output frame, as printed figures.
 
-For each grid and number of control points n: the two backward MLS maps (view plane,
-one ``mls_grid_pair`` launch),
+The default deformation (the tube, :func:`bench_tube_case`), per grid: tracking both
+inputs' centre curves in their depth-integrated images (host), matching them and
+building the frame's geometry (host), both maps (far-field MLS + ``tube_map_pair``), the
+|det J| weights with the fold check, the weighted warp+blend, and the same frame through
+the NumPy references in the same run.
+
+The paper's deformation (MLS), for each grid and number of control points n: the two
+backward MLS maps (view plane, one ``mls_grid_pair`` launch),
 the two slice warps, the blend, and the fused warp+blend that the interpolation uses,
 as medians over repeats; the projected compute time of a 180-frame interpolation; and
 the same computation through the NumPy/SciPy references (vectorised MLS, SciPy
@@ -89,6 +95,75 @@ def bench_case(rt, shape, n, *, repeats=9, numpy_repeats=1, t=0.5) -> dict:
     return res
 
 
+def bench_tube_case(rt, shape, *, repeats=9, numpy_repeats=1, t=0.5) -> dict:
+    """Times of one tube-deformed output frame of two synthetic plumes (a straight and a
+    bent one, as :func:`bench_case`), medians over ``repeats``; see the module doc."""
+    import pyopencl.array as cla
+
+    from clfluid.deform import curves
+    from clfluid.deform.centre_line import resample
+    from clfluid.deform.tube import TubeDeform, frame_geometry
+    from clfluid.reference.tube import view_plane_frame
+
+    nz, ny, nx = shape
+    p = resample([(0.3 * nx, 0.05 * ny), (0.3 * nx, 0.9 * ny)], 64)
+    q = resample([(0.3 * nx, 0.05 * ny), (0.55 * nx, 0.5 * ny), (0.9 * nx, 0.9 * ny)], 64)
+    h1, h2 = _plume(shape, p), _plume(shape, q)
+    i1, i2 = h1.sum(axis=0, dtype=np.float64), h2.sum(axis=0, dtype=np.float64)
+    side = max(nx, ny)
+    start = (0.3 * nx, 0.05 * ny)
+    step = 2.0
+
+    def track():
+        return [curves.track(img, start, half_width=0.15 * side, step=step, max_turn=step / (0.125 * side))
+                for img in (i1, i2)]
+
+    def geometry():
+        c1, c2 = track()
+        pp, qq, w1, w2 = curves.correspond(c1, c2)
+        return frame_geometry(pp, qq, w1, w2, t)
+
+    q_ = rt.queue
+    d1, d2 = cla.to_device(q_, h1), cla.to_device(q_, h2)
+    out = cla.empty_like(d1)
+    td = TubeDeform(rt, shape)
+    geo = geometry()
+    td.maps(geo.stations, geo.handles)
+    res = {"grid": [nx, ny, nz], "stations": int(geo.stations.shape[0]),
+           "curves_ms": _median_ms(rt, track, repeats),
+           "geometry_ms": _median_ms(rt, geometry, repeats),
+           "maps_ms": _median_ms(rt, lambda: td.maps(geo.stations, geo.handles), repeats),
+           "weights_ms": _median_ms(rt, lambda: td.fold_free_weights(t), repeats),
+           "warp_blend_ms": _median_ms(rt, lambda: td.warper.warp_blend_weighted(
+               d1, td.map1, td._weights.w1, d2, td.map2, td._weights.w2, out=out), repeats)}
+    res["frame_ms"] = res["geometry_ms"] + res["maps_ms"] + res["weights_ms"] + res["warp_blend_ms"]
+    res["projected_180_frames_s"] = PAPER_FRAMES * res["frame_ms"] / 1e3
+    times = []
+    for _ in range(numpy_repeats):
+        t0 = time.perf_counter()
+        geometry()
+        view_plane_frame(h1, h2, geo.stations, geo.handles, t)
+        times.append(time.perf_counter() - t0)
+    res["numpy_frame_ms"] = 1e3 * statistics.median(times)
+    res["speedup"] = res["numpy_frame_ms"] / res["frame_ms"]
+    return res
+
+
+def _print_tube(rows):
+    head = (f"{'grid (nx,ny,nz)':>16} {'stations':>8} {'curves':>7} {'geometry':>8} {'maps':>7} {'weights':>7} "
+            f"{'warp+blend':>10} {'ms/frame':>9} {'180 fr (s)':>10} {'NumPy ms':>9} {'ratio':>6}")
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        print(f"{str(tuple(r['grid'])):>16} {r['stations']:8d} {r['curves_ms']:7.2f} {r['geometry_ms']:8.2f} "
+              f"{r['maps_ms']:7.2f} {r['weights_ms']:7.2f} {r['warp_blend_ms']:10.2f} {r['frame_ms']:9.2f} "
+              f"{r['projected_180_frames_s']:10.2f} {r['numpy_frame_ms']:9.0f} {r['speedup']:6.0f}")
+    print("\ntube (the default): curves = tracking both inputs' curves (host, inside geometry); geometry = "
+          "curves + matching + stations and far-field handles (host); maps = far-field MLS + tube_map_pair; "
+          "weights = |det J| and the fold check (read back); ms/frame = geometry + maps + weights + warp+blend; "
+          "NumPy = geometry + the frame through clfluid.reference.tube, same run.\n")
+
+
 def main(args) -> int:
     from clfluid.cl import get_runtime
 
@@ -100,12 +175,15 @@ def main(args) -> int:
     points = args.points or CONTROL_POINTS
     from clfluid.bench.bandwidth import copy_bandwidth
 
+    tube_rows = [bench_tube_case(rt, (nz, ny, nx), repeats=args.repeats) for nx, ny, nz in grids]
     rows = [bench_case(rt, (nz, ny, nx), n, repeats=args.repeats) for nx, ny, nz in grids for n in points]
     copy_gb_s = copy_bandwidth(rt)
     for r in rows:
         r["copy_gb_s"] = copy_gb_s
         r["warp_blend_of_copy"] = r["warp_blend_gb_s"] / copy_gb_s
     print(f"device: {rt.describe()['device']} ({rt.describe()['platform_version']})")
+    _print_tube(tube_rows)
+    print("the paper's MLS deformation:")
     head = (f"{'grid (nx,ny,nz)':>16} {'n':>4} {'map':>7} {'warp x2':>8} {'blend':>7} {'warp+blend':>10} "
             f"{'ms/frame':>9} {'180 fr (s)':>10} {'NumPy ms':>9} {'ratio':>6} {'w+b GB/s':>8} {'of copy':>7}")
     print(head)
@@ -122,5 +200,5 @@ def main(args) -> int:
           "(the warp's 8 gathered reads per voxel, not the bandwidth, bound it).")
     if args.json:
         from clfluid.io.run_folder import write_json
-        write_json(args.json, {"cases": rows, "device": rt.describe()})
+        write_json(args.json, {"tube": tube_rows, "cases": rows, "device": rt.describe()})
     return 0

@@ -70,8 +70,9 @@ class _Sampler:
         self.flat = np.pad(np.asarray(image, np.float64), 1).ravel()
 
     def __call__(self, x, y):
-        cx = np.clip(np.asarray(x, np.float64) + 0.5, 0.0, self.nx + 1 - 1e-9)   # padded index
-        cy = np.clip(np.asarray(y, np.float64) + 0.5, 0.0, self.ny + 1 - 1e-9)
+        # padded index, clamped into the zero ring (np.clip is slow on small arrays)
+        cx = np.minimum(np.maximum(np.asarray(x, np.float64) + 0.5, 0.0), self.nx + 1 - 1e-9)
+        cy = np.minimum(np.maximum(np.asarray(y, np.float64) + 0.5, 0.0), self.ny + 1 - 1e-9)
         i, j = cx.astype(np.int64), cy.astype(np.int64)
         fx, fy = cx - i, cy - j
         o = j * self.w + i
@@ -211,7 +212,7 @@ def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max
         v = new - pts[-1]
         v /= max(np.hypot(*v), 1e-12)
         # limit the turn: a cross-section hit by another branch must not swing the curve
-        cos_a = float(np.clip(v @ d, -1.0, 1.0))
+        cos_a = min(max(float(v @ d), -1.0), 1.0)
         if cos_a < cos_max:
             sgn = 1.0 if (d[0] * v[1] - d[1] * v[0]) >= 0 else -1.0
             v = np.array([cos_max * d[0] - sgn * sin_max * d[1], sgn * sin_max * d[0] + cos_max * d[1]])
