@@ -9,7 +9,8 @@
 name: validation
 description: >
   Interpolations at t = 0.5 scored against held-out simulations of the in-between parameter:
-  the wind family (constant inflow 0 / 0.3 / 0.6 m/s) and the locomotive (0.2 / 0.3 / 0.4 m/s).
+  the wind family (constant inflow 0 / 0.3 / 0.6 m/s) in the paper's box and in one 1.8x
+  wider and taller that keeps its smoke, and the locomotive (0.2 / 0.3 / 0.4 m/s).
 stages:
   # --- wind: 0 and 0.6 m/s interpolated, 0.3 m/s held out ---------------------------------
   wind_calm:
@@ -50,6 +51,47 @@ stages:
       windows: {early: [30, 75], late: [30, 177]}
       windows_at: 180
       labels: {wind_interp: "interpolation (default)", wind_interp_paper: "interpolation (paper setting)"}
+
+  # --- wind in a box that keeps its smoke: the same family, 1.8x wider and taller ----------
+  # (smoke leaves the paper's box from frame 75 on and no method can recover it; here the
+  # plumes stay inside for most of the run, so the late window measures the method itself)
+  wide_calm:
+    kind: simulate
+    description: wide-box wind D1, no wind
+    config: simulations/wind_paper.yaml
+    set: {wind.strength: {kind: constant, value: 0.0}, grid.resolution: [180, 180, 50]}
+  wide_mid:
+    kind: simulate
+    description: wide-box wind reference (held out), constant 0.3 m/s inflow
+    config: simulations/wind_paper.yaml
+    set: {wind.strength: {kind: constant, value: 0.3}, grid.resolution: [180, 180, 50]}
+  wide_windy:
+    kind: simulate
+    description: wide-box wind D2, constant 0.6 m/s inflow
+    config: simulations/wind_paper.yaml
+    set: {wind.strength: {kind: constant, value: 0.6}, grid.resolution: [180, 180, 50]}
+  wide_interp:
+    kind: interpolate
+    description: the interpolation config's own settings, t = 0.5
+    config: interpolations/wind_smoke.yaml
+    inputs: {first: wide_calm, second: wide_windy}
+    set: {t: {kind: constant, value: 0.5}}
+  wide_interp_paper:
+    kind: interpolate
+    description: the paper's setting, t = 0.5
+    config: interpolations/wind_smoke_paper.yaml
+    inputs: {first: wide_calm, second: wide_windy}
+    set: {t: {kind: constant, value: 0.5}}
+  wide_validate:
+    kind: validate
+    description: the wide-box wind interpolations against the 0.3 m/s simulation
+    inputs: {first: wide_calm, second: wide_windy, reference: wide_mid,
+             interpolation: [wide_interp, wide_interp_paper]}
+    options:
+      title: "wind in a 1.8x box, 0 and 0.6 m/s at t = 0.5 vs 0.3 m/s"
+      windows: {early: [30, 75], late: [30, 177]}
+      windows_at: 180
+      labels: {wide_interp: "interpolation (default)", wide_interp_paper: "interpolation (paper setting)"}
 
   # --- locomotive: 0.2 and 0.4 m/s interpolated, 0.3 m/s held out --------------------------
   loco_slow:
@@ -93,14 +135,17 @@ stages:
     kind: figure
     figure: validation
     description: per case D1, D2, reference, interpolation, cross-fade, difference, and image L1 over frames
-    inputs: {cases: [wind_validate, loco_validate]}
+    inputs: {cases: [wind_validate, wide_validate, loco_validate]}
     options: {frame: 0.75}
 quick:
   simulate.grid.resolution: [48, 48, 24]
   simulate.grid.cell_size: 0.02
   simulate.time.dt: 0.04
   simulate.time.steps: 90
-  # the locomotive's box is twice as wide: its own quick grid
+  # the wide wind box and the locomotive's are larger: their own quick grids
+  wide_calm.grid.resolution: [86, 86, 24]
+  wide_mid.grid.resolution: [86, 86, 24]
+  wide_windy.grid.resolution: [86, 86, 24]
   loco_slow.grid.resolution: [64, 64, 32]
   loco_slow.grid.cell_size: 0.03
   loco_mid.grid.resolution: [64, 64, 32]
