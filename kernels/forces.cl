@@ -1,5 +1,5 @@
 /* External forces on the MAC velocity (Fedkiw, Stam, Jensen 2001): buoyancy, vorticity
- * confinement, and the horizontal wind.
+ * confinement, and the horizontal wind (x and z components).
  *
  * Every force adds dt * acceleration to *interior* faces whose two cells are both
  * fluid. Domain-boundary faces and faces touching a solid cell are fixed faces, owned
@@ -47,6 +47,21 @@ __kernel void wind(__global float *u, __global const uchar *flags, const int nx,
     const int right = IDX3(i, j, k, nx, ny);
     if (FLUID(right - 1) && FLUID(right))
         u[IDX3(i, j, k, nx + 1, ny)] += du;
+}
+
+/* w += dw (= dt * acceleration * direction_z) on the interior z-faces of rows
+ * j_lo <= j < j_hi: the depth component of a force-mode wind blowing at an angle in
+ * the horizontal plane (kernels/forces.cl `wind` carries the x component). The NDRange
+ * (nx, j_hi - j_lo, nz - 1) covers exactly those faces: work-item (i, jj, kk) owns
+ * w-face k = kk + 1 of row j = j_lo + jj, between cells k - 1 and k, one slice
+ * (nx * ny cells) apart; both must be fluid. */
+__kernel void wind_z(__global float *w, __global const uchar *flags, const int nx,
+                     const int ny, const int nz, const int j_lo, const float dw)
+{
+    const int i = get_global_id(0), j = get_global_id(1) + j_lo, k = get_global_id(2) + 1;
+    const int front = IDX3(i, j, k, nx, ny);
+    if (FLUID(front - nx * ny) && FLUID(front))
+        w[IDX3(i, j, k, nx, ny)] += dw;
 }
 
 /* ---------------------------------------------------- vorticity confinement ----- */

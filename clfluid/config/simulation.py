@@ -7,6 +7,7 @@ Units: lengths in metres, times in seconds, velocities in m/s, densities in arbi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Optional
 
@@ -84,6 +85,14 @@ class WindConfig:
     mode: str = _f("force", "force: horizontal acceleration (m/s^2) on the flow; inflow: the x = 0 face (must be a wall) blows in at the scheduled speed (m/s)", choices=("force", "inflow"))
     strength: ScheduleConfig = _f(ScheduleConfig(), "wind strength over time: m/s^2 (force) or m/s (inflow), +x blows from the left")
     y_range: Optional[tuple[float, float]] = _f(None, "force mode: only cells whose centre height (metres) lies in [lo, hi] (null: everywhere)")
+    direction: tuple[float, float] = _f((1.0, 0.0), "force mode: horizontal direction (dx, dz) the wind blows towards, normalised (+z: away from the camera at z = 0, -z: towards it); inflow mode needs the default [1, 0]")
+
+    def validate(self):
+        dx, dz = self.direction
+        if not (math.isfinite(dx) and math.isfinite(dz)) or math.hypot(dx, dz) == 0.0:
+            raise ValueError(("direction", f"expected a finite non-zero horizontal direction [dx, dz], got {list(self.direction)}"))
+        if self.mode == "inflow" and tuple(self.direction) != (1.0, 0.0):
+            raise ValueError(("direction", f"inflow blows in through the x = 0 face, so it needs direction [1, 0], got {list(self.direction)}"))
 
 
 @dataclass(frozen=True)
@@ -140,7 +149,7 @@ class SimulationConfig:
     boundaries: BoundaryConfig = _f(BoundaryConfig(), "kind of each domain face")
     advection: AdvectionConfig = _f(AdvectionConfig(), "advection scheme")
     fluid: FluidConfig = _f(FluidConfig(), "buoyancy and vorticity confinement")
-    wind: WindConfig = _f(WindConfig(), "horizontal wind (+x)")
+    wind: WindConfig = _f(WindConfig(), "horizontal wind (+x unless wind.direction says otherwise)")
     sources: tuple[SourceConfig, ...] = _f((SourceConfig(),), "smoke sources")
     obstacles: tuple[ObstacleConfig, ...] = _f((), "static solid boxes")
     pressure: PressureConfig = _f(PressureConfig(), "pressure projection solver")

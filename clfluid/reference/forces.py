@@ -35,6 +35,20 @@ def wind(u, *, acceleration, dt, y_range=None, flags=None):
     return u + dt * acceleration * mask
 
 
+def wind_direction(u, w, *, acceleration, dt, direction=(1.0, 0.0), y_range=None, flags=None):
+    """(u, w) after a horizontal wind along ``direction`` = (dx, dz), normalised: u gets
+    ``dt a dx`` on interior fluid x-faces, w gets ``dt a dz`` on interior fluid z-faces,
+    of the rows whose centre height lies in y_range."""
+    d = np.asarray(direction, np.float64)
+    dx, dz = d / np.hypot(*d)
+    u2 = wind(u, acceleration=acceleration * dx, dt=dt, y_range=y_range, flags=flags)
+    nz1, ny, nx = w.shape
+    y = np.arange(ny) + 0.5
+    rows = np.ones(ny, bool) if y_range is None else (y >= y_range[0]) & (y <= y_range[1])
+    mask = _fluid_faces(flags, (nz1 - 1, ny, nx), 0) & rows[None, :, None]
+    return u2, w + dt * acceleration * dz * mask
+
+
 def cell_velocity(u, v, w):
     """Cell-centred velocity (x, y, z components), each (nz, ny, nx)."""
     u, v, w = (np.asarray(a, np.float64) for a in (u, v, w))

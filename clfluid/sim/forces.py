@@ -1,8 +1,9 @@
 """External forces on the MAC velocity (``kernels/forces.cl``).
 
 Buoyancy and vorticity confinement follow Fedkiw, Stam, Jensen, "Visual Simulation of
-Smoke" (SIGGRAPH 2001); the wind is a horizontal (+x) acceleration whose strength the
-caller schedules. Every operation adds ``dt * acceleration`` in place, and only to
+Smoke" (SIGGRAPH 2001); the wind is a horizontal acceleration (along +x unless a
+direction ``(dx, dz)`` tilts it towards the depth axis) whose strength the caller
+schedules. Every operation adds ``dt * acceleration`` in place, and only to
 interior faces between two fluid cells: fixed faces (wall domain faces, faces touching
 a solid cell) and faces on open domain faces are left to
 :class:`clfluid.sim.boundary.BoundaryConditions` and the projection.
@@ -162,21 +163,31 @@ class Forces:
                               self.flags.data, g.nx, g.ny, g.nz, 0.5 * epsilon * g.h * dt)
         return u, v, w
 
-    def wind(self, u, *, acceleration, dt, y_range=None):
-        """``u += dt * acceleration`` on the interior x-faces, in place.
+    def wind(self, u, *, acceleration, dt, y_range=None, direction=(1.0, 0.0), w=None):
+        """``u += dt * acceleration * dx`` on the interior x-faces and ``w += dt *
+        acceleration * dz`` on the interior z-faces, in place, ``(dx, dz)`` the unit
+        horizontal ``direction``.
 
         Parameters
         ----------
         u : pyopencl.array.Array
             float32 ``grid.u_shape``, m/s.
         acceleration : float
-            Current wind strength, m/s^2 (+x blows from the left).
+            Current wind strength, m/s^2 (along ``direction``).
         dt : float
             Time step, seconds (>= 0).
         y_range : (float, float), optional
             ``(lo, hi)`` in cell units: only rows j whose centre height ``j + 0.5``
             lies in ``[lo, hi]`` are forced (from metres: divide by ``grid.h``).
             ``None``: every row.
+        direction : (float, float)
+            ``(dx, dz)``, the horizontal direction the wind blows towards (+x: from the
+            left; +z: away from the camera, which looks along +z from z = 0), any
+            non-zero length, normalised here. The default ``(1, 0)`` is the +x wind,
+            bit for bit (``dx = 1`` exactly, no z-face is touched).
+        w : pyopencl.array.Array, optional
+            float32 ``grid.w_shape``, m/s; required when ``direction`` has a non-zero
+            z component.
 
         Returns
         -------
@@ -186,6 +197,12 @@ class Forces:
         check_field("u", u, g.u_shape)
         acceleration = check_scalar("acceleration", acceleration)
         dt = check_scalar("dt", dt, min_value=0.0)
+        dx, dz = unit_direction("direction", direction)
+        if dz != 0.0:
+            if w is None:
+                raise ValueError(f"w: expected the z-face velocity {g.w_shape} for a wind direction "
+                                 f"with a z component, got None (direction {tuple(direction)!r})")
+            check_field("w", w, g.w_shape)
         if y_range is None:
             j_lo, j_hi = 0, g.ny
         else:
@@ -198,9 +215,30 @@ class Forces:
             # rows with lo <= j + 0.5 <= hi
             j_lo = min(max(math.ceil(lo - 0.5), 0), g.ny)
             j_hi = min(max(math.floor(hi - 0.5) + 1, 0), g.ny)
-        du = dt * acceleration
-        if du == 0.0 or j_hi <= j_lo:
+        a = dt * acceleration
+        if a == 0.0 or j_hi <= j_lo:
             return u
-        self.k.wind(self.rt.queue, (g.nx - 1, j_hi - j_lo, g.nz), work_group((g.nx - 1, j_hi - j_lo, g.nz)), u.data,
-                    self.flags.data, g.nx, g.ny, g.nz, j_lo, du)
+        du, dw = a * dx, a * dz
+        if du != 0.0 and g.nx > 1:
+            rng = (g.nx - 1, j_hi - j_lo, g.nz)
+            self.k.wind(self.rt.queue, rng, work_group(rng), u.data,
+                        self.flags.data, g.nx, g.ny, g.nz, j_lo, du)
+        if dw != 0.0 and g.nz > 1:
+            rng = (g.nx, j_hi - j_lo, g.nz - 1)
+            self.k.wind_z(self.rt.queue, rng, work_group(rng), w.data,
+                          self.flags.data, g.nx, g.ny, g.nz, j_lo, dw)
         return u
+
+
+def unit_direction(name, direction):
+    """``(dx, dz)`` normalised to unit length (Python floats); ``(1, 0)`` stays exactly
+    ``(1.0, 0.0)``. Raises ``ValueError`` naming ``name`` for anything but two finite
+    numbers of non-zero length."""
+    try:
+        dx, dz = (float(c) for c in direction)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected two numbers (dx, dz), got {direction!r}") from None
+    n = math.hypot(dx, dz)
+    if not math.isfinite(n) or n == 0.0:
+        raise ValueError(f"{name}: expected a finite non-zero horizontal direction (dx, dz), got {direction!r}")
+    return dx / n, dz / n

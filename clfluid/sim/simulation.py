@@ -219,7 +219,8 @@ class Simulation:
         if cfg.wind.mode == "force":
             if wind != 0.0:
                 y_range = None if cfg.wind.y_range is None else tuple(y / self.grid.h for y in cfg.wind.y_range)
-                self.forces.wind(self.u, acceleration=wind, dt=dt, y_range=y_range)
+                self.forces.wind(self.u, acceleration=wind, dt=dt, y_range=y_range,
+                                 direction=cfg.wind.direction, w=self.w)
         else:
             inflow = wind
         self.bc.apply(self.u, self.v, self.w, inflow_u=inflow)
