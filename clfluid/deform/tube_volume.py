@@ -22,13 +22,14 @@ Lattice. The foot search and the map formula (the whole cost) are evaluated at t
 nodes of a lattice of step ``lattice`` cells (cells 0, L, 2L, ... and the last cell of
 each axis) and interpolated trilinearly to the cells between; ``lattice=1`` evaluates
 every cell (exact). The map is smooth inside the tube and in the far field, so the
-interpolation error is second order in the step: at ``lattice=2`` it measured a 99th
-percentile under 0.07 cells on the test's sharply bent curves at (33, 17, 65) and
-(13, 11, 7) (the largest errors, up to ~0.8 cells, are on the medial surfaces where
-the nearest foot jumps between branches of the curve, where the map is not continuous
-anyway), and the frame within 0.5 % (3D relative L1) of the reference there (1.7 % on
-the 13 x 11 x 7 grid, whose curve bends within a few cells); tests/test_tube_volume.py
-holds these tolerances. The Jacobian is taken from the interpolated map, so mass
+interpolation error is second order in the step, but the step is not small against
+sharp bends or a narrow fall-off: on the test's short, sharply bent curves at
+(33, 17, 65) and (13, 11, 7) with ``inner = 3``, ``outer = 8`` cells, ``lattice=2`` gave
+map errors of 0.01-0.16 cells at the 90th percentile and 0.05-0.29 at the 99th (the
+largest, up to several cells, on the medial surfaces where the nearest foot jumps
+between branches of the curve and the exact map is discontinuous anyway), the nodes
+exact, and frames of smooth fields within 0.5-2.6 % (3D relative L1) of the reference;
+tests/test_tube_volume.py holds these tolerances. The Jacobian is taken from the interpolated map, so mass
 conservation and the fold count refer to the map actually used.
 
 The fold fraction of a frame: among the smoke-carrying cells (output above 1e-3 of
