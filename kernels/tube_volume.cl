@@ -167,6 +167,7 @@ __kernel void tube_tiles(__global const float *restrict seg, const int m, const 
     const float hx = 0.5f * (xhi - xlo), hy = 0.5f * (yhi - ylo), hz = 0.5f * (zhi - zlo);
     const float rad = sqrt(hx * hx + hy * hy + hz * hz);
     float u;
+#ifdef CORNER_BOUND
     /* U^2 = min over segments of the max over the 8 corners */
     float u2 = BIG;
     for (int s = 0; s < m - 1; ++s) {
@@ -180,6 +181,12 @@ __kernel void tube_tiles(__global const float *restrict seg, const int m, const 
         u2 = MINF(u2, worst);
     }
     const float bound = sqrt(u2) * (1.0f + 1e-5f) + 1e-3f;
+#else
+    float u2 = BIG;
+    for (int s = 0; s < m - 1; ++s)
+        u2 = MINF(u2, seg_d2(cx, cy, cz, seg, s, m, &u));
+    const float bound = (sqrt(u2) + rad) * (1.0f + 1e-5f) + 1e-3f;
+#endif
     __global int *list = cand + t * (m - 1);
     int n = 0;
     for (int s = 0; s < m - 1; ++s) {

@@ -92,6 +92,10 @@ def bench_case(rt, shape, n, *, repeats=9, numpy_repeats=1, t=0.5) -> dict:
 def main(args) -> int:
     from clfluid.cl import get_runtime
 
+    if getattr(args, "space", "view") == "volume":
+        from clfluid.bench.deform_volume import main_volume
+        return main_volume(args)
+
     rt = get_runtime(args.device)
     grids = GRIDS
     if args.resolution:

@@ -29,7 +29,15 @@ map errors of 0.01-0.16 cells at the 90th percentile and 0.05-0.29 at the 99th (
 largest, up to several cells, on the medial surfaces where the nearest foot jumps
 between branches of the curve and the exact map is discontinuous anyway), the nodes
 exact, and frames of smooth fields within 0.5-2.6 % (3D relative L1) of the reference;
-tests/test_tube_volume.py holds these tolerances. The Jacobian is taken from the interpolated map, so mass
+tests/test_tube_volume.py holds these tolerances.
+The default, ``lattice=4``, is what
+the paper's grid affords in time (``clfluid bench deform --space volume``: at
+(100, 100, 50), 150 stations, a plume bent towards the camera, fall-off 10 -> 30 cells,
+maps 410 / 85 / 39 / 18 ms at lattice 1 / 2 / 3 / 4 on the loaded 2-core machine)
+at an accuracy the smooth plume-scale maps allow: map error 0.07 cells at the 90th and
+0.16 at the 99th percentile, the frame within 0.05 % (3D relative L1) of the exact map's;
+0.28 cells and < 0.5 % at half that grid (tests). For sharp bends or a narrow fall-off
+(a few cells), pass ``lattice=1`` or 2. The Jacobian is taken from the interpolated map, so mass
 conservation and the fold count refer to the map actually used.
 
 The fold fraction of a frame: among the smoke-carrying cells (output above 1e-3 of
@@ -58,7 +66,7 @@ TILE = (8, 4, 4)
 #: a smoke-carrying cell holds more than this fraction of the frame's maximum
 SMOKE_FRACTION = 1e-3
 #: default cells between map nodes (see the module docstring, "Lattice")
-DEFAULT_LATTICE = 2
+DEFAULT_LATTICE = 4
 _SEG, _STA = 8, 24
 
 

@@ -1,0 +1,130 @@
+"""``clfluid bench deform --space volume``: the volume tube deformation per output frame.
+
+For each grid and lattice step: both volume maps (tile pruning, foot search, map
+formula, upsampling), the |det J|-weighted trilinear warps, blend and fold count
+(:class:`clfluid.deform.tube_volume.VolumeTubeDeform`), as medians over repeats, with
+Mcell/s of output; the same frame through the float64 NumPy/SciPy reference
+(:func:`clfluid.reference.tube_volume.volume_frame`) timed in the same run (once: it
+takes seconds), and the lattice's accuracy against it (90th/99th percentile of the
+map error, 3D relative L1 of the frame). The case: two smoke tubes, a vertical plume
+and one bent towards the camera (-z) and downwind (+x), ``m`` stations each, the
+target their mean (t = 0.5), fall-off 10 -> 30 cells.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import numpy as np
+
+GRIDS = [(100, 100, 50)]
+LATTICES = [1, 2, 3]
+STATIONS = 150
+
+
+def case_curves(shape, m=STATIONS):
+    """``(r, p, q)`` (m, 3) for a grid (nz, ny, nx): p vertical, q bent towards the
+    camera and downwind, r their mean."""
+    nz, ny, nx = shape
+    s = np.linspace(0.0, 1.0, m)
+    p = np.stack([0.3 * nx + 0 * s, 0.05 * ny + 0.9 * ny * s, 0.5 * nz + 0 * s], 1)
+    q = np.stack([0.3 * nx + 0.4 * nx * s ** 2, 0.05 * ny + 0.85 * ny * s, 0.5 * nz - 0.36 * nz * s ** 1.5], 1)
+    return 0.5 * (p + q), p, q
+
+
+def case_fields(shape, p, q, width=4.0):
+    """Smoke tubes around p and q: a Gaussian of the distance to the nearest station."""
+    nz, ny, nx = shape
+    z, y, x = np.meshgrid(np.arange(nz) + 0.5, np.arange(ny) + 0.5, np.arange(nx) + 0.5, indexing="ij")
+    pts = np.stack([x.ravel(), y.ravel(), z.ravel()], 1)
+    out = []
+    for c in (p, q):
+        d2 = np.full(len(pts), np.inf)
+        for v in c[::2]:
+            d2 = np.minimum(d2, np.sum((pts - v) ** 2, axis=1))
+        out.append(np.exp(-0.5 * d2 / width ** 2).reshape(shape).astype(np.float32))
+    return out
+
+
+def _median_ms(rt, fn, repeats):
+    fn()
+    rt.queue.finish()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        rt.queue.finish()
+        times.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(times)
+
+
+def bench_volume(rt, shape, lattices, *, m=STATIONS, repeats=9, numpy=True, t=0.5) -> list:
+    import pyopencl.array as cla
+
+    from clfluid.deform.tube_volume import VolumeTubeDeform
+    from clfluid.reference import tube_volume as ref
+
+    nz, ny, nx = shape
+    r, p, q = case_curves(shape, m)
+    h1, h2 = case_fields(shape, p, q)
+    d1, d2 = cla.to_device(rt.queue, h1), cla.to_device(rt.queue, h2)
+    out = cla.empty_like(d1)
+    kw = dict(inner=10.0, outer=30.0)
+    expected = None
+    numpy_ms = float("nan")
+    if numpy:
+        t0 = time.perf_counter()
+        expected, _, m1, _ = ref.volume_frame(h1, h2, r, p, q, t, **kw)
+        numpy_ms = 1e3 * (time.perf_counter() - t0)
+    rows = []
+    for lat in lattices:
+        v = VolumeTubeDeform(rt, shape, lattice=lat)
+        row = {"grid": [nx, ny, nz], "stations": m, "lattice": lat}
+        row["maps_ms"] = _median_ms(rt, lambda: v.maps(r, p, q, **kw), repeats)
+        row["warp_blend_fold_ms"] = _median_ms(rt, lambda: v.warp_blend(d1, d2, t, out=out), repeats)
+        row["frame_ms"] = _median_ms(rt, lambda: v.frame(d1, d2, r, p, q, t, out=out, **kw), repeats)
+        row["mcell_s"] = nx * ny * nz / (row["frame_ms"] * 1e-3) / 1e6
+        _, fold = v.frame(d1, d2, r, p, q, t, out=out, **kw)
+        row["fold_fraction"] = fold
+        row["numpy_frame_ms"] = numpy_ms
+        row["speedup"] = numpy_ms / row["frame_ms"]
+        if expected is not None:
+            a, _ = v.maps_xyz()
+            err = np.linalg.norm(a - m1, axis=-1)
+            row["map_err_p90"], row["map_err_p99"] = (float(e) for e in np.percentile(err, [90, 99]))
+            row["frame_rel_l1"] = float(np.abs(out.get() - expected).sum() / np.abs(expected).sum())
+        rows.append(row)
+    return rows
+
+
+def main_volume(args) -> int:
+    from clfluid.cl import get_runtime
+
+    rt = get_runtime(args.device)
+    grids = GRIDS
+    if args.resolution:
+        from clfluid.bench.sim import parse_resolutions
+        grids = parse_resolutions(args.resolution)
+    lattices = args.lattice or LATTICES
+    m = (args.points or [STATIONS])[0]
+    rows = []
+    for nx, ny, nz in grids:
+        rows += bench_volume(rt, (nz, ny, nx), lattices, m=m, repeats=args.repeats)
+    print(f"device: {rt.describe()['device']} ({rt.describe()['platform_version']})")
+    head = (f"{'grid (nx,ny,nz)':>16} {'m':>4} {'lat':>3} {'maps':>7} {'warp+fold':>9} {'ms/frame':>9} "
+            f"{'Mcell/s':>8} {'NumPy ms':>9} {'ratio':>6} {'map p90':>8} {'map p99':>8} {'rel L1':>7}")
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        print(f"{str(tuple(r['grid'])):>16} {r['stations']:4d} {r['lattice']:3d} {r['maps_ms']:7.1f} "
+              f"{r['warp_blend_fold_ms']:9.1f} {r['frame_ms']:9.1f} {r['mcell_s']:8.1f} "
+              f"{r['numpy_frame_ms']:9.0f} {r['speedup']:6.0f} {r.get('map_err_p90', float('nan')):8.3f} "
+              f"{r.get('map_err_p99', float('nan')):8.3f} {r.get('frame_rel_l1', float('nan')):7.4f}")
+    print("\nms are medians; ms/frame = both volume maps + the |J|-weighted warps, blend and fold count "
+          "(VolumeTubeDeform.frame); NumPy = the float64 reference frame (clfluid.reference.tube_volume), "
+          "same run, once; map p90/p99 (cells) and rel L1 (3D, the frame): the lattice against that reference.")
+    if args.json:
+        from clfluid.io.run_folder import write_json
+        write_json(args.json, {"cases": rows, "device": rt.describe()})
+    return 0
