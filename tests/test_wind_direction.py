@@ -92,3 +92,48 @@ def test_depth_wind_carries_smoke_along_z(rt):
     assert cz["toward"] < mid - 1.0, cz
     assert cz["away"] > mid + 1.0, cz
     assert abs((mid - cz["toward"]) - (cz["away"] - mid)) < 0.3, cz     # mirror images
+
+
+REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
+
+
+def test_depth_configs_load_and_depth_quick_bends_towards_the_camera(tmp_path):
+    import subprocess
+    import sys
+
+    from clfluid.config.simulation import load_simulation_config
+    from clfluid.io.frames import list_frames, read_frame
+
+    for name in ("depth_wind", "depth_quick"):
+        cfg = load_simulation_config(REPO / "experiments" / "simulations" / f"{name}.yaml")
+        assert cfg.wind.mode == "force" and cfg.wind.direction[1] < 0
+        assert cfg.boundaries.zlo == "open"
+    assert load_simulation_config(REPO / "experiments" / "simulations" / "depth_wind.yaml").grid.resolution == (100, 100, 50)
+    out = tmp_path / "run"
+    res = subprocess.run([sys.executable, "-m", "clfluid", "simulate",
+                          str(REPO / "experiments" / "simulations" / "depth_quick.yaml"), "--out", str(out),
+                          "--no-progress", "--set", "grid.resolution=[24,24,12]", "--set", "grid.cell_size=0.04",
+                          "--set", "time.dt=0.08", "--set", "time.steps=40"],
+                         cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    d = read_frame(list_frames(out)[-1]).density
+    assert _z_centroid(np.maximum(d, 0)) < 12 / 2 - 1.0       # drifted towards z = 0
+
+
+def test_depth_inbetween_check_beats_the_cross_fade(tmp_path):
+    """experiments/checks/depth_inbetween.py on a tiny grid: at the last frame the volume
+    tube in-between is at least 2x closer (3D relative L1) to the half-wind simulation
+    than the cross-fade, and closer than the same tube with the depth ignored."""
+    import json
+    import subprocess
+    import sys
+
+    res = subprocess.run([sys.executable, str(REPO / "experiments" / "checks" / "depth_inbetween.py"),
+                          "--out", str(tmp_path), "--set", "grid.resolution=[24,24,12]",
+                          "--set", "grid.cell_size=0.04", "--set", "time.dt=0.08", "--set", "time.steps=45",
+                          "--frames", "44"],
+                         cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stdout + res.stderr
+    (row,) = json.loads((tmp_path / "results.json").read_text())["frames"]
+    assert row["volume_tube"] < 0.5 * row["cross_fade"], row
+    assert row["volume_tube"] < row["tube_without_depth"], row
