@@ -89,6 +89,14 @@
 #define TZ 4
 #endif
 
+#ifndef UNROLL
+#define UNROLL 4   /* candidates per barrier step of the foot search: fewer work-item
+                    * loop entries per candidate; on the loaded 2-core machine 1, 2, 4,
+                    * 8, 16 measured within noise of each other (interleaved A/B, maps
+                    * 77-85 ms best of 7 at lattice 2), 4 is kept as the middle */
+#endif
+/* room per tile in the candidate list: m - 1 segments, padded to a multiple of UNROLL */
+#define CAND_STRIDE(m) ((m) - 1 + UNROLL - 1)
 #define BIG 1e30f
 /* a + 0 * dep: the value a, made to depend on dep (see "SLP" above). dep is finite
  * wherever it is used (a coordinate or a difference of two), so 0 * dep is +-0 and
@@ -147,7 +155,7 @@ INLINE float gap(const float alo, const float ahi, const float blo, const float 
     return g > 0.0f ? g : 0.0f;
 }
 
-/* cand[t * (m - 1) + c], c < ncand[t]: the segments (ascending) that can hold the
+/* cand[t * CAND_STRIDE(m) + c], c < ncand[t]: the segments (ascending) that can hold the
  * nearest foot of a cell of tile t; tiles are numbered x fastest. */
 __kernel void tube_tiles(__global const float *restrict seg, const int m, const int nx,
                          const int ny, const int nz, const int nnx,
@@ -187,7 +195,7 @@ __kernel void tube_tiles(__global const float *restrict seg, const int m, const 
         u2 = MINF(u2, seg_d2(cx, cy, cz, seg, s, m, &u));
     const float bound = (sqrt(u2) + rad) * (1.0f + 1e-5f) + 1e-3f;
 #endif
-    __global int *list = cand + t * (m - 1);
+    __global int *list = cand + t * CAND_STRIDE(m);
     int n = 0;
     for (int s = 0; s < m - 1; ++s) {
         float low = sqrt(seg_d2(cx, cy, cz, seg, s, m, &u)) - rad;
@@ -203,6 +211,11 @@ __kernel void tube_tiles(__global const float *restrict seg, const int m, const 
         if (low <= bound)
             list[n++] = s;
     }
+    /* pad to a multiple of UNROLL with the last candidate (n >= 1: the segment nearest
+     * the centre always passes); a repeated segment never wins a strict < again */
+    const int last = list[n - 1];
+    while (n % UNROLL)
+        list[n++] = last;
     ncand[t] = n;
 }
 
@@ -287,17 +300,19 @@ __kernel void tube_foot(__global const float *restrict seg, __global const int *
     const float pz = (float)node_cell(MINF(k, nnz - 1), LATTICE, nz) + 0.5f;
     /* first minimum over the tile's candidates (ascending) */
     const int nc = ncand[tile];
-    const __global int *list = cand + tile * (m - 1);
+    const __global int *list = cand + tile * CAND_STRIDE(m);
     float best = BIG, bu = 0.0f;
     int bk = 0;
-    for (int c = 0; c < nc; ++c) {
-        const int s = list[c];
-        float u;
-        const float d2 = seg_d2(px, py, pz, seg, s, m, &u);
-        const int better = d2 < best;
-        best = better ? d2 : best;
-        bk = better ? s : bk;
-        bu = better ? u : bu;
+    for (int c = 0; c < nc; c += UNROLL) {
+        for (int e = 0; e < UNROLL; ++e) {
+            const int s = list[c + e];
+            float u;
+            const float d2 = seg_d2(px, py, pz, seg, s, m, &u);
+            const int better = d2 < best;
+            best = better ? d2 : best;
+            bk = better ? s : bk;
+            bu = better ? u : bu;
+        }
         barrier(CLK_LOCAL_MEM_FENCE);
     }
     if (i >= nnx || j >= nny || k >= nnz)

@@ -65,6 +65,8 @@ _INT32_MAX = 2**31 - 1
 TILE = (8, 4, 4)
 #: a smoke-carrying cell holds more than this fraction of the frame's maximum
 SMOKE_FRACTION = 1e-3
+#: candidate segments per barrier step of the foot search (kernels/tube_volume.cl)
+UNROLL = 4
 #: default cells between map nodes (see the module docstring, "Lattice")
 DEFAULT_LATTICE = 4
 _SEG, _STA = 8, 24
@@ -158,7 +160,8 @@ class VolumeTubeDeform:
         self.nodes = tuple(-(-(n - 1) // L) + 1 for n in (nz, ny, nx))
         nnz, nny, nnx = self.nodes
         tx, ty, tz = TILE
-        self.k = load_kernels(rt.context, "tube_volume", {"TX": tx, "TY": ty, "TZ": tz, "LATTICE": L},
+        self.k = load_kernels(rt.context, "tube_volume",
+                              {"TX": tx, "TY": ty, "TZ": tz, "LATTICE": L, "UNROLL": UNROLL},
                               options=(FLUSH_DENORMALS,))   # see clfluid.cl.loader
         self.tiles = (-(-nnx // tx), -(-nny // ty), -(-nnz // tz))
         q = rt.queue
@@ -251,8 +254,9 @@ class VolumeTubeDeform:
         seg_d = cla.to_device(queue, seg.astype(np.float32))
         sta_d = cla.to_device(queue, sta.astype(np.float32))
         n_tiles = int(np.prod(self.tiles))
-        if self._cand is None or self._cand.size < n_tiles * (m - 1):
-            self._cand = cla.empty(queue, (n_tiles * (m - 1),), np.int32)
+        stride = m - 1 + UNROLL - 1                   # kernels/tube_volume.cl: CAND_STRIDE
+        if self._cand is None or self._cand.size < n_tiles * stride:
+            self._cand = cla.empty(queue, (n_tiles * stride,), np.int32)
         nz, ny, nx = self.shape
         nnz, nny, nnx = self.nodes
         L = self.lattice
