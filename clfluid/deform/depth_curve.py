@@ -24,8 +24,10 @@ lifted curve is resampled to ``m`` stations equally spaced in 3D arc length (lin
 along the lifted polyline), which makes station ``k`` the same fraction of 3D length
 on both inputs. ``resample=False`` keeps the input's stations (its ``(x, y)`` exactly).
 
-Measured on PoCL 3.0, 2 shared cores: the moments of a (100, 100, 50) frame ~1-3 ms
-(one read of the field, like ``depth_integral``); the host lift of 150 stations ~2 ms.
+Measured on PoCL 3.0, 2 shared cores (medians, loaded machine): the moments of a
+(100, 100, 50) frame 0.9 ms (``depth_integral``, the same read without the moment:
+0.4 ms; the NumPy reference 14 ms); the host lift of 150 stations 9 ms (two
+(150 x 100) @ (100 x 100) products: the window is separable).
 """
 
 from __future__ import annotations
@@ -88,20 +90,12 @@ def lift_from_moments(mass, moment, curve, *, depth, radius=3.0, smooth=2.0,
     m1 = np.asarray(moment, np.float64)
     ny, nx = m0.shape
     m = c2.shape[0]
-    reach = int(np.ceil(3.0 * radius))
-    w0 = np.zeros(m)
-    w1 = np.zeros(m)
-    for s, (x, y) in enumerate(c2):
-        # pixels whose centre lies within 3 radii of the station (a Gaussian window)
-        i0, i1 = max(int(np.floor(x - 0.5)) - reach, 0), min(int(np.floor(x - 0.5)) + reach + 2, nx)
-        j0, j1 = max(int(np.floor(y - 0.5)) - reach, 0), min(int(np.floor(y - 0.5)) + reach + 2, ny)
-        if i0 >= i1 or j0 >= j1:
-            continue
-        gx = np.exp(-0.5 * ((np.arange(i0, i1) + 0.5 - x) / radius) ** 2)
-        gy = np.exp(-0.5 * ((np.arange(j0, j1) + 0.5 - y) / radius) ** 2)
-        g = gy[:, None] * gx[None, :]
-        w0[s] = np.sum(g * m0[j0:j1, i0:i1])
-        w1[s] = np.sum(g * m1[j0:j1, i0:i1])
+    # the window is separable, g_s[y, x] = gy_s[y] gx_s[x], so the windowed sums of
+    # all stations are two small matrix products: (gy @ M) summed against gx
+    gx = np.exp(-0.5 * ((np.arange(nx) + 0.5)[None, :] - c2[:, :1]) ** 2 / radius ** 2)   # (m, nx)
+    gy = np.exp(-0.5 * ((np.arange(ny) + 0.5)[None, :] - c2[:, 1:]) ** 2 / radius ** 2)   # (m, ny)
+    w0 = np.sum((gy @ m0) * gx, axis=1)
+    w1 = np.sum((gy @ m1) * gx, axis=1)
     ok = w0 > min_mass * w0.max() if w0.max() > 0 else np.zeros(m, bool)
     if not ok.any():
         z = np.full(m, depth / 2.0)
