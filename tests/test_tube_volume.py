@@ -218,15 +218,15 @@ def test_validation(rt):
 
 
 def test_default_lattice_on_a_plume_scale_case(rt):
-    """The default lattice (4) on the bench's case at half the paper's grid (a vertical
-    plume and one bent towards the camera, 150 stations, fall-off 10 -> 30 cells):
-    map error 99th percentile under 0.35 cells (0.28 measured: the bends are twice as
-    sharp in cells as at the full grid), the frame within 0.5 % (3D relative L1)
-    of the float64 reference (the bench measures 0.16 cells and 0.05 % at the full grid)."""
+    """The default lattice (3) on the bench's case at half the paper's grid (a vertical
+    plume and one bent towards the camera, 150 stations, fall-off 5 -> 15 cells):
+    map error 99th percentile under 0.25 cells (0.17 measured: the bends are twice as
+    sharp in cells as at the full grid), the frame within 0.5 % (3D relative L1; 0.1 %
+    measured) of the float64 reference (the bench: 0.09 cells and 0.03 % at the full grid)."""
     from clfluid.bench.deform_volume import case_curves, case_fields
     from clfluid.deform.tube_volume import DEFAULT_LATTICE
 
-    assert DEFAULT_LATTICE == 4
+    assert DEFAULT_LATTICE == 3
     shape = (25, 50, 50)
     r, p, q = case_curves(shape, 150)
     h1, h2 = case_fields(shape, p, q, width=2.0)
@@ -234,6 +234,6 @@ def test_default_lattice_on_a_plume_scale_case(rt):
     v = VolumeTubeDeform(rt, shape)
     out, frac = v.frame(*_dev(rt, h1, h2), r, p, q, 0.5, inner=5.0, outer=15.0)
     err = np.linalg.norm(v.maps_xyz()[0] - m1, axis=-1)
-    assert np.percentile(err, 99) < 0.35, np.percentile(err, 99)
+    assert np.percentile(err, 99) < 0.25, np.percentile(err, 99)
     assert np.abs(out.get() - eo).sum() / np.abs(eo).sum() < 0.005
     assert frac == ef == 0.0

@@ -77,10 +77,17 @@ def bench_volume(rt, shape, lattices, *, m=STATIONS, repeats=9, numpy=True, t=0.
         t0 = time.perf_counter()
         expected, _, m1, _ = ref.volume_frame(h1, h2, r, p, q, t, **kw)
         numpy_ms = 1e3 * (time.perf_counter() - t0)
+    # the view-plane warp+blend of the same fields (kernels/warp.cl), as a yardstick of
+    # the machine's state in this run (1.5 ms at (100, 100, 50) on a quiet machine)
+    from clfluid.deform.warp import SliceWarp, cell_centres
+
+    sw = SliceWarp(rt)
+    ident = cla.to_device(rt.queue, cell_centres(nx, ny))
+    view_ms = _median_ms(rt, lambda: sw.warp_blend(d1, ident, d2, ident, t, out=out), repeats)
     rows = []
     for lat in lattices:
         v = VolumeTubeDeform(rt, shape, lattice=lat)
-        row = {"grid": [nx, ny, nz], "stations": m, "lattice": lat}
+        row = {"grid": [nx, ny, nz], "stations": m, "lattice": lat, "view_warp_blend_ms": view_ms}
         row["maps_ms"] = _median_ms(rt, lambda: v.maps(r, p, q, **kw), repeats)
         row["warp_blend_fold_ms"] = _median_ms(rt, lambda: v.warp_blend(d1, d2, t, out=out), repeats)
         row["frame_ms"] = _median_ms(rt, lambda: v.frame(d1, d2, r, p, q, t, out=out, **kw), repeats)
@@ -113,17 +120,20 @@ def main_volume(args) -> int:
         rows += bench_volume(rt, (nz, ny, nx), lattices, m=m, repeats=args.repeats)
     print(f"device: {rt.describe()['device']} ({rt.describe()['platform_version']})")
     head = (f"{'grid (nx,ny,nz)':>16} {'m':>4} {'lat':>3} {'maps':>7} {'warp+fold':>9} {'ms/frame':>9} "
-            f"{'Mcell/s':>8} {'NumPy ms':>9} {'ratio':>6} {'map p90':>8} {'map p99':>8} {'rel L1':>7}")
+            f"{'Mcell/s':>8} {'NumPy ms':>9} {'ratio':>6} {'map p90':>8} {'map p99':>8} {'rel L1':>7} {'2D w+b':>7}")
     print(head)
     print("-" * len(head))
     for r in rows:
         print(f"{str(tuple(r['grid'])):>16} {r['stations']:4d} {r['lattice']:3d} {r['maps_ms']:7.1f} "
               f"{r['warp_blend_fold_ms']:9.1f} {r['frame_ms']:9.1f} {r['mcell_s']:8.1f} "
               f"{r['numpy_frame_ms']:9.0f} {r['speedup']:6.0f} {r.get('map_err_p90', float('nan')):8.3f} "
-              f"{r.get('map_err_p99', float('nan')):8.3f} {r.get('frame_rel_l1', float('nan')):7.4f}")
+              f"{r.get('map_err_p99', float('nan')):8.3f} {r.get('frame_rel_l1', float('nan')):7.4f} "
+              f"{r['view_warp_blend_ms']:7.2f}")
     print("\nms are medians; ms/frame = both volume maps + the |J|-weighted warps, blend and fold count "
           "(VolumeTubeDeform.frame); NumPy = the float64 reference frame (clfluid.reference.tube_volume), "
-          "same run, once; map p90/p99 (cells) and rel L1 (3D, the frame): the lattice against that reference.")
+          "same run, once; map p90/p99 (cells) and rel L1 (3D, the frame): the lattice against that reference; "
+          "2D w+b = the view-plane warp_blend of the same fields (kernels/warp.cl), a yardstick of the machine's "
+          "load in this run (about 1.5 ms on a quiet machine).")
     if args.json:
         from clfluid.io.run_folder import write_json
         write_json(args.json, {"cases": rows, "device": rt.describe()})

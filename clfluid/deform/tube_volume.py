@@ -30,13 +30,14 @@ largest, up to several cells, on the medial surfaces where the nearest foot jump
 between branches of the curve and the exact map is discontinuous anyway), the nodes
 exact, and frames of smooth fields within 0.5-2.6 % (3D relative L1) of the reference;
 tests/test_tube_volume.py holds these tolerances.
-The default, ``lattice=4``, is what
-the paper's grid affords in time (``clfluid bench deform --space volume``: at
-(100, 100, 50), 150 stations, a plume bent towards the camera, fall-off 10 -> 30 cells,
-maps 410 / 85 / 39 / 18 ms at lattice 1 / 2 / 3 / 4 on the loaded 2-core machine)
-at an accuracy the smooth plume-scale maps allow: map error 0.07 cells at the 90th and
-0.16 at the 99th percentile, the frame within 0.05 % (3D relative L1) of the exact map's;
-0.28 cells and < 0.5 % at half that grid (tests). For sharp bends or a narrow fall-off
+The default, ``lattice=3``, is what the
+paper's grid affords in time with room to spare (``clfluid bench deform --space
+volume``: at (100, 100, 50), 150 stations, a plume bent towards the camera, fall-off
+10 -> 30 cells, the whole frame 73 / 29 / 23 ms at lattice 2 / 3 / 4 on the 2-core
+machine at about twice its quiet load; lattice 1 410 ms for the maps alone) at an
+accuracy the smooth plume-scale maps allow: map error 0.04 cells at the 90th and 0.09
+at the 99th percentile, the frame within 0.03 % (3D relative L1) of the exact map's;
+0.17 cells and 0.1 % at half that grid (tests). For sharp bends or a narrow fall-off
 (a few cells), pass ``lattice=1`` or 2. The Jacobian is taken from the interpolated map, so mass
 conservation and the fold count refer to the map actually used.
 
@@ -68,7 +69,7 @@ SMOKE_FRACTION = 1e-3
 #: candidate segments per barrier step of the foot search (kernels/tube_volume.cl)
 UNROLL = 4
 #: default cells between map nodes (see the module docstring, "Lattice")
-DEFAULT_LATTICE = 4
+DEFAULT_LATTICE = 3
 _SEG, _STA = 8, 24
 
 

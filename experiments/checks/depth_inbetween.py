@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     ap.add_argument("--wind", type=float, default=0.2, help="D2's final wind, m/s^2 (default 0.2)")
     ap.add_argument("--set", action="append", default=[], help="override for all three runs (repeatable)")
     ap.add_argument("--frames", default=None, help="frames to check, comma separated (default: 1/3, 1/2, 3/4, last)")
-    ap.add_argument("--lattice", type=int, default=4)
+    ap.add_argument("--lattice", type=int, default=4, help="map lattice step (default 4, as measured in docs/deformation-3d.md)")
     args = ap.parse_args(argv)
 
     import pyopencl.array as cla
