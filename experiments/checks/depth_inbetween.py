@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     ap.add_argument("--wind", type=float, default=0.2, help="D2's final wind, m/s^2 (default 0.2)")
     ap.add_argument("--set", action="append", default=[], help="override for all three runs (repeatable)")
     ap.add_argument("--frames", default=None, help="frames to check, comma separated (default: 1/3, 1/2, 3/4, last)")
-    ap.add_argument("--lattice", type=int, default=4, help="map lattice step (default 4, as measured in docs/deformation-3d.md)")
+    ap.add_argument("--lattice", type=int, default=None, help="map lattice step (default: VolumeTubeDeform's)")
     args = ap.parse_args(argv)
 
     import pyopencl.array as cla
@@ -49,10 +49,11 @@ def main(argv=None) -> int:
     from clfluid.cl import get_runtime
     from clfluid.deform import centre_line
     from clfluid.deform.depth_curve import DepthCurve
-    from clfluid.deform.tube_volume import VolumeTubeDeform
+    from clfluid.deform.tube_volume import DEFAULT_LATTICE, VolumeTubeDeform
     from clfluid.io.frames import list_frames, read_frame
 
     out = Path(args.out)
+    lattice = DEFAULT_LATTICE if args.lattice is None else args.lattice
     runs = {"calm": 0.0, "windy": args.wind, "reference": args.wind / 2}
     for name, end in runs.items():
         simulate(out / name, end, args.set)
@@ -69,7 +70,7 @@ def main(argv=None) -> int:
         dev = [cla.to_device(rt.queue, d) for d in (d1, d2)]
         m = max(16, shape[1])
         p, q = (dc.lift(x, centre_line.resample(centre_line.extract(d, axis="y"), m)) for x, d in zip(dev, (d1, d2)))
-        vt = VolumeTubeDeform(rt, shape, lattice=args.lattice)
+        vt = VolumeTubeDeform(rt, shape, lattice=lattice)
         fall = dict(inner=shape[2] / 8, outer=shape[2] / 2.4)
         tube, fold = vt.frame(dev[0], dev[1], 0.5 * (p + q), p, q, 0.5, **fall)
         tube = tube.get()
@@ -91,7 +92,7 @@ def main(argv=None) -> int:
               f"without depth {row['tube_without_depth']:.3f}, cross-fade {row['cross_fade']:.3f} "
               f"(fold {fold:.4f}); z centroid calm {zc(d1):.2f} windy {zc(d2):.2f} reference {zc(dr):.2f} "
               f"tube {zc(tube):.2f}")
-    (out / "results.json").write_text(json.dumps({"frames": rows, "lattice": args.lattice, "wind": args.wind}, indent=1))
+    (out / "results.json").write_text(json.dumps({"frames": rows, "lattice": lattice, "wind": args.wind}, indent=1))
     return 0
 
 
