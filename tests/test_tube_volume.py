@@ -237,3 +237,21 @@ def test_default_lattice_on_a_plume_scale_case(rt):
     assert np.percentile(err, 99) < 0.25, np.percentile(err, 99)
     assert np.abs(out.get() - eo).sum() / np.abs(eo).sum() < 0.005
     assert frac == ef == 0.0
+
+
+@pytest.mark.parametrize("res", AWKWARD)
+@pytest.mark.parametrize("lattice", [2, 3])
+def test_upsampling_is_the_trilinear_interpolation_of_the_nodes(rt, res, lattice):
+    """upsample_x/y/z against NumPy: the node maps (kernel output, checked against the
+    reference above) interpolated linearly along z, y and x between node cells
+    0, L, 2L, ... and the last cell."""
+    nx, ny, nz = res
+    r, p, q = _curves(nx, ny, nz)
+    v = VolumeTubeDeform(rt, (nz, ny, nx), lattice=lattice)
+    v.maps(r, p, q, inner=2.0, outer=7.0)
+    nodes = v._node1.get().astype(np.float64)            # (3, nnz, nny, nnx)
+    for axis, n in zip((1, 2, 3), (nz, ny, nx)):
+        cells = np.minimum(np.arange(nodes.shape[axis]) * lattice, n - 1)
+        nodes = np.apply_along_axis(lambda col: np.interp(np.arange(n), cells, col), axis, nodes)
+    assert_close(v.map1.get(), nodes, rtol=0, atol=2e-5, name="upsampled map1")
+    assert v.nodes == tuple(-(-(n - 1) // lattice) + 1 for n in (nz, ny, nx))
