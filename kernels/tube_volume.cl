@@ -33,15 +33,17 @@
  *                   smoke-carrying cells and of folded ones among them.
  *
  * Exact pruning of the foot search (the cost: ~200 segments x 500 000 cells at the
- * paper's grid). For a tile (an axis-aligned box B of cell centres, centre c, half
- * diagonal R) and a segment s:
- *   upper bound  U = min_s max_{corners v of B} d(v, s): the distance to a segment (or
- *                ray) is convex in the point, so its maximum over B is at a corner, and
- *                every cell of B has a foot within U;
+ * paper's grid). For a tile (the axis-aligned box B of its nodes' positions, centre
+ * c, half diagonal R) and a segment s:
+ *   upper bound  U = min_s d(c, s) + R: every node of B is within R of c, so within U
+ *                of its nearest segment. (The tighter min_s max_{corners} d(v, s) --
+ *                the distance to a segment is convex, so its maximum over B is at a
+ *                corner -- is kept under -DCORNER_BOUND: 8x the work in tube_tiles
+ *                for 77 against 81 surviving segments per node at lattice 2.)
  *   lower bound  L_s = max(d(c, s) - R, gap(B, AABB(s))), AABB(s) the bounding box of
  *                segment s (not used for the two end rays, which are unbounded).
- * A segment with L_s > U cannot be the nearest for any cell of B (it is farther than U
- * from every cell, and some segment is within U), so dropping it changes nothing, ties
+ * A segment with L_s > U cannot be the nearest for any node of B (it is farther than U
+ * from every node, and some segment is within U), so dropping it changes nothing, ties
  * included: the candidate list keeps the ascending segment order and the search keeps
  * the first minimum, as clfluid.reference.tube.foot_points does ("ties go to the
  * lowest k"). The comparison gets a margin (U (1 + 1e-5) + 1e-3 cells) so float
@@ -428,7 +430,7 @@ INLINE float trilinear(const __global float *restrict f, const float px, const f
     return LERP(b0, b1, tz);
 }
 
-/* det of the Jacobian of map (nz, ny, nx, 3) at cell (i, j, k): column a holds the
+/* det of the Jacobian of map (3, nz, ny, nx) at cell (i, j, k): column a holds the
  * derivatives along axis a, (f[hi] - f[lo]) / (hi - lo) with hi, lo the neighbours
  * clamped to the grid (central inside, one-sided on the faces: numpy.gradient). The
  * identity map gives exactly 1 (differences of cell centres are exact). */

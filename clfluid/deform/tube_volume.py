@@ -62,7 +62,7 @@ from clfluid.deform.warp import split_groups
 from clfluid.sim.validate import check_distinct, check_field, check_fraction
 
 _INT32_MAX = 2**31 - 1
-#: tile of the foot-search pruning = work-group of ``tube_maps`` (x, y, z), cells
+#: tile of the foot-search pruning = work-group of ``tube_foot`` (x, y, z), lattice nodes
 TILE = (8, 4, 4)
 #: a smoke-carrying cell holds more than this fraction of the frame's maximum
 SMOKE_FRACTION = 1e-3
