@@ -38,8 +38,8 @@
  *   upper bound  U = min_s d(c, s) + R: every node of B is within R of c, so within U
  *                of its nearest segment. (The tighter min_s max_{corners} d(v, s) --
  *                the distance to a segment is convex, so its maximum over B is at a
- *                corner -- is kept under -DCORNER_BOUND: 8x the work in tube_tiles
- *                for 77 against 81 surviving segments per node at lattice 2.)
+ *                corner -- measured 8x the work in tube_tiles for 77 against 81
+ *                surviving segments per node at lattice 2, so it is not used.)
  *   lower bound  L_s = max(d(c, s) - R, gap(B, AABB(s))), AABB(s) the bounding box of
  *                segment s (not used for the two end rays, which are unbounded).
  * A segment with L_s > U cannot be the nearest for any node of B (it is farther than U
@@ -177,26 +177,10 @@ __kernel void tube_tiles(__global const float *restrict seg, const int m, const 
     const float hx = 0.5f * (xhi - xlo), hy = 0.5f * (yhi - ylo), hz = 0.5f * (zhi - zlo);
     const float rad = sqrt(hx * hx + hy * hy + hz * hz);
     float u;
-#ifdef CORNER_BOUND
-    /* U^2 = min over segments of the max over the 8 corners */
-    float u2 = BIG;
-    for (int s = 0; s < m - 1; ++s) {
-        float worst = 0.0f;
-        for (int c = 0; c < 8; ++c) {
-            const float px = (c & 1) ? xhi : xlo;
-            const float py = (c & 2) ? yhi : ylo;
-            const float pz = (c & 4) ? zhi : zlo;
-            worst = MAXF(worst, seg_d2(px, py, pz, seg, s, m, &u));
-        }
-        u2 = MINF(u2, worst);
-    }
-    const float bound = sqrt(u2) * (1.0f + 1e-5f) + 1e-3f;
-#else
     float u2 = BIG;
     for (int s = 0; s < m - 1; ++s)
         u2 = MINF(u2, seg_d2(cx, cy, cz, seg, s, m, &u));
     const float bound = (sqrt(u2) + rad) * (1.0f + 1e-5f) + 1e-3f;
-#endif
     __global int *list = cand + t * CAND_STRIDE(m);
     int n = 0;
     for (int s = 0; s < m - 1; ++s) {

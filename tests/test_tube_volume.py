@@ -255,3 +255,21 @@ def test_upsampling_is_the_trilinear_interpolation_of_the_nodes(rt, res, lattice
         nodes = np.apply_along_axis(lambda col: np.interp(np.arange(n), cells, col), axis, nodes)
     assert_close(v.map1.get(), nodes, rtol=0, atol=2e-5, name="upsampled map1")
     assert v.nodes == tuple(-(-(n - 1) // lattice) + 1 for n in (nz, ny, nx))
+
+
+@pytest.mark.parametrize("res", AWKWARD)
+def test_tile_pruning_keeps_the_nearest_segment(rt, res):
+    """tube_tiles drops segments (a long wiggly curve, 80 stations), yet every node's
+    foot distance is the brute-force minimum over all segments (reference.tube.foot_points)."""
+    nx, ny, nz = res
+    m = 80
+    s = np.linspace(0.0, 1.0, m)
+    r = np.stack([0.5 * nx + 0.3 * nx * np.sin(6 * s), 0.05 * ny + 0.9 * ny * s,
+                  0.5 * nz + 0.3 * nz * np.cos(5 * s)], 1)
+    v = VolumeTubeDeform(rt, (nz, ny, nx), lattice=1)
+    v.maps(r, r + 1.0, r - 1.0)
+    ncand = v._ncand.get()
+    assert ncand.min() < m - 1                      # the pruning really prunes
+    pts = cell_centres_3d((nz, ny, nx)).reshape(-1, 3).astype(np.float64)
+    _, _, d2 = ref_tube.foot_points(pts, r)
+    assert_close(v._fd2.get(), d2, rtol=1e-4, atol=1e-4, name="foot distance^2")
