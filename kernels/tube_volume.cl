@@ -5,8 +5,8 @@
  *   out = (1 - t) |J1| D1(phi1) + t |J2| D2(phi2)
  *
  * phi1 (phi2) maps every output cell centre x to its source position in D1 (D2): the
- * nearest foot point of x on the target curve r (a polyline whose end segments continue
- * as rays) gives a station sigma = k + u and an offset o = x - F_r; the source position
+ * nearest foot point of x on the target curve r (a polyline; with `rays` its end
+ * segments continue as rays) gives a station sigma = k + u and an offset o = x - F_r; the source position
  * is F_p + lam Q (o_t + scale o_n) + (1 - lam) o at the same station of the source curve
  * p (q for phi2), Q the minimal rotation from r's tangent to p's, lam the far-field
  * fall-off (1 near the curve, 0 beyond `outer`). The two maps share r, so ONE foot
@@ -41,7 +41,8 @@
  *                corner -- measured 8x the work in tube_tiles for 77 against 81
  *                surviving segments per node at lattice 2, so it is not used.)
  *   lower bound  L_s = max(d(c, s) - R, gap(B, AABB(s))), AABB(s) the bounding box of
- *                segment s (not used for the two end rays, which are unbounded).
+ *                segment s (not used for the two end rays, which are unbounded, when
+ *                rays are on).
  * A segment with L_s > U cannot be the nearest for any node of B (it is farther than U
  * from every node, and some segment is within U), so dropping it changes nothing, ties
  * included: the candidate list keeps the ascending segment order and the search keeps
@@ -109,11 +110,12 @@
                     * scale_p, scale_q, inner, outer, pad (2) */
 
 /* Squared distance from point (px, py, pz) to segment k of a polyline with m stations,
- * the first segment continuing as a ray before its start (u < 0 allowed) and the last
- * after its end (u > 1); *uu gets the parameter u of the foot. */
+ * u clamped to [0, 1]; with rays != 0 the first segment continues as a ray before its
+ * start (u < 0 allowed) and the last after its end (u > 1). *uu gets the parameter u
+ * of the foot. */
 INLINE float seg_d2(const float px, const float py, const float pz,
                     const __global float *restrict seg, const int k, const int m,
-                    float *uu)
+                    const int rays, float *uu)
 {
     const __global float *s = seg + SEG * k;
     const float ex = s[3], ey = s[4], ez = s[5];
@@ -122,8 +124,8 @@ INLINE float seg_d2(const float px, const float py, const float pz,
     const float dy = CHAIN(py, dx) - s[1];
     const float dz = CHAIN(pz, dy) - s[2];
     float u = (dx * ex + dy * ey + dz * ez) * s[6];
-    const float lo = k == 0 ? -BIG : 0.0f;
-    const float hi = k == m - 2 ? BIG : 1.0f;
+    const float lo = rays && k == 0 ? -BIG : 0.0f;
+    const float hi = rays && k == m - 2 ? BIG : 1.0f;
     u = u < lo ? lo : (u > hi ? hi : u);
     const float rx = dx - u * ex;
     const float ry = CHAIN(dy, rx) - u * ey;
@@ -162,7 +164,7 @@ INLINE float gap(const float alo, const float ahi, const float blo, const float 
 __kernel void tube_tiles(__global const float *restrict seg, const int m, const int nx,
                          const int ny, const int nz, const int nnx,
                          const int nny, const int nnz, const int ntx, const int nty,
-                         const int ntz, __global int *restrict cand,
+                         const int ntz, const int rays, __global int *restrict cand,
                          __global int *restrict ncand)
 {
     const int t = get_global_id(0);
@@ -179,13 +181,13 @@ __kernel void tube_tiles(__global const float *restrict seg, const int m, const 
     float u;
     float u2 = BIG;
     for (int s = 0; s < m - 1; ++s)
-        u2 = MINF(u2, seg_d2(cx, cy, cz, seg, s, m, &u));
+        u2 = MINF(u2, seg_d2(cx, cy, cz, seg, s, m, rays, &u));
     const float bound = (sqrt(u2) + rad) * (1.0f + 1e-5f) + 1e-3f;
     __global int *list = cand + t * CAND_STRIDE(m);
     int n = 0;
     for (int s = 0; s < m - 1; ++s) {
-        float low = sqrt(seg_d2(cx, cy, cz, seg, s, m, &u)) - rad;
-        if (s > 0 && s < m - 2) {
+        float low = sqrt(seg_d2(cx, cy, cz, seg, s, m, rays, &u)) - rad;
+        if (!rays || (s > 0 && s < m - 2)) {
             const __global float *g = seg + SEG * s;
             const float ax = g[0], ay = g[1], az = g[2];
             const float bx = ax + g[3], by = ay + g[4], bz = az + g[5];
@@ -275,7 +277,7 @@ INLINE void source_position(const __global float *st0, const __global float *st1
 __kernel void tube_foot(__global const float *restrict seg, __global const int *restrict cand,
                         __global const int *restrict ncand, const int m, const int nx,
                         const int ny, const int nz, const int nnx, const int nny,
-                        const int nnz, const int ntx, const int nty,
+                        const int nnz, const int ntx, const int nty, const int rays,
                         __global int *restrict fk, __global float *restrict fu,
                         __global float *restrict fd2)
 {
@@ -293,7 +295,7 @@ __kernel void tube_foot(__global const float *restrict seg, __global const int *
         for (int e = 0; e < UNROLL; ++e) {
             const int s = list[c + e];
             float u;
-            const float d2 = seg_d2(px, py, pz, seg, s, m, &u);
+            const float d2 = seg_d2(px, py, pz, seg, s, m, rays, &u);
             const int better = d2 < best;
             best = better ? d2 : best;
             bk = better ? s : bk;

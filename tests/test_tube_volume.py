@@ -13,6 +13,10 @@ from clfluid.testing import assert_close
 from tests.conftest import AWKWARD
 from tests.test_depth_curve import _tube
 
+#: the reference's rays setting to compare against: False (the default of both) where
+#: clfluid.reference.tube has the option, else True (its only behaviour then)
+REF_RAYS = not ref.HAS_RAYS_OPTION
+
 
 def _curves(nx, ny, nz, m=12):
     """A target curve rising through the grid and two bent, shifted sources."""
@@ -29,10 +33,13 @@ def _dev(rt, *arrays):
 
 @pytest.mark.parametrize("res", AWKWARD)
 @pytest.mark.parametrize("falloff", [False, True])
-def test_exact_lattice_matches_reference(rt, rng, res, falloff):
+@pytest.mark.parametrize("rays", [False, True])
+def test_exact_lattice_matches_reference(rt, rng, res, falloff, rays):
+    if not rays and not ref.HAS_RAYS_OPTION:
+        pytest.skip("this clfluid.reference.tube has no rays=False (added on main)")
     nx, ny, nz = res
     r, p, q = _curves(nx, ny, nz)
-    kw = dict(scale_p=np.linspace(0.8, 1.3, len(r)), scale_q=1.2)
+    kw = dict(scale_p=np.linspace(0.8, 1.3, len(r)), scale_q=1.2, rays=rays)
     if falloff:
         kw.update(inner=2.0, outer=np.linspace(5.0, 9.0, len(r)))
     d1, d2 = rng.random((nz, ny, nx)), rng.random((nz, ny, nx))
@@ -66,9 +73,9 @@ def test_lattice_2_within_its_stated_tolerance(rt, rng, res):
     nx, ny, nz = res
     r, p, q = _curves(nx, ny, nz)
     d1, d2 = (gaussian_filter(rng.random((nz, ny, nx)), 2.0, mode="nearest") for _ in range(2))
-    eo, _, m1, m2 = ref.volume_frame(d1, d2, r, p, q, 0.5, inner=3.0, outer=8.0)
+    eo, _, m1, m2 = ref.volume_frame(d1, d2, r, p, q, 0.5, inner=3.0, outer=8.0, rays=REF_RAYS)
     v = VolumeTubeDeform(rt, (nz, ny, nx), lattice=2)
-    out, _ = v.frame(*_dev(rt, d1, d2), r, p, q, 0.5, inner=3.0, outer=8.0)
+    out, _ = v.frame(*_dev(rt, d1, d2), r, p, q, 0.5, inner=3.0, outer=8.0, rays=REF_RAYS)
     a, b = v.maps_xyz()
     for got, want in ((a, m1), (b, m2)):
         err = np.linalg.norm(got - want, axis=-1)
@@ -230,9 +237,9 @@ def test_default_lattice_on_a_plume_scale_case(rt):
     shape = (25, 50, 50)
     r, p, q = case_curves(shape, 150)
     h1, h2 = case_fields(shape, p, q, width=2.0)
-    eo, ef, m1, _ = ref.volume_frame(h1, h2, r, p, q, 0.5, inner=5.0, outer=15.0)
+    eo, ef, m1, _ = ref.volume_frame(h1, h2, r, p, q, 0.5, inner=5.0, outer=15.0, rays=REF_RAYS)
     v = VolumeTubeDeform(rt, shape)
-    out, frac = v.frame(*_dev(rt, h1, h2), r, p, q, 0.5, inner=5.0, outer=15.0)
+    out, frac = v.frame(*_dev(rt, h1, h2), r, p, q, 0.5, inner=5.0, outer=15.0, rays=REF_RAYS)
     err = np.linalg.norm(v.maps_xyz()[0] - m1, axis=-1)
     assert np.percentile(err, 99) < 0.25, np.percentile(err, 99)
     assert np.abs(out.get() - eo).sum() / np.abs(eo).sum() < 0.005
@@ -257,19 +264,35 @@ def test_upsampling_is_the_trilinear_interpolation_of_the_nodes(rt, res, lattice
     assert v.nodes == tuple(-(-(n - 1) // lattice) + 1 for n in (nz, ny, nx))
 
 
+def _brute_foot_d2(x, r, rays):
+    """Squared distance of points x (N, 3) to the polyline r (its end segments as rays
+    if ``rays``), by trying every segment: independent of the kernel and the reference."""
+    best = np.full(len(x), np.inf)
+    m = len(r)
+    for k in range(m - 1):
+        a, e = r[k], r[k + 1] - r[k]
+        u = (x - a) @ e / (e @ e)
+        u = np.clip(u, -np.inf if (rays and k == 0) else 0.0, np.inf if (rays and k == m - 2) else 1.0)
+        best = np.minimum(best, np.sum((x - a - u[:, None] * e) ** 2, axis=1))
+    return best
+
+
 @pytest.mark.parametrize("res", AWKWARD)
-def test_tile_pruning_keeps_the_nearest_segment(rt, res):
+@pytest.mark.parametrize("rays", [False, True])
+def test_tile_pruning_keeps_the_nearest_segment(rt, res, rays):
     """tube_tiles drops segments (a long wiggly curve, 80 stations), yet every node's
-    foot distance is the brute-force minimum over all segments (reference.tube.foot_points)."""
+    foot distance is the brute-force minimum over all segments."""
     nx, ny, nz = res
     m = 80
     s = np.linspace(0.0, 1.0, m)
     r = np.stack([0.5 * nx + 0.3 * nx * np.sin(6 * s), 0.05 * ny + 0.9 * ny * s,
                   0.5 * nz + 0.3 * nz * np.cos(5 * s)], 1)
     v = VolumeTubeDeform(rt, (nz, ny, nx), lattice=1)
-    v.maps(r, r + 1.0, r - 1.0)
+    v.maps(r, r + 1.0, r - 1.0, rays=rays)
     ncand = v._ncand.get()
     assert ncand.min() < m - 1                      # the pruning really prunes
     pts = cell_centres_3d((nz, ny, nx)).reshape(-1, 3).astype(np.float64)
-    _, _, d2 = ref_tube.foot_points(pts, r)
-    assert_close(v._fd2.get(), d2, rtol=1e-4, atol=1e-4, name="foot distance^2")
+    assert_close(v._fd2.get(), _brute_foot_d2(pts, r, rays), rtol=1e-4, atol=1e-4, name="foot distance^2")
+    if ref.HAS_RAYS_OPTION or rays:
+        _, _, d2 = ref.foot_points(pts, r, rays)
+        assert_close(v._fd2.get(), d2, rtol=1e-4, atol=1e-4, name="foot distance^2 (reference)")

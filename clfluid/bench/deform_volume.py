@@ -70,7 +70,8 @@ def bench_volume(rt, shape, lattices, *, m=STATIONS, repeats=9, numpy=True, t=0.
     h1, h2 = case_fields(shape, p, q)
     d1, d2 = cla.to_device(rt.queue, h1), cla.to_device(rt.queue, h2)
     out = cla.empty_like(d1)
-    kw = dict(inner=10.0, outer=30.0)
+    # rays=False (both defaults) where the reference has the option, else its rays
+    kw = dict(inner=10.0, outer=30.0, rays=not ref.HAS_RAYS_OPTION)
     expected = None
     numpy_ms = float("nan")
     if numpy:

@@ -192,7 +192,7 @@ class VolumeTubeDeform:
 
     # ------------------------------------------------------------------ maps ----
     def maps(self, r, p, q, *, scale_p=None, scale_q=None, inner=None, outer=None,
-             need=(True, True)):
+             rays=False, need=(True, True)):
         """Both backward maps into :attr:`map1`, :attr:`map2`.
 
         Parameters
@@ -206,6 +206,10 @@ class VolumeTubeDeform:
             Far-field fall-off: the tube rule within ``inner`` of ``r``, a translation
             beyond ``outer`` (``0 <= inner <= outer``). Both or neither (None: the tube
             rule everywhere).
+        rays : bool
+            Continue the end segments of ``r`` as rays (``clfluid.reference.tube``'s
+            ``rays``); False (default, as the reference's default): the foot of a point
+            beyond an end is the end station.
         need : (bool, bool)
             Which maps are used; an unneeded one is not evaluated (left as the
             identity).
@@ -263,12 +267,12 @@ class VolumeTubeDeform:
         L = self.lattice
         ntx, nty, ntz = self.tiles
         self.k.tube_tiles(queue, (n_tiles,), work_group((n_tiles,), cap=64), seg_d.data, m,
-                          nx, ny, nz, nnx, nny, nnz, ntx, nty, ntz,
+                          nx, ny, nz, nnx, nny, nnz, ntx, nty, ntz, int(bool(rays)),
                           self._cand.data, self._ncand.data)
         tx, ty, tz = TILE
         self.k.tube_foot(queue, (ntx * tx, nty * ty, ntz * tz), TILE, seg_d.data,
                          self._cand.data, self._ncand.data, m, nx, ny, nz, nnx, nny, nnz,
-                         ntx, nty, self._fk.data, self._fu.data, self._fd2.data)
+                         ntx, nty, int(bool(rays)), self._fk.data, self._fu.data, self._fd2.data)
         n1, n2 = (self.map1, self.map2) if L == 1 else (self._node1, self._node2)
         g = (nnx, nny, nnz)
         self.k.tube_eval(queue, g, split_groups(g), sta_d.data, self._fk.data, self._fu.data,
@@ -356,7 +360,7 @@ class VolumeTubeDeform:
 
     # ------------------------------------------------------------------ frame ----
     def frame(self, d1, d2, r, p, q, t, *, scale_p=None, scale_q=None, inner=None,
-              outer=None, conserve_mass=True, out=None):
+              outer=None, rays=False, conserve_mass=True, out=None):
         """One in-between frame: :meth:`maps` then :meth:`warp_blend`.
 
         Parameters
@@ -367,7 +371,7 @@ class VolumeTubeDeform:
             The in-between's centre curve and the inputs' (same stations).
         t : float in [0, 1]
             Blend weight of input 2.
-        scale_p, scale_q, inner, outer :
+        scale_p, scale_q, inner, outer, rays :
             As in :meth:`maps`.
         conserve_mass : bool
             ``|det J|`` weighting (default True).
@@ -382,7 +386,7 @@ class VolumeTubeDeform:
         check_field("d2", d2, self.shape)
         t = check_fraction("t", t)
         self.maps(r, p, q, scale_p=scale_p, scale_q=scale_q, inner=inner, outer=outer,
-                  need=(t != 1.0, t != 0.0))
+                  rays=rays, need=(t != 1.0, t != 0.0))
         return self.warp_blend(d1, d2, t, conserve_mass=conserve_mass, out=out)
 
 
