@@ -43,7 +43,7 @@ def test_bench_deform_prints_map_warp_blend_and_the_numpy_ratio(tmp_path):
 
 def test_bench_deform_volume_prints_ms_per_frame_and_the_numpy_ratio(tmp_path):
     out = tmp_path / "volume.json"
-    res = subprocess.run([sys.executable, "-m", "clfluid", "bench", "deform", "--space", "volume",
+    res = subprocess.run([sys.executable, "-m", "clfluid.bench.deform_volume",
                           "--resolution", "20,16,8", "--points", "12", "--lattice", "1", "--lattice", "2",
                           "--repeats", "2", "--json", str(out)],
                          cwd=REPO, capture_output=True, text=True, timeout=300)

@@ -1,4 +1,4 @@
-"""``clfluid bench deform --space volume``: the volume tube deformation per output frame.
+"""Benchmark of the volume tube deformation per output frame.
 
 For each grid and lattice step: both volume maps (tile pruning, foot search, map
 formula, upsampling), the |det J|-weighted trilinear warps, blend and fold count
@@ -9,6 +9,11 @@ takes seconds), and the lattice's accuracy against it (90th/99th percentile of t
 map error, 3D relative L1 of the frame). The case: two smoke tubes, a vertical plume
 and one bent towards the camera (-z) and downwind (+x), ``m`` stations each, the
 target their mean (t = 0.5), fall-off 10 -> 30 cells.
+
+Run it as ``python -m clfluid.bench.deform_volume [--resolution NX,NY,NZ] [--lattice L]
+[--points M] [--repeats N] [--json FILE]``, or through ``clfluid bench deform --space
+volume`` where the CLI's ``deform`` parser has :func:`add_arguments` (``--space``,
+``--lattice``).
 """
 
 from __future__ import annotations
@@ -106,6 +111,15 @@ def bench_volume(rt, shape, lattices, *, m=STATIONS, repeats=9, numpy=True, t=0.
     return rows
 
 
+def add_arguments(parser):
+    """``--space`` and ``--lattice`` for ``clfluid bench deform``'s parser."""
+    parser.add_argument("--space", choices=["view", "volume"], default="view",
+                        help="view (the paper's view-plane maps, default) or volume (the 3D tube "
+                             "deformation; --points then sets the stations per curve, default 150)")
+    parser.add_argument("--lattice", type=int, action="append", default=None, metavar="L",
+                        help="--space volume: lattice step(s) of the maps, repeatable (default: 1, 2 and 3)")
+
+
 def main_volume(args) -> int:
     from clfluid.cl import get_runtime
 
@@ -139,3 +153,24 @@ def main_volume(args) -> int:
         from clfluid.io.run_folder import write_json
         write_json(args.json, {"cases": rows, "device": rt.describe()})
     return 0
+
+
+def _parser():
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m clfluid.bench.deform_volume", description=__doc__.splitlines()[0])
+    ap.add_argument("--resolution", action="append", default=None, metavar="NX,NY,NZ",
+                    help="grid(s), repeatable (default 100,100,50)")
+    ap.add_argument("--points", type=int, action="append", default=None, metavar="M",
+                    help="stations per curve (default 150)")
+    ap.add_argument("--repeats", type=int, default=9, help="timed repeats per case (default 9)")
+    ap.add_argument("--json", default=None, help="also write the results to this JSON file")
+    ap.add_argument("--device", default=None, help="OpenCL device (default: $CLFLUID_DEVICE, else PoCL CPU)")
+    add_arguments(ap)
+    return ap
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main_volume(_parser().parse_args()))

@@ -99,11 +99,6 @@ def _parser():
     b.add_argument("--points", type=int, action="append", default=None, metavar="N",
                    help="deform: control points per line (default: 32, 64 and 128)")
     b.add_argument("--repeats", type=int, default=9, help="deform: timed repeats per case (default 9)")
-    b.add_argument("--space", choices=["view", "volume"], default="view",
-                   help="deform: view (the paper's view-plane maps, default) or volume (the 3D tube "
-                        "deformation; --points then sets the stations per curve, default 150)")
-    b.add_argument("--lattice", type=int, action="append", default=None, metavar="L",
-                   help="deform --space volume: lattice step(s) of the maps (default: 1, 2 and 3)")
     b.add_argument("--image", default=None, metavar="N|WxH", help="render: image size (default 512)")
     b.add_argument("--json", default=None, help="also write the results to this JSON file")
     _add_device(b)
