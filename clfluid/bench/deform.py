@@ -167,6 +167,10 @@ def _print_tube(rows):
 def main(args) -> int:
     from clfluid.cl import get_runtime
 
+    if getattr(args, "space", "view") == "volume":
+        from clfluid.bench.deform_volume import main_volume
+        return main_volume(args)
+
     rt = get_runtime(args.device)
     grids = GRIDS
     if args.resolution:
