@@ -10,7 +10,8 @@ name: validation
 description: >
   Interpolations at t = 0.5 scored against held-out simulations of the in-between parameter:
   the wind family (constant inflow 0 / 0.3 / 0.6 m/s) in the paper's box and in one 1.8x
-  wider and taller that keeps its smoke, and the locomotive (0.2 / 0.3 / 0.4 m/s).
+  wider and taller that keeps its smoke, a wind blowing towards the camera (0 / 0.1 / 0.2
+  m/s^2), and the locomotive (0.2 / 0.3 / 0.4 m/s).
 stages:
   # --- wind: 0 and 0.6 m/s interpolated, 0.3 m/s held out ---------------------------------
   wind_calm:
@@ -93,6 +94,53 @@ stages:
       windows_at: 180
       labels: {wide_interp: "interpolation (default)", wide_interp_paper: "interpolation (paper setting)"}
 
+  # --- depth motion: a wind blowing towards the camera, ramping to 0 / 0.1 / 0.2 m/s^2 ------
+  # (a view-plane map cannot see the plume bend in depth; deformation.space: volume can)
+  depth_calm:
+    kind: simulate
+    description: depth-wind D1, no wind
+    config: simulations/depth_wind.yaml
+    set: {wind.strength.end: 0.0}
+  depth_mid:
+    kind: simulate
+    description: depth-wind reference (held out), wind ramping to 0.1 m/s^2 towards the camera
+    config: simulations/depth_wind.yaml
+    set: {wind.strength.end: 0.1}
+  depth_windy:
+    kind: simulate
+    description: depth-wind D2, wind ramping to 0.2 m/s^2 towards the camera
+    config: simulations/depth_wind.yaml
+    set: {wind.strength.end: 0.2}
+  depth_interp_volume:
+    kind: interpolate
+    description: the default settings with deformation.space volume (3D curves, the volume tube map), t = 0.5
+    config: interpolations/wind_smoke.yaml
+    inputs: {first: depth_calm, second: depth_windy}
+    set: {t: {kind: constant, value: 0.5}, deformation.space: volume}
+  depth_interp:
+    kind: interpolate
+    description: the interpolation config's own settings (view plane), t = 0.5
+    config: interpolations/wind_smoke.yaml
+    inputs: {first: depth_calm, second: depth_windy}
+    set: {t: {kind: constant, value: 0.5}}
+  depth_interp_paper:
+    kind: interpolate
+    description: the paper's setting, t = 0.5
+    config: interpolations/wind_smoke_paper.yaml
+    inputs: {first: depth_calm, second: depth_windy}
+    set: {t: {kind: constant, value: 0.5}}
+  depth_validate:
+    kind: validate
+    description: the depth-wind interpolations against the 0.1 m/s^2 simulation
+    inputs: {first: depth_calm, second: depth_windy, reference: depth_mid,
+             interpolation: [depth_interp_volume, depth_interp, depth_interp_paper]}
+    options:
+      title: "depth wind 0 and 0.2 m/s^2 at t = 0.5 vs 0.1 m/s^2"
+      windows: {early: [30, 75], late: [30, 177]}
+      windows_at: 180
+      labels: {depth_interp_volume: "interpolation (space: volume)", depth_interp: "interpolation (default, view plane)",
+               depth_interp_paper: "interpolation (paper setting)"}
+
   # --- locomotive: 0.2 and 0.4 m/s interpolated, 0.3 m/s held out --------------------------
   loco_slow:
     kind: simulate
@@ -135,7 +183,7 @@ stages:
     kind: figure
     figure: validation
     description: per case D1, D2, reference, interpolation, cross-fade, difference, and image L1 over frames
-    inputs: {cases: [wind_validate, wide_validate, loco_validate]}
+    inputs: {cases: [wind_validate, wide_validate, depth_validate, loco_validate]}
     options: {frame: 0.75}
 quick:
   simulate.grid.resolution: [48, 48, 24]

@@ -47,7 +47,7 @@ def _config(tmp_path, a, b, per_frame=True, method="mls", **extra):
     auto = METHODS[method] % str(per_frame).lower()
     text = (f"name: pipe\ninputs: {{first: {a}, second: {b}}}\n"
             f"centre_lines: {{first: auto, second: auto, control_points: 8, auto: {auto}}}\n"
-            f"deformation: {{method: {method}}}\n"
+            f"deformation: {extra.pop('deformation', f'{{method: {method}}}')}\n"
             "t: {kind: ramp, start: 0.0, end: 1.0}\n"
             "speed: {mode: paper, v1: 2.0, v2: 1.0}\n")   # fractional frames of the first input
     for k, v in extra.items():
@@ -293,3 +293,24 @@ def test_hand_given_lines_drive_the_tube_deformation_with_widths_measured_in_the
     assert 1.0 < np.median(first[0]["width"]) < 2.0
     np.testing.assert_allclose(np.asarray(second[5]["points"])[0], [4.5, 0.5], atol=1e-3)
     assert rec["diagnostics"]["max_fold_fraction"] == 0.0
+
+
+def test_volume_space_matches_the_view_plane_for_smoke_without_depth_motion(rt, tmp_path, inputs):
+    """The inputs' plumes do not move in depth: the volume tube map, on 3D curves lifted
+    by the smoke's depth, gives nearly the view-plane tube's frames, without folds."""
+    got = {}
+    for space in ("view-plane", "volume"):
+        cfg = _config(tmp_path, *inputs, method="tube", deformation=f"{{method: tube, space: {space}}}")
+        rec = run_interpolation(cfg, tmp_path / space, rt, progress=False)
+        got[space] = [read_frame(p).density.astype(np.float64) for p in list_frames(tmp_path / space)]
+        assert rec["diagnostics"]["max_fold_fraction"] == 0.0
+    assert "curves_3d" in rec["centre_lines"] and len(rec["centre_lines"]["curves_3d"]) == len(got["volume"])
+    for a, b in zip(got["view-plane"], got["volume"]):
+        assert np.abs(a - b).sum() / a.sum() < 0.1
+
+
+def test_volume_space_needs_the_tube_method(tmp_path, inputs):
+    from clfluid.config.loader import ConfigError
+
+    with pytest.raises(ConfigError, match="deformation.space.*volume needs method: tube"):
+        _config(tmp_path, *inputs, method="mls", deformation="{method: mls, space: volume}")

@@ -61,6 +61,8 @@ class DeformationConfig:
     def validate(self):
         if self.falloff[1] <= self.falloff[0]:
             raise ValueError(("falloff", f"expected inner < outer, got {list(self.falloff)}"))
+        if self.space == "volume" and self.method != "tube":
+            raise ValueError(("space", f"volume needs method: tube (the volume tube map), got method: {self.method}"))
 
 
 @dataclass(frozen=True)

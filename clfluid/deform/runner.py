@@ -507,6 +507,10 @@ class FoldRecord:
     def add(self, fold, event=None):
         self.values.append([fold, event])
 
+    def add_value(self, fraction):
+        """A frame whose fold fraction is known already (the volume deformation counts it)."""
+        self.values.append(float(fraction))
+
     def read_back(self, k, host, event):
         self._pending = (k, host, event)
 
@@ -517,6 +521,8 @@ class FoldRecord:
             return
         k, host, event = self._pending
         self._pending = None
+        if isinstance(self.values[k], float):
+            return
         fold, ev = self.values[k]
         if ev is not None:
             ev.wait()
@@ -599,10 +605,17 @@ class TubeFrames:
         self.loop = loop
         self.cfg = loop.cfg
         self.td = TubeDeform(loop.rt, loop.shape)
+        self.volume = None
+        if self.cfg.deformation.space == "volume":
+            from clfluid.deform.depth_curve import DepthCurve
+            from clfluid.deform.tube_volume import VolumeTubeDeform
+
+            self.volume = (VolumeTubeDeform(loop.rt, loop.shape), DepthCurve(loop.rt))
         self.curves = []          # per output frame: (curve first, curve second, in-between r)
         self.folds = FoldRecord()  # the fold masks left after unfolding
         self.unfold_steps = []    # per output frame: unfolding steps taken
         self.stretch = []         # per output frame: how far the in-between curve was stretched (0..1)
+        self.depth_curves = []    # space volume, per output frame: the 3D curves (first, second, in-between)
 
     def deform(self, k, fields, data):
         from clfluid.deform import curves
@@ -621,14 +634,36 @@ class TubeFrames:
         geo = frame_geometry(p, q, w1, w2, t, width=cfg.deformation.width, falloff=cfg.deformation.falloff,
                              stretch=stretch)
         self.folds.resolve()      # the previous frame's, now that its device work had time
+        self.curves.append((c1, c2, geo.r))
+        self.stretch.append(stretch)
+        if self.volume is not None:
+            self._deform_volume(fields, geo, t, stretch)
+            return
         td = self.td
         map1, map2 = td.maps(geo.stations, geo.handles)
         w1d, w2d, fold, steps = td.fold_free_weights(t, conserve_mass=cfg.deformation.conserve_mass)
         self.folds.add(fold)
         self.unfold_steps.append(steps)
         td.warper.warp_blend_weighted(fields[0], map1, w1d, fields[1], map2, w2d, out=loop.result)
-        self.curves.append((c1, c2, geo.r))
-        self.stretch.append(stretch)
+
+    def _deform_volume(self, fields, geo, t, stretch):
+        """``deformation.space: volume``: the view-plane curves lifted to 3D by the smoke's
+        depth along them (:class:`~clfluid.deform.depth_curve.DepthCurve`), the volume
+        tube map (:class:`~clfluid.deform.tube_volume.VolumeTubeDeform`) with the view
+        plane's width scales and fall-off, the |det J| weighted trilinear blend."""
+        from clfluid.deform.tube import blended_curve
+
+        vt, dc = self.volume
+        p3 = dc.lift(fields[0], geo.p)
+        q3 = dc.lift(fields[1], geo.q)
+        r3 = blended_curve(p3, q3, t, stretch)
+        st = geo.stations.astype(np.float64)
+        _, fraction = vt.frame(fields[0], fields[1], r3, p3, q3, t, scale_p=st[:, 12], scale_q=st[:, 13],
+                               inner=st[:, 14], outer=st[:, 15], conserve_mass=self.cfg.deformation.conserve_mass,
+                               out=self.loop.result)
+        self.folds.add_value(fraction)
+        self.unfold_steps.append(0)
+        self.depth_curves.append((p3, q3, r3))
 
     def after_readback(self, k, host, event):
         self.folds.read_back(k, host, event)
@@ -641,6 +676,9 @@ class TubeFrames:
                "curves_second": [c2.to_record() for _, c2, _ in self.curves],
                "intermediate": [np.round(r, 4).tolist() for _, _, r in self.curves],
                "stretch": [round(float(g), 6) for g in self.stretch]}
+        if self.depth_curves:
+            rec["curves_3d"] = [{"first": np.round(a, 4).tolist(), "second": np.round(b, 4).tolist(),
+                                 "intermediate": np.round(c, 4).tolist()} for a, b, c in self.depth_curves]
         return rec, {**self.folds.record(), "unfold_steps": self.unfold_steps}
 
 

@@ -151,6 +151,20 @@ def _length(curve):
     return float(np.sum(np.linalg.norm(np.diff(curve, axis=0), axis=1)))
 
 
+def blended_curve(p, q, t, stretch=0.0):
+    """The in-between curve ``(1 - t) p + t q`` of two curves at common stations (2D or
+    3D), scaled about its first station part of the way (``stretch`` in [0, 1]) to the
+    blend of the two curves' lengths (see :func:`frame_geometry`)."""
+    p, q = np.asarray(p, np.float64), np.asarray(q, np.float64)
+    r = (1.0 - t) * p + t * q
+    if stretch > 0:
+        lr = _length(r)
+        if lr > 0:
+            factor = 1.0 + float(stretch) * (((1.0 - t) * _length(p) + t * _length(q)) / lr - 1.0)
+            r = r[0] + (r - r[0]) * factor
+    return r
+
+
 def frame_geometry(p, q, w1, w2, t, *, width=True, falloff=(3.0, 6.0), stretch=0.0) -> TubeFrame:
     """The tube deformation of one frame from the two inputs' curves at common stations
     (:func:`clfluid.deform.curves.correspond`) and their widths: the in-between curve
@@ -166,12 +180,7 @@ def frame_geometry(p, q, w1, w2, t, *, width=True, falloff=(3.0, 6.0), stretch=0
     inputs' smoke beyond the edge is not seen and the blended curve would stop short."""
     p, q = np.asarray(p, np.float64), np.asarray(q, np.float64)
     t = check_fraction("t", t)
-    r = (1.0 - t) * p + t * q
-    if stretch > 0:
-        lr = _length(r)
-        if lr > 0:
-            factor = 1.0 + float(stretch) * (((1.0 - t) * _length(p) + t * _length(q)) / lr - 1.0)
-            r = r[0] + (r - r[0]) * factor
+    r = blended_curve(p, q, t, stretch)
     w1, w2 = np.asarray(w1, np.float64), np.asarray(w2, np.float64)
     wr = (1.0 - t) * w1 + t * w2
     base = np.maximum(wr, 1.0)
