@@ -114,8 +114,9 @@ def bench_volume(rt, shape, lattices, *, m=STATIONS, repeats=9, numpy=True, t=0.
 def add_arguments(parser):
     """``--space`` and ``--lattice`` for ``clfluid bench deform``'s parser."""
     parser.add_argument("--space", choices=["view", "volume"], default="view",
-                        help="view (the paper's view-plane maps, default) or volume (the 3D tube "
-                             "deformation; --points then sets the stations per curve, default 150)")
+                        help="view (the view-plane deformations: the tube and the paper's MLS; default) or "
+                             "volume (the 3D tube deformation; --points then sets the stations per curve, "
+                             "default 150)")
     parser.add_argument("--lattice", type=int, action="append", default=None, metavar="L",
                         help="--space volume: lattice step(s) of the maps, repeatable (default: 1, 2 and 3)")
 

@@ -64,13 +64,18 @@ def _add_bench_parsers(sub):
     s.add_argument("--tolerance", type=float, default=None, help="pressure relative-residual tolerance (default: config)")
 
     d = bsub.add_parser("deform", help="the interpolation per output frame (maps, warp, blend), against NumPy",
-                        description="Time one interpolated output frame: the two backward MLS maps and the fused "
-                                    "warp + blend, file I/O excluded, against the NumPy reference route.",
+                        description="Time one interpolated output frame, file I/O excluded, against the NumPy "
+                                    "reference route: the tube deformation (the default: curves, maps, weights, "
+                                    "weighted warp + blend) and the paper's MLS maps with the fused warp + blend; "
+                                    "with --space volume the 3D tube deformation.",
                         epilog="example: clfluid bench deform --resolution 100,100,50 --points 32 --repeats 5")
     grid_options(d, "100,100,50 and 200,200,100")
     d.add_argument("--points", type=int, action="append", default=None, metavar="N",
                    help="control points per line, repeatable (default: 32, 64 and 128)")
     d.add_argument("--repeats", type=int, default=9, help="timed repeats per case (default 9)")
+    from clfluid.bench.deform_volume import add_arguments as volume_arguments
+
+    volume_arguments(d)
 
     r = bsub.add_parser("render", help="the renderer per image (light and view pass), against NumPy",
                         description="Time the light pass and the view pass of one image of a procedural plume, "
