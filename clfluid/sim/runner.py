@@ -227,7 +227,16 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
     if warm_up_steps > 0:
         if progress:
             print(f"{label}: {COMPILING} ...", end="", file=sys.stderr, flush=True)
-        compile_rec = warm_up(config, rt, warm_up_steps)
+        try:
+            compile_rec = warm_up(config, rt, warm_up_steps)
+        except ComputationError as exc:     # the config itself fails: the record says why
+            if progress:
+                print(" failed", file=sys.stderr, flush=True)
+            if not resume:
+                write_json(out / RUN_JSON, {"kind": "simulation", "status": "failed", "config": resolved,
+                                            "config_hash": config_hash(resolved), "provenance": provenance(rt),
+                                            "steps_done": 0, "error": f"{exc} (in the warm-up before the run)"})
+            raise
         if progress:
             print(f" {compile_rec['compile_s']:.1f} s", file=sys.stderr, flush=True)
         logger.info("%s: kernels ready in %.2f s", label, compile_rec["compile_s"])
