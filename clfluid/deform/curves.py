@@ -23,6 +23,7 @@ and never stops where the shorter input's curve happens to end.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -181,55 +182,69 @@ def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max
     d = _start_direction(img, c, max(2.0 * step, 0.5 * half_width)) if direction is None \
         else np.asarray(direction, np.float64) / np.hypot(*direction)
     offsets = np.arange(-half_width, half_width + 1e-9, 0.5)
+    offsets2 = offsets * offsets
     max_length = 2.0 * np.hypot(nx, ny) if max_length is None else float(max_length)
-    pts, widths, masses = [c.copy()], [], []
     trail = np.empty((int(max_length / step) + 3, 2))    # the stations so far, for the self-approach test
     trail[0] = c
     back_gap = int(np.ceil(2.0 * half_width / step))
-    peak = 0.0
+    near2 = (0.5 * half_width) ** 2
     end = "ended"
-    cos_max, sin_max = np.cos(max_turn), np.sin(max_turn)
-
+    cos_max, sin_max = math.cos(max_turn), math.sin(max_turn)
     sampler = _Sampler(img)
 
-    def section(centre, direc):
-        return cross_section(sampler, centre, direc, offsets)
+    def section(x, y, dx, dy):
+        """(line density, mean offset, width) across direction (dx, dy) at (x, y): the
+        per-step work in scalars and a few vector operations on the samples."""
+        vals = sampler(x - offsets * dy, y + offsets * dx)
+        m = float(vals.sum())
+        if not m > 0:
+            return 0.0, 0.0, 0.0
+        mu = float(vals @ offsets) / m
+        return 0.5 * m, mu, math.sqrt(max(float(vals @ offsets2) / m - mu * mu, 0.0))
 
-    m0, _, w0, _ = section(c, d)
-    widths.append(w0)
-    masses.append(m0)
+    def inside(x, y):
+        return 0.0 <= x <= nx and 0.0 <= y <= ny
+
+    px, py = float(c[0]), float(c[1])
+    dx, dy = float(d[0]), float(d[1])
+    m0, _, w0 = section(px, py, dx, dy)
+    widths, masses = [w0], [m0]
     peak = m0
-    while (len(pts) - 1) * step < max_length:
-        guess = pts[-1] + step * d
-        if not _inside(guess, nx, ny):
+    count = 1
+    while (count - 1) * step < max_length:
+        gx, gy = px + step * dx, py + step * dy
+        if not inside(gx, gy):
             end = "leaving"
             break
-        m, mu, w, n = section(guess, d)
+        m, mu, w = section(gx, gy, dx, dy)
         peak = max(peak, m)
         if m <= threshold * peak or m <= 0:
             break
-        new = guess + mu * n
-        v = new - pts[-1]
-        v /= max(np.hypot(*v), 1e-12)
+        vx, vy = gx - mu * dy - px, gy + mu * dx - py        # towards the cross-section's centre
+        norm = math.hypot(vx, vy) or 1e-12
+        vx, vy = vx / norm, vy / norm
         # limit the turn: a cross-section hit by another branch must not swing the curve
-        cos_a = min(max(float(v @ d), -1.0), 1.0)
-        if cos_a < cos_max:
-            sgn = 1.0 if (d[0] * v[1] - d[1] * v[0]) >= 0 else -1.0
-            v = np.array([cos_max * d[0] - sgn * sin_max * d[1], sgn * sin_max * d[0] + cos_max * d[1]])
-        new = pts[-1] + step * v
-        if not _inside(new, nx, ny):
+        if vx * dx + vy * dy < cos_max:
+            sgn = 1.0 if dx * vy - dy * vx >= 0 else -1.0
+            vx, vy = cos_max * dx - sgn * sin_max * dy, sgn * sin_max * dx + cos_max * dy
+        qx, qy = px + step * vx, py + step * vy
+        if not inside(qx, qy):
             end = "leaving"
             break
         # a curve that comes back to its own earlier part (a curling cap) ends there
-        back = len(pts) - back_gap
-        if back > 0 and np.min(np.sum((trail[:back] - new) ** 2, axis=1)) < (0.5 * half_width) ** 2:
-            break
-        trail[len(pts)] = new
-        pts.append(new)
+        back = count - back_gap
+        if back > 0:
+            t = trail[:back]
+            if float(np.min((t[:, 0] - qx) ** 2 + (t[:, 1] - qy) ** 2)) < near2:
+                break
+        trail[count] = (qx, qy)
+        count += 1
         widths.append(w)
         masses.append(m)
-        d = v
-    if len(pts) < 3:
+        px, py, dx, dy = qx, qy, vx, vy
+    d = np.array([dx, dy]) if count < 3 else d
+    pts = trail[:count]
+    if count < 3:
         # a puff that has not risen yet (or no smoke at all): a stub along the start
         # direction, so the deformation stays defined; the deformation of a stub by a
         # stub is close to the identity
