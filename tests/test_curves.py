@@ -74,17 +74,17 @@ def _curve(points, end="ended", width=2.0):
     return cv.Curve(pts, np.full(len(pts), width), np.ones(len(pts)), end, 1.0)
 
 
-def test_fraction_correspondence_matches_fronts_and_leaving_curves_take_the_longer_length():
+def test_fraction_correspondence_matches_fronts_whether_a_curve_ends_or_leaves():
     short = _curve([[0, 0], [0, 30]])
     long = _curve([[0, 0], [40, 40]])                        # length 56.6
     p, q, w1, w2 = cv.correspond(short, long)
     assert len(p) == len(q) == len(w1) == len(w2)
     np.testing.assert_allclose(p[-1], short.points[-1], atol=1e-9)    # front meets front
     np.testing.assert_allclose(q[-1], long.points[-1], atol=1e-9)
-    # the short curve leaving the grid: it is as long as the other, continued straight
+    # a curve leaving the grid is matched over its own length too
     p2, q2, _, _ = cv.correspond(_curve([[0, 0], [0, 30]], "leaving"), long)
-    assert p2[-1, 1] == pytest.approx(long.length, abs=1.0)
-    np.testing.assert_allclose(q2[-1], long.points[-1], atol=1e-9)
+    np.testing.assert_allclose(p2, p, atol=1e-12)
+    np.testing.assert_allclose(q2, q, atol=1e-12)
     # arc rule: the same distance from the source on both
     pa, qa, _, _ = cv.correspond(short, long, rule="arc")
     k = 20

@@ -43,7 +43,7 @@ class CentreLinesConfig:
     second: Any = _f("auto", "D2's centre line, same forms")
     auto: AutoLineConfig = _f(AutoLineConfig(), "how 'auto' lines are extracted")
     control_points: int = _f(32, "mls: n control points per line, equally spaced in arc length", min=2)
-    correspondence: str = _f("fraction", "tube: which stations of the two curves meet: fraction, the same fraction of each curve's length, a curve that leaves the grid counting as at least as long as the other; arc, the same arc length from the source, the shorter curve continued straight", choices=("fraction", "arc"))
+    correspondence: str = _f("fraction", "tube: which stations of the two curves meet: fraction, the same fraction of each curve's length (fronts meet fronts); arc, the same arc length from the source, the shorter curve continued straight", choices=("fraction", "arc"))
     step: float = _f(2.0, "tube: spacing of the curves' stations, cells", exclusive_min=0.0)
     stretch_leaving: bool = _f(True, "tube: as a curve reaches the grid's edge, stretch the in-between curve towards the blend of the inputs' curve lengths (the point blend of two curves heading different ways is shorter than either, and the smoke beyond the edge is not seen)")
 

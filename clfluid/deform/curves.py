@@ -306,14 +306,6 @@ def leaving_degree(c: Curve, nx, ny, reach) -> float:
     return float(np.clip(1.0 - d / max(reach, 1e-9), 0.0, 1.0))
 
 
-def effective_lengths(c1: Curve, c2: Curve):
-    """The lengths two curves are matched over: a curve that ends inside the grid has
-    its own length; one that leaves the grid is at least as long as the other (its
-    smoke goes on beyond the edge)."""
-    l1, l2 = c1.length, c2.length
-    return (l1 if c1.end == "ended" else max(l1, l2)), (l2 if c2.end == "ended" else max(l1, l2))
-
-
 def _at_lengths(c: Curve, s):
     """Points and widths of curve ``c`` at arc lengths ``s`` from its source, continued
     straight (width held) beyond its last station."""
@@ -329,17 +321,18 @@ def correspond(c1: Curve, c2: Curve, *, rule="fraction", step=None):
     """Both curves at corresponding stations: ``(p, q, w1, w2)``, ``(m, D)`` / ``(m,)``.
 
     ``rule="fraction"`` (default): station ``k`` lies at the same fraction of each
-    curve's :func:`effective_lengths`, so the front of one plume meets the front of the
-    other (the paper's equal arc-length fractions) while a curve that leaves the grid
-    is matched over the other's length where that is longer, instead of being
-    squeezed into its own in-grid part. ``rule="arc"``: at the same physical arc length
-    from the source, the shorter curve continued straight. Stations are ``step`` cells
-    apart on the longer curve (default: the curves' own spacing).
+    curve's length, so the front of one plume meets the front of the other (the
+    paper's equal arc-length fractions). Matching a curve that leaves the grid over the
+    other's length instead (its smoke goes on beyond the edge) measured worse on both
+    the wind and the locomotive (docs/validation.md). ``rule="arc"``: at the same
+    physical arc length from the source, the shorter curve continued straight.
+    Stations are ``step`` cells apart on the longer curve (default: the curves' own
+    spacing).
     """
     if rule not in ("fraction", "arc"):
         raise CentreLineError(f"rule: expected 'fraction' or 'arc', got {rule!r}")
     step = c1.step if step is None else float(step)
-    l1, l2 = effective_lengths(c1, c2)
+    l1, l2 = c1.length, c2.length
     if rule == "arc":
         l1 = l2 = max(l1, l2)
     m = max(int(np.ceil(max(l1, l2) / step)), 1) + 1

@@ -627,7 +627,7 @@ class TubeFrames:
         c2 = loop.sources[1].curve(loop.indices[1][k], data[1])
         p, q, w1, w2 = curves.correspond(c1, c2, rule=cfg.centre_lines.correspondence)
         stretch = 0.0
-        if cfg.centre_lines.stretch_leaving:
+        if cfg.centre_lines.stretch_leaving:     # as far as a curve has reached the grid's edge
             _, ny, nx = loop.shape
             reach = cfg.centre_lines.auto.half_width * max(nx, ny)
             stretch = max(curves.leaving_degree(c, nx, ny, reach) for c in (c1, c2))

@@ -11,7 +11,7 @@ centre_lines:
   first: auto
   second: auto
   auto: {method: track, threshold: 0.1, smooth: 2.0, per_frame: true, half_width: 0.15, min_radius: 0.125}
-  correspondence: fraction      # fronts meet fronts; a curve that leaves the grid is at least as long as the other
+  correspondence: fraction      # the same fraction of each curve's length: fronts meet fronts
   step: 2.0
 deformation: {method: tube, width: true, conserve_mass: true, falloff: [3.0, 6.0], space: view-plane}
 t: {kind: ramp, start: 0.0, end: 1.0}   # calm at the first frame, windy at the last, like Fig. 3a's ramp
