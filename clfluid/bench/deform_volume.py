@@ -18,10 +18,11 @@ volume`` where the CLI's ``deform`` parser has :func:`add_arguments` (``--space`
 
 from __future__ import annotations
 
-import statistics
 import time
 
 import numpy as np
+
+from clfluid.bench.deform import _median_ms  # one timing helper for both benchmarks
 
 GRIDS = [(100, 100, 50)]
 LATTICES = [1, 2, 3]
@@ -52,16 +53,6 @@ def case_fields(shape, p, q, width=4.0):
     return out
 
 
-def _median_ms(rt, fn, repeats):
-    fn()
-    rt.queue.finish()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        rt.queue.finish()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
 
 
 def bench_volume(rt, shape, lattices, *, m=STATIONS, repeats=9, numpy=True, t=0.5) -> list:
