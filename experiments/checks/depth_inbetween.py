@@ -10,7 +10,7 @@ distance to the reference of: the volume tube, the same tube with the depth igno
 (both curves at mid-depth), and the cross-fade 0.5 D1 + 0.5 D2.
 
     python experiments/checks/depth_inbetween.py --out runs/depth_inbetween
-    python experiments/checks/depth_inbetween.py --out /tmp/x --set grid.resolution=[24,24,12] --set time.steps=40
+    python experiments/checks/depth_inbetween.py --out runs/depth_tiny --set grid.resolution=[24,24,12] --set time.steps=40
 """
 
 from __future__ import annotations
