@@ -24,10 +24,8 @@ lifted curve is resampled to ``m`` stations equally spaced in 3D arc length (lin
 along the lifted polyline), which makes station ``k`` the same fraction of 3D length
 on both inputs. ``resample=False`` keeps the input's stations (its ``(x, y)`` exactly).
 
-Measured on PoCL 3.0, 2 shared cores (medians, loaded machine): the moments of a
-(100, 100, 50) frame 0.9 ms (``depth_integral``, the same read without the moment:
-0.4 ms; the NumPy reference 14 ms); the host lift of 150 stations 9 ms (two
-(150 x 100) @ (100 x 100) products: the window is separable).
+The host lift is two matrix products ((m x ny) @ (ny x nx) and the like): the window
+is separable. Timings are on docs/deformation-3d.md.
 """
 
 from __future__ import annotations

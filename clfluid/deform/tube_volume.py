@@ -31,11 +31,8 @@ between branches of the curve and the exact map is discontinuous anyway), the no
 exact, and frames of smooth fields within 0.5-2.6 % (3D relative L1) of the reference;
 tests/test_tube_volume.py holds these tolerances.
 The default, ``lattice=3``, is what the
-paper's grid affords in time with room to spare (``python -m
-clfluid.bench.deform_volume``: at (100, 100, 50), 150 stations, a plume bent towards the camera, fall-off
-10 -> 30 cells, the whole frame 73 / 29 / 23 ms at lattice 2 / 3 / 4 on the 2-core
-machine at about twice its quiet load; lattice 1 410 ms for the maps alone) at an
-accuracy the smooth plume-scale maps allow: map error 0.04 cells at the 90th and 0.09
+paper's grid affords in time with room to spare (``clfluid bench deform --space volume``;
+the table is on docs/deformation-3d.md) at an accuracy the smooth plume-scale maps allow: map error 0.04 cells at the 90th and 0.09
 at the 99th percentile, the frame within 0.03 % (3D relative L1) of the exact map's;
 0.17 cells and 0.1 % at half that grid (tests). For sharp bends or a narrow fall-off
 (a few cells), pass ``lattice=1`` or 2. The Jacobian is taken from the interpolated map, so mass
