@@ -82,6 +82,9 @@ def test_experiment_runs_end_to_end_on_a_tiny_grid(tmp_path, path):
             assert list((folder / "images").glob("frame_*.png")) and list((folder / "images").glob("frame_*.exr"))
         elif st["kind"] == "figure":
             assert (folder / f"{st['figure']}.png").stat().st_size > 1000, name
+            if st["figure"] == "overview":       # the NumPy reference gives the frame OpenCL wrote
+                check = json.loads((folder / "overview.json").read_text())
+                assert check["max_abs_difference_recomputed_vs_saved"] <= 1e-3 * max(check["saved_frame_max_density"], 1e-6), name
         elif st["kind"] == "validate":
             val = json.loads((folder / "validation.json").read_text())
             assert set(val["candidates"]) >= {"cross-fade", "D1", "D2", *st["inputs"]["interpolation"]}

@@ -265,3 +265,19 @@ def test_fold_free_weights_unfold_until_no_column_folds(rt, td_factory):
     assert np.all(ref.jacobian_det(fixed) > 0) and ref_steps <= steps
     far = np.hypot(*(cell_centres(nx, ny) - [0.5 * nx, 0.5 * ny]).transpose(2, 0, 1)) > 12
     assert np.array_equal(td.map1.get()[far], folded.astype(np.float32)[far]), "only the fold's surroundings change"
+
+
+def test_a_frame_matches_the_numpy_frame_unfolding_included(rt, td_factory):
+    """The whole frame (far field, tube maps, unfolding, weights, blend) against
+    clfluid.reference.tube.view_plane_frame, on curves whose bend folds the map."""
+    nx, ny, nz = 40, 48, 3
+    td = td_factory((nz, ny, nx))
+    p, q = _curve(nx, ny, 0.0), _curve(nx, ny, 35.0)
+    d1, d2 = _plume(nx, ny, nz, p, 2.0), _plume(nx, ny, nz, q, 2.0)
+    w = np.full(len(p), 2.0)
+    g = frame_geometry(p, q, w, w, 0.5, falloff=(1.0, 1.5))     # a short fall-off: the blend zone folds
+    got = td.frame(_dev(rt, d1), _dev(rt, d2), g, 0.5).get()
+    want, fold = ref.view_plane_frame(d1, d2, g.stations, g.handles, 0.5)
+    assert td.unfold_steps > 0, "the test geometry should need unfolding"
+    assert not fold.any() and not td.fold_host.any()
+    assert np.abs(got - want).sum() / want.sum() < 1e-3

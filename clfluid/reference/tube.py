@@ -212,11 +212,14 @@ def jacobian_det(source_map):
     return np.linalg.det(jac)
 
 
-def view_plane_frame(d1, d2, stations, handles, t, *, conserve_mass=True):
+def view_plane_frame(d1, d2, stations, handles, t, *, conserve_mass=True, unfold_chunk=8, unfold_max=64,
+                     min_det=0.05):
     """The whole view-plane tube frame in NumPy, as ``clfluid.deform.tube.TubeDeform``
     computes it: the far field (rigid MLS of ``handles`` ``[H; G1; G2]``), both tube maps
-    from the packed ``stations`` (m, 16), the |det J| weights and the blend of the two
-    warped fields (nz, ny, nx). Returns ``(out, fold)``, ``fold`` (ny, nx) bool."""
+    from the packed ``stations`` (m, 16), unfolded in chunks of ``unfold_chunk`` steps
+    while a map of non-zero weight folds (at most ``unfold_max``), the |det J| weights
+    and the blend of the two warped fields (nz, ny, nx). Returns ``(out, fold)``,
+    ``fold`` (ny, nx) bool: the columns still folded."""
     from clfluid.reference.mls import mls
     from clfluid.reference.warp import warp
 
@@ -225,18 +228,27 @@ def view_plane_frame(d1, d2, stations, handles, t, *, conserve_mass=True):
     h = np.asarray(handles, np.float64)
     hr, h1, h2 = np.split(h, 3)
     pts = cell_centres((ny, nx))
-    out = np.zeros((nz, ny, nx))
-    fold = np.zeros((ny, nx), bool)
-    for d, off, sc, g, w in ((d1, 2, 12, h1, 1.0 - t), (d2, 4, 13, h2, t)):
+    weights = (1.0 - t, t)
+    maps = []
+    for off, sc, g in ((2, 12, h1), (4, 13, h2)):
         far = mls(pts, hr, g, "rigid")
-        m = tube_map(pts, st[:, 0:2], st[:, off:off + 2], scale=st[:, sc], inner=st[:, 14], outer=st[:, 15],
-                     far=far).reshape(ny, nx, 2)
+        maps.append(tube_map(pts, st[:, 0:2], st[:, off:off + 2], scale=st[:, sc], inner=st[:, 14],
+                             outer=st[:, 15], far=far).reshape(ny, nx, 2))
+
+    def folded():
+        return np.logical_or(*[(jacobian_det(m) <= 0) & (w > 0) for m, w in zip(maps, weights)])
+
+    steps = 0
+    while folded().any() and steps < unfold_max:
+        for _ in range(unfold_chunk):
+            maps = [unfold_step(m, min_det) for m in maps]
+        steps += unfold_chunk
+    out = np.zeros((nz, ny, nx))
+    for d, m, w in zip((d1, d2), maps, weights):
         det = jacobian_det(m)
-        if w > 0:
-            fold |= det <= 0
         weight = w * np.abs(det) if conserve_mass else np.full((ny, nx), w)
         out += weight[None] * warp(np.asarray(d, np.float64), m)
-    return out, fold
+    return out, folded()
 
 
 def unfold_step(source_map, min_det):
