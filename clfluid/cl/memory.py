@@ -13,7 +13,6 @@ address-space limit (``ulimit -v``) less what the process already maps. On a CPU
 
 from __future__ import annotations
 
-import os
 import resource
 from dataclasses import dataclass
 from pathlib import Path

@@ -83,11 +83,6 @@ class _Sampler:
         return lo + (hi - lo) * fy
 
 
-def _bilinear(image, x, y):
-    """``image`` (ny, nx) sampled at positions ``(x, y)`` in cell units; outside reads 0."""
-    return _Sampler(image)(x, y)
-
-
 def cross_section(image, centre, direction, offsets):
     """The smoke across a curve: ``image`` (an array, or a :class:`_Sampler` of one)
     sampled along the normal of unit ``direction`` through ``centre`` at signed

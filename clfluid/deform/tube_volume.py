@@ -286,7 +286,6 @@ class VolumeTubeDeform:
         (3, nz, ny, nx): three one-axis passes per component."""
         nz, ny, nx = self.shape
         nnz, nny, nnx = self.nodes
-        L = self.lattice
         q = self.rt.queue
         a, b = self._up_a, self._up_b
         for c in range(3):
