@@ -11,9 +11,9 @@
  * The host computes the tangents (central differences) once per frame; the kernel only
  * searches the nearest foot point and evaluates the map.
  *
- * Work decomposition: one work-item per view-plane cell (dimension 0 = x); the search
- * is a loop over the m - 1 segments of r whose data are the same for every work-item
- * (uniform loads, kept in L1). The two maps share the search.
+ * Work decomposition: a work-item per TUBE_LANES cells of a row (dimension 0 = x); the
+ * search is a loop over the m - 1 segments of r whose data are the same for every
+ * work-item (uniform loads, kept in L1), in float8 arithmetic. The two maps share it.
  */
 
 #define TUBE_STRIDE 16
@@ -23,28 +23,6 @@ typedef struct {
     float u;
     float d2;
 } foot_t;
-
-/* Nearest point of the polyline r to (x, y); ties go to the lowest segment, as in the
- * reference. */
-INLINE foot_t nearest_foot(__global const float *st, const int m, const float x, const float y)
-{
-    foot_t f = {0, 0.0f, INFINITY};
-    for (int k = 0; k < m - 1; ++k) {
-        const float ax = st[k * TUBE_STRIDE], ay = st[k * TUBE_STRIDE + 1];
-        const float ex = st[(k + 1) * TUBE_STRIDE] - ax, ey = st[(k + 1) * TUBE_STRIDE + 1] - ay;
-        const float ee = ex * ex + ey * ey;
-        float u = ee > 0.0f ? ((x - ax) * ex + (y - ay) * ey) / ee : 0.0f;
-        u = MINF(MAXF(u, 0.0f), 1.0f);
-        const float dx = x - (ax + u * ex), dy = y - (ay + u * ey);
-        const float d2 = dx * dx + dy * dy;
-        if (d2 < f.d2) {
-            f.k = k;
-            f.u = u;
-            f.d2 = d2;
-        }
-    }
-    return f;
-}
 
 /* value at station k + w (w in [0, 1]) of the per-station float at offset `o` */
 INLINE float at_station(__global const float *st, const int k, const float w, const int o)
@@ -85,25 +63,71 @@ INLINE float2 tube_source(__global const float *st, const foot_t f, const float 
     return (float2)(lam * (fpx + nearx) + (1.0f - lam) * farx, lam * (fpy + neary) + (1.0f - lam) * fary);
 }
 
+/* The nearest point of the polyline r to TUBE_LANES consecutive cells of a row at once,
+ * in explicit float8 arithmetic: PoCL vectorises a kernel across work-items only in its
+ * innermost loop, and here the loop over the segments is inside the work-item (as in
+ * mls.cl). Ties go to the lowest segment, as in the reference. */
+#define TUBE_LANES 8
+
+INLINE void nearest_foot8(__global const float *st, const int m, const float8 x, const float y,
+                          int8 *kbest, float8 *ubest, float8 *d2best)
+{
+    int8 kb = (int8)(0);
+    float8 ub = (float8)(0.0f), db = (float8)(INFINITY);
+    for (int k = 0; k < m - 1; ++k) {
+        const float ax = st[k * TUBE_STRIDE], ay = st[k * TUBE_STRIDE + 1];
+        const float ex = st[(k + 1) * TUBE_STRIDE] - ax, ey = st[(k + 1) * TUBE_STRIDE + 1] - ay;
+        const float ee = ex * ex + ey * ey;
+        const float8 rx = x - ax;
+        const float ry = y - ay;
+        float8 u = ee > 0.0f ? (rx * ex + ry * ey) / ee : (float8)(0.0f);
+        u = select(u, (float8)(0.0f), u < 0.0f);
+        u = select(u, (float8)(1.0f), u > 1.0f);
+        const float8 dx = rx - u * ex, dy = ry - u * ey;
+        const float8 d2 = dx * dx + dy * dy;
+        const int8 better = d2 < db;
+        db = select(db, d2, better);
+        ub = select(ub, u, better);
+        kb = select(kb, (int8)(k), better);
+    }
+    *kbest = kb;
+    *ubest = ub;
+    *d2best = db;
+}
+
 /* Both backward maps at the cell centres, in place: on entry map1[j, i] holds the far
  * field's source position for p (the rigid MLS map of the stations r -> p) and map2 for
  * q; on exit map1[j, i] = phi_{r -> p}(i + 0.5, j + 0.5) and map2 likewise for q;
- * (ny, nx, 2) float each. Each work-item reads and writes only its own entry. */
+ * (ny, nx, 2) float each. A work-item takes TUBE_LANES cells of row j (NDRange
+ * (ceil(nx / TUBE_LANES), ny)) and reads and writes only their entries. */
 __kernel void tube_map_pair(const int nx, const int ny, __global const float *st, const int m,
                             __global float *out1, __global float *out2)
 {
-    const int i = get_global_id(0), j = get_global_id(1);
-    if (i >= nx || j >= ny)
+    const int i0 = get_global_id(0) * TUBE_LANES, j = get_global_id(1);
+    if (i0 >= nx || j >= ny)
         return;
-    const float x = (float)i + 0.5f, y = (float)j + 0.5f;
-    const int o = 2 * (i + nx * j);
-    const foot_t f = nearest_foot(st, m, x, y);
-    const float2 a = tube_source(st, f, x, y, 2, 8, 12, out1[o], out1[o + 1]);
-    const float2 b = tube_source(st, f, x, y, 4, 10, 13, out2[o], out2[o + 1]);
-    out1[o] = a.x;
-    out1[o + 1] = a.y;
-    out2[o] = b.x;
-    out2[o + 1] = b.y;
+    const float y = (float)j + 0.5f;
+    const float8 x = (float8)(0.5f, 1.5f, 2.5f, 3.5f, 4.5f, 5.5f, 6.5f, 7.5f) + (float)i0;
+    int8 kb;
+    float8 ub, db;
+    nearest_foot8(st, m, x, y, &kb, &ub, &db);
+    int ka[TUBE_LANES];
+    float ua[TUBE_LANES], da[TUBE_LANES];
+    vstore8(kb, 0, ka);
+    vstore8(ub, 0, ua);
+    vstore8(db, 0, da);
+    for (int l = 0; l < TUBE_LANES && i0 + l < nx; ++l) {
+        const int i = i0 + l;
+        const float xi = (float)i + 0.5f;
+        const foot_t f = {ka[l], ua[l], da[l]};
+        const int o = 2 * (i + nx * j);
+        const float2 a = tube_source(st, f, xi, y, 2, 8, 12, out1[o], out1[o + 1]);
+        const float2 b = tube_source(st, f, xi, y, 4, 10, 13, out2[o], out2[o + 1]);
+        out1[o] = a.x;
+        out1[o + 1] = a.y;
+        out2[o] = b.x;
+        out2[o + 1] = b.y;
+    }
 }
 
 /* Jacobian determinant of a (ny, nx, 2) map at cell (i, j): central differences

@@ -36,6 +36,8 @@ from clfluid.sim.validate import check_distinct, check_field, check_fraction
 
 #: floats per station in the packed station buffer (kernels/tube.cl TUBE_STRIDE)
 STRIDE = 16
+#: cells of a row per work-item of tube_map_pair (kernels/tube.cl TUBE_LANES)
+LANES = 8
 #: a cell carries smoke (for the fold fraction) above this fraction of the frame's maximum
 SMOKE_FRACTION = 1e-3
 #: every this many stations is a handle of the far field's MLS map (and the last one)
@@ -279,7 +281,7 @@ class TubeDeform:
         if handles is not None:
             self.far_maps(handles)
         dev = self._upload(st)
-        gsize = (nx, ny)
+        gsize = (-(-nx // LANES), ny)
         self.k.tube_map_pair(self.rt.queue, gsize, split_groups(gsize), nx, ny, dev.data, st.shape[0],
                              self.map1.data, self.map2.data)
         return self.map1, self.map2
