@@ -133,9 +133,10 @@ def bench_tube_case(rt, shape, *, repeats=9, numpy_repeats=1, t=0.5) -> dict:
            "curves_ms": _median_ms(rt, track, repeats),
            "geometry_ms": _median_ms(rt, geometry, repeats),
            "maps_ms": _median_ms(rt, lambda: td.maps(geo.stations, geo.handles), repeats),
-           "weights_ms": _median_ms(rt, lambda: td.fold_free_weights(t), repeats),
-           "warp_blend_ms": _median_ms(rt, lambda: td.warper.warp_blend_weighted(
-               d1, td.map1, td._weights.w1, d2, td.map2, td._weights.w2, out=out), repeats)}
+           "weights_ms": _median_ms(rt, lambda: td.fold_free_weights(t), repeats)}
+    w1, w2, _, _ = td.fold_free_weights(t)
+    res["warp_blend_ms"] = _median_ms(rt, lambda: td.warper.warp_blend_weighted(
+        d1, td.map1, w1, d2, td.map2, w2, out=out), repeats)
     res["frame_ms"] = res["geometry_ms"] + res["maps_ms"] + res["weights_ms"] + res["warp_blend_ms"]
     res["projected_180_frames_s"] = PAPER_FRAMES * res["frame_ms"] / 1e3
     times = []

@@ -130,9 +130,6 @@ class TrackPerFrame(LineSource):
     def curve(self, index, data):
         return self.tracking.track(data, index)
 
-    def line(self, index, data):
-        raise ConfigError(None, "deformation.method", "tracked curves need deformation.method: tube")
-
 
 class TrackedOnce(LineSource):
     """One curve tracked in the time-averaged image, for every frame."""
@@ -144,9 +141,6 @@ class TrackedOnce(LineSource):
 
     def curve(self, index, data):
         return self.fixed
-
-    def line(self, index, data):
-        raise ConfigError(None, "deformation.method", "tracked curves need deformation.method: tube")
 
 
 def line_source(spec, seq, cfg, label, src) -> LineSource:

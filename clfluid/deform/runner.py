@@ -604,13 +604,14 @@ class TubeFrames:
 
         self.loop = loop
         self.cfg = loop.cfg
-        self.td = TubeDeform(loop.rt, loop.shape)
-        self.volume = None
+        self.td = self.volume = None
         if self.cfg.deformation.space == "volume":
             from clfluid.deform.depth_curve import DepthCurve
             from clfluid.deform.tube_volume import VolumeTubeDeform
 
             self.volume = (VolumeTubeDeform(loop.rt, loop.shape), DepthCurve(loop.rt))
+        else:
+            self.td = TubeDeform(loop.rt, loop.shape)
         self.curves = []          # per output frame: (curve first, curve second, in-between r)
         self.folds = FoldRecord()  # the fold masks left after unfolding
         self.unfold_steps = []    # per output frame: unfolding steps taken
@@ -639,12 +640,9 @@ class TubeFrames:
         if self.volume is not None:
             self._deform_volume(fields, geo, t, stretch)
             return
-        td = self.td
-        map1, map2 = td.maps(geo.stations, geo.handles)
-        w1d, w2d, fold, steps = td.fold_free_weights(t, conserve_mass=cfg.deformation.conserve_mass)
-        self.folds.add(fold)
-        self.unfold_steps.append(steps)
-        td.warper.warp_blend_weighted(fields[0], map1, w1d, fields[1], map2, w2d, out=loop.result)
+        self.td.frame(fields[0], fields[1], geo, t, conserve_mass=cfg.deformation.conserve_mass, out=loop.result)
+        self.folds.add(self.td.fold_host)
+        self.unfold_steps.append(self.td.unfold_steps)
 
     def _deform_volume(self, fields, geo, t, stretch):
         """``deformation.space: volume``: the view-plane curves lifted to 3D by the smoke's
