@@ -15,14 +15,45 @@ from clfluid.config.loader import load_config, option as _f
 
 
 @dataclass(frozen=True)
-class InputsConfig:
-    first: str = _f(None, "run folder of D1 (t = 0), as written by clfluid simulate")
-    second: str = _f(None, "run folder of D2 (t = 1)")
+class MemberConfig:
+    run: str = _f(None, "run folder of this input, as written by clfluid simulate")
+    weight: float = _f(None, "its weight in the blend (the weights of all members sum to 1)", min=0.0, max=1.0)
 
     def validate(self):
+        for name in ("run", "weight"):
+            if getattr(self, name) is None:
+                raise ValueError((name, "missing"))
+
+
+#: how far the members' weights may sum away from 1
+WEIGHT_SUM_TOLERANCE = 1e-6
+
+
+@dataclass(frozen=True)
+class InputsConfig:
+    first: Optional[str] = _f(None, "run folder of D1 (t = 0), as written by clfluid simulate")
+    second: Optional[str] = _f(None, "run folder of D2 (t = 1)")
+    members: Optional[tuple[MemberConfig, ...]] = _f(None, "instead of first and second: two or more inputs with weights that sum to 1, e.g. the four members around a point of a 2D parameter family ([{run: DIR, weight: W}, ...]; the tube deformation only, t is not used, speed.mode none); `clfluid interpolate --family` fills it in")
+
+    def validate(self):
+        if self.members is not None:
+            if self.first is not None or self.second is not None:
+                raise ValueError(("members", "give either first and second or members, not both"))
+            if len(self.members) < 2:
+                raise ValueError(("members", f"expected at least 2 members, got {len(self.members)}"))
+            total = sum(m.weight for m in self.members)
+            if abs(total - 1.0) > WEIGHT_SUM_TOLERANCE:
+                raise ValueError(("members", f"the weights must sum to 1, got {total:.9g}"))
+            return
         for name in ("first", "second"):
             if getattr(self, name) is None:
                 raise ValueError((name, "missing: give the run folder written by `clfluid simulate`"))
+
+    def runs(self) -> list[str]:
+        """Every input's run folder, in order (first, second; or the members)."""
+        if self.members is not None:
+            return [m.run for m in self.members]
+        return [self.first, self.second]
 
 
 @dataclass(frozen=True)
@@ -97,12 +128,28 @@ class InterpolationConfig:
     """Deformation and interpolation of two simulated density sequences."""
 
     name: str = _f("interpolation", "a label for the run")
-    inputs: InputsConfig = _f(InputsConfig(), "the two input run folders")
+    inputs: InputsConfig = _f(InputsConfig(), "the input run folders: first and second, or members with weights")
     centre_lines: CentreLinesConfig = _f(CentreLinesConfig(), "centre lines and control points")
     deformation: DeformationConfig = _f(DeformationConfig(), "the MLS deformation")
     t: TScheduleConfig = _f(TScheduleConfig(), "blend ratio over the output frames")
     speed: SpeedConfig = _f(SpeedConfig(), "playback-speed matching")
     frames: Optional[int] = _f(None, "number of output frames (null: as many as the inputs supply)", min=1)
+
+    def validate(self):
+        if self.inputs.members is None:
+            return
+        n = len(self.inputs.members)
+        if self.deformation.method != "tube":
+            raise ValueError(("deformation.method", f"{n} inputs (inputs.members) need the tube deformation, got {self.deformation.method!r}"))
+        if self.deformation.space != "view-plane":
+            raise ValueError(("deformation.space", f"{n} inputs (inputs.members) are deformed in the view plane only, got {self.deformation.space!r}"))
+        if self.speed.mode != "none":
+            raise ValueError(("speed.mode", f"{n} inputs (inputs.members) are played frame k with frame k: expected 'none', got {self.speed.mode!r}"))
+        for name in ("first", "second"):
+            if getattr(self.centre_lines, name) != "auto":
+                raise ValueError((f"centre_lines.{name}", "with inputs.members every member's curve is tracked: expected 'auto'"))
+        if self.centre_lines.auto.method != "track" or not self.centre_lines.auto.per_frame:
+            raise ValueError(("centre_lines.auto", "with inputs.members the curves are tracked per frame: expected method track, per_frame true"))
 
 
 def load_interpolation_config(path, overrides=()) -> InterpolationConfig:

@@ -187,7 +187,7 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
     docstring for what each timing means, docs/benchmarks.md for figures.
     """
     t_start = _time.perf_counter()
-    inputs = [cfg.inputs.first, cfg.inputs.second] + ([src] if Path(str(src)).is_file() else [])
+    inputs = cfg.inputs.runs() + ([src] if Path(str(src)).is_file() else [])
     with staged_disk_full(out), \
             claim_output_folder(out, overwrite=overwrite, inputs=inputs, replaces_whole=True) as real:
         return _run_claimed(cfg, real, rt, src=src, progress=progress, io_threads=io_threads, t_start=t_start,
@@ -198,6 +198,9 @@ def _run_claimed(cfg, real, rt, *, src, progress, io_threads, t_start, label):
     """:func:`run_interpolation` once its output folder ``real`` is checked and locked."""
     from clfluid.cl.memory import check_fits
 
+    if cfg.inputs.members is not None:
+        return _run_members(cfg, real, rt, src=src, progress=progress, io_threads=io_threads, t_start=t_start,
+                            label=label)
     for label in ("first", "second"):
         check_not_being_written(getattr(cfg.inputs, label), what=f"input inputs.{label}")
     s1 = InputSequence(cfg.inputs.first, "first", src)
@@ -228,15 +231,49 @@ def _run_claimed(cfg, real, rt, *, src, progress, io_threads, t_start, label):
     return rec
 
 
-def interpolation_memory(shape):
-    """What the frame loop allocates for inputs of ``shape`` (nz, ny, nx): on the device
-    2 x 5 input slots, 2 blended inputs, the result and the MLS scratch (~16 floats per
-    cell); on the host the reader's and writer's queues, the cached frames and the
-    time-averaged centre-line sum (~20 floats per cell)."""
+def _run_members(cfg, real, rt, *, src, progress, io_threads, t_start, label):
+    """:func:`_run_claimed` for ``inputs.members``: two or more inputs with weights, frame
+    k of each (:class:`MemberTubeFrames`)."""
+    from clfluid.cl.memory import check_fits
+
+    members = cfg.inputs.members
+    keys = [f"inputs.members[{i}].run" for i in range(len(members))]
+    for key, m in zip(keys, members):
+        check_not_being_written(m.run, what=f"input {key}")
+    seqs = [InputSequence(m.run, key.removeprefix("inputs."), src) for key, m in zip(keys, members)]
+    check_fits(interpolation_memory(seqs[0].shape, inputs=len(seqs)), rt, hint="interpolate smaller inputs")
+    for key, seq in zip(keys[1:], seqs[1:]):
+        if seq.shape != seqs[0].shape:
+            raise ConfigError(src, key, f"the inputs' grids differ: {seqs[0].dir} has (nz, ny, nx) = "
+                                        f"{seqs[0].shape}, {seq.dir} has {seq.shape}")
+    available = min(len(seq) for seq in seqs)
+    n = available if cfg.frames is None else cfg.frames
+    if n > available:
+        raise ConfigError(src, "frames", f"{n} output frames: the shortest input has {available} frames")
+    k = np.arange(n, dtype=np.float64)
+    fk = FrameKernels(rt)
+    sources = [line_source("auto", seq, cfg, key, src) for key, seq in zip(keys, seqs)]
+    with staged_folder(real) as stage:
+        loop = FrameLoop(cfg, rt, fk, seqs, np.zeros(n), [k] * len(seqs), sources, io_threads=io_threads)
+        rec = _run_loop(loop, cfg, rt, stage, t_start, progress=progress, label=label,
+                        inputs={"members": [{"dir": str(seq.dir), "frames": len(seq), "weight": m.weight}
+                                            for seq, m in zip(seqs, members)]},
+                        weights=[m.weight for m in members], source_index={"members": k.tolist()},
+                        speed={"mode": "none"}, centre_lines={"members": "auto"})
+    return rec
+
+
+def interpolation_memory(shape, inputs=2):
+    """What the frame loop allocates for ``inputs`` inputs of ``shape`` (nz, ny, nx): on
+    the device 5 input slots and a blended input each, the result and the MLS scratch
+    (~16 floats per cell for two); on the host the reader's and writer's queues, the
+    cached frames and the time-averaged centre-line sum (~20 floats per cell for two)."""
     from clfluid.cl.memory import MemoryEstimate
 
     cells = int(np.prod([int(n) for n in shape]))
-    return MemoryEstimate(device=64 * cells + (2 << 20), largest_buffer=4 * cells, host=80 * cells,
+    extra = max(int(inputs) - 2, 0)
+    return MemoryEstimate(device=(64 + 28 * extra) * cells + (2 << 20), largest_buffer=4 * cells,
+                          host=(80 + 24 * extra) * cells,
                           what=f"an interpolation of grid (nz, ny, nx) = {tuple(int(n) for n in shape)}")
 
 
@@ -360,7 +397,7 @@ class FrameLoop:
         # per sequence and slot: the device profile of the frame in that slot
         self.dev_profiles = [[(cla.empty(q, (self.n_lines,), np.float32), cla.empty(q, (self.n_lines,), np.float32))
                               for _ in range(capacity)] if src.needs == "profile" else None for src in sources]
-        self.analyses = [{}, {}]     # per sequence: frame index -> (events, host arrays)
+        self.analyses = [{} for _ in seqs]     # per sequence: frame index -> (events, host arrays)
         self.in_slot = [[None] * capacity for _ in seqs]
         self.loads, self.plan = _load_plan(seqs, indices, capacity, protect)
         self.threaded = bool(io_threads)
@@ -372,7 +409,10 @@ class FrameLoop:
         self.uploads = []
         self.wait_s = 0.0
         self.n_loaded = 0
-        self.deformer = (TubeFrames if cfg.deformation.method == "tube" else MLSFrames)(self)
+        if cfg.inputs.members is not None:
+            self.deformer = MemberTubeFrames(self)
+        else:
+            self.deformer = (TubeFrames if cfg.deformation.method == "tube" else MLSFrames)(self)
 
     # -- input frames ---------------------------------------------------------------
     def _analyse(self, j, i, slot):
@@ -680,11 +720,92 @@ class TubeFrames:
         return rec, {**self.folds.record(), "unfold_steps": self.unfold_steps}
 
 
+class MemberTubeFrames:
+    """The tube deformation of two or more inputs with weights (``inputs.members``, a
+    point inside a parameter family: :mod:`clfluid.deform.members`): per output frame
+    every member's tracked curve at common stations, the weighted in-between curve and
+    width, the members deformed to it in pairs and the pairs' results summed with
+    their total weights; the fold fraction of every frame (any pair's folds)."""
+
+    def __init__(self, loop):
+        from clfluid.deform.members import pairs
+        from clfluid.deform.tube import TubeDeform
+
+        self.loop = loop
+        self.cfg = loop.cfg
+        self.weights = np.array([m.weight for m in self.cfg.inputs.members], np.float64)
+        self.pairs = pairs(self.weights)
+        self.tds = [TubeDeform(loop.rt, loop.shape) for _ in self.pairs]
+        self.part = cla.empty(loop.q, loop.shape, np.float32) if len(self.pairs) > 1 else None
+        self.curves = []          # per output frame: every member's curve, then the in-between r
+        self.folds = FoldRecord()
+        self.unfold_steps = []
+        self.stretch = []
+
+    def deform(self, k, fields, data):
+        from clfluid.deform import curves
+        from clfluid.deform.members import member_geometry
+
+        loop, cfg = self.loop, self.cfg
+        cs = [loop.sources[j].curve(loop.indices[j][k], data[j]) for j in range(len(loop.seqs))]
+        stretch = 0.0
+        if cfg.centre_lines.stretch_leaving:
+            _, ny, nx = loop.shape
+            reach = cfg.centre_lines.auto.half_width * max(nx, ny)
+            stretch = max(curves.leaving_degree(c, nx, ny, reach) for c in cs)
+        geo = member_geometry(cs, self.weights, rule=cfg.centre_lines.correspondence, width=cfg.deformation.width,
+                              falloff=cfg.deformation.falloff, stretch=stretch)
+        self.folds.resolve()
+        self.curves.append((cs, geo.r))
+        self.stretch.append(stretch)
+        fold, steps = None, 0
+        for n, ((a, b, total, t, g), td) in enumerate(zip(geo.pairs, self.tds)):
+            target = loop.result if n == 0 else self.part
+            td.frame(fields[a], fields[b], g, t, conserve_mass=cfg.deformation.conserve_mass, out=target)
+            if len(geo.pairs) > 1:      # sum the pairs with their total weights
+                if n == 0:
+                    loop.result *= np.float32(total)
+                else:
+                    loop.result += np.float32(total) * self.part
+            fold = td.fold_host if fold is None else (fold | td.fold_host)
+            steps = max(steps, td.unfold_steps)
+        self.folds.add(fold)
+        self.unfold_steps.append(steps)
+
+    def after_readback(self, k, host, event):
+        self.folds.read_back(k, host, event)
+
+    def finish(self):
+        self.folds.resolve()
+
+    def record(self):
+        rec = {"curves_members": [[c.to_record() for c in cs] for cs, _ in self.curves],
+               "intermediate": [np.round(r, 4).tolist() for _, r in self.curves],
+               "stretch": [round(float(g), 6) for g in self.stretch],
+               "pairs": [{"members": [a, b], "weight": total, "t": t} for a, b, total, t in self.pairs]}
+        return rec, {**self.folds.record(), "unfold_steps": self.unfold_steps}
+
+
 def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, src1, src2,
                       progress, t_start, io_threads=True, lookahead=None, label=None):
     """Run the :class:`FrameLoop` into staging folder ``out`` and write its run.json."""
     loop = FrameLoop(cfg, rt, fk, (s1, s2), t_all, (index1, index2), (src1, src2),
                      io_threads=io_threads, lookahead=lookahead)
+    return _run_loop(
+        loop, cfg, rt, out, t_start, progress=progress, label=label,
+        inputs={"first": {"dir": str(s1.dir), "frames": len(s1), "mean_speed_m_s": v1},
+                "second": {"dir": str(s2.dir), "frames": len(s2), "mean_speed_m_s": v2}},
+        t=t_all.tolist(),
+        source_index={"first": np.asarray(index1).tolist(), "second": np.asarray(index2).tolist()},
+        speed={"mode": cfg.speed.mode, "v1": v1, "v2": v2,
+               "rate_first": (v2 / v1) if cfg.speed.mode == "paper" else None},
+        centre_lines={"first": src1.desc, "second": src2.desc})
+
+
+def _run_loop(loop, cfg, rt, out, t_start, *, progress, label, centre_lines, **what):
+    """Run ``loop`` into staging folder ``out`` and write its run.json: the common
+    record, ``what`` (inputs, t or weights, source indices, speed) and the deformer's
+    centre lines and diagnostics."""
     timings = loop.run(out, progress=progress, label=label or f"interpolate {cfg.name}")
     lines, diagnostics = loop.deformer.record()
     resolved = to_dict(cfg)
@@ -695,14 +816,10 @@ def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, s
         "config": resolved,
         "config_hash": config_hash(resolved),
         "provenance": provenance(rt),
-        "inputs": {"first": {"dir": str(s1.dir), "frames": len(s1), "mean_speed_m_s": v1},
-                   "second": {"dir": str(s2.dir), "frames": len(s2), "mean_speed_m_s": v2}},
-        "frames": {"count": len(t_all), "pattern": "frames/density_%04d.exr", "channels": ["density"]},
-        "t": t_all.tolist(),
-        "source_index": {"first": np.asarray(index1).tolist(), "second": np.asarray(index2).tolist()},
-        "speed": {"mode": cfg.speed.mode, "v1": v1, "v2": v2,
-                  "rate_first": (v2 / v1) if cfg.speed.mode == "paper" else None},
-        "centre_lines": {"first": src1.desc, "second": src2.desc, **lines},
+        "inputs": what.pop("inputs"),
+        "frames": {"count": loop.n_out, "pattern": "frames/density_%04d.exr", "channels": ["density"]},
+        **what,
+        "centre_lines": {**centre_lines, **lines},
         "diagnostics": diagnostics,
         "timings": timings,
     }

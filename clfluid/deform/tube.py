@@ -184,7 +184,17 @@ def frame_geometry(p, q, w1, w2, t, *, width=True, falloff=(3.0, 6.0), stretch=0
     t = check_fraction("t", t)
     r = blended_curve(p, q, t, stretch)
     w1, w2 = np.asarray(w1, np.float64), np.asarray(w2, np.float64)
-    wr = (1.0 - t) * w1 + t * w2
+    return geometry_towards(r, (1.0 - t) * w1 + t * w2, p, q, w1, w2, width=width, falloff=falloff)
+
+
+def geometry_towards(r, wr, p, q, w1, w2, *, width=True, falloff=(3.0, 6.0)) -> TubeFrame:
+    """The tube deformation of two inputs' curves ``p``, ``q`` (widths ``w1``, ``w2``) to
+    a given in-between curve ``r`` of width ``wr``, all at common stations: the width
+    scales and fall-off of :func:`frame_geometry`, which calls it with the blend of
+    the two; an in-between of more inputs (:mod:`clfluid.deform.members`) gives the
+    blend of all of them."""
+    r, p, q = (np.asarray(a, np.float64) for a in (r, p, q))
+    w1, w2, wr = (np.asarray(a, np.float64) for a in (w1, w2, wr))
     base = np.maximum(wr, 1.0)
     if width:
         sp = np.clip(np.maximum(w1, 1e-6) / np.maximum(wr, 1e-6), 1.0 / MAX_SCALE, MAX_SCALE)
