@@ -1,0 +1,164 @@
+"""How dense must a family be? Each member of a 1D family interpolated from neighbours.
+
+For a family of simulations at parameter values ``v_0 < v_1 < ... < v_{n-1}`` and a
+spacing ``s``, every member ``i`` with ``i - s >= 0`` and ``i + s < n`` is held out and
+interpolated from members ``i - s`` and ``i + s`` (``inputs.members`` with the linear
+weights of ``v_i`` between them: :mod:`clfluid.deform.members`); each output frame ``k``
+is scored against member ``i``'s frame ``k`` with
+:func:`clfluid.validation.metrics.frame_metrics`, and so is the cross-fade of the two
+neighbours with the same weights. ``density.json`` holds every score and the medians
+over the frame window per (spacing, member) and per spacing; ``density.md`` the table.
+The figure (``paper_figures/density.py``) draws the error against the spacing.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from clfluid.errors import ClfluidError
+from clfluid.validation import metrics as M
+
+logger = logging.getLogger(__name__)
+
+DENSITY_JSON = "density.json"
+DENSITY_MD = "density.md"
+#: the candidates scored per held-out member
+CANDIDATES = ("interpolation", "cross-fade")
+
+
+class DensityStudyError(ClfluidError, ValueError):
+    """A family that cannot be studied (too few members, unordered values)."""
+
+
+def held_out(n: int, spacings) -> list[tuple[int, int, int, int]]:
+    """``(spacing, member, lower, upper)`` for every member of a family of ``n`` that has
+    neighbours ``spacing`` members away on both sides."""
+    out = []
+    for s in spacings:
+        s = int(s)
+        if s < 1:
+            raise DensityStudyError(f"spacings: expected whole numbers >= 1, got {s}")
+        out += [(s, i, i - s, i + s) for i in range(s, n - s)]
+    return out
+
+
+def linear_weight(values, lo, i, hi) -> float:
+    """The weight of member ``hi`` for the in-between at ``values[i]``."""
+    return float((values[i] - values[lo]) / (values[hi] - values[lo]))
+
+
+def _frames(folder):
+    from clfluid.io.frames import list_frames
+
+    paths = list_frames(folder)
+    if not paths:
+        raise DensityStudyError(f"{folder}: no frames")
+    return paths
+
+
+def _density(path):
+    from clfluid.io.frames import read_frame
+
+    return read_frame(path).density.astype(np.float64)
+
+
+def study(values, members, interpolation_config, out, rt, *, spacings=(1, 2, 4), window=None, every=1,
+          progress=False, overrides=()) -> dict:
+    """Run the study of the family ``members`` (run folders) at parameter ``values``
+    into folder ``out``: one interpolation folder ``out/s{S}_m{I}`` per held-out member
+    (``interpolation_config`` with its inputs replaced), then ``density.json`` and
+    ``density.md``. ``window``: ``[first, last]`` frame scored (default: all).
+    Returns the record."""
+    from clfluid.config.interpolation import interpolation_config_from_dict
+    from clfluid.config.loader import apply_overrides, read_yaml
+    from clfluid.deform.runner import run_interpolation
+    from clfluid.io.run_folder import write_json
+
+    values = np.asarray(values, np.float64)
+    members = [Path(m) for m in members]
+    if len(values) != len(members):
+        raise DensityStudyError(f"{len(values)} parameter values for {len(members)} members")
+    if len(members) < 3:
+        raise DensityStudyError(f"a family of {len(members)} members has none with neighbours on both sides: "
+                                "expected at least 3")
+    if np.any(np.diff(values) <= 0):
+        raise DensityStudyError(f"the family's values must increase, got {values.tolist()}")
+    cases = held_out(len(members), spacings)
+    if not cases:
+        raise DensityStudyError(f"no member of {len(members)} has neighbours at spacings {list(spacings)}")
+    base = apply_overrides(read_yaml(interpolation_config), overrides)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for s, i, lo, hi in cases:
+        w = linear_weight(values, lo, i, hi)
+        data = dict(base)
+        data["inputs"] = {"members": [{"run": str(members[lo]), "weight": 1.0 - w},
+                                      {"run": str(members[hi]), "weight": w}]}
+        cfg = interpolation_config_from_dict(data, src=str(interpolation_config))
+        folder = out / f"s{s}_m{i}"
+        logger.info("density study: member %d (%g) from %d and %d, weight %.3f", i, values[i], lo, hi, w)
+        run_interpolation(cfg, folder, rt, overwrite=True, progress=progress)
+        rows.append(_score(s, i, lo, hi, w, values, members, folder, window, every))
+    rec = {"kind": "density-study", "values": values.tolist(), "members": [str(m) for m in members],
+           "spacings": sorted({r["spacing"] for r in rows}), "window": window, "rows": rows,
+           "by_spacing": _by_spacing(rows)}
+    write_json(out / DENSITY_JSON, rec)
+    (out / DENSITY_MD).write_text(markdown(rec))
+    return rec
+
+
+def _score(s, i, lo, hi, w, values, members, folder, window, every):
+    ref_paths, lo_paths, hi_paths, out_paths = (_frames(f) for f in (members[i], members[lo], members[hi], folder))
+    count = min(len(ref_paths), len(lo_paths), len(hi_paths), len(out_paths))
+    first, last = (0, count - 1) if window is None else (int(window[0]), min(int(window[1]), count - 1))
+    frames = list(range(first, last + 1, max(int(every), 1)))
+    scores = {c: {m: [] for m in M.METRICS} for c in CANDIDATES}
+    for k in frames:
+        ref = M.Reference(_density(ref_paths[k]))
+        fields = {"interpolation": _density(out_paths[k]),
+                  "cross-fade": M.crossfade(_density(lo_paths[k]), _density(hi_paths[k]), w)}
+        for c, f in fields.items():
+            got = M.frame_metrics(f, ref)
+            for m in M.METRICS:
+                scores[c][m].append(got[m])
+    median = {c: {m: _median(v) for m, v in scores[c].items()} for c in CANDIDATES}
+    return {"spacing": s, "member": i, "value": float(values[i]), "from": [lo, hi],
+            "from_values": [float(values[lo]), float(values[hi])], "weight": w, "frames": frames,
+            "per_frame": scores, "median": median, "folder": folder.name}
+
+
+def _median(v):
+    v = [x for x in v if x is not None and np.isfinite(x)]
+    return float(np.median(v)) if v else None
+
+
+def _by_spacing(rows):
+    out = {}
+    for s in sorted({r["spacing"] for r in rows}):
+        mine = [r for r in rows if r["spacing"] == s]
+        out[str(s)] = {c: {m: _median([r["median"][c][m] for r in mine]) for m in M.METRICS} for c in CANDIDATES}
+        out[str(s)]["members"] = len(mine)
+    return out
+
+
+def markdown(rec) -> str:
+    """The study's table: per spacing and held-out member, image L1, IoU and mass ratio
+    of the interpolation and the cross-fade (medians over the frames)."""
+    lines = ["| spacing | held out | from | image L1 | IoU | mass ratio | cross-fade image L1 |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+
+    def f(x, d=2):
+        return "n/a" if x is None else f"{x:.{d}f}"
+    for r in rec["rows"]:
+        a, b = r["median"]["interpolation"], r["median"]["cross-fade"]
+        lines.append(f"| {r['spacing']} | {r['value']:g} | {r['from_values'][0]:g}, {r['from_values'][1]:g} | "
+                     f"{f(a['image_l1'])} | {f(a['iou'])} | {f(a['mass_ratio'])} | {f(b['image_l1'])} |")
+    lines += ["", "| spacing | members | median image L1 | median cross-fade image L1 |", "| --- | --- | --- | --- |"]
+    for s, v in rec["by_spacing"].items():
+        lines.append(f"| {s} | {v['members']} | {f(v['interpolation']['image_l1'])} | "
+                     f"{f(v['cross-fade']['image_l1'])} |")
+    return "\n".join(lines) + "\n"

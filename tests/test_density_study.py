@@ -1,0 +1,54 @@
+"""The family-density study (clfluid/validation/density.py) on a small synthetic family."""
+
+import json
+
+import numpy as np
+import pytest
+
+from clfluid.validation.density import DENSITY_JSON, DENSITY_MD, DensityStudyError, held_out, linear_weight, study
+from tests.test_members import TRACK, _short_plume
+
+
+@pytest.fixture(scope="module")
+def lean_family(tmp_path_factory):
+    """Five short plumes leaning by 0, 0.15, ..., 0.6 cells per cell of height."""
+    root = tmp_path_factory.mktemp("lean")
+    values = [0.0, 0.15, 0.3, 0.45, 0.6]
+    return values, [_short_plume(root, f"lean{i}", 8.0, v) for i, v in enumerate(values)]
+
+
+def test_held_out_members_and_weights():
+    assert held_out(5, [1, 2, 4]) == [(1, 1, 0, 2), (1, 2, 1, 3), (1, 3, 2, 4), (2, 2, 0, 4)]
+    assert linear_weight([0.0, 0.1, 0.4], 0, 1, 2) == pytest.approx(0.25)
+    with pytest.raises(DensityStudyError, match=">= 1"):
+        held_out(5, [0])
+
+
+def test_wider_spacing_interpolates_worse_and_both_beat_the_cross_fade(rt, tmp_path, lean_family):
+    values, members = lean_family
+    cfg = tmp_path / "interp.yaml"
+    cfg.write_text("name: lean\n" + TRACK)
+    rec = study(values, members, cfg, tmp_path / "study", rt, spacings=(1, 2))
+    assert [(r["spacing"], r["member"]) for r in rec["rows"]] == [(1, 1), (1, 2), (1, 3), (2, 2)]
+    by = rec["by_spacing"]
+    assert by["1"]["interpolation"]["image_l1"] < by["2"]["interpolation"]["image_l1"]
+    for r in rec["rows"]:
+        med = r["median"]
+        assert med["interpolation"]["image_l1"] < med["cross-fade"]["image_l1"]
+        assert med["interpolation"]["mass_ratio"] == pytest.approx(1.0, abs=0.02)
+        run = json.loads((tmp_path / "study" / r["folder"] / "run.json").read_text())
+        assert [m["weight"] for m in run["inputs"]["members"]] == pytest.approx([1 - r["weight"], r["weight"]])
+    saved = json.loads((tmp_path / "study" / DENSITY_JSON).read_text())
+    assert saved["by_spacing"] == json.loads(json.dumps(by))
+    table = (tmp_path / "study" / DENSITY_MD).read_text()
+    assert "| 2 | 0.3 | 0, 0.6 |" in table
+
+
+def test_a_family_too_small_or_unordered_is_refused(rt, tmp_path, lean_family):
+    values, members = lean_family
+    cfg = tmp_path / "interp.yaml"
+    cfg.write_text("name: lean\n" + TRACK)
+    with pytest.raises(DensityStudyError, match="at least 3"):
+        study(values[:2], members[:2], cfg, tmp_path / "s", rt)
+    with pytest.raises(DensityStudyError, match="must increase"):
+        study(values[::-1], members, cfg, tmp_path / "s", rt)
