@@ -18,6 +18,7 @@ FIGURES = {
     "strip": "paper_figures.strip",              # Fig. 3 and 4: rendered frames side by side
     "compare": "paper_figures.compare",          # the interpolation against the simulation it replaces
     "validation": "paper_figures.validation",    # the validation study's cases, one row each
+    "density": "paper_figures.density",          # the family-density study: error against the spacing
 }
 
 

@@ -42,6 +42,13 @@ def test_wider_spacing_interpolates_worse_and_both_beat_the_cross_fade(rt, tmp_p
     assert saved["by_spacing"] == json.loads(json.dumps(by))
     table = (tmp_path / "study" / DENSITY_MD).read_text()
     assert "| 2 | 0.3 | 0, 0.6 |" in table
+    # the figure reads the saved study only
+    from paper_figures import draw_figure
+
+    png, js = draw_figure("density", {"study": [tmp_path / "study"]}, {"parameter": "lean"}, tmp_path / "fig")
+    assert png.stat().st_size > 10_000
+    shown = json.loads(js.read_text())["by_spacing"]
+    assert shown["2"]["interpolation"]["image_l1"] == by["2"]["interpolation"]["image_l1"]
 
 
 def test_a_family_too_small_or_unordered_is_refused(rt, tmp_path, lean_family):
