@@ -28,12 +28,13 @@ def test_wider_spacing_interpolates_worse_and_both_beat_the_cross_fade(rt, tmp_p
     values, members = lean_family
     cfg = tmp_path / "interp.yaml"
     cfg.write_text("name: lean\n" + TRACK)
-    rec = study(values, members, cfg, tmp_path / "study", rt, spacings=(1, 2))
+    rec = study(values, members, cfg, tmp_path / "study", rt, spacings=(1, 2), windows={"early": [0, 2], "all": [0, 4]})
     assert [(r["spacing"], r["member"]) for r in rec["rows"]] == [(1, 1), (1, 2), (1, 3), (2, 2)]
     by = rec["by_spacing"]
-    assert by["1"]["interpolation"]["image_l1"] < by["2"]["interpolation"]["image_l1"]
+    assert by["1"]["all"]["interpolation"]["image_l1"] < by["2"]["all"]["interpolation"]["image_l1"]
     for r in rec["rows"]:
-        med = r["median"]
+        assert r["frames"] == [0, 1, 2, 3, 4]
+        med = r["median"]["all"]
         assert med["interpolation"]["image_l1"] < med["cross-fade"]["image_l1"]
         assert med["interpolation"]["mass_ratio"] == pytest.approx(1.0, abs=0.02)
         run = json.loads((tmp_path / "study" / r["folder"] / "run.json").read_text())
@@ -41,14 +42,15 @@ def test_wider_spacing_interpolates_worse_and_both_beat_the_cross_fade(rt, tmp_p
     saved = json.loads((tmp_path / "study" / DENSITY_JSON).read_text())
     assert saved["by_spacing"] == json.loads(json.dumps(by))
     table = (tmp_path / "study" / DENSITY_MD).read_text()
-    assert "| 2 | 0.3 | 0, 0.6 |" in table
+    assert "| 2 | 0.3 | 0, 0.6 |" in table and "Frames 0..2 (early)" in table
     # the figure reads the saved study only
     from paper_figures import draw_figure
 
-    png, js = draw_figure("density", {"study": [tmp_path / "study"]}, {"parameter": "lean"}, tmp_path / "fig")
+    png, js = draw_figure("density", {"study": [tmp_path / "study"]}, {"parameter": "lean", "window": "all"},
+                          tmp_path / "fig")
     assert png.stat().st_size > 10_000
     shown = json.loads(js.read_text())["by_spacing"]
-    assert shown["2"]["interpolation"]["image_l1"] == by["2"]["interpolation"]["image_l1"]
+    assert shown["2"]["interpolation"]["image_l1"] == by["2"]["all"]["interpolation"]["image_l1"]
 
 
 def test_a_family_too_small_or_unordered_is_refused(rt, tmp_path, lean_family):

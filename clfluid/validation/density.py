@@ -7,7 +7,7 @@ weights of ``v_i`` between them: :mod:`clfluid.deform.members`); each output fra
 is scored against member ``i``'s frame ``k`` with
 :func:`clfluid.validation.metrics.frame_metrics`, and so is the cross-fade of the two
 neighbours with the same weights. ``density.json`` holds every score and the medians
-over the frame window per (spacing, member) and per spacing; ``density.md`` the table.
+over each frame window per (spacing, member) and per spacing; ``density.md`` the table.
 The figure (``paper_figures/density.py``) draws the error against the spacing.
 """
 
@@ -65,13 +65,13 @@ def _density(path):
     return read_frame(path).density.astype(np.float64)
 
 
-def study(values, members, interpolation_config, out, rt, *, spacings=(1, 2, 4), window=None, every=1,
+def study(values, members, interpolation_config, out, rt, *, spacings=(1, 2, 4), windows=None, every=1,
           progress=False, overrides=()) -> dict:
     """Run the study of the family ``members`` (run folders) at parameter ``values``
     into folder ``out``: one interpolation folder ``out/s{S}_m{I}`` per held-out member
     (``interpolation_config`` with its inputs replaced), then ``density.json`` and
-    ``density.md``. ``window``: ``[first, last]`` frame scored (default: all).
-    Returns the record."""
+    ``density.md``. ``windows``: name -> ``[first, last]`` frames (inclusive) to take
+    medians over (default ``{"all": every frame}``). Returns the record."""
     from clfluid.config.interpolation import interpolation_config_from_dict
     from clfluid.config.loader import apply_overrides, read_yaml
     from clfluid.deform.runner import run_interpolation
@@ -102,20 +102,22 @@ def study(values, members, interpolation_config, out, rt, *, spacings=(1, 2, 4),
         folder = out / f"s{s}_m{i}"
         logger.info("density study: member %d (%g) from %d and %d, weight %.3f", i, values[i], lo, hi, w)
         run_interpolation(cfg, folder, rt, overwrite=True, progress=progress)
-        rows.append(_score(s, i, lo, hi, w, values, members, folder, window, every))
+        rows.append(_score(s, i, lo, hi, w, values, members, folder, windows, every))
     rec = {"kind": "density-study", "values": values.tolist(), "members": [str(m) for m in members],
-           "spacings": sorted({r["spacing"] for r in rows}), "window": window, "rows": rows,
+           "spacings": sorted({r["spacing"] for r in rows}), "windows": rows[0]["windows"], "rows": rows,
            "by_spacing": _by_spacing(rows)}
     write_json(out / DENSITY_JSON, rec)
     (out / DENSITY_MD).write_text(markdown(rec))
     return rec
 
 
-def _score(s, i, lo, hi, w, values, members, folder, window, every):
+def _score(s, i, lo, hi, w, values, members, folder, windows, every):
     ref_paths, lo_paths, hi_paths, out_paths = (_frames(f) for f in (members[i], members[lo], members[hi], folder))
     count = min(len(ref_paths), len(lo_paths), len(hi_paths), len(out_paths))
-    first, last = (0, count - 1) if window is None else (int(window[0]), min(int(window[1]), count - 1))
-    frames = list(range(first, last + 1, max(int(every), 1)))
+    windows = {"all": [0, count - 1]} if not windows else {n: [int(a), min(int(b), count - 1)]
+                                                            for n, (a, b) in windows.items()}
+    frames = list(range(min(a for a, _ in windows.values()), max(b for _, b in windows.values()) + 1,
+                        max(int(every), 1)))
     scores = {c: {m: [] for m in M.METRICS} for c in CANDIDATES}
     for k in frames:
         ref = M.Reference(_density(ref_paths[k]))
@@ -125,10 +127,11 @@ def _score(s, i, lo, hi, w, values, members, folder, window, every):
             got = M.frame_metrics(f, ref)
             for m in M.METRICS:
                 scores[c][m].append(got[m])
-    median = {c: {m: _median(v) for m, v in scores[c].items()} for c in CANDIDATES}
+    median = {n: {c: {m: M.window_median(v, frames, span) for m, v in scores[c].items()} for c in CANDIDATES}
+              for n, span in windows.items()}
     return {"spacing": s, "member": i, "value": float(values[i]), "from": [lo, hi],
             "from_values": [float(values[lo]), float(values[hi])], "weight": w, "frames": frames,
-            "per_frame": scores, "median": median, "folder": folder.name}
+            "windows": windows, "per_frame": scores, "median": median, "folder": folder.name}
 
 
 def _median(v):
@@ -140,25 +143,32 @@ def _by_spacing(rows):
     out = {}
     for s in sorted({r["spacing"] for r in rows}):
         mine = [r for r in rows if r["spacing"] == s]
-        out[str(s)] = {c: {m: _median([r["median"][c][m] for r in mine]) for m in M.METRICS} for c in CANDIDATES}
+        out[str(s)] = {n: {c: {m: _median([r["median"][n][c][m] for r in mine]) for m in M.METRICS}
+                           for c in CANDIDATES} for n in rows[0]["windows"]}
         out[str(s)]["members"] = len(mine)
     return out
 
 
 def markdown(rec) -> str:
-    """The study's table: per spacing and held-out member, image L1, IoU and mass ratio
-    of the interpolation and the cross-fade (medians over the frames)."""
-    lines = ["| spacing | held out | from | image L1 | IoU | mass ratio | cross-fade image L1 |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
-
+    """The study's tables, one per frame window: per spacing and held-out member, image
+    L1, IoU and mass ratio of the interpolation and the cross-fade's image L1 (medians
+    over the window's frames), then the medians over the members per spacing."""
     def f(x, d=2):
         return "n/a" if x is None else f"{x:.{d}f}"
-    for r in rec["rows"]:
-        a, b = r["median"]["interpolation"], r["median"]["cross-fade"]
-        lines.append(f"| {r['spacing']} | {r['value']:g} | {r['from_values'][0]:g}, {r['from_values'][1]:g} | "
-                     f"{f(a['image_l1'])} | {f(a['iou'])} | {f(a['mass_ratio'])} | {f(b['image_l1'])} |")
-    lines += ["", "| spacing | members | median image L1 | median cross-fade image L1 |", "| --- | --- | --- | --- |"]
-    for s, v in rec["by_spacing"].items():
-        lines.append(f"| {s} | {v['members']} | {f(v['interpolation']['image_l1'])} | "
-                     f"{f(v['cross-fade']['image_l1'])} |")
-    return "\n".join(lines) + "\n"
+
+    lines = []
+    for n, span in rec["windows"].items():
+        lines += [f"Frames {span[0]}..{span[1]} ({n}):", "",
+                  "| spacing | held out | from | image L1 | IoU | mass ratio | cross-fade image L1 |",
+                  "| --- | --- | --- | --- | --- | --- | --- |"]
+        for r in rec["rows"]:
+            a, b = r["median"][n]["interpolation"], r["median"][n]["cross-fade"]
+            lines.append(f"| {r['spacing']} | {r['value']:g} | {r['from_values'][0]:g}, {r['from_values'][1]:g} | "
+                         f"{f(a['image_l1'])} | {f(a['iou'])} | {f(a['mass_ratio'])} | {f(b['image_l1'])} |")
+        lines += ["", "| spacing | members | median image L1 | median cross-fade image L1 |",
+                  "| --- | --- | --- | --- |"]
+        for s, v in rec["by_spacing"].items():
+            lines.append(f"| {s} | {v['members']} | {f(v[n]['interpolation']['image_l1'])} | "
+                         f"{f(v[n]['cross-fade']['image_l1'])} |")
+        lines.append("")
+    return "\n".join(lines)
