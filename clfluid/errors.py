@@ -60,6 +60,10 @@ class ResourceError(ClfluidError):
     """The run would need more memory than the device or the host has."""
 
 
+class UsageError(ClfluidError):
+    """Command-line arguments that do not go together or do not parse."""
+
+
 class Interrupted(ClfluidError):
     """The run stopped on SIGINT or SIGTERM after saving a checkpoint."""
 
@@ -121,5 +125,5 @@ def exit_code_of(exc: BaseException) -> int:
 
 
 __all__ = ["ClfluidError", "ComputationError", "DiskFullError", "FolderLockedError", "Interrupted",
-           "RecordError", "ResourceError", "RunFolderError", "Terminated", "describe_os_error", "exit_code_of",
+           "RecordError", "ResourceError", "RunFolderError", "Terminated", "UsageError", "describe_os_error", "exit_code_of",
            "is_disk_full", "EXIT_COMPUTATION", "EXIT_INPUT", "EXIT_SIGINT", "EXIT_SIGTERM"]

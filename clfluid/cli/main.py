@@ -122,6 +122,13 @@ def _parser():
                        epilog="example: clfluid interpolate experiments/interpolations/wind_quick.yaml --out runs/wind_interp",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     _add_run_args(i, "interpolation", "t.value=0.25")
+    i.add_argument("--family", metavar="OUT[:NAME]",
+                   help="take the inputs from a family of simulations run by `clfluid run` (its output folder, "
+                        "and the family's name when it has several): the members around --at, with linear "
+                        "(1D) or bilinear (2D) weights, instead of the config's inputs (docs/families.md)")
+    i.add_argument("--at", metavar="VALUE[,VALUE]",
+                   help="with --family: the parameter value (1D) or point (2D, in the order of the family's keys) "
+                        "of the in-between, e.g. --at 0.2 or --at 0.15,0.25")
     i.add_argument("--io-threads", action=argparse.BooleanOptionalAction, default=True,
                    help="read and write the OpenEXR frames in two threads beside the device work (default); "
                         "--no-io-threads does all I/O in the frame loop with the device idle, so compute_s is "
@@ -258,7 +265,7 @@ def _interpolate(args) -> int:
     from clfluid.deform.runner import run_interpolation
     from clfluid.experiment.runner import warm_up_interpolation
 
-    cfg = load_interpolation_config(args.config, args.overrides)
+    cfg = load_interpolation_config(args.config, args.overrides, members=_family_members(args))
     rt = get_runtime(args.device)
     if not args.no_progress:   # compile the kernels first, so that the timings below leave it out
         print(f"interpolate {Path(args.out).name}: compiling OpenCL kernels (first run of a grid size only, "
@@ -276,11 +283,41 @@ def _interpolate(args) -> int:
               "--no-io-threads measures that")
     else:
         io = f"I/O in the loop {t['io_s']:.2f} s (read {t['read_s']:.2f}, write {t['write_s']:.2f}), device idle meanwhile"
-    print(f"complete: {rec['frames']['count']} frames in {args.out}/frames (t {rec['t'][0]:.3g} -> {rec['t'][-1]:.3g}, "
+    if "members" in rec["inputs"]:
+        blend = "members " + ", ".join(f"{Path(m['dir']).name} x {m['weight']:.3g}" for m in rec["inputs"]["members"])
+    else:
+        blend = f"t {rec['t'][0]:.3g} -> {rec['t'][-1]:.3g}"
+    print(f"complete: {rec['frames']['count']} frames in {args.out}/frames ({blend}, "
           f"speed mode {rec['speed']['mode']}); wall {t['total_s']:.2f} s, frame loop {t['frame_loop_wall_s']:.2f} s "
           f"= compute {t['compute_s']:.2f} s ({t['compute_ms_per_frame']:.1f} ms/frame) + I/O wait "
           f"{t['io_wait_s']:.2f} s (kernel compilation before it: {warmup_s:.2f} s, not included)\n  {io}")
     return 0
+
+
+def _family_members(args):
+    """``--family OUT[:NAME] --at VALUE[,VALUE]``: the bracketing members and weights, or None."""
+    from clfluid.errors import UsageError
+
+    if args.family is None:
+        if args.at is not None:
+            raise UsageError("--at: needs --family (the family of simulations to interpolate in)")
+        return None
+    if args.at is None:
+        raise UsageError("--family: needs --at VALUE (1D) or --at VALUE,VALUE (2D), the point to interpolate at")
+    from clfluid.experiment.family import Family
+
+    out, _, name = args.family.partition(":")
+    try:
+        point = [float(v) for v in args.at.split(",")]
+    except ValueError:
+        raise UsageError(f"--at: expected numbers separated by commas, got {args.at!r}") from None
+    fam = Family(out, name or None)
+    members = fam.bracket(point[0] if len(point) == 1 else point)
+    print(f"family {fam.name} at {', '.join(f'{k} = {v:g}' for k, v in zip(fam.keys, point))}: "
+          + ", ".join(f"{Path(d).name} x {w:.3g}" for d, w in members), file=sys.stderr)
+    if len(members) == 1:     # on a member: itself, as an in-between of two copies
+        members = [members[0], (members[0][0], 0.0)]
+    return members
 
 
 def _render(args) -> int:

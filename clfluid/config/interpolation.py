@@ -152,8 +152,17 @@ class InterpolationConfig:
             raise ValueError(("centre_lines.auto", "with inputs.members the curves are tracked per frame: expected method track, per_frame true"))
 
 
-def load_interpolation_config(path, overrides=()) -> InterpolationConfig:
-    return load_config(InterpolationConfig, path, overrides)
+def load_interpolation_config(path, overrides=(), *, members=None) -> InterpolationConfig:
+    """The interpolation config of file ``path`` with ``--set`` ``overrides``; with
+    ``members`` (``[(run folder, weight), ...]``) its inputs are those members instead
+    of whatever the file says (``clfluid interpolate --family``, the density study)."""
+    if members is None:
+        return load_config(InterpolationConfig, path, overrides)
+    from clfluid.config.loader import apply_overrides, build_dataclass, read_yaml
+
+    data = apply_overrides(read_yaml(path), overrides)
+    data["inputs"] = {"members": [{"run": str(run), "weight": float(w)} for run, w in members]}
+    return build_dataclass(InterpolationConfig, data, src=path)
 
 
 def interpolation_config_from_dict(data: dict, src="<dict>") -> InterpolationConfig:

@@ -72,8 +72,7 @@ def study(values, members, interpolation_config, out, rt, *, spacings=(1, 2, 4),
     (``interpolation_config`` with its inputs replaced), then ``density.json`` and
     ``density.md``. ``windows``: name -> ``[first, last]`` frames (inclusive) to take
     medians over (default ``{"all": every frame}``). Returns the record."""
-    from clfluid.config.interpolation import interpolation_config_from_dict
-    from clfluid.config.loader import apply_overrides, read_yaml
+    from clfluid.config.interpolation import load_interpolation_config
     from clfluid.deform.runner import run_interpolation
     from clfluid.io.run_folder import write_json
 
@@ -89,16 +88,13 @@ def study(values, members, interpolation_config, out, rt, *, spacings=(1, 2, 4),
     cases = held_out(len(members), spacings)
     if not cases:
         raise DensityStudyError(f"no member of {len(members)} has neighbours at spacings {list(spacings)}")
-    base = apply_overrides(read_yaml(interpolation_config), overrides)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     for s, i, lo, hi in cases:
         w = linear_weight(values, lo, i, hi)
-        data = dict(base)
-        data["inputs"] = {"members": [{"run": str(members[lo]), "weight": 1.0 - w},
-                                      {"run": str(members[hi]), "weight": w}]}
-        cfg = interpolation_config_from_dict(data, src=str(interpolation_config))
+        cfg = load_interpolation_config(interpolation_config, overrides,
+                                        members=[(members[lo], 1.0 - w), (members[hi], w)])
         folder = out / f"s{s}_m{i}"
         logger.info("density study: member %d (%g) from %d and %d, weight %.3f", i, values[i], lo, hi, w)
         run_interpolation(cfg, folder, rt, overwrite=True, progress=progress)
