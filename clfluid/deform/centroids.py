@@ -28,7 +28,7 @@ from clfluid.cl import load_kernels
 from clfluid.cl.launch import work_group
 from clfluid.cl.loader import FLUSH_DENORMALS
 from clfluid.deform.warp import SliceWarp, split_groups
-from clfluid.sim.validate import check_distinct, check_field, check_fraction
+from clfluid.cl.checks import check_distinct, check_field, check_fraction
 
 _INT32_MAX = 2**31 - 1
 

@@ -36,7 +36,7 @@ import pyopencl.array as cla
 from clfluid.cl import load_kernels
 from clfluid.cl.loader import FLUSH_DENORMALS
 from clfluid.deform.warp import split_groups
-from clfluid.sim.validate import check_field, check_scalar
+from clfluid.cl.checks import check_field, check_scalar
 
 _INT32_MAX = 2**31 - 1
 

@@ -36,7 +36,7 @@ import pyopencl.array as cla
 
 from clfluid.deform.mls import MLSMap, check_alpha, check_points2d, check_variant
 from clfluid.deform.warp import SliceWarp
-from clfluid.sim.validate import check_distinct, check_field, check_fraction
+from clfluid.cl.checks import check_distinct, check_field, check_fraction
 
 
 def _check_lines(p, q):

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from clfluid.sim.validate import check_fraction, check_scalar
+from clfluid.cl.checks import check_fraction, check_scalar
 
 MODES = ("paper", "interpolated")
 #: an index within this many frames beyond the last frame counts as the last frame

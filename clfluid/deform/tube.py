@@ -32,7 +32,7 @@ from clfluid.cl import load_kernels
 from clfluid.cl.loader import FLUSH_DENORMALS
 from clfluid.deform.mls import MLSMap
 from clfluid.deform.warp import SliceWarp, split_groups
-from clfluid.sim.validate import check_distinct, check_field, check_fraction
+from clfluid.cl.checks import check_distinct, check_field, check_fraction
 
 #: floats per station in the packed station buffer (kernels/tube.cl TUBE_STRIDE)
 STRIDE = 16

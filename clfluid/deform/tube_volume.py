@@ -56,7 +56,7 @@ from clfluid.cl import load_kernels
 from clfluid.cl.launch import work_group
 from clfluid.cl.loader import FLUSH_DENORMALS
 from clfluid.deform.warp import split_groups
-from clfluid.sim.validate import check_distinct, check_field, check_fraction
+from clfluid.cl.checks import check_distinct, check_field, check_fraction
 
 _INT32_MAX = 2**31 - 1
 #: tile of the foot-search pruning = work-group of ``tube_foot`` (x, y, z), lattice nodes

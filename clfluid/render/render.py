@@ -30,7 +30,7 @@ from clfluid.cl import load_kernels
 from clfluid.cl.launch import work_group
 from clfluid.cl.loader import FLUSH_DENORMALS
 from clfluid.render.camera import Camera
-from clfluid.sim.validate import check_field, check_fraction, check_scalar
+from clfluid.cl.checks import check_field, check_fraction, check_scalar
 
 _INT32_MAX = 2**31 - 1
 

@@ -36,7 +36,7 @@ from clfluid.io.run_folder import (
     write_json,
 )
 from clfluid.io.guard import check_not_being_written, claim_output_folder, staged_disk_full
-from clfluid.sim.runner import RunFolderError  # noqa: F401 - imported from here by callers
+from clfluid.errors import RunFolderError  # noqa: F401 - imported from here by callers
 
 logger = logging.getLogger(__name__)
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from clfluid.cl.loader import load_kernels
 from clfluid.sim.grid import Boundaries, Grid, ndrange
-from clfluid.sim.validate import check_distinct, check_field, check_scalar, device_flags
+from clfluid.cl.checks import check_distinct, check_field, check_scalar, device_flags
 
 logger = logging.getLogger(__name__)
 

@@ -18,7 +18,7 @@ import pyopencl.array as cla
 from clfluid.cl import load_kernels
 from clfluid.cl.launch import work_group
 from clfluid.sim.grid import Boundaries, Grid
-from clfluid.sim.validate import check_field, check_scalar, device_flags
+from clfluid.cl.checks import check_field, check_scalar, device_flags
 
 logger = logging.getLogger(__name__)
 

@@ -8,7 +8,7 @@ import pyopencl.array as cla
 from clfluid.cl import load_kernels
 from clfluid.cl.launch import work_group
 from clfluid.sim.grid import Grid, ndrange
-from clfluid.sim.validate import check_field
+from clfluid.cl.checks import check_field
 
 
 class Diagnostics:

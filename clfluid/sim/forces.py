@@ -20,7 +20,7 @@ import pyopencl.array as cla
 from clfluid.cl import load_kernels
 from clfluid.cl.launch import work_group
 from clfluid.sim.boundary import device_flags_or_zeros
-from clfluid.sim.validate import check_field, check_scalar
+from clfluid.cl.checks import check_field, check_scalar
 from clfluid.sim.grid import Boundaries, Grid, ndrange
 
 logger = logging.getLogger(__name__)

@@ -31,7 +31,7 @@ from typing import Optional
 import numpy as np
 
 from clfluid.cl import load_kernels
-from clfluid.sim.validate import check_field, check_scalar
+from clfluid.cl.checks import check_field, check_scalar
 from clfluid.sim.grid import Grid
 
 logger = logging.getLogger(__name__)
