@@ -42,7 +42,12 @@
 #define MLS_VARIANT MLS_RIGID
 #endif
 
-#define MLS_LANES 8
+#ifndef MLS_LANES
+#error "MLS_LANES is defined once in Python (clfluid/cl/constants.py) and passed as -D by clfluid.cl.load_kernels"
+#endif
+#if MLS_LANES != 8
+#error "mls8 evaluates MLS_LANES points in float8 arithmetic: MLS_LANES must be 8"
+#endif
 /* squared distance (cells^2) below which a point counts as sitting on a handle */
 #define MLS_EPS2 1e-10f
 /* affine: det P below this fraction of (tr P)^2 (collinear handles, always for n = 2)

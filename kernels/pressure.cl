@@ -249,8 +249,15 @@ __kernel void update_search(__global const float* z, __global const uchar* mask,
  * in-group reduction cheap: a work-item adds UPD_ITEMS values, and work-item 0 the
  * UPD_WG results, into part[g]. (In the 3D stencil kernels one value per
  * work-item made a group reduction cost more than a separate pass.) */
-#define UPD_WG 128
-#define UPD_ITEMS 8
+#ifndef UPD_WG
+#error "UPD_WG is defined once in Python (clfluid/cl/constants.py) and passed as -D by clfluid.cl.load_kernels"
+#endif
+#ifndef UPD_ITEMS
+#error "UPD_ITEMS is defined once in Python (clfluid/cl/constants.py) and passed as -D by clfluid.cl.load_kernels"
+#endif
+#if UPD_WG % 8 != 0
+#error "update_solution adds UPD_WG values in 8 chains: UPD_WG must be a multiple of 8"
+#endif
 #define UPD_BLOCK (UPD_WG * UPD_ITEMS)
 
 __kernel void update_solution(__global const float* p, __global const float* q,

@@ -27,8 +27,15 @@
  * >= n contribute the neutral element.
  */
 
-#define RED_WG 128
-#define RED_ITEMS 8
+#ifndef RED_WG
+#error "RED_WG is defined once in Python (clfluid/cl/constants.py) and passed as -D by clfluid.cl.load_kernels"
+#endif
+#ifndef RED_ITEMS
+#error "RED_ITEMS is defined once in Python (clfluid/cl/constants.py) and passed as -D by clfluid.cl.load_kernels"
+#endif
+#if RED_WG % 8 != 0
+#error "GROUP_SUM adds RED_WG values in 8 chains: RED_WG must be a multiple of 8"
+#endif
 #define RED_BLOCK (RED_WG * RED_ITEMS)
 
 /* Sum of the RED_WG local values by work-item 0, in 8 interleaved partial sums: 8

@@ -2,6 +2,8 @@
 
 * The source handed to the OpenCL compiler is self-contained: ``kernels/common.h`` is
   prepended as text, so no ``-I`` path (and no quoting of it) reaches PoCL.
+* Constants shared with Python (:data:`clfluid.cl.constants.PROGRAM_DEFINES`) are added
+  to every build of their program as ``-D``; a caller's ``defines`` take precedence.
 * Programs are cached per context on ``(source, options)``.
 * Every build is timed (:func:`build_seconds`): a fresh PoCL cache compiles each program
   here and each kernel's work-group function at its first launch, which is why the
@@ -22,6 +24,7 @@ from types import MappingProxyType
 
 import numpy as np
 
+from clfluid.cl.constants import PROGRAM_DEFINES
 from clfluid.errors import ClfluidError
 
 logger = logging.getLogger(__name__)
@@ -109,7 +112,7 @@ def build(ctx, name: str, defines: dict | None = None, options=()):
     import pyopencl as cl
 
     source = read_source(name)
-    options = tuple(_options(defines, options))
+    options = tuple(_options({**PROGRAM_DEFINES.get(name, {}), **(defines or {})}, options))
     key = (ctx.int_ptr, source, options)
     prg = _PROGRAMS.get(key)
     if prg is None:

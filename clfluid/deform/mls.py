@@ -32,12 +32,13 @@ import pyopencl as cl
 import pyopencl.array as cla
 
 from clfluid.cl import load_kernels
+from clfluid.cl.constants import MLS_LANES
 from clfluid.cl.launch import work_group
 from clfluid.deform.warp import split_groups
-from clfluid.sim.validate import check_field, check_scalar
+from clfluid.cl.checks import check_field, check_scalar
 
 VARIANTS = {"rigid": 0, "similarity": 1, "affine": 2}
-LANES = 8  # points per work-item (MLS_LANES in kernels/mls.cl)
+LANES = MLS_LANES  # points per work-item (kernels/mls.cl gets it as -D)
 KERNELS = ("mls_points", "mls_grid", "mls_grid_pair")
 
 

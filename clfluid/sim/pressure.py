@@ -82,9 +82,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from clfluid.cl import load_kernels
+from clfluid.cl.constants import UPD_ITEMS, UPD_WG  # update_solution's group size, passed to pressure.cl as -D
 from clfluid.cl.launch import work_group
 from clfluid.sim.grid import Boundaries, Grid, ndrange
-from clfluid.sim.validate import check_field
+from clfluid.cl.checks import check_field
 
 logger = logging.getLogger(__name__)
 
@@ -99,10 +100,6 @@ COARSEST_CELLS = 512
 SMOOTHER_WEIGHT = 6.0 / 7.0
 #: restriction R = RESTRICTION_SCALE * P^T
 RESTRICTION_SCALE = 0.5
-
-# UPD_WG, UPD_ITEMS of update_solution in pressure.cl
-_UPD_WG = 128
-_UPD_ITEMS = 8
 
 # mask bits (pressure.cl)
 _M_FACES = 0x3F
@@ -322,7 +319,7 @@ class PressureSolver:
         # the solution before the last one ("extrapolate"); valid once a solve is done
         self._phi_prev = cla.zeros(q, shape, np.float32) if warm_start == "extrapolate" else None
         self._prev_valid = False
-        ngroups = -(-grid.ncells // (_UPD_WG * _UPD_ITEMS))
+        ngroups = -(-grid.ncells // (UPD_WG * UPD_ITEMS))
         self._upd_part = cla.empty(q, (ngroups,), np.float32)  # partials of r.r
         self._upd_host = np.empty(ngroups, np.float32)
 
@@ -589,7 +586,7 @@ class PressureSolver:
         q = self.rt.queue
         n = self.grid.ncells
         ngroups = self._upd_part.size
-        self._ks.update_solution(q, (ngroups * _UPD_WG,), (_UPD_WG,), self._p.data, self._q.data,
+        self._ks.update_solution(q, (ngroups * UPD_WG,), (UPD_WG,), self._p.data, self._q.data,
                                  self._phi.data, self._r.data, alpha, self._upd_part.data, n)
         cl.enqueue_copy(q, self._upd_host, self._upd_part.data, is_blocking=True)
         return float(self._upd_host.sum(dtype=np.float64))

@@ -16,11 +16,12 @@ import logging
 import numpy as np
 
 from clfluid.cl import load_kernels
+from clfluid.cl.constants import RED_ITEMS, RED_WG
 
 logger = logging.getLogger(__name__)
 
-WORK_GROUP = 128  # RED_WG in reduce.cl
-BLOCK = 1024  # RED_BLOCK in reduce.cl: elements reduced by one work-group
+WORK_GROUP = RED_WG  # work-items per group of the stage-1 kernels
+BLOCK = RED_WG * RED_ITEMS  # RED_BLOCK in reduce.cl: elements reduced by one work-group
 
 
 def _check_array(arr, name: str):
@@ -43,6 +44,9 @@ class Reducer:
     ----------
     rt : clfluid.cl.runtime.Runtime
         Context and queue the arrays live on.
+    work_group : int
+        Work-items per group of the stage-1 kernels, a multiple of 8 (default
+        :data:`WORK_GROUP`); built into the kernels as ``-D RED_WG``.
 
     Notes
     -----
@@ -51,9 +55,13 @@ class Reducer:
     Python number.
     """
 
-    def __init__(self, rt):
+    def __init__(self, rt, *, work_group: int = WORK_GROUP):
+        if isinstance(work_group, bool) or not isinstance(work_group, int) or work_group < 8 or work_group % 8:
+            raise ValueError(f"work_group: expected a positive multiple of 8, got {work_group!r}")
         self.rt = rt
-        self._ks = load_kernels(rt.context, "reduce")
+        self.work_group = work_group
+        self._block = work_group * RED_ITEMS
+        self._ks = load_kernels(rt.context, "reduce", {"RED_WG": work_group})
         self._partials: dict = {}
 
     def _partial_buffer(self, ngroups: int, dtype):
@@ -69,12 +77,12 @@ class Reducer:
     def _run(self, kernel, arrays, dtype):
         """Run one stage-1 kernel over ``arrays`` and return the host partials."""
         n = arrays[0].size
-        ngroups = (n + BLOCK - 1) // BLOCK
+        ngroups = (n + self._block - 1) // self._block
         partial = self._partial_buffer(ngroups, dtype)
         args = []
         for a in arrays:
             args += [a.base_data, a.offset // 4]
-        kernel(self.rt.queue, (ngroups * WORK_GROUP,), (WORK_GROUP,), *args, partial.data, n)
+        kernel(self.rt.queue, (ngroups * self.work_group,), (self.work_group,), *args, partial.data, n)
         host = np.empty(ngroups, dtype)
         import pyopencl as cl
 

@@ -1,0 +1,26 @@
+"""Compile-time constants that Python and the kernels share, defined once here.
+
+The loader (:func:`clfluid.cl.loader.build`) passes ``PROGRAM_DEFINES[name]`` to every
+build of ``kernels/<name>.cl`` as ``-D NAME=value`` (a caller's own defines take
+precedence), and the kernels refuse to compile without them (``#error``), so a work-group
+size or a lane count can never differ between a launch and the kernel it launches. The
+Python side reads its values from here (``clfluid.sim.reduce.WORK_GROUP`` is
+``PROGRAM_DEFINES["reduce"]["RED_WG"]``).
+"""
+
+from __future__ import annotations
+
+from types import MappingProxyType
+
+#: work-items per group of the stage-1 reductions (kernels/reduce.cl) and the elements each adds
+RED_WG, RED_ITEMS = 128, 8
+#: the same for update_solution, the conjugate-gradient update with its residual norm (kernels/pressure.cl)
+UPD_WG, UPD_ITEMS = 128, 8
+#: points per work-item of the MLS kernels (kernels/mls.cl computes them in float8: must be 8)
+MLS_LANES = 8
+
+PROGRAM_DEFINES = MappingProxyType({
+    "reduce": {"RED_WG": RED_WG, "RED_ITEMS": RED_ITEMS},
+    "pressure": {"UPD_WG": UPD_WG, "UPD_ITEMS": UPD_ITEMS},
+    "mls": {"MLS_LANES": MLS_LANES},
+})
