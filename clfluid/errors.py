@@ -52,6 +52,11 @@ class FolderLockedError(RunFolderError):
     """Another clfluid process is writing the same output folder."""
 
 
+class ExperimentError(ClfluidError, ValueError):
+    """A stage of an experiment cannot be done from what is on disk (a figure, report or
+    validation input is missing or not what it needs)."""
+
+
 class DiskFullError(ClfluidError):
     """The disk (or quota) is full; the message says what was kept and how to go on."""
 
@@ -120,6 +125,6 @@ def exit_code_of(exc: BaseException) -> int:
     return EXIT_INPUT          # OSError, MemoryError: the environment, not the computation
 
 
-__all__ = ["ClfluidError", "ComputationError", "DiskFullError", "FolderLockedError", "Interrupted",
+__all__ = ["ClfluidError", "ComputationError", "DiskFullError", "ExperimentError", "FolderLockedError", "Interrupted",
            "RecordError", "ResourceError", "RunFolderError", "Terminated", "describe_os_error", "exit_code_of",
            "is_disk_full", "EXIT_COMPUTATION", "EXIT_INPUT", "EXIT_SIGINT", "EXIT_SIGTERM"]

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from clfluid.experiment import ExperimentError
+from clfluid.errors import ExperimentError
 
 FIGURES = {
     "overview": "paper_figures.overview",        # Fig. 1

@@ -93,7 +93,7 @@ def run(args) -> int:
     done = [n for n, r in rec["runs"].items() if r.get("status") == "complete"]
     print(f"complete: {len(done)} stage(s) in {plan.out} (record: {plan.out}/experiment.json)")
     for s in plan.order(args.stages):
-        if s.kind in ("figure", "report", "validate"):
+        if s.kind_of.lists_files:
             for f in rec["runs"].get(s.name, {}).get("files", []):
                 if f.endswith((".png", ".md")):
                     print(f"  {f}")
@@ -120,23 +120,17 @@ def _experiment_record(target: str, args) -> tuple[Path, dict]:
                                     f"{EXPERIMENT_JSON}")
 
 
-def _draw(out: Path, rec: dict, kinds=("figure", "report")) -> list[tuple[str, Path]]:
-    from clfluid.experiment.report import write_report
-    from clfluid.validation.table import write_table
-    from paper_figures import draw_figure
+def _draw(out: Path, rec: dict, command: str) -> list[tuple[str, Path]]:
+    """Redraw, from saved outputs, every stage whose kind ``command`` (figures, report) redraws."""
+    from clfluid.experiment.kinds import KINDS
 
     made = []
     for name, st in rec["stages"].items():
-        if st["kind"] not in kinds:
+        kind = KINDS.get(st["kind"])
+        if kind is None or command not in kind.redrawn_by:
             continue
         inputs = {role: [out / rec["stages"][n]["folder"] for n in names] for role, names in st["inputs"].items()}
-        folder = out / st["folder"]
-        if st["kind"] == "figure":
-            files = draw_figure(st["figure"], inputs, st.get("options") or {}, folder)
-        elif st["kind"] == "validate":
-            files = write_table(folder)
-        else:
-            files = write_report(inputs, st.get("options") or {}, folder, title=rec["name"])
+        files = kind.redraw(inputs, st, out / st["folder"], rec["name"])
         made += [(name, Path(f)) for f in files]
     return made
 
@@ -144,7 +138,7 @@ def _draw(out: Path, rec: dict, kinds=("figure", "report")) -> list[tuple[str, P
 def figures(args) -> int:
     for target in args.targets:
         out, rec = _experiment_record(target, args)
-        made = _draw(out, rec)
+        made = _draw(out, rec, "figures")
         for stage, f in made:
             if f.suffix == ".png":
                 print(f)
@@ -158,7 +152,7 @@ def figures(args) -> int:
 
 def report(args) -> int:
     out, rec = _experiment_record(args.run_dir, args)
-    made = _draw(out, rec, kinds=("report", "validate"))
+    made = _draw(out, rec, "report")
     if not made:
         print(f"clfluid: error: {args.run_dir}: the experiment has no report or validate stage", file=sys.stderr)
         return 2

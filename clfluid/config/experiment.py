@@ -14,6 +14,10 @@ An experiment is a set of named **stages** that refer to each other by name:
   and the inputs (``inputs: {first, second, reference: STAGE, interpolation: STAGE or
   list}``, ``options``: frame windows and labels; see :mod:`clfluid.validation.study`).
 
+The kinds are registered in :mod:`clfluid.experiment.kinds` (one module each); the checks
+of a stage entry that depend on its kind (required inputs, which kinds they may name,
+``frames``, ``figure``) are the kind's :meth:`~clfluid.experiment.kinds.StageKind.check_entry`.
+
 Every stage writes into ``OUT/STAGE_NAME/``. Paths in ``config`` are relative to the
 experiment file's folder. ``set`` maps dotted keys of the stage's own config to values,
 exactly like ``--set`` on ``clfluid simulate``. ``quick`` holds the overrides that
@@ -28,34 +32,23 @@ from typing import Any, Optional
 
 from clfluid.config.loader import ConfigError, build_dataclass, option as _f
 
-STAGE_KINDS = ("simulate", "interpolate", "render", "figure", "report", "validate")
 FIGURES = ("overview", "deformation", "strip", "compare", "validation")
 
-# the input roles each kind requires (figure/report inputs are free-form: role -> stage or list)
-REQUIRED_INPUTS = {"simulate": (), "interpolate": ("first", "second"), "render": ("run",),
-                   "validate": ("first", "second", "reference", "interpolation")}
-# which stage kinds an input of a kind may name (a mapping: per role)
-INPUT_KINDS = {
-    "interpolate": ("simulate",),
-    "render": ("simulate", "interpolate"),
-    "figure": ("simulate", "interpolate", "render", "validate"),
-    "report": ("simulate", "interpolate", "render"),
-    "validate": {"first": ("simulate",), "second": ("simulate",), "reference": ("simulate",),
-                 "interpolation": ("interpolate",)},
-}
-# roles that name exactly one stage
-SINGLE_INPUTS = {"interpolate": ("first", "second"), "render": ("run",), "validate": ("first", "second", "reference")}
+
+def _kinds():
+    from clfluid.experiment.kinds import KINDS
+
+    return KINDS
 
 
 def input_kinds(kind: str, role: str) -> tuple:
     """The stage kinds an input ``role`` of a ``kind`` stage may name."""
-    allowed = INPUT_KINDS.get(kind, ())
-    return allowed.get(role, ()) if isinstance(allowed, dict) else allowed
+    return _kinds()[kind].allowed_input_kinds(role)
 
 
 @dataclass(frozen=True)
 class StageConfig:
-    kind: str = _f(None, "what the stage does: simulate, interpolate, render, figure, report or validate", choices=STAGE_KINDS)
+    kind: str = _f(None, "what the stage does: simulate, interpolate, render, figure, report, validate or a registered kind (clfluid.experiment.kinds)")
     config: Optional[str] = _f(None, "path of the stage's own config YAML, relative to the experiment file (render: optional)")
     set: Any = _f(None, "overrides of the stage's config: a mapping of dotted keys to values, as with --set")
     inputs: Any = _f(None, "the stages this one reads, by name: interpolate {first, second}; render {run}; validate {first, second, reference, interpolation (one or a list)}; figure/report: role -> stage name or list of names")
@@ -65,10 +58,11 @@ class StageConfig:
     description: str = _f("", "a line saying what the stage is for (shown by clfluid run --list)")
 
     def validate(self):
+        kinds = _kinds()
         if self.kind is None:
-            raise ValueError(("kind", f"missing: one of {list(STAGE_KINDS)}"))
-        if self.kind in ("simulate", "interpolate") and self.config is None:
-            raise ValueError(("config", f"a {self.kind} stage needs its config YAML"))
+            raise ValueError(("kind", f"missing: one of {list(kinds)}"))
+        if self.kind not in kinds:
+            raise ValueError(("kind", f"expected one of {list(kinds)}, got {self.kind!r}"))
         if self.set is not None and not isinstance(self.set, dict):
             raise ValueError(("set", f"expected a mapping of dotted keys to values, got {type(self.set).__name__}"))
         if self.options is not None and not isinstance(self.options, dict):
@@ -76,21 +70,11 @@ class StageConfig:
         inputs = self.inputs or {}
         if not isinstance(inputs, dict):
             raise ValueError(("inputs", f"expected a mapping of role -> stage name, got {type(self.inputs).__name__}"))
-        if self.kind == "simulate" and inputs:
-            raise ValueError(("inputs", "a simulate stage reads no other stage"))
-        for role in REQUIRED_INPUTS.get(self.kind, ()):
-            if role not in inputs:
-                raise ValueError((f"inputs.{role}", f"missing: a {self.kind} stage needs inputs {list(REQUIRED_INPUTS[self.kind])}"))
         for role, ref in inputs.items():
             names = ref if isinstance(ref, list) else [ref]
             if not names or not all(isinstance(n, str) for n in names):
                 raise ValueError((f"inputs.{role}", f"expected a stage name or a list of names, got {ref!r}"))
-            if role in SINGLE_INPUTS.get(self.kind, ()) and len(names) != 1:
-                raise ValueError((f"inputs.{role}", f"a {self.kind} stage reads exactly one stage as {role}, got {ref!r}"))
-        if self.kind == "figure" and self.figure is None:
-            raise ValueError(("figure", f"missing: one of {list(FIGURES)}"))
-        if self.frames is not None and self.kind != "render":
-            raise ValueError(("frames", f"only render stages take frames (this is a {self.kind} stage)"))
+        kinds[self.kind].check_entry(self)
 
     def input_names(self) -> list[tuple[str, str]]:
         """(role, stage name) pairs, lists flattened."""
@@ -122,8 +106,8 @@ def _check_name(src, name):
 
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_-]*", name):
         raise ConfigError(src, f"stages.{name}", "a stage name must be letters, digits, '_' or '-' (it names a folder)")
-    if name in STAGE_KINDS:
-        raise ConfigError(src, f"stages.{name}", f"a stage may not be named like a stage kind {list(STAGE_KINDS)} (--set and quick use those for all stages of a kind)")
+    if name in _kinds():
+        raise ConfigError(src, f"stages.{name}", f"a stage may not be named like a stage kind {list(_kinds())} (--set and quick use those for all stages of a kind)")
 
 
 def build_experiment(data: dict, src) -> ExperimentConfig:
@@ -147,5 +131,5 @@ def load_experiment_config(path) -> ExperimentConfig:
     return build_experiment(read_yaml(path), src=path)
 
 
-__all__ = ["ExperimentConfig", "StageConfig", "STAGE_KINDS", "FIGURES", "INPUT_KINDS", "input_kinds",
+__all__ = ["ExperimentConfig", "StageConfig", "FIGURES", "input_kinds",
            "build_experiment", "load_experiment_config"]

@@ -1,8 +1,6 @@
-"""Experiments: a YAML file of named stages (simulate, interpolate, render, figure, report) run in dependency order."""
+"""Experiments: a YAML file of named stages (simulate, interpolate, render, figure, report,
+validate, ...) run in dependency order; the stage kinds live in :mod:`clfluid.experiment.kinds`."""
 
-from clfluid.errors import ClfluidError
+from clfluid.errors import ExperimentError
 
-
-class ExperimentError(ClfluidError, ValueError):
-    """A stage cannot be done from what is on disk (a figure or report input is missing or
-    not what it needs). ``str(err)`` is meant for the user."""
+__all__ = ["ExperimentError"]

@@ -14,9 +14,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
 
-from clfluid.config.experiment import (STAGE_KINDS, ExperimentConfig, StageConfig, build_experiment,
-                                       input_kinds)
-from clfluid.config.loader import ConfigError, apply_overrides, parse_override, read_yaml, to_dict
+from clfluid.config.experiment import ExperimentConfig, StageConfig, build_experiment
+from clfluid.config.loader import ConfigError, apply_overrides, parse_override, read_yaml
+from clfluid.experiment.kinds import KINDS, StageKind
 from clfluid.io.run_folder import config_hash
 
 
@@ -35,6 +35,11 @@ class Stage:
     @property
     def kind(self) -> str:
         return self.spec.kind
+
+    @property
+    def kind_of(self) -> StageKind:
+        """The registered :class:`~clfluid.experiment.kinds.StageKind` of this stage."""
+        return KINDS[self.spec.kind]
 
     def upstream(self) -> list[str]:
         return sorted({n for names in self.inputs.values() for n in names})
@@ -97,69 +102,30 @@ def _article(word: str) -> str:
 
 
 def _toposort(src, stages: dict[str, StageConfig]) -> list[str]:
+    """Stage names in dependency order; a missing stage, a cycle or an input of the wrong
+    kind is a :class:`ConfigError` naming the stages."""
+    from graphlib import CycleError, TopologicalSorter
+
     for name, st in stages.items():
         for role, ref in st.input_names():
             if ref not in stages:
                 raise ConfigError(src, f"stages.{name}.inputs.{role}",
                                   f"names stage {ref!r}, which does not exist (stages: {', '.join(stages)})")
-    order: list[str] = []
-    state: dict[str, int] = {}
-
-    def visit(n, chain):
-        if state.get(n) == 2:
-            return
-        if state.get(n) == 1:
-            cycle = chain[chain.index(n):] + [n]
-            raise ConfigError(src, f"stages.{n}.inputs", f"dependency cycle: {' -> '.join(cycle)}")
-        state[n] = 1
-        for _, ref in stages[n].input_names():
-            visit(ref, chain + [n])
-        state[n] = 2
-        order.append(n)
-
-    for n in stages:
-        visit(n, [])
+    sorter = TopologicalSorter({name: [ref for _, ref in st.input_names()] for name, st in stages.items()})
+    try:
+        order = list(sorter.static_order())
+    except CycleError as exc:
+        cycle = exc.args[1]           # [a, b, ..., a]: each reads the one after it
+        raise ConfigError(src, f"stages.{cycle[0]}.inputs", f"dependency cycle: {' -> '.join(cycle)}") from None
     for name in order:           # cycles first: they say more than a wrong kind on the way round
         st = stages[name]
         for role, ref in st.input_names():
-            allowed = input_kinds(st.kind, role)
+            allowed = KINDS[st.kind].allowed_input_kinds(role)
             if stages[ref].kind not in allowed:
                 raise ConfigError(src, f"stages.{name}.inputs.{role}",
                                   f"{_article(st.kind)} {st.kind} stage reads {' or '.join(allowed)} stages; "
                                   f"{ref!r} is {_article(stages[ref].kind)} {stages[ref].kind} stage")
     return order
-
-
-def _stage_config(kind, data, src):
-    if kind == "simulate":
-        from clfluid.config.simulation import simulation_config_from_dict
-        return simulation_config_from_dict(data, src=src)
-    if kind == "interpolate":
-        from clfluid.config.interpolation import interpolation_config_from_dict
-        return interpolation_config_from_dict(data, src=src)
-    if kind == "render":
-        from clfluid.config.render import render_config_from_dict
-        return render_config_from_dict(data, src=src)
-    return None
-
-
-def _check_validate(src, name, spec: StageConfig, specs: dict[str, StageConfig]):
-    """A validate stage's options, and its interpolations read its first and second inputs."""
-    from clfluid.validation.study import check_options
-
-    try:
-        check_options(spec.options)
-    except ValueError as exc:
-        key, msg = exc.args[0]
-        raise ConfigError(src, f"stages.{name}.options.{key}", msg) from None
-    ins = dict(spec.input_names())
-    for _, interp in (p for p in spec.input_names() if p[0] == "interpolation"):
-        reads = dict(specs[interp].input_names())
-        for role in ("first", "second"):
-            if reads.get(role) != ins[role]:
-                raise ConfigError(src, f"stages.{name}.inputs.{role}",
-                                  f"is {ins[role]!r}, but the interpolation {interp!r} it scores reads {role} = "
-                                  f"{reads.get(role)!r}: the cross-fade and the inputs must be that interpolation's")
 
 
 def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
@@ -173,8 +139,8 @@ def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
     by_target: dict[str, list[str]] = {}
     for src_name, items in ((f"{path}: quick", _quick_items(cfg) if quick else []), ("--set", list(overrides))):
         for target, rest in _split_overrides(items, src_name).items():
-            if target not in cfg.stages and target not in STAGE_KINDS:
-                raise ConfigError(src_name, target, f"is neither a stage ({', '.join(cfg.stages)}) nor a stage kind ({', '.join(STAGE_KINDS)})")
+            if target not in cfg.stages and target not in KINDS:
+                raise ConfigError(src_name, target, f"is neither a stage ({', '.join(cfg.stages)}) nor a stage kind ({', '.join(KINDS)})")
             by_target.setdefault(target, []).extend(rest)
 
     # stage-level overrides (TARGET.stage.key=value) rebuild the stage entry itself
@@ -198,8 +164,9 @@ def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
         for role, ref in spec.input_names():
             inputs.setdefault(role, []).append(ref)
         st = Stage(name=name, spec=spec, folder=out / name, inputs=inputs)
+        kind = st.kind_of
         items = stage_items[name]
-        if spec.kind in ("simulate", "interpolate", "render"):
+        if kind.has_config:
             data = {}
             cfg_src = f"{path}: stage '{name}'"
             if spec.config is not None:
@@ -210,24 +177,11 @@ def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
                 cfg_src = f"{path}: stage '{name}' ({cfg_path})"
             data = apply_overrides(data, _dotted_items(spec.set), src=f"{path}: stages.{name}.set")
             data = apply_overrides(data, items, src=f"{cfg_src} overrides")
-            if spec.kind == "interpolate":
-                data["inputs"] = {"first": str(out / inputs["first"][0]), "second": str(out / inputs["second"][0])}
-            st.config = _stage_config(spec.kind, data, cfg_src)
-            if spec.kind == "render" and spec.frames is not None:
-                from clfluid.render.runner import RenderError, parse_frames
-                try:
-                    parse_frames(spec.frames)
-                except RenderError as exc:
-                    raise ConfigError(path, f"stages.{name}.frames", str(exc).replace("--frames: ", "")) from None
-            resolved = to_dict(st.config)
-            if spec.kind == "interpolate":   # hash the upstream stages, not where they happen to live
-                resolved["inputs"] = {r: f"stage:{inputs[r][0]}" for r in ("first", "second")}
+            st.config = kind.load_config(kind.config_data(data, inputs, out), cfg_src)
         elif items:
             raise ConfigError("--set", name, f"a {spec.kind} stage has no config of its own; set its entry with {name}.stage.KEY=VALUE")
-        else:
-            resolved = {}
-        if spec.kind == "validate":
-            _check_validate(path, name, spec, specs)
+        kind.check_plan(path, name, spec, specs)
+        resolved = kind.hashed_config(st.config, inputs)
         st.resolved = {
             "kind": spec.kind,
             "config": resolved,

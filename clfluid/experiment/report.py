@@ -15,7 +15,7 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
-from clfluid.experiment import ExperimentError
+from clfluid.errors import ExperimentError
 from clfluid.io.atomic import atomic_write_bytes
 from clfluid.io.run_folder import RUN_JSON, read_json
 

@@ -26,6 +26,7 @@ import time as _time
 from datetime import datetime, timezone
 from pathlib import Path
 
+from clfluid.errors import Interrupted
 from clfluid.experiment.plan import Plan, Stage
 from clfluid.io.guard import claim_output_folder
 from clfluid.io.run_folder import CHECKPOINT, provenance, read_json, write_json
@@ -81,54 +82,6 @@ def warm_up_interpolation(cfg, rt, src="<config>") -> float:
                 if n == 1:
                     raise
     return _time.perf_counter() - t0
-
-
-def _run_stage(stage: Stage, plan: Plan, rt, *, resume: bool, progress: bool) -> dict:
-    """Run one stage into its folder; return a summary for the records."""
-    folder = stage.folder
-    kind = stage.kind
-    if kind == "simulate":
-        from clfluid.sim.runner import run_simulation
-
-        rec = run_simulation(stage.config, folder, rt, resume=resume, overwrite=not resume, progress=progress,
-                             label=stage.name)
-        t = rec["timings"]
-        return {"compute_s": t["simulate_s"], "io_s": t["frame_io_s"], "frames": rec["frames"]["count"],
-                "compile_s": t["compile_s"]}
-    if kind == "interpolate":
-        from clfluid.deform.runner import run_interpolation
-
-        rec = run_interpolation(stage.config, folder, rt, src=f"{plan.path}: stage '{stage.name}'",
-                                overwrite=True, progress=progress)
-        t = rec["timings"]
-        return {"compute_s": t["compute_s"], "io_s": t["io_s"], "frames": rec["frames"]["count"]}
-    if kind == "render":
-        from clfluid.render.runner import parse_frames, render_run
-
-        source = plan.stages[stage.inputs["run"][0]].folder
-        frames = None if stage.spec.frames is None else parse_frames(stage.spec.frames)
-        rec = render_run(source, folder, stage.config, rt, frames=frames,
-                         overwrite=True, progress=progress, label=stage.name)
-        return {"images": rec["frames"]["count"], "compute_s": rec["timings"]["render_s"], "io_s": rec["timings"]["io_s"]}
-    inputs = {role: [plan.stages[n].folder for n in names] for role, names in stage.inputs.items()}
-    if kind == "figure":
-        from paper_figures import draw_figure
-
-        files = draw_figure(stage.spec.figure, inputs, stage.spec.options or {}, folder)
-        return {"files": [str(f) for f in files]}
-    if kind == "validate":
-        from clfluid.validation.study import VALIDATION_JSON, validate
-        from clfluid.validation.table import write_table
-
-        validate(inputs, stage.spec.options or {}, folder, progress=progress)
-        files = [folder / VALIDATION_JSON, *write_table(folder)]
-        return {"files": [str(f) for f in files]}
-    if kind == "report":
-        from clfluid.experiment.report import write_report
-
-        files = write_report(inputs, stage.spec.options or {}, folder, title=plan.config.name)
-        return {"files": [str(f) for f in files]}
-    raise AssertionError(kind)
 
 
 def plan_record(plan: Plan) -> dict:
@@ -191,7 +144,8 @@ def _run_todo(plan: Plan, rt, todo, forced, progress, log) -> dict:
             runs[st.name] = {**runs.get(st.name, {}), "skipped_at": _now()}
             continue
         prev = runs.get(st.name, {})
-        resume = (st.kind == "simulate" and prev.get("hash") == st.hash and prev.get("status") == "interrupted"
+        kind = st.kind_of
+        resume = (kind.resumable and prev.get("hash") == st.hash and prev.get("status") == "interrupted"
                   and (st.folder / CHECKPOINT).is_file())
         log(f"{head}: {'resuming' if resume else 'running'} -> {st.folder}")
         runs[st.name] = {"hash": st.hash, "status": "running", "started": _now()}
@@ -200,15 +154,13 @@ def _run_todo(plan: Plan, rt, todo, forced, progress, log) -> dict:
         warmup_s = None
         t0 = _time.perf_counter()
         try:
-            if st.kind == "interpolate":   # compile its kernels before the stage is timed
+            if kind.warms_up:   # compile its kernels before the stage is timed
                 if progress:
                     log(f"{head}: compiling OpenCL kernels (first run of a grid size only, then cached) ...")
-                warmup_s = warm_up_interpolation(st.config, rt, src=f"{plan.path}: stage '{st.name}'")
+                warmup_s = kind.warm_up(st, plan, rt)
                 t0 = _time.perf_counter()
-            summary = _run_stage(st, plan, rt, resume=resume, progress=progress)
+            summary = kind.run(st, plan, rt, resume=resume, progress=progress)
         except BaseException as exc:
-            from clfluid.sim.runner import Interrupted
-
             interrupted = isinstance(exc, (Interrupted, KeyboardInterrupt))
             runs[st.name].update(status="interrupted" if interrupted else "failed",
                                  wall_s=_time.perf_counter() - t0, error=str(exc) or type(exc).__name__)

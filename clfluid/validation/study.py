@@ -35,7 +35,7 @@ import logging
 import math
 from pathlib import Path
 
-from clfluid.experiment import ExperimentError
+from clfluid.errors import ExperimentError
 from clfluid.validation import metrics as M
 
 logger = logging.getLogger(__name__)

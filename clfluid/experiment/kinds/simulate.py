@@ -1,0 +1,30 @@
+"""``simulate``: a smoke simulation (``config``: a simulation YAML, plus ``set`` overrides)."""
+
+from __future__ import annotations
+
+from clfluid.experiment.kinds import StageKind
+
+
+class Simulate(StageKind):
+    name = "simulate"
+    description = "a smoke simulation"
+    needs_config = True
+    has_config = True
+    resumable = True
+
+    def load_config(self, data, src):
+        from clfluid.config.simulation import simulation_config_from_dict
+
+        return simulation_config_from_dict(data, src=src)
+
+    def run(self, stage, plan, rt, *, resume, progress):
+        from clfluid.sim.runner import run_simulation
+
+        rec = run_simulation(stage.config, stage.folder, rt, resume=resume, overwrite=not resume, progress=progress,
+                             label=stage.name)
+        t = rec["timings"]
+        return {"compute_s": t["simulate_s"], "io_s": t["frame_io_s"], "frames": rec["frames"]["count"],
+                "compile_s": t["compile_s"]}
+
+
+KIND = Simulate()
