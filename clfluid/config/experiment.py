@@ -56,6 +56,7 @@ class StageConfig:
     figure: Optional[str] = _f(None, f"figure: which figure to draw, one of {list(FIGURES)}", choices=FIGURES)
     options: Any = _f(None, "figure/report/validate: options (title, frame choices, labels, paper timings, frame windows); see paper_figures/README.md and clfluid/validation/study.py")
     description: str = _f("", "a line saying what the stage is for (shown by clfluid run --list)")
+    family: Any = _f(None, "simulate: one stage per value of a list or grid, {over: {dotted.key: [numbers], ...}, labels: {dotted.key: short}}; see clfluid/experiment/family.py")
 
     def validate(self):
         kinds = _kinds()
@@ -74,6 +75,9 @@ class StageConfig:
             names = ref if isinstance(ref, list) else [ref]
             if not names or not all(isinstance(n, str) for n in names):
                 raise ValueError((f"inputs.{role}", f"expected a stage name or a list of names, got {ref!r}"))
+        if self.family is not None and not kinds[self.kind].forms_families:
+            takers = [k for k, v in kinds.items() if v.forms_families]
+            raise ValueError(("family", f"only {' or '.join(takers)} stages form families (this is a {self.kind} stage)"))
         kinds[self.kind].check_entry(self)
 
     def input_names(self) -> list[tuple[str, str]]:

@@ -15,7 +15,8 @@ from pathlib import Path
 from typing import Any, Optional
 
 from clfluid.config.experiment import ExperimentConfig, StageConfig, build_experiment
-from clfluid.config.loader import ConfigError, apply_overrides, parse_override, read_yaml
+from clfluid.config.loader import ConfigError, apply_overrides, parse_override, read_yaml, to_dict
+from clfluid.experiment.family import FamilySpec, check_family_keys, expand_families
 from clfluid.experiment.kinds import KINDS, StageKind
 from clfluid.io.run_folder import config_hash
 
@@ -55,16 +56,23 @@ class Plan:
     quick: bool
     overrides: list[str]
     stages: dict[str, Stage]              # in dependency order
+    families: dict[str, FamilySpec] = field(default_factory=dict)
 
     def order(self, wanted: Optional[list[str]] = None) -> list[Stage]:
-        """Stages to run: all, or ``wanted`` and everything upstream of them, in order."""
+        """Stages to run: all, or ``wanted`` (stage or family names) and everything upstream
+        of them, in order."""
         if not wanted:
             return list(self.stages.values())
+        todo = []
         for w in wanted:
-            if w not in self.stages:
-                raise ConfigError("--stages", None, f"unknown stage {w!r} (stages of {self.path}: {', '.join(self.stages)})")
+            if w in self.families:
+                todo += list(self.families[w].members)
+            elif w in self.stages:
+                todo.append(w)
+            else:
+                raise ConfigError("--stages", None, f"unknown stage {w!r} (stages of {self.path}: "
+                                                    f"{', '.join(list(self.stages) + list(self.families))})")
         need = set()
-        todo = list(wanted)
         while todo:
             n = todo.pop()
             if n not in need:
@@ -73,13 +81,19 @@ class Plan:
         return [s for n, s in self.stages.items() if n in need]
 
 
-def _split_overrides(items, src) -> dict[str, list[str]]:
-    """``TARGET.key=value`` texts -> {TARGET: ["key=value", ...]}."""
+def _split_overrides(items, src, names=()) -> dict[str, list[str]]:
+    """``TARGET.key=value`` texts -> {TARGET: ["key=value", ...]}; a target among ``names``
+    may hold dots (a family member such as ``wind_s0.15``)."""
     out: dict[str, list[str]] = {}
+    dotted = sorted((n for n in names if "." in n), key=len, reverse=True)
     for text in items:
         path, _ = parse_override(text, src)
         if len(path) < 2:
             raise ConfigError(src, None, f"expected TARGET.KEY=VALUE with TARGET a stage name or kind, got {text!r}")
+        target = next((n for n in dotted if text.startswith(n + ".")), None)
+        if target is not None:
+            out.setdefault(target, []).append(text[len(target) + 1:])
+            continue
         target, rest = text.split(".", 1)
         out.setdefault(target.strip(), []).append(rest)
     return out
@@ -136,22 +150,27 @@ def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
     base = path.parent
     out = Path(out) if out is not None else Path("runs") / (cfg.name + ("-quick" if quick else ""))
 
+    entries, raw_entries, families = expand_families(cfg.stages, raw["stages"], path)
+    family_of = {m: f for f, fam in families.items() for m in fam.members}
+    targets = list(entries) + list(families)
+
     by_target: dict[str, list[str]] = {}
     for src_name, items in ((f"{path}: quick", _quick_items(cfg) if quick else []), ("--set", list(overrides))):
-        for target, rest in _split_overrides(items, src_name).items():
-            if target not in cfg.stages and target not in KINDS:
-                raise ConfigError(src_name, target, f"is neither a stage ({', '.join(cfg.stages)}) nor a stage kind ({', '.join(KINDS)})")
+        for target, rest in _split_overrides(items, src_name, entries).items():
+            if target not in targets and target not in KINDS:
+                raise ConfigError(src_name, target, f"is neither a stage or family ({', '.join(targets)}) nor a stage kind ({', '.join(KINDS)})")
             by_target.setdefault(target, []).extend(rest)
 
     # stage-level overrides (TARGET.stage.key=value) rebuild the stage entry itself
     specs: dict[str, StageConfig] = {}
     stage_items: dict[str, list[str]] = {}
-    for name, spec in cfg.stages.items():
-        items = by_target.get(spec.kind, []) + by_target.get(name, [])
+    for name, spec in entries.items():
+        items = (by_target.get(spec.kind, []) + by_target.get(family_of.get(name), [])
+                 + by_target.get(name, []))
         own = [i[len("stage."):] for i in items if i.startswith("stage.")]
         stage_items[name] = [i for i in items if not i.startswith("stage.")]
         if own:
-            entry = apply_overrides(raw["stages"][name], own, src=f"--set {name}.stage")
+            entry = apply_overrides(raw_entries[name], own, src=f"--set {name}.stage")
             from clfluid.config.loader import build_dataclass
             spec = build_dataclass(StageConfig, entry, src=path, prefix=f"stages.{name}")
         specs[name] = spec
@@ -175,6 +194,12 @@ def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
                     raise ConfigError(path, f"stages.{name}.config", f"file not found: {cfg_path}")
                 data = read_yaml(cfg_path)
                 cfg_src = f"{path}: stage '{name}' ({cfg_path})"
+            fam = families.get(family_of.get(name))
+            if fam is not None and name == next(iter(fam.members)):   # the keys it varies, once per family
+                common = {k: v for k, v in (spec.set or {}).items() if k not in fam.keys}
+                common = apply_overrides(apply_overrides(data, _dotted_items(common), src=f"{path}: stages.{fam.name}.set"),
+                                         items, src=f"{cfg_src} overrides")
+                check_family_keys(path, fam, to_dict(kind.load_config(kind.config_data(common, inputs, out), cfg_src)))
             data = apply_overrides(data, _dotted_items(spec.set), src=f"{path}: stages.{name}.set")
             data = apply_overrides(data, items, src=f"{cfg_src} overrides")
             st.config = kind.load_config(kind.config_data(data, inputs, out), cfg_src)
@@ -190,4 +215,5 @@ def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
         }
         st.hash = config_hash(st.resolved)
         stages[name] = st
-    return Plan(path=path, config=cfg, out=out, quick=quick, overrides=list(overrides), stages=stages)
+    return Plan(path=path, config=cfg, out=out, quick=quick, overrides=list(overrides), stages=stages,
+                families=families)

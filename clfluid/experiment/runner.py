@@ -94,6 +94,7 @@ def plan_record(plan: Plan) -> dict:
                        "figure": s.spec.figure, "options": s.spec.options, "description": s.spec.description,
                        "resolved": s.resolved}
                    for n, s in plan.stages.items()},
+        "families": {n: f.record() for n, f in plan.families.items()},
     }
 
 
@@ -114,11 +115,16 @@ def run_experiment(plan: Plan, rt, *, stages=None, force=None, progress=True, lo
     """
     todo = plan.order(stages)
     if force is not None:
+        names = []
         for f in force:
-            if f not in plan.stages:
+            if f in plan.families:
+                names += list(plan.families[f].members)
+            elif f in plan.stages:
+                names.append(f)
+            else:
                 from clfluid.config.loader import ConfigError
                 raise ConfigError("--force", None, f"unknown stage {f!r} (stages of {plan.path}: {', '.join(plan.stages)})")
-        forced = downstream(plan, force) if force else {s.name for s in todo}
+        forced = downstream(plan, names) if force else {s.name for s in todo}
     else:
         forced = set()
     with claim_output_folder(plan.out, keep_contents=True):

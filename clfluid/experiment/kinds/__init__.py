@@ -34,6 +34,9 @@ class StageKind:
     input_kinds: tuple | dict | None = None
     #: stage-entry fields only this kind uses (``frames``, ``figure``)
     fields: tuple = ()
+    #: a stage entry may carry ``family`` (one stage per parameter value, see
+    #: :mod:`clfluid.experiment.family`)
+    forms_families = False
     #: a stage stopped by Ctrl-C keeps a checkpoint that the next run resumes from
     resumable = False
     #: the kernels are compiled by :meth:`warm_up` before the stage is timed

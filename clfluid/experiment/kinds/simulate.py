@@ -11,6 +11,7 @@ class Simulate(StageKind):
     needs_config = True
     has_config = True
     resumable = True
+    forms_families = True
 
     def load_config(self, data, src):
         from clfluid.config.simulation import simulation_config_from_dict
