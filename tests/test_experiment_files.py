@@ -13,15 +13,18 @@ REPO = Path(__file__).resolve().parents[1]
 EXPERIMENTS = sorted((REPO / "experiments").glob("*.yaml"))
 # cell sizes that keep each experiment's physical box on a (24, 24, 12) grid: one for all
 # simulate stages, or a mapping of override target (a stage kind or name) -> cell size
-TINY_CELL = {"wind_smoke": 0.04, "locomotive": 0.08,
+TINY_CELL = {"wind_smoke": 0.04, "locomotive": 0.08, "wind_family": 0.04, "family_grid": 0.08,
              "validation": {"simulate": 0.04, "loco_slow": 0.08, "loco_mid": 0.08, "loco_fast": 0.08}}
 # the grid of every simulate stage at full size: one for all, or stage-name prefix -> grid
 PAPER_GRID = {"wind_smoke": (100, 100, 50), "locomotive": (200, 200, 100),
+              "wind_family": (100, 100, 50), "family_grid": (200, 200, 100),
               "validation": {"wind_": (100, 100, 50), "wide_": (180, 180, 50), "depth_": (100, 100, 50),
                              "loco_": (200, 200, 100)}}
 # the figures (and report or validate stages) each experiment must have
-FIGURES = {"wind_smoke": {"overview", "strip"}, "locomotive": {"overview", "strip"}, "validation": {"validation"}}
-SUMMARY_KIND = {"wind_smoke": "report", "locomotive": "report", "validation": "validate"}
+FIGURES = {"wind_smoke": {"overview", "strip"}, "locomotive": {"overview", "strip"}, "validation": {"validation"},
+           "wind_family": set(), "family_grid": set()}
+SUMMARY_KIND = {"wind_smoke": "report", "locomotive": "report", "validation": "validate",
+                "wind_family": "report", "family_grid": "report"}
 
 
 def tiny(name):

@@ -20,16 +20,19 @@ LOCO = REPO / "experiments" / "simulations" / "locomotive.yaml"
 TINY = ["simulate.grid.resolution=[16, 16, 8]", "simulate.grid.cell_size=0.06", "simulate.time.steps=4",
         "simulate.probe.cell=[8, 8, 4]"]
 
-FAMILY = f"""
-name: fam
-stages:
+#: a family stage over three wind strengths of ``config`` (the stages: entry of an experiment)
+WIND_FAMILY = """
   wind:
     kind: simulate
-    config: {SIM}
+    config: {config}
     set: {{wind.strength: {{kind: constant, value: 0.0}}}}
     family:
       over: {{wind.strength.value: [0, 0.3, 0.6]}}
-      labels: {{wind.strength.value: s}}
+      labels: {{wind.strength.value: s}}"""
+
+FAMILY = f"""
+name: fam
+stages:{WIND_FAMILY.format(config=SIM)}
   look:
     kind: render
     inputs: {{run: wind_s0.3}}

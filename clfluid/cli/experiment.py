@@ -24,6 +24,7 @@ examples:
   clfluid run experiments/wind_smoke.yaml --quick
   clfluid run experiments/wind_smoke.yaml --stages fig3_strips
   clfluid run experiments/locomotive.yaml --set simulate.time.steps=60 --out runs/loco60
+  clfluid run experiments/wind_family.yaml --quick --workers 2
 """
 
 
@@ -43,6 +44,13 @@ def add_parsers(sub, add_device):
                         "clfluid's code; no names: every selected stage")
     r.add_argument("--list", action="store_true", help="print the stages, their order, hashes and state; run nothing")
     r.add_argument("--no-progress", action="store_true", help="no progress bars")
+    dask = r.add_mutually_exclusive_group()
+    dask.add_argument("--workers", type=int, default=None, metavar="N",
+                      help="run the stages on a local Dask cluster of N worker processes (1 thread each), "
+                           "each stage as soon as what it reads is done (needs pip install 'clfluid[dask]')")
+    dask.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                      help="run the stages on the Dask cluster whose scheduler is at ADDRESS "
+                           "(e.g. tcp://10.0.0.5:8786); see docs/dask.md")
     add_device(r)
 
     f = sub.add_parser("figures", help="redraw the figures of experiments from their saved outputs",
@@ -89,7 +97,8 @@ def run(args) -> int:
     from clfluid.cl import get_runtime
 
     rt = get_runtime(args.device)
-    rec = run_experiment(plan, rt, stages=args.stages, force=args.force, progress=not args.no_progress)
+    rec = run_experiment(plan, rt, stages=args.stages, force=args.force, progress=not args.no_progress,
+                         workers=args.workers, scheduler=args.scheduler, device=args.device)
     done = [n for n, r in rec["runs"].items() if r.get("status") == "complete"]
     print(f"complete: {len(done)} stage(s) in {plan.out} (record: {plan.out}/experiment.json)")
     for s in plan.order(args.stages):

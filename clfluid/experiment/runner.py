@@ -107,11 +107,15 @@ def downstream(plan: Plan, names) -> set[str]:
     return out
 
 
-def run_experiment(plan: Plan, rt, *, stages=None, force=None, progress=True, log=print) -> dict:
+def run_experiment(plan: Plan, rt, *, stages=None, force=None, progress=True, log=print,
+                   workers: int | None = None, scheduler: str | None = None, device: str | None = None) -> dict:
     """Run ``plan`` (or the ``stages`` named and what they need); return experiment.json's record.
 
     ``force``: stage names to re-run even when up to date (with everything downstream of
-    them); an empty list forces every selected stage.
+    them); an empty list forces every selected stage. ``workers`` (a local Dask cluster of
+    that many processes) or ``scheduler`` (the address of a running one) run the stages
+    on Dask distributed, each as soon as what it reads is done
+    (:mod:`clfluid.experiment.distributed`); ``device`` is what each worker selects.
     """
     todo = plan.order(stages)
     if force is not None:
@@ -127,64 +131,109 @@ def run_experiment(plan: Plan, rt, *, stages=None, force=None, progress=True, lo
         forced = downstream(plan, names) if force else {s.name for s in todo}
     else:
         forced = set()
+    if workers is not None or scheduler is not None:
+        from clfluid.experiment.distributed import connect
+
+        cluster = connect(workers=workers, scheduler=scheduler)   # before the lock: a bad address leaves nothing
+    else:
+        cluster = None
     with claim_output_folder(plan.out, keep_contents=True):
-        return _run_todo(plan, rt, todo, forced, progress, log)
+        records = Records(plan, rt)
+        if cluster is None:
+            return _run_serial(plan, rt, todo, forced, records, progress, log)
+        from clfluid.experiment.distributed import run_on_cluster
+
+        with cluster:
+            return run_on_cluster(cluster, plan, todo, forced, records, log, device=device)
 
 
-def _run_todo(plan: Plan, rt, todo, forced, progress, log) -> dict:
-    """Run stages ``todo`` of ``plan`` while holding the lock of its output folder."""
-    plan.out.mkdir(parents=True, exist_ok=True)
-    exp_path = plan.out / EXPERIMENT_JSON
-    previous = read_json(exp_path) if exp_path.is_file() else {}
-    runs = dict(previous.get("runs", {}))
-    record = {**plan_record(plan), "provenance": provenance(rt), "runs": runs}
+class Records:
+    """``OUT/experiment.json`` while stages run: the plan, provenance and each stage's status."""
 
-    def save():
-        record["updated"] = _now()
-        write_json(exp_path, record)
+    def __init__(self, plan: Plan, rt):
+        plan.out.mkdir(parents=True, exist_ok=True)
+        self.path = plan.out / EXPERIMENT_JSON
+        previous = read_json(self.path) if self.path.is_file() else {}
+        self.runs = dict(previous.get("runs", {}))
+        self.record = {**plan_record(plan), "provenance": provenance(rt), "runs": self.runs}
 
+    def save(self):
+        self.record["updated"] = _now()
+        write_json(self.path, self.record)
+
+    def skip(self, st: Stage, forced, log, head) -> bool:
+        """Record and say so if ``st`` is up to date (and not forced)."""
+        if st.name in forced or not is_up_to_date(st):
+            return False
+        log(f"{head}: up to date (hash {st.hash}), skipped")
+        self.runs[st.name] = {**self.runs.get(st.name, {}), "skipped_at": _now()}
+        return True
+
+    def start(self, st: Stage, log, head, where="") -> bool:
+        """Mark ``st`` running (its stage.json removed: never up to date while half redone);
+        return whether it resumes from a checkpoint."""
+        prev = self.runs.get(st.name, {})
+        resume = (st.kind_of.resumable and prev.get("hash") == st.hash and prev.get("status") == "interrupted"
+                  and (st.folder / CHECKPOINT).is_file())
+        log(f"{head}: {'resuming' if resume else 'running'} -> {st.folder}{where}")
+        self.runs[st.name] = {"hash": st.hash, "status": "running", "started": _now()}
+        (st.folder / STAGE_JSON).unlink(missing_ok=True)
+        self.save()
+        return resume
+
+    def failed(self, st: Stage, *, interrupted: bool, wall_s: float, error: str):
+        self.runs[st.name].update(status="interrupted" if interrupted else "failed", wall_s=wall_s, error=error)
+        self.save()
+
+    def done(self, st: Stage, done: dict, log, head):
+        self.runs[st.name] = {**done, "started": self.runs[st.name]["started"]}
+        self.save()
+        compiled = done.get("compile_s") or done.get("warmup_s") or 0.0
+        log(f"{head}: done in {done['wall_s']:.1f} s" + (f" (+ {compiled:.1f} s compiling kernels, not timed)"
+                                                         if "warmup_s" in done else
+                                                         f" ({compiled:.1f} s of it compiling kernels)" if compiled >= 0.5 else ""))
+
+
+def execute_stage(plan: Plan, st: Stage, rt, *, resume: bool, progress: bool, log=print, head="") -> dict:
+    """Run one stage into its folder and write its ``stage.json``; return its record.
+
+    Exceptions propagate; the caller records the failure. This is what a Dask worker runs
+    (:func:`clfluid.experiment.distributed.run_stage`), in its own process, with its own
+    ``rt``, so the records and the frames are those of a serial run.
+    """
+    kind = st.kind_of
+    started = _now()
+    warmup_s = None
+    if kind.warms_up:   # compile its kernels before the stage is timed
+        if progress:
+            log(f"{head}: compiling OpenCL kernels (first run of a grid size only, then cached) ...")
+        warmup_s = kind.warm_up(st, plan, rt)
+    t0 = _time.perf_counter()
+    summary = kind.run(st, plan, rt, resume=resume, progress=progress)
+    done = {"hash": st.hash, "status": "complete", "started": started, "finished": _now(),
+            "wall_s": _time.perf_counter() - t0, **summary}
+    if warmup_s is not None:
+        done["warmup_s"] = warmup_s
+    write_json(st.folder / STAGE_JSON, {"stage": st.name, "kind": st.kind, "experiment": str(plan.path),
+                                        "resolved": st.resolved, "inputs": st.inputs,
+                                        "provenance": provenance(rt), **done})
+    return done
+
+
+def _run_serial(plan: Plan, rt, todo, forced, records: Records, progress, log) -> dict:
+    """Run stages ``todo`` of ``plan`` one after another, in order."""
     for i, st in enumerate(todo, 1):
         head = f"[{i}/{len(todo)}] {st.kind} {st.name}"
-        if st.name not in forced and is_up_to_date(st):
-            log(f"{head}: up to date (hash {st.hash}), skipped")
-            runs[st.name] = {**runs.get(st.name, {}), "skipped_at": _now()}
+        if records.skip(st, forced, log, head):
             continue
-        prev = runs.get(st.name, {})
-        kind = st.kind_of
-        resume = (kind.resumable and prev.get("hash") == st.hash and prev.get("status") == "interrupted"
-                  and (st.folder / CHECKPOINT).is_file())
-        log(f"{head}: {'resuming' if resume else 'running'} -> {st.folder}")
-        runs[st.name] = {"hash": st.hash, "status": "running", "started": _now()}
-        (st.folder / STAGE_JSON).unlink(missing_ok=True)   # never up to date while half redone
-        save()
-        warmup_s = None
+        resume = records.start(st, log, head)
         t0 = _time.perf_counter()
         try:
-            if kind.warms_up:   # compile its kernels before the stage is timed
-                if progress:
-                    log(f"{head}: compiling OpenCL kernels (first run of a grid size only, then cached) ...")
-                warmup_s = kind.warm_up(st, plan, rt)
-                t0 = _time.perf_counter()
-            summary = kind.run(st, plan, rt, resume=resume, progress=progress)
+            done = execute_stage(plan, st, rt, resume=resume, progress=progress, log=log, head=head)
         except BaseException as exc:
-            interrupted = isinstance(exc, (Interrupted, KeyboardInterrupt))
-            runs[st.name].update(status="interrupted" if interrupted else "failed",
-                                 wall_s=_time.perf_counter() - t0, error=str(exc) or type(exc).__name__)
-            save()
+            records.failed(st, interrupted=isinstance(exc, (Interrupted, KeyboardInterrupt)),
+                           wall_s=_time.perf_counter() - t0, error=str(exc) or type(exc).__name__)
             raise
-        wall = _time.perf_counter() - t0
-        done = {"hash": st.hash, "status": "complete", "started": runs[st.name]["started"], "finished": _now(),
-                "wall_s": wall, **summary}
-        if warmup_s is not None:
-            done["warmup_s"] = warmup_s
-        runs[st.name] = done
-        write_json(st.folder / STAGE_JSON, {"stage": st.name, "kind": st.kind, "experiment": str(plan.path),
-                                            "resolved": st.resolved, "inputs": st.inputs,
-                                            "provenance": record["provenance"], **done})
-        save()
-        compiled = done.get("compile_s") or done.get("warmup_s") or 0.0
-        log(f"{head}: done in {wall:.1f} s" + (f" (+ {compiled:.1f} s compiling kernels, not timed)"
-                                               if "warmup_s" in done else
-                                               f" ({compiled:.1f} s of it compiling kernels)" if compiled >= 0.5 else ""))
-    save()
-    return record
+        records.done(st, done, log, head)
+    records.save()
+    return records.record
