@@ -24,6 +24,7 @@ examples:
   clfluid run experiments/wind_smoke.yaml --quick
   clfluid run experiments/wind_smoke.yaml --stages fig3_strips
   clfluid run experiments/locomotive.yaml --set simulate.time.steps=60 --out runs/loco60
+  clfluid run experiments/wind_family.yaml --quick --workers 2
 """
 
 
@@ -43,6 +44,13 @@ def add_parsers(sub, add_device):
                         "clfluid's code; no names: every selected stage")
     r.add_argument("--list", action="store_true", help="print the stages, their order, hashes and state; run nothing")
     r.add_argument("--no-progress", action="store_true", help="no progress bars")
+    dask = r.add_mutually_exclusive_group()
+    dask.add_argument("--workers", type=int, default=None, metavar="N",
+                      help="run the stages on a local Dask cluster of N worker processes (1 thread each), "
+                           "each stage as soon as what it reads is done (needs pip install 'clfluid[dask]')")
+    dask.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                      help="run the stages on the Dask cluster whose scheduler is at ADDRESS "
+                           "(e.g. tcp://10.0.0.5:8786); see docs/dask.md")
     add_device(r)
 
     f = sub.add_parser("figures", help="redraw the figures of experiments from their saved outputs",
@@ -89,11 +97,12 @@ def run(args) -> int:
     from clfluid.cl import get_runtime
 
     rt = get_runtime(args.device)
-    rec = run_experiment(plan, rt, stages=args.stages, force=args.force, progress=not args.no_progress)
+    rec = run_experiment(plan, rt, stages=args.stages, force=args.force, progress=not args.no_progress,
+                         workers=args.workers, scheduler=args.scheduler, device=args.device)
     done = [n for n, r in rec["runs"].items() if r.get("status") == "complete"]
     print(f"complete: {len(done)} stage(s) in {plan.out} (record: {plan.out}/experiment.json)")
     for s in plan.order(args.stages):
-        if s.kind in ("figure", "report", "validate"):
+        if s.kind_of.lists_files:
             for f in rec["runs"].get(s.name, {}).get("files", []):
                 if f.endswith((".png", ".md")):
                     print(f"  {f}")
@@ -120,23 +129,17 @@ def _experiment_record(target: str, args) -> tuple[Path, dict]:
                                     f"{EXPERIMENT_JSON}")
 
 
-def _draw(out: Path, rec: dict, kinds=("figure", "report")) -> list[tuple[str, Path]]:
-    from clfluid.experiment.report import write_report
-    from clfluid.validation.table import write_table
-    from paper_figures import draw_figure
+def _draw(out: Path, rec: dict, command: str) -> list[tuple[str, Path]]:
+    """Redraw, from saved outputs, every stage whose kind ``command`` (figures, report) redraws."""
+    from clfluid.experiment.kinds import KINDS
 
     made = []
     for name, st in rec["stages"].items():
-        if st["kind"] not in kinds:
+        kind = KINDS.get(st["kind"])
+        if kind is None or command not in kind.redrawn_by:
             continue
         inputs = {role: [out / rec["stages"][n]["folder"] for n in names] for role, names in st["inputs"].items()}
-        folder = out / st["folder"]
-        if st["kind"] == "figure":
-            files = draw_figure(st["figure"], inputs, st.get("options") or {}, folder)
-        elif st["kind"] == "validate":
-            files = write_table(folder)
-        else:
-            files = write_report(inputs, st.get("options") or {}, folder, title=rec["name"])
+        files = kind.redraw(inputs, st, out / st["folder"], rec["name"])
         made += [(name, Path(f)) for f in files]
     return made
 
@@ -144,7 +147,7 @@ def _draw(out: Path, rec: dict, kinds=("figure", "report")) -> list[tuple[str, P
 def figures(args) -> int:
     for target in args.targets:
         out, rec = _experiment_record(target, args)
-        made = _draw(out, rec)
+        made = _draw(out, rec, "figures")
         for stage, f in made:
             if f.suffix == ".png":
                 print(f)
@@ -158,7 +161,7 @@ def figures(args) -> int:
 
 def report(args) -> int:
     out, rec = _experiment_record(args.run_dir, args)
-    made = _draw(out, rec, kinds=("report", "validate"))
+    made = _draw(out, rec, "report")
     if not made:
         print(f"clfluid: error: {args.run_dir}: the experiment has no report or validate stage", file=sys.stderr)
         return 2
