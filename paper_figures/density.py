@@ -19,6 +19,9 @@ from clfluid.validation.density import DENSITY_JSON
 from clfluid.validation.metrics import METRICS
 from paper_figures.common import figure_error, one, pyplot, save, save_json
 
+LABELS = {"image_l1": "image relative L1", "volume_l1": "3D relative L1", "iou": "IoU of the smoke masks",
+          "centroid_cells": "centroid distance (cells)", "mass_ratio": "mass ratio"}
+
 
 def draw(inputs, options, out, name="density"):
     folder = one(inputs, "study")
@@ -43,20 +46,20 @@ def draw(inputs, options, out, name="density"):
                 color="C0" if cand == "interpolation" else "C3", label=cand)
     ax.set_xticks(spacings)
     ax.set_xlabel("spacing of the neighbours (members on each side)")
-    ax.set_ylabel(metric.replace("_", " "))
+    ax.set_ylabel(LABELS[metric])
     ax.legend(frameon=False)
     for n, s in enumerate(spacings):
         rows = [r for r in rec["rows"] if r["spacing"] == s]
         bx.plot([r["value"] for r in rows], [r["median"][window]["interpolation"][metric] for r in rows], "o-",
                 color=f"C{n}", label=f"spacing {s}")
     bx.set_xlabel(options.get("parameter", "parameter value of the held-out member"))
-    bx.set_ylabel(metric.replace("_", " "))
+    bx.set_ylabel(LABELS[metric])
     bx.legend(frameon=False)
-    fig.suptitle(options.get("title", "interpolating a held-out member from neighbours further apart"))
+    span = rec["windows"][window]
+    fig.suptitle(options.get("title", "interpolating a held-out member from neighbours further apart")
+                 + f" (medians over frames {span[0]}..{span[1]})")
     fig.tight_layout()
     png = save(fig, out / f"{name}.png")
-    span = rec["windows"][window]
-    ax.set_title(f"frames {span[0]}..{span[1]}", fontsize=9)
     js = save_json({"metric": metric, "window": window,
                     "by_spacing": {s: rec["by_spacing"][str(s)][window] for s in spacings}},
                    out / f"{name}.json")

@@ -106,7 +106,7 @@ def test_kind_overrides_reach_every_stage_of_that_kind(tmp_path):
     (lambda t: t.replace("kind: report", "kind: report\n    colour: red"), "stages.timing.colour", "unknown key"),
     (lambda t: t.replace(f"config: {INTERP}", "config: nowhere.yaml"), "stages.interp.config", "file not found"),
     (lambda t: t.replace("inputs: {first: calm, second: windy, interpolation", "inputs: {first: timing, second: windy, interpolation"),
-     "stages.fig1.inputs.first", "a figure stage reads simulate or interpolate or render or validate stages; 'timing' is a report stage"),
+     "stages.fig1.inputs.first", "a figure stage reads simulate or interpolate or render or validate or family_study stages; 'timing' is a report stage"),
     (lambda t: t.replace("  calm:\n", "  render:\n").replace("calm,", "render,").replace("first: calm", "first: render"),
      "stages.render", "named like a stage kind"),
     (lambda t: t.replace("set: {wind.strength: {kind: constant, value: 0.0}}", "set: {time.dt: soon}"),

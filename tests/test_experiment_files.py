@@ -13,18 +13,18 @@ REPO = Path(__file__).resolve().parents[1]
 EXPERIMENTS = sorted((REPO / "experiments").glob("*.yaml"))
 # cell sizes that keep each experiment's physical box on a (24, 24, 12) grid: one for all
 # simulate stages, or a mapping of override target (a stage kind or name) -> cell size
-TINY_CELL = {"wind_smoke": 0.04, "locomotive": 0.08, "wind_family": 0.04, "family_grid": 0.08,
+TINY_CELL = {"wind_smoke": 0.04, "locomotive": 0.08, "wind_family": 0.04, "family_grid": 0.08, "family_density": 0.04,
              "validation": {"simulate": 0.04, "loco_slow": 0.08, "loco_mid": 0.08, "loco_fast": 0.08}}
 # the grid of every simulate stage at full size: one for all, or stage-name prefix -> grid
 PAPER_GRID = {"wind_smoke": (100, 100, 50), "locomotive": (200, 200, 100),
-              "wind_family": (100, 100, 50), "family_grid": (200, 200, 100),
+              "wind_family": (100, 100, 50), "family_grid": (200, 200, 100), "family_density": (100, 100, 50),
               "validation": {"wind_": (100, 100, 50), "wide_": (180, 180, 50), "depth_": (100, 100, 50),
                              "loco_": (200, 200, 100)}}
 # the figures (and report or validate stages) each experiment must have
 FIGURES = {"wind_smoke": {"overview", "strip"}, "locomotive": {"overview", "strip"}, "validation": {"validation"},
-           "wind_family": set(), "family_grid": set()}
+           "wind_family": set(), "family_grid": set(), "family_density": {"density"}}
 SUMMARY_KIND = {"wind_smoke": "report", "locomotive": "report", "validation": "validate",
-                "wind_family": "report", "family_grid": "report"}
+                "wind_family": "report", "family_grid": "report", "family_density": "family_study"}
 
 
 def tiny(name):
@@ -53,7 +53,7 @@ def test_experiment_plans_at_paper_and_quick_size(path):
     full = load_plan(path)
     quick = load_plan(path, quick=True)
     sims = [s for s in full.stages.values() if s.kind == "simulate"]
-    assert len(sims) >= 3 and any(s.kind == "interpolate" for s in full.stages.values())
+    assert len(sims) >= 3 and any(s.kind in ("interpolate", "family_study") for s in full.stages.values())
     for s in sims:
         expected = paper_grid(path.stem, s.name)
         assert s.config.grid.resolution == expected
@@ -92,6 +92,10 @@ def test_experiment_runs_end_to_end_on_a_tiny_grid(tmp_path, path):
             val = json.loads((folder / "validation.json").read_text())
             assert set(val["candidates"]) >= {"cross-fade", "D1", "D2", *st["inputs"]["interpolation"]}
             assert "| cross-fade" in (folder / "validation.md").read_text()
+        elif st["kind"] == "family_study":
+            study = json.loads((folder / "density.json").read_text())
+            assert {r["spacing"] for r in study["rows"]} == {1, 2, 4}
+            assert "| spacing | held out |" in (folder / "density.md").read_text()
         else:
             assert "| deformation + interpolation |" in (folder / "timing.md").read_text()
 

@@ -158,11 +158,16 @@ def load_interpolation_config(path, overrides=(), *, members=None) -> Interpolat
     of whatever the file says (``clfluid interpolate --family``, the density study)."""
     if members is None:
         return load_config(InterpolationConfig, path, overrides)
-    from clfluid.config.loader import apply_overrides, build_dataclass, read_yaml
+    from clfluid.config.loader import apply_overrides, read_yaml
 
-    data = apply_overrides(read_yaml(path), overrides)
-    data["inputs"] = {"members": [{"run": str(run), "weight": float(w)} for run, w in members]}
-    return build_dataclass(InterpolationConfig, data, src=path)
+    return config_with_members(apply_overrides(read_yaml(path), overrides), members, src=path)
+
+
+def config_with_members(data: dict, members, src="<dict>") -> InterpolationConfig:
+    """The interpolation config of mapping ``data`` with ``inputs.members`` set to
+    ``members``, ``[(run folder, weight), ...]``, whatever inputs ``data`` names."""
+    data = {**data, "inputs": {"members": [{"run": str(run), "weight": float(w)} for run, w in members]}}
+    return interpolation_config_from_dict(data, src=src)
 
 
 def interpolation_config_from_dict(data: dict, src="<dict>") -> InterpolationConfig:

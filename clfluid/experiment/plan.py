@@ -199,10 +199,10 @@ def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
                 common = {k: v for k, v in (spec.set or {}).items() if k not in fam.keys}
                 common = apply_overrides(apply_overrides(data, _dotted_items(common), src=f"{path}: stages.{fam.name}.set"),
                                          items, src=f"{cfg_src} overrides")
-                check_family_keys(path, fam, to_dict(kind.load_config(kind.config_data(common, inputs, out), cfg_src)))
+                check_family_keys(path, fam, to_dict(kind.load_config(kind.config_data(common, inputs, out, spec), cfg_src)))
             data = apply_overrides(data, _dotted_items(spec.set), src=f"{path}: stages.{name}.set")
             data = apply_overrides(data, items, src=f"{cfg_src} overrides")
-            st.config = kind.load_config(kind.config_data(data, inputs, out), cfg_src)
+            st.config = kind.load_config(kind.config_data(data, inputs, out, spec), cfg_src)
         elif items:
             raise ConfigError("--set", name, f"a {spec.kind} stage has no config of its own; set its entry with {name}.stage.KEY=VALUE")
         kind.check_plan(path, name, spec, specs)

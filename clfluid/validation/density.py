@@ -65,15 +65,18 @@ def _density(path):
     return read_frame(path).density.astype(np.float64)
 
 
-def study(values, members, interpolation_config, out, rt, *, spacings=(1, 2, 4), windows=None, every=1,
-          progress=False, overrides=()) -> dict:
+def study(values, members, interpolation, out, rt, *, spacings=(1, 2, 4), windows=None, every=1,
+          progress=False, src=None) -> dict:
     """Run the study of the family ``members`` (run folders) at parameter ``values``
     into folder ``out``: one interpolation folder ``out/s{S}_m{I}`` per held-out member
-    (``interpolation_config`` with its inputs replaced), then ``density.json`` and
+    (``interpolation``, an interpolation YAML file or its mapping, with its inputs
+    replaced; ``src`` names it in errors), then ``density.json`` and
     ``density.md``. ``windows``: name -> ``[first, last]`` frames (inclusive) to take
     medians over (default ``{"all": every frame}``). Returns the record."""
-    from clfluid.config.interpolation import load_interpolation_config
+    from clfluid.config.interpolation import config_with_members
+    from clfluid.config.loader import read_yaml
     from clfluid.deform.runner import run_interpolation
+    from clfluid.io.atomic import atomic_write_bytes
     from clfluid.io.run_folder import write_json
 
     values = np.asarray(values, np.float64)
@@ -88,22 +91,33 @@ def study(values, members, interpolation_config, out, rt, *, spacings=(1, 2, 4),
     cases = held_out(len(members), spacings)
     if not cases:
         raise DensityStudyError(f"no member of {len(members)} has neighbours at spacings {list(spacings)}")
+    if not isinstance(interpolation, dict):
+        src = src or str(interpolation)
+        interpolation = read_yaml(interpolation)
+    src = src or "<interpolation config>"
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(cases), desc=f"family study {out.name}", unit="member", dynamic_ncols=True)
     for s, i, lo, hi in cases:
         w = linear_weight(values, lo, i, hi)
-        cfg = load_interpolation_config(interpolation_config, overrides,
-                                        members=[(members[lo], 1.0 - w), (members[hi], w)])
+        cfg = config_with_members(interpolation, [(members[lo], 1.0 - w), (members[hi], w)], src=src)
         folder = out / f"s{s}_m{i}"
         logger.info("density study: member %d (%g) from %d and %d, weight %.3f", i, values[i], lo, hi, w)
-        run_interpolation(cfg, folder, rt, overwrite=True, progress=progress)
+        run_interpolation(cfg, folder, rt, overwrite=True, progress=False)
         rows.append(_score(s, i, lo, hi, w, values, members, folder, windows, every))
+        if bar is not None:
+            bar.update()
+    if bar is not None:
+        bar.close()
     rec = {"kind": "density-study", "values": values.tolist(), "members": [str(m) for m in members],
            "spacings": sorted({r["spacing"] for r in rows}), "windows": rows[0]["windows"], "rows": rows,
            "by_spacing": _by_spacing(rows)}
     write_json(out / DENSITY_JSON, rec)
-    (out / DENSITY_MD).write_text(markdown(rec))
+    atomic_write_bytes(out / DENSITY_MD, markdown(rec).encode())
     return rec
 
 

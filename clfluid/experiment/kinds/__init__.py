@@ -74,8 +74,9 @@ class StageKind:
         """The kind's validated config object from the merged mapping ``data``."""
         return None
 
-    def config_data(self, data: dict, inputs: dict[str, list[str]], out: Path) -> dict:
-        """``data`` completed from the plan before validation (e.g. input folders)."""
+    def config_data(self, data: dict, inputs: dict[str, list[str]], out: Path, spec=None) -> dict:
+        """``data`` completed from the plan (e.g. input folders) and the stage entry
+        ``spec`` before validation."""
         return data
 
     def hashed_config(self, config, inputs: dict[str, list[str]]) -> dict:
@@ -130,9 +131,9 @@ def entry_of(stage) -> dict:
 
 
 def _register_builtins():
-    from clfluid.experiment.kinds import figure, interpolate, render, report, simulate, validate
+    from clfluid.experiment.kinds import family_study, figure, interpolate, render, report, simulate, validate
 
-    for module in (simulate, interpolate, render, figure, report, validate):
+    for module in (simulate, interpolate, render, figure, report, validate, family_study):
         register(module.KIND)
 
 

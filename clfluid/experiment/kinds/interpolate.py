@@ -1,33 +1,72 @@
-"""``interpolate``: the paper's deformation and blend of two simulate stages
-(``inputs: {first: STAGE, second: STAGE}``, ``config``: an interpolation YAML)."""
+"""``interpolate``: the deformation and blend of two simulate stages (``inputs: {first:
+STAGE, second: STAGE}``, ``config``: an interpolation YAML), or of two or more with
+weights (``inputs: {members: [STAGE, ...]}``, ``options: {weights: [W, ...]}``, summing
+to 1: a point inside a family, see :mod:`clfluid.deform.members`)."""
 
 from __future__ import annotations
 
 from clfluid.experiment.kinds import StageKind
 
+PAIR = ("first", "second")
+
+
+def _weights(spec):
+    return list((spec.options or {}).get("weights") or [])
+
 
 class Interpolate(StageKind):
     name = "interpolate"
-    description = "the deformation and blend of two simulations"
+    description = "the deformation and blend of two simulations (or of several, with weights)"
     needs_config = True
     has_config = True
-    required_inputs = ("first", "second")
-    single_inputs = ("first", "second")
+    single_inputs = PAIR
     input_kinds = ("simulate",)
     warms_up = True
+
+    def check_entry(self, spec):
+        super().check_entry(spec)
+        inputs = spec.inputs or {}
+        if "members" in inputs:
+            extra = sorted(set(inputs) - {"members"})
+            if extra:
+                raise ValueError((f"inputs.{extra[0]}", "give either first and second or members, not both"))
+            names = inputs["members"] if isinstance(inputs["members"], list) else [inputs["members"]]
+            weights = _weights(spec)
+            if len(weights) != len(names):
+                raise ValueError(("options.weights", f"expected one weight per member ({len(names)}: "
+                                                     f"{', '.join(map(str, names))}), got {weights!r}"))
+            if any(isinstance(w, bool) or not isinstance(w, (int, float)) or w < 0 for w in weights):
+                raise ValueError(("options.weights", f"expected non-negative numbers, got {weights!r}"))
+            if abs(sum(weights) - 1.0) > 1e-6:
+                raise ValueError(("options.weights", f"the weights must sum to 1, got {sum(weights):.9g}"))
+            return
+        for role in PAIR:
+            if role not in inputs:
+                raise ValueError((f"inputs.{role}", "missing: an interpolate stage needs inputs first and second "
+                                                    "(or members, with options.weights)"))
+        if spec.options:
+            raise ValueError(("options", "only an interpolate stage of members takes options (weights)"))
 
     def load_config(self, data, src):
         from clfluid.config.interpolation import interpolation_config_from_dict
 
         return interpolation_config_from_dict(data, src=src)
 
-    def config_data(self, data, inputs, out):
+    def config_data(self, data, inputs, out, spec=None):
         # the interpolation reads its inputs from the stage folders, not from paths in its YAML
-        return {**data, "inputs": {r: str(out / inputs[r][0]) for r in ("first", "second")}}
+        if "members" in inputs:
+            weights = _weights(spec) if spec is not None else []
+            return {**data, "inputs": {"members": [{"run": str(out / n), "weight": w}
+                                                   for n, w in zip(inputs["members"], weights)]}}
+        return {**data, "inputs": {r: str(out / inputs[r][0]) for r in PAIR}}
 
     def hashed_config(self, config, inputs):
         resolved = super().hashed_config(config, inputs)
-        resolved["inputs"] = {r: f"stage:{inputs[r][0]}" for r in ("first", "second")}
+        if "members" in inputs:
+            resolved["inputs"] = {"members": [{"run": f"stage:{n}", "weight": m.weight}
+                                              for n, m in zip(inputs["members"], config.inputs.members)]}
+        else:
+            resolved["inputs"] = {r: f"stage:{inputs[r][0]}" for r in PAIR}
         return resolved
 
     def warm_up(self, stage, plan, rt):
