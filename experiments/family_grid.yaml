@@ -22,6 +22,47 @@ stages:
     description: clfluid's default in-between of the slow and the fast train in still air
     config: interpolations/locomotive.yaml
     inputs: {first: loco_s0_v0.2, second: loco_s0_v0.4}
+  # the in-betweens of the nodes held out from the grid's corners: the centre from all four
+  # (bilinear weights), the middle of each edge from its two ends
+  centre:
+    kind: interpolate
+    description: wind 0.15 m/s, train 0.3 m/s from the four corners
+    config: interpolations/locomotive.yaml
+    inputs: {members: [loco_s0_v0.2, loco_s0.3_v0.2, loco_s0_v0.4, loco_s0.3_v0.4]}
+    options: {weights: [0.25, 0.25, 0.25, 0.25]}
+  calm_mid:
+    kind: interpolate
+    description: still air, train 0.3 m/s from 0.2 and 0.4 m/s
+    config: interpolations/locomotive.yaml
+    inputs: {members: [loco_s0_v0.2, loco_s0_v0.4]}
+    options: {weights: [0.5, 0.5]}
+  windy_mid:
+    kind: interpolate
+    description: wind 0.3 m/s, train 0.3 m/s from 0.2 and 0.4 m/s
+    config: interpolations/locomotive.yaml
+    inputs: {members: [loco_s0.3_v0.2, loco_s0.3_v0.4]}
+    options: {weights: [0.5, 0.5]}
+  slow_mid:
+    kind: interpolate
+    description: train 0.2 m/s, wind 0.15 m/s from still air and 0.3 m/s
+    config: interpolations/locomotive.yaml
+    inputs: {members: [loco_s0_v0.2, loco_s0.3_v0.2]}
+    options: {weights: [0.5, 0.5]}
+  fast_mid:
+    kind: interpolate
+    description: train 0.4 m/s, wind 0.15 m/s from still air and 0.3 m/s
+    config: interpolations/locomotive.yaml
+    inputs: {members: [loco_s0_v0.4, loco_s0.3_v0.4]}
+    options: {weights: [0.5, 0.5]}
+  plane:
+    kind: figure
+    figure: family_plane
+    description: the in-betweens beside the held-out simulations, laid out on the parameter plane
+    inputs: {members: loco, interpolations: [centre, calm_mid, windy_mid, slow_mid, fast_mid]}
+    options:
+      keys: [wind.strength.value, sources.0.moving_velocity.0]
+      labels: ["wind (m/s)", "train (m/s)"]
+      frame: 0.75
   timing:
     kind: report
     description: the nine simulations, together, against one interpolation

@@ -19,6 +19,7 @@ FIGURES = {
     "compare": "paper_figures.compare",          # the interpolation against the simulation it replaces
     "validation": "paper_figures.validation",    # the validation study's cases, one row each
     "density": "paper_figures.density",          # the family-density study: error against the spacing
+    "family_plane": "paper_figures.family_plane",  # in-betweens on a 2D family's plane beside held-out members
 }
 
 

@@ -22,7 +22,7 @@ PAPER_GRID = {"wind_smoke": (100, 100, 50), "locomotive": (200, 200, 100),
                              "loco_": (200, 200, 100)}}
 # the figures (and report or validate stages) each experiment must have
 FIGURES = {"wind_smoke": {"overview", "strip"}, "locomotive": {"overview", "strip"}, "validation": {"validation"},
-           "wind_family": set(), "family_grid": set(), "family_density": {"density"}}
+           "wind_family": set(), "family_grid": {"family_plane"}, "family_density": {"density"}}
 SUMMARY_KIND = {"wind_smoke": "report", "locomotive": "report", "validation": "validate",
                 "wind_family": "report", "family_grid": "report", "family_density": "family_study"}
 

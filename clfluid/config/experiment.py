@@ -32,7 +32,7 @@ from typing import Any, Optional
 
 from clfluid.config.loader import ConfigError, build_dataclass, option as _f
 
-FIGURES = ("overview", "deformation", "strip", "compare", "validation", "density")
+FIGURES = ("overview", "deformation", "strip", "compare", "validation", "density", "family_plane")
 
 
 def _kinds():
