@@ -7,10 +7,14 @@ from its run.json at the two dotted config keys of option ``keys``) and
 at the weighted mean of its members' positions). Every node of the plane shows the
 depth-integrated density at one frame: a member that no interpolation lands on is drawn
 alone ("simulated"); where an interpolation lands on a member, the member held out is
-drawn beside the in-between, with the image relative L1 between them.
+drawn beside the in-between, with the image relative L1 between them at that frame.
+``family_plane.json`` adds, per held-out node, the median image relative L1 over every
+``every``-th frame of the in-between and of the cross-fade of the same members with the
+same weights.
 
 Options: ``keys`` (two dotted keys, x axis first), ``labels`` (axis labels), ``frame`` (an
-index, or a fraction in [0, 1) of the frames; default 0.75), ``title``.
+index, or a fraction in [0, 1) of the frames; default 0.75), ``every`` (default 3),
+``title``.
 """
 
 from __future__ import annotations
@@ -37,6 +41,20 @@ def _frame(option, count) -> int:
     if isinstance(option, float) and 0.0 <= option < 1.0:
         return int(round(option * (count - 1)))
     return int(np.clip(int(option), 0, count - 1))
+
+
+def _medians(folder, held, members, count, every):
+    """Median image relative L1 over the frames of the in-between in ``folder`` and of the
+    weighted cross-fade of its ``members`` against the held-out run ``held``."""
+    got, fade = [], []
+    for k in range(0, count, max(every, 1)):
+        ref = depth_integrated(density(held, k))
+        if not ref.sum() > 0:
+            continue
+        got.append(rel_l1(depth_integrated(density(folder, k)), ref))
+        fade.append(rel_l1(sum(w * depth_integrated(density(m, k)) for m, w in members), ref))
+    return {"median_image_l1": float(np.median(got)) if got else None,
+            "median_crossfade_image_l1": float(np.median(fade)) if fade else None, "frames_every": every}
 
 
 def draw(inputs, options, out, name="family_plane"):
@@ -67,7 +85,7 @@ def draw(inputs, options, out, name="family_plane"):
         held = next((f for f, q in pos.items() if np.allclose(q, p, atol=1e-9)), None)
         if held is None:
             raise figure_error(f"{folder}: lands at {p}, which is no member's position: nothing to compare with")
-        placed[held] = folder
+        placed[held] = (folder, [(type(folder)(m["dir"]).resolve(), m["weight"]) for m in ms])
     xs, ys = sorted({p[0] for p in pos.values()}), sorted({p[1] for p in pos.values()})
     count = run_record(members[0])["frames"]["count"]
     k = _frame(options.get("frame", 0.75), count)
@@ -82,11 +100,13 @@ def draw(inputs, options, out, name="family_plane"):
         row, col = len(ys) - 1 - ys.index(y), 2 * xs.index(x)
         at = f"{labels[0]} {x:g}, {labels[1]} {y:g}"
         if f in placed:
-            interp = depth_integrated(density(placed[f], k))
+            folder, ms = placed[f]
+            interp = depth_integrated(density(folder, k))
             l1 = rel_l1(interp, images[f])
             show_column(fig.add_subplot(grid[row, col]), interp, vmax, f"in-between\n{at}")
             show_column(fig.add_subplot(grid[row, col + 1]), images[f], vmax, f"held out (L1 {l1:.2f})")
-            shown.append({"x": x, "y": y, "interpolation": placed[f].name, "held_out": f.name, "image_l1": l1})
+            shown.append({"x": x, "y": y, "interpolation": folder.name, "held_out": f.name, "image_l1": l1,
+                          **_medians(folder, f, ms, count, int(options.get("every", 3)))})
         else:
             show_column(fig.add_subplot(grid[row, col]), images[f], vmax, f"simulated\n{at}")
             shown.append({"x": x, "y": y, "simulated": f.name})
