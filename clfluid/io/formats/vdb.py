@@ -202,15 +202,18 @@ def read_vdb(path):
     missing = [k for k in FRAME_KEYS if k not in meta]
     if missing:
         raise VdbError(f"{path}: grid {DENSITY!r} has no {', '.join(missing)} metadata; not a clfluid VDB frame")
-    shape = tuple(int(n) for n in meta.pop("resolution"))
+    shape = tuple(int(n) for n in np.ravel(meta.pop("resolution")))
+    if len(shape) != 3 or min(shape) < 1:
+        raise VdbError(f"{path}: metadata resolution {shape}: expected 3 positive integers (nx, ny, nz)")
     meta["frame"] = int(meta["frame"])
     vs = tuple(float(v) for v in first.voxel_size)
     fields = {}
     for name in (DENSITY, *(n for n in by_name if n != DENSITY)):
         g = by_name[name]
-        if g.is_vec or np.dtype(g._numpy_value_dtype()) != np.float32:
-            raise VdbError(f"{path}: grid {name!r} holds {g._numpy_value_dtype()} values; expected float32")
-        if tuple(float(v) for v in g.voxel_size) != vs or not np.allclose(g.origin_world, np.asarray(vs) / 2):
+        if np.dtype(g.dtype) != np.float32:
+            raise VdbError(f"{path}: grid {name!r} holds {np.dtype(g.dtype)} values; expected float32")
+        if (tuple(float(v) for v in g.voxel_size) != vs or not g.is_axis_aligned
+                or not np.allclose(g.origin_world, np.asarray(vs) / 2)):
             raise VdbError(f"{path}: grid {name!r} has another transform than {DENSITY!r} "
                            f"(voxel size {tuple(g.voxel_size)} vs {vs}); not a clfluid VDB frame")
         bbox = g.bbox()
@@ -234,8 +237,8 @@ def export_vdb_sequence(run_dir, out_dir, frames=None) -> list[Path]:
     wanted = sorted(files) if frames is None else [int(i) for i in frames]
     missing = [i for i in wanted if i not in files]
     if missing:
-        raise FrameError(f"frames: {run_dir} has frames {min(files)}..{max(files)}, not {missing[:5]}")
-    with_velocity = _has_velocity(files[wanted[0]])
+        raise FrameError(f"frames: {run_dir} has frames {min(files)}..{max(files)}; no frame {missing[:5]}")
+    with_velocity = bool(wanted) and _has_velocity(files[wanted[0]])
     written = []
     for index in wanted:
         fr = read_frame(files[index], velocity=with_velocity)
