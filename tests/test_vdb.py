@@ -330,6 +330,16 @@ def test_blender_imports_the_sequence_and_renders_smoke(tmp_path):
     assert r.returncode == 0 and png.is_file(), f"{shlex.join(argv)} exited {r.returncode}:\n{r.stdout[-3000:]}\n{r.stderr[-2000:]}"
     report = json.loads(next(ln for ln in r.stdout.splitlines() if ln.startswith("blender_render: "))[16:])
     assert report["sequence_length"] == len(list_frames(box / "runs" / "wind")) and report["grids"] == ["density"]
+    # the simulation's y-up is Blender's z-up: Blender's box (the voxel centres of the 8^3
+    # leaves that hold smoke) is the frame's, in metres, turned +90 degrees about x
+    fr = read_frame(list_frames(box / "runs" / "wind")[-1])
+    h = fr.voxel_size[0]
+    leaf_lo = [(idx.min() // 8 * 8 + 0.5) * h for idx in np.nonzero(fr.density)]        # z, y, x
+    leaf_hi = [(idx.max() // 8 * 8 + 7.5) * h for idx in np.nonzero(fr.density)]
+    expected_lo = [leaf_lo[2], -leaf_hi[0], leaf_lo[1]]
+    expected_hi = [leaf_hi[2], -leaf_lo[0], leaf_hi[1]]
+    lo, hi = report["bounds_world"]
+    assert lo == pytest.approx(expected_lo, abs=1e-6) and hi == pytest.approx(expected_hi, abs=1e-6), (lo, hi)
     centre, corners = region_means(png)
     print(f"Blender: {wall:.1f} s wall for `{shlex.join(argv)}`, render {report['render_s']} s; "
           f"centre {centre:.1f} vs corners {corners:.1f}")
