@@ -9,7 +9,7 @@ OUT.npz holds, per grid, the voxels of its index box ``(0, 0, 0)..(nx-1, ny-1, n
 ``[z, y, x]`` float32 (``grid_NAME``; the box is the one the ``resolution`` metadata
 names, or the active box's upper corner if absent), and ``info``: JSON with each grid's
 name, type, class, voxel size, world position of voxel (0, 0, 0), active box, active
-voxel count, the value-weighted world centroid of its active voxels, and metadata.
+voxel count, the value-weighted world centroid of its voxels, and metadata.
 """
 
 import json
@@ -28,12 +28,13 @@ def describe(grid):
         shape_xyz = tuple(int(h) + 1 for h in hi)
     dense = np.zeros(shape_xyz, dtype=np.float32)
     grid.copyToArray(dense, ijk=(0, 0, 0))
-    total, centroid = 0.0, np.zeros(3)
-    for item in grid.citerOnValues():   # active voxels (and tiles: a tile's centre, weighted by its count)
-        lo_i, hi_i = np.asarray(item.min, float), np.asarray(item.max, float)
-        weight = float(item.value) * float(np.prod(hi_i - lo_i + 1))
-        centroid += weight * np.asarray(grid.transform.indexToWorld(tuple((lo_i + hi_i) / 2)))
-        total += weight
+    # the value-weighted mean index of the voxels, then OpenVDB's own (affine) index -> world map
+    total = float(dense.sum(dtype=np.float64))
+    centroid = None
+    if total:
+        ijk = [float((dense.sum(axis=tuple(b for b in range(3) if b != a), dtype=np.float64) * np.arange(n)).sum()
+                     / total) for a, n in enumerate(dense.shape)]
+        centroid = list(grid.transform.indexToWorld(tuple(ijk)))
     info = {
         "name": grid.name,
         "type": type(grid).__name__,
@@ -42,7 +43,7 @@ def describe(grid):
         "world_of_voxel_000": list(grid.transform.indexToWorld((0, 0, 0))),
         "active_box": [list(lo), list(hi)],
         "active_voxels": int(grid.activeVoxelCount()),
-        "centroid_world": (centroid / total).tolist() if total else None,
+        "centroid_world": centroid,
         "metadata": meta,
     }
     return info, np.ascontiguousarray(dense.transpose(2, 1, 0))
