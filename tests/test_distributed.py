@@ -159,3 +159,16 @@ def test_without_dask_the_option_names_the_extra(tmp_path, experiment):
     assert res.returncode == 2, detail(res)
     assert "pip install 'clfluid[dask]'" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_a_scheduler_that_is_not_there_is_a_clear_error(experiment, tmp_path):
+    import socket
+
+    exp, _ = experiment
+    with socket.socket() as s:            # a free port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    res = clfluid("run", exp, "--out", tmp_path / "o", "--scheduler", f"tcp://127.0.0.1:{port}", timeout=120)
+    assert res.returncode == 2, detail(res)
+    assert f"--scheduler tcp://127.0.0.1:{port}: cannot connect" in res.stderr and "Traceback" not in res.stderr
+    assert not (tmp_path / "o").exists()

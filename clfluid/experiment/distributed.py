@@ -71,31 +71,24 @@ def _distributed():
 
 
 class Cluster:
-    """A Dask client, and the local cluster it owns if it started one (a context manager)."""
+    """A Dask client, and the local cluster it owns if it started one."""
 
     def __init__(self, client, local=None):
         self.client = client
         self.local = local
 
-    @property
-    def workers(self) -> int:
-        return len(self.client.scheduler_info().get("workers", {}))
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-
     def close(self):
         """Close the client and the local cluster, if any (again: nothing)."""
-        self.client.close()
+        if self.client is not None:
+            self.client.close()
+            self.client = None
         if self.local is not None:
             self.local.close()
             self.local = None
 
 
-def connect(*, workers: int | None = None, scheduler: str | None = None, timeout: float = 30.0) -> Cluster:
+def connect(*, workers: int | None = None, scheduler: str | None = None, timeout: float = 10.0,
+            worker_timeout: float = 60.0) -> Cluster:
     """A :class:`Cluster`: a new local one of ``workers`` processes, or the one at ``scheduler``."""
     distributed = _distributed()
     if (workers is None) == (scheduler is None):
@@ -106,6 +99,12 @@ def connect(*, workers: int | None = None, scheduler: str | None = None, timeout
         except (OSError, TimeoutError) as exc:
             raise ClusterError(f"--scheduler {scheduler}: cannot connect ({exc}); is `dask scheduler` running "
                                "there, and is the address tcp://HOST:PORT?") from None
+        try:
+            client.wait_for_workers(1, timeout=worker_timeout)
+        except TimeoutError:
+            client.close()
+            raise ClusterError(f"--scheduler {scheduler}: no worker joined within {worker_timeout:.0f} s; start some "
+                               f"with `dask worker {scheduler} --nthreads 1`") from None
         return Cluster(client)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ClusterError(f"--workers: expected a positive number of worker processes, got {workers!r}")

@@ -137,14 +137,17 @@ def run_experiment(plan: Plan, rt, *, stages=None, force=None, progress=True, lo
         cluster = connect(workers=workers, scheduler=scheduler)   # before the lock: a bad address leaves nothing
     else:
         cluster = None
-    with claim_output_folder(plan.out, keep_contents=True):
-        records = Records(plan, rt)
-        if cluster is None:
-            return _run_serial(plan, rt, todo, forced, records, progress, log)
-        from clfluid.experiment.distributed import run_on_cluster
+    try:
+        with claim_output_folder(plan.out, keep_contents=True):
+            records = Records(plan, rt)
+            if cluster is None:
+                return _run_serial(plan, rt, todo, forced, records, progress, log)
+            from clfluid.experiment.distributed import run_on_cluster
 
-        with cluster:
             return run_on_cluster(cluster, plan, todo, forced, records, log, device=device)
+    finally:
+        if cluster is not None:
+            cluster.close()
 
 
 class Records:
