@@ -35,20 +35,25 @@ def run_record(folder: Path, kind=None) -> dict:
 
 
 def density(folder: Path, index: float) -> np.ndarray:
-    """Frame ``index`` of a run folder, a fractional index read as the linear blend of its
-    two neighbours (as the interpolation does), (nz, ny, nx) float32."""
-    from clfluid.io.frames import list_frames, read_frame
+    """Frame ``index`` of a run folder (any frame format), a fractional index read as the
+    linear blend of its two neighbours (as the interpolation does), (nz, ny, nx) float32."""
+    return run_folder(folder).blend(index)
 
-    frames = list_frames(folder)
-    if not frames:
-        raise figure_error(f"{folder}: no frames")
-    index = float(np.clip(index, 0, len(frames) - 1))
-    lo = int(np.floor(index))
-    w = index - lo
-    d = read_frame(frames[lo]).density.astype(np.float64)
-    if w > 0:
-        d = (1 - w) * d + w * read_frame(frames[min(lo + 1, len(frames) - 1)]).density
-    return d.astype(np.float32)
+
+def frame_count(folder: Path) -> int:
+    """How many frames a run folder holds."""
+    return len(run_folder(folder))
+
+
+def run_folder(folder: Path):
+    """``folder`` as a :class:`~clfluid.io.run_folder.RunFolder` that holds frames."""
+    from clfluid.io.formats import FrameError
+    from clfluid.io.run_folder import RunFolder
+
+    try:
+        return RunFolder.with_frames(folder)
+    except FrameError as exc:
+        raise figure_error(str(exc)) from None
 
 
 def column(d: np.ndarray) -> np.ndarray:

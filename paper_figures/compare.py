@@ -20,27 +20,24 @@ from __future__ import annotations
 import numpy as np
 
 from clfluid.validation.metrics import crossfade, image_rel_l1, volume_rel_l1
-from paper_figures.common import density, one, pyplot, run_record, save, save_json
+from paper_figures.common import density, frame_count, one, pyplot, run_record, save, save_json
 
 CANDIDATES = ("interpolation", "cross-fade", "D1 alone", "D2 alone")
 
 
 def draw(inputs, options, out, name="compare"):
-    from clfluid.io.frames import list_frames, read_frame
-
     interp_dir, ref_dir = one(inputs, "interpolation"), one(inputs, "reference")
     first, second = one(inputs, "first"), one(inputs, "second")
     rec = run_record(interp_dir, "interpolation")
-    out_frames, ref_frames = list_frames(interp_dir), list_frames(ref_dir)
     every = max(int(options.get("every", 3)), 1)
-    ks = list(range(0, min(len(out_frames), len(ref_frames)), every))
+    ks = list(range(0, min(frame_count(interp_dir), frame_count(ref_dir)), every))
     dist = {c: {"image": [], "volume": []} for c in CANDIDATES}
     for k in ks:
         t = float(rec["t"][k])
-        ref = read_frame(ref_frames[k]).density
+        ref = density(ref_dir, k)
         d1 = density(first, rec["source_index"]["first"][k])
         d2 = density(second, rec["source_index"]["second"][k])
-        fields = {"interpolation": read_frame(out_frames[k]).density,
+        fields = {"interpolation": density(interp_dir, k),
                   "cross-fade": crossfade(d1, d2, t), "D1 alone": d1, "D2 alone": d2}
         for c, f in fields.items():
             dist[c]["image"].append(image_rel_l1(f, ref))

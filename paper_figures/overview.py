@@ -49,8 +49,6 @@ def tube_deformed(d1, d2, lines, k, t, dcfg, correspondence):
 
 
 def draw(inputs, options, out, name="overview"):
-    from clfluid.io.frames import list_frames, read_frame
-
     plt = pyplot()
     interp_dir = one(inputs, "interpolation")
     rec = run_record(interp_dir, "interpolation")
@@ -69,7 +67,7 @@ def draw(inputs, options, out, name="overview"):
         r = np.asarray(lines["intermediate"][k])
         d1w = deformed(d1, p, r, dcfg["variant"], dcfg["alpha"])
         d2w = deformed(d2, q, r, dcfg["variant"], dcfg["alpha"])
-    blend = read_frame(list_frames(interp_dir)[k]).density
+    blend = density(interp_dir, k)
     recomputed = (1 - t) * d1w.astype(np.float64) + t * d2w
     diff = float(np.abs(recomputed - blend).max())
 

@@ -1,4 +1,4 @@
-"""clfluid.deform.pipeline (reader/writer threads) and the interpolation runner's frame
+"""clfluid.io.pipeline (reader/writer threads) and the interpolation runner's frame
 loop: threaded and serial I/O give the same frames, writer and reader errors surface and
 leave nothing half-written."""
 
@@ -9,8 +9,7 @@ import pyopencl.array as cla
 import pytest
 
 from clfluid.config.interpolation import load_interpolation_config
-from clfluid.deform import pipeline
-from clfluid.deform.pipeline import FrameReader, FrameWriter, SerialReader, SerialWriter
+from clfluid.io.pipeline import FrameReader, FrameWriter, SerialReader, SerialWriter
 from clfluid.deform.runner import run_interpolation
 from clfluid.io.frames import FrameError, frame_name, list_frames, read_frame, write_frame
 from clfluid.io.run_folder import write_json
@@ -142,14 +141,16 @@ def test_threaded_and_serial_io_give_the_same_frames(rt, tmp_path, inputs, per_f
 
 @pytest.mark.parametrize("threads", [True, False])
 def test_a_failing_write_leaves_no_output(rt, tmp_path, inputs, monkeypatch, threads):
-    real = pipeline.write_frame
+    from clfluid.io.run_folder import RunFolder
 
-    def flaky(path, density, **kw):
-        if kw["frame"] == 3:
+    real = RunFolder.write_frame
+
+    def flaky(self, index, density, **kw):
+        if index == 3:
             raise OSError("disk full (test)")
-        return real(path, density, **kw)
+        return real(self, index, density, **kw)
 
-    monkeypatch.setattr(pipeline, "write_frame", flaky)
+    monkeypatch.setattr(RunFolder, "write_frame", flaky)
     out = tmp_path / "never"
     with pytest.raises(OSError, match="disk full"):
         run_interpolation(_config(tmp_path, *inputs), out, rt, progress=False, io_threads=threads)

@@ -77,6 +77,19 @@ def _add_bench_parsers(sub):
 
     volume_arguments(d)
 
+    io = bsub.add_parser("io", help="frame formats and codecs: write and read ms per frame, size",
+                         description="Write and read frames of a run folder (any format) in every frame format "
+                                     "and codec, one frame at a time: ms per frame, MB per frame, compression ratio "
+                                     "and the largest error (0: lossless).",
+                         epilog="example: clfluid bench io runs/calm --frames 8")
+    io.add_argument("run", help="a run folder written by clfluid simulate or clfluid interpolate")
+    io.add_argument("--frames", type=int, default=8, help="frames to time, spread over the run (default 8)")
+    io.add_argument("--repeats", type=int, default=1, help="repeats of every case (default 1)")
+    io.add_argument("--case", action="append", default=None, metavar="FORMAT:CODEC",
+                    help="time only this case, repeatable (e.g. zarr:lz4; default: every format and codec)")
+    io.add_argument("--workdir", default=None, help="where the temporary frames go (default: the system's temp)")
+    io.add_argument("--json", default=None, help="also write the results to this JSON file")
+
     r = bsub.add_parser("render", help="the renderer per image (light and view pass), against NumPy",
                         description="Time the light pass and the view pass of one image of a procedural plume, "
                                     "against the NumPy reference renderer.",
@@ -147,6 +160,27 @@ def _parser():
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_device(r)
 
+    e = sub.add_parser("export", help="write a run folder's frames in another format (exr, zarr, vdb)",
+                       description="Export the frames of a simulation or interpolation run folder (any format) to "
+                                   "another frame format: exr (frames/density_NNNN.exr), zarr (one store, "
+                                   "frames.zarr, that xarray and Dask open lazily) or vdb (frames/density_NNNN.vdb, "
+                                   "for Blender and OpenVDB tools). Frames keep their indices, time and voxel size; "
+                                   "DIR/run.json is the source's record plus where the frames came from. DIR is "
+                                   "written through a staging folder: nothing half-written is left. Formats and "
+                                   "codecs: docs/run-folders.md.",
+                       epilog="example: clfluid export runs/calm --format zarr --out runs/calm_zarr --frames 0:90:10",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    e.add_argument("run_dir", metavar="RUN", help="run folder written by clfluid simulate or clfluid interpolate")
+    e.add_argument("--format", required=True, choices=("exr", "zarr", "vdb"), help="the frame format to write")
+    e.add_argument("--codec", default=None,
+                   help="the format's codec (default: its own, lossless): exr zip, zips, piz, none, zip-half, "
+                        "piz-half; zarr lz4, zstd, none")
+    e.add_argument("--out", required=True, help="output run folder (created)")
+    e.add_argument("--frames", default=None, metavar="A:B:STEP",
+                   help="frames to export: a slice of the run's frames (e.g. 0:10) or indices (e.g. 1,5,9); default all")
+    e.add_argument("--overwrite", action="store_true", help="replace an existing output folder clfluid wrote")
+    e.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     _add_bench_parsers(sub)
 
     from clfluid.cli import experiment as _experiment
@@ -213,7 +247,12 @@ def _dispatch(args) -> int:
         return _interpolate(args)
     if args.command == "render":
         return _render(args)
+    if args.command == "export":
+        return _export(args)
     if args.command == "bench":
+        if args.what == "io":
+            from clfluid.bench.io import main as bench_io
+            return bench_io(args)
         if args.what == "deform":
             from clfluid.bench.deform import main as bench_deform
             return bench_deform(args)
@@ -242,7 +281,7 @@ def _simulate(args) -> int:
                          progress=not args.no_progress)
     t = rec["timings"]
     st = t["stages_ms_per_step"]
-    print(f"{rec['status']}: {rec['steps_done']} steps, {rec['frames']['count']} frames in {args.out}/frames\n"
+    print(f"{rec['status']}: {rec['steps_done']} steps, {rec['frames']['count']} frames in {args.out}/{rec['frames'].get('pattern', 'frames').split('/')[0]}\n"
           f"  compute {t['simulate_s']:.2f} s (median {t['median_ms_per_step']:.1f} ms/step; mean by stage: "
           f"advection {st['advection']:.1f}, forces {st['forces']:.1f}, projection {st['projection']:.1f} ms), "
           f"frame I/O {t['frame_io_s']:.2f} s\n"
@@ -276,10 +315,26 @@ def _interpolate(args) -> int:
               "--no-io-threads measures that")
     else:
         io = f"I/O in the loop {t['io_s']:.2f} s (read {t['read_s']:.2f}, write {t['write_s']:.2f}), device idle meanwhile"
-    print(f"complete: {rec['frames']['count']} frames in {args.out}/frames (t {rec['t'][0]:.3g} -> {rec['t'][-1]:.3g}, "
+    print(f"complete: {rec['frames']['count']} frames in {args.out}/{rec['frames'].get('pattern', 'frames').split('/')[0]} (t {rec['t'][0]:.3g} -> {rec['t'][-1]:.3g}, "
           f"speed mode {rec['speed']['mode']}); wall {t['total_s']:.2f} s, frame loop {t['frame_loop_wall_s']:.2f} s "
           f"= compute {t['compute_s']:.2f} s ({t['compute_ms_per_frame']:.1f} ms/frame) + I/O wait "
           f"{t['io_wait_s']:.2f} s (kernel compilation before it: {warmup_s:.2f} s, not included)\n  {io}")
+    return 0
+
+
+def _export(args) -> int:
+    from clfluid.io.export import ExportError, export_run
+    from clfluid.render.runner import RenderError, parse_frames
+
+    try:
+        frames = parse_frames(args.frames) if args.frames is not None else None
+    except RenderError as exc:
+        raise ExportError(str(exc)) from None
+    rec = export_run(args.run_dir, args.out, format=args.format, codec=args.codec, frames=frames,
+                     overwrite=args.overwrite, progress=not args.no_progress)
+    f = rec["frames"]
+    print(f"exported {f['count']} frames of {args.run_dir} ({rec['export']['source_format']}) to {args.out}/"
+          f"{f['pattern'].split('/')[0]} as {f['format']} ({f['codec']}) in {rec['export']['seconds']:.2f} s")
     return 0
 
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Any, Optional
 
 from clfluid.config.loader import load_config, option as _f
+from clfluid.config.simulation import CODEC_DOC, FORMAT_DOC, check_frame_format
 
 
 @dataclass(frozen=True)
@@ -93,6 +94,15 @@ class SpeedConfig:
 
 
 @dataclass(frozen=True)
+class OutputConfig:
+    format: str = _f("exr", FORMAT_DOC, choices=("exr", "zarr", "vdb"))
+    codec: Optional[str] = _f(None, CODEC_DOC)
+
+    def validate(self):
+        check_frame_format(self.format, self.codec)
+
+
+@dataclass(frozen=True)
 class InterpolationConfig:
     """Deformation and interpolation of two simulated density sequences."""
 
@@ -103,6 +113,7 @@ class InterpolationConfig:
     t: TScheduleConfig = _f(TScheduleConfig(), "blend ratio over the output frames")
     speed: SpeedConfig = _f(SpeedConfig(), "playback-speed matching")
     frames: Optional[int] = _f(None, "number of output frames (null: as many as the inputs supply)", min=1)
+    output: OutputConfig = _f(OutputConfig(), "how the output frames are stored")
 
 
 def load_interpolation_config(path, overrides=()) -> InterpolationConfig:

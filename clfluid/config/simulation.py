@@ -138,10 +138,37 @@ class ProbeConfig:
             raise ValueError(("position", "give the probe as cell or as position, not both"))
 
 
+def check_frame_format(fmt, codec):
+    """Refuse a codec the frame format does not take (``validate`` of the output sections)."""
+    from clfluid.io.formats import FormatError, get_format
+
+    try:
+        frame_format = get_format(fmt)
+    except FormatError as exc:
+        raise ValueError(("format", str(exc))) from None
+    try:
+        frame_format.codec(codec)
+    except FormatError as exc:
+        raise ValueError(("codec", str(exc).removeprefix("codec: "))) from None
+
+
+FORMAT_DOC = ("how the frames are stored: exr, one OpenEXR file per frame (frames/density_NNNN.exr, float32); "
+              "zarr, one Zarr store per run (frames.zarr, one chunk per frame, opened lazily by xarray and Dask); "
+              "vdb, one OpenVDB file per frame (frames/density_NNNN.vdb); docs/run-folders.md")
+CODEC_DOC = ("the format's compression (null: its default, lossless): exr zip (default), zips, piz, none, or "
+             "zip-half / piz-half (half floats: lossy, ~3 significant digits); zarr lz4 (default), zstd, none; "
+             "sizes and speeds in docs/benchmarks.md")
+
+
 @dataclass(frozen=True)
 class OutputConfig:
     save_velocity: bool = _f(False, "also write cell-centred velocity channels vx, vy, vz (m/s) into each frame")
     checkpoint_every: int = _f(20, "write a resumable checkpoint every this many steps", min=1)
+    format: str = _f("exr", FORMAT_DOC, choices=("exr", "zarr", "vdb"))
+    codec: Optional[str] = _f(None, CODEC_DOC)
+
+    def validate(self):
+        check_frame_format(self.format, self.codec)
 
 
 @dataclass(frozen=True)

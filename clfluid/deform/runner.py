@@ -3,7 +3,7 @@
 Streaming: every input frame is read once (by a reader thread, in the order needed) and
 kept in one of three device slots per input; output frames are read back into reused
 host buffers and written atomically by a writer thread as they are produced
-(:mod:`clfluid.deform.pipeline`), then ``run.json`` with the resolved config, t and the
+(:mod:`clfluid.io.pipeline`), then ``run.json`` with the resolved config, t and the
 fractional source indices of every output frame, the centre lines, speeds and timings
 (below). When both centre lines are known before the loop (polylines, key frames,
 time-averaged ``auto``), every frame's MLS handles go to the device in one upload.
@@ -45,50 +45,41 @@ from clfluid.deform.interpolate import Interpolator
 from clfluid.deform.line_sources import line_source
 from clfluid.deform.tube import MapWeights
 from clfluid.io.atomic import staged_folder
-from clfluid.io.frames import FrameError, frame_name, list_frames, read_frame
+from clfluid.io.formats import FrameError
 from clfluid.io.guard import check_not_being_written, claim_output_folder, staged_disk_full
-from clfluid.io.run_folder import (
-    RUN_JSON,
-    config_hash,
-    provenance,
-    read_json,
-    write_json,
-)
+from clfluid.io.run_folder import RUN_JSON, RunFolder, config_hash, provenance, split_index
 
 logger = logging.getLogger(__name__)
 
 
 class InputSequence:
-    """One input run folder: its frames, read on demand (two cached)."""
+    """One input run folder (:class:`~clfluid.io.run_folder.RunFolder`, any format): its
+    frames, read on demand (two cached)."""
 
     def __init__(self, run_dir, label, src):
         self.dir = Path(run_dir)
         self.label = label
-        if not (self.dir / RUN_JSON).is_file():
+        self.folder = RunFolder(self.dir)
+        if not self.folder.has_record():
             raise ConfigError(src, f"inputs.{label}", f"{self.dir} is not a run folder (no {RUN_JSON}); run `clfluid simulate` first")
-        self.record = read_json(self.dir / RUN_JSON)
-        self.paths = list_frames(self.dir)
-        if not self.paths:
-            raise ConfigError(src, f"inputs.{label}", f"{self.dir} has no frames (frames/density_NNNN.exr)")
-        expected = [frame_name(i) for i in range(len(self.paths))]
-        if [p.name for p in self.paths] != expected:
-            missing = sorted(set(expected) - {p.name for p in self.paths})
-            raise FrameError(f"{self.dir}/frames: frames are not numbered 0..{len(self.paths) - 1} (missing {missing[:3]})")
-        first = read_frame(self.paths[0])
+        self.record = self.folder.record
+        try:
+            n = len(self.folder)
+        except FrameError as exc:
+            raise ConfigError(src, f"inputs.{label}", str(exc)) from None
+        if not n:
+            raise ConfigError(src, f"inputs.{label}", f"{self.dir} has no frames ({self.folder.pattern})")
+        self.folder.check_numbered()
+        first = self.folder.read(0)
         self.shape = first.density.shape
         self.voxel_size = first.voxel_size
         self._read = lru_cache(maxsize=2)(self._read_uncached)
 
     def __len__(self):
-        return len(self.paths)
+        return len(self.folder)
 
     def _read_uncached(self, i: int) -> np.ndarray:
-        d = read_frame(self.paths[i]).density
-        if d.shape != self.shape:
-            raise FrameError(f"{self.paths[i]}: volume shape {d.shape} differs from frame 0's {self.shape}")
-        if not np.all(np.isfinite(d)):
-            raise FrameError(f"{self.paths[i]}: density holds NaN or infinite values")
-        return d
+        return self.folder.density(i)
 
     def frame(self, i: int) -> np.ndarray:
         return self._read(int(i))
@@ -100,21 +91,15 @@ class InputSequence:
     def split(self, index: float):
         """``(i0, s)``: the frame before fractional ``index`` and the weight of the next
         one (0 when the next is not needed), as :meth:`upload` uses them."""
-        i0 = min(int(np.floor(index + speed_mod.INDEX_TOLERANCE)), len(self) - 1)
-        s = float(index) - i0
-        if s <= speed_mod.INDEX_TOLERANCE or i0 == len(self) - 1:
-            return i0, 0.0
-        return i0, s
+        return split_index(index, len(self), speed_mod.INDEX_TOLERANCE)
 
     def upload(self, index: float, lo, hi):
         """Copy the two frames around ``index`` into device arrays ``lo``, ``hi``;
         return the weight ``s`` of ``hi`` (0: ``hi`` was not needed and not copied)."""
-        i0 = min(int(np.floor(index + speed_mod.INDEX_TOLERANCE)), len(self) - 1)
-        s = float(index) - i0
+        i0, s = self.split(index)
         lo.set(self.frame(i0))
-        if s <= speed_mod.INDEX_TOLERANCE or i0 == len(self) - 1:
-            return 0.0
-        hi.set(self.frame(i0 + 1))
+        if s:
+            hi.set(self.frame(i0 + 1))
         return s
 
     def mean_speed(self):
@@ -316,7 +301,7 @@ class FrameLoop:
     Input frames are read by a reader thread (each once, in the order needed) and
     uploaded without blocking into a few device slots per sequence; output frames are
     read back without blocking into host buffers that a writer thread writes once the
-    read-back completes (:mod:`clfluid.deform.pipeline`).
+    read-back completes (:mod:`clfluid.io.pipeline`).
 
     Per-frame centre lines need, per input frame, either the depth profile (per line of
     the view plane the mass and first moment of the depth-integrated image: the paper's
@@ -338,7 +323,7 @@ class FrameLoop:
     """
 
     def __init__(self, cfg, rt, fk, seqs, t_all, indices, sources, *, io_threads=True, lookahead=None):
-        from clfluid.deform.pipeline import FrameReader, FrameWriter, SerialReader, SerialWriter
+        from clfluid.io.pipeline import FrameReader, FrameWriter, SerialReader, SerialWriter
 
         self.cfg, self.rt, self.fk, self.q = cfg, rt, fk, rt.queue
         self.seqs, self.t_all, self.indices, self.sources = seqs, t_all, indices, sources
@@ -366,7 +351,8 @@ class FrameLoop:
         self.threaded = bool(io_threads)
         self.reader = (FrameReader if self.threaded else SerialReader)(
             [((j, i), (lambda seq=seqs[j], i=i: seq.read(i))) for j, i, _ in self.loads], depth=4)
-        self.writer = (FrameWriter if self.threaded else SerialWriter)(depth=3)
+        self.writer = (FrameWriter if self.threaded else SerialWriter)(depth=3, write=self._write_frame)
+        self.out = None              # the output RunFolder, set by run()
         # pyopencl's transfer events keep the host array alive and wait for the transfer
         # when dropped, so every non-blocking copy's event is kept until it is complete
         self.uploads = []
@@ -451,14 +437,19 @@ class FrameLoop:
         if not self.threaded:
             done.wait()                          # serial: the frame's device work counts as compute
         t0 = _time.perf_counter()
-        self.writer.put(out_dir / "frames" / frame_name(k), host, event=done, voxel_size=self.seqs[0].voxel_size,
-                        frame=k, time=float(k), step=-1)
+        self.writer.put(k, host, event=done, voxel_size=self.seqs[0].voxel_size, time=float(k), step=-1)
         self.wait_s += _time.perf_counter() - t0
+
+    def _write_frame(self, k, host, **kwargs):
+        """The writer's job: output frame ``k`` into the run folder, in its format."""
+        return self.out.write_frame(k, host, **kwargs)
 
     def run(self, out_dir, progress=True, label="interpolate"):
         """All output frames into ``out_dir``; returns the timings (see the module doc)."""
         from tqdm import tqdm
 
+        self.out = RunFolder(out_dir, format=self.cfg.output.format, codec=self.cfg.output.codec)
+        self.out.format.prepare(out_dir)
         t_loop = _time.perf_counter()
         try:
             for f in range(min(self.lookahead, self.n_out)):
@@ -697,7 +688,7 @@ def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, s
         "provenance": provenance(rt),
         "inputs": {"first": {"dir": str(s1.dir), "frames": len(s1), "mean_speed_m_s": v1},
                    "second": {"dir": str(s2.dir), "frames": len(s2), "mean_speed_m_s": v2}},
-        "frames": {"count": len(t_all), "pattern": "frames/density_%04d.exr", "channels": ["density"]},
+        "frames": loop.out.frames_record(len(t_all), channels=["density"]),
         "t": t_all.tolist(),
         "source_index": {"first": np.asarray(index1).tolist(), "second": np.asarray(index2).tolist()},
         "speed": {"mode": cfg.speed.mode, "v1": v1, "v2": v2,
@@ -706,5 +697,5 @@ def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, s
         "diagnostics": diagnostics,
         "timings": timings,
     }
-    write_json(out / RUN_JSON, rec)
+    loop.out.write_record(rec)
     return rec

@@ -7,7 +7,9 @@ Layout of ``frames/density_NNNN.exr``:
 * optional channels ``vx``, ``vy``, ``vz`` (float32, m/s): cell-centred velocity, same layout;
 * header attributes ``volumeShape`` (V3i, ``(nz, ny, nx)``), ``voxelSize`` (V3f, metres,
   ``(h, h, h)``), ``frame`` (int, the frame index), ``time`` (float, seconds),
-  ``step`` (int, the simulation step); ZIP compression (lossless).
+  ``step`` (int, the simulation step); ZIP compression (lossless) unless the codec says
+  otherwise (:data:`CODECS`; ``*-half`` store half floats: lossy, about 3 significant
+  digits).
 
 Frames are written atomically: to a temporary file in the same folder, then renamed, so
 an interrupted run never leaves a half-written frame under its final name.
@@ -15,39 +17,33 @@ an interrupted run never leaves a half-written frame under its final name.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from clfluid.errors import ClfluidError, DiskFullError, is_disk_full
+from clfluid.errors import DiskFullError, is_disk_full
 from clfluid.io.atomic import atomic_path
+from clfluid.io.formats import VELOCITY_CHANNELS, Frame, FrameError, check_volume
 
-VELOCITY_CHANNELS = ("vx", "vy", "vz")
+__all__ = ["CODECS", "Frame", "FrameError", "VELOCITY_CHANNELS", "frame_name", "list_frames", "read_frame",
+           "write_frame"]
 
-
-class FrameError(ClfluidError, ValueError):
-    """A frame file is missing, truncated or not in clfluid's layout."""
-
-
-@dataclass
-class Frame:
-    """One volume frame read back from disk."""
-
-    density: np.ndarray            # (nz, ny, nx) float32
-    voxel_size: tuple
-    frame: int
-    time: float
-    step: int = -1
-    velocity: dict = field(default_factory=dict)   # name -> (nz, ny, nx) float32
-    path: Path | None = None
+#: codec name -> (OpenEXR compression attribute name, pixel dtype); the first is the default
+CODECS = {
+    "zip": ("ZIP_COMPRESSION", np.float32),
+    "zips": ("ZIPS_COMPRESSION", np.float32),
+    "piz": ("PIZ_COMPRESSION", np.float32),
+    "none": ("NO_COMPRESSION", np.float32),
+    "zip-half": ("ZIP_COMPRESSION", np.float16),
+    "piz-half": ("PIZ_COMPRESSION", np.float16),
+}
 
 
 def frame_name(index: int, prefix: str = "density") -> str:
     return f"{prefix}_{index:04d}.exr"
 
 
-def write_frame(path, density, *, voxel_size, frame, time, step=-1, velocity=None):
+def write_frame(path, density, *, voxel_size, frame, time, step=-1, velocity=None, codec="zip"):
     """Write one volume frame atomically.
 
     Parameters
@@ -64,23 +60,21 @@ def write_frame(path, density, *, voxel_size, frame, time, step=-1, velocity=Non
         Simulated time in seconds.
     velocity : tuple of 3 ndarrays (nz, ny, nx), optional
         Cell-centred velocity ``(vx, vy, vz)`` in m/s.
+    codec : str
+        One of :data:`CODECS` (default ``zip``: lossless).
     """
     import OpenEXR
 
-    density = np.asarray(density)
-    if density.ndim != 3:
-        raise ValueError(f"density: expected a 3D array (nz, ny, nx), got shape {density.shape}")
+    if codec not in CODECS:
+        raise ValueError(f"codec: expected one of {', '.join(CODECS)}, got {codec!r}")
+    compression, dtype = CODECS[codec]
+    density, vel = check_volume(density, velocity)
     nz, ny, nx = density.shape
-    channels = {"density": np.ascontiguousarray(density, dtype=np.float32).reshape(nz * ny, nx)}
-    if velocity is not None:
-        for name, comp in zip(VELOCITY_CHANNELS, velocity):
-            comp = np.asarray(comp)
-            if comp.shape != density.shape:
-                raise ValueError(f"velocity {name}: expected shape {density.shape}, got {comp.shape}")
-            channels[name] = np.ascontiguousarray(comp, dtype=np.float32).reshape(nz * ny, nx)
+    channels = {name: np.ascontiguousarray(a, dtype=dtype).reshape(nz * ny, nx)
+                for name, a in {"density": density, **vel}.items()}
     vs = np.broadcast_to(np.asarray(voxel_size, dtype=np.float32), (3,)).copy()
     header = {
-        "compression": OpenEXR.ZIP_COMPRESSION,
+        "compression": getattr(OpenEXR, compression),
         "type": OpenEXR.scanlineimage,
         "volumeShape": np.array([nz, ny, nx], dtype=np.int32),
         "voxelSize": vs,

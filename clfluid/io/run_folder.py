@@ -1,8 +1,10 @@
-"""Run folders: provenance, atomic JSON and checkpoints.
+"""Run folders: :class:`RunFolder`, provenance, atomic JSON and checkpoints.
 
-A run folder holds ``run.json`` (provenance, timings, records), ``frames/`` and, while a
-run can still be resumed, ``checkpoint.npz``. Every file is written to a temporary name
-in the same folder and renamed into place, so a reader never sees half a file.
+A run folder holds ``run.json`` (provenance, timings, records), its frames (in one of
+the formats of :mod:`clfluid.io.formats`: ``frames/density_NNNN.exr`` by default) and,
+while a run can still be resumed, ``checkpoint.npz``. Every file is written to a
+temporary name in the same folder and renamed into place, so a reader never sees half
+a file; see docs/run-folders.md.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import json
 import platform
 import subprocess
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -113,3 +116,206 @@ def load_checkpoint(path):
     if not isinstance(meta, dict):
         raise RecordError(f"{path}: the checkpoint's metadata is not a JSON object; run again with --overwrite")
     return state, meta
+
+
+class RunFolder:
+    """One run folder: its record, its frames in whichever format they are, and the
+    checks every reader needs, written once.
+
+    Reading (``RunFolder(path)``): the format is told from ``run.json`` or the files
+    (:func:`clfluid.io.formats.detect_format`); :meth:`read` returns a checked frame
+    (the shape of the first frame read, finite density), :meth:`blend` a fractional
+    frame. Writing (``RunFolder(path, format="zarr", codec="lz4")``): :meth:`write_frame`,
+    :meth:`write_record`, :meth:`save_checkpoint`; the folder is claimed and, for staged
+    commands, staged by :func:`create_run_folder`.
+
+    Parameters
+    ----------
+    path : path-like
+        The run folder.
+    format, codec : str, optional
+        For writing: the frame format (:data:`clfluid.io.formats.FORMAT_NAMES`, default
+        ``exr``) and its codec (None: the format's default). For reading leave them
+        None: the folder's own format is used.
+    """
+
+    def __init__(self, path, *, format=None, codec=None):
+        from clfluid.io.formats import get_format
+
+        self.path = Path(path)
+        self._format = None if format is None else get_format(format)
+        self.codec = None if self._format is None else self._format.codec(codec)
+        self._indices = None
+        self._shape = None
+        self._record = None
+
+    @classmethod
+    def with_frames(cls, path):
+        """The run folder ``path`` for reading; :class:`~clfluid.io.formats.FrameError`
+        when it is missing or holds no frames in any format."""
+        from clfluid.io.formats import FrameError
+
+        path = Path(path)
+        if not path.is_dir():
+            raise FrameError(f"{path}: run folder not found")
+        folder = cls(path)
+        if not folder.indices():
+            raise FrameError(f"{path}: no frames (expected {path}/{folder.pattern}, as written by clfluid "
+                             "simulate or clfluid interpolate)")
+        return folder
+
+    # -- what is there --------------------------------------------------------------
+    @property
+    def record_path(self) -> Path:
+        return self.path / RUN_JSON
+
+    def has_record(self) -> bool:
+        return self.record_path.is_file()
+
+    @property
+    def record(self) -> dict:
+        """``run.json`` (read once); :class:`~clfluid.errors.RecordError` when damaged,
+        ``FileNotFoundError`` when missing."""
+        if self._record is None:
+            self._record = read_json(self.record_path)
+        return self._record
+
+    @property
+    def format(self):
+        """The frame format (:class:`clfluid.io.formats.FrameFormat`)."""
+        if self._format is None:
+            from clfluid.io.formats import detect_format
+
+            self._format = detect_format(self.path, self.record if self.has_record() else None)
+        return self._format
+
+    def indices(self) -> list[int]:
+        """The indices of the complete frames, sorted (read once)."""
+        if self._indices is None:
+            self._indices = self.format.indices(self.path)
+        return self._indices
+
+    def __len__(self):
+        return len(self.indices())
+
+    def check_numbered(self):
+        """Refuse frames that are not numbered ``0 .. n - 1``."""
+        idx = self.indices()
+        if idx != list(range(len(idx))):
+            missing = sorted(set(range(max(idx) + 1)) - set(idx))
+            from clfluid.io.formats import FrameError
+
+            raise FrameError(f"{self.path}/{self.format.pattern.split('/')[0]}: frames are not numbered "
+                             f"0..{len(idx) - 1} (missing {[self.format.location(self.path, i) for i in missing[:3]]})")
+
+    def location(self, index) -> str:
+        return self.format.location(self.path, index)
+
+    @property
+    def pattern(self) -> str:
+        return self.format.pattern
+
+    def frames_record(self, count, **extra) -> dict:
+        """The ``frames`` entry of a run record: count, format, codec, pattern."""
+        return {"count": count, "format": self.format.name, "codec": self.codec or self.format.codecs[0],
+                "pattern": self.pattern, **extra}
+
+    # -- reading --------------------------------------------------------------------
+    def read(self, index, *, velocity=False, check=True):
+        """Frame ``index`` (:class:`clfluid.io.formats.Frame`); with ``check`` its
+        density must have the shape of the first frame read and be finite."""
+        from clfluid.io.formats import FrameError
+
+        fr = self.format.read(self.path, int(index), velocity=velocity)
+        if check:
+            d = fr.density
+            if self._shape is None:
+                self._shape = d.shape
+            elif d.shape != self._shape:
+                raise FrameError(f"{self.location(index)}: volume shape {d.shape} differs from the first frame's "
+                                 f"{self._shape}")
+            if not np.all(np.isfinite(d)):
+                raise FrameError(f"{self.location(index)}: density holds NaN or infinite values")
+        return fr
+
+    def density(self, index) -> np.ndarray:
+        """The checked density of frame ``index``, (nz, ny, nx) float32."""
+        return self.read(index).density
+
+    def blend(self, index: float, *, tolerance=0.0) -> np.ndarray:
+        """The density at fractional position ``index`` of the frame sequence (0 ..
+        ``len - 1``, clamped): the linear blend ``(1 - w) D[i] + w D[i + 1]`` of its two
+        neighbours in float64, returned as float32 (the frame itself when ``w <=
+        tolerance`` or at the last frame), as the interpolation reads its inputs."""
+        idx = self.indices()
+        if not idx:
+            from clfluid.io.formats import FrameError
+
+            raise FrameError(f"{self.path}: no frames")
+        i0, w = split_index(index, len(idx), tolerance)
+        d = self.density(idx[i0])
+        if not w:
+            return d
+        return ((1.0 - w) * d.astype(np.float64) + w * self.density(idx[i0 + 1])).astype(np.float32)
+
+    # -- writing --------------------------------------------------------------------
+    def write_frame(self, index, density, *, voxel_size, time, step=-1, velocity=None, frame=None):
+        """Write frame ``index`` in the folder's format and codec (``frame``, if given,
+        must equal ``index``: the pipeline's writer passes it along)."""
+        if frame is not None and int(frame) != int(index):
+            raise ValueError(f"frame: expected {index}, got {frame}")
+        self._indices = None
+        return self.format.write(self.path, int(index), density, voxel_size=voxel_size, time=time, step=step,
+                                 velocity=velocity, codec=self.codec)
+
+    def remove_frames(self):
+        """Remove the frames of every known format (``--overwrite`` of a run folder)."""
+        from clfluid.io.formats import FORMAT_NAMES, FormatError, get_format
+
+        for name in FORMAT_NAMES:
+            try:
+                get_format(name).remove_all(self.path)
+            except FormatError:
+                continue
+        self._indices = None
+
+    def write_record(self, rec: dict):
+        self._record = rec
+        return write_json(self.record_path, rec)
+
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.path / CHECKPOINT
+
+    def save_checkpoint(self, state: dict, meta: dict):
+        return save_checkpoint(self.checkpoint_path, state, meta)
+
+    def load_checkpoint(self):
+        return load_checkpoint(self.checkpoint_path)
+
+
+def split_index(index: float, n: int, tolerance=0.0):
+    """``(i0, w)`` of fractional position ``index`` in a sequence of ``n`` frames
+    (clamped to ``0 .. n - 1``): the frame before it and the weight of the next one, 0
+    when within ``tolerance`` of ``i0`` or at the last frame."""
+    index = float(np.clip(index, 0.0, n - 1))
+    i0 = min(int(np.floor(index + tolerance)), n - 1)
+    w = index - i0
+    if w <= tolerance or i0 == n - 1:
+        return i0, 0.0
+    return i0, w
+
+
+@contextmanager
+def create_run_folder(out, *, format=None, codec=None, overwrite=False, inputs=()):
+    """Claim output folder ``out`` (:func:`clfluid.io.guard.claim_output_folder`),
+    write into a staging folder beside it and commit it whole when the block succeeds
+    (:func:`clfluid.io.atomic.staged_folder`); yields the staging :class:`RunFolder`.
+    A failure, a full disk or an interrupt leaves ``out`` as it was."""
+    from clfluid.io.atomic import staged_folder
+    from clfluid.io.guard import claim_output_folder, staged_disk_full
+
+    with staged_disk_full(out), \
+            claim_output_folder(out, overwrite=overwrite, inputs=inputs, replaces_whole=True) as real, \
+            staged_folder(real) as stage:
+        yield RunFolder(stage, format=format, codec=codec)

@@ -1,7 +1,7 @@
 """Render the frames of a run folder (``clfluid render RUN_DIR --out DIR``).
 
-Any folder with ``frames/density_NNNN.exr`` (written by ``clfluid simulate`` or
-``clfluid interpolate``) can be rendered. Output::
+Any run folder written by ``clfluid simulate`` or ``clfluid interpolate``, in any frame
+format (:class:`~clfluid.io.run_folder.RunFolder`), can be rendered. Output::
 
     DIR/images/frame_NNNN.exr   linear premultiplied RGBA (NNNN = the source frame index)
     DIR/images/frame_NNNN.png   8-bit sRGB RGBA
@@ -27,14 +27,8 @@ from clfluid.config.loader import to_dict
 from clfluid.config.render import RenderConfig
 from clfluid.errors import ClfluidError
 from clfluid.io.atomic import staged_folder
-from clfluid.io.frames import FrameError, list_frames, read_frame
-from clfluid.io.run_folder import (
-    RUN_JSON,
-    config_hash,
-    provenance,
-    read_json,
-    write_json,
-)
+from clfluid.io.formats import FrameError
+from clfluid.io.run_folder import RunFolder, config_hash, provenance, write_json
 from clfluid.io.guard import check_not_being_written, claim_output_folder, staged_disk_full
 from clfluid.sim.runner import RunFolderError  # noqa: F401 - imported from here by callers
 
@@ -52,22 +46,12 @@ def image_name(index: int, ext: str) -> str:
     return f"frame_{index:04d}.{ext}"
 
 
-def source_frames(run_dir) -> dict[int, Path]:
-    """Frame index -> file of a run folder's ``frames/density_NNNN.exr``."""
-    run_dir = Path(run_dir)
-    if not run_dir.is_dir():
-        raise RenderError(f"{run_dir}: run folder not found")
-    paths = list_frames(run_dir)
-    if not paths:
-        raise RenderError(f"{run_dir}: no frames (expected {run_dir}/frames/density_NNNN.exr, "
-                          "as written by clfluid simulate or clfluid interpolate)")
-    out = {}
-    for p in paths:
-        try:
-            out[int(p.stem.split("_", 1)[1])] = p
-        except ValueError:
-            raise RenderError(f"{p}: frame file name is not density_NNNN.exr") from None
-    return dict(sorted(out.items()))
+def source_frames(run_dir) -> RunFolder:
+    """The run folder ``run_dir``, refused when it is missing or holds no frames."""
+    try:
+        return RunFolder.with_frames(run_dir)
+    except FrameError as exc:
+        raise RenderError(str(exc)) from None
 
 
 def parse_frames(text):
@@ -147,7 +131,7 @@ def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=F
     t_start = _time.perf_counter()
     run_dir, out = Path(run_dir), Path(out_dir)
     available = source_frames(run_dir)
-    chosen = select_frames(available, frames)
+    chosen = select_frames(available.indices(), frames)
     with staged_disk_full(out), \
             claim_output_folder(out, overwrite=overwrite, inputs=[run_dir], replaces_whole=True) as real:
         return _render_claimed(run_dir, real, cfg, rt, available, chosen, progress, t_start,
@@ -164,7 +148,7 @@ def _render_claimed(run_dir, out, cfg, rt, available, chosen, progress, t_start,
     from clfluid.render.render import VolumeRenderer, render_frame
 
     check_not_being_written(run_dir, what="run folder")
-    first = read_frame(available[chosen[0]])
+    first = available.read(chosen[0])
     cells = int(first.density.size)
     pixels = int(cfg.image.width) * int(cfg.image.height)
     check_fits(MemoryEstimate(device=16 * cells + 64 * pixels + (2 << 20), largest_buffer=4 * max(cells, 4 * pixels),
@@ -174,9 +158,10 @@ def _render_claimed(run_dir, out, cfg, rt, available, chosen, progress, t_start,
     shape = first.density.shape
     voxel = first.voxel_size
     if not (len(set(voxel)) == 1 and voxel[0] > 0):
-        raise FrameError(f"{available[chosen[0]]}: voxelSize {voxel} is not a cube of positive edge")
+        raise FrameError(f"{available.location(chosen[0])}: voxelSize {voxel} is not a cube of positive edge")
     h = float(voxel[0])
-    source = read_json(run_dir / RUN_JSON) if (run_dir / RUN_JSON).is_file() else {}
+    source = available.record if available.has_record() else {}
+    absolute = RunFolder(run_dir.resolve(), format=available.format.name)     # where render.json says frames came from
     cam = make_camera(cfg.camera, cfg.image, shape)
     renderer = VolumeRenderer(rt, shape, block=cfg.march.block)
     resolved = to_dict(cfg)
@@ -202,15 +187,11 @@ def _render_claimed(run_dir, out, cfg, rt, available, chosen, progress, t_start,
         pending = []
         for idx in tqdm(chosen, desc=f"render {label}", unit="frame", disable=not progress, dynamic_ncols=True):
             t0 = _time.perf_counter()
-            fr = first if idx == chosen[0] else read_frame(available[idx])
+            fr = first if idx == chosen[0] else available.read(idx)      # checked: shape, finite
             d = fr.density
-            if d.shape != shape:
-                raise FrameError(f"{available[idx]}: volume shape {d.shape} differs from frame {chosen[0]}'s {shape}")
-            if not np.all(np.isfinite(d)):
-                raise FrameError(f"{available[idx]}: density holds NaN or infinite values")
             t1 = _time.perf_counter()
             rgba, t = render_frame(renderer, d, h, cfg, cam)
-            meta = {"frame": idx, "source": str(available[idx].resolve()), "time_s": fr.time,
+            meta = {"frame": idx, "source": absolute.location(idx), "time_s": fr.time,
                     "voxel_size_m": h, "camera": cam.to_dict(), "config_hash": config_hash(resolved)}
             pending.append(pool.submit(write, stage, idx, rgba, meta))
             if cfg.output.png:

@@ -34,10 +34,9 @@ from clfluid.config.loader import to_dict
 from clfluid.config.simulation import SimulationConfig
 from clfluid.errors import (ComputationError, DiskFullError, Interrupted, RecordError, RunFolderError, Terminated,
                             is_disk_full)
-from clfluid.io.frames import frame_name, list_frames, write_frame
 from clfluid.io.guard import claim_output_folder
-from clfluid.io.run_folder import (CHECKPOINT, RUN_JSON, config_hash, load_checkpoint, provenance,
-                                   read_json, save_checkpoint, write_json)
+from clfluid.io.run_folder import (CHECKPOINT, RUN_JSON, RunFolder, config_hash, load_checkpoint, provenance,
+                                   read_json)
 
 logger = logging.getLogger(__name__)
 
@@ -110,8 +109,7 @@ def prepare_out_dir(out: Path, *, resume: bool, overwrite: bool, shown=None):
                                  + "); run without --resume")
         return
     if overwrite and out.is_dir():
-        for f in (out / "frames").glob("*.exr"):
-            f.unlink()
+        RunFolder(out).remove_frames()
         for name in (CHECKPOINT, RUN_JSON):
             if (out / name).exists():
                 (out / name).unlink()
@@ -207,11 +205,13 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
 
     from tqdm import tqdm
 
+    from clfluid.io.pipeline import FrameWriter
     from clfluid.sim.simulation import STAGES, Simulation
 
     meta = None
+    folder = RunFolder(out, format=config.output.format, codec=config.output.codec)
     if resume:
-        state, meta = load_checkpoint(out / CHECKPOINT)
+        state, meta = folder.load_checkpoint()
         _check_resumable(config, meta, shown)
         if "step_index" not in state:
             raise RecordError(f"{shown}/{CHECKPOINT}: the checkpoint is damaged (no step_index); "
@@ -233,7 +233,7 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
             if progress:
                 print(" failed", file=sys.stderr, flush=True)
             if not resume:
-                write_json(out / RUN_JSON, {"kind": "simulation", "status": "failed", "config": resolved,
+                folder.write_record({"kind": "simulation", "status": "failed", "config": resolved,
                                             "config_hash": config_hash(resolved), "provenance": provenance(rt),
                                             "steps_done": 0, "error": f"{exc} (in the warm-up before the run)"})
             raise
@@ -254,8 +254,7 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
         previous = meta.get("record", {})
         logger.info("resuming %s at step %d", out, sim.step_index)
 
-    frames_dir = out / "frames"
-    frames_dir.mkdir(parents=True, exist_ok=True)
+    folder.format.prepare(out)
     cfg_t = config.time
     h = config.grid.cell_size
     iterations = list(previous.get("solver", {}).get("iterations", []))
@@ -264,9 +263,13 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
     step_ms = list(previous.get("timings", {}).get("step_ms", []))
     substeps = list(previous.get("substeps", []))
     stage_prev = previous.get("timings", {}).get("stages_s", {})
-    io_s = float(previous.get("timings", {}).get("frame_io_s", 0.0))
+    io_s = float(previous.get("timings", {}).get("frame_io_s", 0.0))    # + writer.wait_s of this call
 
     prov = provenance(rt)
+    # frames are written by a thread while the simulation steps on (clfluid.io.pipeline);
+    # every frame is on disk before a checkpoint or a record counts it (writer.flush)
+    writer = FrameWriter(depth=2, write=folder.write_frame)
+    write_busy_s = float(previous.get("timings", {}).get("frame_write_s", 0.0))
 
     def record(status):
         probe = sim.probe_record()
@@ -284,10 +287,13 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
                      "array_shape_zyx": list(sim.grid.shape)},
             "steps_done": sim.step_index,
             "time_s": sim.time,
-            "frames": {"count": sim.step_index // cfg_t.save_every, "pattern": "frames/density_%04d.exr",
-                       "save_every": cfg_t.save_every, "channels": ["density"] + (["vx", "vy", "vz"] if config.output.save_velocity else [])},
+            "frames": folder.frames_record(sim.step_index // cfg_t.save_every, save_every=cfg_t.save_every,
+                                           channels=["density"] + (["vx", "vy", "vz"] if config.output.save_velocity else [])),
             # compile_s: the warm-up of this call (kernel builds and first launches), not in the others
-            "timings": {"stages_s": stages, "simulate_s": sim_s, "frame_io_s": io_s, "setup_s": setup_s,
+            # frame_io_s: the steps' wait for frames (copy to the host, a full writer queue,
+            # flushes); frame_write_s: the writer thread's encoding and writing, beside the steps
+            "timings": {"stages_s": stages, "simulate_s": sim_s, "frame_io_s": io_s + writer.wait_s,
+                        "frame_write_s": write_busy_s + writer.busy_s, "setup_s": setup_s,
                         **compile_rec,
                         "ms_per_step": 1e3 * sim_s / n, "stages_ms_per_step": {s: 1e3 * v / n for s, v in stages.items()},
                         "step_ms": step_ms,
@@ -305,8 +311,9 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
         return rec
 
     def checkpoint(status):
+        writer.flush()
         rec = record(status)
-        save_checkpoint(out / CHECKPOINT, sim.state(), {"resume_key": key, "record": rec})
+        folder.save_checkpoint(sim.state(), {"resume_key": key, "record": rec})
         return rec
 
     total = cfg_t.steps
@@ -314,7 +321,7 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
     status = "running"
     try:
         if not resume:       # the folder's record from the start: --overwrite recognises it
-            write_json(out / RUN_JSON, record("running"))
+            folder.write_record(record("running"))
         with _deferred_sigint() as sig, tqdm(total=total, initial=sim.step_index, unit="step",
                                              desc=label, disable=not progress,
                                              dynamic_ncols=True) as bar:
@@ -330,9 +337,9 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
                     t0 = _time.perf_counter()
                     idx = sim.step_index // cfg_t.save_every - 1
                     vel = sim.cell_velocity() if config.output.save_velocity else None
-                    write_frame(frames_dir / frame_name(idx), sim.density.get(), voxel_size=h,
-                                frame=idx, time=sim.time, step=sim.step_index, velocity=vel)
-                    io_s += _time.perf_counter() - t0
+                    density = sim.density.get()
+                    io_s += _time.perf_counter() - t0     # the copy to the host; the writer times its waits
+                    writer.put(idx, density, voxel_size=h, time=sim.time, step=sim.step_index, velocity=vel)
                 bar.update(1)
                 bar.set_postfix(it=rec.iterations, refresh=False)
                 done_this_call += 1
@@ -344,15 +351,19 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
                     break
             else:
                 status = "complete"
+        writer.close()
         rec = record(status)
-        write_json(out / RUN_JSON, rec)
+        folder.write_record(rec)
     except (OSError, DiskFullError) as exc:
         if isinstance(exc, DiskFullError) or is_disk_full(exc):
-            raise DiskFullError(_disk_full_message(exc, out, shown)) from None
+            raise DiskFullError(_disk_full_message(exc, folder, shown)) from None
         raise
     except ComputationError as exc:       # the record says why the frames stop where they do
-        write_json(out / RUN_JSON, {**record("failed"), "error": str(exc)})
+        writer.close()
+        folder.write_record({**record("failed"), "error": str(exc)})
         raise
+    finally:
+        writer.abort()
     if status == "complete" and (out / CHECKPOINT).exists():
         (out / CHECKPOINT).unlink()
     if status == "interrupted" and sig["hit"]:
@@ -361,12 +372,12 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
     return rec
 
 
-def _disk_full_message(exc, out: Path, shown) -> str:
+def _disk_full_message(exc, folder: RunFolder, shown) -> str:
     """What was kept and how to go on, after the disk filled up."""
-    kept = f"{len(list_frames(out))} complete frame(s) kept in {shown}/frames"
-    if (out / CHECKPOINT).is_file():
+    kept = f"{len(folder.format.indices(folder.path))} complete frame(s) kept in {shown}/{folder.pattern.split('/')[0]}"
+    if folder.checkpoint_path.is_file():
         try:
-            _, meta = load_checkpoint(out / CHECKPOINT)
+            _, meta = folder.load_checkpoint()
             at = f" (step {meta.get('record', {}).get('steps_done', '?')})"
         except Exception:       # noqa: BLE001 - the message itself must not fail
             at = ""

@@ -99,19 +99,23 @@ class _Run:
     """The frames and record of one input run folder."""
 
     def __init__(self, role: str, folder: Path, kind: str):
-        from clfluid.io.frames import list_frames
-        from clfluid.io.run_folder import RUN_JSON, read_json
+        from clfluid.io.formats import FrameError
+        from clfluid.io.run_folder import RUN_JSON, RunFolder
 
         self.role, self.folder = role, Path(folder)
         path = self.folder / RUN_JSON
         if not path.is_file():
             raise ValidationError(f"{self.folder}: no {RUN_JSON} (input '{role}' of the validate stage); run its stage first")
-        self.record = read_json(path)
+        self.run = RunFolder(self.folder)
+        self.record = self.run.record
         if self.record.get("kind") != kind or self.record.get("status") != "complete":
             raise ValidationError(f"{path}: input '{role}' must be a complete {kind} run, got kind "
                                   f"{self.record.get('kind')!r}, status {self.record.get('status')!r}")
-        self.frames = list_frames(self.folder)
-        if not self.frames:
+        try:
+            self.count = len(self.run)
+        except FrameError as exc:
+            raise ValidationError(f"{exc} (input '{role}')") from None
+        if not self.count:
             raise ValidationError(f"{self.folder}: no frames (input '{role}')")
 
     @property
@@ -119,11 +123,9 @@ class _Run:
         return self.folder.name
 
     def density(self, k: int):
-        from clfluid.io.frames import read_frame
-
-        if k >= len(self.frames):
+        if k >= self.count:
             return None
-        return read_frame(self.frames[k]).density
+        return self.run.read(self.run.indices()[k], check=False).density
 
     def fold_fraction(self):
         """``diagnostics.fold_fraction`` (one float per output frame), or None when not recorded."""
@@ -174,7 +176,7 @@ def validate(inputs: dict, options: dict, out, *, progress=False) -> dict:
         raise ValidationError("a validate stage needs at least one stage for input 'interpolation'")
     interps = [_Run("interpolation", Path(f), "interpolation") for f in inputs["interpolation"]]
 
-    count = len(reference.frames)
+    count = reference.count
     frames = list(range(0, count, opts["every"]))
     t = _t_per_frame(interps, count)
     labels = opts["labels"]

@@ -1,24 +1,28 @@
-"""Frame I/O beside the interpolation's device work: a reader and a writer thread.
+"""Frame I/O beside the device work: a reader and a writer thread.
 
-``clfluid interpolate`` spends most of its time decoding and encoding OpenEXR frames
-(more than in the computation; docs/benchmarks.md). The OpenEXR codec releases the GIL
-(two threads read or write a sequence in about half the time of one), so the runner
+``clfluid interpolate`` can spend more time decoding and encoding frames than in the
+computation (docs/benchmarks.md). The codecs (OpenEXR, Blosc) release the GIL (two
+threads read or write a sequence in about half the time of one), so the interpolation
 reads the next input frames and writes the finished output frames in two threads while
-the main thread drives the device.
+the main thread drives the device, and the simulator writes its frames in a writer
+thread while it steps on (it waits for them, :meth:`FrameWriter.flush`, before every
+checkpoint, so a checkpoint never counts a frame that is not on disk).
 
 * :class:`FrameReader`: reads a fixed list of ``(sequence, index)`` frames in order into
   a bounded queue (at most ``depth`` frames ahead); a read error (missing, truncated,
   NaN) is handed over in place of the frame and raised where the main thread asks for
   that frame, with the reader's message.
-* :class:`FrameWriter`: writes ``(path, array, event, ...)`` jobs in order, each after
-  its device read-back ``event`` completes, through :func:`clfluid.io.frames.write_frame`
-  (atomic: a temporary file, then a rename). The first error stops the writer; the main
+* :class:`FrameWriter`: writes ``(target, array, event, ...)`` jobs in order, each after
+  its device read-back ``event`` completes, through its ``write`` function (the
+  runner's: :meth:`clfluid.io.run_folder.RunFolder.write_frame`, frame index as the
+  target; default :func:`clfluid.io.frames.write_frame`, a path as the target; atomic). The first error stops the writer; the main
   thread sees it at its next :meth:`FrameWriter.put` or at :meth:`FrameWriter.close`
   (the run then fails and the runner removes its staging folder, so nothing half-written
   is left). Host buffers come back through :meth:`FrameWriter.free_buffer` for reuse.
 
-Both record the seconds they were busy (``busy_s``); the main thread's waits for them
-are measured by the runner.
+Both record the seconds they were busy (``busy_s``); the writer also the seconds its
+callers waited in :meth:`FrameWriter.put`, :meth:`~FrameWriter.flush` and
+:meth:`~FrameWriter.close` (``wait_s``); the interpolation measures its own waits.
 """
 
 from __future__ import annotations
@@ -39,11 +43,11 @@ def _check_next(plan, nxt, key):
         raise RuntimeError(f"frame reader: asked for {key!r}, the plan has {want!r} next")
 
 
-def _write(path, host, event, kwargs):
+def _write(write, target, host, event, kwargs):
     """One write job: wait for the device copy into ``host`` (if any), then write the frame."""
     if event is not None:
         event.wait()
-    write_frame(path, host, **kwargs)
+    (write or write_frame)(target, host, **kwargs)
 
 
 class FrameReader:
@@ -106,13 +110,18 @@ class FrameWriter:
     ----------
     depth : int
         Jobs queued at most; :meth:`put` blocks while the queue is full.
+    write : callable, optional
+        ``write(target, array, **kwargs)`` writes one frame (default
+        :func:`clfluid.io.frames.write_frame`, ``target`` a path).
     """
 
-    def __init__(self, depth=3):
+    def __init__(self, depth=3, write=None):
+        self._write = write
         self._q = queue.Queue(maxsize=max(1, int(depth)))
         self._free = queue.Queue()
         self.error = None
         self.busy_s = 0.0
+        self.wait_s = 0.0
         self.written = []
         self._thread = threading.Thread(target=self._run, name="clfluid-frame-writer", daemon=True)
         self._thread.start()
@@ -121,28 +130,34 @@ class FrameWriter:
         while True:
             job = self._q.get()
             if job is _STOP:
+                self._q.task_done()
                 return
-            if self.error is not None:        # drain after a failure, write nothing more
-                continue
-            path, host, event, kwargs = job
-            t0 = time.perf_counter()
             try:
-                _write(path, host, event, kwargs)
-                self.written.append(path)
-            except BaseException as exc:
-                self.error = exc
-            self.busy_s += time.perf_counter() - t0
-            self._free.put(host)
+                if self.error is not None:        # drain after a failure, write nothing more
+                    continue
+                path, host, event, kwargs = job
+                t0 = time.perf_counter()
+                try:
+                    _write(self._write, path, host, event, kwargs)
+                    self.written.append(path)
+                except BaseException as exc:
+                    self.error = exc
+                self.busy_s += time.perf_counter() - t0
+                self._free.put(host)
+            finally:
+                self._q.task_done()
 
     def _raise(self):
         if self.error is not None:
             raise self.error
 
     def put(self, path, host, event=None, **kwargs):
-        """Queue ``write_frame(path, host, **kwargs)`` after ``event``; raises the
-        writer's first error, if any."""
+        """Queue ``write(path, host, **kwargs)`` after ``event``; raises the writer's
+        first error, if any."""
         self._raise()
+        t0 = time.perf_counter()
         self._q.put((path, host, event, kwargs))
+        self.wait_s += time.perf_counter() - t0
 
     def free_buffer(self, block=False):
         """A host buffer whose frame is written (None if none is free and not ``block``)."""
@@ -151,10 +166,21 @@ class FrameWriter:
         except queue.Empty:
             return None
 
+    def flush(self):
+        """Wait until every frame queued so far is written; raises the writer's first
+        error, if any."""
+        t0 = time.perf_counter()
+        self._q.join()
+        self.wait_s += time.perf_counter() - t0
+        self._raise()
+
     def close(self):
         """Wait for every queued frame; raises the writer's first error, if any."""
-        self._q.put(_STOP)
-        self._thread.join()
+        t0 = time.perf_counter()
+        if self._thread.is_alive():
+            self._q.put(_STOP)
+            self._thread.join()
+        self.wait_s += time.perf_counter() - t0
         self._raise()
 
     def abort(self):
@@ -190,16 +216,18 @@ class SerialReader:
 class SerialWriter:
     """:class:`FrameWriter`'s interface, writing in the caller's thread on :meth:`put`."""
 
-    def __init__(self, depth=None):
+    def __init__(self, depth=None, write=None):
+        self._write = write
         self.error = None
         self.busy_s = 0.0
+        self.wait_s = 0.0
         self.written = []
         self._free = []
 
     def put(self, path, host, event=None, **kwargs):
         t0 = time.perf_counter()
         try:
-            _write(path, host, event, kwargs)
+            _write(self._write, path, host, event, kwargs)
             self.written.append(path)
         finally:
             self.busy_s += time.perf_counter() - t0
@@ -207,6 +235,9 @@ class SerialWriter:
 
     def free_buffer(self, block=False):
         return self._free.pop() if self._free else None
+
+    def flush(self):
+        pass
 
     def close(self):
         pass

@@ -1,0 +1,161 @@
+"""The ``zarr`` format: one Zarr (v3) store per run, ``RUN/frames.zarr``.
+
+Layout, so that ``xarray.open_zarr(RUN / "frames.zarr", consolidated=False)`` and
+``dask.array.from_zarr(RUN / "frames.zarr", component="density")`` open a whole run
+lazily:
+
+* ``density``: float32, shape ``(frames, nz, ny, nx)``, dimensions ``frame, z, y, x``,
+  one chunk per frame;
+* ``vx``, ``vy``, ``vz`` (m/s, when the run saves velocity): the same;
+* ``time`` (float64, s) and ``step`` (int64): one value per frame, dimension ``frame``;
+  a frame's ``time`` is written last, so a frame whose time is still NaN (the fill
+  value) was cut short and is not counted;
+* group attributes ``voxel_size_m`` (the cubic cell's edge, metres), ``volume_shape_zyx``,
+  ``codec`` and ``writer`` (``clfluid``).
+
+Codecs: Blosc with LZ4 (``lz4``, the default) or Zstandard (``zstd``), both with byte
+shuffle, or ``none``; all lossless.
+"""
+
+from __future__ import annotations
+
+import shutil
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from clfluid.io.formats import VELOCITY_CHANNELS, Frame, FrameError, FrameFormat, check_volume
+
+STORE = "frames.zarr"
+DIMS = ("frame", "z", "y", "x")
+
+
+def _compressors(codec):
+    from zarr.codecs import BloscCodec
+
+    if codec == "none":
+        return None
+    return BloscCodec(cname=codec, clevel=5 if codec == "lz4" else 3, shuffle="shuffle", typesize=4)
+
+
+class ZarrFormat(FrameFormat):
+    name = "zarr"
+    codecs = ("lz4", "zstd", "none")
+    pattern = STORE
+
+    def __init__(self):
+        self._groups = {}          # resolved store path -> open zarr group
+        self._lock = threading.Lock()
+
+    def store(self, folder) -> Path:
+        return Path(folder) / STORE
+
+    def detect(self, folder):
+        return (self.store(folder) / "zarr.json").is_file()
+
+    def location(self, folder, index):
+        return f"{self.store(folder)} (frame {int(index)})"
+
+    def _group(self, folder, *, create=None):
+        """The store's arrays (name -> zarr array), opened once per process (opening one
+        reads its metadata from disk); ``create`` = (shape, codec, velocity, voxel size)
+        makes the store when it is not there yet."""
+        import zarr
+
+        path = self.store(folder).resolve()
+        with self._lock:
+            g = self._groups.get(path)
+            if g is not None and (path / "zarr.json").is_file():
+                return g
+            if not (path / "zarr.json").is_file():
+                if create is None:
+                    raise FrameError(f"{path}: no Zarr store (expected {STORE} written by clfluid)")
+                shape, codec, velocity, voxel = create
+                g = zarr.open_group(str(path), mode="w", zarr_format=3,
+                                    attributes={"writer": "clfluid", "voxel_size_m": voxel,
+                                                "volume_shape_zyx": list(shape), "codec": codec})
+                for name in ("density", *(VELOCITY_CHANNELS if velocity else ())):
+                    g.create_array(name, shape=(0, *shape), chunks=(1, *shape), dtype="float32",
+                                   compressors=_compressors(codec), fill_value=0.0, dimension_names=DIMS)
+                g.create_array("time", shape=(0,), chunks=(1,), dtype="float64", fill_value=np.nan,
+                               compressors=None, dimension_names=("frame",))
+                g.create_array("step", shape=(0,), chunks=(1,), dtype="int64", fill_value=-1,
+                               compressors=None, dimension_names=("frame",))
+            else:
+                g = zarr.open_group(str(path), mode="r+")
+            g = {name: arr for name, arr in g.arrays()}
+            self._groups[path] = g
+            return g
+
+    def indices(self, folder):
+        if not self.detect(folder):
+            return []
+        import zarr
+
+        g = zarr.open_group(str(self.store(folder)), mode="r")
+        return [int(i) for i in np.flatnonzero(np.isfinite(g["time"][:]))]
+
+    def write(self, folder, index, density, *, voxel_size, time, step=-1, velocity=None, codec=None):
+        codec = self.codec(codec)
+        density, vel = check_volume(density, velocity)
+        voxel = float(np.asarray(voxel_size, np.float64).ravel()[0])
+        g = self._group(folder, create=(density.shape, codec, bool(vel), voxel))
+        arr = g["density"]
+        if tuple(arr.shape[1:]) != density.shape:
+            raise FrameError(f"{self.store(folder)}: the store holds volumes of shape {tuple(arr.shape[1:])}, "
+                             f"frame {index} has {density.shape}")
+        names = ["density", *vel]
+        missing = [n for n in vel if n not in g]
+        if missing:
+            raise FrameError(f"{self.store(folder)}: the store has no {', '.join(missing)} arrays "
+                             "(it was started without velocity)")
+        import zarr
+
+        n = int(index) + 1
+        for name in (*names, "time", "step"):
+            if g[name].shape[0] < n:
+                g[name].resize((n, *g[name].shape[1:]))
+        # a frame is written whole: skip zarr's test of whether the chunk equals the fill
+        # value (it compares the whole chunk and costs twice the encoding)
+        with zarr.config.set({"array.write_empty_chunks": True}):
+            g["density"][index] = np.asarray(density, np.float32)
+            for name, comp in vel.items():
+                g[name][index] = np.asarray(comp, np.float32)
+            g["step"][index] = int(step)
+            g["time"][index] = float(time)        # last: the frame is complete
+        return self.store(folder)
+
+    def read(self, folder, index, *, velocity=False):
+        import zarr
+
+        store = self.store(folder)
+        if not self.detect(folder):
+            raise FrameError(f"{store}: no Zarr store (expected {STORE} written by clfluid)")
+        try:
+            g = zarr.open_group(str(store), mode="r")
+            t = float(g["time"][index]) if index < g["time"].shape[0] else float("nan")
+            if not np.isfinite(t):
+                raise FrameError(f"{store}: frame {index} is not in the store (it has {g['time'].shape[0]} slots)")
+            dens = np.asarray(g["density"][index], np.float32)
+            vel = {}
+            if velocity:
+                for name in VELOCITY_CHANNELS:
+                    if name not in g:
+                        raise FrameError(f"{store}: velocity array {name!r} missing (run with output.save_velocity: true)")
+                    vel[name] = np.asarray(g[name][index], np.float32)
+            h = float(g.attrs["voxel_size_m"])
+            step = int(g["step"][index])
+        except FrameError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - a damaged store raises many kinds of errors
+            raise FrameError(f"{store}: cannot read frame {index} ({type(exc).__name__}: {str(exc)[:200]})") from None
+        return Frame(density=dens, voxel_size=(h, h, h), frame=int(index), time=t, step=step, velocity=vel,
+                     path=store)
+
+    def remove_all(self, folder):
+        path = self.store(folder)
+        with self._lock:
+            self._groups.pop(path.resolve(), None)
+        if path.exists():
+            shutil.rmtree(path)

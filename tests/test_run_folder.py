@@ -1,0 +1,263 @@
+"""clfluid.io.run_folder.RunFolder and the frame formats behind it (clfluid.io.formats):
+round trips through real files, the checks every reader relies on, fractional frames,
+format detection, Zarr opened lazily by xarray and Dask, and `clfluid export`."""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from clfluid.config.loader import ConfigError
+from clfluid.config.simulation import load_simulation_config
+from clfluid.io.formats import FormatError, FrameError, get_format
+from clfluid.io.run_folder import RunFolder, split_index, write_json
+
+REPO = Path(__file__).resolve().parents[1]
+SHAPE = (5, 7, 6)          # (nz, ny, nx): no two sides alike, so a transposed read cannot pass
+LOSSLESS = [("exr", "zip"), ("exr", "none"), ("exr", "piz"), ("zarr", "lz4"), ("zarr", "zstd"), ("zarr", "none")]
+
+
+def _frames(rng, n=4):
+    return [rng.uniform(0, 2, SHAPE).astype(np.float32) for _ in range(n)]
+
+
+def _write_run(folder, frames, fmt="exr", codec=None, velocity=None, record=True):
+    out = RunFolder(folder, format=fmt, codec=codec)
+    out.format.prepare(folder)
+    for k, d in enumerate(frames):
+        out.write_frame(k, d, voxel_size=0.05, time=0.25 * (k + 1), step=2 * (k + 1),
+                        velocity=None if velocity is None else velocity[k])
+    if record:
+        out.write_record({"kind": "simulation", "status": "complete", "provenance": {"clfluid": "test"},
+                          "frames": out.frames_record(len(frames), channels=["density"] + (
+                              ["vx", "vy", "vz"] if velocity else []))})
+    return out
+
+
+@pytest.mark.parametrize("fmt,codec", LOSSLESS)
+def test_lossless_round_trip_keeps_every_value_and_the_metadata(tmp_path, rng, fmt, codec):
+    frames = _frames(rng)
+    vel = [tuple(rng.normal(size=SHAPE).astype(np.float32) for _ in range(3)) for _ in frames]
+    _write_run(tmp_path / "r", frames, fmt, codec, velocity=vel)
+    back = RunFolder(tmp_path / "r")                 # format told from run.json and the files
+    assert back.format.name == fmt and back.indices() == [0, 1, 2, 3]
+    for k, d in enumerate(frames):
+        fr = back.read(k, velocity=True)
+        np.testing.assert_array_equal(fr.density, d)
+        for name, comp in zip(("vx", "vy", "vz"), vel[k]):
+            np.testing.assert_array_equal(fr.velocity[name], comp)
+        assert fr.density.dtype == np.float32 and fr.density.shape == SHAPE
+        assert fr.voxel_size == pytest.approx((0.05,) * 3) and fr.time == pytest.approx(0.25 * (k + 1))
+        assert fr.step == 2 * (k + 1)
+
+
+@pytest.mark.parametrize("codec", ["zip-half", "piz-half"])
+def test_half_float_codecs_are_lossy_within_half_precision(tmp_path, rng, codec):
+    frames = _frames(rng, 2)
+    _write_run(tmp_path / "r", frames, "exr", codec)
+    got = RunFolder(tmp_path / "r").density(1)
+    err = np.abs(got - frames[1])
+    assert err.max() > 0                                        # lossy, as declared
+    assert np.all(err <= np.abs(frames[1]) * 2.0 ** -11 + 1e-7)  # half: 11 significant bits
+    assert codec in get_format("exr").lossy and "zip" not in get_format("exr").lossy
+
+
+@pytest.mark.parametrize("fmt", ["exr", "zarr"])
+def test_format_is_detected_from_the_files_without_a_record(tmp_path, rng, fmt):
+    frames = _frames(rng, 2)
+    _write_run(tmp_path / "r", frames, fmt, record=False)
+    rf = RunFolder(tmp_path / "r")
+    assert rf.format.name == fmt and len(rf) == 2
+    np.testing.assert_array_equal(rf.density(1), frames[1])
+    with pytest.raises(FrameError, match="no frames"):
+        RunFolder(tmp_path).indices()
+
+
+@pytest.mark.parametrize("fmt", ["exr", "zarr"])
+def test_reads_are_checked_for_shape_and_finite_values(tmp_path, rng, fmt):
+    frames = _frames(rng, 3)
+    frames[2][1, 2, 3] = np.nan
+    out = _write_run(tmp_path / "r", frames[:3], fmt)
+    rf = RunFolder(tmp_path / "r")
+    rf.read(0)
+    with pytest.raises(FrameError, match="NaN"):
+        rf.read(2)
+    assert np.isnan(rf.read(2, check=False).density[1, 2, 3])
+    if fmt == "exr":                     # a frame of another shape (a store holds one shape by construction)
+        out.write_frame(1, np.zeros((5, 7, 5), np.float32), voxel_size=0.05, time=0.5)
+        with pytest.raises(FrameError, match=r"density_0001\.exr.*shape"):
+            RunFolder(tmp_path / "r").blend(0.5)
+
+
+@pytest.mark.parametrize("fmt", ["exr", "zarr"])
+def test_fractional_frames_blend_the_two_neighbours(tmp_path, rng, fmt):
+    frames = _frames(rng, 3)
+    _write_run(tmp_path / "r", frames, fmt)
+    rf = RunFolder(tmp_path / "r")
+    np.testing.assert_array_equal(rf.blend(1), frames[1])
+    want = (0.75 * frames[0].astype(np.float64) + 0.25 * frames[1]).astype(np.float32)
+    got = rf.blend(0.25)
+    np.testing.assert_array_equal(got, want)
+    assert np.abs(got - frames[0]).max() > 0.01 and np.abs(got - frames[1]).max() > 0.01
+    np.testing.assert_array_equal(rf.blend(7.5), frames[2])       # clamped to the last frame
+    assert split_index(0.9999, 3, 1e-3) == (1, 0.0) and split_index(1.5, 3)[0] == 1
+
+
+def test_zarr_frame_cut_short_is_not_counted(tmp_path, rng):
+    import zarr
+
+    frames = _frames(rng, 3)
+    _write_run(tmp_path / "r", frames[:2], "zarr")
+    g = zarr.open_group(str(tmp_path / "r" / "frames.zarr"), mode="r+")
+    g["density"].resize((3, *SHAPE))
+    g["density"][2] = frames[2]                # the density of frame 2 written, its time not: cut short
+    assert RunFolder(tmp_path / "r").indices() == [0, 1]
+    with pytest.raises(FrameError, match="frame 2 is not in the store"):
+        RunFolder(tmp_path / "r").read(2)
+
+
+def test_zarr_run_opens_lazily_with_xarray_and_dask(tmp_path, rng):
+    xr = pytest.importorskip("xarray")
+    da = pytest.importorskip("dask.array")
+    frames = _frames(rng, 3)
+    _write_run(tmp_path / "r", frames, "zarr")
+    store = tmp_path / "r" / "frames.zarr"
+    ds = xr.open_zarr(store, consolidated=False)
+    assert ds["density"].dims == ("frame", "z", "y", "x") and ds["density"].chunks[0] == (1, 1, 1)
+    assert ds.attrs["voxel_size_m"] == 0.05
+    np.testing.assert_array_equal(ds["density"].isel(frame=2).values, frames[2])
+    np.testing.assert_allclose(ds["time"].values, [0.25, 0.5, 0.75])
+    arr = da.from_zarr(str(store), component="density")
+    assert arr.chunksize == (1, *SHAPE)
+    np.testing.assert_array_equal(arr.sum(axis=0).compute(), np.sum(frames, axis=0, dtype=np.float32))
+
+
+def test_unknown_format_or_codec_is_refused_naming_the_key(tmp_path):
+    with pytest.raises(FormatError, match="format: expected one of exr, zarr"):
+        get_format("tiff")
+    with pytest.raises(FormatError, match="zarr format takes one of lz4, zstd, none, got 'zip'"):
+        RunFolder(tmp_path, format="zarr", codec="zip")
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("output: {format: zarr, codec: piz}\n")
+    with pytest.raises(ConfigError, match=r"output\.codec.*lz4, zstd, none"):
+        load_simulation_config(cfg)
+    cfg.write_text("output: {format: zarr, codec: zstd}\n")
+    assert load_simulation_config(cfg).output.codec == "zstd"
+
+
+def test_vdb_format_slot(tmp_path, rng):
+    """The ``vdb`` format (clfluid/io/formats/vdb.py, written apart): registered, and once
+    its module is there a round trip through RunFolder keeps the values."""
+    try:
+        fmt = get_format("vdb")
+    except FormatError as exc:
+        assert "vdb" in str(exc)
+        pytest.skip(f"vdb format module not in this checkout: {exc}")
+    frames = _frames(rng, 2)
+    _write_run(tmp_path / "r", frames, "vdb")
+    rf = RunFolder(tmp_path / "r")
+    assert rf.format is fmt and rf.indices() == [0, 1]
+    np.testing.assert_array_equal(rf.density(1), frames[1])
+
+
+# -- clfluid export ------------------------------------------------------------------
+
+def clfluid(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "clfluid", *args], cwd=REPO, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_export_exr_to_zarr_and_back_is_exact(tmp_path, rng):
+    frames = _frames(rng, 4)
+    _write_run(tmp_path / "run", frames, "exr")
+    res = clfluid("export", str(tmp_path / "run"), "--format", "zarr", "--out", str(tmp_path / "z"), "--no-progress")
+    assert res.returncode == 0, res.stderr
+    assert RunFolder(tmp_path / "z").format.name == "zarr"
+    res = clfluid("export", str(tmp_path / "z"), "--format", "exr", "--out", str(tmp_path / "back"), "--no-progress")
+    assert res.returncode == 0, res.stderr
+    for k in range(4):                               # the same files, byte for byte
+        name = f"frames/density_{k:04d}.exr"
+        assert (tmp_path / "back" / name).read_bytes() == (tmp_path / "run" / name).read_bytes()
+    rec = RunFolder(tmp_path / "back").record
+    assert rec["export"]["source_format"] == "zarr" and rec["frames"]["format"] == "exr"
+    res = clfluid("export", str(tmp_path / "run"), "--format", "zarr", "--codec", "zstd", "--frames", "1,3",
+                  "--out", str(tmp_path / "some"), "--no-progress")
+    assert res.returncode == 0, res.stderr
+    some = RunFolder(tmp_path / "some")
+    assert some.indices() == [1, 3]
+    np.testing.assert_array_equal(some.density(3), frames[3])
+
+
+def test_export_refuses_bad_input_and_leaves_nothing(tmp_path, rng):
+    _write_run(tmp_path / "run", _frames(rng, 3), "exr")
+    res = clfluid("export", "--help")
+    assert res.returncode == 0 and "--frames" in res.stdout and "zarr" in res.stdout
+    for args, msg in [(["--format", "zarr", "--codec", "piz"], "lz4, zstd, none"),
+                      (["--format", "exr", "--frames", "0:9"], "reaches past"),
+                      (["--format", "exr", "--frames", "5"], "not in the run folder")]:
+        res = clfluid("export", str(tmp_path / "run"), "--out", str(tmp_path / "o"), *args)
+        assert res.returncode == 2 and msg in res.stderr and "Traceback" not in res.stderr, res.stderr
+        assert not (tmp_path / "o").exists()
+    res = clfluid("export", str(tmp_path / "nope"), "--format", "zarr", "--out", str(tmp_path / "o"))
+    assert res.returncode == 2 and "not found" in res.stderr
+
+
+def test_export_failing_half_way_leaves_the_output_as_it_was(tmp_path, rng, monkeypatch):
+    from clfluid.io.export import export_run
+
+    frames = _frames(rng, 4)
+    _write_run(tmp_path / "run", frames, "exr")
+    export_run(tmp_path / "run", tmp_path / "o", format="zarr", frames=[0], progress=False)
+    real = RunFolder.write_frame
+
+    def failing(self, index, density, **kw):
+        if index == 2:
+            raise OSError("disk trouble (test)")
+        return real(self, index, density, **kw)
+
+    monkeypatch.setattr(RunFolder, "write_frame", failing)
+    with pytest.raises(OSError, match="disk trouble"):
+        export_run(tmp_path / "run", tmp_path / "o", format="zarr", overwrite=True, progress=False)
+    assert RunFolder(tmp_path / "o").indices() == [0]                  # the earlier export, untouched
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o", "run"]  # no staging folder left
+
+
+# -- the runs themselves in another format ----------------------------------------------
+
+SIM = """
+name: fmt
+grid: {resolution: [12, 12, 6], cell_size: 0.05}
+time: {dt: 0.05, steps: 4}
+sources: [{shape: sphere, centre: [0.3, 0.1, 0.15], radius: 0.08}]
+"""
+
+
+def test_simulation_and_interpolation_write_zarr_with_the_same_values(rt, tmp_path):
+    from clfluid.config.interpolation import load_interpolation_config
+    from clfluid.config.simulation import simulation_config_from_dict
+    from clfluid.deform.runner import run_interpolation
+    from clfluid.sim.runner import run_simulation
+    import yaml
+
+    base = yaml.safe_load(SIM)
+    runs = {}
+    for fmt in ("exr", "zarr"):
+        for name, wind in (("a", 0.0), ("b", 0.8)):
+            cfg = simulation_config_from_dict({**base, "wind": {"strength": {"kind": "constant", "value": wind}},
+                                               "output": {"format": fmt}})
+            run_simulation(cfg, tmp_path / f"{name}_{fmt}", rt, progress=False, warm_up_steps=0)
+        icfg = tmp_path / f"i_{fmt}.yaml"
+        icfg.write_text(f"inputs: {{first: {tmp_path / f'a_{fmt}'}, second: {tmp_path / f'b_{fmt}'}}}\n"
+                        "t: {kind: ramp, start: 0.0, end: 1.0}\n"
+                        f"output: {{format: {fmt}}}\n")
+        rec = run_interpolation(load_interpolation_config(icfg), tmp_path / f"i_{fmt}", rt, progress=False)
+        assert rec["frames"]["format"] == fmt
+        runs[fmt] = [RunFolder(tmp_path / f"{n}_{fmt}") for n in ("a", "b", "i")]
+    for e, z in zip(runs["exr"], runs["zarr"]):
+        assert z.format.name == "zarr" and e.format.name == "exr" and e.indices() == z.indices() == [0, 1, 2, 3]
+        for k in e.indices():
+            np.testing.assert_array_equal(z.density(k), e.density(k))
+    assert np.abs(runs["zarr"][0].density(3) - runs["zarr"][1].density(3)).max() > 0   # the inputs differ
