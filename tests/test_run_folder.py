@@ -261,3 +261,22 @@ def test_simulation_and_interpolation_write_zarr_with_the_same_values(rt, tmp_pa
         for k in e.indices():
             np.testing.assert_array_equal(z.density(k), e.density(k))
     assert np.abs(runs["zarr"][0].density(3) - runs["zarr"][1].density(3)).max() > 0   # the inputs differ
+
+
+def test_writer_flush_waits_for_every_queued_frame_and_raises_its_error(tmp_path, rng):
+    """What the simulator relies on before a checkpoint: after flush() every frame put so
+    far is on disk; a failed write surfaces at the flush, not later."""
+    from clfluid.io.pipeline import FrameWriter
+
+    frames = _frames(rng, 5)
+    out = RunFolder(tmp_path / "r", format="zarr")
+    w = FrameWriter(depth=2, write=out.write_frame)
+    for k, d in enumerate(frames[:4]):
+        w.put(k, d, voxel_size=0.05, time=float(k))
+    w.flush()
+    assert RunFolder(tmp_path / "r").indices() == [0, 1, 2, 3]
+    w.put(4, frames[4][0], voxel_size=0.05, time=4.0)      # not a volume: the write fails
+    with pytest.raises(ValueError, match="expected a 3D array"):
+        w.flush()
+    w.abort()
+    assert w.wait_s >= 0 and w.busy_s > 0

@@ -18,6 +18,7 @@ from pathlib import Path
 from clfluid.errors import ClfluidError
 from clfluid.io.formats import FrameError
 from clfluid.io.guard import check_not_being_written
+from clfluid.io.pipeline import FrameWriter
 from clfluid.io.run_folder import RunFolder, create_run_folder
 
 
@@ -63,11 +64,16 @@ def export_run(run_dir, out, *, format, codec=None, frames=None, overwrite=False
     check_not_being_written(run_dir, what="run folder")
     with create_run_folder(out, format=format, codec=codec, overwrite=overwrite, inputs=[run_dir]) as dst:
         dst.format.prepare(dst.path)
-        for idx in tqdm(chosen, desc=f"export {Path(out).name} ({format})", unit="frame", disable=not progress,
-                        dynamic_ncols=True):
-            fr = src.read(idx, velocity=velocity)
-            vel = tuple(fr.velocity[c] for c in ("vx", "vy", "vz")) if velocity else None
-            dst.write_frame(idx, fr.density, voxel_size=fr.voxel_size, time=fr.time, step=fr.step, velocity=vel)
+        writer = FrameWriter(depth=2, write=dst.write_frame)     # encodes frame k while frame k + 1 is read
+        try:
+            for idx in tqdm(chosen, desc=f"export {Path(out).name} ({format})", unit="frame",
+                            disable=not progress, dynamic_ncols=True):
+                fr = src.read(idx, velocity=velocity)
+                vel = tuple(fr.velocity[c] for c in ("vx", "vy", "vz")) if velocity else None
+                writer.put(idx, fr.density, voxel_size=fr.voxel_size, time=fr.time, step=fr.step, velocity=vel)
+            writer.close()
+        finally:
+            writer.abort()
         rec = {**record,
                "frames": dst.frames_record(len(chosen), channels=channels,
                                            **{k: v for k, v in (record.get("frames") or {}).items()
