@@ -39,6 +39,22 @@ def _compressors(codec):
     return BloscCodec(cname=codec, clevel=5 if codec == "lz4" else 3, shuffle="shuffle", typesize=4)
 
 
+class _Opened(dict):
+    """A store's open arrays by name, its attributes (``attrs``) and the identity of
+    its root metadata file when opened (``identity``)."""
+
+    attrs: dict
+    identity: tuple
+
+
+def _identity(path: Path):
+    try:
+        st = (path / "zarr.json").stat()
+    except FileNotFoundError:
+        return None
+    return st.st_ino, st.st_mtime_ns
+
+
 class ZarrFormat(FrameFormat):
     name = "zarr"
     codecs = ("lz4", "zstd", "none")
@@ -58,15 +74,16 @@ class ZarrFormat(FrameFormat):
         return f"{self.store(folder)} (frame {int(index)})"
 
     def _group(self, folder, *, create=None):
-        """The store's arrays (name -> zarr array), opened once per process (opening one
-        reads its metadata from disk); ``create`` = (shape, codec, velocity, voxel size)
-        makes the store when it is not there yet."""
+        """The store's arrays (name -> zarr array, and ``.attrs``), opened once per
+        process and store (opening an array reads its metadata from disk; a store made
+        anew under the same path is told by its root ``zarr.json``); ``create`` =
+        (shape, codec, velocity, voxel size) makes the store when it is not there yet."""
         import zarr
 
         path = self.store(folder).resolve()
         with self._lock:
             g = self._groups.get(path)
-            if g is not None and (path / "zarr.json").is_file():
+            if g is not None and g.identity == _identity(path):
                 return g
             if not (path / "zarr.json").is_file():
                 if create is None:
@@ -84,9 +101,10 @@ class ZarrFormat(FrameFormat):
                                compressors=None, dimension_names=("frame",))
             else:
                 g = zarr.open_group(str(path), mode="r+")
-            g = {name: arr for name, arr in g.arrays()}
-            self._groups[path] = g
-            return g
+            opened = _Opened(g.arrays())
+            opened.attrs, opened.identity = dict(g.attrs), _identity(path)
+            self._groups[path] = opened
+            return opened
 
     def indices(self, folder):
         if not self.detect(folder):
@@ -133,7 +151,10 @@ class ZarrFormat(FrameFormat):
         if not self.detect(folder):
             raise FrameError(f"{store}: no Zarr store (expected {STORE} written by clfluid)")
         try:
-            g = zarr.open_group(str(store), mode="r")
+            g = self._group(folder)
+            if index >= g["time"].shape[0]:          # written since the store was opened here: open again
+                self.forget(folder)
+                g = self._group(folder)
             t = float(g["time"][index]) if index < g["time"].shape[0] else float("nan")
             if not np.isfinite(t):
                 raise FrameError(f"{store}: frame {index} is not in the store (it has {g['time'].shape[0]} slots)")
@@ -153,9 +174,13 @@ class ZarrFormat(FrameFormat):
         return Frame(density=dens, voxel_size=(h, h, h), frame=int(index), time=t, step=step, velocity=vel,
                      path=store)
 
+    def forget(self, folder):
+        """Drop the arrays opened for ``folder`` (they are opened again when needed)."""
+        with self._lock:
+            self._groups.pop(self.store(folder).resolve(), None)
+
     def remove_all(self, folder):
         path = self.store(folder)
-        with self._lock:
-            self._groups.pop(path.resolve(), None)
+        self.forget(folder)
         if path.exists():
             shutil.rmtree(path)
