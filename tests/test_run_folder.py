@@ -280,3 +280,25 @@ def test_writer_flush_waits_for_every_queued_frame_and_raises_its_error(tmp_path
         w.flush()
     w.abort()
     assert w.wait_s >= 0 and w.busy_s > 0
+
+
+def test_render_reads_a_zarr_run_as_it_reads_the_exr_one(rt, tmp_path, rng):
+    from clfluid.config.render import load_render_config
+    from clfluid.render.images import read_exr
+    from clfluid.render.runner import render_run
+
+    frames = []
+    for i in range(3):                  # a lit box of smoke moving along x, in empty space
+        d = np.zeros(SHAPE, np.float32)
+        d[1:4, 2:5, i:i + 3] = rng.uniform(0.5, 1.0, (3, 3, 3))
+        frames.append(d)
+    cfg = load_render_config(None, ["image.width=24", "image.height=20", "output.png=false"])
+    images = {}
+    for fmt in ("exr", "zarr"):
+        _write_run(tmp_path / fmt, frames, fmt)
+        rec = render_run(tmp_path / fmt, tmp_path / f"img_{fmt}", cfg, rt, frames=[0, 2], progress=False)
+        assert rec["frames"]["indices"] == [0, 2]
+        images[fmt] = [read_exr(tmp_path / f"img_{fmt}" / "images" / f"frame_{i:04d}.exr") for i in (0, 2)]
+    for a, b in zip(images["exr"], images["zarr"]):
+        np.testing.assert_array_equal(a, b)
+    assert np.abs(images["zarr"][0] - images["zarr"][1]).max() > 0      # the frames differ, so do the images

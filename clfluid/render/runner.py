@@ -19,6 +19,7 @@ from __future__ import annotations
 import logging
 import time as _time
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import closing
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +29,7 @@ from clfluid.config.render import RenderConfig
 from clfluid.errors import ClfluidError
 from clfluid.io.atomic import staged_folder
 from clfluid.io.formats import FrameError
+from clfluid.io.pipeline import FrameReader
 from clfluid.io.run_folder import RunFolder, config_hash, provenance, write_json
 from clfluid.io.guard import check_not_being_written, claim_output_folder, staged_disk_full
 from clfluid.sim.runner import RunFolderError  # noqa: F401 - imported from here by callers
@@ -182,12 +184,16 @@ def _render_claimed(run_dir, out, cfg, rt, available, chosen, progress, t_start,
     # Images are encoded in one writer thread while the next frame renders (zlib and the
     # PNG encoder release the GIL); at most WRITE_AHEAD frames wait, and a failed write
     # surfaces at the next frame and removes the staging folder.
-    with staged_folder(out) as stage, ThreadPoolExecutor(1, thread_name_prefix="clfluid-render-writer") as pool:
+    # The next frames are read (and checked: shape, finite) by a reader thread while this
+    # one renders.
+    later = [(idx, (lambda idx=idx: available.read(idx))) for idx in chosen[1:]]
+    with staged_folder(out) as stage, ThreadPoolExecutor(1, thread_name_prefix="clfluid-render-writer") as pool, \
+            closing(FrameReader(later, depth=2)) as reader:
         (stage / "images").mkdir()
         pending = []
         for idx in tqdm(chosen, desc=f"render {label}", unit="frame", disable=not progress, dynamic_ncols=True):
             t0 = _time.perf_counter()
-            fr = first if idx == chosen[0] else available.read(idx)      # checked: shape, finite
+            fr = first if idx == chosen[0] else reader.get(idx)
             d = fr.density
             t1 = _time.perf_counter()
             rgba, t = render_frame(renderer, d, h, cfg, cam)
