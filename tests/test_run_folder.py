@@ -302,3 +302,38 @@ def test_render_reads_a_zarr_run_as_it_reads_the_exr_one(rt, tmp_path, rng):
     for a, b in zip(images["exr"], images["zarr"]):
         np.testing.assert_array_equal(a, b)
     assert np.abs(images["zarr"][0] - images["zarr"][1]).max() > 0      # the frames differ, so do the images
+
+
+def test_an_interrupted_zarr_simulation_resumes_to_the_frames_of_an_uninterrupted_one(rt, tmp_path):
+    import yaml
+
+    from clfluid.config.simulation import simulation_config_from_dict
+    from clfluid.sim.runner import run_simulation
+
+    cfg = simulation_config_from_dict({**yaml.safe_load(SIM), "output": {"format": "zarr", "checkpoint_every": 2}})
+    run_simulation(cfg, tmp_path / "whole", rt, progress=False, warm_up_steps=0)
+    rec = run_simulation(cfg, tmp_path / "cut", rt, progress=False, warm_up_steps=0, max_steps=3)
+    assert rec["status"] == "interrupted" and RunFolder(tmp_path / "cut").indices() == [0, 1, 2]
+    rec = run_simulation(cfg, tmp_path / "cut", rt, progress=False, warm_up_steps=0, resume=True)
+    assert rec["status"] == "complete" and rec["frames"]["format"] == "zarr"
+    whole, cut = RunFolder(tmp_path / "whole"), RunFolder(tmp_path / "cut")
+    assert cut.indices() == whole.indices() == [0, 1, 2, 3]
+    for k in whole.indices():
+        np.testing.assert_array_equal(cut.density(k), whole.density(k))
+        assert cut.read(k).time == whole.read(k).time
+
+
+def test_overwrite_in_another_format_leaves_only_the_new_frames(rt, tmp_path):
+    import yaml
+
+    from clfluid.config.simulation import simulation_config_from_dict
+    from clfluid.sim.runner import run_simulation
+
+    base = yaml.safe_load(SIM)
+    run_simulation(simulation_config_from_dict(base), tmp_path / "r", rt, progress=False, warm_up_steps=0)
+    assert RunFolder(tmp_path / "r").format.name == "exr"
+    run_simulation(simulation_config_from_dict({**base, "output": {"format": "zarr"}}), tmp_path / "r", rt,
+                   progress=False, warm_up_steps=0, overwrite=True)
+    assert not list((tmp_path / "r" / "frames").glob("*.exr"))
+    rf = RunFolder(tmp_path / "r")
+    assert rf.format.name == "zarr" and rf.indices() == [0, 1, 2, 3]
