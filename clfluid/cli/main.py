@@ -119,7 +119,8 @@ def _parser():
 
     s = sub.add_parser("simulate", help="run a smoke simulation from a YAML config",
                        description="Run a smoke simulation. Writes DIR/frames/density_NNNN.exr (one OpenEXR per "
-                                   "saved frame), DIR/run.json (resolved config, provenance, timings, solver and "
+                                   "saved frame; output.format: zarr or vdb for the other formats, "
+                                   "docs/run-folders.md), DIR/run.json (resolved config, provenance, timings, solver and "
                                    "probe records) and, while resumable, DIR/checkpoint.npz.",
                        epilog="example: clfluid simulate experiments/simulations/wind_quick.yaml --out runs/wind --set wind.strength.end=0.8",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -129,7 +130,7 @@ def _parser():
     i = sub.add_parser("interpolate", help="deform and blend two simulated sequences (the paper's method)",
                        description="Deform two simulation run folders to a common, interpolated centre line "
                                    "(slice-wise rigid MLS) and blend them with ratio t, speed-matched. Writes "
-                                   "DIR/frames/density_NNNN.exr (same layout as simulate) and DIR/run.json "
+                                   "DIR/frames/density_NNNN.exr (same layout and output.format as simulate) and DIR/run.json "
                                    "(resolved config, t and fractional source indices per output frame, centre "
                                    "lines, speeds, timings).",
                        epilog="example: clfluid interpolate experiments/interpolations/wind_quick.yaml --out runs/wind_interp",
@@ -149,7 +150,7 @@ def _parser():
                        epilog="example: clfluid render runs/wind_smoke-quick/gradual --out runs/gradual_yaw20 --frames 0:90:10 "
                               "--set camera.yaw=20 --set animation.gif=true",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    r.add_argument("run_dir", help="run folder with frames/density_NNNN.exr")
+    r.add_argument("run_dir", help="run folder written by clfluid simulate or clfluid interpolate (any frame format)")
     r.add_argument("--out", required=True, help="output folder (created)")
     r.add_argument("--config", default=None, help="render config (YAML; default: the built-in defaults); keys: docs/configuration.md")
     r.add_argument("--frames", default=None, metavar="A:B:STEP",

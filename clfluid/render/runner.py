@@ -114,7 +114,7 @@ def render_run(run_dir, out_dir, cfg: RenderConfig, rt, frames=None, overwrite=F
     Parameters
     ----------
     run_dir : path
-        A run folder with ``frames/density_NNNN.exr``.
+        A run folder written by clfluid simulate or interpolate, in any frame format.
     out_dir : path
         Created (its parent too); must be empty unless ``overwrite``.
     cfg : clfluid.config.render.RenderConfig
