@@ -36,7 +36,8 @@ import numpy as np
 
 from clfluid.errors import DiskFullError, describe_os_error, is_disk_full
 from clfluid.io.atomic import atomic_path
-from clfluid.io.frames import FrameError, list_frames, read_frame
+from clfluid.io.formats import VELOCITY_CHANNELS, FilePerFrame, Frame, FrameError, check_volume
+from clfluid.io.frames import list_frames, read_frame
 
 #: the grid every frame file holds; the others are optional
 DENSITY = "density"
@@ -255,4 +256,28 @@ def _has_velocity(path) -> bool:
     return True
 
 
-__all__ = ["DENSITY", "VdbError", "export_vdb_sequence", "read_vdb", "write_vdb"]
+class VdbFormat(FilePerFrame):
+    """The ``vdb`` frame format of a run folder (``output.format: vdb``):
+    ``frames/density_NNNN.vdb``, one OpenVDB file per frame written by :func:`write_vdb`."""
+
+    name = "vdb"
+    suffix = "vdb"
+    codecs = ("default",)
+
+    def write_file(self, path, density, *, voxel_size, frame, time, step, velocity, codec):
+        density, velocity = check_volume(density, velocity)
+        return write_vdb(path, {DENSITY: density, **velocity}, voxel_size=voxel_size, time=time, frame=frame,
+                         metadata={"step": step})
+
+    def read_file(self, path, *, velocity=False):
+        fields, h, meta = read_vdb(path)
+        missing = [n for n in VELOCITY_CHANNELS if n not in fields]
+        if velocity and missing:
+            raise FrameError(f"{path}: velocity grid {missing[0]!r} missing (run with output.save_velocity: true)")
+        return Frame(density=fields[DENSITY], voxel_size=h if isinstance(h, tuple) else (h, h, h),
+                     frame=int(meta.get("frame", -1)),
+                     time=float(meta.get("time", float("nan"))), step=int(meta.get("step", -1)),
+                     velocity={n: fields[n] for n in VELOCITY_CHANNELS} if velocity else {}, path=Path(path))
+
+
+__all__ = ["DENSITY", "VdbError", "VdbFormat", "export_vdb_sequence", "read_vdb", "write_vdb"]
