@@ -166,33 +166,57 @@ __kernel void map_weights(const int nx, const int ny, __global const float *map1
     fold[o] = ((d1 <= 0.0f && s > 0.0f) || (d2 <= 0.0f && t > 0.0f)) ? 1 : 0;
 }
 
-/* One Jacobi step of unfolding a (ny, nx, 2) backward map, from `in` to `out`: a cell
- * within one cell of a cell whose determinant is <= min_det takes the mean displacement
- * (map minus the cell centre) of its 4 neighbours (edge cells repeat themselves); every
- * other cell is copied. Repeated, this smooths the displacement only around folds,
- * until every determinant there is above min_det (reference: clfluid.reference.tube.
- * unfold). */
-__kernel void unfold_step(const int nx, const int ny, __global const float *in,
-                          const float min_det, __global float *out)
+/* Unfolding, one Jacobi step of both (ny, nx, 2) backward maps in two launches
+ * (reference: clfluid.reference.tube.unfold_step): a cell within one cell of a cell
+ * whose determinant is <= min_det takes the mean displacement (map minus the cell
+ * centre) of its 4 neighbours (edge cells repeat themselves); every other cell is
+ * copied. Repeated, this smooths each displacement only around its folds, until every
+ * determinant there is above min_det.
+ *
+ * Why two kernels: the near-fold test needs the determinants of the 3 x 3 cells around
+ * a cell, and each determinant reads 4 map entries. Evaluating them inside the update
+ * (as one kernel did) costs 9 determinants per cell; unfold_flags evaluates each
+ * determinant once per step into a byte per cell and map, and unfold_pair_step reads
+ * 9 bytes instead. The arithmetic of every determinant and every update is the same as
+ * in one kernel, so the result is too, bit for bit. Both maps go through each launch
+ * (dimension 2 of the NDRange picks the map), halving the launches per step. */
+
+/* low[mi, j, i] = 1 where map mi (0: in1, 1: in2) has det J <= min_det at (i, j);
+ * NDRange (nx, ny, 2). */
+__kernel void unfold_flags(const int nx, const int ny, __global const float *in1,
+                           __global const float *in2, const float min_det, __global uchar *low)
 {
-    const int i = get_global_id(0), j = get_global_id(1);
+    const int i = get_global_id(0), j = get_global_id(1), mi = get_global_id(2);
     if (i >= nx || j >= ny)
         return;
+    __global const float *in = mi ? in2 : in1;
+    low[i + nx * (j + ny * mi)] = map_det(in, i, j, nx, ny) <= min_det ? 1 : 0;
+}
+
+/* One step from (in1, in2) to (out1, out2) with the flags of unfold_flags on (in1,
+ * in2); NDRange (nx, ny, 2). */
+__kernel void unfold_pair_step(const int nx, const int ny, __global const float *in1,
+                               __global const float *in2, __global const uchar *low,
+                               __global float *out1, __global float *out2)
+{
+    const int i = get_global_id(0), j = get_global_id(1), mi = get_global_id(2);
+    if (i >= nx || j >= ny)
+        return;
+    __global const float *in = mi ? in2 : in1;
+    __global float *out = mi ? out2 : out1;
+    __global const uchar *flag = low + nx * ny * mi;
+    const int il = i > 0 ? i - 1 : i, ih = i < nx - 1 ? i + 1 : i;
+    const int jl = j > 0 ? j - 1 : j, jh = j < ny - 1 ? j + 1 : j;
     int near_fold = 0;
-    for (int dj = -1; dj <= 1; ++dj)
-        for (int di = -1; di <= 1; ++di) {
-            const int ii = i + di, jj = j + dj;
-            if (ii >= 0 && ii < nx && jj >= 0 && jj < ny && map_det(in, ii, jj, nx, ny) <= min_det)
-                near_fold = 1;
-        }
+    for (int jj = jl; jj <= jh; ++jj)
+        for (int ii = il; ii <= ih; ++ii)
+            near_fold |= flag[ii + nx * jj];
     const int o = 2 * (i + nx * j);
     if (!near_fold) {
         out[o] = in[o];
         out[o + 1] = in[o + 1];
         return;
     }
-    const int il = i > 0 ? i - 1 : i, ih = i < nx - 1 ? i + 1 : i;
-    const int jl = j > 0 ? j - 1 : j, jh = j < ny - 1 ? j + 1 : j;
     const int n[4] = {2 * (il + nx * j), 2 * (ih + nx * j), 2 * (i + nx * jl), 2 * (i + nx * jh)};
     const float cx[4] = {(float)il, (float)ih, (float)i, (float)i};
     const float cy[4] = {(float)j, (float)j, (float)jl, (float)jh};

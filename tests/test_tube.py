@@ -252,6 +252,41 @@ def test_unfold_step_matches_reference_and_leaves_fold_free_maps_alone(rt, td_fa
     assert np.array_equal(td.map2.get(), cell_centres(nx, ny)), "a map without folds is unchanged"
 
 
+def _two_folded_maps(td_factory, nx, ny):
+    """A TubeDeform whose map1, map2 hold two maps folded in different places."""
+    td = td_factory((1, ny, nx))
+    a = _folded_map(nx, ny).astype(np.float32)
+    b = np.roll(a - cell_centres(nx, ny), 6, axis=1) + cell_centres(nx, ny)   # the fold moved right
+    td.map1.set(a)
+    td.map2.set(b)
+    return td, a, b
+
+
+def test_unfold_flags_match_the_reference_determinant_of_each_map(rt, td_factory):
+    nx, ny = 29, 23
+    td, a, b = _two_folded_maps(td_factory, nx, ny)
+    gsize = (nx, ny, 2)
+    td.k.unfold_flags(rt.queue, gsize, None, nx, ny, td.map1.data, td.map2.data, np.float32(0.05), td._low.data)
+    got = td._low.get()
+    want = np.stack([ref.jacobian_det(a) <= 0.05, ref.jacobian_det(b) <= 0.05])
+    assert want[0].any() and want[1].any() and not np.array_equal(want[0], want[1])
+    # a determinant within rounding of min_det may flag either way in float32
+    unsure = np.stack([np.abs(ref.jacobian_det(m) - 0.05) < 1e-4 for m in (a, b)])
+    assert np.array_equal(got.astype(bool)[~unsure], want[~unsure])
+
+
+def test_unfold_pair_step_smooths_both_maps_each_around_its_own_folds(rt, td_factory):
+    nx, ny = 29, 23
+    td, a, b = _two_folded_maps(td_factory, nx, ny)
+    td.unfold(4)
+    for got, m, name in ((td.map1.get(), a, "map1"), (td.map2.get(), b, "map2")):
+        want = m
+        for _ in range(4):
+            want = ref.unfold_step(want, 0.05)
+        assert_close(got, want, atol=2e-5, name=f"four unfold steps, {name}")
+        assert not np.array_equal(got, m), f"{name}: a folded map must change"
+
+
 def test_fold_free_weights_unfold_until_no_column_folds(rt, td_factory):
     nx, ny = 29, 23
     td = td_factory((1, ny, nx))

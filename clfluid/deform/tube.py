@@ -245,7 +245,8 @@ class TubeDeform:
         self.map1 = cla.empty(q, (ny, nx, 2), np.float32)
         self.map2 = cla.empty(q, (ny, nx, 2), np.float32)
         self._weights = MapWeights(rt, shape, self.k)
-        self._scratch = cla.empty(q, (ny, nx, 2), np.float32)
+        self._scratch = (cla.empty(q, (ny, nx, 2), np.float32), cla.empty(q, (ny, nx, 2), np.float32))
+        self._low = cla.empty(q, (2, ny, nx), np.uint8)
         self._stations = None
         self._pending = None
 
@@ -294,17 +295,20 @@ class TubeDeform:
     def unfold(self, steps=UNFOLD_CHUNK, min_det=UNFOLD_MIN_DET):
         """``steps`` (even) Jacobi steps of unfolding on both maps in place: each map's
         displacement is smoothed around its cells of determinant <= ``min_det`` only
-        (``kernels/tube.cl: unfold_step``); a map without folds is unchanged."""
+        (``kernels/tube.cl: unfold_flags``, ``unfold_pair_step``, both maps per launch);
+        a map without such cells is unchanged."""
         if steps % 2 or steps < 0:
             raise ValueError(f"steps: expected an even number >= 0, got {steps!r}")
         _, ny, nx = self.shape
-        gsize = (nx, ny)
+        gsize = (nx, ny, 2)
         lsize = split_groups(gsize)
-        for m in (self.map1, self.map2):
-            a, b = m, self._scratch
-            for _ in range(steps):
-                self.k.unfold_step(self.rt.queue, gsize, lsize, nx, ny, a.data, np.float32(min_det), b.data)
-                a, b = b, a
+        a, b = (self.map1, self.map2), self._scratch
+        for _ in range(steps):
+            self.k.unfold_flags(self.rt.queue, gsize, lsize, nx, ny, a[0].data, a[1].data, np.float32(min_det),
+                                self._low.data)
+            self.k.unfold_pair_step(self.rt.queue, gsize, lsize, nx, ny, a[0].data, a[1].data, self._low.data,
+                                    b[0].data, b[1].data)
+            a, b = b, a
         return self.map1, self.map2
 
     def fold_free_weights(self, t, *, conserve_mass=True, max_steps=UNFOLD_MAX_STEPS):
