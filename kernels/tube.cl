@@ -166,65 +166,146 @@ __kernel void map_weights(const int nx, const int ny, __global const float *map1
     fold[o] = ((d1 <= 0.0f && s > 0.0f) || (d2 <= 0.0f && t > 0.0f)) ? 1 : 0;
 }
 
-/* Unfolding, one Jacobi step of both (ny, nx, 2) backward maps in two launches
- * (reference: clfluid.reference.tube.unfold_step): a cell within one cell of a cell
+/* Unfolding (reference: clfluid.reference.tube.unfold_step and view_plane_frame). One
+ * Jacobi step of a (ny, nx, 2) backward map: a cell within one cell (3 x 3) of a cell
  * whose determinant is <= min_det takes the mean displacement (map minus the cell
- * centre) of its 4 neighbours (edge cells repeat themselves); every other cell is
- * copied. Repeated, this smooths each displacement only around its folds, until every
- * determinant there is above min_det.
+ * centre) of its 4 neighbours (edge cells repeat themselves); every other cell keeps
+ * its entry. Repeated, this smooths a displacement only around its folds. Both maps
+ * take chunks of `chunk` steps while a map of non-zero weight folds (det <= 0, the
+ * fold test of map_weights), at most max_steps in all.
  *
- * Why two kernels: the near-fold test needs the determinants of the 3 x 3 cells around
- * a cell, and each determinant reads 4 map entries. Evaluating them inside the update
- * (as one kernel did) costs 9 determinants per cell; unfold_flags evaluates each
- * determinant once per step into a byte per cell and map, and unfold_pair_step reads
- * 9 bytes instead. The arithmetic of every determinant and every update is the same as
- * in one kernel, so the result is too, bit for bit. Both maps go through each launch
- * (dimension 2 of the NDRange picks the map), halving the launches per step. */
+ * Why one work-group and boxes: the folds lie in a few small patches (at the paper's
+ * grid a median box of 6 x 8 cells), while a launch per step over the whole plane
+ * (two kernels, two maps, 8-24 steps a frame) cost more in launches and in the
+ * determinants of untouched cells than in the smoothing itself. Here one work-group
+ * runs the whole loop in one launch: a scan of both maps' determinants (the fold test
+ * and the box of the cells <= min_det), then each chunk's steps on that box only.
+ * That is exact: a step changes only cells within 1 of a cell <= min_det, and a
+ * determinant reads the 4 neighbours, so after k steps only cells within 2k + 1 of
+ * the first box can have changed; step k works on the box grown by 2k + 1 (its
+ * flags on the box grown by 2k + 2), reading the box grown by 2k + 3. Before a chunk
+ * the box grown by 2 chunk + 1 is copied into the scratch map, so the ping-pong reads
+ * the cells outside the worked box unchanged from either buffer. Every determinant
+ * and every update is the arithmetic of one step over the whole plane, bit for bit.
+ * Barriers with CLK_GLOBAL_MEM_FENCE order the global reads and writes within the
+ * work-group; every loop bound is uniform (read from local memory after a barrier). */
+#define UNFOLD_WG 128
 
-/* low[mi, j, i] = 1 where map mi (0: in1, 1: in2) has det J <= min_det at (i, j);
- * NDRange (nx, ny, 2). */
-__kernel void unfold_flags(const int nx, const int ny, __global const float *in1,
-                           __global const float *in2, const float min_det, __global uchar *low)
+typedef struct {
+    int i0, i1, j0, j1;         /* inclusive; i1 < i0 when empty */
+} box_t;
+
+INLINE box_t grow_box(const box_t b, const int r, const int nx, const int ny)
 {
-    const int i = get_global_id(0), j = get_global_id(1), mi = get_global_id(2);
-    if (i >= nx || j >= ny)
-        return;
-    __global const float *in = mi ? in2 : in1;
-    low[i + nx * (j + ny * mi)] = map_det(in, i, j, nx, ny) <= min_det ? 1 : 0;
+    const box_t g = {max(b.i0 - r, 0), min(b.i1 + r, nx - 1), max(b.j0 - r, 0), min(b.j1 + r, ny - 1)};
+    return g;
 }
 
-/* One step from (in1, in2) to (out1, out2) with the flags of unfold_flags on (in1,
- * in2); NDRange (nx, ny, 2). */
-__kernel void unfold_pair_step(const int nx, const int ny, __global const float *in1,
-                               __global const float *in2, __global const uchar *low,
-                               __global float *out1, __global float *out2)
+/* One cell (i, j) of a step from `in` to `out`, with the flags `low` of `in`. */
+INLINE void unfold_cell(__global const float *in, __global const uchar *low, const int i, const int j,
+                        const int nx, const int ny, __global float *out)
 {
-    const int i = get_global_id(0), j = get_global_id(1), mi = get_global_id(2);
-    if (i >= nx || j >= ny)
-        return;
-    __global const float *in = mi ? in2 : in1;
-    __global float *out = mi ? out2 : out1;
-    __global const uchar *flag = low + nx * ny * mi;
     const int il = i > 0 ? i - 1 : i, ih = i < nx - 1 ? i + 1 : i;
     const int jl = j > 0 ? j - 1 : j, jh = j < ny - 1 ? j + 1 : j;
     int near_fold = 0;
     for (int jj = jl; jj <= jh; ++jj)
         for (int ii = il; ii <= ih; ++ii)
-            near_fold |= flag[ii + nx * jj];
+            near_fold |= low[ii + nx * jj];
     const int o = 2 * (i + nx * j);
     if (!near_fold) {
         out[o] = in[o];
         out[o + 1] = in[o + 1];
         return;
     }
-    const int n[4] = {2 * (il + nx * j), 2 * (ih + nx * j), 2 * (i + nx * jl), 2 * (i + nx * jh)};
+    const int nb[4] = {2 * (il + nx * j), 2 * (ih + nx * j), 2 * (i + nx * jl), 2 * (i + nx * jh)};
     const float cx[4] = {(float)il, (float)ih, (float)i, (float)i};
     const float cy[4] = {(float)j, (float)j, (float)jl, (float)jh};
     float ux = 0.0f, uy = 0.0f;
     for (int a = 0; a < 4; ++a) {
-        ux += in[n[a]] - (cx[a] + 0.5f);
-        uy += in[n[a] + 1] - (cy[a] + 0.5f);
+        ux += in[nb[a]] - (cx[a] + 0.5f);
+        uy += in[nb[a] + 1] - (cy[a] + 0.5f);
     }
     out[o] = (float)i + 0.5f + 0.25f * ux;
     out[o + 1] = (float)j + 0.5f + 0.25f * uy;
+}
+
+__kernel __attribute__((reqd_work_group_size(UNFOLD_WG, 1, 1)))
+void unfold_maps(const int nx, const int ny, __global float *map1, __global float *map2,
+                 __global float *tmp1, __global float *tmp2, __global uchar *low, const float t,
+                 const float min_det, const int chunk, const int max_steps, const int until_free,
+                 __global int *steps_out)
+{
+    const int lid = get_local_id(0), n = nx * ny;
+    const float s = 1.0f - t;
+    __local int lbox[8];        /* per map: i0, i1, j0, j1 of its cells <= min_det */
+    __local int lfold;
+    int steps = 0, go;
+    do {
+        barrier(CLK_LOCAL_MEM_FENCE | CLK_GLOBAL_MEM_FENCE);
+        if (lid == 0) {
+            for (int mi = 0; mi < 2; ++mi) {
+                lbox[4 * mi] = nx;
+                lbox[4 * mi + 1] = -1;
+                lbox[4 * mi + 2] = ny;
+                lbox[4 * mi + 3] = -1;
+            }
+            lfold = 0;
+        }
+        barrier(CLK_LOCAL_MEM_FENCE);
+        int bx[8] = {nx, -1, ny, -1, nx, -1, ny, -1};
+        int fold = 0;
+        for (int c = lid; c < n; c += UNFOLD_WG) {
+            const int i = c % nx, j = c / nx;
+            const float d1 = map_det(map1, i, j, nx, ny), d2 = map_det(map2, i, j, nx, ny);
+            fold |= (d1 <= 0.0f && s > 0.0f) || (d2 <= 0.0f && t > 0.0f);
+            if (d1 <= min_det) {
+                bx[0] = min(bx[0], i); bx[1] = max(bx[1], i); bx[2] = min(bx[2], j); bx[3] = max(bx[3], j);
+            }
+            if (d2 <= min_det) {
+                bx[4] = min(bx[4], i); bx[5] = max(bx[5], i); bx[6] = min(bx[6], j); bx[7] = max(bx[7], j);
+            }
+        }
+        for (int a = 0; a < 8; a += 2) {
+            atomic_min(&lbox[a], bx[a]);
+            atomic_max(&lbox[a + 1], bx[a + 1]);
+        }
+        if (fold)
+            atomic_or(&lfold, 1);
+        barrier(CLK_LOCAL_MEM_FENCE);
+        go = until_free ? (lfold && steps < max_steps) : steps == 0;
+        for (int mi = 0; mi < 2; ++mi) {
+            /* a map without cells <= min_det is left as it is by every step: its loops
+             * run no iterations (the barriers are still met by the whole group) */
+            const box_t b0 = {lbox[4 * mi], lbox[4 * mi + 1], lbox[4 * mi + 2], lbox[4 * mi + 3]};
+            const int active = go && b0.i1 >= b0.i0;
+            __global float *a = mi ? map2 : map1, *b = mi ? tmp2 : tmp1;
+            const box_t cb = grow_box(b0, 2 * chunk + 1, nx, ny);
+            const int cw = cb.i1 - cb.i0 + 1;
+            for (int c = lid; c < (active ? cw * (cb.j1 - cb.j0 + 1) : 0); c += UNFOLD_WG) {
+                const int o = 2 * (cb.i0 + c % cw + nx * (cb.j0 + c / cw));
+                b[o] = a[o];
+                b[o + 1] = a[o + 1];
+            }
+            barrier(CLK_GLOBAL_MEM_FENCE);
+            for (int k = 0; k < chunk; ++k) {
+                __global const float *in = (k & 1) ? b : a;
+                __global float *out = (k & 1) ? a : b;
+                const box_t fb = grow_box(b0, 2 * k + 2, nx, ny);
+                const int fw = fb.i1 - fb.i0 + 1;
+                for (int c = lid; c < (active ? fw * (fb.j1 - fb.j0 + 1) : 0); c += UNFOLD_WG) {
+                    const int i = fb.i0 + c % fw, j = fb.j0 + c / fw;
+                    low[i + nx * j] = map_det(in, i, j, nx, ny) <= min_det ? 1 : 0;
+                }
+                barrier(CLK_GLOBAL_MEM_FENCE);
+                const box_t ub = grow_box(b0, 2 * k + 1, nx, ny);
+                const int uw = ub.i1 - ub.i0 + 1;
+                for (int c = lid; c < (active ? uw * (ub.j1 - ub.j0 + 1) : 0); c += UNFOLD_WG)
+                    unfold_cell(in, low, ub.i0 + c % uw, ub.j0 + c / uw, nx, ny, out);
+                barrier(CLK_GLOBAL_MEM_FENCE);
+            }
+        }
+        steps += go ? chunk : 0;
+    } while (go);
+    if (lid == 0)
+        *steps_out = steps;
 }

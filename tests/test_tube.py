@@ -262,20 +262,26 @@ def _two_folded_maps(td_factory, nx, ny):
     return td, a, b
 
 
-def test_unfold_flags_match_the_reference_determinant_of_each_map(rt, td_factory):
+def test_unfolding_a_fold_at_the_edge_matches_the_reference(rt, td_factory):
+    """The worked box reaches the plane's edge (and is clipped there): a fold in a corner."""
     nx, ny = 29, 23
-    td, a, b = _two_folded_maps(td_factory, nx, ny)
-    gsize = (nx, ny, 2)
-    td.k.unfold_flags(rt.queue, gsize, None, nx, ny, td.map1.data, td.map2.data, np.float32(0.05), td._low.data)
-    got = td._low.get()
-    want = np.stack([ref.jacobian_det(a) <= 0.05, ref.jacobian_det(b) <= 0.05])
-    assert want[0].any() and want[1].any() and not np.array_equal(want[0], want[1])
-    # a determinant within rounding of min_det may flag either way in float32
-    unsure = np.stack([np.abs(ref.jacobian_det(m) - 0.05) < 1e-4 for m in (a, b)])
-    assert np.array_equal(got.astype(bool)[~unsure], want[~unsure])
+    td = td_factory((1, ny, nx))
+    a = (np.roll(_folded_map(nx, ny) - cell_centres(nx, ny), (-10, -13), axis=(0, 1)) + cell_centres(nx, ny))
+    a = a.astype(np.float32)
+    assert np.any(ref.jacobian_det(a)[:4, :4] <= 0), "the test map must fold at the corner"
+    b = a[::-1].copy()                 # mirrored: the fold in the top corner
+    b[..., 1] = ny - b[..., 1]
+    td.map1.set(a)
+    td.map2.set(b)
+    td.unfold(6)
+    for got, m, name in ((td.map1.get(), a, "map1"), (td.map2.get(), b, "map2")):
+        want = m
+        for _ in range(6):
+            want = ref.unfold_step(want, 0.05)
+        assert_close(got, want, atol=2e-5, name=f"six unfold steps, {name}")
 
 
-def test_unfold_pair_step_smooths_both_maps_each_around_its_own_folds(rt, td_factory):
+def test_unfolding_smooths_both_maps_each_around_its_own_folds(rt, td_factory):
     nx, ny = 29, 23
     td, a, b = _two_folded_maps(td_factory, nx, ny)
     td.unfold(4)

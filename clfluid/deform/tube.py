@@ -246,7 +246,11 @@ class TubeDeform:
         self.map2 = cla.empty(q, (ny, nx, 2), np.float32)
         self._weights = MapWeights(rt, shape, self.k)
         self._scratch = (cla.empty(q, (ny, nx, 2), np.float32), cla.empty(q, (ny, nx, 2), np.float32))
-        self._low = cla.empty(q, (2, ny, nx), np.uint8)
+        self._low = cla.empty(q, (ny, nx), np.uint8)
+        self._steps = cla.empty(q, (1,), np.int32)
+        # unfold_maps runs as one work-group of the size it was compiled for
+        self._unfold_wg = self.k.unfold_maps.get_work_group_info(
+            cl.kernel_work_group_info.COMPILE_WORK_GROUP_SIZE, rt.queue.device)[0]
         self._stations = None
         self._pending = None
 
@@ -292,38 +296,39 @@ class TubeDeform:
         (:class:`MapWeights`); the object's buffers."""
         return self._weights(map1, map2, t, conserve_mass=conserve_mass)
 
+    def _unfold(self, t, chunk, max_steps, until_free, min_det):
+        """Enqueue ``kernels/tube.cl: unfold_maps`` on both maps in place; the steps it
+        takes land in :attr:`_steps`."""
+        _, ny, nx = self.shape
+        wg = (self._unfold_wg,)
+        self.k.unfold_maps(self.rt.queue, wg, wg, nx, ny, self.map1.data, self.map2.data, self._scratch[0].data,
+                           self._scratch[1].data, self._low.data, np.float32(t), np.float32(min_det),
+                           np.int32(chunk), np.int32(max_steps), np.int32(1 if until_free else 0),
+                           self._steps.data)
+
     def unfold(self, steps=UNFOLD_CHUNK, min_det=UNFOLD_MIN_DET):
-        """``steps`` (even) Jacobi steps of unfolding on both maps in place: each map's
-        displacement is smoothed around its cells of determinant <= ``min_det`` only
-        (``kernels/tube.cl: unfold_flags``, ``unfold_pair_step``, both maps per launch);
-        a map without such cells is unchanged."""
+        """``steps`` (even) Jacobi steps of unfolding on both maps in place, folded or
+        not: each map's displacement is smoothed around its cells of determinant <=
+        ``min_det`` only; a map without such cells is unchanged."""
         if steps % 2 or steps < 0:
             raise ValueError(f"steps: expected an even number >= 0, got {steps!r}")
-        _, ny, nx = self.shape
-        gsize = (nx, ny, 2)
-        lsize = split_groups(gsize)
-        a, b = (self.map1, self.map2), self._scratch
-        for _ in range(steps):
-            self.k.unfold_flags(self.rt.queue, gsize, lsize, nx, ny, a[0].data, a[1].data, np.float32(min_det),
-                                self._low.data)
-            self.k.unfold_pair_step(self.rt.queue, gsize, lsize, nx, ny, a[0].data, a[1].data, self._low.data,
-                                    b[0].data, b[1].data)
-            a, b = b, a
+        if steps:
+            self._unfold(0.5, steps, steps, False, min_det)
         return self.map1, self.map2
 
     def fold_free_weights(self, t, *, conserve_mass=True, max_steps=UNFOLD_MAX_STEPS):
         """:meth:`weights` of the current maps, unfolding them first where they fold
-        (chunks of :data:`UNFOLD_CHUNK` steps until no column folds, at most
-        ``max_steps``). Waits for the maps. Returns ``(w1, w2, fold mask on the host,
-        steps taken)``."""
-        steps = 0
-        while True:
-            w1, w2, fold_d = self.weights(self.map1, self.map2, t, conserve_mass=conserve_mass)
-            fold = fold_d.get()
-            if not fold.any() or steps >= max_steps:
-                return w1, w2, fold, steps
-            self.unfold(UNFOLD_CHUNK)
-            steps += UNFOLD_CHUNK
+        (chunks of :data:`UNFOLD_CHUNK` steps while a map of non-zero weight folds, at
+        most ``max_steps``; all of it in one launch, ``kernels/tube.cl: unfold_maps``).
+        Waits for the maps. Returns ``(w1, w2, fold mask on the host, steps taken)``."""
+        t = check_fraction("t", t)
+        self._unfold(t, UNFOLD_CHUNK, max_steps, True, UNFOLD_MIN_DET)
+        w1, w2, fold_d = self.weights(self.map1, self.map2, t, conserve_mass=conserve_mass)
+        fold = np.empty(fold_d.shape, np.uint8)
+        steps = np.empty(1, np.int32)
+        cl.enqueue_copy(self.rt.queue, fold, fold_d.data, is_blocking=False)
+        cl.enqueue_copy(self.rt.queue, steps, self._steps.data, is_blocking=True)
+        return w1, w2, fold, int(steps[0])
 
     def frame(self, d1, d2, geometry: TubeFrame, t, *, conserve_mass=True, out=None):
         """The in-between density ``w1 D1(phi1) + w2 D2(phi2)`` (device, (nz, ny, nx))
