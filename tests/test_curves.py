@@ -131,3 +131,24 @@ def test_stretch_scales_the_in_between_curve_to_the_blended_length():
     np.testing.assert_allclose(full[0], plain[0])
     half = frame_geometry(up, side, w, w, 0.5, stretch=0.5).r
     assert length(plain) < length(half) < length(full)
+
+
+@pytest.mark.parametrize("pad", [1, 5])
+def test_the_sampler_is_bilinear_with_zeros_outside(pad):
+    """_Sampler against SciPy's linear map_coordinates of the zero-padded image, at
+    random positions inside, near and beyond the edges (both the clamped path and the
+    tracker's unclamped one within the padding)."""
+    from scipy.ndimage import map_coordinates
+
+    rng = np.random.default_rng(7)
+    img = rng.random((13, 17))
+    s = cv._Sampler(img, pad=pad)
+    x = rng.uniform(-6.0, 23.0, 400)
+    y = rng.uniform(-6.0, 19.0, 400)
+    want = map_coordinates(img, [y - 0.5, x - 0.5], order=1, mode="grid-constant", cval=0.0)
+    # far outside, positions are clamped 1e-9 short of the outer zero ring
+    np.testing.assert_allclose(s(x, y), want, rtol=0, atol=1e-8)
+    near = (x > 1.5 - pad) & (x < 17 + pad - 1.5) & (y > 1.5 - pad) & (y < 13 + pad - 1.5)
+    got = s.unclamped(x[near] + s.shift, y[near] + s.shift)
+    np.testing.assert_allclose(got, want[near], rtol=0, atol=1e-12)
+    assert near.sum() > 50 and np.abs(want).max() > 0.5

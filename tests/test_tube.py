@@ -262,6 +262,18 @@ def _two_folded_maps(td_factory, nx, ny):
     return td, a, b
 
 
+def _check_unfold_steps(td, a, b, steps):
+    """td.unfold(steps) of maps a, b (already in td.map1, td.map2) against as many
+    reference steps of each; both maps fold, so both must change."""
+    td.unfold(steps)
+    for got, m, name in ((td.map1.get(), a, "map1"), (td.map2.get(), b, "map2")):
+        want = m
+        for _ in range(steps):
+            want = ref.unfold_step(want, 0.05)
+        assert_close(got, want, atol=2e-5, name=f"{steps} unfold steps, {name}")
+        assert not np.array_equal(got, m), f"{name}: a folded map must change"
+
+
 def test_unfolding_a_fold_at_the_edge_matches_the_reference(rt, td_factory):
     """The worked box reaches the plane's edge (and is clipped there): a fold in a corner."""
     nx, ny = 29, 23
@@ -273,24 +285,13 @@ def test_unfolding_a_fold_at_the_edge_matches_the_reference(rt, td_factory):
     b[..., 1] = ny - b[..., 1]
     td.map1.set(a)
     td.map2.set(b)
-    td.unfold(6)
-    for got, m, name in ((td.map1.get(), a, "map1"), (td.map2.get(), b, "map2")):
-        want = m
-        for _ in range(6):
-            want = ref.unfold_step(want, 0.05)
-        assert_close(got, want, atol=2e-5, name=f"six unfold steps, {name}")
+    _check_unfold_steps(td, a, b, 6)
 
 
 def test_unfolding_smooths_both_maps_each_around_its_own_folds(rt, td_factory):
     nx, ny = 29, 23
     td, a, b = _two_folded_maps(td_factory, nx, ny)
-    td.unfold(4)
-    for got, m, name in ((td.map1.get(), a, "map1"), (td.map2.get(), b, "map2")):
-        want = m
-        for _ in range(4):
-            want = ref.unfold_step(want, 0.05)
-        assert_close(got, want, atol=2e-5, name=f"four unfold steps, {name}")
-        assert not np.array_equal(got, m), f"{name}: a folded map must change"
+    _check_unfold_steps(td, a, b, 4)
 
 
 def test_fold_free_weights_unfold_until_no_column_folds(rt, td_factory):

@@ -62,25 +62,41 @@ class Curve:
 
 class _Sampler:
     """Bilinear samples of an image (ny, nx) at positions in cell units, outside reading
-    0: the image is padded with a ring of zeros once, so a sample needs 4 gathers and
-    no bounds tests (positions are clamped into the ring)."""
+    0: the image is padded with ``pad`` rings of zeros once, and each cell's four
+    bilinear coefficients are stored side by side, so a sample is one gather of a row
+    of 4 and no bounds tests for positions within ``pad - 1`` cells of the image
+    (further out, positions are clamped into the zero rings)."""
 
-    def __init__(self, image):
+    def __init__(self, image, pad=1):
         self.ny, self.nx = image.shape
-        self.w = self.nx + 2
-        self.flat = np.pad(np.asarray(image, np.float64), 1).ravel()
+        self.pad = int(max(pad, 1))
+        p = self.pad
+        f = np.zeros((self.ny + 2 * p, self.nx + 2 * p))
+        f[p:p + self.ny, p:p + self.nx] = image
+        self.w = f.shape[1] - 1
+        self.hi_x, self.hi_y = self.w - 1e-9, f.shape[0] - 1 - 1e-9
+        # per cell (f00, f10 - f00, f01, f11 - f01): lo = f00 + (f10 - f00) fx, hi alike
+        coef = np.empty((f.shape[0] - 1, self.w, 4))
+        coef[..., 0] = f[:-1, :-1]
+        np.subtract(f[:-1, 1:], f[:-1, :-1], out=coef[..., 1])
+        coef[..., 2] = f[1:, :-1]
+        np.subtract(f[1:, 1:], f[1:, :-1], out=coef[..., 3])
+        self.coef = coef.reshape(-1, 4)
+        self.shift = self.pad - 0.5
 
     def __call__(self, x, y):
-        # padded index, clamped into the zero ring (np.clip is slow on small arrays)
-        cx = np.minimum(np.maximum(np.asarray(x, np.float64) + 0.5, 0.0), self.nx + 1 - 1e-9)
-        cy = np.minimum(np.maximum(np.asarray(y, np.float64) + 0.5, 0.0), self.ny + 1 - 1e-9)
-        i, j = cx.astype(np.int64), cy.astype(np.int64)
-        fx, fy = cx - i, cy - j
-        o = j * self.w + i
-        f = self.flat
-        lo = f[o] + (f[o + 1] - f[o]) * fx
-        hi = f[o + self.w] + (f[o + self.w + 1] - f[o + self.w]) * fx
-        return lo + (hi - lo) * fy
+        cx = np.minimum(np.maximum(np.asarray(x, np.float64) + self.shift, 0.0), self.hi_x)
+        cy = np.minimum(np.maximum(np.asarray(y, np.float64) + self.shift, 0.0), self.hi_y)
+        return self.unclamped(cx, cy)
+
+    def unclamped(self, cx, cy):
+        """Samples at padded positions ``cx, cy`` (position + ``pad - 0.5``) known to
+        lie in ``[0, width)`` x ``[0, height)`` of the padded image."""
+        i, j = cx.astype(np.intp), cy.astype(np.intp)
+        fx = cx - i
+        k = self.coef[j * self.w + i]
+        lo = k[:, 0] + k[:, 1] * fx
+        return lo + (k[:, 2] + k[:, 3] * fx - lo) * (cy - j)
 
 
 def cross_section(image, centre, direction, offsets):
@@ -181,21 +197,27 @@ def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max
     max_length = 2.0 * np.hypot(nx, ny) if max_length is None else float(max_length)
     trail = np.empty((int(max_length / step) + 3, 2))    # the stations so far, for the self-approach test
     trail[0] = c
+    ztrail = np.empty(len(trail), np.complex128)     # the same as x + iy: one distance op
+    ztrail[0] = complex(c[0], c[1])
     back_gap = int(np.ceil(2.0 * half_width / step))
-    near2 = (0.5 * half_width) ** 2
+    near = 0.5 * half_width
     end = "ended"
     cos_max, sin_max = math.cos(max_turn), math.sin(max_turn)
-    sampler = _Sampler(img)
+    # every cross-section of the tracker lies within half_width of a point in the view
+    # plane: zero rings that wide make its samples need no clamping
+    sampler = _Sampler(img, pad=int(math.ceil(half_width)) + 2)
+    shift = sampler.shift
+    moments = np.stack([np.ones_like(offsets), offsets, offsets2], axis=1)
 
     def section(x, y, dx, dy):
         """(line density, mean offset, width) across direction (dx, dy) at (x, y): the
         per-step work in scalars and a few vector operations on the samples."""
-        vals = sampler(x - offsets * dy, y + offsets * dx)
-        m = float(vals.sum())
+        vals = sampler.unclamped((x + shift) - offsets * dy, (y + shift) + offsets * dx)
+        m, m1, m2 = (vals @ moments).tolist()
         if not m > 0:
             return 0.0, 0.0, 0.0
-        mu = float(vals @ offsets) / m
-        return 0.5 * m, mu, math.sqrt(max(float(vals @ offsets2) / m - mu * mu, 0.0))
+        mu = m1 / m
+        return 0.5 * m, mu, math.sqrt(max(m2 / m - mu * mu, 0.0))
 
     def inside(x, y):
         return 0.0 <= x <= nx and 0.0 <= y <= ny
@@ -228,11 +250,10 @@ def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max
             break
         # a curve that comes back to its own earlier part (a curling cap) ends there
         back = count - back_gap
-        if back > 0:
-            t = trail[:back]
-            if float(np.min((t[:, 0] - qx) ** 2 + (t[:, 1] - qy) ** 2)) < near2:
-                break
+        if back > 0 and float(np.abs(ztrail[:back] - complex(qx, qy)).min()) < near:
+            break
         trail[count] = (qx, qy)
+        ztrail[count] = complex(qx, qy)
         count += 1
         widths.append(w)
         masses.append(m)
