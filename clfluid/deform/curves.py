@@ -158,7 +158,7 @@ def _start_direction(image, start, radius):
 
 
 def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max_turn=0.12,
-          direction=None, max_length=None) -> Curve:
+          direction=None, max_length=None, device=None) -> Curve:
     """Follow the plume in a depth-integrated ``image`` (ny, nx) from ``start`` (x, y).
 
     Parameters
@@ -176,6 +176,8 @@ def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max
     direction : (dx, dy) or None: the initial direction (None: towards the smoke
         around the start)
     max_length : float or None, cells (None: twice the view plane's diagonal)
+    device : :class:`clfluid.deform.track.DeviceTracker` or None: follow the ridge in
+        ``kernels/track.cl`` (the same steps in double precision) instead of on the host
 
     Returns
     -------
@@ -192,10 +194,43 @@ def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max
         raise CentreLineError(f"start: ({c[0]:.3g}, {c[1]:.3g}) lies outside the view plane [0, {nx}] x [0, {ny}]")
     d = _start_direction(img, c, max(2.0 * step, 0.5 * half_width)) if direction is None \
         else np.asarray(direction, np.float64) / np.hypot(*direction)
-    offsets = np.arange(-half_width, half_width + 1e-9, 0.5)
-    offsets2 = offsets * offsets
     max_length = 2.0 * np.hypot(nx, ny) if max_length is None else float(max_length)
-    trail = np.empty((int(max_length / step) + 3, 2))    # the stations so far, for the self-approach test
+    follow = _follow if device is None else device.follow
+    pts, widths, masses, end, last = follow(img, c, d, half_width=float(half_width), threshold=float(threshold),
+                                            step=float(step), max_turn=float(max_turn), max_length=max_length)
+    count = len(pts)
+    if count < 3:
+        # a puff that has not risen yet (or no smoke at all): a stub along the last
+        # direction, so the deformation stays defined; the deformation of a stub by a
+        # stub is close to the identity
+        stub = c + step * np.arange(3)[:, None] * last
+        w = np.full(3, widths[0] if widths[0] > 0 else 1.0)
+        return Curve(stub, w, np.full(3, masses[0]), "ended", step, {"stub": True})
+    sm = np.stack([_smooth(pts[:, 0], smooth), _smooth(pts[:, 1], smooth)], axis=1)
+    sm[0] = pts[0]
+    stations = resample_stations(sm, step)
+
+    def per_station(values):
+        return np.interp(np.linspace(0.0, 1.0, len(stations)), np.linspace(0.0, 1.0, len(values)), values)
+
+    return Curve(stations, per_station(_smooth(np.asarray(widths), smooth)), per_station(np.asarray(masses)), end,
+                 step)
+
+
+def track_capacity(max_length, step):
+    """Stations a tracked curve can have at most (:func:`track`'s trail)."""
+    return int(max_length / step) + 3
+
+
+def _follow(img, c, d, *, half_width, threshold, step, max_turn, max_length):
+    """The steps of :func:`track` on the host: predict along the direction, take the
+    cross-section, turn towards its centre (at most ``max_turn``), until the smoke
+    thins out, the curve leaves the plane or comes back to its earlier part. Returns
+    ``(points (count, 2), widths, masses, end, last direction)``; the same steps run
+    in ``kernels/track.cl: track_curve``."""
+    ny, nx = img.shape
+    offsets = np.arange(-half_width, half_width + 1e-9, 0.5)
+    trail = np.empty((track_capacity(max_length, step), 2))    # the stations so far
     trail[0] = c
     ztrail = np.empty(len(trail), np.complex128)     # the same as x + iy: one distance op
     ztrail[0] = complex(c[0], c[1])
@@ -207,7 +242,7 @@ def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max
     # plane: zero rings that wide make its samples need no clamping
     sampler = _Sampler(img, pad=int(math.ceil(half_width)) + 2)
     shift = sampler.shift
-    moments = np.stack([np.ones_like(offsets), offsets, offsets2], axis=1)
+    moments = np.stack([np.ones_like(offsets), offsets, offsets * offsets], axis=1)
 
     def section(x, y, dx, dy):
         """(line density, mean offset, width) across direction (dx, dy) at (x, y): the
@@ -258,24 +293,7 @@ def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max
         widths.append(w)
         masses.append(m)
         px, py, dx, dy = qx, qy, vx, vy
-    d = np.array([dx, dy]) if count < 3 else d
-    pts = trail[:count]
-    if count < 3:
-        # a puff that has not risen yet (or no smoke at all): a stub along the start
-        # direction, so the deformation stays defined; the deformation of a stub by a
-        # stub is close to the identity
-        stub = c + step * np.arange(3)[:, None] * d
-        w = np.full(3, widths[0] if widths[0] > 0 else 1.0)
-        return Curve(stub, w, np.full(3, masses[0]), "ended", step, {"stub": True})
-    pts = np.array(pts)
-    sm = np.stack([_smooth(pts[:, 0], smooth), _smooth(pts[:, 1], smooth)], axis=1)
-    sm[0] = pts[0]
-    stations = resample_stations(sm, step)
-
-    def per_station(values):
-        return np.interp(np.linspace(0.0, 1.0, len(stations)), np.linspace(0.0, 1.0, len(values)), values)
-
-    return Curve(stations, per_station(_smooth(np.array(widths), smooth)), per_station(np.array(masses)), end, step)
+    return trail[:count].copy(), widths, masses, end, np.array([dx, dy]) if count < 3 else np.asarray(d)
 
 
 def resample_stations(points, step):

@@ -53,6 +53,11 @@ class _Tracking:
         self.step = cfg.centre_lines.step
         self.start = auto.start
         self.seq = seq
+        self.device = None      # a clfluid.deform.track.DeviceTracker: track on the device
+
+    def on_device(self, tracker):
+        """Track with ``tracker`` (:class:`~clfluid.deform.track.DeviceTracker`) from now on."""
+        self.device = tracker
 
     def start_at(self, index):
         if self.start is not None:
@@ -65,7 +70,7 @@ class _Tracking:
             j, i = np.unravel_index(int(np.argmax(image)), image.shape)
             start = np.array([i + 0.5, j + 0.5])
         return curves.track(image, start, half_width=self.half_width, threshold=self.threshold,
-                            step=self.step, smooth=self.smooth, max_turn=self.max_turn)
+                            step=self.step, smooth=self.smooth, max_turn=self.max_turn, device=self.device)
 
 
 class FixedLine(LineSource):

@@ -42,7 +42,7 @@ from clfluid.config.loader import ConfigError, to_dict
 from clfluid.deform import speed as speed_mod
 from clfluid.deform.centroids import FrameKernels
 from clfluid.deform.interpolate import Interpolator
-from clfluid.deform.line_sources import line_source
+from clfluid.deform.line_sources import TrackPerFrame, line_source
 from clfluid.deform.tube import MapWeights
 from clfluid.io.atomic import staged_folder
 from clfluid.io.frames import FrameError, frame_name, list_frames, read_frame
@@ -612,6 +612,13 @@ class TubeFrames:
             self.volume = (VolumeTubeDeform(loop.rt, loop.shape), DepthCurve(loop.rt))
         else:
             self.td = TubeDeform(loop.rt, loop.shape)
+        per_frame = [src for src in loop.sources if isinstance(src, TrackPerFrame)]
+        if per_frame:             # per-frame curve tracking on the device (kernels/track.cl) where it can
+            from clfluid.deform.track import device_tracker
+
+            tracker = device_tracker(loop.rt)
+            for src in per_frame:
+                src.tracking.on_device(tracker)
         self.curves = []          # per output frame: (curve first, curve second, in-between r)
         self.folds = FoldRecord()  # the fold masks left after unfolding
         self.unfold_steps = []    # per output frame: unfolding steps taken

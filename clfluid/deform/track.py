@@ -1,0 +1,86 @@
+"""Curve tracking on OpenCL (``kernels/track.cl``): the steps of
+:func:`clfluid.deform.curves.track` for one curve in one launch.
+
+The host's tracker spends its time in NumPy call overhead (a dozen calls on ~60
+samples per step); the kernel runs the same steps in double precision as a plain loop.
+:func:`clfluid.deform.curves.track` takes a :class:`DeviceTracker` as ``device`` and
+keeps everything else (start direction, smoothing, resampling) on the host.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+import pyopencl as cl
+
+from clfluid.cl import load_kernels
+from clfluid.deform.curves import track_capacity
+from clfluid.errors import ClfluidError
+
+
+log = logging.getLogger(__name__)
+
+
+class DeviceTrackerError(ClfluidError, RuntimeError):
+    """The OpenCL device cannot run the tracker (it lacks double precision)."""
+
+
+class DeviceTracker:
+    """``kernels/track.cl: track_curve`` with its reused buffers.
+
+    Parameters
+    ----------
+    rt : clfluid.cl.runtime.Runtime
+    """
+
+    def __init__(self, rt):
+        dev = rt.queue.device
+        if "cl_khr_fp64" not in dev.extensions:
+            raise DeviceTrackerError(f"device {dev.name!r}: curve tracking on the device needs cl_khr_fp64 "
+                                     "(double precision); track on the host instead")
+        self.rt = rt
+        self.k = load_kernels(rt.context, "track")
+        self._img = self._out = None
+
+    def _buffer(self, current, nbytes):
+        if current is None or current.size < nbytes:
+            current = cl.Buffer(self.rt.context, cl.mem_flags.READ_WRITE, nbytes)
+        return current
+
+    def follow(self, img, c, d, *, half_width, threshold, step, max_turn, max_length):
+        """The tracker's steps (see :func:`clfluid.deform.curves._follow`, same arguments
+        and returns) on the device; blocks until the curve is read back."""
+        img = np.ascontiguousarray(img, np.float64)
+        ny, nx = img.shape
+        cap = track_capacity(max_length, step)
+        q = self.rt.queue
+        self._img = self._buffer(self._img, img.nbytes)
+        self._out = self._buffer(self._out, 8 * (4 + 4 * cap))
+        cl.enqueue_copy(q, self._img, img, is_blocking=False)
+        n_off = len(np.arange(-half_width, half_width + 1e-9, 0.5))
+        self.k.track_curve(q, (1,), (1,), np.int32(nx), np.int32(ny), self._img, np.float64(c[0]), np.float64(c[1]),
+                           np.float64(d[0]), np.float64(d[1]), np.float64(half_width), np.int32(n_off),
+                           np.int32(math.ceil(half_width) + 2), np.float64(threshold), np.float64(step),
+                           np.float64(math.cos(max_turn)), np.float64(math.sin(max_turn)), np.float64(max_length),
+                           np.int32(cap), np.int32(math.ceil(2.0 * half_width / step)), np.float64(0.5 * half_width),
+                           self._out)
+        out = np.empty(4 + 4 * cap)
+        cl.enqueue_copy(q, out, self._out, is_blocking=True)
+        count = int(out[0])
+        pts = out[4:4 + 2 * count].reshape(count, 2).copy()
+        widths = out[4 + 2 * cap:4 + 2 * cap + count].tolist()
+        masses = out[4 + 3 * cap:4 + 3 * cap + count].tolist()
+        last = out[2:4].copy() if count < 3 else np.asarray(d, np.float64)
+        return pts, widths, masses, ("leaving" if out[1] else "ended"), last
+
+
+def device_tracker(rt):
+    """A :class:`DeviceTracker` on ``rt``'s device, or None (tracking stays on the host)
+    where the device lacks double precision."""
+    try:
+        return DeviceTracker(rt)
+    except DeviceTrackerError as exc:
+        log.info("%s", exc)
+        return None
