@@ -1,10 +1,12 @@
 """``clfluid bench deform``: the interpolation's cost per output frame, as printed figures.
 
 The default deformation (the tube, :func:`bench_tube_case`), per grid: tracking both
-inputs' centre curves in their depth-integrated images (host), matching them and
-building the frame's geometry (host), both maps (far-field MLS + ``tube_map_pair``), the
-|det J| weights with the fold check, the weighted warp+blend, and the same frame through
-the NumPy references in the same run.
+inputs' centre curves in their depth-integrated images (``kernels/track.cl``, as the
+interpolation does, and the host's steps for comparison), matching them and building
+the frame's geometry (host), both maps (far-field MLS + ``tube_map_pair``), the
+unfolding (``unfold_maps``, where a map folds) with the |det J| weights and the fold
+check, the weighted warp+blend, and the same frame through the NumPy references in the
+same run.
 
 The paper's deformation (MLS), for each grid and number of control points n: the two
 backward MLS maps (view plane, one ``mls_grid_pair`` launch),
@@ -102,6 +104,7 @@ def bench_tube_case(rt, shape, *, repeats=9, numpy_repeats=1, t=0.5) -> dict:
 
     from clfluid.deform import curves
     from clfluid.deform.centre_line import resample
+    from clfluid.deform.track import device_tracker
     from clfluid.deform.tube import TubeDeform, frame_geometry
     from clfluid.reference.tube import view_plane_frame
 
@@ -114,9 +117,11 @@ def bench_tube_case(rt, shape, *, repeats=9, numpy_repeats=1, t=0.5) -> dict:
     start = (0.3 * nx, 0.05 * ny)
     step = 2.0
 
-    def track():
-        return [curves.track(img, start, half_width=0.15 * side, step=step, max_turn=step / (0.125 * side))
-                for img in (i1, i2)]
+    tracker = device_tracker(rt)
+
+    def track(device=tracker):
+        return [curves.track(img, start, half_width=0.15 * side, step=step, max_turn=step / (0.125 * side),
+                             device=device) for img in (i1, i2)]
 
     def geometry():
         c1, c2 = track()
@@ -131,10 +136,11 @@ def bench_tube_case(rt, shape, *, repeats=9, numpy_repeats=1, t=0.5) -> dict:
     td.maps(geo.stations, geo.handles)
     res = {"grid": [nx, ny, nz], "stations": int(geo.stations.shape[0]),
            "curves_ms": _median_ms(rt, track, repeats),
+           "curves_host_ms": _median_ms(rt, lambda: track(None), repeats),
            "geometry_ms": _median_ms(rt, geometry, repeats),
            "maps_ms": _median_ms(rt, lambda: td.maps(geo.stations, geo.handles), repeats),
            "weights_ms": _median_ms(rt, lambda: td.fold_free_weights(t), repeats)}
-    w1, w2, _, _ = td.fold_free_weights(t)
+    w1, w2, _, res["unfold_steps"] = td.fold_free_weights(t)
     res["warp_blend_ms"] = _median_ms(rt, lambda: td.warper.warp_blend_weighted(
         d1, td.map1, w1, d2, td.map2, w2, out=out), repeats)
     res["frame_ms"] = res["geometry_ms"] + res["maps_ms"] + res["weights_ms"] + res["warp_blend_ms"]
@@ -151,18 +157,21 @@ def bench_tube_case(rt, shape, *, repeats=9, numpy_repeats=1, t=0.5) -> dict:
 
 
 def _print_tube(rows):
-    head = (f"{'grid (nx,ny,nz)':>16} {'stations':>8} {'curves':>7} {'geometry':>8} {'maps':>7} {'weights':>7} "
-            f"{'warp+blend':>10} {'ms/frame':>9} {'180 fr (s)':>10} {'NumPy ms':>9} {'ratio':>6}")
+    head = (f"{'grid (nx,ny,nz)':>16} {'stations':>8} {'curves':>7} {'(host)':>7} {'geometry':>8} {'maps':>7} "
+            f"{'weights':>7} {'unfold':>6} {'warp+blend':>10} {'ms/frame':>9} {'180 fr (s)':>10} {'NumPy ms':>9} "
+            f"{'ratio':>6}")
     print(head)
     print("-" * len(head))
     for r in rows:
-        print(f"{str(tuple(r['grid'])):>16} {r['stations']:8d} {r['curves_ms']:7.2f} {r['geometry_ms']:8.2f} "
-              f"{r['maps_ms']:7.2f} {r['weights_ms']:7.2f} {r['warp_blend_ms']:10.2f} {r['frame_ms']:9.2f} "
+        print(f"{str(tuple(r['grid'])):>16} {r['stations']:8d} {r['curves_ms']:7.2f} {r['curves_host_ms']:7.2f} "
+              f"{r['geometry_ms']:8.2f} {r['maps_ms']:7.2f} {r['weights_ms']:7.2f} {r['unfold_steps']:6d} "
+              f"{r['warp_blend_ms']:10.2f} {r['frame_ms']:9.2f} "
               f"{r['projected_180_frames_s']:10.2f} {r['numpy_frame_ms']:9.0f} {r['speedup']:6.0f}")
-    print("\ntube (the default): curves = tracking both inputs' curves (host, inside geometry); geometry = "
-          "curves + matching + stations and far-field handles (host); maps = far-field MLS + tube_map_pair; "
-          "weights = |det J| and the fold check (read back); ms/frame = geometry + maps + weights + warp+blend; "
-          "NumPy = geometry + the frame through clfluid.reference.tube, same run.\n")
+    print("\ntube (the default): curves = tracking both inputs' curves (kernels/track.cl, as the interpolation "
+          "does; inside geometry), (host) = the same on the host; geometry = curves + matching + stations and "
+          "far-field handles; maps = far-field MLS + tube_map_pair; weights = unfolding where a map folds "
+          "(unfold = its steps) + |det J| and the fold check (read back); ms/frame = geometry + maps + weights + "
+          "warp+blend; NumPy = geometry + the frame through clfluid.reference.tube, same run.\n")
 
 
 def main(args) -> int:

@@ -61,6 +61,8 @@ def unit_tangents(curve):
     d[1:-1] = c[2:] - c[:-2]
     d[0], d[-1] = c[1] - c[0], c[-1] - c[-2]
     n = np.hypot(d[:, 0], d[:, 1])
+    if n.all():
+        return d / n[:, None]
     good = np.flatnonzero(n > 0)
     if good.size == 0:
         raise ValueError("curve: every station coincides; expected a curve of non-zero length")
@@ -71,7 +73,7 @@ def unit_tangents(curve):
     return t[fill]
 
 
-def pack_stations(r, p, q, *, scale_p=None, scale_q=None, inner=None, outer=None):
+def pack_stations(r, p, q, *, scale_p=None, scale_q=None, inner=None, outer=None, tangents=None):
     """One frame's stations as the (m, 16) float32 rows ``kernels/tube.cl`` reads.
 
     Parameters
@@ -80,6 +82,7 @@ def pack_stations(r, p, q, *, scale_p=None, scale_q=None, inner=None, outer=None
         the same stations (m >= 2)
     scale_p, scale_q : (m,) or None: each input's width over the in-between's (1)
     inner, outer : (m,) or None, cells: far-field fall-off (None: no fall-off)
+    tangents : three (m, 2) arrays or None: :func:`unit_tangents` of r, p, q, if known
     """
     r, p, q = (np.asarray(a, np.float64) for a in (r, p, q))
     for name, a in (("r", r), ("p", p), ("q", q)):
@@ -102,7 +105,7 @@ def pack_stations(r, p, q, *, scale_p=None, scale_q=None, inner=None, outer=None
     far = inner is None or outer is None
     st = np.empty((m, STRIDE), np.float64)
     st[:, 0:2], st[:, 2:4], st[:, 4:6] = r, p, q
-    st[:, 6:8], st[:, 8:10], st[:, 10:12] = unit_tangents(r), unit_tangents(p), unit_tangents(q)
+    st[:, 6:8], st[:, 8:10], st[:, 10:12] = tangents or (unit_tangents(r), unit_tangents(p), unit_tangents(q))
     st[:, 12] = per_station("scale_p", scale_p, 1.0)
     st[:, 13] = per_station("scale_q", scale_q, 1.0)
     st[:, 14] = np.inf if far else per_station("inner", inner, 0.0)
@@ -110,22 +113,23 @@ def pack_stations(r, p, q, *, scale_p=None, scale_q=None, inner=None, outer=None
     return st.astype(np.float32)
 
 
-def _normals(curve):
-    t = unit_tangents(curve)
+def _normal(t):
     return np.stack([-t[:, 1], t[:, 0]], axis=1)
 
 
-def far_handles(r, p, q, width, scale_p, scale_q, *, every=FAR_EVERY, offset=FAR_OFFSET):
+def far_handles(r, p, q, width, scale_p, scale_q, *, every=FAR_EVERY, offset=FAR_OFFSET, tangents=None):
     """The far field's MLS handles ``[H; G1; G2]`` (3n, 2) float32: every ``every``-th
     station of ``r`` and two points ``offset`` widths either side of it, and where the
     tube rule sends them on ``p`` and on ``q`` (their stations, the normals rotated with
     the tangents, the distances scaled). The rigid MLS map of these handles agrees with
     the tube rule near the curve and is smooth everywhere, so the blend from one to the
-    other over the fall-off zone does not tear the smoke."""
+    other over the fall-off zone does not tear the smoke. ``tangents``: the
+    :func:`unit_tangents` of r, p, q, if known."""
     m = len(r)
     sel = np.unique(np.r_[np.arange(0, m, every), m - 1])
     off = (offset * np.maximum(np.asarray(width, np.float64), 1.0))[sel, None]
-    nr, n1, n2 = _normals(r)[sel], _normals(p)[sel], _normals(q)[sel]
+    tr, tp, tq = tangents or (unit_tangents(r), unit_tangents(p), unit_tangents(q))
+    nr, n1, n2 = _normal(tr[sel]), _normal(tp[sel]), _normal(tq[sel])
     s1 = np.broadcast_to(np.asarray(scale_p, np.float64), (m,))[sel, None]
     s2 = np.broadcast_to(np.asarray(scale_q, np.float64), (m,))[sel, None]
     rs, ps, qs = np.asarray(r)[sel], np.asarray(p)[sel], np.asarray(q)[sel]
@@ -192,8 +196,9 @@ def frame_geometry(p, q, w1, w2, t, *, width=True, falloff=(3.0, 6.0), stretch=0
     else:
         sp = sq = np.ones(len(r))
     inner, outer = falloff[0] * base, falloff[1] * base
-    st = pack_stations(r, p, q, scale_p=sp, scale_q=sq, inner=inner, outer=outer)
-    return TubeFrame(r, p, q, wr, st, far_handles(r, p, q, wr, sp, sq))
+    tangents = (unit_tangents(r), unit_tangents(p), unit_tangents(q))
+    st = pack_stations(r, p, q, scale_p=sp, scale_q=sq, inner=inner, outer=outer, tangents=tangents)
+    return TubeFrame(r, p, q, wr, st, far_handles(r, p, q, wr, sp, sq, tangents=tangents))
 
 
 class MapWeights:
