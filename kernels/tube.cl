@@ -239,6 +239,10 @@ void unfold_maps(const int nx, const int ny, __global float *map1, __global floa
     const float s = 1.0f - t;
     __local int lbox[8];        /* per map: i0, i1, j0, j1 of its cells <= min_det */
     __local int lfold;
+    /* the cells each map's scan covers: the whole plane first; after a chunk only the
+     * box it worked grown by 2 chunk + 1 (further out no determinant changed, so no
+     * cell there folds or is <= min_det); nothing for a map the chunk left alone */
+    int sr[8] = {0, nx - 1, 0, ny - 1, 0, nx - 1, 0, ny - 1};
     int steps = 0, go;
     do {
         barrier(CLK_LOCAL_MEM_FENCE | CLK_GLOBAL_MEM_FENCE);
@@ -252,22 +256,24 @@ void unfold_maps(const int nx, const int ny, __global float *map1, __global floa
             lfold = 0;
         }
         barrier(CLK_LOCAL_MEM_FENCE);
-        int bx[8] = {nx, -1, ny, -1, nx, -1, ny, -1};
         int fold = 0;
-        for (int c = lid; c < n; c += UNFOLD_WG) {
-            const int i = c % nx, j = c / nx;
-            const float d1 = map_det(map1, i, j, nx, ny), d2 = map_det(map2, i, j, nx, ny);
-            fold |= (d1 <= 0.0f && s > 0.0f) || (d2 <= 0.0f && t > 0.0f);
-            if (d1 <= min_det) {
-                bx[0] = min(bx[0], i); bx[1] = max(bx[1], i); bx[2] = min(bx[2], j); bx[3] = max(bx[3], j);
+        for (int mi = 0; mi < 2; ++mi) {
+            __global const float *map = mi ? map2 : map1;
+            const float weight = mi ? t : s;
+            const int sw = sr[4 * mi + 1] - sr[4 * mi] + 1, sh = sr[4 * mi + 3] - sr[4 * mi + 2] + 1;
+            int bx[4] = {nx, -1, ny, -1};
+            for (int c = lid; c < (sw > 0 && sh > 0 ? sw * sh : 0); c += UNFOLD_WG) {
+                const int i = sr[4 * mi] + c % sw, j = sr[4 * mi + 2] + c / sw;
+                const float d = map_det(map, i, j, nx, ny);
+                fold |= d <= 0.0f && weight > 0.0f;
+                if (d <= min_det) {
+                    bx[0] = min(bx[0], i); bx[1] = max(bx[1], i); bx[2] = min(bx[2], j); bx[3] = max(bx[3], j);
+                }
             }
-            if (d2 <= min_det) {
-                bx[4] = min(bx[4], i); bx[5] = max(bx[5], i); bx[6] = min(bx[6], j); bx[7] = max(bx[7], j);
-            }
-        }
-        for (int a = 0; a < 8; a += 2) {
-            atomic_min(&lbox[a], bx[a]);
-            atomic_max(&lbox[a + 1], bx[a + 1]);
+            atomic_min(&lbox[4 * mi], bx[0]);
+            atomic_max(&lbox[4 * mi + 1], bx[1]);
+            atomic_min(&lbox[4 * mi + 2], bx[2]);
+            atomic_max(&lbox[4 * mi + 3], bx[3]);
         }
         if (fold)
             atomic_or(&lfold, 1);
@@ -280,6 +286,10 @@ void unfold_maps(const int nx, const int ny, __global float *map1, __global floa
             const int active = go && b0.i1 >= b0.i0;
             __global float *a = mi ? map2 : map1, *b = mi ? tmp2 : tmp1;
             const box_t cb = grow_box(b0, 2 * chunk + 1, nx, ny);
+            sr[4 * mi] = active ? cb.i0 : 0;
+            sr[4 * mi + 1] = active ? cb.i1 : -1;
+            sr[4 * mi + 2] = cb.j0;
+            sr[4 * mi + 3] = cb.j1;
             const int cw = cb.i1 - cb.i0 + 1;
             for (int c = lid; c < (active ? cw * (cb.j1 - cb.j0 + 1) : 0); c += UNFOLD_WG) {
                 const int o = 2 * (cb.i0 + c % cw + nx * (cb.j0 + c / cw));
