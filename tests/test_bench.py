@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from tests.test_interpolate_cli import two_plumes  # noqa: F401 (a fixture)
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -54,3 +56,18 @@ def test_bench_deform_volume_prints_ms_per_frame_and_the_numpy_ratio(tmp_path):
     for c in cases:
         assert c["frame_ms"] > 0 and c["numpy_frame_ms"] > 0 and c["speedup"] > 0
     assert cases[0]["frame_rel_l1"] < 1e-4          # lattice 1 is the exact map
+
+
+def test_bench_deform_times_an_interpolation_end_to_end(tmp_path, two_plumes):
+    out = tmp_path / "end_to_end.json"
+    res = subprocess.run([sys.executable, "-m", "clfluid", "bench", "deform", "--interpolation",
+                          "experiments/interpolations/wind_smoke.yaml", "--set", f"inputs.first={two_plumes / 'calm'}",
+                          "--set", f"inputs.second={two_plumes / 'windy'}", "--set", "t.kind=constant",
+                          "--set", "t.value=0.5", "--repeats", "2", "--json", str(out)],
+                         cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    assert "ms per output frame, median of 2 runs" in res.stdout
+    rec = json.loads(out.read_text())["interpolation"]
+    assert rec["method"] == "tube" and rec["frames"] == 24 and len(rec["compute_ms_per_frame"]) == 2
+    assert min(rec["compute_ms_per_frame"]) > 0 and rec["median_ms"] >= min(rec["compute_ms_per_frame"])
+    assert rec["max_fold_fraction"] == 0.0        # the default deformation leaves no folded smoke

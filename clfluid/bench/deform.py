@@ -15,6 +15,11 @@ as medians over repeats; the projected compute time of a 180-frame interpolation
 the same computation through the NumPy/SciPy references (vectorised MLS, SciPy
 ``map_coordinates`` per slice) timed in the same run. File I/O is not included here
 (``clfluid interpolate`` reports it separately in run.json).
+
+End to end (``--interpolation CONFIG``, :func:`bench_interpolation`): the whole
+interpolation of a config, as a user runs it, with its file I/O done in the frame loop
+(``--no-io-threads``), so that run.json's ``compute_ms_per_frame`` is the computation
+alone; repeated into temporary folders, the median and the range printed.
 """
 
 from __future__ import annotations
@@ -156,6 +161,59 @@ def bench_tube_case(rt, shape, *, repeats=9, numpy_repeats=1, t=0.5) -> dict:
     return res
 
 
+def add_arguments(parser):
+    """``--interpolation`` and ``--set`` for ``clfluid bench deform``'s parser."""
+    parser.add_argument("--interpolation", metavar="CONFIG", default=None,
+                        help="time this interpolation config end to end instead (file I/O in the loop, left out; "
+                             "--repeats runs, default 9)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="with --interpolation: override a config value, as for clfluid interpolate")
+
+
+def bench_interpolation(rt, config, overrides=(), *, repeats=3) -> dict:
+    """Run the interpolation ``config`` (with ``overrides``) ``repeats`` times into
+    temporary folders without I/O threads, after one warm-up; returns run.json's
+    ``compute_ms_per_frame`` of each run, their median and the diagnostics of the last."""
+    import tempfile
+    from pathlib import Path
+
+    from clfluid.config.interpolation import load_interpolation_config
+    from clfluid.deform.runner import run_interpolation
+    from clfluid.experiment.runner import warm_up_interpolation
+
+    cfg = load_interpolation_config(config, overrides)
+    warm_up_interpolation(cfg, rt, src=config)
+    runs = []
+    with tempfile.TemporaryDirectory(prefix="clfluid-bench-") as tmp:
+        for i in range(repeats):
+            rec = run_interpolation(cfg, Path(tmp) / f"run{i}", rt, src=config, progress=False, io_threads=False)
+            runs.append(rec)
+    ms = [r["timings"]["compute_ms_per_frame"] for r in runs]
+    diag = runs[-1]["diagnostics"]
+    steps = diag.get("unfold_steps", [])
+    return {"config": str(config), "overrides": list(overrides), "frames": runs[-1]["frames"]["count"],
+            "method": cfg.deformation.method, "compute_ms_per_frame": ms, "median_ms": statistics.median(ms),
+            "max_fold_fraction": diag.get("max_fold_fraction"),
+            "frames_unfolded": sum(1 for s in steps if s), "unfold_steps": sum(steps)}
+
+
+def main_interpolation(args) -> int:
+    from clfluid.cl import get_runtime
+
+    rt = get_runtime(args.device)
+    res = bench_interpolation(rt, args.interpolation, args.overrides, repeats=max(1, args.repeats))
+    ms = res["compute_ms_per_frame"]
+    print(f"device: {rt.describe()['device']} ({rt.describe()['platform_version']})")
+    print(f"{res['config']} ({res['method']}, {res['frames']} frames): compute {res['median_ms']:.2f} ms per output "
+          f"frame, median of {len(ms)} runs (range {min(ms):.2f}-{max(ms):.2f}); file I/O in the loop, left out; "
+          f"{res['frames_unfolded']} frames unfolded ({res['unfold_steps']} steps), max fold fraction "
+          f"{res['max_fold_fraction']}")
+    if args.json:
+        from clfluid.io.run_folder import write_json
+        write_json(args.json, {"interpolation": res, "device": rt.describe()})
+    return 0
+
+
 def _print_tube(rows):
     head = (f"{'grid (nx,ny,nz)':>16} {'stations':>8} {'curves':>7} {'(host)':>7} {'geometry':>8} {'maps':>7} "
             f"{'weights':>7} {'unfold':>6} {'warp+blend':>10} {'ms/frame':>9} {'180 fr (s)':>10} {'NumPy ms':>9} "
@@ -180,6 +238,8 @@ def main(args) -> int:
     if getattr(args, "space", "view") == "volume":
         from clfluid.bench.deform_volume import main_volume
         return main_volume(args)
+    if getattr(args, "interpolation", None):
+        return main_interpolation(args)
 
     rt = get_runtime(args.device)
     grids = GRIDS

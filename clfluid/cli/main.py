@@ -73,9 +73,11 @@ def _add_bench_parsers(sub):
     d.add_argument("--points", type=int, action="append", default=None, metavar="N",
                    help="control points per line, repeatable (default: 32, 64 and 128)")
     d.add_argument("--repeats", type=int, default=9, help="timed repeats per case (default 9)")
+    from clfluid.bench.deform import add_arguments as end_to_end_arguments
     from clfluid.bench.deform_volume import add_arguments as volume_arguments
 
     volume_arguments(d)
+    end_to_end_arguments(d)
 
     r = bsub.add_parser("render", help="the renderer per image (light and view pass), against NumPy",
                         description="Time the light pass and the view pass of one image of a procedural plume, "
