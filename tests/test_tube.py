@@ -323,3 +323,19 @@ def test_a_frame_matches_the_numpy_frame_unfolding_included(rt, td_factory):
     assert td.unfold_steps > 0, "the test geometry should need unfolding"
     assert not fold.any() and not td.fold_host.any()
     assert np.abs(got - want).sum() / want.sum() < 1e-3
+
+
+def test_a_frame_without_waiting_reads_its_folds_back_behind_the_warp(rt, td_factory):
+    nx, ny, nz = 40, 48, 3
+    td = td_factory((nz, ny, nx))
+    p, q = _curve(nx, ny, 0.0), _curve(nx, ny, 35.0)
+    d1, d2 = _dev(rt, _plume(nx, ny, nz, p, 2.0)), _dev(rt, _plume(nx, ny, nz, q, 2.0))
+    w = np.full(len(p), 2.0)
+    g = frame_geometry(p, q, w, w, 0.5, falloff=(1.0, 1.5))     # folds: the steps are not 0
+    want = td.frame(d1, d2, g, 0.5).get()
+    want_steps, want_fold = td.unfold_steps, td.fold_host.copy()
+    got = td.frame(d1, d2, g, 0.5, wait=False)
+    td.fold_event.wait()
+    assert want_steps > 0 and int(td.unfold_steps) == want_steps
+    assert np.array_equal(td.fold_host, want_fold)
+    assert np.array_equal(got.get(), want)

@@ -647,8 +647,9 @@ class TubeFrames:
         if self.volume is not None:
             self._deform_volume(fields, geo, t, stretch)
             return
-        self.td.frame(fields[0], fields[1], geo, t, conserve_mass=cfg.deformation.conserve_mass, out=loop.result)
-        self.folds.add(self.td.fold_host)
+        self.td.frame(fields[0], fields[1], geo, t, conserve_mass=cfg.deformation.conserve_mass, out=loop.result,
+                      wait=False)     # the fold flags and steps come back behind the warp
+        self.folds.add(self.td.fold_host, self.td.fold_event)
         self.unfold_steps.append(self.td.unfold_steps)
 
     def _deform_volume(self, fields, geo, t, stretch):
@@ -684,7 +685,7 @@ class TubeFrames:
         if self.depth_curves:
             rec["curves_3d"] = [{"first": np.round(a, 4).tolist(), "second": np.round(b, 4).tolist(),
                                  "intermediate": np.round(c, 4).tolist()} for a, b, c in self.depth_curves]
-        return rec, {**self.folds.record(), "unfold_steps": self.unfold_steps}
+        return rec, {**self.folds.record(), "unfold_steps": [int(s) for s in self.unfold_steps]}
 
 
 def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, src1, src2,

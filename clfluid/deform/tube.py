@@ -258,6 +258,7 @@ class TubeDeform:
             cl.kernel_work_group_info.COMPILE_WORK_GROUP_SIZE, rt.queue.device)[0]
         self._stations = None
         self._pending = None
+        self._steps_event = None
 
     def _upload(self, st):
         """Stations to a reused device buffer without blocking (the previous upload is
@@ -321,27 +322,42 @@ class TubeDeform:
             self._unfold(0.5, steps, steps, False, min_det)
         return self.map1, self.map2
 
+    def _fold_free_weights(self, t, conserve_mass, max_steps):
+        """Enqueue the unfolding and the weights; returns ``(w1, w2)`` on the device."""
+        t = check_fraction("t", t)
+        self._unfold(t, UNFOLD_CHUNK, max_steps, True, UNFOLD_MIN_DET)
+        w1, w2, _ = self.weights(self.map1, self.map2, t, conserve_mass=conserve_mass)
+        return w1, w2
+
+    def _read_folds(self, blocking):
+        """The fold flags (ny, nx) uint8 and the unfolding steps (a 0-d int32 array) into
+        new host arrays; returns ``(fold, steps, event)``, both filled once ``event``
+        is complete (at once when ``blocking``)."""
+        fold = np.empty(self._weights.fold.shape, np.uint8)
+        steps = np.empty((), np.int32)
+        q = self.rt.queue
+        self._steps_event = cl.enqueue_copy(q, steps, self._steps.data, is_blocking=False)
+        event = cl.enqueue_copy(q, fold, self._weights.fold.data, is_blocking=blocking)
+        return fold, steps, event
+
     def fold_free_weights(self, t, *, conserve_mass=True, max_steps=UNFOLD_MAX_STEPS):
         """:meth:`weights` of the current maps, unfolding them first where they fold
         (chunks of :data:`UNFOLD_CHUNK` steps while a map of non-zero weight folds, at
         most ``max_steps``; all of it in one launch, ``kernels/tube.cl: unfold_maps``).
         Waits for the maps. Returns ``(w1, w2, fold mask on the host, steps taken)``."""
-        t = check_fraction("t", t)
-        self._unfold(t, UNFOLD_CHUNK, max_steps, True, UNFOLD_MIN_DET)
-        w1, w2, fold_d = self.weights(self.map1, self.map2, t, conserve_mass=conserve_mass)
-        fold = np.empty(fold_d.shape, np.uint8)
-        steps = np.empty(1, np.int32)
-        cl.enqueue_copy(self.rt.queue, fold, fold_d.data, is_blocking=False)
-        cl.enqueue_copy(self.rt.queue, steps, self._steps.data, is_blocking=True)
-        return w1, w2, fold, int(steps[0])
+        w1, w2 = self._fold_free_weights(t, conserve_mass, max_steps)
+        fold, steps, _ = self._read_folds(True)
+        return w1, w2, fold, int(steps)
 
-    def frame(self, d1, d2, geometry: TubeFrame, t, *, conserve_mass=True, out=None):
+    def frame(self, d1, d2, geometry: TubeFrame, t, *, conserve_mass=True, out=None, wait=True):
         """The in-between density ``w1 D1(phi1) + w2 D2(phi2)`` (device, (nz, ny, nx))
         for one frame's ``geometry`` (:func:`frame_geometry` at the same ``t``), its maps
         unfolded where they fold (:meth:`fold_free_weights`).
 
         The frame's fold flags stay in :attr:`fold_host` (what is left after unfolding)
-        and the unfolding steps in :attr:`unfold_steps` until the next call."""
+        and the unfolding steps in :attr:`unfold_steps` (an int; with ``wait=False`` a
+        0-d int32 array) until the next call. ``wait=False`` waits for nothing: both are
+        read back behind the warp and filled once :attr:`fold_event` is complete."""
         check_field("d1", d1, self.shape)
         check_field("d2", d2, self.shape)
         if out is None:
@@ -349,8 +365,11 @@ class TubeDeform:
         check_field("out", out, self.shape)
         check_distinct({"out": out}, {"d1": d1, "d2": d2})
         map1, map2 = self.maps(geometry.stations, geometry.handles)
-        w1, w2, self.fold_host, self.unfold_steps = self.fold_free_weights(t, conserve_mass=conserve_mass)
-        return self.warper.warp_blend_weighted(d1, map1, w1, d2, map2, w2, out=out)
+        w1, w2 = self._fold_free_weights(t, conserve_mass, UNFOLD_MAX_STEPS)
+        self.warper.warp_blend_weighted(d1, map1, w1, d2, map2, w2, out=out)
+        self.fold_host, steps, self.fold_event = self._read_folds(wait)
+        self.unfold_steps = int(steps) if wait else steps
+        return out
 
 
 def fold_fraction(volume, fold_columns, *, smoke_fraction=SMOKE_FRACTION):
