@@ -16,8 +16,9 @@
  * cross-section run in another order.
  *
  * Output `out` (doubles): [0] count, [1] 1 if leaving, [2, 4) the last direction,
- * then count stations (x, y) at [4, 4 + 2 cap), the widths at [4 + 2 cap, 4 + 3 cap)
- * and the line densities at [4 + 3 cap, 4 + 4 cap), cap = the trail's capacity. */
+ * [4, 6) the start direction, then count stations (x, y) at [6, 6 + 2 cap), the widths
+ * at [6 + 2 cap, 6 + 3 cap) and the line densities at [6 + 3 cap, 6 + 4 cap), cap =
+ * the trail's capacity. */
 
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 #pragma OPENCL FP_CONTRACT OFF
@@ -64,22 +65,51 @@ INLINE section_t cross_section(__global const double *img, const int nx, const i
     return s;
 }
 
+/* The unit vector from (sx, sy) towards the density-weighted centre of the smoke at
+ * cell centres between radius and 2 radius from it; straight up without smoke there
+ * (host twin: curves._start_direction). */
+INLINE double2 start_direction(__global const double *img, const int nx, const int ny, const double sx,
+                               const double sy, const double radius)
+{
+    const int r2 = (int)ceil(2.0 * radius) + 1;
+    const int j0 = max((int)sy - r2, 0), j1 = min((int)sy + r2 + 1, ny);
+    const int i0 = max((int)sx - r2, 0), i1 = min((int)sx + r2 + 1, nx);
+    double total = 0.0, mx = 0.0, my = 0.0;
+    for (int j = j0; j < j1; ++j)
+        for (int i = i0; i < i1; ++i) {
+            const double x = (double)i + 0.5, y = (double)j + 0.5;
+            const double d = hypot(x - sx, y - sy);
+            const double w = (d >= radius && d <= 2.0 * radius) ? img[i + nx * j] : 0.0;
+            total += w;
+            mx += w * x;
+            my += w * y;
+        }
+    if (!(total > 0.0))
+        return (double2)(0.0, 1.0);
+    const double vx = mx / total - sx, vy = my / total - sy;
+    const double n = hypot(vx, vy);
+    return n > 0.0 ? (double2)(vx / n, vy / n) : (double2)(0.0, 1.0);
+}
+
 INLINE int inside(const double x, const double y, const int nx, const int ny)
 {
     return 0.0 <= x && x <= (double)nx && 0.0 <= y && y <= (double)ny;
 }
 
-/* One curve; NDRange (1). (sx, sy) the source, (dx0, dy0) the unit start direction. */
+/* One curve; NDRange (1). (sx, sy) the source, (dx0, dy0) the unit start direction, or
+ * with start_radius > 0 the direction towards the smoke around the source. */
 __kernel void track_curve(const int nx, const int ny, __global const double *img, const double sx,
-                          const double sy, const double dx0, const double dy0, const double half_width,
+                          const double sy, const double dx0, const double dy0, const double start_radius,
+                          const double half_width,
                           const int n_off, const int pad, const double threshold, const double step,
                           const double cos_max, const double sin_max, const double max_length, const int cap,
                           const int back_gap, const double near, __global double *out)
 {
     if (get_global_id(0) != 0)
         return;
-    __global double *trail = out + 4, *widths = out + 4 + 2 * cap, *masses = out + 4 + 3 * cap;
-    double px = sx, py = sy, dx = dx0, dy = dy0;
+    __global double *trail = out + 6, *widths = out + 6 + 2 * cap, *masses = out + 6 + 3 * cap;
+    const double2 d0 = start_radius > 0.0 ? start_direction(img, nx, ny, sx, sy, start_radius) : (double2)(dx0, dy0);
+    double px = sx, py = sy, dx = d0.x, dy = d0.y;
     trail[0] = px;
     trail[1] = py;
     const section_t s0 = cross_section(img, nx, ny, pad, half_width, n_off, px, py, dx, dy);
@@ -132,4 +162,6 @@ __kernel void track_curve(const int nx, const int ny, __global const double *img
     out[1] = (double)leaving;
     out[2] = dx;
     out[3] = dy;
+    out[4] = d0.x;
+    out[5] = d0.y;
 }

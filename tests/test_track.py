@@ -24,10 +24,11 @@ def _cases():
         "curl": (ridge_image(curl, (70, 61), 1.5), curl[0], dict(half_width=6.0, max_turn=0.3, step=1.0)),
         "leaving": (ridge_image(edge, (60, 50), 1.5), edge[0], dict(half_width=8.0, step=2.0, threshold=0.1)),
         "empty": (np.zeros((20, 23)), (10.0, 5.0), dict(half_width=4.0)),
+        "given direction": (ridge_image(edge, (60, 50), 1.5), edge[0], dict(half_width=8.0, direction=(1.0, 0.2))),
     }
 
 
-@pytest.mark.parametrize("case", ["bent", "curl", "leaving", "empty"])
+@pytest.mark.parametrize("case", ["bent", "curl", "leaving", "empty", "given direction"])
 def test_device_tracking_matches_the_host_steps(tracker, case):
     img, start, kw = _cases()[case]
     host = cv.track(img, start, **kw)

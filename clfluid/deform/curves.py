@@ -192,12 +192,15 @@ def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max
     c = np.asarray(start, np.float64)
     if not _inside(c, nx, ny):
         raise CentreLineError(f"start: ({c[0]:.3g}, {c[1]:.3g}) lies outside the view plane [0, {nx}] x [0, {ny}]")
-    d = _start_direction(img, c, max(2.0 * step, 0.5 * half_width)) if direction is None \
-        else np.asarray(direction, np.float64) / np.hypot(*direction)
+    radius = max(2.0 * step, 0.5 * half_width)
+    d = None if direction is None else np.asarray(direction, np.float64) / np.hypot(*direction)
     max_length = 2.0 * np.hypot(nx, ny) if max_length is None else float(max_length)
-    follow = _follow if device is None else device.follow
-    pts, widths, masses, end, last = follow(img, c, d, half_width=float(half_width), threshold=float(threshold),
-                                            step=float(step), max_turn=float(max_turn), max_length=max_length)
+    kw = dict(half_width=float(half_width), threshold=float(threshold), step=float(step), max_turn=float(max_turn),
+              max_length=max_length)
+    if device is not None:      # the start direction too, where it is not given
+        pts, widths, masses, end, last = device.follow(img, c, d, start_radius=radius if d is None else 0.0, **kw)
+    else:
+        pts, widths, masses, end, last = _follow(img, c, _start_direction(img, c, radius) if d is None else d, **kw)
     count = len(pts)
     if count < 3:
         # a puff that has not risen yet (or no smoke at all): a stub along the last

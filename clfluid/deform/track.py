@@ -22,6 +22,9 @@ from clfluid.errors import ClfluidError
 
 log = logging.getLogger(__name__)
 
+#: doubles before the stations in track_curve's output (count, leaving, last and start direction)
+HEADER = 6
+
 
 class DeviceTrackerError(ClfluidError, RuntimeError):
     """The OpenCL device cannot run the tracker (it lacks double precision)."""
@@ -49,30 +52,34 @@ class DeviceTracker:
             current = cl.Buffer(self.rt.context, cl.mem_flags.READ_WRITE, nbytes)
         return current
 
-    def follow(self, img, c, d, *, half_width, threshold, step, max_turn, max_length):
+    def follow(self, img, c, d, *, half_width, threshold, step, max_turn, max_length, start_radius=0.0):
         """The tracker's steps (see :func:`clfluid.deform.curves._follow`, same arguments
-        and returns) on the device; blocks until the curve is read back."""
+        and returns) on the device; blocks until the curve is read back. With
+        ``start_radius`` > 0, ``d`` is ignored and the start direction found on the
+        device (:func:`clfluid.deform.curves._start_direction` of that radius)."""
         img = np.ascontiguousarray(img, np.float64)
         ny, nx = img.shape
         cap = track_capacity(max_length, step)
         q = self.rt.queue
         self._img = self._buffer(self._img, img.nbytes)
-        self._out = self._buffer(self._out, 8 * (4 + 4 * cap))
+        self._out = self._buffer(self._out, 8 * (HEADER + 4 * cap))
         cl.enqueue_copy(q, self._img, img, is_blocking=False)
         n_off = len(np.arange(-half_width, half_width + 1e-9, 0.5))
+        dx, dy = (0.0, 1.0) if start_radius > 0 else (d[0], d[1])
         self.k.track_curve(q, (1,), (1,), np.int32(nx), np.int32(ny), self._img, np.float64(c[0]), np.float64(c[1]),
-                           np.float64(d[0]), np.float64(d[1]), np.float64(half_width), np.int32(n_off),
+                           np.float64(dx), np.float64(dy), np.float64(start_radius), np.float64(half_width),
+                           np.int32(n_off),
                            np.int32(math.ceil(half_width) + 2), np.float64(threshold), np.float64(step),
                            np.float64(math.cos(max_turn)), np.float64(math.sin(max_turn)), np.float64(max_length),
                            np.int32(cap), np.int32(math.ceil(2.0 * half_width / step)), np.float64(0.5 * half_width),
                            self._out)
-        out = np.empty(4 + 4 * cap)
+        out = np.empty(HEADER + 4 * cap)
         cl.enqueue_copy(q, out, self._out, is_blocking=True)
         count = int(out[0])
-        pts = out[4:4 + 2 * count].reshape(count, 2).copy()
-        widths = out[4 + 2 * cap:4 + 2 * cap + count].tolist()
-        masses = out[4 + 3 * cap:4 + 3 * cap + count].tolist()
-        last = out[2:4].copy() if count < 3 else np.asarray(d, np.float64)
+        pts = out[HEADER:HEADER + 2 * count].reshape(count, 2).copy()
+        widths = out[HEADER + 2 * cap:HEADER + 2 * cap + count].tolist()
+        masses = out[HEADER + 3 * cap:HEADER + 3 * cap + count].tolist()
+        last = out[2:4].copy() if count < 3 else out[4:6].copy()
         return pts, widths, masses, ("leaving" if out[1] else "ended"), last
 
 
