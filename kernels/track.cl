@@ -96,19 +96,23 @@ INLINE int inside(const double x, const double y, const int nx, const int ny)
     return 0.0 <= x && x <= (double)nx && 0.0 <= y && y <= (double)ny;
 }
 
-/* One curve; NDRange (1). (sx, sy) the source, (dx0, dy0) the unit start direction, or
- * with start_radius > 0 the direction towards the smoke around the source. */
-__kernel void track_curve(const int nx, const int ny, __global const double *img, const double sx,
-                          const double sy, const double dx0, const double dy0, const double start_radius,
+/* Curves side by side, one work-item (and work-group) each; NDRange (n). Curve g reads
+ * image g of `img` (n, ny, nx) and jobs[5 g ..): its source (sx, sy), its unit start
+ * direction (dx0, dy0), or with start_radius > 0 the direction towards the smoke around
+ * the source; it writes row g of `out` (n, 6 + 4 cap). */
+__kernel void track_curve(const int nx, const int ny, __global const double *images, __global const double *jobs,
                           const double half_width,
                           const int n_off, const int pad, const double threshold, const double step,
                           const double cos_max, const double sin_max, const double max_length, const int cap,
-                          const int back_gap, const double near, __global double *out)
+                          const int back_gap, const double near, __global double *outs)
 {
-    if (get_global_id(0) != 0)
-        return;
+    const int g = get_global_id(0);
+    __global const double *img = images + (size_t)g * nx * ny, *job = jobs + 5 * g;
+    __global double *out = outs + (size_t)g * (6 + 4 * cap);
+    const double sx = job[0], sy = job[1], start_radius = job[4];
     __global double *trail = out + 6, *widths = out + 6 + 2 * cap, *masses = out + 6 + 3 * cap;
-    const double2 d0 = start_radius > 0.0 ? start_direction(img, nx, ny, sx, sy, start_radius) : (double2)(dx0, dy0);
+    const double2 d0 = start_radius > 0.0 ? start_direction(img, nx, ny, sx, sy, start_radius)
+                                          : (double2)(job[2], job[3]);
     double px = sx, py = sy, dx = d0.x, dy = d0.y;
     trail[0] = px;
     trail[1] = py;

@@ -63,3 +63,19 @@ def test_the_tracker_reuses_its_buffers_across_image_sizes(tracker):
     for img, s, k in ((small, start, kw), (big, bstart, bkw), (small, start, kw)):
         np.testing.assert_allclose(cv.track(img, s, device=tracker, **k).points, cv.track(img, s, **k).points,
                                    rtol=0, atol=1e-9)
+
+
+def test_curves_tracked_side_by_side_in_one_launch_match_each_tracked_alone(tracker):
+    bent_img, start, kw = _cases()["bent"]
+    other = ridge_image(np.array([[30.0, 10.0], [60.0, 80.0]]), bent_img.shape, 2.5)
+    images, starts = [bent_img, other, np.zeros_like(bent_img)], [start, (30.0, 10.0), (40.0, 5.0)]
+    together = cv.track_many(images, starts, device=tracker, **kw)
+    alone = [cv.track(im, s, **kw) for im, s in zip(images, starts)]
+    assert [c.end for c in together] == [c.end for c in alone] and together[2].info.get("stub")
+    for a, b in zip(together, alone):
+        np.testing.assert_allclose(a.points, b.points, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a.width, b.width, rtol=0, atol=1e-9)
+    assert not np.allclose(together[0].points[:10], together[1].points[:10]), "each curve its own image"
+    # images of different shapes: one launch each, the same curves
+    mixed = cv.track_many([bent_img, bent_img[:60]], [start, start], device=tracker, **kw)
+    np.testing.assert_allclose(mixed[0].points, alone[0].points, rtol=0, atol=1e-9)

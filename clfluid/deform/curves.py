@@ -183,6 +183,36 @@ def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max
     -------
     Curve
     """
+    img, c, d, radius, max_length = _prepared(image, start, half_width, step, direction, max_length)
+    kw = dict(half_width=float(half_width), threshold=float(threshold), step=float(step), max_turn=float(max_turn),
+              max_length=max_length)
+    if device is not None:      # the start direction too, where it is not given
+        result = device.follow_many([(img, c, d, radius if d is None else 0.0)], **kw)[0]
+    else:
+        result = _follow(img, c, _start_direction(img, c, radius) if d is None else d, **kw)
+    return _curve(c, step, smooth, result)
+
+
+def track_many(images, starts, *, device, half_width, threshold=0.02, step=1.0, smooth=2.0, max_turn=0.12,
+               max_length=None):
+    """:func:`track` of each image of ``images`` from its start in ``starts``, with the
+    same settings; on ``device`` (a :class:`clfluid.deform.track.DeviceTracker`) the
+    steps of all curves run in one launch, side by side (images of different shapes:
+    one launch each; None: on the host, one after the other)."""
+    kw = dict(half_width=half_width, threshold=threshold, step=step, smooth=smooth, max_turn=max_turn,
+              max_length=max_length)
+    if device is None or len({np.shape(im) for im in images}) > 1:
+        return [track(im, s, device=device, **kw) for im, s in zip(images, starts)]
+    preps = [_prepared(im, s, half_width, step, None, max_length) for im, s in zip(images, starts)]
+    results = device.follow_many([(img, c, None, radius) for img, c, _, radius, _ in preps],
+                                 half_width=float(half_width), threshold=float(threshold), step=float(step),
+                                 max_turn=float(max_turn), max_length=preps[0][4])
+    return [_curve(p[1], step, smooth, r) for p, r in zip(preps, results)]
+
+
+def _prepared(image, start, half_width, step, direction, max_length):
+    """:func:`track`'s checked inputs: ``(image clipped at 0, start, unit direction or
+    None, the start direction's radius, max_length)``."""
     img = np.clip(np.asarray(image, np.float64), 0.0, None)
     if img.ndim != 2:
         raise CentreLineError(f"image: expected a 2D depth-integrated image (ny, nx), got shape {img.shape}")
@@ -192,17 +222,16 @@ def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max
     c = np.asarray(start, np.float64)
     if not _inside(c, nx, ny):
         raise CentreLineError(f"start: ({c[0]:.3g}, {c[1]:.3g}) lies outside the view plane [0, {nx}] x [0, {ny}]")
-    radius = max(2.0 * step, 0.5 * half_width)
     d = None if direction is None else np.asarray(direction, np.float64) / np.hypot(*direction)
     max_length = 2.0 * np.hypot(nx, ny) if max_length is None else float(max_length)
-    kw = dict(half_width=float(half_width), threshold=float(threshold), step=float(step), max_turn=float(max_turn),
-              max_length=max_length)
-    if device is not None:      # the start direction too, where it is not given
-        pts, widths, masses, end, last = device.follow(img, c, d, start_radius=radius if d is None else 0.0, **kw)
-    else:
-        pts, widths, masses, end, last = _follow(img, c, _start_direction(img, c, radius) if d is None else d, **kw)
-    count = len(pts)
-    if count < 3:
+    return img, c, d, max(2.0 * step, 0.5 * half_width), max_length
+
+
+def _curve(c, step, smooth, result) -> Curve:
+    """The :class:`Curve` of the tracker's steps ``result`` (:func:`_follow`'s tuple)
+    from source ``c``: the stations smoothed and resampled at ``step``."""
+    pts, widths, masses, end, last = result
+    if len(pts) < 3:
         # a puff that has not risen yet (or no smoke at all): a stub along the last
         # direction, so the deformation stays defined; the deformation of a stub by a
         # stub is close to the identity

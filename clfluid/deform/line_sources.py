@@ -64,13 +64,22 @@ class _Tracking:
             return np.asarray(self.start, np.float64)
         return self.seq.source_xy(index)
 
-    def track(self, image, index):
+    def start_in(self, image, index):
+        """Where the curve starts at input frame ``index``: the source (the densest cell
+        of ``image`` where no source is recorded)."""
         start = self.start_at(index)
-        if start is None:      # no source recorded: the densest cell of the image
+        if start is None:
             j, i = np.unravel_index(int(np.argmax(image)), image.shape)
             start = np.array([i + 0.5, j + 0.5])
-        return curves.track(image, start, half_width=self.half_width, threshold=self.threshold,
-                            step=self.step, smooth=self.smooth, max_turn=self.max_turn, device=self.device)
+        return start
+
+    def settings(self):
+        """:func:`~clfluid.deform.curves.track`'s keyword arguments."""
+        return {"half_width": self.half_width, "threshold": self.threshold, "step": self.step,
+                "smooth": self.smooth, "max_turn": self.max_turn}
+
+    def track(self, image, index):
+        return curves.track(image, self.start_in(image, index), device=self.device, **self.settings())
 
 
 class FixedLine(LineSource):
@@ -146,6 +155,19 @@ class TrackedOnce(LineSource):
 
     def curve(self, index, data):
         return self.fixed
+
+
+def curves_at(sources, indices, data):
+    """Each source's :class:`~clfluid.deform.curves.Curve` at its input frame
+    ``indices[j]`` from ``data[j]`` (:meth:`LineSource.curve`); sources that track per
+    frame on one device tracker with the same settings track in one launch
+    (:func:`~clfluid.deform.curves.track_many`)."""
+    tracks = [s.tracking for s in sources if isinstance(s, TrackPerFrame)]
+    if len(tracks) == len(sources) > 1 and tracks[0].device is not None and \
+            all(t.device is tracks[0].device and t.settings() == tracks[0].settings() for t in tracks):
+        starts = [t.start_in(image, i) for t, i, image in zip(tracks, indices, data)]
+        return curves.track_many(data, starts, device=tracks[0].device, **tracks[0].settings())
+    return [s.curve(i, d) for s, i, d in zip(sources, indices, data)]
 
 
 def line_source(spec, seq, cfg, label, src) -> LineSource:

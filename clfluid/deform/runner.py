@@ -42,7 +42,7 @@ from clfluid.config.loader import ConfigError, to_dict
 from clfluid.deform import speed as speed_mod
 from clfluid.deform.centroids import FrameKernels
 from clfluid.deform.interpolate import Interpolator
-from clfluid.deform.line_sources import TrackPerFrame, line_source
+from clfluid.deform.line_sources import TrackPerFrame, curves_at, line_source
 from clfluid.deform.tube import MapWeights
 from clfluid.io.atomic import staged_folder
 from clfluid.io.frames import FrameError, frame_name, list_frames, read_frame
@@ -631,8 +631,7 @@ class TubeFrames:
 
         loop, cfg = self.loop, self.cfg
         t = float(loop.t_all[k])
-        c1 = loop.sources[0].curve(loop.indices[0][k], data[0])
-        c2 = loop.sources[1].curve(loop.indices[1][k], data[1])
+        c1, c2 = curves_at(loop.sources, (loop.indices[0][k], loop.indices[1][k]), data)   # one launch
         p, q, w1, w2 = curves.correspond(c1, c2, rule=cfg.centre_lines.correspondence)
         stretch = 0.0
         if cfg.centre_lines.stretch_leaving:     # as far as a curve has reached the grid's edge

@@ -3,8 +3,9 @@
 
 The host's tracker spends its time in NumPy call overhead (a dozen calls on ~60
 samples per step); the kernel runs the same steps in double precision as a plain loop.
-:func:`clfluid.deform.curves.track` takes a :class:`DeviceTracker` as ``device`` and
-keeps everything else (start direction, smoothing, resampling) on the host.
+:func:`clfluid.deform.curves.track` and :func:`~clfluid.deform.curves.track_many` take a
+:class:`DeviceTracker` as ``device`` (``track_many``: all curves in one launch) and keep
+the smoothing and resampling on the host.
 """
 
 from __future__ import annotations
@@ -45,42 +46,49 @@ class DeviceTracker:
                                      "(double precision); track on the host instead")
         self.rt = rt
         self.k = load_kernels(rt.context, "track")
-        self._img = self._out = None
+        self._img = self._jobs = self._out = None
 
     def _buffer(self, current, nbytes):
         if current is None or current.size < nbytes:
             current = cl.Buffer(self.rt.context, cl.mem_flags.READ_WRITE, nbytes)
         return current
 
-    def follow(self, img, c, d, *, half_width, threshold, step, max_turn, max_length, start_radius=0.0):
-        """The tracker's steps (see :func:`clfluid.deform.curves._follow`, same arguments
-        and returns) on the device; blocks until the curve is read back. With
-        ``start_radius`` > 0, ``d`` is ignored and the start direction found on the
-        device (:func:`clfluid.deform.curves._start_direction` of that radius)."""
-        img = np.ascontiguousarray(img, np.float64)
-        ny, nx = img.shape
+    def follow_many(self, jobs, *, half_width, threshold, step, max_turn, max_length):
+        """The tracker's steps (:func:`clfluid.deform.curves._follow`) for each job
+        ``(image, start, direction, start_radius)`` in one launch, one work-item a
+        curve, the images all of one shape; with ``start_radius`` > 0 the direction is
+        found on the device (:func:`clfluid.deform.curves._start_direction` of that
+        radius). Blocks until the curves are read back; returns ``_follow``'s tuple per
+        job."""
+        imgs = np.ascontiguousarray(np.stack([np.asarray(j[0], np.float64) for j in jobs]))
+        n, ny, nx = imgs.shape
+        params = np.array([[c[0], c[1], *((0.0, 1.0) if r > 0 else (d[0], d[1])), r] for _, c, d, r in jobs],
+                          np.float64)
         cap = track_capacity(max_length, step)
+        row = HEADER + 4 * cap
         q = self.rt.queue
-        self._img = self._buffer(self._img, img.nbytes)
-        self._out = self._buffer(self._out, 8 * (HEADER + 4 * cap))
-        cl.enqueue_copy(q, self._img, img, is_blocking=False)
+        self._img = self._buffer(self._img, imgs.nbytes)
+        self._jobs = self._buffer(self._jobs, params.nbytes)
+        self._out = self._buffer(self._out, 8 * n * row)
+        cl.enqueue_copy(q, self._img, imgs, is_blocking=False)
+        cl.enqueue_copy(q, self._jobs, params, is_blocking=False)
         n_off = len(np.arange(-half_width, half_width + 1e-9, 0.5))
-        dx, dy = (0.0, 1.0) if start_radius > 0 else (d[0], d[1])
-        self.k.track_curve(q, (1,), (1,), np.int32(nx), np.int32(ny), self._img, np.float64(c[0]), np.float64(c[1]),
-                           np.float64(dx), np.float64(dy), np.float64(start_radius), np.float64(half_width),
-                           np.int32(n_off),
-                           np.int32(math.ceil(half_width) + 2), np.float64(threshold), np.float64(step),
-                           np.float64(math.cos(max_turn)), np.float64(math.sin(max_turn)), np.float64(max_length),
-                           np.int32(cap), np.int32(math.ceil(2.0 * half_width / step)), np.float64(0.5 * half_width),
-                           self._out)
-        out = np.empty(HEADER + 4 * cap)
-        cl.enqueue_copy(q, out, self._out, is_blocking=True)
-        count = int(out[0])
-        pts = out[HEADER:HEADER + 2 * count].reshape(count, 2).copy()
-        widths = out[HEADER + 2 * cap:HEADER + 2 * cap + count].tolist()
-        masses = out[HEADER + 3 * cap:HEADER + 3 * cap + count].tolist()
-        last = out[2:4].copy() if count < 3 else out[4:6].copy()
-        return pts, widths, masses, ("leaving" if out[1] else "ended"), last
+        self.k.track_curve(q, (n,), (1,), np.int32(nx), np.int32(ny), self._img, self._jobs, np.float64(half_width),
+                           np.int32(n_off), np.int32(math.ceil(half_width) + 2), np.float64(threshold),
+                           np.float64(step), np.float64(math.cos(max_turn)), np.float64(math.sin(max_turn)),
+                           np.float64(max_length), np.int32(cap), np.int32(math.ceil(2.0 * half_width / step)),
+                           np.float64(0.5 * half_width), self._out)
+        outs = np.empty((n, row))
+        cl.enqueue_copy(q, outs, self._out, is_blocking=True)
+        results = []
+        for out in outs:
+            count = int(out[0])
+            pts = out[HEADER:HEADER + 2 * count].reshape(count, 2).copy()
+            widths = out[HEADER + 2 * cap:HEADER + 2 * cap + count].tolist()
+            masses = out[HEADER + 3 * cap:HEADER + 3 * cap + count].tolist()
+            last = out[2:4].copy() if count < 3 else out[4:6].copy()
+            results.append((pts, widths, masses, "leaving" if out[1] else "ended", last))
+        return results
 
 
 def device_tracker(rt):
