@@ -1,8 +1,8 @@
 """``clfluid bench deform``: the interpolation's cost per output frame, as printed figures.
 
 The default deformation (the tube, :func:`bench_tube_case`), per grid: tracking both
-inputs' centre curves in their depth-integrated images (``kernels/track.cl``, as the
-interpolation does, and the host's steps for comparison), matching them and building
+inputs' centre curves in their depth-integrated images (``kernels/track.cl``, both in
+one launch as the interpolation does, and the host's steps for comparison), matching them and building
 the frame's geometry (host), both maps (far-field MLS + ``tube_map_pair``), the
 unfolding (``unfold_maps``, where a map folds) with the |det J| weights and the fold
 check, the weighted warp+blend, and the same frame through the NumPy references in the
@@ -125,8 +125,8 @@ def bench_tube_case(rt, shape, *, repeats=9, numpy_repeats=1, t=0.5) -> dict:
     tracker = device_tracker(rt)
 
     def track(device=tracker):
-        return [curves.track(img, start, half_width=0.15 * side, step=step, max_turn=step / (0.125 * side),
-                             device=device) for img in (i1, i2)]
+        return curves.track_many((i1, i2), (start, start), device=device, half_width=0.15 * side, step=step,
+                                 max_turn=step / (0.125 * side))
 
     def geometry():
         c1, c2 = track()
