@@ -252,6 +252,48 @@ def test_unfold_step_matches_reference_and_leaves_fold_free_maps_alone(rt, td_fa
     assert np.array_equal(td.map2.get(), cell_centres(nx, ny)), "a map without folds is unchanged"
 
 
+def _two_folded_maps(td_factory, nx, ny):
+    """A TubeDeform whose map1, map2 hold two maps folded in different places."""
+    td = td_factory((1, ny, nx))
+    a = _folded_map(nx, ny).astype(np.float32)
+    b = np.roll(a - cell_centres(nx, ny), 6, axis=1) + cell_centres(nx, ny)   # the fold moved right
+    td.map1.set(a)
+    td.map2.set(b)
+    return td, a, b
+
+
+def _check_unfold_steps(td, a, b, steps):
+    """td.unfold(steps) of maps a, b (already in td.map1, td.map2) against as many
+    reference steps of each; both maps fold, so both must change."""
+    td.unfold(steps)
+    for got, m, name in ((td.map1.get(), a, "map1"), (td.map2.get(), b, "map2")):
+        want = m
+        for _ in range(steps):
+            want = ref.unfold_step(want, 0.05)
+        assert_close(got, want, atol=2e-5, name=f"{steps} unfold steps, {name}")
+        assert not np.array_equal(got, m), f"{name}: a folded map must change"
+
+
+def test_unfolding_a_fold_at_the_edge_matches_the_reference(rt, td_factory):
+    """The worked box reaches the plane's edge (and is clipped there): a fold in a corner."""
+    nx, ny = 29, 23
+    td = td_factory((1, ny, nx))
+    a = (np.roll(_folded_map(nx, ny) - cell_centres(nx, ny), (-10, -13), axis=(0, 1)) + cell_centres(nx, ny))
+    a = a.astype(np.float32)
+    assert np.any(ref.jacobian_det(a)[:4, :4] <= 0), "the test map must fold at the corner"
+    b = a[::-1].copy()                 # mirrored: the fold in the top corner
+    b[..., 1] = ny - b[..., 1]
+    td.map1.set(a)
+    td.map2.set(b)
+    _check_unfold_steps(td, a, b, 6)
+
+
+def test_unfolding_smooths_both_maps_each_around_its_own_folds(rt, td_factory):
+    nx, ny = 29, 23
+    td, a, b = _two_folded_maps(td_factory, nx, ny)
+    _check_unfold_steps(td, a, b, 4)
+
+
 def test_fold_free_weights_unfold_until_no_column_folds(rt, td_factory):
     nx, ny = 29, 23
     td = td_factory((1, ny, nx))
@@ -281,3 +323,19 @@ def test_a_frame_matches_the_numpy_frame_unfolding_included(rt, td_factory):
     assert td.unfold_steps > 0, "the test geometry should need unfolding"
     assert not fold.any() and not td.fold_host.any()
     assert np.abs(got - want).sum() / want.sum() < 1e-3
+
+
+def test_a_frame_without_waiting_reads_its_folds_back_behind_the_warp(rt, td_factory):
+    nx, ny, nz = 40, 48, 3
+    td = td_factory((nz, ny, nx))
+    p, q = _curve(nx, ny, 0.0), _curve(nx, ny, 35.0)
+    d1, d2 = _dev(rt, _plume(nx, ny, nz, p, 2.0)), _dev(rt, _plume(nx, ny, nz, q, 2.0))
+    w = np.full(len(p), 2.0)
+    g = frame_geometry(p, q, w, w, 0.5, falloff=(1.0, 1.5))     # folds: the steps are not 0
+    want = td.frame(d1, d2, g, 0.5).get()
+    want_steps, want_fold = td.unfold_steps, td.fold_host.copy()
+    got = td.frame(d1, d2, g, 0.5, wait=False)
+    td.fold_event.wait()
+    assert want_steps > 0 and int(td.unfold_steps) == want_steps
+    assert np.array_equal(td.fold_host, want_fold)
+    assert np.array_equal(got.get(), want)

@@ -62,25 +62,41 @@ class Curve:
 
 class _Sampler:
     """Bilinear samples of an image (ny, nx) at positions in cell units, outside reading
-    0: the image is padded with a ring of zeros once, so a sample needs 4 gathers and
-    no bounds tests (positions are clamped into the ring)."""
+    0: the image is padded with ``pad`` rings of zeros once, and each cell's four
+    bilinear coefficients are stored side by side, so a sample is one gather of a row
+    of 4 and no bounds tests for positions within ``pad - 1`` cells of the image
+    (further out, positions are clamped into the zero rings)."""
 
-    def __init__(self, image):
+    def __init__(self, image, pad=1):
         self.ny, self.nx = image.shape
-        self.w = self.nx + 2
-        self.flat = np.pad(np.asarray(image, np.float64), 1).ravel()
+        self.pad = int(max(pad, 1))
+        p = self.pad
+        f = np.zeros((self.ny + 2 * p, self.nx + 2 * p))
+        f[p:p + self.ny, p:p + self.nx] = image
+        self.w = f.shape[1] - 1
+        self.hi_x, self.hi_y = self.w - 1e-9, f.shape[0] - 1 - 1e-9
+        # per cell (f00, f10 - f00, f01, f11 - f01): lo = f00 + (f10 - f00) fx, hi alike
+        coef = np.empty((f.shape[0] - 1, self.w, 4))
+        coef[..., 0] = f[:-1, :-1]
+        np.subtract(f[:-1, 1:], f[:-1, :-1], out=coef[..., 1])
+        coef[..., 2] = f[1:, :-1]
+        np.subtract(f[1:, 1:], f[1:, :-1], out=coef[..., 3])
+        self.coef = coef.reshape(-1, 4)
+        self.shift = self.pad - 0.5
 
     def __call__(self, x, y):
-        # padded index, clamped into the zero ring (np.clip is slow on small arrays)
-        cx = np.minimum(np.maximum(np.asarray(x, np.float64) + 0.5, 0.0), self.nx + 1 - 1e-9)
-        cy = np.minimum(np.maximum(np.asarray(y, np.float64) + 0.5, 0.0), self.ny + 1 - 1e-9)
-        i, j = cx.astype(np.int64), cy.astype(np.int64)
-        fx, fy = cx - i, cy - j
-        o = j * self.w + i
-        f = self.flat
-        lo = f[o] + (f[o + 1] - f[o]) * fx
-        hi = f[o + self.w] + (f[o + self.w + 1] - f[o + self.w]) * fx
-        return lo + (hi - lo) * fy
+        cx = np.minimum(np.maximum(np.asarray(x, np.float64) + self.shift, 0.0), self.hi_x)
+        cy = np.minimum(np.maximum(np.asarray(y, np.float64) + self.shift, 0.0), self.hi_y)
+        return self.unclamped(cx, cy)
+
+    def unclamped(self, cx, cy):
+        """Samples at padded positions ``cx, cy`` (position + ``pad - 0.5``) known to
+        lie in ``[0, width)`` x ``[0, height)`` of the padded image."""
+        i, j = cx.astype(np.intp), cy.astype(np.intp)
+        fx = cx - i
+        k = self.coef[j * self.w + i]
+        lo = k[:, 0] + k[:, 1] * fx
+        return lo + (k[:, 2] + k[:, 3] * fx - lo) * (cy - j)
 
 
 def cross_section(image, centre, direction, offsets):
@@ -142,7 +158,7 @@ def _start_direction(image, start, radius):
 
 
 def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max_turn=0.12,
-          direction=None, max_length=None) -> Curve:
+          direction=None, max_length=None, device=None) -> Curve:
     """Follow the plume in a depth-integrated ``image`` (ny, nx) from ``start`` (x, y).
 
     Parameters
@@ -160,11 +176,43 @@ def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max
     direction : (dx, dy) or None: the initial direction (None: towards the smoke
         around the start)
     max_length : float or None, cells (None: twice the view plane's diagonal)
+    device : :class:`clfluid.deform.track.DeviceTracker` or None: follow the ridge in
+        ``kernels/track.cl`` (the same steps in double precision) instead of on the host
 
     Returns
     -------
     Curve
     """
+    img, c, d, radius, max_length = _prepared(image, start, half_width, step, direction, max_length)
+    kw = dict(half_width=float(half_width), threshold=float(threshold), step=float(step), max_turn=float(max_turn),
+              max_length=max_length)
+    if device is not None:      # the start direction too, where it is not given
+        result = device.follow_many([(img, c, d, radius if d is None else 0.0)], **kw)[0]
+    else:
+        result = _follow(img, c, _start_direction(img, c, radius) if d is None else d, **kw)
+    return _curve(c, step, smooth, result)
+
+
+def track_many(images, starts, *, device, half_width, threshold=0.02, step=1.0, smooth=2.0, max_turn=0.12,
+               max_length=None):
+    """:func:`track` of each image of ``images`` from its start in ``starts``, with the
+    same settings; on ``device`` (a :class:`clfluid.deform.track.DeviceTracker`) the
+    steps of all curves run in one launch, side by side (images of different shapes:
+    one launch each; None: on the host, one after the other)."""
+    kw = dict(half_width=half_width, threshold=threshold, step=step, smooth=smooth, max_turn=max_turn,
+              max_length=max_length)
+    if device is None or len({np.shape(im) for im in images}) > 1:
+        return [track(im, s, device=device, **kw) for im, s in zip(images, starts)]
+    preps = [_prepared(im, s, half_width, step, None, max_length) for im, s in zip(images, starts)]
+    results = device.follow_many([(img, c, None, radius) for img, c, _, radius, _ in preps],
+                                 half_width=float(half_width), threshold=float(threshold), step=float(step),
+                                 max_turn=float(max_turn), max_length=preps[0][4])
+    return [_curve(p[1], step, smooth, r) for p, r in zip(preps, results)]
+
+
+def _prepared(image, start, half_width, step, direction, max_length):
+    """:func:`track`'s checked inputs: ``(image clipped at 0, start, unit direction or
+    None, the start direction's radius, max_length)``."""
     img = np.clip(np.asarray(image, np.float64), 0.0, None)
     if img.ndim != 2:
         raise CentreLineError(f"image: expected a 2D depth-integrated image (ny, nx), got shape {img.shape}")
@@ -174,28 +222,69 @@ def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max
     c = np.asarray(start, np.float64)
     if not _inside(c, nx, ny):
         raise CentreLineError(f"start: ({c[0]:.3g}, {c[1]:.3g}) lies outside the view plane [0, {nx}] x [0, {ny}]")
-    d = _start_direction(img, c, max(2.0 * step, 0.5 * half_width)) if direction is None \
-        else np.asarray(direction, np.float64) / np.hypot(*direction)
-    offsets = np.arange(-half_width, half_width + 1e-9, 0.5)
-    offsets2 = offsets * offsets
+    d = None if direction is None else np.asarray(direction, np.float64) / np.hypot(*direction)
     max_length = 2.0 * np.hypot(nx, ny) if max_length is None else float(max_length)
-    trail = np.empty((int(max_length / step) + 3, 2))    # the stations so far, for the self-approach test
+    return img, c, d, max(2.0 * step, 0.5 * half_width), max_length
+
+
+def _curve(c, step, smooth, result) -> Curve:
+    """The :class:`Curve` of the tracker's steps ``result`` (:func:`_follow`'s tuple)
+    from source ``c``: the stations smoothed and resampled at ``step``."""
+    pts, widths, masses, end, last = result
+    if len(pts) < 3:
+        # a puff that has not risen yet (or no smoke at all): a stub along the last
+        # direction, so the deformation stays defined; the deformation of a stub by a
+        # stub is close to the identity
+        stub = c + step * np.arange(3)[:, None] * last
+        w = np.full(3, widths[0] if widths[0] > 0 else 1.0)
+        return Curve(stub, w, np.full(3, masses[0]), "ended", step, {"stub": True})
+    sm = np.stack([_smooth(pts[:, 0], smooth), _smooth(pts[:, 1], smooth)], axis=1)
+    sm[0] = pts[0]
+    stations = resample_stations(sm, step)
+
+    def per_station(values):
+        return np.interp(np.linspace(0.0, 1.0, len(stations)), np.linspace(0.0, 1.0, len(values)), values)
+
+    return Curve(stations, per_station(_smooth(np.asarray(widths), smooth)), per_station(np.asarray(masses)), end,
+                 step)
+
+
+def track_capacity(max_length, step):
+    """Stations a tracked curve can have at most (:func:`track`'s trail)."""
+    return int(max_length / step) + 3
+
+
+def _follow(img, c, d, *, half_width, threshold, step, max_turn, max_length):
+    """The steps of :func:`track` on the host: predict along the direction, take the
+    cross-section, turn towards its centre (at most ``max_turn``), until the smoke
+    thins out, the curve leaves the plane or comes back to its earlier part. Returns
+    ``(points (count, 2), widths, masses, end, last direction)``; the same steps run
+    in ``kernels/track.cl: track_curve``."""
+    ny, nx = img.shape
+    offsets = np.arange(-half_width, half_width + 1e-9, 0.5)
+    trail = np.empty((track_capacity(max_length, step), 2))    # the stations so far
     trail[0] = c
+    ztrail = np.empty(len(trail), np.complex128)     # the same as x + iy: one distance op
+    ztrail[0] = complex(c[0], c[1])
     back_gap = int(np.ceil(2.0 * half_width / step))
-    near2 = (0.5 * half_width) ** 2
+    near = 0.5 * half_width
     end = "ended"
     cos_max, sin_max = math.cos(max_turn), math.sin(max_turn)
-    sampler = _Sampler(img)
+    # every cross-section of the tracker lies within half_width of a point in the view
+    # plane: zero rings that wide make its samples need no clamping
+    sampler = _Sampler(img, pad=int(math.ceil(half_width)) + 2)
+    shift = sampler.shift
+    moments = np.stack([np.ones_like(offsets), offsets, offsets * offsets], axis=1)
 
     def section(x, y, dx, dy):
         """(line density, mean offset, width) across direction (dx, dy) at (x, y): the
         per-step work in scalars and a few vector operations on the samples."""
-        vals = sampler(x - offsets * dy, y + offsets * dx)
-        m = float(vals.sum())
+        vals = sampler.unclamped((x + shift) - offsets * dy, (y + shift) + offsets * dx)
+        m, m1, m2 = (vals @ moments).tolist()
         if not m > 0:
             return 0.0, 0.0, 0.0
-        mu = float(vals @ offsets) / m
-        return 0.5 * m, mu, math.sqrt(max(float(vals @ offsets2) / m - mu * mu, 0.0))
+        mu = m1 / m
+        return 0.5 * m, mu, math.sqrt(max(m2 / m - mu * mu, 0.0))
 
     def inside(x, y):
         return 0.0 <= x <= nx and 0.0 <= y <= ny
@@ -228,33 +317,15 @@ def track(image, start, *, half_width, threshold=0.02, step=1.0, smooth=2.0, max
             break
         # a curve that comes back to its own earlier part (a curling cap) ends there
         back = count - back_gap
-        if back > 0:
-            t = trail[:back]
-            if float(np.min((t[:, 0] - qx) ** 2 + (t[:, 1] - qy) ** 2)) < near2:
-                break
+        if back > 0 and float(np.abs(ztrail[:back] - complex(qx, qy)).min()) < near:
+            break
         trail[count] = (qx, qy)
+        ztrail[count] = complex(qx, qy)
         count += 1
         widths.append(w)
         masses.append(m)
         px, py, dx, dy = qx, qy, vx, vy
-    d = np.array([dx, dy]) if count < 3 else d
-    pts = trail[:count]
-    if count < 3:
-        # a puff that has not risen yet (or no smoke at all): a stub along the start
-        # direction, so the deformation stays defined; the deformation of a stub by a
-        # stub is close to the identity
-        stub = c + step * np.arange(3)[:, None] * d
-        w = np.full(3, widths[0] if widths[0] > 0 else 1.0)
-        return Curve(stub, w, np.full(3, masses[0]), "ended", step, {"stub": True})
-    pts = np.array(pts)
-    sm = np.stack([_smooth(pts[:, 0], smooth), _smooth(pts[:, 1], smooth)], axis=1)
-    sm[0] = pts[0]
-    stations = resample_stations(sm, step)
-
-    def per_station(values):
-        return np.interp(np.linspace(0.0, 1.0, len(stations)), np.linspace(0.0, 1.0, len(values)), values)
-
-    return Curve(stations, per_station(_smooth(np.array(widths), smooth)), per_station(np.array(masses)), end, step)
+    return trail[:count].copy(), widths, masses, end, np.array([dx, dy]) if count < 3 else np.asarray(d)
 
 
 def resample_stations(points, step):

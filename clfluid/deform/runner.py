@@ -42,7 +42,7 @@ from clfluid.config.loader import ConfigError, to_dict
 from clfluid.deform import speed as speed_mod
 from clfluid.deform.centroids import FrameKernels
 from clfluid.deform.interpolate import Interpolator
-from clfluid.deform.line_sources import line_source
+from clfluid.deform.line_sources import TrackPerFrame, curves_at, line_source
 from clfluid.deform.tube import MapWeights
 from clfluid.io.atomic import staged_folder
 from clfluid.io.formats import FrameError
@@ -643,6 +643,13 @@ class TubeFrames:
             self.volume = (VolumeTubeDeform(loop.rt, loop.shape), DepthCurve(loop.rt))
         else:
             self.td = TubeDeform(loop.rt, loop.shape)
+        per_frame = [src for src in loop.sources if isinstance(src, TrackPerFrame)]
+        if per_frame:             # per-frame curve tracking on the device (kernels/track.cl) where it can
+            from clfluid.deform.track import device_tracker
+
+            tracker = device_tracker(loop.rt)
+            for src in per_frame:
+                src.tracking.on_device(tracker)
         self.curves = []          # per output frame: (curve first, curve second, in-between r)
         self.folds = FoldRecord()  # the fold masks left after unfolding
         self.unfold_steps = []    # per output frame: unfolding steps taken
@@ -655,8 +662,7 @@ class TubeFrames:
 
         loop, cfg = self.loop, self.cfg
         t = float(loop.t_all[k])
-        c1 = loop.sources[0].curve(loop.indices[0][k], data[0])
-        c2 = loop.sources[1].curve(loop.indices[1][k], data[1])
+        c1, c2 = curves_at(loop.sources, (loop.indices[0][k], loop.indices[1][k]), data)   # one launch
         p, q, w1, w2 = curves.correspond(c1, c2, rule=cfg.centre_lines.correspondence)
         stretch = 0.0
         if cfg.centre_lines.stretch_leaving:     # as far as a curve has reached the grid's edge
@@ -671,8 +677,9 @@ class TubeFrames:
         if self.volume is not None:
             self._deform_volume(fields, geo, t, stretch)
             return
-        self.td.frame(fields[0], fields[1], geo, t, conserve_mass=cfg.deformation.conserve_mass, out=loop.result)
-        self.folds.add(self.td.fold_host)
+        self.td.frame(fields[0], fields[1], geo, t, conserve_mass=cfg.deformation.conserve_mass, out=loop.result,
+                      wait=False)     # the fold flags and steps come back behind the warp
+        self.folds.add(self.td.fold_host, self.td.fold_event)
         self.unfold_steps.append(self.td.unfold_steps)
 
     def _deform_volume(self, fields, geo, t, stretch):
@@ -708,7 +715,7 @@ class TubeFrames:
         if self.depth_curves:
             rec["curves_3d"] = [{"first": np.round(a, 4).tolist(), "second": np.round(b, 4).tolist(),
                                  "intermediate": np.round(c, 4).tolist()} for a, b, c in self.depth_curves]
-        return rec, {**self.folds.record(), "unfold_steps": self.unfold_steps}
+        return rec, {**self.folds.record(), "unfold_steps": [int(s) for s in self.unfold_steps]}
 
 
 class MemberTubeFrames:

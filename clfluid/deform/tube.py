@@ -61,6 +61,8 @@ def unit_tangents(curve):
     d[1:-1] = c[2:] - c[:-2]
     d[0], d[-1] = c[1] - c[0], c[-1] - c[-2]
     n = np.hypot(d[:, 0], d[:, 1])
+    if n.all():
+        return d / n[:, None]
     good = np.flatnonzero(n > 0)
     if good.size == 0:
         raise ValueError("curve: every station coincides; expected a curve of non-zero length")
@@ -71,7 +73,7 @@ def unit_tangents(curve):
     return t[fill]
 
 
-def pack_stations(r, p, q, *, scale_p=None, scale_q=None, inner=None, outer=None):
+def pack_stations(r, p, q, *, scale_p=None, scale_q=None, inner=None, outer=None, tangents=None):
     """One frame's stations as the (m, 16) float32 rows ``kernels/tube.cl`` reads.
 
     Parameters
@@ -80,6 +82,7 @@ def pack_stations(r, p, q, *, scale_p=None, scale_q=None, inner=None, outer=None
         the same stations (m >= 2)
     scale_p, scale_q : (m,) or None: each input's width over the in-between's (1)
     inner, outer : (m,) or None, cells: far-field fall-off (None: no fall-off)
+    tangents : three (m, 2) arrays or None: :func:`unit_tangents` of r, p, q, if known
     """
     r, p, q = (np.asarray(a, np.float64) for a in (r, p, q))
     for name, a in (("r", r), ("p", p), ("q", q)):
@@ -102,7 +105,7 @@ def pack_stations(r, p, q, *, scale_p=None, scale_q=None, inner=None, outer=None
     far = inner is None or outer is None
     st = np.empty((m, STRIDE), np.float64)
     st[:, 0:2], st[:, 2:4], st[:, 4:6] = r, p, q
-    st[:, 6:8], st[:, 8:10], st[:, 10:12] = unit_tangents(r), unit_tangents(p), unit_tangents(q)
+    st[:, 6:8], st[:, 8:10], st[:, 10:12] = tangents or (unit_tangents(r), unit_tangents(p), unit_tangents(q))
     st[:, 12] = per_station("scale_p", scale_p, 1.0)
     st[:, 13] = per_station("scale_q", scale_q, 1.0)
     st[:, 14] = np.inf if far else per_station("inner", inner, 0.0)
@@ -110,22 +113,23 @@ def pack_stations(r, p, q, *, scale_p=None, scale_q=None, inner=None, outer=None
     return st.astype(np.float32)
 
 
-def _normals(curve):
-    t = unit_tangents(curve)
+def _normal(t):
     return np.stack([-t[:, 1], t[:, 0]], axis=1)
 
 
-def far_handles(r, p, q, width, scale_p, scale_q, *, every=FAR_EVERY, offset=FAR_OFFSET):
+def far_handles(r, p, q, width, scale_p, scale_q, *, every=FAR_EVERY, offset=FAR_OFFSET, tangents=None):
     """The far field's MLS handles ``[H; G1; G2]`` (3n, 2) float32: every ``every``-th
     station of ``r`` and two points ``offset`` widths either side of it, and where the
     tube rule sends them on ``p`` and on ``q`` (their stations, the normals rotated with
     the tangents, the distances scaled). The rigid MLS map of these handles agrees with
     the tube rule near the curve and is smooth everywhere, so the blend from one to the
-    other over the fall-off zone does not tear the smoke."""
+    other over the fall-off zone does not tear the smoke. ``tangents``: the
+    :func:`unit_tangents` of r, p, q, if known."""
     m = len(r)
     sel = np.unique(np.r_[np.arange(0, m, every), m - 1])
     off = (offset * np.maximum(np.asarray(width, np.float64), 1.0))[sel, None]
-    nr, n1, n2 = _normals(r)[sel], _normals(p)[sel], _normals(q)[sel]
+    tr, tp, tq = tangents or (unit_tangents(r), unit_tangents(p), unit_tangents(q))
+    nr, n1, n2 = _normal(tr[sel]), _normal(tp[sel]), _normal(tq[sel])
     s1 = np.broadcast_to(np.asarray(scale_p, np.float64), (m,))[sel, None]
     s2 = np.broadcast_to(np.asarray(scale_q, np.float64), (m,))[sel, None]
     rs, ps, qs = np.asarray(r)[sel], np.asarray(p)[sel], np.asarray(q)[sel]
@@ -202,8 +206,9 @@ def geometry_towards(r, wr, p, q, w1, w2, *, width=True, falloff=(3.0, 6.0)) -> 
     else:
         sp = sq = np.ones(len(r))
     inner, outer = falloff[0] * base, falloff[1] * base
-    st = pack_stations(r, p, q, scale_p=sp, scale_q=sq, inner=inner, outer=outer)
-    return TubeFrame(r, p, q, wr, st, far_handles(r, p, q, wr, sp, sq))
+    tangents = (unit_tangents(r), unit_tangents(p), unit_tangents(q))
+    st = pack_stations(r, p, q, scale_p=sp, scale_q=sq, inner=inner, outer=outer, tangents=tangents)
+    return TubeFrame(r, p, q, wr, st, far_handles(r, p, q, wr, sp, sq, tangents=tangents))
 
 
 class MapWeights:
@@ -255,9 +260,15 @@ class TubeDeform:
         self.map1 = cla.empty(q, (ny, nx, 2), np.float32)
         self.map2 = cla.empty(q, (ny, nx, 2), np.float32)
         self._weights = MapWeights(rt, shape, self.k)
-        self._scratch = cla.empty(q, (ny, nx, 2), np.float32)
+        self._scratch = (cla.empty(q, (ny, nx, 2), np.float32), cla.empty(q, (ny, nx, 2), np.float32))
+        self._low = cla.empty(q, (ny, nx), np.uint8)
+        self._steps = cla.empty(q, (1,), np.int32)
+        # unfold_maps runs as one work-group of the size it was compiled for
+        self._unfold_wg = self.k.unfold_maps.get_work_group_info(
+            cl.kernel_work_group_info.COMPILE_WORK_GROUP_SIZE, rt.queue.device)[0]
         self._stations = None
         self._pending = None
+        self._steps_event = None
 
     def _upload(self, st):
         """Stations to a reused device buffer without blocking (the previous upload is
@@ -301,43 +312,62 @@ class TubeDeform:
         (:class:`MapWeights`); the object's buffers."""
         return self._weights(map1, map2, t, conserve_mass=conserve_mass)
 
+    def _unfold(self, t, chunk, max_steps, until_free, min_det):
+        """Enqueue ``kernels/tube.cl: unfold_maps`` on both maps in place; the steps it
+        takes land in :attr:`_steps`."""
+        _, ny, nx = self.shape
+        wg = (self._unfold_wg,)
+        self.k.unfold_maps(self.rt.queue, wg, wg, nx, ny, self.map1.data, self.map2.data, self._scratch[0].data,
+                           self._scratch[1].data, self._low.data, np.float32(t), np.float32(min_det),
+                           np.int32(chunk), np.int32(max_steps), np.int32(1 if until_free else 0),
+                           self._steps.data)
+
     def unfold(self, steps=UNFOLD_CHUNK, min_det=UNFOLD_MIN_DET):
-        """``steps`` (even) Jacobi steps of unfolding on both maps in place: each map's
-        displacement is smoothed around its cells of determinant <= ``min_det`` only
-        (``kernels/tube.cl: unfold_step``); a map without folds is unchanged."""
+        """``steps`` (even) Jacobi steps of unfolding on both maps in place, folded or
+        not: each map's displacement is smoothed around its cells of determinant <=
+        ``min_det`` only; a map without such cells is unchanged."""
         if steps % 2 or steps < 0:
             raise ValueError(f"steps: expected an even number >= 0, got {steps!r}")
-        _, ny, nx = self.shape
-        gsize = (nx, ny)
-        lsize = split_groups(gsize)
-        for m in (self.map1, self.map2):
-            a, b = m, self._scratch
-            for _ in range(steps):
-                self.k.unfold_step(self.rt.queue, gsize, lsize, nx, ny, a.data, np.float32(min_det), b.data)
-                a, b = b, a
+        if steps:
+            self._unfold(0.5, steps, steps, False, min_det)
         return self.map1, self.map2
+
+    def _fold_free_weights(self, t, conserve_mass, max_steps):
+        """Enqueue the unfolding and the weights; returns ``(w1, w2)`` on the device."""
+        t = check_fraction("t", t)
+        self._unfold(t, UNFOLD_CHUNK, max_steps, True, UNFOLD_MIN_DET)
+        w1, w2, _ = self.weights(self.map1, self.map2, t, conserve_mass=conserve_mass)
+        return w1, w2
+
+    def _read_folds(self, blocking):
+        """The fold flags (ny, nx) uint8 and the unfolding steps (a 0-d int32 array) into
+        new host arrays; returns ``(fold, steps, event)``, both filled once ``event``
+        is complete (at once when ``blocking``)."""
+        fold = np.empty(self._weights.fold.shape, np.uint8)
+        steps = np.empty((), np.int32)
+        q = self.rt.queue
+        self._steps_event = cl.enqueue_copy(q, steps, self._steps.data, is_blocking=False)
+        event = cl.enqueue_copy(q, fold, self._weights.fold.data, is_blocking=blocking)
+        return fold, steps, event
 
     def fold_free_weights(self, t, *, conserve_mass=True, max_steps=UNFOLD_MAX_STEPS):
         """:meth:`weights` of the current maps, unfolding them first where they fold
-        (chunks of :data:`UNFOLD_CHUNK` steps until no column folds, at most
-        ``max_steps``). Waits for the maps. Returns ``(w1, w2, fold mask on the host,
-        steps taken)``."""
-        steps = 0
-        while True:
-            w1, w2, fold_d = self.weights(self.map1, self.map2, t, conserve_mass=conserve_mass)
-            fold = fold_d.get()
-            if not fold.any() or steps >= max_steps:
-                return w1, w2, fold, steps
-            self.unfold(UNFOLD_CHUNK)
-            steps += UNFOLD_CHUNK
+        (chunks of :data:`UNFOLD_CHUNK` steps while a map of non-zero weight folds, at
+        most ``max_steps``; all of it in one launch, ``kernels/tube.cl: unfold_maps``).
+        Waits for the maps. Returns ``(w1, w2, fold mask on the host, steps taken)``."""
+        w1, w2 = self._fold_free_weights(t, conserve_mass, max_steps)
+        fold, steps, _ = self._read_folds(True)
+        return w1, w2, fold, int(steps)
 
-    def frame(self, d1, d2, geometry: TubeFrame, t, *, conserve_mass=True, out=None):
+    def frame(self, d1, d2, geometry: TubeFrame, t, *, conserve_mass=True, out=None, wait=True):
         """The in-between density ``w1 D1(phi1) + w2 D2(phi2)`` (device, (nz, ny, nx))
         for one frame's ``geometry`` (:func:`frame_geometry` at the same ``t``), its maps
         unfolded where they fold (:meth:`fold_free_weights`).
 
         The frame's fold flags stay in :attr:`fold_host` (what is left after unfolding)
-        and the unfolding steps in :attr:`unfold_steps` until the next call."""
+        and the unfolding steps in :attr:`unfold_steps` (an int; with ``wait=False`` a
+        0-d int32 array) until the next call. ``wait=False`` waits for nothing: both are
+        read back behind the warp and filled once :attr:`fold_event` is complete."""
         check_field("d1", d1, self.shape)
         check_field("d2", d2, self.shape)
         if out is None:
@@ -345,8 +375,11 @@ class TubeDeform:
         check_field("out", out, self.shape)
         check_distinct({"out": out}, {"d1": d1, "d2": d2})
         map1, map2 = self.maps(geometry.stations, geometry.handles)
-        w1, w2, self.fold_host, self.unfold_steps = self.fold_free_weights(t, conserve_mass=conserve_mass)
-        return self.warper.warp_blend_weighted(d1, map1, w1, d2, map2, w2, out=out)
+        w1, w2 = self._fold_free_weights(t, conserve_mass, UNFOLD_MAX_STEPS)
+        self.warper.warp_blend_weighted(d1, map1, w1, d2, map2, w2, out=out)
+        self.fold_host, steps, self.fold_event = self._read_folds(wait)
+        self.unfold_steps = int(steps) if wait else steps
+        return out
 
 
 def fold_fraction(volume, fold_columns, *, smoke_fraction=SMOKE_FRACTION):
