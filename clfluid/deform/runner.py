@@ -624,6 +624,17 @@ class MLSFrames:
                                  for t, p, qq in zip(t_all, lines_p, lines_q)]}, self.folds.record()
 
 
+def _track_on_device(loop):
+    """Per-frame curve tracking on the device (kernels/track.cl) where it can."""
+    per_frame = [src for src in loop.sources if isinstance(src, TrackPerFrame)]
+    if per_frame:
+        from clfluid.deform.track import device_tracker
+
+        tracker = device_tracker(loop.rt)
+        for src in per_frame:
+            src.tracking.on_device(tracker)
+
+
 class TubeFrames:
     """The tube deformation (:mod:`clfluid.deform.tube`): per output frame the two
     inputs' centre curves, matched station by station, the in-between curve and
@@ -643,13 +654,7 @@ class TubeFrames:
             self.volume = (VolumeTubeDeform(loop.rt, loop.shape), DepthCurve(loop.rt))
         else:
             self.td = TubeDeform(loop.rt, loop.shape)
-        per_frame = [src for src in loop.sources if isinstance(src, TrackPerFrame)]
-        if per_frame:             # per-frame curve tracking on the device (kernels/track.cl) where it can
-            from clfluid.deform.track import device_tracker
-
-            tracker = device_tracker(loop.rt)
-            for src in per_frame:
-                src.tracking.on_device(tracker)
+        _track_on_device(loop)
         self.curves = []          # per output frame: (curve first, curve second, in-between r)
         self.folds = FoldRecord()  # the fold masks left after unfolding
         self.unfold_steps = []    # per output frame: unfolding steps taken
@@ -735,6 +740,7 @@ class MemberTubeFrames:
         self.pairs = pairs(self.weights)
         self.tds = [TubeDeform(loop.rt, loop.shape) for _ in self.pairs]
         self.part = cla.empty(loop.q, loop.shape, np.float32) if len(self.pairs) > 1 else None
+        _track_on_device(loop)
         self.curves = []          # per output frame: every member's curve, then the in-between r
         self.folds = FoldRecord()
         self.unfold_steps = []
@@ -745,7 +751,7 @@ class MemberTubeFrames:
         from clfluid.deform.members import member_geometry
 
         loop, cfg = self.loop, self.cfg
-        cs = [loop.sources[j].curve(loop.indices[j][k], data[j]) for j in range(len(loop.seqs))]
+        cs = curves_at(loop.sources, [loop.indices[j][k] for j in range(len(loop.seqs))], data)   # one launch
         stretch = 0.0
         if cfg.centre_lines.stretch_leaving:
             _, ny, nx = loop.shape
