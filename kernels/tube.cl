@@ -67,7 +67,12 @@ INLINE float2 tube_source(__global const float *st, const foot_t f, const float 
  * in explicit float8 arithmetic: PoCL vectorises a kernel across work-items only in its
  * innermost loop, and here the loop over the segments is inside the work-item (as in
  * mls.cl). Ties go to the lowest segment, as in the reference. */
-#define TUBE_LANES 8
+#ifndef TUBE_LANES
+#error "TUBE_LANES is defined once in Python (clfluid/cl/constants.py) and passed as -D by clfluid.cl.load_kernels"
+#endif
+#if TUBE_LANES != 8
+#error "nearest_foot8 searches TUBE_LANES cells in float8 arithmetic: TUBE_LANES must be 8"
+#endif
 
 INLINE void nearest_foot8(__global const float *st, const int m, const float8 x, const float y,
                           int8 *kbest, float8 *ubest, float8 *d2best)

@@ -18,9 +18,12 @@ RED_WG, RED_ITEMS = 128, 8
 UPD_WG, UPD_ITEMS = 128, 8
 #: points per work-item of the MLS kernels (kernels/mls.cl computes them in float8: must be 8)
 MLS_LANES = 8
+#: cells of a row per work-item of tube_map_pair (kernels/tube.cl's foot search is float8: must be 8)
+TUBE_LANES = 8
 
 PROGRAM_DEFINES = MappingProxyType({
     "reduce": {"RED_WG": RED_WG, "RED_ITEMS": RED_ITEMS},
     "pressure": {"UPD_WG": UPD_WG, "UPD_ITEMS": UPD_ITEMS},
     "mls": {"MLS_LANES": MLS_LANES},
+    "tube": {"TUBE_LANES": TUBE_LANES},
 })

@@ -22,22 +22,23 @@ reports the share of smoke-carrying cells in any column still folded.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pyopencl as cl
 import pyopencl.array as cla
 
-from dataclasses import dataclass
-
 from clfluid.cl import load_kernels
+from clfluid.cl.checks import check_distinct, check_field, check_fraction
+from clfluid.cl.constants import TUBE_LANES
 from clfluid.cl.loader import FLUSH_DENORMALS
 from clfluid.deform.mls import MLSMap
 from clfluid.deform.warp import SliceWarp, split_groups
-from clfluid.cl.checks import check_distinct, check_field, check_fraction
 
 #: floats per station in the packed station buffer (kernels/tube.cl TUBE_STRIDE)
 STRIDE = 16
-#: cells of a row per work-item of tube_map_pair (kernels/tube.cl TUBE_LANES)
-LANES = 8
+#: cells of a row per work-item of tube_map_pair (passed to kernels/tube.cl as -D TUBE_LANES)
+LANES = TUBE_LANES
 #: a cell carries smoke (for the fold fraction) above this fraction of the frame's maximum
 SMOKE_FRACTION = 1e-3
 #: every this many stations is a handle of the far field's MLS map (and the last one)
