@@ -21,19 +21,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from clfluid.config.loader import value_at
 from clfluid.validation.metrics import depth_integrated, rel_l1
 from paper_figures.common import density, figure_error, pyplot, run_record, save, save_json, show_column
 
 
 def _at(config: dict, key: str):
-    node = config
-    for part in key.split("."):
-        if isinstance(node, list) and part.isdigit() and int(part) < len(node):
-            node = node[int(part)]
-        elif isinstance(node, dict) and part in node:
-            node = node[part]
-        else:
-            return None
+    node = value_at(config, key, None)
     return float(node) if isinstance(node, (int, float)) and not isinstance(node, bool) else None
 
 

@@ -240,6 +240,25 @@ def to_dict(obj):
     return obj
 
 
+_MISSING = object()
+
+
+def value_at(data, key: str, default=_MISSING):
+    """The value at dotted ``key`` of a resolved config mapping (list items by index,
+    ``sources.0.radius``); ``KeyError`` naming the key, or ``default`` when given."""
+    node = data
+    for part in key.split("."):
+        if isinstance(node, list) and part.isdigit() and int(part) < len(node):
+            node = node[int(part)]
+        elif isinstance(node, dict) and part in node:
+            node = node[part]
+        elif default is not _MISSING:
+            return default
+        else:
+            raise KeyError(key)
+    return node
+
+
 def parse_override(text: str, src="--set"):
     """``"a.b.c=value"`` -> (["a","b","c"], value parsed as YAML)."""
     if "=" not in text:

@@ -170,17 +170,15 @@ def expand_families(stages: dict, raw_stages: dict, src):
 
 def check_family_keys(src, fam: FamilySpec, base: dict) -> None:
     """Each varied key exists in the stage's resolved config (``base``, with defaults) and holds a number."""
+    from clfluid.config.loader import value_at
+
     for key in fam.keys:
-        node = base
-        for part in key.split("."):
-            if isinstance(node, list) and part.isdigit() and int(part) < len(node):
-                node = node[int(part)]
-            elif isinstance(node, dict) and part in node:
-                node = node[part]
-            else:
-                raise ConfigError(src, f"stages.{fam.name}.family.over.{key}",
-                                  f"unknown key: the stage's config has no {key} (set it in the stage's set "
-                                  "or config first, e.g. a constant wind strength for wind.strength.value)")
+        try:
+            node = value_at(base, key)
+        except KeyError:
+            raise ConfigError(src, f"stages.{fam.name}.family.over.{key}",
+                              f"unknown key: the stage's config has no {key} (set it in the stage's set "
+                              "or config first, e.g. a constant wind strength for wind.strength.value)") from None
         if not _number(node):
             raise ConfigError(src, f"stages.{fam.name}.family.over.{key}",
                               f"is {node!r} in the stage's config; a family varies numbers")
