@@ -122,7 +122,7 @@ def test_an_external_scheduler_with_two_workers_writes_the_serial_frames(experim
 def test_ctrl_c_cancels_and_the_same_command_resumes(experiment, tmp_path):
     exp, serial = experiment
     out = tmp_path / "stopped"
-    longer = [*TINY[:-1], "simulate.time.steps=40"]              # members that run for a few seconds
+    longer = [*TINY[:-1], "simulate.time.steps=300"]             # members that run for several seconds
     cmd = [sys.executable, "-m", "clfluid", "run", str(exp), "--out", str(out), "--no-progress",
            "--workers", "2", *longer]
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
