@@ -17,7 +17,8 @@ from clfluid.config.render import (
 )
 from clfluid.io.frames import FrameError, write_frame
 from clfluid.render import animation, images, layout
-from clfluid.render.runner import RenderError, parse_frames, render_run, select_frames
+from clfluid.io.selection import FrameSelectionError, parse_frames, select_frames
+from clfluid.render.runner import RenderError, render_run
 from clfluid.sim.runner import RunFolderError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -157,7 +158,7 @@ def test_render_run_writes_images_and_record(rt, tmp_path):
 def test_render_run_validates_before_writing(rt, tmp_path):
     run = _run_folder(tmp_path / "run", bad=2)
     cfg = load_render_config(None, TINY)
-    with pytest.raises(RenderError, match=r"\[7\] not in the run folder"):
+    with pytest.raises(FrameSelectionError, match=r"\[7\] not in the run folder"):
         render_run(run, tmp_path / "o1", cfg, rt, frames=[0, 7], progress=False)
     with pytest.raises(RenderError, match="no frames"):
         render_run(tmp_path, tmp_path / "o2", cfg, rt, progress=False)
@@ -193,9 +194,9 @@ def test_a_slice_past_the_last_frame_is_refused_not_cut_short():
     assert select_frames(available, parse_frames("0:90:10")) == list(range(0, 90, 10))
     assert select_frames(available, parse_frames("::30")) == [0, 30, 60]
     assert select_frames(available, parse_frames("-10:")) == list(range(80, 90))
-    with pytest.raises(RenderError, match=r"0:200:10 reaches past the run's 90 frames .* only 9 of them"):
+    with pytest.raises(FrameSelectionError, match=r"0:200:10 reaches past the run's 90 frames .* only 9 of them"):
         select_frames(available, parse_frames("0:200:10"))
-    with pytest.raises(RenderError, match="reaches past"):
+    with pytest.raises(FrameSelectionError, match="reaches past"):
         select_frames(available, parse_frames("95:"))
 
 
@@ -204,7 +205,7 @@ def test_parse_frames():
     assert parse_frames("::2") == slice(None, None, 2)
     assert parse_frames("3,5") == [3, 5]
     for bad in ("a:b", "1:2:0", "1:2:3:4", ""):
-        with pytest.raises(RenderError, match="--frames"):
+        with pytest.raises(FrameSelectionError, match="--frames"):
             parse_frames(bad)
 
 

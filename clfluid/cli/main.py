@@ -364,11 +364,11 @@ def _family_members(args):
 
 def _export(args) -> int:
     from clfluid.io.export import ExportError, export_run
-    from clfluid.render.runner import RenderError, parse_frames
+    from clfluid.io.selection import FrameSelectionError, parse_frames
 
     try:
         frames = parse_frames(args.frames) if args.frames is not None else None
-    except RenderError as exc:
+    except FrameSelectionError as exc:
         raise ExportError(str(exc)) from None
     rec = export_run(args.run_dir, args.out, format=args.format, codec=args.codec, frames=frames,
                      overwrite=args.overwrite, progress=not args.no_progress)
@@ -381,7 +381,8 @@ def _export(args) -> int:
 def _render(args) -> int:
     from clfluid.cl import get_runtime
     from clfluid.config.render import load_render_config
-    from clfluid.render.runner import parse_frames, render_run
+    from clfluid.io.selection import parse_frames
+    from clfluid.render.runner import render_run
 
     cfg = load_render_config(args.config, args.overrides)
     frames = parse_frames(args.frames) if args.frames is not None else None

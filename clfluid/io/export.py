@@ -44,7 +44,7 @@ def export_run(run_dir, out, *, format, codec=None, frames=None, overwrite=False
     """
     from tqdm import tqdm
 
-    from clfluid.render.runner import RenderError, select_frames
+    from clfluid.io.selection import FrameSelectionError, select_frames
 
     t0 = _time.perf_counter()
     run_dir = Path(run_dir)
@@ -55,8 +55,8 @@ def export_run(run_dir, out, *, format, codec=None, frames=None, overwrite=False
     available = src.indices()
     try:
         chosen = select_frames(available, frames)
-    except RenderError as exc:
-        raise ExportError(str(exc).replace("frames:", "--frames:", 1).replace("would render", "would export")) from None
+    except FrameSelectionError as exc:
+        raise ExportError(str(exc).replace("frames:", "--frames:", 1)) from None
     record = src.record if src.has_record() else {}
     channels = (record.get("frames") or {}).get("channels") or ["density"]
     velocity = "vx" in channels

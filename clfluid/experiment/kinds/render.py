@@ -24,15 +24,16 @@ class Render(StageKind):
     def check_plan(self, src, name, spec, specs):
         if spec.frames is None:
             return
-        from clfluid.render.runner import RenderError, parse_frames
+        from clfluid.io.selection import FrameSelectionError, parse_frames
 
         try:
             parse_frames(spec.frames)
-        except RenderError as exc:
+        except FrameSelectionError as exc:
             raise ConfigError(src, f"stages.{name}.frames", str(exc).replace("--frames: ", "")) from None
 
     def run(self, stage, plan, rt, *, resume, progress):
-        from clfluid.render.runner import parse_frames, render_run
+        from clfluid.io.selection import parse_frames
+        from clfluid.render.runner import render_run
 
         source = plan.stages[stage.inputs["run"][0]].folder
         frames = None if stage.spec.frames is None else parse_frames(stage.spec.frames)
