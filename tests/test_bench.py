@@ -71,3 +71,13 @@ def test_bench_deform_times_an_interpolation_end_to_end(tmp_path, two_plumes):
     assert rec["method"] == "tube" and rec["frames"] == 24 and len(rec["compute_ms_per_frame"]) == 2
     assert min(rec["compute_ms_per_frame"]) > 0 and rec["median_ms"] >= min(rec["compute_ms_per_frame"])
     assert rec["max_fold_fraction"] == 0.0        # the default deformation leaves no folded smoke
+
+
+def test_print_table_aligns_titles_to_the_column_widths(capsys):
+    from clfluid.bench.table import grid, print_table
+
+    print_table((("grid (nx,ny,nz)", ">16", grid), ("n", "4d", "n"), ("ms", "7.2f", lambda r: r["s"] * 1e3)),
+                [{"grid": [100, 100, 50], "n": 32, "s": 0.0123}])
+    head, rule, row = capsys.readouterr().out.splitlines()
+    assert head == " grid (nx,ny,nz)    n      ms" and rule == "-" * len(head)
+    assert row == "  (100, 100, 50)   32   12.30" and len(row) == len(head)

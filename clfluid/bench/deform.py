@@ -29,6 +29,8 @@ import time
 
 import numpy as np
 
+from clfluid.bench.table import grid, print_table
+
 GRIDS = [(100, 100, 50), (200, 200, 100)]
 CONTROL_POINTS = [32, 64, 128]
 PAPER_FRAMES = 180
@@ -214,17 +216,23 @@ def main_interpolation(args) -> int:
     return 0
 
 
+#: the tube table's columns: (title, format, row key)
+TUBE_COLUMNS = (("grid (nx,ny,nz)", ">16", grid), ("stations", "8d", "stations"), ("curves", "7.2f", "curves_ms"),
+                ("(host)", "7.2f", "curves_host_ms"), ("geometry", "8.2f", "geometry_ms"), ("maps", "7.2f", "maps_ms"),
+                ("weights", "7.2f", "weights_ms"), ("unfold", "6d", "unfold_steps"),
+                ("warp+blend", "10.2f", "warp_blend_ms"), ("ms/frame", "9.2f", "frame_ms"),
+                ("180 fr (s)", "10.2f", "projected_180_frames_s"), ("NumPy ms", "9.0f", "numpy_frame_ms"),
+                ("ratio", "6.0f", "speedup"))
+#: the paper's MLS table's columns
+MLS_COLUMNS = (("grid (nx,ny,nz)", ">16", grid), ("n", "4d", "n"), ("map", "7.2f", "map_ms"),
+               ("warp x2", "8.2f", "warp_x2_ms"), ("blend", "7.2f", "blend_ms"), ("warp+blend", "10.2f", "warp_blend_ms"),
+               ("ms/frame", "9.2f", "frame_ms"), ("180 fr (s)", "10.2f", "projected_180_frames_s"),
+               ("NumPy ms", "9.0f", "numpy_frame_ms"), ("ratio", "6.0f", "speedup"),
+               ("w+b GB/s", "8.1f", "warp_blend_gb_s"), ("of copy", "7.0%", "warp_blend_of_copy"))
+
+
 def _print_tube(rows):
-    head = (f"{'grid (nx,ny,nz)':>16} {'stations':>8} {'curves':>7} {'(host)':>7} {'geometry':>8} {'maps':>7} "
-            f"{'weights':>7} {'unfold':>6} {'warp+blend':>10} {'ms/frame':>9} {'180 fr (s)':>10} {'NumPy ms':>9} "
-            f"{'ratio':>6}")
-    print(head)
-    print("-" * len(head))
-    for r in rows:
-        print(f"{str(tuple(r['grid'])):>16} {r['stations']:8d} {r['curves_ms']:7.2f} {r['curves_host_ms']:7.2f} "
-              f"{r['geometry_ms']:8.2f} {r['maps_ms']:7.2f} {r['weights_ms']:7.2f} {r['unfold_steps']:6d} "
-              f"{r['warp_blend_ms']:10.2f} {r['frame_ms']:9.2f} "
-              f"{r['projected_180_frames_s']:10.2f} {r['numpy_frame_ms']:9.0f} {r['speedup']:6.0f}")
+    print_table(TUBE_COLUMNS, rows)
     print("\ntube (the default): curves = tracking both inputs' curves (kernels/track.cl, as the interpolation "
           "does; inside geometry), (host) = the same on the host; geometry = curves + matching + stations and "
           "far-field handles; maps = far-field MLS + tube_map_pair; weights = unfolding where a map folds "
@@ -258,15 +266,7 @@ def main(args) -> int:
     print(f"device: {rt.describe()['device']} ({rt.describe()['platform_version']})")
     _print_tube(tube_rows)
     print("the paper's MLS deformation:")
-    head = (f"{'grid (nx,ny,nz)':>16} {'n':>4} {'map':>7} {'warp x2':>8} {'blend':>7} {'warp+blend':>10} "
-            f"{'ms/frame':>9} {'180 fr (s)':>10} {'NumPy ms':>9} {'ratio':>6} {'w+b GB/s':>8} {'of copy':>7}")
-    print(head)
-    print("-" * len(head))
-    for r in rows:
-        print(f"{str(tuple(r['grid'])):>16} {r['n']:4d} {r['map_ms']:7.2f} {r['warp_x2_ms']:8.2f} {r['blend_ms']:7.2f} "
-              f"{r['warp_blend_ms']:10.2f} {r['frame_ms']:9.2f} {r['projected_180_frames_s']:10.2f} "
-              f"{r['numpy_frame_ms']:9.0f} {r['speedup']:6.0f} {r['warp_blend_gb_s']:8.1f} "
-              f"{r['warp_blend_of_copy']:7.0%}")
+    print_table(MLS_COLUMNS, rows)
     print("\nms are medians; ms/frame = the two backward MLS maps + the fused warp+blend (what an output frame "
           "costs, file I/O excluded); NumPy = the same frame through the NumPy/SciPy references, same run.")
     print(f"map = both backward maps in one kernel (mls_grid_pair); w+b GB/s = the bytes warp+blend must move "

@@ -23,6 +23,7 @@ import time
 import numpy as np
 
 from clfluid.bench.deform import _median_ms  # one timing helper for both benchmarks
+from clfluid.bench.table import grid, print_table
 
 GRIDS = [(100, 100, 50)]
 LATTICES = [1, 2, 3]
@@ -112,6 +113,19 @@ def add_arguments(parser):
                         help="--space volume: lattice step(s) of the maps, repeatable (default: 1, 2 and 3)")
 
 
+def _or_nan(key):
+    return lambda r: r.get(key, float("nan"))
+
+
+#: the table's columns: (title, format, row key)
+VOLUME_COLUMNS = (("grid (nx,ny,nz)", ">16", grid), ("m", "4d", "stations"), ("lat", "3d", "lattice"),
+                  ("maps", "7.1f", "maps_ms"), ("warp+fold", "9.1f", "warp_blend_fold_ms"),
+                  ("ms/frame", "9.1f", "frame_ms"), ("Mcell/s", "8.1f", "mcell_s"),
+                  ("NumPy ms", "9.0f", "numpy_frame_ms"), ("ratio", "6.0f", "speedup"),
+                  ("map p90", "8.3f", _or_nan("map_err_p90")), ("map p99", "8.3f", _or_nan("map_err_p99")),
+                  ("rel L1", "7.4f", _or_nan("frame_rel_l1")), ("2D w+b", "7.2f", "view_warp_blend_ms"))
+
+
 def main_volume(args) -> int:
     from clfluid.cl import get_runtime
 
@@ -126,16 +140,7 @@ def main_volume(args) -> int:
     for nx, ny, nz in grids:
         rows += bench_volume(rt, (nz, ny, nx), lattices, m=m, repeats=args.repeats)
     print(f"device: {rt.describe()['device']} ({rt.describe()['platform_version']})")
-    head = (f"{'grid (nx,ny,nz)':>16} {'m':>4} {'lat':>3} {'maps':>7} {'warp+fold':>9} {'ms/frame':>9} "
-            f"{'Mcell/s':>8} {'NumPy ms':>9} {'ratio':>6} {'map p90':>8} {'map p99':>8} {'rel L1':>7} {'2D w+b':>7}")
-    print(head)
-    print("-" * len(head))
-    for r in rows:
-        print(f"{str(tuple(r['grid'])):>16} {r['stations']:4d} {r['lattice']:3d} {r['maps_ms']:7.1f} "
-              f"{r['warp_blend_fold_ms']:9.1f} {r['frame_ms']:9.1f} {r['mcell_s']:8.1f} "
-              f"{r['numpy_frame_ms']:9.0f} {r['speedup']:6.0f} {r.get('map_err_p90', float('nan')):8.3f} "
-              f"{r.get('map_err_p99', float('nan')):8.3f} {r.get('frame_rel_l1', float('nan')):7.4f} "
-              f"{r['view_warp_blend_ms']:7.2f}")
+    print_table(VOLUME_COLUMNS, rows)
     print("\nms are medians; ms/frame = both volume maps + the |J|-weighted warps, blend and fold count "
           "(VolumeTubeDeform.frame); NumPy = the float64 reference frame (clfluid.reference.tube_volume), "
           "same run, once; map p90/p99 (cells) and rel L1 (3D, the frame): the lattice against that reference; "

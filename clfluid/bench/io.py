@@ -21,9 +21,17 @@ from pathlib import Path
 
 import numpy as np
 
+from clfluid.bench.table import print_table
+
 #: (format, codec) cases, in the printed order
 CASES = [("exr", "none"), ("exr", "zips"), ("exr", "zip"), ("exr", "piz"), ("exr", "zip-half"),
          ("exr", "piz-half"), ("zarr", "none"), ("zarr", "lz4"), ("zarr", "zstd")]
+
+
+#: the table's columns: (title, format, row key)
+COLUMNS = (("format", ">6", "format"), ("codec", ">9", lambda r: r["codec"] or "default"),
+           ("write ms", "9.1f", "write_ms"), ("read ms", "8.1f", "read_ms"), ("MB/frame", "9.2f", "mb_per_frame"),
+           ("ratio", "6.1f", "ratio"), ("max |err|", "10.2g", "max_abs_error"))
 
 
 def _size(path: Path) -> int:
@@ -86,12 +94,7 @@ def main(args) -> int:
                 print(f"{fmt}:{codec}: skipped ({exc})")
     print(f"run {args.run}: {len(idx)} frames of (nz, ny, nx) = {shape}, {frames[0][1].nbytes / 1e6:.1f} MB raw; "
           f"{n} frames timed (indices {picks[0]}..{picks[-1]}), {args.repeats} repeat(s)")
-    head = f"{'format':>6} {'codec':>9} {'write ms':>9} {'read ms':>8} {'MB/frame':>9} {'ratio':>6} {'max |err|':>10}"
-    print(head)
-    print("-" * len(head))
-    for r in rows:
-        print(f"{r['format']:>6} {r['codec'] or 'default':>9} {r['write_ms']:9.1f} {r['read_ms']:8.1f} "
-              f"{r['mb_per_frame']:9.2f} {r['ratio']:6.1f} {r['max_abs_error']:10.2g}")
+    print_table(COLUMNS, rows)
     print("\nms per frame are medians, one frame at a time in one thread; ratio = raw float32 size / size on disk; "
           "max |err| against the frames as read (0: lossless).")
     if args.json:
