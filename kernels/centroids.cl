@@ -7,14 +7,17 @@
  *     centroid[l] = sum_e I(l, e) (e + 0.5) / mass[l]      (0 where mass[l] == 0).
  * The blend of two frames (frame_lerp) is kernels/warp.cl's `blend`, not repeated here.
  *
- * Two passes rather than one work-item per row over the whole (z, x) slab:
- *   1. depth_integral: one work-item per view-plane cell (i, j), NDRange (nx, ny),
- *      dimension 0 = x, looping over the depth. Every read of a step of the loop is
- *      contiguous across the work-group (neighbouring i, same k), the trip count nz is
- *      uniform, so PoCL vectorises the loop body across x; the field is read exactly
- *      once, which is the whole cost (memory bound: 16 MB at (200, 200, 100)).
- *      A single pass with one work-item per row y would have neighbouring work-items
- *      nx floats apart (gathers, no vectorisation) and only ny-fold parallelism.
+ * Two passes:
+ *   1. depth_integral: one work-item per image row j, NDRange (ny), walking the slices
+ *      k = 0 .. nz-1 and, in each, the contiguous row field[k, j, :], adding it into
+ *      image[j, :] (in the cache throughout). Every cell's sum is taken in the order
+ *      k = 0, 1, ..., as one work-item per cell looping over the depth takes it, so the
+ *      two are equal bit for bit; but where that layout walks the depth with a stride
+ *      of nx*ny floats per step, this one reads the field in memory order. Measured on
+ *      PoCL 3.0, 2 cores: 0.9-1.5 against 2.1-3.7 ms at (200, 200, 100), 0.6-0.7 ms
+ *      either way at (100, 100, 50). The same pass marks which rows (k, j) hold a
+ *      value whose bits are not all zero (`occupied`, for kernels/warp.cl's row-order
+ *      warps, which write zeros for a row whose source rows are all empty).
  *   2. line_centroids: one work-item per line over the small (ny, nx) image, the axis
  *      given by strides (line l, element e at l*line_stride + e*elem_stride), so one
  *      kernel serves rows (strides nx, 1) and columns (strides 1, nx). For columns the
@@ -53,21 +56,38 @@ INLINE void kahan_add(float *s, float *c, const float x)
     *s = t;
 }
 
-/* image[j, i] = sum_k max(field[k, j, i], 0). field: (nz, ny, nx); image: (ny, nx). */
+/* image[j, i] = sum_k max(field[k, j, i], 0) and occupied[k, j] = 1 where a cell of
+ * the row field[k, j, :] is not +0 (bits: a negative zero, a denormal or a NaN counts
+ * as occupied, so a warp that skips the empty rows can never drop a value), else 0.
+ * field: (nz, ny, nx); image: (ny, nx); occupied: (nz, ny) uchar. Either output may be
+ * NULL. One work-item per row j. */
 __kernel void depth_integral(__global const float *restrict field, const int nx,
-                             const int ny, const int nz, __global float *restrict image)
+                             const int ny, const int nz, __global float *restrict image,
+                             __global uchar *restrict occupied)
 {
-    const int i = get_global_id(0), j = get_global_id(1);
-    if (i >= nx || j >= ny)
+    const int j = get_global_id(0);
+    if (j >= ny)
         return;
-    const int c = i + nx * j;
-    const int slice = nx * ny;
-    float s = 0.0f; /* plain sum: see "Accuracy" above */
+    __global float *restrict row = image + nx * j;
+    if (image)
+        for (int i = 0; i < nx; ++i)
+            row[i] = 0.0f;
     for (int k = 0; k < nz; ++k) {
-        const float v = field[c + k * slice];
-        s += v > 0.0f ? v : 0.0f;
+        const __global float *restrict f = field + (size_t)nx * (j + (size_t)ny * k);
+        uint any = 0;
+        if (image) {
+            for (int i = 0; i < nx; ++i) {   /* plain sum: see "Accuracy" above */
+                const float v = f[i];
+                row[i] += v > 0.0f ? v : 0.0f;
+                any |= as_uint(v);
+            }
+        } else {
+            for (int i = 0; i < nx; ++i)
+                any |= as_uint(f[i]);
+        }
+        if (occupied)
+            occupied[k * ny + j] = any != 0u;
     }
-    image[c] = s;
 }
 
 /* For each of n_lines lines of the image, mass[l] and centroid[l] over its n_elem

@@ -190,6 +190,142 @@ __kernel void warp_blend_weighted(__global const float *restrict field1,
                       MINF(k0 + kchunk, nz), out);
 }
 
+/* Row order, for fields larger than the cache. One work-item per view-plane row j and
+ * chunk of kchunk slices, NDRange (ny, ceil(nz / kchunk)), work-groups of one: per
+ * slice k it computes the output row out[k, j, :] left to right, doing each column's
+ * bilinear set-up again (it is a few compares on the map row, which stays in the
+ * cache) and the same samples, lerps and blend as warp_blend_column, so the result is
+ * the column-order kernel's bit for bit. What it adds is a test per output row: the
+ * source rows its samples can touch in field1 (rows floor(y - 0.5) .. floor(y - 0.5)
+ * + 1 over the map row's y range, clamped to the grid) and in field2; where none of
+ * them is occupied in slice k (occupied1/2: (nz, ny) uchar, 1 where the row holds a
+ * value that is not +0, from kernels/centroids.cl: depth_integral) every sample reads
+ * zero and the row is written as zeros without a gather. The samples of a skipped
+ * row would all be +0 (zero corners, non-negative weights; denormals and negative
+ * zeros count as occupied), so skipping changes no bit. A smoke plume leaves most
+ * rows of most slices empty: on PoCL 3.0, 2 cores, at (200, 200, 100), locomotive
+ * frames with 10 % and 36 % of their rows occupied took 3.6 and 6.3 ms against 16.4
+ * and 10.3 ms in column order (the row order wins even with nothing skipped: 9.6-13
+ * against 13.9 ms, its reads follow memory order); at (100, 100, 50), where a field
+ * fits in the cache, the two orders are within the noise (docs/benchmarks.md). */
+
+/* The source rows [*lo, *hi] (clamped, possibly empty: *lo > *hi) that the bilinear
+ * samples of map row j, columns i0..i1-1, can read: the y positions' lattice rows
+ * floor(y - 0.5) and one above; a NaN position reads nothing and is left out. */
+INLINE void source_rows(__global const float *restrict map, const int j, const int i0,
+                        const int i1, const int nx, const int ny, int *lo, int *hi)
+{
+    float mn = INFINITY, mx = -INFINITY;
+    for (int i = i0; i < i1; ++i) {
+        const float y = map[2 * (i + nx * j) + 1];
+        mn = y < mn ? y : mn; /* a NaN compares false: skipped */
+        mx = y > mx ? y : mx;
+    }
+    float a = mn - 0.5f, b = mx - 0.5f;
+    a = a > -1.0f ? a : -1.0f;
+    a = a < (float)ny ? a : (float)ny;
+    b = b > -1.0f ? b : -1.0f;
+    b = b < (float)ny ? b : (float)ny;
+    int ia = (int)a;
+    ia = a < (float)ia ? ia - 1 : ia; /* floor */
+    int ib = (int)b;
+    ib = b < (float)ib ? ib - 1 : ib;
+    *lo = ia < 0 ? 0 : ia;
+    *hi = ib + 1 > ny - 1 ? ny - 1 : ib + 1;
+}
+
+INLINE int any_occupied(__global const uchar *restrict occupied, const int k, const int ny,
+                        const int lo, const int hi)
+{
+    for (int y = lo; y <= hi; ++y)
+        if (occupied[k * ny + y])
+            return 1;
+    return 0;
+}
+
+/* A row is tested in ROW_SEGMENTS pieces, each with the source rows of its own
+ * columns: where a map bends the row, a piece's range is narrower than the row's. */
+#define ROW_SEGMENTS 8
+
+/* Row j, slices k0..k1, of wa * warp(field1, map1) + wb * warp(field2, map2), the
+ * weights per column (w1, w2: (ny, nx)) or, where w1 is NULL, the constants wa, wb. */
+INLINE void warp_blend_row(__global const float *restrict field1, __global const float *restrict map1,
+                           __global const uchar *restrict occupied1,
+                           __global const float *restrict field2, __global const float *restrict map2,
+                           __global const uchar *restrict occupied2,
+                           __global const float *restrict w1, __global const float *restrict w2,
+                           const float wa, const float wb, const int j, const int nx, const int ny,
+                           const int k0, const int k1, __global float *restrict out)
+{
+    const int seg = (nx + ROW_SEGMENTS - 1) / ROW_SEGMENTS;
+    int lo1[ROW_SEGMENTS], hi1[ROW_SEGMENTS], lo2[ROW_SEGMENTS], hi2[ROW_SEGMENTS];
+    for (int g = 0; g < ROW_SEGMENTS; ++g) {
+        const int i0 = MINF(g * seg, nx), i1 = MINF(i0 + seg, nx);
+        source_rows(map1, j, i0, i1, nx, ny, &lo1[g], &hi1[g]);
+        source_rows(map2, j, i0, i1, nx, ny, &lo2[g], &hi2[g]);
+    }
+    const int slice = nx * ny;
+    for (int k = k0; k < k1; ++k) {
+        const int o = k * slice;
+        __global float *restrict row = out + o + nx * j;
+        for (int g = 0; g < ROW_SEGMENTS; ++g) {
+            const int i0 = MINF(g * seg, nx), i1 = MINF(i0 + seg, nx);
+            if (!any_occupied(occupied1, k, ny, lo1[g], hi1[g]) && !any_occupied(occupied2, k, ny, lo2[g], hi2[g])) {
+                for (int i = i0; i < i1; ++i)
+                    row[i] = 0.0f;
+                continue;
+            }
+            for (int i = i0; i < i1; ++i) {
+                const bilinear_t b1 = bilinear_setup(map1, i, j, nx, ny);
+                const bilinear_t b2 = bilinear_setup(map2, i, j, nx, ny);
+                const float a = bilinear_sample(field1, o, b1);
+                const float c = bilinear_sample(field2, o, b2);
+                const float ua = w1 ? w1[i + nx * j] : wa;
+                const float ub = w1 ? w2[i + nx * j] : wb;
+                row[i] = ua * a + ub * c;
+            }
+        }
+    }
+}
+
+/* warp_blend in row order with empty rows skipped (see above). */
+__kernel void warp_blend_rows(__global const float *restrict field1,
+                              __global const float *restrict map1,
+                              __global const uchar *restrict occupied1,
+                              __global const float *restrict field2,
+                              __global const float *restrict map2,
+                              __global const uchar *restrict occupied2, const float t,
+                              const int nx, const int ny, const int nz, const int kchunk,
+                              __global float *restrict out)
+{
+    const int j = get_global_id(0);
+    const int k0 = get_global_id(1) * kchunk;
+    if (j >= ny || k0 >= nz)
+        return;
+    warp_blend_row(field1, map1, occupied1, field2, map2, occupied2, 0, 0, 1.0f - t, t, j, nx, ny, k0,
+                   MINF(k0 + kchunk, nz), out);
+}
+
+/* warp_blend_weighted in row order with empty rows skipped. */
+__kernel void warp_blend_weighted_rows(__global const float *restrict field1,
+                                       __global const float *restrict map1,
+                                       __global const uchar *restrict occupied1,
+                                       __global const float *restrict w1,
+                                       __global const float *restrict field2,
+                                       __global const float *restrict map2,
+                                       __global const uchar *restrict occupied2,
+                                       __global const float *restrict w2, const int nx,
+                                       const int ny, const int nz, const int kchunk,
+                                       __global float *restrict out)
+{
+    const int j = get_global_id(0);
+    const int k0 = get_global_id(1) * kchunk;
+    if (j >= ny || k0 >= nz)
+        return;
+    warp_blend_row(field1, map1, occupied1, field2, map2, occupied2, w1, w2, 0.0f, 0.0f, j, nx, ny, k0,
+                   MINF(k0 + kchunk, nz), out);
+}
+
 /* out = (1 - t) a + t b elementwise over n floats; 1D NDRange, contiguous. */
 __kernel void blend(__global const float *restrict a, __global const float *restrict b,
                     const float t, const int n, __global float *restrict out)

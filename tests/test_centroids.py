@@ -131,3 +131,28 @@ def test_validation_messages(rt, fk):
         fk.frame_lerp(good, good, 1.5)
     with pytest.raises(ValueError, match="b: expected shape"):
         frame_lerp(good, cla.zeros(q, (3, 4, 6), np.float32), 0.5, rt=rt)
+
+
+def test_depth_integral_marks_the_rows_holding_smoke(rt, rng):
+    """occupied[z, y]: the row field[z, y, :] has a value whose bits are not all zero
+    (a negative zero and a denormal count; only +0 is empty); row_occupancy gives the
+    same flags alone; the image is unchanged by asking for them."""
+    from clfluid.deform.centroids import FrameKernels
+
+    nz, ny, nx = 6, 7, 9
+    f = np.zeros((nz, ny, nx), np.float32)
+    f[1, 2, 3] = 0.5
+    f[2, 0, 8] = -0.0
+    f[3, 6, 0] = np.float32(1e-40)                 # a denormal
+    f[4, 3] = rng.uniform(0, 1, nx)
+    f[5, 5, 4] = -2.0
+    fk = FrameKernels(rt)
+    d = cla.to_device(rt.queue, f)
+    occ = cla.empty(rt.queue, (nz, ny), np.uint8)
+    image = fk.depth_integral(d, occupied=occ).get()
+    want = (f.view(np.uint32) != 0).any(axis=2)
+    assert want.sum() == 5
+    np.testing.assert_array_equal(occ.get(), want)
+    np.testing.assert_array_equal(fk.row_occupancy(d).get(), want)
+    np.testing.assert_array_equal(image, fk.depth_integral(d).get())
+    np.testing.assert_allclose(image, np.maximum(f, 0).sum(axis=0), rtol=1e-6, atol=1e-37)   # denormals flushed

@@ -315,3 +315,27 @@ def test_volume_space_needs_the_tube_method(tmp_path, inputs):
 
     with pytest.raises(ConfigError, match="deformation.space.*volume needs method: tube"):
         _config(tmp_path, *inputs, method="mls", deformation="{method: mls, space: volume}")
+
+
+@pytest.mark.parametrize("method", ["mls", "tube"])
+@pytest.mark.parametrize("per_frame", [True, False])
+def test_row_order_warps_with_empty_rows_skipped_give_the_same_frames(rt, tmp_path, inputs, monkeypatch,
+                                                                       per_frame, method):
+    """The row-order warps (large fields: clfluid.deform.warp.ROW_ORDER_MIN_CELLS), here
+    forced on these small ones: the row occupancy of every loaded and every fractional
+    (blended) input frame, and the same frames bit for bit."""
+    from clfluid.deform import warp
+
+    cfg = _config(tmp_path, *inputs, per_frame=per_frame, method=method)
+    run_interpolation(cfg, tmp_path / "columns", rt, progress=False)
+    monkeypatch.setattr(warp, "ROW_ORDER_MIN_CELLS", 0)
+    calls = []
+    rows_kernel = warp.SliceWarp._occupancy
+    monkeypatch.setattr(warp.SliceWarp, "_occupancy",
+                        lambda self, occ, shape: calls.append(rows_kernel(self, occ, shape)) or calls[-1])
+    run_interpolation(cfg, tmp_path / "rows", rt, progress=False)
+    assert calls and all(c is not None for c in calls)        # every frame's warp took the row order
+    a, b = list_frames(tmp_path / "columns"), list_frames(tmp_path / "rows")
+    assert len(a) == len(b) > 0
+    for pa, pb in zip(a, b):
+        np.testing.assert_array_equal(read_frame(pa).density, read_frame(pb).density)

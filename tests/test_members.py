@@ -145,3 +145,14 @@ def test_members_and_first_together_are_refused(tmp_path):
     path = _write(tmp_path, "both", "inputs:\n  first: A\n  members: [{run: A, weight: 0.5}, {run: B, weight: 0.5}]\n")
     with pytest.raises(ConfigError, match="not both"):
         load_interpolation_config(path)
+
+
+def test_row_order_warps_give_the_same_member_blend(rt, tmp_path, family, monkeypatch):
+    """Four members, three pairs, with the row-order warps forced on: the same bits."""
+    from clfluid.deform import warp
+
+    cfg = _members(tmp_path, family, [0.1, 0.2, 0.3, 0.4])
+    run_interpolation(cfg, tmp_path / "columns", rt, progress=False)
+    monkeypatch.setattr(warp, "ROW_ORDER_MIN_CELLS", 0)
+    run_interpolation(cfg, tmp_path / "rows", rt, progress=False)
+    np.testing.assert_array_equal(_frames(tmp_path / "rows"), _frames(tmp_path / "columns"))

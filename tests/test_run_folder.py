@@ -119,6 +119,84 @@ def test_zarr_frame_cut_short_is_not_counted(tmp_path, rng):
         RunFolder(tmp_path / "r").read(2)
 
 
+@pytest.mark.parametrize("codec", ["lz4", "zstd", "none"])
+def test_zarr_chunks_written_directly_are_the_bytes_zarr_writes(tmp_path, rng, codec):
+    """The direct chunk path (numcodecs' Blosc, the chunk files) against zarr-python's
+    own: the same files byte for byte, each reading what the other wrote."""
+    import zarr
+
+    from clfluid.io.formats.zarr_store import _Chunks
+
+    frames = _frames(rng, 3)
+    _write_run(tmp_path / "direct", frames, "zarr", codec)
+    g = zarr.open_group(str(tmp_path / "direct" / "frames.zarr"), mode="r")
+    assert all(_Chunks.of(g[name]) is not None for name in ("density", "time", "step"))
+    # the same frames through zarr's setitem, into a store made by clfluid's own create
+    _write_run(tmp_path / "byzarr", frames[:1], "zarr", codec, record=False)
+    h = zarr.open_group(str(tmp_path / "byzarr" / "frames.zarr"), mode="r+")
+    for name in ("density", "time", "step"):
+        h[name].resize((3, *h[name].shape[1:]))
+    with zarr.config.set({"array.write_empty_chunks": True}):
+        for k, d in enumerate(frames):
+            h["density"][k], h["time"][k], h["step"][k] = d, 0.25 * (k + 1), 2 * (k + 1)
+    for name in ("density", "time", "step"):
+        for k in range(3):
+            key = "/".join(["c", str(k)] + ["0"] * (g[name].ndim - 1))
+            a = (tmp_path / "direct" / "frames.zarr" / name / key).read_bytes()
+            b = (tmp_path / "byzarr" / "frames.zarr" / name / key).read_bytes()
+            assert a == b, (name, k)
+    for k, d in enumerate(frames):     # zarr reads the direct chunks, the direct path zarr's
+        np.testing.assert_array_equal(g["density"][k], d)
+        np.testing.assert_array_equal(RunFolder(tmp_path / "byzarr").density(k), d)
+    assert list(g["time"][:]) == [0.25, 0.5, 0.75] and list(g["step"][:]) == [2, 4, 6]
+
+
+def test_zarr_store_sized_by_the_frame_count_it_was_told(tmp_path, rng):
+    import zarr
+
+    frames = _frames(rng, 3)
+    fmt = get_format("zarr")
+    fmt.prepare(tmp_path / "r", frames=5)
+    for k, d in enumerate(frames):
+        fmt.write(tmp_path / "r", k, d, voxel_size=0.05, time=0.1 * k)
+    g = zarr.open_group(str(tmp_path / "r" / "frames.zarr"), mode="r")
+    assert g["density"].shape[0] == g["time"].shape[0] == g["step"].shape[0] == 5
+    assert fmt.indices(tmp_path / "r") == [0, 1, 2]
+    with pytest.raises(FrameError, match="frame 3 is not in the store"):
+        fmt.read(tmp_path / "r", 3)
+    fmt.write(tmp_path / "r", 6, frames[0], voxel_size=0.05, time=0.6)      # past the count: grows
+    assert zarr.open_group(str(tmp_path / "r" / "frames.zarr"), mode="r")["time"].shape == (7,)
+    np.testing.assert_array_equal(fmt.read(tmp_path / "r", 6).density, frames[0])
+
+
+def test_zarr_store_of_another_layout_is_read_through_zarr(tmp_path, rng):
+    """A store chunked otherwise (two frames a chunk, written by another tool) is not
+    one the direct path knows: it is read, and written, through zarr-python."""
+    import zarr
+
+    from clfluid.io.formats.zarr_store import _Chunks
+
+    frames = _frames(rng, 3)
+    store = tmp_path / "r" / "frames.zarr"
+    g = zarr.open_group(str(store), mode="w", zarr_format=3,
+                        attributes={"writer": "other", "voxel_size_m": 0.05, "volume_shape_zyx": list(SHAPE)})
+    g.create_array("density", shape=(3, *SHAPE), chunks=(2, *SHAPE), dtype="float32", fill_value=0.0,
+                   dimension_names=("frame", "z", "y", "x"))
+    g.create_array("time", shape=(3,), chunks=(3,), dtype="float64", fill_value=np.nan)
+    g.create_array("step", shape=(3,), chunks=(3,), dtype="int64", fill_value=-1)
+    g["density"][:] = np.stack(frames)
+    g["time"][:] = [0.1, 0.2, 0.3]
+    g["step"][:] = [1, 2, 3]
+    assert _Chunks.of(g["density"]) is None and _Chunks.of(g["time"]) is None
+    rf = RunFolder(tmp_path / "r")
+    assert rf.format.name == "zarr" and rf.indices() == [0, 1, 2]
+    np.testing.assert_array_equal(rf.density(1), frames[1])
+    new = rng.uniform(0, 2, SHAPE).astype(np.float32)
+    get_format("zarr").write(tmp_path / "r", 1, new, voxel_size=0.05, time=0.2, step=2)
+    np.testing.assert_array_equal(zarr.open_group(str(store), mode="r")["density"][1], new)
+    np.testing.assert_array_equal(zarr.open_group(str(store), mode="r")["density"][0], frames[0])
+
+
 def test_zarr_run_opens_lazily_with_xarray_and_dask(tmp_path, rng):
     xr = pytest.importorskip("xarray")
     da = pytest.importorskip("dask.array")
@@ -314,6 +392,9 @@ def test_an_interrupted_zarr_simulation_resumes_to_the_frames_of_an_uninterrupte
     run_simulation(cfg, tmp_path / "whole", rt, progress=False, warm_up_steps=0)
     rec = run_simulation(cfg, tmp_path / "cut", rt, progress=False, warm_up_steps=0, max_steps=3)
     assert rec["status"] == "interrupted" and RunFolder(tmp_path / "cut").indices() == [0, 1, 2]
+    import zarr          # the store was sized for the run's 4 frames; the unwritten slot is not counted
+
+    assert zarr.open_group(str(tmp_path / "cut" / "frames.zarr"), mode="r")["time"].shape == (4,)
     rec = run_simulation(cfg, tmp_path / "cut", rt, progress=False, warm_up_steps=0, resume=True)
     assert rec["status"] == "complete" and rec["frames"]["format"] == "zarr"
     whole, cut = RunFolder(tmp_path / "whole"), RunFolder(tmp_path / "cut")

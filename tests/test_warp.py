@@ -207,3 +207,81 @@ def test_denormal_densities_read_as_zero_and_normal_ones_exactly(rt, rng, sw):
     out = sw.warp(_dev(rt, field), _dev(rt, cell_centres(8, 6))).get()
     np.testing.assert_array_equal(out[~tiny], field[~tiny])
     assert np.all(out[tiny] == 0.0)
+
+
+# -- row order with empty rows skipped (warp_blend_rows, warp_blend_weighted_rows) ------
+
+def _plume_like(rng, shape, occupied=0.2):
+    """Smoke in a fifth of the rows (z, y), the rest exactly zero, as a simulated plume
+    leaves most rows of most slices empty."""
+    nz, ny, nx = shape
+    f = np.zeros(shape, np.float32)
+    rows = rng.random((nz, ny)) < occupied
+    f[rows] = rng.uniform(0.05, 1.0, (int(rows.sum()), nx)).astype(np.float32)
+    return f
+
+
+def _bent_map(rng, nx, ny):
+    """A map whose rows reach over many source rows, with cells outside and NaN."""
+    m = _random_map(rng, nx, ny, reach=2.0)
+    yy, xx = np.mgrid[0:ny, 0:nx].astype(np.float32) + 0.5
+    m[ny // 2:] = np.stack([xx + 1.5, yy + 0.3 * (xx - nx / 2)], axis=-1)[ny // 2:]
+    m[0, 1] = np.nan
+    m[1] = np.nan                                   # a row that reads nothing
+    return m
+
+
+@pytest.mark.parametrize("res", AWKWARD)
+def test_row_order_blends_equal_the_column_order_bit_for_bit(rt, rng, sw, res):
+    from clfluid.deform.centroids import FrameKernels
+
+    nx, ny, nz = res
+    rows_sw = SliceWarp(rt, row_order_min_cells=0)
+    fk = FrameKernels(rt)
+    f1, f2 = _plume_like(rng, (nz, ny, nx)), _plume_like(rng, (nz, ny, nx), 0.1)
+    m1, m2 = _bent_map(rng, nx, ny), _random_map(rng, nx, ny, reach=2.0)
+    w1, w2 = (rng.uniform(0, 2, (ny, nx)).astype(np.float32) for _ in range(2))
+    d1, d2, dm1, dm2, dw1, dw2 = (_dev(rt, a) for a in (f1, f2, m1, m2, w1, w2))
+    occ = (fk.row_occupancy(d1), fk.row_occupancy(d2))
+    for t in (0.0, 0.4, 1.0):
+        cols = sw.warp_blend(d1, dm1, d2, dm2, t).get()
+        rows = rows_sw.warp_blend(d1, dm1, d2, dm2, t, occupied=occ).get()
+        np.testing.assert_array_equal(rows, cols)
+        assert_close(rows, ref.warp_blend(f1, m1, f2, m2, t), atol=2e-6, name=f"rows t={t}")
+    cols = sw.warp_blend_weighted(d1, dm1, dw1, d2, dm2, dw2).get()
+    rows = rows_sw.warp_blend_weighted(d1, dm1, dw1, d2, dm2, dw2, occupied=occ).get()
+    np.testing.assert_array_equal(rows, cols)
+    assert np.any(rows != 0) and np.mean(rows == 0) > 0.3      # smoke, and empty rows written as zeros
+
+
+def test_row_order_skips_the_rows_its_flags_call_empty(rt, rng):
+    """The skip is real: flags that call slice 2 empty give zeros there (where the
+    field has smoke), and leave every other slice as computed."""
+    from clfluid.deform.centroids import FrameKernels
+
+    nz, ny, nx = 5, 9, 12
+    f = rng.uniform(0.1, 1.0, (nz, ny, nx)).astype(np.float32)
+    m = np.stack(np.meshgrid(np.arange(nx) + 0.5, np.arange(ny) + 0.5), axis=-1).astype(np.float32)
+    d, dm = _dev(rt, f), _dev(rt, m)
+    occ = FrameKernels(rt).row_occupancy(d).get()
+    assert occ.all()
+    occ[2] = 0
+    rows_sw = SliceWarp(rt, row_order_min_cells=0)
+    got = rows_sw.warp_blend(d, dm, d, dm, 0.5, occupied=(_dev(rt, occ), _dev(rt, occ))).get()
+    assert np.all(got[2] == 0)
+    np.testing.assert_array_equal(np.delete(got, 2, axis=0), np.delete(f, 2, axis=0))   # identity map
+    # below the size threshold the same flags are not used: column order, slice 2 kept
+    got = SliceWarp(rt).warp_blend(d, dm, d, dm, 0.5, occupied=(_dev(rt, occ), _dev(rt, occ))).get()
+    np.testing.assert_array_equal(got, f)
+
+
+def test_row_order_occupancy_is_checked(rt, sw):
+    d = cla.zeros(rt.queue, (3, 4, 5), np.float32)
+    m = cla.zeros(rt.queue, (4, 5, 2), np.float32)
+    with pytest.raises(ValueError, match=r"occupied\[1\]: expected shape \(3, 4\)"):
+        sw.warp_blend(d, m, d, m, 0.5, occupied=(cla.zeros(rt.queue, (3, 4), np.uint8),
+                                                  cla.zeros(rt.queue, (4, 3), np.uint8)))
+    with pytest.raises(TypeError, match=r"occupied\[0\]: expected dtype uint8"):
+        sw.warp_blend(d, m, d, m, 0.5, occupied=(cla.zeros(rt.queue, (3, 4), np.float32),) * 2)
+    with pytest.raises(ValueError, match="occupied: expected the flags of both fields"):
+        sw.warp_blend(d, m, d, m, 0.5, occupied=(cla.zeros(rt.queue, (3, 4), np.uint8),))

@@ -23,6 +23,22 @@ def check_field(name, arr, shape, dtype=np.float32):
         raise ValueError(f"{name}: expected a C-contiguous array without offset (a whole buffer)")
 
 
+def check_volume(name, field):
+    """Raise unless ``field`` is a whole float32 device array ``(nz, ny, nx)`` of fewer
+    than 2**31 cells, every extent >= 1; return its shape as ints."""
+    if not isinstance(field, cla.Array):
+        raise TypeError(f"{name}: expected a pyopencl.array.Array, got {type(field).__name__}")
+    if field.ndim != 3:
+        raise ValueError(f"{name}: expected a 3D array (nz, ny, nx), got shape {tuple(field.shape)}")
+    if field.size > 2**31 - 1:
+        raise ValueError(f"{name}: expected fewer than 2**31 cells, got {field.size}")
+    check_field(name, field, field.shape)
+    nz, ny, nx = (int(n) for n in field.shape)
+    if min(nz, ny, nx) < 1:
+        raise ValueError(f"{name}: expected every extent >= 1, got shape {tuple(field.shape)}")
+    return nz, ny, nx
+
+
 def check_scalar(name, value, *, min_value=None):
     """Return ``value`` as a finite float (``>= min_value`` if given), else raise."""
     if isinstance(value, bool):

@@ -27,10 +27,8 @@ import pyopencl.array as cla
 from clfluid.cl import load_kernels
 from clfluid.cl.launch import work_group
 from clfluid.cl.loader import FLUSH_DENORMALS
-from clfluid.deform.warp import SliceWarp, split_groups
-from clfluid.cl.checks import check_distinct, check_field, check_fraction
-
-_INT32_MAX = 2**31 - 1
+from clfluid.deform.warp import SliceWarp
+from clfluid.cl.checks import check_distinct, check_field, check_fraction, check_volume
 
 
 def _check_axis(axis):
@@ -72,7 +70,7 @@ class FrameKernels:
         s = check_fraction("s", s)
         return self._warp.blend(a, b, s, out=out)
 
-    def depth_integral(self, field, *, out=None):
+    def depth_integral(self, field, *, out=None, occupied=None):
         """``I[y, x] = sum_z max(field[z, y, x], 0)``: the smoke seen along the view axis.
 
         Parameters
@@ -80,29 +78,40 @@ class FrameKernels:
         field : pyopencl.array.Array, (nz, ny, nx), float32
             Density (negative values count as 0).
         out : pyopencl.array.Array, (ny, nx), float32, optional
+        occupied : pyopencl.array.Array, (nz, ny), uint8, optional
+            Also filled, in the same pass: 1 where the row ``field[z, y, :]`` holds a
+            value that is not +0 (a denormal, a negative zero or a NaN counts), else 0;
+            what :meth:`clfluid.deform.warp.SliceWarp.warp_blend` takes to skip rows.
 
         Returns
         -------
         out : pyopencl.array.Array, (ny, nx), float32
             Density times cells of depth.
         """
-        if not isinstance(field, cla.Array):
-            raise TypeError(f"field: expected a pyopencl.array.Array, got {type(field).__name__}")
-        if field.ndim != 3:
-            raise ValueError(f"field: expected a 3D array (nz, ny, nx), got shape {tuple(field.shape)}")
-        if field.size > _INT32_MAX:
-            raise ValueError(f"field: expected fewer than 2**31 cells, got {field.size}")
-        check_field("field", field, field.shape)
-        nz, ny, nx = (int(n) for n in field.shape)
-        if min(nz, ny, nx) < 1:
-            raise ValueError(f"field: expected every extent >= 1, got shape {tuple(field.shape)}")
+        nz, ny, nx = check_volume("field", field)
         if out is None:
             out = cla.empty(self.rt.queue, (ny, nx), np.float32)
         check_field("out", out, (ny, nx))
-        gsize = (nx, ny)
-        self.k.depth_integral(self.rt.queue, gsize, split_groups(gsize),
-                              field.data, nx, ny, nz, out.data)
+        self._integrate(field, out, occupied)
         return out
+
+    def row_occupancy(self, field, *, out=None):
+        """Only the ``occupied`` flags of :meth:`depth_integral`, (nz, ny) uint8."""
+        nz, ny, _ = check_volume("field", field)
+        if out is None:
+            out = cla.empty(self.rt.queue, (nz, ny), np.uint8)
+        self._integrate(field, None, out)
+        return out
+
+    def _integrate(self, field, image, occupied):
+        nz, ny, nx = (int(n) for n in field.shape)
+        if occupied is not None:
+            check_field("occupied", occupied, (nz, ny), dtype=np.uint8)
+        # one work-item per row, each its own work-group: PoCL then runs each row's
+        # loops as written (contiguous, vectorised along x), not interleaved across rows
+        self.k.depth_integral(self.rt.queue, (ny,), (1,), field.data, nx, ny, nz,
+                              None if image is None else image.data,
+                              None if occupied is None else occupied.data)
 
     def line_centroids(self, image, axis="y", *, out=None):
         """Per-line mass and weighted position of a depth-integrated ``image`` (ny, nx);

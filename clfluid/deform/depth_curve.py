@@ -36,9 +36,8 @@ import pyopencl.array as cla
 from clfluid.cl import load_kernels
 from clfluid.cl.loader import FLUSH_DENORMALS
 from clfluid.deform.warp import split_groups
-from clfluid.cl.checks import check_field, check_scalar
+from clfluid.cl.checks import check_field, check_scalar, check_volume
 
-_INT32_MAX = 2**31 - 1
 
 
 def resample_3d(curve, m):
@@ -141,16 +140,7 @@ class DepthCurve:
             ``sum_z max(field, 0) (z + 0.5)`` (density x cells^2); ``moment / mass`` is
             the mean depth in cell units.
         """
-        if not isinstance(field, cla.Array):
-            raise TypeError(f"field: expected a pyopencl.array.Array, got {type(field).__name__}")
-        if field.ndim != 3:
-            raise ValueError(f"field: expected a 3D array (nz, ny, nx), got shape {tuple(field.shape)}")
-        if field.size > _INT32_MAX:
-            raise ValueError(f"field: expected fewer than 2**31 cells, got {field.size}")
-        check_field("field", field, field.shape)
-        nz, ny, nx = (int(n) for n in field.shape)
-        if min(nz, ny, nx) < 1:
-            raise ValueError(f"field: expected every extent >= 1, got shape {tuple(field.shape)}")
+        nz, ny, nx = check_volume("field", field)
         if out is None:
             out = (cla.empty(self.rt.queue, (ny, nx), np.float32),
                    cla.empty(self.rt.queue, (ny, nx), np.float32))

@@ -167,12 +167,13 @@ class Interpolator:
                                            variant=self.variant, alpha=self.alpha)
         return self.map1, self.map2
 
-    def frame_device(self, d1, d2, handles, first, n, t, *, out=None):
+    def frame_device(self, d1, d2, handles, first, n, t, *, out=None, occupied=None):
         """:meth:`frame` with the control points of the frame already on the device.
 
         ``handles[first:first + 3n]`` must be :func:`frame_handles` ``(p, q, t)`` for
         the same ``t``; the result is then :meth:`frame` ``(d1, d2, p, q, t)`` bit for
-        bit (one upload of every frame's handles replaces one per frame).
+        bit (one upload of every frame's handles replaces one per frame). ``occupied``:
+        the row occupancy of ``d1`` and ``d2``, as :meth:`frame` takes it.
         """
         check_field("d1", d1, self.shape)
         check_field("d2", d2, self.shape)
@@ -181,9 +182,9 @@ class Interpolator:
             check_distinct({"out": out}, {"d1": d1, "d2": d2})
         t = check_fraction("t", t)
         map1, map2 = self.maps_device(handles, first, n)
-        return self.warper.warp_blend(d1, map1, d2, map2, t, out=out)
+        return self.warper.warp_blend(d1, map1, d2, map2, t, out=out, occupied=occupied)
 
-    def frame(self, d1, d2, p, q, t, *, out=None):
+    def frame(self, d1, d2, p, q, t, *, out=None, occupied=None):
         """The in-between density ``D_c = (1 - t) D1' + t D2'`` (equations 7-8).
 
         Parameters
@@ -198,6 +199,10 @@ class Interpolator:
             0 gives D1 (up to float rounding of the identity warp), 1 gives D2.
         out : pyopencl.array.Array, (nz, ny, nx) float32, optional
             Written in place; must be neither ``d1`` nor ``d2``.
+        occupied : (pyopencl.array.Array, pyopencl.array.Array), optional
+            Which rows of ``d1`` and ``d2`` hold smoke, (nz, ny) uint8 each (see
+            :meth:`clfluid.deform.warp.SliceWarp.warp_blend`): the same result, faster
+            on large fields.
 
         Returns
         -------
@@ -214,4 +219,4 @@ class Interpolator:
         _check_lines(p, q)
         t = check_fraction("t", t)
         map1, map2 = self.maps(p, q, t)
-        return self.warper.warp_blend(d1, map1, d2, map2, t, out=out)
+        return self.warper.warp_blend(d1, map1, d2, map2, t, out=out, occupied=occupied)

@@ -44,6 +44,7 @@ from clfluid.deform.centroids import FrameKernels
 from clfluid.deform.interpolate import Interpolator
 from clfluid.deform.line_sources import TrackPerFrame, curves_at, line_source
 from clfluid.deform.tube import MapWeights
+from clfluid.deform.warp import row_order_min_cells
 from clfluid.io.atomic import staged_folder
 from clfluid.io.formats import FrameError
 from clfluid.io.guard import check_not_being_written, claim_output_folder, staged_disk_full
@@ -186,8 +187,8 @@ def _run_claimed(cfg, real, rt, *, src, progress, io_threads, t_start, label):
     if cfg.inputs.members is not None:
         return _run_members(cfg, real, rt, src=src, progress=progress, io_threads=io_threads, t_start=t_start,
                             label=label)
-    for label in ("first", "second"):
-        check_not_being_written(getattr(cfg.inputs, label), what=f"input inputs.{label}")
+    for which in ("first", "second"):
+        check_not_being_written(getattr(cfg.inputs, which), what=f"input inputs.{which}")
     s1 = InputSequence(cfg.inputs.first, "first", src)
     s2 = InputSequence(cfg.inputs.second, "second", src)
     check_fits(interpolation_memory(s1.shape), rt, hint="interpolate smaller inputs")
@@ -260,6 +261,11 @@ def interpolation_memory(shape, inputs=2):
     return MemoryEstimate(device=(64 + 28 * extra) * cells + (2 << 20), largest_buffer=4 * cells,
                           host=(80 + 24 * extra) * cells,
                           what=f"an interpolation of grid (nz, ny, nx) = {tuple(int(n) for n in shape)}")
+
+
+def _pair(occupied, a, b):
+    """The row occupancy of inputs ``a`` and ``b`` for a warp, or None (column order)."""
+    return None if occupied[a] is None else (occupied[a], occupied[b])
 
 
 def _load_plan(seqs, indices, capacity, protect=1):
@@ -375,6 +381,13 @@ class FrameLoop:
         q = self.q
         self.slots = [[cla.empty(q, self.shape, np.float32) for _ in range(capacity)] for _ in seqs]
         self.lerped = [cla.empty(q, self.shape, np.float32) for _ in seqs]
+        # per sequence and slot: which rows (z, y) of the frame hold smoke, for the
+        # row-order warp of large fields (clfluid.deform.warp.ROW_ORDER_MIN_CELLS)
+        self.rows = int(np.prod(self.shape)) >= row_order_min_cells()
+        nz = self.shape[0]
+        self.occupied = [[cla.empty(q, (nz, ny), np.uint8) for _ in range(capacity)] for _ in seqs] \
+            if self.rows else None
+        self.lerped_occupied = [cla.empty(q, (nz, ny), np.uint8) for _ in seqs] if self.rows else None
         self.result = cla.empty(q, self.shape, np.float32)
         # one device image serves every analysis: the queue is in order, so its read-back
         # completes before the next depth integral overwrites it
@@ -404,18 +417,21 @@ class FrameLoop:
     def _analyse(self, j, i, slot):
         """Queue the profile or image of input frame ``i`` (in ``slot``) and its read-back."""
         needs = self.sources[j].needs
-        if needs is None:
-            return
         field = self.slots[j][slot]
+        occupied = self.occupied[j][slot] if self.rows else None
+        if needs is None:
+            if occupied is not None:
+                self.fk.row_occupancy(field, out=occupied)
+            return
         if needs == "profile":
             mass_d, cen_d = self.dev_profiles[j][slot]
-            self.fk.depth_integral(field, out=self.image)
+            self.fk.depth_integral(field, out=self.image, occupied=occupied)
             self.fk.line_centroids(self.image, self.axis, out=(mass_d, cen_d))
             host = (np.empty(self.n_lines, np.float32), np.empty(self.n_lines, np.float32))
             events = (cl.enqueue_copy(self.q, host[0], mass_d.data, is_blocking=False),
                       cl.enqueue_copy(self.q, host[1], cen_d.data, is_blocking=False))
         else:
-            self.fk.depth_integral(field, out=self.image)
+            self.fk.depth_integral(field, out=self.image, occupied=occupied)
             host = (np.empty(self.image.shape, np.float32),)
             events = (cl.enqueue_copy(self.q, host[0], self.image.data, is_blocking=False),)
         self.analyses[j][i] = (events, host)
@@ -457,12 +473,17 @@ class FrameLoop:
         return img if not w else (1.0 - w) * img + w * parts[1][0].astype(np.float64)
 
     def fields(self, k):
-        """The two inputs at output frame ``k`` on the device (fractional: blended)."""
-        out = []
+        """The inputs at output frame ``k`` on the device (fractional: blended), and
+        per input its row occupancy (or None: the warps run in column order)."""
+        out, occupied = [], []
         for j, (_, lo, hi, w) in enumerate(self.plan[k]):
-            out.append(self.fk.frame_lerp(self.slots[j][lo], self.slots[j][hi], w, out=self.lerped[j])
-                       if w else self.slots[j][lo])
-        return out
+            if w:
+                out.append(self.fk.frame_lerp(self.slots[j][lo], self.slots[j][hi], w, out=self.lerped[j]))
+                occupied.append(self.fk.row_occupancy(out[-1], out=self.lerped_occupied[j]) if self.rows else None)
+            else:
+                out.append(self.slots[j][lo])
+                occupied.append(self.occupied[j][lo] if self.rows else None)
+        return out, occupied
 
     # -- output frames --------------------------------------------------------------
     def emit(self, k, out_dir):
@@ -489,7 +510,7 @@ class FrameLoop:
         from tqdm import tqdm
 
         self.out = RunFolder(out_dir, format=self.cfg.output.format, codec=self.cfg.output.codec)
-        self.out.format.prepare(out_dir)
+        self.out.format.prepare(out_dir, frames=self.n_out)
         t_loop = _time.perf_counter()
         try:
             for f in range(min(self.lookahead, self.n_out)):
@@ -500,7 +521,7 @@ class FrameLoop:
                 data = [self.analysis(j, k) for j in range(len(self.seqs))]
                 self.uploads[:] = [u for u in self.uploads
                                    if u[0].command_execution_status != cl.command_execution_status.COMPLETE]
-                self.deformer.deform(k, self.fields(k), data)
+                self.deformer.deform(k, *self.fields(k), data)
                 self.emit(k, out_dir)
             self.deformer.finish()
             self.q.finish()
@@ -591,17 +612,18 @@ class MLSFrames:
             self.static = cla.to_device(loop.q, np.concatenate(
                 [frame_handles(self.lines_p[k], self.lines_q[k], float(loop.t_all[k])) for k in range(loop.n_out)]))
 
-    def deform(self, k, fields, data):
+    def deform(self, k, fields, occupied, data):
         loop = self.loop
         t = float(loop.t_all[k])
         if self.static is not None:
             self.folds.resolve()      # the previous frame's, now that its device work had time
-            self.interp.frame_device(fields[0], fields[1], self.static, 3 * self.n * k, self.n, t, out=loop.result)
+            self.interp.frame_device(fields[0], fields[1], self.static, 3 * self.n * k, self.n, t, out=loop.result,
+                                     occupied=_pair(occupied, 0, 1))
         else:
             p = np.asarray(loop.sources[0].line(loop.indices[0][k], data[0]))
             q = np.asarray(loop.sources[1].line(loop.indices[1][k], data[1]))
             self.folds.resolve()
-            self.interp.frame(fields[0], fields[1], p, q, t, out=loop.result)
+            self.interp.frame(fields[0], fields[1], p, q, t, out=loop.result, occupied=_pair(occupied, 0, 1))
             self.lines_p.append(p)
             self.lines_q.append(q)
         # the MLS maps' folds (their weights are not used: the paper's blend is (1 - t), t)
@@ -661,7 +683,7 @@ class TubeFrames:
         self.stretch = []         # per output frame: how far the in-between curve was stretched (0..1)
         self.depth_curves = []    # space volume, per output frame: the 3D curves (first, second, in-between)
 
-    def deform(self, k, fields, data):
+    def deform(self, k, fields, occupied, data):
         from clfluid.deform import curves
         from clfluid.deform.tube import frame_geometry
 
@@ -683,7 +705,7 @@ class TubeFrames:
             self._deform_volume(fields, geo, t, stretch)
             return
         self.td.frame(fields[0], fields[1], geo, t, conserve_mass=cfg.deformation.conserve_mass, out=loop.result,
-                      wait=False)     # the fold flags and steps come back behind the warp
+                      wait=False, occupied=_pair(occupied, 0, 1))     # the fold flags and steps come back behind the warp
         self.folds.add(self.td.fold_host, self.td.fold_event)
         self.unfold_steps.append(self.td.unfold_steps)
 
@@ -746,7 +768,7 @@ class MemberTubeFrames:
         self.unfold_steps = []
         self.stretch = []
 
-    def deform(self, k, fields, data):
+    def deform(self, k, fields, occupied, data):
         from clfluid.deform import curves
         from clfluid.deform.members import member_geometry
 
@@ -765,7 +787,8 @@ class MemberTubeFrames:
         fold, steps = None, 0
         for n, ((a, b, total, t, g), td) in enumerate(zip(geo.pairs, self.tds)):
             target = loop.result if n == 0 else self.part
-            td.frame(fields[a], fields[b], g, t, conserve_mass=cfg.deformation.conserve_mass, out=target)
+            td.frame(fields[a], fields[b], g, t, conserve_mass=cfg.deformation.conserve_mass, out=target,
+                     occupied=_pair(occupied, a, b))
             if len(geo.pairs) > 1:      # sum the pairs with their total weights
                 if n == 0:
                     loop.result *= np.float32(total)

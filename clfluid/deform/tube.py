@@ -360,7 +360,7 @@ class TubeDeform:
         fold, steps, _ = self._read_folds(True)
         return w1, w2, fold, int(steps)
 
-    def frame(self, d1, d2, geometry: TubeFrame, t, *, conserve_mass=True, out=None, wait=True):
+    def frame(self, d1, d2, geometry: TubeFrame, t, *, conserve_mass=True, out=None, wait=True, occupied=None):
         """The in-between density ``w1 D1(phi1) + w2 D2(phi2)`` (device, (nz, ny, nx))
         for one frame's ``geometry`` (:func:`frame_geometry` at the same ``t``), its maps
         unfolded where they fold (:meth:`fold_free_weights`).
@@ -368,7 +368,10 @@ class TubeDeform:
         The frame's fold flags stay in :attr:`fold_host` (what is left after unfolding)
         and the unfolding steps in :attr:`unfold_steps` (an int; with ``wait=False`` a
         0-d int32 array) until the next call. ``wait=False`` waits for nothing: both are
-        read back behind the warp and filled once :attr:`fold_event` is complete."""
+        read back behind the warp and filled once :attr:`fold_event` is complete.
+        ``occupied``: the row occupancy of ``d1`` and ``d2`` (see
+        :meth:`clfluid.deform.warp.SliceWarp.warp_blend`), the same result faster on
+        large fields."""
         check_field("d1", d1, self.shape)
         check_field("d2", d2, self.shape)
         if out is None:
@@ -377,7 +380,7 @@ class TubeDeform:
         check_distinct({"out": out}, {"d1": d1, "d2": d2})
         map1, map2 = self.maps(geometry.stations, geometry.handles)
         w1, w2 = self._fold_free_weights(t, conserve_mass, UNFOLD_MAX_STEPS)
-        self.warper.warp_blend_weighted(d1, map1, w1, d2, map2, w2, out=out)
+        self.warper.warp_blend_weighted(d1, map1, w1, d2, map2, w2, out=out, occupied=occupied)
         self.fold_host, steps, self.fold_event = self._read_folds(wait)
         self.unfold_steps = int(steps) if wait else steps
         return out

@@ -21,6 +21,13 @@ few slices per item, the whole depth), several times faster than a 3D NDRange, s
 the default. The fused :meth:`SliceWarp.warp_blend` reads each map once for both
 inputs and writes the blend directly, which beats two warps and a blend. The
 measurements are in docs/benchmarks.md ("Design measurements").
+
+Given which rows ``(k, y)`` of each input hold smoke (``occupied``, from
+:meth:`clfluid.deform.centroids.FrameKernels.depth_integral`), the blends of fields of
+at least :data:`ROW_ORDER_MIN_CELLS` cells run in row order instead (one work-item per
+view-plane row, ``kernels/warp.cl: warp_blend_rows``): the same values bit for bit,
+the field read in memory order, and an output row whose source rows are all empty
+written as zeros without a gather.
 """
 
 from __future__ import annotations
@@ -42,6 +49,20 @@ _INT32_MAX = 2**31 - 1
 #: work-items (one core busy) and ``warp_blend`` on (100, 100, 50) five groups of
 #: (100, 20); both got faster in 16-20 groups (docs/benchmarks.md).
 MIN_GROUPS = 16
+
+#: from this many cells on, :meth:`SliceWarp.warp_blend` and
+#: :meth:`SliceWarp.warp_blend_weighted` given ``occupied`` run in row order. Measured
+#: on PoCL 3.0, 2 cores (docs/benchmarks.md): at (200, 200, 100), 4 M cells, 16 MB a
+#: field, beyond the cache, row order with the empty rows skipped took 3.6-6.3 ms
+#: against 10-16 ms in column order; at (100, 100, 50), 0.5 M cells, the two were
+#: within the noise of each other (1.3-1.7 against 1.2-2.3 ms), the column order ahead
+#: where every row holds smoke, so small fields keep it.
+ROW_ORDER_MIN_CELLS = 1 << 21
+
+
+def row_order_min_cells(value=None) -> int:
+    """``value``, or :data:`ROW_ORDER_MIN_CELLS` as the module holds it now."""
+    return ROW_ORDER_MIN_CELLS if value is None else int(value)
 
 
 def split_groups(global_size, min_groups=MIN_GROUPS):
@@ -86,9 +107,13 @@ class SliceWarp:
     slices_per_item : int or None
         Depth slices one work-item processes, reusing its map read and bilinear
         weights; ``None`` (default, the fastest measured) is the whole depth.
+    row_order_min_cells : int or None
+        Fields of at least this many cells, given ``occupied``, are blended in row
+        order; None (default): :data:`ROW_ORDER_MIN_CELLS` as it is at the call; 0:
+        always (tests).
     """
 
-    def __init__(self, rt, *, slices_per_item=None):
+    def __init__(self, rt, *, slices_per_item=None, row_order_min_cells=None):
         if slices_per_item is not None and (
             isinstance(slices_per_item, bool) or not isinstance(slices_per_item, (int, np.integer))
             or slices_per_item < 1
@@ -96,6 +121,7 @@ class SliceWarp:
             raise ValueError(f"slices_per_item: expected None or an integer >= 1, got {slices_per_item!r}")
         self.rt = rt
         self.slices_per_item = None if slices_per_item is None else int(slices_per_item)
+        self.row_order_min_cells = None if row_order_min_cells is None else int(row_order_min_cells)
         self.k = load_kernels(rt.context, "warp", options=(FLUSH_DENORMALS,))   # see clfluid.cl.loader
 
     def _launch_geometry(self, shape):
@@ -140,7 +166,7 @@ class SliceWarp:
                     nx, ny, nz, chunk, out.data)
         return out
 
-    def warp_blend(self, field1, map1, field2, map2, t, *, out=None):
+    def warp_blend(self, field1, map1, field2, map2, t, *, out=None, occupied=None):
         """Fused ``(1 - t) warp(field1, map1) + t warp(field2, map2)`` in one pass.
 
         The paper's in-between field ``D_c = (1 - t) D1' + t D2'`` (equation 8)
@@ -157,6 +183,12 @@ class SliceWarp:
             Blend weight: 0 gives the warped ``field1`` exactly, 1 the warped ``field2``.
         out : pyopencl.array.Array, (nz, ny, nx), float32, optional
             Written in place; must not be an input.
+        occupied : (pyopencl.array.Array, pyopencl.array.Array), optional
+            Per field, (nz, ny) uint8: 1 where the row ``field[k, y, :]`` holds a
+            value other than +0 (``FrameKernels.depth_integral(..., occupied=)``).
+            Given, fields of :data:`ROW_ORDER_MIN_CELLS` cells or more are warped in
+            row order, rows whose sources are all empty written as zeros (the same
+            result; flags that call a row empty when it is not make it zero).
 
         Returns
         -------
@@ -169,16 +201,43 @@ class SliceWarp:
         check_field("map2", map2, (ny, nx, 2))
         t = check_fraction("t", t)
         out = self._out(out, shape, {"field1": field1, "field2": field2})
+        occupied = self._occupancy(occupied, shape)
+        if occupied is not None:
+            chunk, gsize = self._row_geometry(shape)
+            self.k.warp_blend_rows(self.rt.queue, gsize, (1, 1), field1.data, map1.data, occupied[0].data,
+                                   field2.data, map2.data, occupied[1].data, t, nx, ny, nz, chunk, out.data)
+            return out
         chunk, gsize, lsize = self._launch_geometry(shape)
         self.k.warp_blend(self.rt.queue, gsize, lsize, field1.data, map1.data,
                           field2.data, map2.data, t, nx, ny, nz, chunk, out.data)
         return out
 
-    def warp_blend_weighted(self, field1, map1, w1, field2, map2, w2, *, out=None):
+    def _occupancy(self, occupied, shape):
+        """``occupied`` = (flags of field1, flags of field2), each (nz, ny) uint8, checked;
+        None (column order) when not given or the field is below
+        :data:`ROW_ORDER_MIN_CELLS`."""
+        if occupied is None:
+            return None
+        nz, ny, nx = shape
+        if len(occupied) != 2:
+            raise ValueError(f"occupied: expected the flags of both fields, got {len(occupied)}")
+        for name, a in zip(("occupied[0]", "occupied[1]"), occupied):
+            check_field(name, a, (nz, ny), dtype=np.uint8)
+        if nz * ny * nx < row_order_min_cells(self.row_order_min_cells):
+            return None
+        return tuple(occupied)
+
+    def _row_geometry(self, shape):
+        nz, ny, _ = shape
+        chunk = nz if self.slices_per_item is None else min(self.slices_per_item, nz)
+        return chunk, (ny, -(-nz // chunk))
+
+    def warp_blend_weighted(self, field1, map1, w1, field2, map2, w2, *, out=None, occupied=None):
         """``w1 * warp(field1, map1) + w2 * warp(field2, map2)`` in one pass, with a
         weight per view-plane column: ``w1``, ``w2`` (ny, nx) float32 (the tube
         deformation's ``(1 - t) |det J|``, :mod:`clfluid.deform.tube`). Constant
-        weights ``1 - t`` and ``t`` give :meth:`warp_blend` bit for bit."""
+        weights ``1 - t`` and ``t`` give :meth:`warp_blend` bit for bit; ``occupied``
+        as for :meth:`warp_blend`."""
         shape = _check_volume("field1", field1)
         check_field("field2", field2, shape)
         nz, ny, nx = shape
@@ -187,6 +246,13 @@ class SliceWarp:
         for name, a in (("w1", w1), ("w2", w2)):
             check_field(name, a, (ny, nx))
         out = self._out(out, shape, {"field1": field1, "field2": field2})
+        occupied = self._occupancy(occupied, shape)
+        if occupied is not None:
+            chunk, gsize = self._row_geometry(shape)
+            self.k.warp_blend_weighted_rows(self.rt.queue, gsize, (1, 1), field1.data, map1.data,
+                                            occupied[0].data, w1.data, field2.data, map2.data,
+                                            occupied[1].data, w2.data, nx, ny, nz, chunk, out.data)
+            return out
         chunk, gsize, lsize = self._launch_geometry(shape)
         self.k.warp_blend_weighted(self.rt.queue, gsize, lsize, field1.data, map1.data, w1.data,
                                    field2.data, map2.data, w2.data, nx, ny, nz, chunk, out.data)

@@ -63,7 +63,7 @@ def export_run(run_dir, out, *, format, codec=None, frames=None, overwrite=False
     RunFolder(out, format=format, codec=codec)          # an unknown format or codec fails here, before any claim
     check_not_being_written(run_dir, what="run folder")
     with create_run_folder(out, format=format, codec=codec, overwrite=overwrite, inputs=[run_dir]) as dst:
-        dst.format.prepare(dst.path)
+        dst.format.prepare(dst.path, frames=len(chosen))
         writer = FrameWriter(depth=2, write=dst.write_frame)     # encodes frame k while frame k + 1 is read
         try:
             for idx in tqdm(chosen, desc=f"export {Path(out).name} ({format})", unit="frame",

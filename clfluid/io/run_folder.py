@@ -234,7 +234,10 @@ class RunFolder:
             elif d.shape != self._shape:
                 raise FrameError(f"{self.location(index)}: volume shape {d.shape} differs from the first frame's "
                                  f"{self._shape}")
-            if not np.all(np.isfinite(d)):
+            # a finite sum means every value is finite (a NaN or an infinity makes the
+            # float32 sum NaN or infinite); only a non-finite sum, from overflow or a
+            # bad value, needs the cell-by-cell test (0.8 against 1.2 ms a locomotive frame)
+            if not np.isfinite(d.sum()) and not np.all(np.isfinite(d)):
                 raise FrameError(f"{self.location(index)}: density holds NaN or infinite values")
         return fr
 

@@ -254,7 +254,7 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
         previous = meta.get("record", {})
         logger.info("resuming %s at step %d", out, sim.step_index)
 
-    folder.format.prepare(out)
+    folder.format.prepare(out, frames=config.time.steps // config.time.save_every)
     cfg_t = config.time
     h = config.grid.cell_size
     iterations = list(previous.get("solver", {}).get("iterations", []))

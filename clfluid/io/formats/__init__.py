@@ -116,8 +116,10 @@ class FrameFormat:
         """Remove every frame of this format from ``folder`` (``--overwrite``)."""
         raise NotImplementedError
 
-    def prepare(self, folder: Path):
-        """Make what an empty run of this format holds before its first frame."""
+    def prepare(self, folder: Path, frames: int | None = None):
+        """Make what an empty run of this format holds before its first frame;
+        ``frames``, when known, is how many frames the run will write (a hint a format
+        may use to size its storage once)."""
 
 
 class FilePerFrame(FrameFormat):
@@ -163,7 +165,7 @@ class FilePerFrame(FrameFormat):
         for p in self.files(folder):
             p.unlink()
 
-    def prepare(self, folder):
+    def prepare(self, folder, frames=None):
         (Path(folder) / "frames").mkdir(parents=True, exist_ok=True)
 
     def write_file(self, path: Path, density, *, voxel_size, frame, time, step, velocity, codec):

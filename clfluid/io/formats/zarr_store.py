@@ -15,6 +15,13 @@ lazily:
 
 Codecs: Blosc with LZ4 (``lz4``, the default) or Zstandard (``zstd``), both with byte
 shuffle, or ``none``; all lossless.
+
+zarr-python makes and resizes the arrays (their metadata); the chunks of a frame are
+encoded and decoded by :class:`_Chunks` with numcodecs' Blosc directly and written as
+files where zarr puts them, byte for byte what zarr writes (tested). zarr's own chunk
+path costs 3-5x the codec on a (200, 200, 100) frame (write 33 against 8 ms, read 9.8
+against 3.5 ms, docs/benchmarks.md); it is still used for any store whose layout
+:class:`_Chunks` does not know (another chunking, codec or store).
 """
 
 from __future__ import annotations
@@ -37,6 +44,80 @@ def _compressors(codec):
     if codec == "none":
         return None
     return BloscCodec(cname=codec, clevel=5 if codec == "lz4" else 3, shuffle="shuffle", typesize=4)
+
+
+_SHUFFLE = {"noshuffle": 0, "shuffle": 1, "bitshuffle": 2}
+
+
+class _Chunks:
+    """The chunk files of one array of a local Zarr v3 store whose chunks are one frame
+    each (chunk shape ``(1, *shape[1:])``) and whose codecs are little-endian bytes,
+    optionally followed by Blosc: frame ``i`` is the file ``encode_chunk_key((i, 0, ...))``
+    under the array's folder. :meth:`of` returns None for any other array."""
+
+    def __init__(self, root: Path, key, shape, dtype, blosc):
+        self.root, self.key, self.shape, self.dtype, self.blosc = root, key, shape, dtype, blosc
+
+    @classmethod
+    def of(cls, array):
+        from zarr.codecs import BloscCodec, BytesCodec
+        from zarr.storage import LocalStore
+
+        meta = array.metadata
+        store = array.store_path.store
+        if getattr(meta, "zarr_format", None) != 3 or not isinstance(store, LocalStore):
+            return None
+        chunks = tuple(getattr(meta.chunk_grid, "chunk_shape", ()))
+        if len(chunks) != array.ndim or chunks[0] != 1 or chunks[1:] != tuple(array.shape[1:]):
+            return None
+        dtype = np.dtype(array.dtype)
+        if dtype.byteorder == ">" or dtype.kind not in "fiu":
+            return None
+        codecs = tuple(meta.codecs)
+        if not codecs or not isinstance(codecs[0], BytesCodec) or \
+                (codecs[0].endian is not None and codecs[0].endian.value != "little"):
+            return None
+        blosc = None
+        if len(codecs) == 2 and isinstance(codecs[1], BloscCodec):
+            b = codecs[1]
+            if b.typesize != dtype.itemsize:
+                return None
+            from numcodecs import Blosc
+
+            blosc = Blosc(cname=b.cname.value, clevel=int(b.clevel), shuffle=_SHUFFLE[b.shuffle.value],
+                          blocksize=int(b.blocksize))
+        elif len(codecs) != 1:
+            return None
+        root = Path(store.root) / array.store_path.path
+        return cls(root, meta.chunk_key_encoding.encode_chunk_key, tuple(chunks[1:]), dtype.newbyteorder("<"),
+                   blosc)
+
+    def path(self, index: int) -> Path:
+        return self.root / self.key((int(index),) + (0,) * len(self.shape))
+
+    def write(self, index, values):
+        values = np.ascontiguousarray(values, self.dtype).reshape(self.shape)
+        data = self.blosc.encode(values) if self.blosc is not None else values.tobytes()
+        path = self.path(index)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.{threading.get_ident()}.tmp")
+        tmp.write_bytes(data)
+        tmp.replace(path)
+
+    def read(self, index, fill):
+        """Frame ``index`` as an array of :attr:`shape`; ``fill`` where the chunk was never written."""
+        try:
+            data = self.path(index).read_bytes()
+        except FileNotFoundError:
+            return np.full(self.shape, fill, self.dtype)
+        out = np.empty(self.shape, self.dtype)
+        if self.blosc is None:
+            if len(data) != out.nbytes:
+                raise FrameError(f"{self.path(index)}: {len(data)} bytes, expected {out.nbytes}")
+            out.reshape(-1).view(np.uint8)[:] = np.frombuffer(data, np.uint8)
+        else:
+            self.blosc.decode(data, out=out)
+        return out
 
 
 class _Opened(dict):
@@ -62,6 +143,7 @@ class ZarrFormat(FrameFormat):
 
     def __init__(self):
         self._groups = {}          # resolved store path -> open zarr group
+        self._expected = {}        # resolved store path -> the frame count prepare() was told
         self._lock = threading.Lock()
 
     def store(self, folder) -> Path:
@@ -103,8 +185,16 @@ class ZarrFormat(FrameFormat):
                 g = zarr.open_group(str(path), mode="r+")
             opened = _Opened(g.arrays())
             opened.attrs, opened.identity = dict(g.attrs), _identity(path)
+            opened.chunks = {name: _Chunks.of(arr) for name, arr in opened.items()}
             self._groups[path] = opened
             return opened
+
+    def prepare(self, folder, frames=None):
+        """Remember ``frames``: the store's arrays are then sized for that many frames
+        at the first write, not grown one frame at a time (each growth rewrites every
+        array's metadata; slots not written yet hold a NaN time and are not counted)."""
+        with self._lock:
+            self._expected[self.store(folder).resolve()] = None if frames is None else int(frames)
 
     def indices(self, folder):
         if not self.detect(folder):
@@ -131,22 +221,32 @@ class ZarrFormat(FrameFormat):
         import zarr
 
         n = int(index) + 1
+        if g["time"].shape[0] < n:
+            expected = self._expected.get(self.store(folder).resolve())
+            n = max(n, expected or 0)
         for name in (*names, "time", "step"):
             if g[name].shape[0] < n:
                 g[name].resize((n, *g[name].shape[1:]))
+        values = {"density": density, **vel, "step": int(step), "time": float(time)}
         # a frame is written whole: skip zarr's test of whether the chunk equals the fill
         # value (it compares the whole chunk and costs twice the encoding)
         with zarr.config.set({"array.write_empty_chunks": True}):
-            g["density"][index] = np.asarray(density, np.float32)
-            for name, comp in vel.items():
-                g[name][index] = np.asarray(comp, np.float32)
-            g["step"][index] = int(step)
-            g["time"][index] = float(time)        # last: the frame is complete
+            for name, value in values.items():    # time last: the frame is complete
+                chunks = g.chunks.get(name)
+                if chunks is not None:
+                    chunks.write(index, value)
+                else:
+                    g[name][index] = np.asarray(value, g[name].dtype)
         return self.store(folder)
 
-    def read(self, folder, index, *, velocity=False):
-        import zarr
+    @staticmethod
+    def _value(g, name, index):
+        chunks = g.chunks.get(name)
+        if chunks is not None:
+            return chunks.read(index, g[name].fill_value)
+        return np.asarray(g[name][index])
 
+    def read(self, folder, index, *, velocity=False):
         store = self.store(folder)
         if not self.detect(folder):
             raise FrameError(f"{store}: no Zarr store (expected {STORE} written by clfluid)")
@@ -155,18 +255,18 @@ class ZarrFormat(FrameFormat):
             if index >= g["time"].shape[0]:          # written since the store was opened here: open again
                 self.forget(folder)
                 g = self._group(folder)
-            t = float(g["time"][index]) if index < g["time"].shape[0] else float("nan")
+            t = float(self._value(g, "time", index)) if index < g["time"].shape[0] else float("nan")
             if not np.isfinite(t):
                 raise FrameError(f"{store}: frame {index} is not in the store (it has {g['time'].shape[0]} slots)")
-            dens = np.asarray(g["density"][index], np.float32)
+            dens = np.asarray(self._value(g, "density", index), np.float32)
             vel = {}
             if velocity:
                 for name in VELOCITY_CHANNELS:
                     if name not in g:
                         raise FrameError(f"{store}: velocity array {name!r} missing (run with output.save_velocity: true)")
-                    vel[name] = np.asarray(g[name][index], np.float32)
+                    vel[name] = np.asarray(self._value(g, name, index), np.float32)
             h = float(g.attrs["voxel_size_m"])
-            step = int(g["step"][index])
+            step = int(self._value(g, "step", index))
         except FrameError:
             raise
         except Exception as exc:  # noqa: BLE001 - a damaged store raises many kinds of errors
@@ -182,5 +282,7 @@ class ZarrFormat(FrameFormat):
     def remove_all(self, folder):
         path = self.store(folder)
         self.forget(folder)
+        with self._lock:
+            self._expected.pop(path.resolve(), None)
         if path.exists():
             shutil.rmtree(path)
