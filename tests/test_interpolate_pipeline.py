@@ -47,8 +47,9 @@ def _config(tmp_path, a, b, per_frame=True, method="mls", **extra):
     text = (f"name: pipe\ninputs: {{first: {a}, second: {b}}}\n"
             f"centre_lines: {{first: auto, second: auto, control_points: 8, auto: {auto}}}\n"
             f"deformation: {extra.pop('deformation', f'{{method: {method}}}')}\n"
-            "t: {kind: ramp, start: 0.0, end: 1.0}\n"
-            "speed: {mode: paper, v1: 2.0, v2: 1.0}\n")   # fractional frames of the first input
+            f"t: {extra.pop('t', '{kind: ramp, start: 0.0, end: 1.0}')}\n"
+            # by default fractional frames of the first input
+            f"speed: {extra.pop('speed', '{mode: paper, v1: 2.0, v2: 1.0}')}\n")
     for k, v in extra.items():
         text += f"{k}: {v}\n"
     path = tmp_path / "interp.yaml"
@@ -339,3 +340,46 @@ def test_row_order_warps_with_empty_rows_skipped_give_the_same_frames(rt, tmp_pa
     assert len(a) == len(b) > 0
     for pa, pb in zip(a, b):
         np.testing.assert_array_equal(read_frame(pa).density, read_frame(pb).density)
+
+
+def test_same_time_indices_pair_frames_of_the_same_simulated_time():
+    from clfluid.deform.runner import same_time_indices
+
+    (i1, i2), step = same_time_indices([0.1, 0.2], [10, 5])
+    assert step == 0.2
+    np.testing.assert_array_equal(i1, [1, 3, 5, 7, 9])        # frame i at (i + 1) 0.1 s
+    np.testing.assert_array_equal(i2, [0, 1, 2, 3, 4])
+    (i1, i2), step = same_time_indices([0.15, 0.1], [4, 12])
+    np.testing.assert_allclose(i1, [0, 1, 2, 3]) and np.testing.assert_allclose(i2, [0.5, 2, 3.5, 5])
+    assert same_time_indices([0.1, 0.1], [5, 7]) is None         # the same interval: frame k with frame k
+    assert same_time_indices([0.1, None], [5, 7]) is None        # not known: frame k with frame k
+    assert len(same_time_indices([0.1, 0.2], [10, 5], frames=3)[0][0]) == 3
+
+
+def test_inputs_saved_at_different_intervals_are_paired_by_simulated_time(rt, tmp_path, inputs):
+    """speed.mode none means the same simulated time from both inputs: a run saved every
+    frame and one saved every other frame are paired at the same times (the finer one at
+    every other frame), and the run records it; with t = 0 each output frame is the
+    first input's frame of that time (identity map)."""
+    import json
+
+    a, b = inputs
+    for folder, every in ((a, 1), (b, 2)):
+        rec = json.loads((folder / "run.json").read_text())
+        rec["config"] = {"time": {"dt": 0.05, "save_every": every}}
+        (folder / "run.json").write_text(json.dumps(rec))
+    try:
+        cfg = _config(tmp_path, a, b, method="mls", speed="{mode: none}", t="{kind: constant, value: 0.0}")
+        rec = run_interpolation(cfg, tmp_path / "out", rt, progress=False)
+    finally:
+        for folder in (a, b):
+            rec0 = json.loads((folder / "run.json").read_text())
+            rec0.pop("config", None)
+            (folder / "run.json").write_text(json.dumps(rec0))
+    assert rec["speed"]["aligned_by"] == "simulated time"
+    assert rec["speed"]["input_frame_interval_s"] == [0.05, 0.1] and rec["speed"]["frame_interval_s"] == 0.1
+    assert rec["source_index"]["first"] == [1.0, 3.0, 5.0] and rec["source_index"]["second"] == [0.0, 1.0, 2.0]
+    out = [read_frame(p).density for p in list_frames(tmp_path / "out")]
+    assert len(out) == 3
+    for k, i in enumerate((1, 3, 5)):
+        np.testing.assert_allclose(out[k], read_frame(list_frames(a)[i]).density, atol=1e-5)

@@ -156,3 +156,15 @@ def test_row_order_warps_give_the_same_member_blend(rt, tmp_path, family, monkey
     monkeypatch.setattr(warp, "ROW_ORDER_MIN_CELLS", 0)
     run_interpolation(cfg, tmp_path / "rows", rt, progress=False)
     np.testing.assert_array_equal(_frames(tmp_path / "rows"), _frames(tmp_path / "columns"))
+
+
+def test_members_saved_at_different_intervals_are_paired_by_simulated_time(rt, tmp_path):
+    import json
+
+    runs = [_short_plume(tmp_path, "fine", 9.0, 0.0, count=6), _short_plume(tmp_path, "coarse", 11.0, 0.3, count=4)]
+    for folder, every in zip(runs, (1, 2)):
+        write_json(folder / "run.json", {"kind": "simulation", "config": {"time": {"dt": 0.1, "save_every": every}}})
+    rec = run_interpolation(_members(tmp_path, runs, [0.5, 0.5]), tmp_path / "out", rt, progress=False)
+    assert rec["speed"]["aligned_by"] == "simulated time" and rec["speed"]["frame_interval_s"] == 0.2
+    assert rec["source_index"]["members"] == [[1.0, 3.0, 5.0], [0.0, 1.0, 2.0]]
+    assert len(list_frames(tmp_path / "out")) == 3

@@ -119,7 +119,7 @@ class TScheduleConfig:
 
 @dataclass(frozen=True)
 class SpeedConfig:
-    mode: str = _f("none", "none: frame k of both, the same simulated time (the best measured for inputs whose sources start together: docs/validation.md); paper: D1 played at v2/v1 times its speed (section 6.2), v from the probe; interpolated: both resampled to (1 - t) v1 + t v2", choices=("none", "paper", "interpolated"))
+    mode: str = _f("none", "none: the frames of the same simulated time from both (frame k of each where they were saved at the same interval, else at the coarser input's interval; the best measured for inputs whose sources start together: docs/validation.md); paper: D1 played at v2/v1 times its speed (section 6.2), v from the probe; interpolated: both resampled to (1 - t) v1 + t v2", choices=("none", "paper", "interpolated"))
     v1: Optional[float] = _f(None, "D1's mean probe speed, m/s (null: read from its run.json)", exclusive_min=0.0)
     v2: Optional[float] = _f(None, "D2's mean probe speed, m/s (null: read from its run.json)", exclusive_min=0.0)
 

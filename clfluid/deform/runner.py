@@ -106,6 +106,19 @@ class InputSequence:
     def mean_speed(self):
         return self.record.get("probe", {}).get("mean_speed_m_s")
 
+    def frame_interval(self):
+        """Simulated seconds from one frame to the next (``time.dt * time.save_every`` of
+        the simulation that wrote them), or None where the record does not say (an
+        interpolation's frames)."""
+        if self.record.get("kind") != "simulation":
+            return None
+        try:
+            t = (self.record.get("config") or {})["time"]
+            dt, every = float(t["dt"]), int(t.get("save_every", 1))
+        except (KeyError, TypeError, ValueError):
+            return None
+        return dt * every if dt > 0 and every >= 1 and np.isfinite(dt) else None
+
     def source_xy(self, index):
         """Where the simulation's first source is at (fractional) frame ``index``, in
         view-plane cells ``(x, y)``, or None when the run records no source. Frame ``i``
@@ -138,10 +151,36 @@ def _t_values(cfg: InterpolationConfig, n: int) -> np.ndarray:
     return np.interp(k, frames, values)
 
 
-def _schedule(cfg, n1, n2, v1, v2):
+def same_time_indices(intervals, lengths, frames=None):
+    """The inputs' (fractional) frame indices at the same simulated times, for inputs
+    whose frames are ``intervals`` seconds apart (``lengths`` frames each; frame ``i``
+    of input ``j`` is at ``(i + 1) * intervals[j]``): output frame ``k`` is at
+    ``(k + 1) * max(intervals)``, the coarsest input's frames, so no index is below 0.
+    Returns ``(indices per input, output interval)``, ``frames`` output frames (None:
+    as many as every input covers); None where every interval is the same or one is
+    not known: then frame ``k`` of each is frame ``k`` of the output."""
+    if any(d is None for d in intervals) or max(intervals) <= min(intervals) * (1.0 + 1e-9):
+        return None
+    step = max(intervals)
+    n = min(int(np.floor(length * d / step + 1e-9)) for length, d in zip(lengths, intervals))
+    n = n if frames is None else int(frames)
+    k = np.arange(n, dtype=np.float64)
+    indices = []
+    for d in intervals:
+        idx = (k + 1.0) * step / d - 1.0
+        near = np.rint(idx)
+        indices.append(np.where(np.abs(idx - near) <= speed_mod.INDEX_TOLERANCE, near, idx))
+    return indices, step
+
+
+def _schedule(cfg, n1, n2, v1, v2, intervals=(None, None)):
     """(t, index1, index2) per output frame."""
     mode = cfg.speed.mode
     if mode == "none":
+        aligned = same_time_indices(intervals, (n1, n2), cfg.frames)
+        if aligned is not None:
+            (i1, i2), _ = aligned
+            return _t_values(cfg, len(i1)), i1, i2
         n = min(n1, n2) if cfg.frames is None else cfg.frames
         k = np.arange(n, dtype=np.float64)
         return _t_values(cfg, n), k, k
@@ -201,7 +240,8 @@ def _run_claimed(cfg, real, rt, *, src, progress, io_threads, t_start, label):
         for name, v in (("v1", v1), ("v2", v2)):
             if v is None or not np.isfinite(v) or v <= 0:
                 raise ConfigError(src, f"speed.{name}", f"expected a positive probe speed (from the config or run.json), got {v!r}")
-    t_all, index1, index2 = _schedule(cfg, len(s1), len(s2), v1, v2)
+    t_all, index1, index2 = _schedule(cfg, len(s1), len(s2), v1, v2,
+                                      intervals=(s1.frame_interval(), s2.frame_interval()))
     if index1 is None or (len(index1) and (index1[-1] > len(s1) - 1 + 1e-9 or index2[-1] > len(s2) - 1 + 1e-9)):
         raise ConfigError(src, "frames", f"{cfg.frames} output frames would read past the inputs' "
                                          f"{len(s1)} and {len(s2)} frames at these speeds")
@@ -232,20 +272,24 @@ def _run_members(cfg, real, rt, *, src, progress, io_threads, t_start, label):
         if seq.shape != seqs[0].shape:
             raise ConfigError(src, key, f"the inputs' grids differ: {seqs[0].dir} has (nz, ny, nx) = "
                                         f"{seqs[0].shape}, {seq.dir} has {seq.shape}")
-    available = min(len(seq) for seq in seqs)
+    aligned = same_time_indices([seq.frame_interval() for seq in seqs], [len(seq) for seq in seqs])
+    available = min(len(seq) for seq in seqs) if aligned is None else len(aligned[0][0])
     n = available if cfg.frames is None else cfg.frames
     if n > available:
-        raise ConfigError(src, "frames", f"{n} output frames: the shortest input has {available} frames")
+        raise ConfigError(src, "frames", f"{n} output frames: the inputs cover {available} frames "
+                                         "(the shortest input, at the coarsest input's frame interval)")
     k = np.arange(n, dtype=np.float64)
+    indices = [k] * len(seqs) if aligned is None else [idx[:n] for idx in aligned[0]]
     fk = FrameKernels(rt)
     sources = [line_source("auto", seq, cfg, key, src) for key, seq in zip(keys, seqs)]
     with staged_folder(real) as stage:
-        loop = FrameLoop(cfg, rt, fk, seqs, np.zeros(n), [k] * len(seqs), sources, io_threads=io_threads)
+        loop = FrameLoop(cfg, rt, fk, seqs, np.zeros(n), indices, sources, io_threads=io_threads)
         rec = _run_loop(loop, cfg, rt, stage, t_start, progress=progress, label=label,
                         inputs={"members": [{"dir": str(seq.dir), "frames": len(seq), "weight": m.weight}
                                             for seq, m in zip(seqs, members)]},
-                        weights=[m.weight for m in members], source_index={"members": k.tolist()},
-                        speed={"mode": "none"}, centre_lines={"members": "auto"})
+                        weights=[m.weight for m in members],
+                        source_index={"members": [np.asarray(i).tolist() for i in indices]},
+                        speed={"mode": "none", **_time_alignment(cfg, seqs)}, centre_lines={"members": "auto"})
     return rec
 
 
@@ -825,8 +869,20 @@ def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, s
         t=t_all.tolist(),
         source_index={"first": np.asarray(index1).tolist(), "second": np.asarray(index2).tolist()},
         speed={"mode": cfg.speed.mode, "v1": v1, "v2": v2,
-               "rate_first": (v2 / v1) if cfg.speed.mode == "paper" else None},
+               "rate_first": (v2 / v1) if cfg.speed.mode == "paper" else None,
+               **_time_alignment(cfg, (s1, s2))},
         centre_lines={"first": src1.desc, "second": src2.desc})
+
+
+def _time_alignment(cfg, seqs):
+    """What run.json records of how ``speed.mode: none`` aligned the inputs in time."""
+    intervals = [seq.frame_interval() for seq in seqs]
+    if cfg.speed.mode != "none":
+        return {}
+    aligned = same_time_indices(intervals, [len(seq) for seq in seqs])
+    return {"aligned_by": "simulated time" if aligned is not None else "frame index",
+            "input_frame_interval_s": intervals,
+            "frame_interval_s": aligned[1] if aligned is not None else intervals[0]}
 
 
 def _run_loop(loop, cfg, rt, out, t_start, *, progress, label, centre_lines, **what):
