@@ -51,12 +51,11 @@ _INT32_MAX = 2**31 - 1
 MIN_GROUPS = 16
 
 #: from this many cells on, :meth:`SliceWarp.warp_blend` and
-#: :meth:`SliceWarp.warp_blend_weighted` given ``occupied`` run in row order. Measured
-#: on PoCL 3.0, 2 cores (docs/benchmarks.md): at (200, 200, 100), 4 M cells, 16 MB a
-#: field, beyond the cache, row order with the empty rows skipped took 3.6-6.3 ms
-#: against 10-16 ms in column order; at (100, 100, 50), 0.5 M cells, the two were
-#: within the noise of each other (1.3-1.7 against 1.2-2.3 ms), the column order ahead
-#: where every row holds smoke, so small fields keep it.
+#: :meth:`SliceWarp.warp_blend_weighted` given ``occupied`` run in row order: a field
+#: of (200, 200, 100), 16 MB, beyond the cache, is read in memory order and its empty
+#: rows skipped, several times faster; at (100, 100, 50), where a field fits in the
+#: cache, the column order was as fast or faster, so small fields keep it (the
+#: measurements: docs/benchmarks.md, "Design measurements").
 ROW_ORDER_MIN_CELLS = 1 << 21
 
 

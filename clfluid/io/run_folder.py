@@ -236,7 +236,7 @@ class RunFolder:
                                  f"{self._shape}")
             # a finite sum means every value is finite (a NaN or an infinity makes the
             # float32 sum NaN or infinite); only a non-finite sum, from overflow or a
-            # bad value, needs the cell-by-cell test (0.8 against 1.2 ms a locomotive frame)
+            # bad value, needs the cell-by-cell test, which costs half as much again
             if not np.isfinite(d.sum()) and not np.all(np.isfinite(d)):
                 raise FrameError(f"{self.location(index)}: density holds NaN or infinite values")
         return fr

@@ -19,8 +19,8 @@ shuffle, or ``none``; all lossless.
 zarr-python makes and resizes the arrays (their metadata); the chunks of a frame are
 encoded and decoded by :class:`_Chunks` with numcodecs' Blosc directly and written as
 files where zarr puts them, byte for byte what zarr writes (tested). zarr's own chunk
-path costs 3-5x the codec on a (200, 200, 100) frame (write 33 against 8 ms, read 9.8
-against 3.5 ms, docs/benchmarks.md); it is still used for any store whose layout
+path (its event loop, its thread pool) costs several times the codec itself on a
+locomotive frame (docs/benchmarks.md); it is still used for any store whose layout
 :class:`_Chunks` does not know (another chunking, codec or store).
 """
 
