@@ -68,14 +68,14 @@ __kernel void depth_integral(__global const float *restrict field, const int nx,
     const int j = get_global_id(0);
     if (j >= ny)
         return;
-    __global float *restrict row = image + nx * j;
-    if (image)
+    __global float *restrict row = image ? image + nx * j : 0; /* no arithmetic on NULL */
+    if (row)
         for (int i = 0; i < nx; ++i)
             row[i] = 0.0f;
     for (int k = 0; k < nz; ++k) {
         const __global float *restrict f = field + (size_t)nx * (j + (size_t)ny * k);
         uint any = 0;
-        if (image) {
+        if (row) {
             for (int i = 0; i < nx; ++i) {   /* plain sum: see "Accuracy" above */
                 const float v = f[i];
                 row[i] += v > 0.0f ? v : 0.0f;
