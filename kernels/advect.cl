@@ -32,20 +32,17 @@
  * The flags, lo and hi arguments are always present (dummy buffers when unused), so the
  * signatures do not depend on the defines.
  *
- * Memory access: work-item dimension 0 is x, the contiguous axis, so the 8 gathers of a
- * trilinear sample of neighbouring work-items hit neighbouring addresses whenever the
- * flow is smooth; reads at the sample itself (U(x), q, fwd, lo, hi) are contiguous.
- * The cost is dominated by the gathers: 32 per RK2 sample (24 for U(x_mid), 8 for q),
- * each 8-lane vgatherdps about 5 cycles, i.e. bound by the 8 load uops it issues; at
- * (100, 100, 50) they are over half of the loop's time.  The sampler is branch-free
- * (compare-and-select only) so PoCL can vectorise the work-group loop across x.
- * Tried and dropped: reading the x-neighbours c0/c1 of a trilinear sample as one
- * 64-bit load (half the load uops) makes i64 the widest type in the loop, so LLVM
- * vectorises 4 wide instead of 8 (no faster overall), and the SLP vectorizer packs
- * the two halves into <2 x float>, which stops the loop vectorizer altogether.
- * Sharing the per-axis corner arithmetic of the three staggered lattices in U(x_mid)
- * (each axis has only the two lattice coordinates p and p - 0.5) needs no code:
- * LLVM already merges the identical inlined expressions.
+ * Explicit vectors (-DVW=1, 2, 4 or 8, chosen by the host from the device): each
+ * work-item advects VW consecutive samples of a row, as realv/intv vectors (float and
+ * int when VW is 1).  PoCL's implicit vectorisation of the work-item loop depends on
+ * LLVM's cost model, which on a CPU target without fast gathers (AVX2 Zen, where PoCL
+ * 3.0 compiles a Zen 4 as znver3) judges the 32 gathers of a sample not worth it and
+ * leaves the whole kernel scalar; written as vectors the arithmetic is vector code
+ * whatever the target, and the gathers become VW scalar loads each.  Lanes past the
+ * end of a row are clamped onto its last sample (computed, not stored), so every read
+ * stays inside the arrays; the samples of full vectors are read and written with
+ * vload/vstore.  Every lane does exactly the arithmetic of the scalar code, in the same
+ * order, so the result does not depend on VW.
  */
 
 #ifndef USE_FLAGS
@@ -54,71 +51,117 @@
 #ifndef MACCORMACK_BOUNDS
 #define MACCORMACK_BOUNDS 0
 #endif
+#ifndef VW
+#define VW 1
+#endif
 
-/* Vectorisation on PoCL: PoCL runs a work-group as a loop over work-items and lets
- * LLVM's loop vectorizer widen it along x.  Any call left in that loop stops it, and
- * this PoCL build calls the builtins fmin/fmax/floor/min out of line and does not
- * inline large helpers by itself.  Hence: every helper is always_inline, clamps are
- * plain comparisons (selects), floor is a truncation after clamping to >= 0, and the
- * math is scalar per axis (the loop vectorizer widens scalar code across work-items;
- * float3 code would stay 3-wide). */
+/* Every helper is always_inline and clamps are plain comparisons (selects): PoCL calls
+ * fmin/fmax/floor out of line, and a call in the work-item loop keeps it scalar. */
 
+#define CAT_(a, b) a##b
+#define CAT(a, b) CAT_(a, b)
+#if VW == 1
+typedef float realv;
+typedef int intv;
+#define TO_INT(x) ((int)(x))
+#define TO_REAL(x) ((float)(x))
+#define LANES 0
+#define GATHER(q, ix) ((q)[ix])
+#define GATHER_INT(q, ix) ((int)(q)[ix])
+#else
+typedef CAT(float, VW) realv;
+typedef CAT(int, VW) intv;
+#define TO_INT(x) CAT(convert_int, VW)(x)
+#define TO_REAL(x) CAT(convert_float, VW)(x)
+#if VW == 2
+#define LANES ((intv)(0, 1))
+#define GATHER_(T, q, ix) ((T)((q)[(ix).s0], (q)[(ix).s1]))
+#elif VW == 4
+#define LANES ((intv)(0, 1, 2, 3))
+#define GATHER_(T, q, ix) ((T)((q)[(ix).s0], (q)[(ix).s1], (q)[(ix).s2], (q)[(ix).s3]))
+#elif VW == 8
+#define LANES ((intv)(0, 1, 2, 3, 4, 5, 6, 7))
+#define GATHER_(T, q, ix) ((T)((q)[(ix).s0], (q)[(ix).s1], (q)[(ix).s2], (q)[(ix).s3], \
+                               (q)[(ix).s4], (q)[(ix).s5], (q)[(ix).s6], (q)[(ix).s7]))
+#else
+#error "VW must be 1, 2, 4 or 8"
+#endif
+#define GATHER(q, ix) GATHER_(realv, q, ix)
+#define GATHER_INT(q, ix) GATHER_(intv, q, ix)
+#endif
+
+/* Reads and writes at the work-item's own samples: the indices ix are consecutive
+ * (ix = ix.s0 + lane) when the work-item's vector lies inside its row (`full`), else
+ * some lanes are clamped and the reads are gathered; a clamped lane is never stored. */
+#if VW == 1
+#define LOADC(q, ix) ((q)[ix])
+#define STORE(out, ix, val) ((out)[ix] = (val))
+#else
+#define LOADC(q, ix) (full ? CAT(vload, VW)(0, (q) + (ix).s0) : GATHER(q, ix))
+#define STORE(out, ix, val)                                                        \
+    do {                                                                            \
+        const realv v_ = (val);                                                     \
+        if (full) {                                                                 \
+            CAT(vstore, VW)(v_, 0, (out) + (ix).s0);                               \
+        } else {                                                                    \
+            const intv ix_ = (ix);                                                  \
+            for (int l_ = 0; l_ < nlanes; ++l_)                                     \
+                (out)[((const int *)&ix_)[l_]] = ((const float *)&v_)[l_];          \
+        }                                                                           \
+    } while (0)
+#endif
 
 /* One axis of a trilinear lookup on a lattice of n >= 2 samples: lattice coordinate c
  * -> lower sample index (returned), step *d to the upper sample and its weight *t.
  * Clamp-to-edge: c is clamped to [0, n-1] first (a NaN becomes 0), after which
  * truncation is floor.  On the last sample *d is 0 (and *t is 0), so every read stays
  * in bounds without a branch. */
-INLINE int axis_corner(float c, const int n, int *d, float *t)
+INLINE intv axis_corner(realv c, const int n, intv *d, realv *t)
 {
-    c = MAXF(c, 0.0f);
-    c = MINF(c, (float)(n - 1));
-    const int i = (int)c;
-    *t = c - (float)i;
-    *d = i < n - 1 ? 1 : 0;
+    c = MAXF(c, (realv)0.0f);
+    c = MINF(c, (realv)(float)(n - 1));
+    const intv i = TO_INT(c);
+    *t = c - TO_REAL(i);
+    *d = i < (intv)(n - 1) ? (intv)1 : (intv)0;
     return i;
 }
 
 /* Lower corner index and strides/weights of the 8 samples around lattice coordinate
  * (cx, cy, cz) on a lattice of (sx, sy, sz) samples. */
 typedef struct {
-    int base, dx, dy, dz;
-    float tx, ty, tz;
+    intv base, dx, dy, dz;
+    realv tx, ty, tz;
 } corner_t;
 
-INLINE corner_t lattice_corner(const float cx, const float cy, const float cz,
+INLINE corner_t lattice_corner(const realv cx, const realv cy, const realv cz,
                                const int sx, const int sy, const int sz)
 {
     corner_t r;
-    int d;
-    const int i = axis_corner(cx, sx, &r.dx, &r.tx);
-    const int j = axis_corner(cy, sy, &d, &r.ty);
+    intv d;
+    const intv i = axis_corner(cx, sx, &r.dx, &r.tx);
+    const intv j = axis_corner(cy, sy, &d, &r.ty);
     r.dy = d * sx;
-    const int k = axis_corner(cz, sz, &d, &r.tz);
-    r.dz = d * sx * sy;
+    const intv k = axis_corner(cz, sz, &d, &r.tz);
+    r.dz = d * (sx * sy);
     r.base = IDX3(i, j, k, sx, sy);
     return r;
 }
 
-/* The 8 gathers of a trilinear sample; neighbouring work-items read neighbouring
- * addresses as long as the flow is smooth, so the gathers stay within few cache lines.
- * Every read is q[int index], the array pointer uniform across work-items: the
- * vectorised gather is then vgatherdps with 32-bit indices off one base register.
- * Indexing a per-work-item pointer instead (p = q + base; p[dx]) made LLVM build a
- * vector of 64-bit addresses for every gather (sign-extend, shift, add: 3 extra vector
- * ops per gather, and vgatherqps, 4 lanes per register); about 5% of advect_velocity. */
+/* The 8 gathers of a trilinear sample; neighbouring lanes read neighbouring addresses
+ * as long as the flow is smooth, so the gathers stay within few cache lines. */
 #define LOAD8(q, r)                                                                 \
-    const int b_ = (r).base;                                                        \
-    const float c000 = (q)[b_], c100 = (q)[b_ + (r).dx];                            \
-    const float c010 = (q)[b_ + (r).dy], c110 = (q)[b_ + (r).dy + (r).dx];          \
-    const float c001 = (q)[b_ + (r).dz], c101 = (q)[b_ + (r).dz + (r).dx];          \
-    const float c011 = (q)[b_ + (r).dz + (r).dy], c111 = (q)[b_ + (r).dz + (r).dy + (r).dx]
+    const intv b_ = (r).base;                                                       \
+    const realv c000 = GATHER(q, b_), c100 = GATHER(q, b_ + (r).dx);                \
+    const realv c010 = GATHER(q, b_ + (r).dy), c110 = GATHER(q, b_ + (r).dy + (r).dx); \
+    const realv c001 = GATHER(q, b_ + (r).dz), c101 = GATHER(q, b_ + (r).dz + (r).dx); \
+    const realv c011 = GATHER(q, b_ + (r).dz + (r).dy);                             \
+    const realv c111 = GATHER(q, b_ + (r).dz + (r).dy + (r).dx)
 
 #define TRILERP(r)                                                                  \
     LERP(LERP(LERP(c000, c100, (r).tx), LERP(c010, c110, (r).tx), (r).ty),          \
          LERP(LERP(c001, c101, (r).tx), LERP(c011, c111, (r).tx), (r).ty), (r).tz)
 
-INLINE float trilinear(const __global float *restrict q, const corner_t r)
+INLINE realv trilinear(const __global float *restrict q, const corner_t r)
 {
     LOAD8(q, r);
     return TRILERP(r);
@@ -126,14 +169,11 @@ INLINE float trilinear(const __global float *restrict q, const corner_t r)
 
 /* trilinear() that also returns the min and max of the 8 samples it read (MacCormack
  * limiter). */
-INLINE float trilinear_minmax(const __global float *restrict q, const corner_t r,
-                              float *lo, float *hi)
+INLINE realv trilinear_minmax(const __global float *restrict q, const corner_t r,
+                              realv *lo, realv *hi)
 {
     LOAD8(q, r);
-    /* linear chains, not trees: the SLP vectorizer would pack the independent
-     * branches of a tree into 2-wide vectors, and vector types inside the work-item
-     * loop stop PoCL's loop vectorizer */
-    float m = c000, M = c000;
+    realv m = c000, M = c000;
     m = MINF(m, c100); m = MINF(m, c010); m = MINF(m, c110);
     m = MINF(m, c001); m = MINF(m, c101); m = MINF(m, c011); m = MINF(m, c111);
     M = MAXF(M, c100); M = MAXF(M, c010); M = MAXF(M, c110);
@@ -147,102 +187,85 @@ INLINE float trilinear_minmax(const __global float *restrict q, const corner_t r
                  const __global float *restrict w, const int nx, const int ny, const int nz
 #define VEL_PASS u, v, w, nx, ny, nz
 
-/* Velocity at an arbitrary position (px, py, pz) in cell units: each component on its
+/* Velocity at arbitrary positions (px, py, pz) in cell units: each component on its
  * own lattice (u at (i, j+.5, k+.5), v at (i+.5, j, k+.5), w at (i+.5, j+.5, k));
  * 3 x 8 gathers. */
-INLINE void velocity_at(VEL_ARGS, const float px, const float py, const float pz,
-                        float *vx, float *vy, float *vz)
+INLINE void velocity_at(VEL_ARGS, const realv px, const realv py, const realv pz,
+                        realv *vx, realv *vy, realv *vz)
 {
     *vx = trilinear(u, lattice_corner(px, py - 0.5f, pz - 0.5f, nx + 1, ny, nz));
     *vy = trilinear(v, lattice_corner(px - 0.5f, py, pz - 0.5f, nx, ny + 1, nz));
     *vz = trilinear(w, lattice_corner(px - 0.5f, py - 0.5f, pz, nx, ny, nz + 1));
 }
 
-/* The velocity at a sample of a lattice only needs the faces next to it (2 or 4 per
- * component instead of 8): the weights are exactly 0.5 or 0, and the sums below are
- * in the order trilinear() would take them. */
+/* The velocity at a sample of a lattice only needs the faces next to it (2 or 4 values
+ * per component instead of 8): the weights are exactly 0.5 or 0, and the sums below
+ * are in the order trilinear() would take them.  i is the lanes' sample column, j and
+ * k (the row) are uniform over a work-item. */
+
+/* mean of q[b + a0], q[b + a1], q[b + db + a0], q[b + db + a1], first axis first; the
+ * indices a0, a1 consecutive over the lanes (LOADC) */
+#define MEAN4(q, a0, a1, b, db) \
+    LERP(LERP(LOADC(q, (b) + (a0)), LOADC(q, (b) + (a1)), 0.5f), \
+         LERP(LOADC(q, (b) + (db) + (a0)), LOADC(q, (b) + (db) + (a1)), 0.5f), 0.5f)
 
 /* centre of cell (i, j, k) */
-INLINE void velocity_at_cell(VEL_ARGS, const int i, const int j, const int k,
-                             float *vx, float *vy, float *vz)
-{
-    const int iu = IDX3(i, j, k, nx + 1, ny);
-    const int iv = IDX3(i, j, k, nx, ny + 1);
-    const int iw = IDX3(i, j, k, nx, ny);
-    *vx = LERP(u[iu], u[iu + 1], 0.5f);
-    *vy = LERP(v[iv], v[iv + nx], 0.5f);
-    *vz = LERP(w[iw], w[iw + nx * ny], 0.5f);
-}
-
-/* mean of q[b + a0], q[b + a1], q[b + db + a0], q[b + db + a1], first axis first */
-#define MEAN4(q, a0, a1, b, db) \
-    LERP(LERP((q)[(b) + (a0)], (q)[(b) + (a1)], 0.5f), \
-         LERP((q)[(b) + (db) + (a0)], (q)[(b) + (db) + (a1)], 0.5f), 0.5f)
-
-/* MEAN4(q, a0, a1, b, db) for the cells a0 = max(i-1, 0), a1 = min(i, nx-1) next to
- * u-face i, without gathers: a clamped index (max/min of i) is not affine in the
- * work-item id, so reading q[b + a0] made LLVM gather.  Instead each row is read as
- * q[b + i - 1] (only where i > 0) and q[b + i] (only where i < nx): both indices are
- * i plus a uniform offset, so the vectorised loop reads them with contiguous masked
- * loads, and a masked-off lane reads nothing (q[b - 1] and q[b + nx] may lie outside
- * the array).  On the boundary faces the missing cell is the clamped one's copy, as
- * before; the sums are in MEAN4's order, so the result is bit-identical. */
-INLINE float mean4_xclamped(const __global float *restrict q, const int i, const int nx,
-                            const int b, const int db)
-{
-    const float l0 = i > 0 ? q[b + i - 1] : 0.0f, r0 = i < nx ? q[b + i] : 0.0f;
-    const float l1 = i > 0 ? q[b + db + i - 1] : 0.0f, r1 = i < nx ? q[b + db + i] : 0.0f;
-    const float a00 = i > 0 ? l0 : r0, a10 = i < nx ? r0 : l0;
-    const float a01 = i > 0 ? l1 : r1, a11 = i < nx ? r1 : l1;
-    return LERP(LERP(a00, a10, 0.5f), LERP(a01, a11, 0.5f), 0.5f);
-}
+#define VEL_AT_CELL(ux, uy, uz)                                                     \
+    do {                                                                            \
+        const intv iu = IDX3(i, j, k, nx + 1, ny);                                  \
+        const intv iv = IDX3(i, j, k, nx, ny + 1);                                  \
+        const intv iw = IDX3(i, j, k, nx, ny);                                      \
+        ux = LERP(LOADC(u, iu), LOADC(u, iu + 1), 0.5f);                            \
+        uy = LERP(LOADC(v, iv), LOADC(v, iv + nx), 0.5f);                           \
+        uz = LERP(LOADC(w, iw), LOADC(w, iw + nx * ny), 0.5f);                      \
+    } while (0)
 
 /* u-face (i, j, k) at (i, j+.5, k+.5): u is stored there; v and w average the cells
  * i-1 and i, clamped to the domain on the boundary faces i = 0 and i = nx
- * (clamp-to-edge, as trilinear() would do).  The clamp is along x, so it is done by
- * mean4_xclamped with masked contiguous loads (the other lattices clamp along y or z,
- * uniform over a row, and stay contiguous anyway). */
-INLINE void velocity_at_uface(VEL_ARGS, const int i, const int j, const int k,
-                              float *vx, float *vy, float *vz)
-{
-    *vx = u[IDX3(i, j, k, nx + 1, ny)];
-    *vy = mean4_xclamped(v, i, nx, IDX3(0, j, k, nx, ny + 1), nx);
-    *vz = mean4_xclamped(w, i, nx, IDX3(0, j, k, nx, ny), nx * ny);
-}
+ * (clamp-to-edge, as trilinear() would do); the clamped columns are gathered. */
+#define VEL_AT_UFACE(ux, uy, uz)                                                    \
+    do {                                                                            \
+        const intv a0 = MAXF(i - 1, (intv)0), a1 = MINF(i, (intv)(nx - 1));         \
+        const int bv = IDX3(0, j, k, nx, ny + 1), bw = IDX3(0, j, k, nx, ny);       \
+        ux = LOADC(u, IDX3(i, j, k, nx + 1, ny));                                   \
+        uy = LERP(LERP(GATHER(v, bv + a0), GATHER(v, bv + a1), 0.5f),               \
+                  LERP(GATHER(v, bv + nx + a0), GATHER(v, bv + nx + a1), 0.5f), 0.5f); \
+        uz = LERP(LERP(GATHER(w, bw + a0), GATHER(w, bw + a1), 0.5f),               \
+                  LERP(GATHER(w, bw + nx * ny + a0), GATHER(w, bw + nx * ny + a1), 0.5f), \
+                  0.5f);                                                            \
+    } while (0)
 
 /* v-face (i, j, k) at (i+.5, j, k+.5): cells j-1 and j clamped */
-INLINE void velocity_at_vface(VEL_ARGS, const int i, const int j, const int k,
-                              float *vx, float *vy, float *vz)
-{
-    const int b0 = j > 0 ? j - 1 : 0, b1 = j < ny ? j : ny - 1;
-    *vx = MEAN4(u, i, i + 1, IDX3(0, b0, k, nx + 1, ny), (b1 - b0) * (nx + 1));
-    *vy = v[IDX3(i, j, k, nx, ny + 1)];
-    /* w: x exact (column i), y between rows b0, b1, then z between faces k, k+1 */
-    *vz = MEAN4(w, IDX3(i, b0, 0, nx, ny), IDX3(i, b1, 0, nx, ny), k * nx * ny, nx * ny);
-}
+#define VEL_AT_VFACE(ux, uy, uz)                                                    \
+    do {                                                                            \
+        const int b0 = j > 0 ? j - 1 : 0, b1 = j < ny ? j : ny - 1;                 \
+        ux = MEAN4(u, i, i + 1, IDX3(0, b0, k, nx + 1, ny), (b1 - b0) * (nx + 1));  \
+        uy = LOADC(v, IDX3(i, j, k, nx, ny + 1));                                   \
+        /* w: x exact (column i), y between rows b0, b1, then z between faces k, k+1 */ \
+        uz = MEAN4(w, IDX3(i, b0, 0, nx, ny), IDX3(i, b1, 0, nx, ny), k * nx * ny, nx * ny); \
+    } while (0)
 
 /* w-face (i, j, k) at (i+.5, j+.5, k): cells k-1 and k clamped */
-INLINE void velocity_at_wface(VEL_ARGS, const int i, const int j, const int k,
-                              float *vx, float *vy, float *vz)
-{
-    const int c0 = k > 0 ? k - 1 : 0, c1 = k < nz ? k : nz - 1;
-    const int su = (nx + 1) * ny, sv = nx * (ny + 1);
-    /* u: x between faces i, i+1, y exact, z between slices c0, c1 */
-    *vx = MEAN4(u, i, i + 1, IDX3(0, j, c0, nx + 1, ny), (c1 - c0) * su);
-    /* v: x exact, y between faces j, j+1, z between slices c0, c1 */
-    *vy = MEAN4(v, IDX3(i, j, c0, nx, ny + 1), IDX3(i, j + 1, c0, nx, ny + 1), 0,
-                (c1 - c0) * sv);
-    *vz = w[IDX3(i, j, k, nx, ny)];
-}
+#define VEL_AT_WFACE(ux, uy, uz)                                                    \
+    do {                                                                            \
+        const int c0 = k > 0 ? k - 1 : 0, c1 = k < nz ? k : nz - 1;                 \
+        const int su = (nx + 1) * ny, sv = nx * (ny + 1);                           \
+        /* u: x between faces i, i+1, y exact, z between slices c0, c1 */           \
+        ux = MEAN4(u, i, i + 1, IDX3(0, j, c0, nx + 1, ny), (c1 - c0) * su);        \
+        /* v: x exact, y between faces j, j+1, z between slices c0, c1 */           \
+        uy = MEAN4(v, IDX3(i, j, c0, nx, ny + 1), IDX3(i, j + 1, c0, nx, ny + 1), 0, \
+                   (c1 - c0) * sv);                                                 \
+        uz = LOADC(w, IDX3(i, j, k, nx, ny));                                       \
+    } while (0)
 
 /* RK2 (midpoint) back-trace of (x, y, z) over dt_h = dt/h, given the velocity
  * (ux, uy, uz) at the start point: departure point (*px, *py, *pz). */
-INLINE void backtrace(VEL_ARGS, const float x, const float y, const float z,
-                      const float ux, const float uy, const float uz, const float dt_h,
-                      float *px, float *py, float *pz)
+INLINE void backtrace(VEL_ARGS, const realv x, const realv y, const realv z,
+                      const realv ux, const realv uy, const realv uz, const float dt_h,
+                      realv *px, realv *py, realv *pz)
 {
     const float hdt = 0.5f * dt_h;
-    float mx, my, mz;
+    realv mx, my, mz;
     velocity_at(VEL_PASS, x - hdt * ux, y - hdt * uy, z - hdt * uz, &mx, &my, &mz);
     *px = x - dt_h * mx;
     *py = y - dt_h * my;
@@ -251,57 +274,60 @@ INLINE void backtrace(VEL_ARGS, const float x, const float y, const float z,
 
 /* ---------------------------------------------------------------- semi-Lagrangian */
 
-/* Row padding: on a CPU the host pads the x extent of every launch (and its
- * work-group, one x-row) to a multiple of the vector width, so PoCL's vectorised
- * work-item loop covers the whole row; the padding work-items (i >= row length) return
- * at once, which the loop vectorizer turns into masked loads, gathers and stores.
- * Unpadded, the last (row length mod 8) samples of each row ran in the scalar
- * remainder loop, each about as costly as a whole 8-wide iteration: about 8% of the
- * advection time at nx = 100. */
+/* Common start of every kernel: NDRange (ceil(SX / VW), SY, SZ) over a lattice of
+ * (SX, SY, SZ) samples; the work-item's lanes i (clamped onto the row), its row j, k,
+ * the sample indices idx, whether its lanes are all inside the row (full) and how many
+ * are (nlanes), the sample positions (x, y, z) and the velocity (ux, uy, uz) there. */
+#define PROLOGUE(VEL_AT, OFFX, OFFY, OFFZ, SX, SY)                                  \
+    const int i0 = get_global_id(0) * VW, j = get_global_id(1), k = get_global_id(2); \
+    if (i0 >= (SX)) return; /* padding work-items */                                \
+    const int nlanes = (SX) - i0 < VW ? (SX) - i0 : VW;                             \
+    const bool full = nlanes == VW;                                                 \
+    const intv i = MINF((intv)i0 + LANES, (intv)((SX) - 1));                        \
+    const intv idx = IDX3(i, j, k, SX, SY);                                         \
+    const realv x = TO_REAL(i) + (OFFX);                                            \
+    const realv y = (realv)((float)j + (OFFY)), z = (realv)((float)k + (OFFZ));     \
+    realv ux, uy, uz;                                                               \
+    VEL_AT(ux, uy, uz);                                                             \
+    (void)full; (void)nlanes
 
-/* Common start of the cell-centred kernels: the cell, its centre (x, y, z) and U there. */
-#define SCALAR_PROLOGUE                                                             \
-    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);     \
-    if (i >= nx) return; /* row padding */                                          \
-    const int idx = IDX3(i, j, k, nx, ny);                                          \
-    const float x = i + 0.5f, y = j + 0.5f, z = k + 0.5f;                           \
-    float ux, uy, uz;                                                               \
-    velocity_at_cell(VEL_PASS, i, j, k, &ux, &uy, &uz)
+#define SCALAR_PROLOGUE PROLOGUE(VEL_AT_CELL, 0.5f, 0.5f, 0.5f, nx, ny)
 
 /* Lattice corner of the departure point over dt of the sample at (x, y, z); the
  * lattice coordinate is the position minus the lattice offset. */
 #define DEPARTURE_CORNER(name, dt, offx, offy, offz, SX, SY, SZ)                    \
     corner_t name;                                                                  \
     {                                                                               \
-        float px, py, pz;                                                           \
+        realv px, py, pz;                                                           \
         backtrace(VEL_PASS, x, y, z, ux, uy, uz, (dt), &px, &py, &pz);              \
         name = lattice_corner(px - (offx), py - (offy), pz - (offz), SX, SY, SZ);   \
     }
 
 #if USE_FLAGS
-#define IS_SOLID (flags[idx] == CELL_SOLID)
+#define SOLID_MASK (GATHER_INT(flags, idx) == (intv)CELL_SOLID)
 #else
-#define IS_SOLID false
+#define SOLID_MASK ((intv)0)
 #endif
+#define UNLESS_SOLID(a) (solid ? (realv)0.0f : (a))
 
 /* res = trilinear sample of q at corner r; with MACCORMACK_BOUNDS also store the range
  * of the 8 samples into lo[idx], hi[idx] for the correction launch. */
 #if MACCORMACK_BOUNDS
 #define SAMPLE_FWD(res, q, r, lo, hi)                                               \
-    float res;                                                                      \
+    realv res;                                                                      \
     {                                                                               \
-        float lo_, hi_;                                                             \
+        realv lo_, hi_;                                                             \
         res = trilinear_minmax(q, r, &lo_, &hi_);                                   \
-        lo[idx] = lo_;                                                              \
-        hi[idx] = hi_;                                                              \
+        STORE(lo, idx, lo_);                                                        \
+        STORE(hi, idx, hi_);                                                        \
     }
 #else
-#define SAMPLE_FWD(res, q, r, lo, hi) const float res = trilinear(q, r)
+#define SAMPLE_FWD(res, q, r, lo, hi) const realv res = trilinear(q, r)
 #endif
 
 #define OUT_ARG(name) __global float *restrict name
 
-/* One cell-centred scalar.  NDRange (nx, ny, nz). */
+/* One cell-centred scalar.  NDRange (ceil(nx / VW), ny, nz). */
 __kernel void advect_scalar(const __global float *restrict q,
                             VEL_ARGS,
                             OUT_ARG(out), OUT_ARG(lo), OUT_ARG(hi),
@@ -311,12 +337,13 @@ __kernel void advect_scalar(const __global float *restrict q,
     SCALAR_PROLOGUE;
     DEPARTURE_CORNER(r, dt_h, 0.5f, 0.5f, 0.5f, nx, ny, nz);
     SAMPLE_FWD(a, q, r, lo, hi);
-    out[idx] = IS_SOLID ? 0.0f : a;
+    const intv solid = SOLID_MASK;
+    STORE(out, idx, UNLESS_SOLID(a));
 }
 
 /* Two cell-centred scalars (density and temperature) along one back-trace: the 30
  * velocity reads of the trace and the corner arithmetic are shared.
- * NDRange (nx, ny, nz). */
+ * NDRange (ceil(nx / VW), ny, nz). */
 __kernel void advect_scalars2(const __global float *restrict q1,
                               const __global float *restrict q2,
                               VEL_ARGS,
@@ -329,47 +356,41 @@ __kernel void advect_scalars2(const __global float *restrict q1,
     DEPARTURE_CORNER(r, dt_h, 0.5f, 0.5f, 0.5f, nx, ny, nz);
     SAMPLE_FWD(a, q1, r, lo1, hi1);
     SAMPLE_FWD(b, q2, r, lo2, hi2);
-    const bool solid = IS_SOLID;
-    out1[idx] = solid ? 0.0f : a;
-    out2[idx] = solid ? 0.0f : b;
+    const intv solid = SOLID_MASK;
+    STORE(out1, idx, UNLESS_SOLID(a));
+    STORE(out2, idx, UNLESS_SOLID(b));
 }
 
 /* Self-advection of one velocity component at its own faces; all three kernels read
- * the old u, v, w, so the outputs must be separate arrays.  NDRange = the component's
- * shape: (nx+1, ny, nz), (nx, ny+1, nz), (nx, ny, nz+1). */
-#define FACE_PROLOGUE(VEL_AT, OFFX, OFFY, OFFZ, SX, SY)                             \
-    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);     \
-    if (i >= (SX)) return; /* row padding */                                        \
-    const int idx = IDX3(i, j, k, SX, SY);                                          \
-    const float x = i + (OFFX), y = j + (OFFY), z = k + (OFFZ);                     \
-    float ux, uy, uz;                                                               \
-    VEL_AT(VEL_PASS, i, j, k, &ux, &uy, &uz)
-
+ * the old u, v, w, so the outputs must be separate arrays.  NDRange over the
+ * component's shape: (ceil((nx+1) / VW), ny, nz), (ceil(nx / VW), ny+1, nz),
+ * (ceil(nx / VW), ny, nz+1). */
 #define ADVECT_FACE(NAME, VEL_AT, OFFX, OFFY, OFFZ, SX, SY, SZ, FIELD)              \
 __kernel void NAME(VEL_ARGS, OUT_ARG(out), OUT_ARG(lo), OUT_ARG(hi),               \
                    const float dt_h)                                                \
 {                                                                                   \
-    FACE_PROLOGUE(VEL_AT, OFFX, OFFY, OFFZ, SX, SY);                                \
+    PROLOGUE(VEL_AT, OFFX, OFFY, OFFZ, SX, SY);                                     \
     DEPARTURE_CORNER(r, dt_h, OFFX, OFFY, OFFZ, SX, SY, SZ);                        \
     SAMPLE_FWD(a, FIELD, r, lo, hi);                                                \
-    out[idx] = a;                                                                   \
+    STORE(out, idx, a);                                                             \
 }
 
-ADVECT_FACE(advect_u, velocity_at_uface, 0.0f, 0.5f, 0.5f, nx + 1, ny, nz, u)
-ADVECT_FACE(advect_v, velocity_at_vface, 0.5f, 0.0f, 0.5f, nx, ny + 1, nz, v)
-ADVECT_FACE(advect_w, velocity_at_wface, 0.5f, 0.5f, 0.0f, nx, ny, nz + 1, w)
+ADVECT_FACE(advect_u, VEL_AT_UFACE, 0.0f, 0.5f, 0.5f, nx + 1, ny, nz, u)
+ADVECT_FACE(advect_v, VEL_AT_VFACE, 0.5f, 0.0f, 0.5f, nx, ny + 1, nz, v)
+ADVECT_FACE(advect_w, VEL_AT_WFACE, 0.5f, 0.5f, 0.0f, nx, ny, nz + 1, w)
 
 /* ---------------------------------------------------------------------- MacCormack */
 
 /* Correction launch, given q, fwd = SL(q, dt) and the bounds lo, hi from the forward
- * launch (all on the same lattice, read contiguously at idx):
+ * launch (all on the same lattice, read at idx):
  *     out = clamp(fwd + 0.5 * (q - SL(fwd, -dt)), lo, hi)
  * The backward sample of fwd is the only gathered read besides the trace. */
 #define IN_ARG(name) const __global float *restrict name
 #define CORRECT(q, fwd, lo, hi, r) \
-    MINF(MAXF((fwd)[idx] + 0.5f * ((q)[idx] - trilinear(fwd, r)), (lo)[idx]), (hi)[idx])
+    MINF(MAXF(LOADC(fwd, idx) + 0.5f * (LOADC(q, idx) - trilinear(fwd, r)), LOADC(lo, idx)), \
+         LOADC(hi, idx))
 
-/* NDRange (nx, ny, nz). */
+/* NDRange (ceil(nx / VW), ny, nz). */
 __kernel void maccormack_scalar(IN_ARG(q), IN_ARG(fwd), IN_ARG(lo), IN_ARG(hi),
                                 VEL_ARGS,
                                 OUT_ARG(out),
@@ -378,11 +399,12 @@ __kernel void maccormack_scalar(IN_ARG(q), IN_ARG(fwd), IN_ARG(lo), IN_ARG(hi),
 {
     SCALAR_PROLOGUE;
     DEPARTURE_CORNER(rb, -dt_h, 0.5f, 0.5f, 0.5f, nx, ny, nz);
-    const float a = CORRECT(q, fwd, lo, hi, rb);
-    out[idx] = IS_SOLID ? 0.0f : a;
+    const realv a = CORRECT(q, fwd, lo, hi, rb);
+    const intv solid = SOLID_MASK;
+    STORE(out, idx, UNLESS_SOLID(a));
 }
 
-/* Two scalars sharing the backward trace.  NDRange (nx, ny, nz). */
+/* Two scalars sharing the backward trace.  NDRange (ceil(nx / VW), ny, nz). */
 __kernel void maccormack_scalars2(IN_ARG(q1), IN_ARG(fwd1), IN_ARG(lo1), IN_ARG(hi1),
                                   IN_ARG(q2), IN_ARG(fwd2), IN_ARG(lo2), IN_ARG(hi2),
                                   VEL_ARGS,
@@ -392,11 +414,11 @@ __kernel void maccormack_scalars2(IN_ARG(q1), IN_ARG(fwd1), IN_ARG(lo1), IN_ARG(
 {
     SCALAR_PROLOGUE;
     DEPARTURE_CORNER(rb, -dt_h, 0.5f, 0.5f, 0.5f, nx, ny, nz);
-    const float a = CORRECT(q1, fwd1, lo1, hi1, rb);
-    const float b = CORRECT(q2, fwd2, lo2, hi2, rb);
-    const bool solid = IS_SOLID;
-    out1[idx] = solid ? 0.0f : a;
-    out2[idx] = solid ? 0.0f : b;
+    const realv a = CORRECT(q1, fwd1, lo1, hi1, rb);
+    const realv b = CORRECT(q2, fwd2, lo2, hi2, rb);
+    const intv solid = SOLID_MASK;
+    STORE(out1, idx, UNLESS_SOLID(a));
+    STORE(out2, idx, UNLESS_SOLID(b));
 }
 
 /* Velocity components: FIELD is the old component (q of the formula). */
@@ -404,11 +426,11 @@ __kernel void maccormack_scalars2(IN_ARG(q1), IN_ARG(fwd1), IN_ARG(lo1), IN_ARG(
 __kernel void NAME(VEL_ARGS, IN_ARG(fwd), IN_ARG(lo), IN_ARG(hi), OUT_ARG(out),    \
                    const float dt_h)                                                \
 {                                                                                   \
-    FACE_PROLOGUE(VEL_AT, OFFX, OFFY, OFFZ, SX, SY);                                \
+    PROLOGUE(VEL_AT, OFFX, OFFY, OFFZ, SX, SY);                                     \
     DEPARTURE_CORNER(rb, -dt_h, OFFX, OFFY, OFFZ, SX, SY, SZ);                      \
-    out[idx] = CORRECT(FIELD, fwd, lo, hi, rb);                                     \
+    STORE(out, idx, CORRECT(FIELD, fwd, lo, hi, rb));                               \
 }
 
-MACCORMACK_FACE(maccormack_u, velocity_at_uface, 0.0f, 0.5f, 0.5f, nx + 1, ny, nz, u)
-MACCORMACK_FACE(maccormack_v, velocity_at_vface, 0.5f, 0.0f, 0.5f, nx, ny + 1, nz, v)
-MACCORMACK_FACE(maccormack_w, velocity_at_wface, 0.5f, 0.5f, 0.0f, nx, ny, nz + 1, w)
+MACCORMACK_FACE(maccormack_u, VEL_AT_UFACE, 0.0f, 0.5f, 0.5f, nx + 1, ny, nz, u)
+MACCORMACK_FACE(maccormack_v, VEL_AT_VFACE, 0.5f, 0.0f, 0.5f, nx, ny + 1, nz, v)
+MACCORMACK_FACE(maccormack_w, VEL_AT_WFACE, 0.5f, 0.5f, 0.0f, nx, ny, nz + 1, w)

@@ -12,6 +12,14 @@
  */
 
 #define FLUID(c) (flags[c] == CELL_FLUID)
+/* Neither min/max nor sqrt of the OpenCL library: PoCL 3.0 builds its library for the
+ * CPU's full feature set (AVX-512 on a Zen 4) and the kernels for the CPU name LLVM 14
+ * knows (znver3, no AVX-512), so those functions cannot be inlined ("conflicting
+ * attributes"), and a call in the work-item loop keeps it scalar. Integer clamps are
+ * selects; __builtin_sqrtf is LLVM's sqrt intrinsic, correctly rounded like sqrt(). */
+#define MINI(a, b) ((a) < (b) ? (a) : (b))
+#define MAXI(a, b) ((a) > (b) ? (a) : (b))
+#define SQRTF(x) __builtin_sqrtf(x)
 
 /* ---------------------------------------------------------------- buoyancy ------ */
 
@@ -28,11 +36,13 @@ __kernel void buoyancy(__global float *v, __global const float *density,
     const int i = get_global_id(0), j = get_global_id(1) + 1, k = get_global_id(2);
     const int below = IDX3(i, j - 1, k, nx, ny);
     const int above = below + nx;
-    if (!(FLUID(below) && FLUID(above)))
-        return;
     const float d = 0.5f * (density[below] + density[above]);
     const float t = 0.5f * (temperature[below] + temperature[above]);
-    v[IDX3(i, j, k, nx, ny + 1)] += dt * (beta * (t - ambient) - alpha * d);
+    /* every face is read and written back (unchanged where a cell is solid): the loop
+     * vectorizer turns a select into vector code, a conditional store it leaves scalar */
+    const int f = IDX3(i, j, k, nx, ny + 1);
+    const float vf = v[f];
+    v[f] = FLUID(below) && FLUID(above) ? vf + dt * (beta * (t - ambient) - alpha * d) : vf;
 }
 
 /* -------------------------------------------------------------------- wind ------ */
@@ -105,9 +115,9 @@ __kernel void vorticity(__global const float *u, __global const float *v,
                         const int nz, const float inv_h)
 {
     const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
-    const int xl = max(i - 1, 0), xh = min(i + 1, nx - 1);
-    const int yl = max(j - 1, 0), yh = min(j + 1, ny - 1);
-    const int zl = max(k - 1, 0), zh = min(k + 1, nz - 1);
+    const int xl = MAXI(i - 1, 0), xh = MINI(i + 1, nx - 1);
+    const int yl = MAXI(j - 1, 0), yh = MINI(j + 1, ny - 1);
+    const int zl = MAXI(k - 1, 0), zh = MINI(k + 1, nz - 1);
     const float sx = inv_h / (float)(xh - xl);
     const float sy = inv_h / (float)(yh - yl);
     const float sz = inv_h / (float)(zh - zl);
@@ -126,7 +136,7 @@ __kernel void vorticity(__global const float *u, __global const float *v,
     oz[o] = c;
     /* sqrt of the sum of squares, not length(): length() guards against overflow with
      * a rescaling that PoCL does not vectorise, and |omega| is nowhere near 1e19 */
-    om[o] = sqrt(a * a + b * b + c * c);
+    om[o] = SQRTF(a * a + b * b + c * c);
 }
 
 /* Pass 2. Work-item = cell: N from the |omega| of the six (clamped) neighbours, then
@@ -140,13 +150,13 @@ __kernel void confinement_force(__global float *ox, __global float *oy, __global
                                 const int nz, const float inv_h)
 {
     const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
-    const int xl = max(i - 1, 0), xh = min(i + 1, nx - 1);
-    const int yl = max(j - 1, 0), yh = min(j + 1, ny - 1);
-    const int zl = max(k - 1, 0), zh = min(k + 1, nz - 1);
+    const int xl = MAXI(i - 1, 0), xh = MINI(i + 1, nx - 1);
+    const int yl = MAXI(j - 1, 0), yh = MINI(j + 1, ny - 1);
+    const int zl = MAXI(k - 1, 0), zh = MINI(k + 1, nz - 1);
     const float gx = (om[IDX3(xh, j, k, nx, ny)] - om[IDX3(xl, j, k, nx, ny)]) * inv_h / (float)(xh - xl);
     const float gy = (om[IDX3(i, yh, k, nx, ny)] - om[IDX3(i, yl, k, nx, ny)]) * inv_h / (float)(yh - yl);
     const float gz = (om[IDX3(i, j, zh, nx, ny)] - om[IDX3(i, j, zl, nx, ny)]) * inv_h / (float)(zh - zl);
-    const float s = 1.0f / (sqrt(gx * gx + gy * gy + gz * gz) + 1e-20f);
+    const float s = 1.0f / (SQRTF(gx * gx + gy * gy + gz * gz) + 1e-20f);
     const float n0 = gx * s, n1 = gy * s, n2 = gz * s;
     const int c = IDX3(i, j, k, nx, ny);
     const float o0 = ox[c], o1 = oy[c], o2 = oz[c];

@@ -262,3 +262,44 @@ def test_arguments_are_checked(rt, rng):
         Advector(rt, g, Boundaries(), flags=np.zeros((7, 11, 12), np.uint8))
     with pytest.raises(TypeError, match="flags: expected dtype uint8, got int32"):
         Advector(rt, g, Boundaries(), flags=np.zeros(g.shape, np.int32))
+
+
+# ------------------------------------------------------------------ vector widths
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+@pytest.mark.parametrize("res", AWKWARD)
+def test_every_vector_width_gives_the_same_bits(rt, rng, res, scheme):
+    """A work-item advects VW samples of a row; the tail of a row (nx, nx + 1 not
+    multiples of VW: 5, 6, 1 and 2 lanes here) is clamped and not stored. Every width
+    does the same arithmetic per sample, so the fields agree bit for bit, with
+    obstacles, and match the reference."""
+    from clfluid.sim.advect import VECTOR_WIDTHS
+
+    g = Grid(*res, h=H)
+    flags = (rng.random(g.shape) < 0.1).astype(np.uint8)
+    q1, q2 = random_field(rng, g.shape), random_field(rng, g.shape, 0.0, 300.0)
+    vel = _velocity(rng, g)
+    dvel = [_dev(rt, c) for c in vel]
+    results = {}
+    for vw in (1, max(VECTOR_WIDTHS)):  # every build compiles per local size: the two ends
+        adv = Advector(rt, g, Boundaries(), scheme=scheme, flags=flags, vector_width=vw)
+        assert adv.vector_width == vw
+        scal = [a.get() for a in adv.advect_scalars(_dev(rt, q1), _dev(rt, q2), *dvel, DT)]
+        results[vw] = scal + [a.get() for a in adv.advect_velocity(*dvel, DT)]
+    for vw, fields in results.items():
+        for name, a, b in zip(("q1", "q2", "u", "v", "w"), fields, results[1]):
+            assert np.array_equal(a, b), f"VW={vw} {name} differs from VW=1 by {np.abs(a - b).max()}"
+    if scheme == "semi-lagrangian":  # and they are the advection (MacCormack: the tests above)
+        _compare(results[8][0], ref.advect_scalar(q1, *vel, DT, H, scheme=scheme, flags=flags), "q1 VW=8")
+        for name, a, e in zip("uvw", results[8][2:], ref.advect_velocity(*vel, DT, H, scheme=scheme)):
+            _compare(a, e, f"{name} VW=8")
+
+
+def test_vector_width_is_checked_and_chosen_from_the_device(rt):
+    from clfluid.sim.advect import VECTOR_WIDTHS, device_vector_width
+
+    g = Grid(13, 11, 7, h=H)
+    with pytest.raises(ValueError, match="vector_width"):
+        Advector(rt, g, Boundaries(), vector_width=3)
+    assert device_vector_width(rt.device) in VECTOR_WIDTHS
+    assert Advector(rt, g, Boundaries()).vector_width == device_vector_width(rt.device)

@@ -139,6 +139,64 @@ def _table(results, bw):
     return "\n".join(lines)
 
 
+def profile_grid(res, *, device, steps, warmup, tolerance=None, progress=True) -> dict:
+    """Per-kernel device time over ``steps`` steps (after ``warmup``), from OpenCL
+    profiling events on a profiling queue of its own: launches, ms and buffer bytes
+    per step for each kernel, the device's busy time (union of the kernels' intervals)
+    against the step's wall time, and the blocking read-backs per step."""
+    from tqdm import tqdm
+
+    from clfluid.cl import get_runtime
+    from clfluid.cl.profile import KernelProfile
+    from clfluid.sim.simulation import Simulation
+
+    rt = get_runtime(device, profiling=True)
+    sim = Simulation(bench_config(res, tolerance), rt)
+    for _ in tqdm(range(warmup), desc=f"warm-up {res} (profile)", disable=not progress, leave=False):
+        sim.step()
+    rt.queue.finish()
+    iters = []
+    with KernelProfile() as prof:
+        t0 = time.perf_counter()
+        for _ in tqdm(range(steps), desc=f"profiled {res}", disable=not progress, leave=False):
+            iters.append(sim.step().iterations)
+        rt.queue.finish()
+        wall = time.perf_counter() - t0
+    kernels = {name: {"launches_per_step": st.launches / steps, "ms_per_step": st.ns / 1e6 / steps,
+                      "bytes_per_step": st.bytes / steps}
+               for name, st in prof.kernels().items()}
+    busy = prof.busy_ns() / 1e6 / steps
+    return {"resolution": list(res), "steps": steps, "wall_ms_per_step": 1e3 * wall / steps,
+            "device_busy_ms_per_step": busy, "kernels": kernels,
+            "launches_per_step": sum(k["launches_per_step"] for k in kernels.values()),
+            "read_backs_per_step": prof.read_backs / steps,
+            "read_back_ms_per_step": 1e3 * prof.read_back_s / steps,
+            "iterations_mean": sum(iters) / steps}
+
+
+def _profile_table(p, bw):
+    from clfluid.bench.table import print_table
+
+    step = p["wall_ms_per_step"]
+    print(f"\nprofile at {tuple(p['resolution'])}, {p['steps']} steps, {p['iterations_mean']:.1f} CG iterations "
+          f"a step: {step:.1f} ms/step wall, device busy {p['device_busy_ms_per_step']:.1f} ms "
+          f"({p['launches_per_step']:.0f} launches), idle between launches "
+          f"{step - p['device_busy_ms_per_step']:.1f} ms; {p['read_backs_per_step']:.1f} blocking read-backs "
+          f"a step ({p['read_back_ms_per_step']:.1f} ms of host time)")
+    rows = sorted(({"name": k, **v} for k, v in p["kernels"].items()), key=lambda r: -r["ms_per_step"])
+    for r in rows:
+        r["share"] = r["ms_per_step"] / step
+        r["gbs"] = r["bytes_per_step"] / (r["ms_per_step"] / 1e3) / 1e9 if r["ms_per_step"] > 0 else 0.0
+        r["bw_frac"] = r["gbs"] / bw
+        r["us_per_launch"] = 1e3 * r["ms_per_step"] / r["launches_per_step"]
+    print_table([("kernel", "<34", "name"), ("launch/st", "9.1f", "launches_per_step"),
+                 ("ms/step", "8.2f", "ms_per_step"), ("share", "6.1%", "share"),
+                 ("us/launch", "9.1f", "us_per_launch"), ("GB/s", "6.1f", "gbs"), ("BW frac", "7.2f", "bw_frac")],
+                rows)
+    print("GB/s: the sizes of a launch's buffer arguments, each counted once, over its device time; "
+          "BW frac: that over the copy kernel's bandwidth")
+
+
 def parse_resolutions(texts):
     """``["100,100,50", ...]`` -> ``[(100, 100, 50), ...]``; ConfigError on a bad one."""
     from clfluid.config.loader import ConfigError
@@ -169,7 +227,14 @@ def main(args) -> int:
     bw = (bw + copy_bandwidth(rt)) / 2
     print(f"device: {rt.describe()['device']} ({rt.describe()['platform_version']})")
     print(_table(results, bw))
+    profiles = []
+    if args.profile:
+        profiles = [profile_grid(g, device=args.device, steps=args.steps, warmup=args.warmup,
+                                 tolerance=args.tolerance) for g in grids]
+        for p in profiles:
+            _profile_table(p, bw)
     if args.json:
         from clfluid.io.run_folder import write_json
-        write_json(args.json, {"copy_bandwidth_GBs": bw, "grids": results, "device": rt.describe()})
+        write_json(args.json, {"copy_bandwidth_GBs": bw, "grids": results, "device": rt.describe(),
+                               **({"profiles": profiles} if profiles else {})})
     return 0

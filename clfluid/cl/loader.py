@@ -24,6 +24,7 @@ from types import MappingProxyType
 
 import numpy as np
 
+from clfluid.cl import profile
 from clfluid.cl.constants import PROGRAM_DEFINES
 from clfluid.errors import ClfluidError
 
@@ -162,12 +163,15 @@ class KernelSet:
 
     def __getattr__(self, item):
         try:
-            return self.__dict__["kernels"][item]
+            knl = self.__dict__["kernels"][item]
         except KeyError:
             raise AttributeError(
                 f"kernels/{self.name}.cl has no kernel {item!r} "
                 f"(has: {sorted(self.__dict__.get('kernels', {}))})"
             ) from None
+        if profile.active() is not None:  # clfluid bench sim --profile
+            return profile.TimedKernel(knl, f"{self.name}.{item}")
+        return knl
 
 
 _KERNEL_SETS: dict = {}

@@ -139,19 +139,23 @@ def select_device(spec: str | None = None):
     )
 
 
-_RUNTIMES: dict[int, Runtime] = {}
+_RUNTIMES: dict[tuple, Runtime] = {}
 
 
-def get_runtime(device: str | None = None) -> Runtime:
-    """The shared :class:`Runtime` for the selected device (created once per device)."""
+def get_runtime(device: str | None = None, *, profiling: bool = False) -> Runtime:
+    """The shared :class:`Runtime` for the selected device (created once per device).
+
+    ``profiling=True`` gives a separate runtime whose queue records OpenCL profiling
+    events (for :class:`clfluid.cl.profile.KernelProfile`)."""
     import pyopencl as cl
 
     dev = select_device(device)
-    key = dev.int_ptr
+    key = (dev.int_ptr, bool(profiling))
     rt = _RUNTIMES.get(key)
     if rt is None:
         ctx = cl.Context([dev])
-        queue = cl.CommandQueue(ctx)
+        props = cl.command_queue_properties.PROFILING_ENABLE if profiling else 0
+        queue = cl.CommandQueue(ctx, properties=props)
         rt = Runtime(context=ctx, queue=queue, device=dev)
         _RUNTIMES[key] = rt
         logger.info("OpenCL device: %s / %s", dev.platform.name.strip(), dev.name.strip())

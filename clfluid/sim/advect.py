@@ -17,6 +17,7 @@ import logging
 import numpy as np
 
 from clfluid.cl.loader import load_kernels
+from clfluid.cl.launch import work_group
 from clfluid.sim.grid import Boundaries, Grid, ndrange
 from clfluid.cl.checks import check_distinct, check_field, check_scalar, device_flags
 
@@ -24,13 +25,25 @@ logger = logging.getLogger(__name__)
 
 SCHEMES = ("semi-lagrangian", "maccormack")
 
-# x-rows of CPU work-groups are padded to a multiple of this: PoCL's loop vectorizer
-# runs the work-item loop 8 wide (256-bit AVX, float32) here
-ROW_MULTIPLE = 8
+VECTOR_WIDTHS = (1, 2, 4, 8)
 
 
-def _padded_row(n: int) -> int:
-    return -(-int(n) // ROW_MULTIPLE) * ROW_MULTIPLE
+def device_vector_width(device) -> int:
+    """Samples per work-item of the advection kernels on ``device`` (``-DVW``).
+
+    On a CPU the kernels are written as vectors of the device's preferred float width
+    (``CL_DEVICE_PREFERRED_VECTOR_WIDTH_FLOAT``), since PoCL's own vectorisation of the
+    work-item loop is at the mercy of LLVM's cost model for gathers (scalar code on a
+    target without fast gathers); at most 8, the width of the AVX2 code PoCL generates
+    where it reports 16 (measured: docs/benchmarks.md). On a GPU, one sample per
+    work-item: its SIMD lanes are the work-items already.
+    """
+    import pyopencl as cl
+
+    if not device.type & cl.device_type.CPU:
+        return 1
+    pref = int(device.preferred_vector_width_float)
+    return max(w for w in VECTOR_WIDTHS if w <= min(max(pref, 1), 8))
 
 
 class Advector:
@@ -52,10 +65,13 @@ class Advector:
         every advected scalar. A device array is kept by reference (updating it in place
         moves the obstacle); a NumPy array is copied to the device once. Velocities are
         not masked: the boundary kernels set the faces of solid cells.
+    vector_width : int, optional
+        Samples per work-item (1, 2, 4 or 8); None chooses :func:`device_vector_width` of
+        the device. The results do not depend on it.
     """
 
     def __init__(self, rt, grid: Grid, boundaries: Boundaries, *, scheme="semi-lagrangian",
-                 flags=None):
+                 flags=None, vector_width=None):
         import pyopencl.array as cla
 
         if scheme not in SCHEMES:
@@ -76,10 +92,13 @@ class Advector:
         # with no flags the kernels get a placeholder argument that they never read
         self._flags_buf = cla.zeros(q, 1, np.uint8) if flags is None else self.flags
         mc = scheme == "maccormack"
+        vw = device_vector_width(rt.device) if vector_width is None else vector_width
+        if vw not in VECTOR_WIDTHS:
+            raise ValueError(f"vector_width: expected one of {VECTOR_WIDTHS}, got {vector_width!r}")
+        self.vector_width = vw
         defines = dict(boundaries.defines(), USE_FLAGS=int(flags is not None),
-                       MACCORMACK_BOUNDS=int(mc))
+                       MACCORMACK_BOUNDS=int(mc), VW=vw)
         self._k = load_kernels(rt.context, "advect", defines)
-        self._row_groups = self._use_row_groups()
         self._dims = (grid.nx, grid.ny, grid.nz)
         # MacCormack scratch, allocated once: per field (fwd, lo, hi), its forward SL
         # result and the bounds of the samples that step read. Under SL the kernels'
@@ -91,38 +110,16 @@ class Advector:
         )
         logger.debug("Advector %s on %s, flags=%s", scheme, grid.resolution, flags is not None)
 
-    def _use_row_groups(self):
-        """Whether to launch one work-group per x-row on this device (see _local)."""
-        import pyopencl as cl
-
-        dev = self.rt.device
-        if not dev.type & cl.device_type.CPU:
-            return False
-        limit = min(
-            knl.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, dev)
-            for knl in self._k.kernels.values()
-        )
-        return _padded_row(self.grid.nx + 1) <= limit
+    def _range(self, shape):
+        """Global size of a launch over an array of ``shape``: x in vectors of
+        ``vector_width`` samples, then y and z."""
+        r = tuple(ndrange(shape))
+        return (-(-r[0] // self.vector_width),) + r[1:]
 
     def _local(self, shape):
-        """Local size of a launch over an array of ``shape``.
-
-        On a CPU device one work-group is one x-row, padded to a multiple of
-        ``ROW_MULTIPLE``: ``(pad(sx), 1, 1)``. PoCL vectorises a work-group along x, and
-        left to itself it picks ``(1, ...)`` for rows of prime length (such as
-        ``nx + 1 = 101``), which runs the kernel unvectorised, 2-3 times slower. The
-        padding lanes (``i >= sx``) return at once in the kernels; without them the
-        ``sx mod 8`` last samples of every row ran in PoCL's scalar remainder loop,
-        each costing about a whole 8-wide vector iteration. Elsewhere the runtime
-        chooses (None).
-        """
-        return (_padded_row(shape[-1]), 1, 1) if self._row_groups else None
-
-    def _range(self, shape):
-        """Global size of a launch over an array of ``shape``: ``ndrange(shape)``, with
-        x padded like the local size on a CPU device (see _local)."""
-        r = tuple(ndrange(shape))
-        return (_padded_row(r[0]),) + r[1:] if self._row_groups else r
+        """Local size: :func:`clfluid.cl.launch.work_group` of the launch (whole rows,
+        several per group; PoCL's own choice puts 1 along x for some extents)."""
+        return work_group(self._range(shape))
 
     def _check_velocity(self, u, v, w):
         g = self.grid

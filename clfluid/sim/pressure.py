@@ -84,6 +84,7 @@ import numpy as np
 from clfluid.cl import load_kernels
 from clfluid.cl.constants import UPD_ITEMS, UPD_WG  # update_solution's group size, passed to pressure.cl as -D
 from clfluid.cl.launch import work_group
+from clfluid.cl.profile import read_back
 from clfluid.sim.grid import Boundaries, Grid, ndrange
 from clfluid.cl.checks import check_field
 
@@ -581,14 +582,12 @@ class PressureSolver:
     # --- the projection -------------------------------------------------------------
     def _update_solution(self, alpha) -> float:
         """phi += alpha p, r -= alpha q; returns r.r."""
-        import pyopencl as cl
-
         q = self.rt.queue
         n = self.grid.ncells
         ngroups = self._upd_part.size
         self._ks.update_solution(q, (ngroups * UPD_WG,), (UPD_WG,), self._p.data, self._q.data,
                                  self._phi.data, self._r.data, alpha, self._upd_part.data, n)
-        cl.enqueue_copy(q, self._upd_host, self._upd_part.data, is_blocking=True)
+        read_back(q, self._upd_host, self._upd_part.data)
         return float(self._upd_host.sum(dtype=np.float64))
 
     def _residual(self, u, v, w):

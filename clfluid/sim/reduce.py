@@ -17,6 +17,7 @@ import numpy as np
 
 from clfluid.cl import load_kernels
 from clfluid.cl.constants import RED_ITEMS, RED_WG
+from clfluid.cl.profile import read_back
 
 logger = logging.getLogger(__name__)
 
@@ -84,9 +85,7 @@ class Reducer:
             args += [a.base_data, a.offset // 4]
         kernel(self.rt.queue, (ngroups * self.work_group,), (self.work_group,), *args, partial.data, n)
         host = np.empty(ngroups, dtype)
-        import pyopencl as cl
-
-        cl.enqueue_copy(self.rt.queue, host, partial.data, is_blocking=True)
+        read_back(self.rt.queue, host, partial.data)
         return host
 
     def dot(self, a, b) -> float:
