@@ -51,66 +51,6 @@
 #ifndef MACCORMACK_BOUNDS
 #define MACCORMACK_BOUNDS 0
 #endif
-#ifndef VW
-#define VW 1
-#endif
-
-/* Every helper is always_inline and clamps are plain comparisons (selects): PoCL calls
- * fmin/fmax/floor out of line, and a call in the work-item loop keeps it scalar. */
-
-#define CAT_(a, b) a##b
-#define CAT(a, b) CAT_(a, b)
-#if VW == 1
-typedef float realv;
-typedef int intv;
-#define TO_INT(x) ((int)(x))
-#define TO_REAL(x) ((float)(x))
-#define LANES 0
-#define GATHER(q, ix) ((q)[ix])
-#define GATHER_INT(q, ix) ((int)(q)[ix])
-#else
-typedef CAT(float, VW) realv;
-typedef CAT(int, VW) intv;
-#define TO_INT(x) CAT(convert_int, VW)(x)
-#define TO_REAL(x) CAT(convert_float, VW)(x)
-#if VW == 2
-#define LANES ((intv)(0, 1))
-#define GATHER_(T, q, ix) ((T)((q)[(ix).s0], (q)[(ix).s1]))
-#elif VW == 4
-#define LANES ((intv)(0, 1, 2, 3))
-#define GATHER_(T, q, ix) ((T)((q)[(ix).s0], (q)[(ix).s1], (q)[(ix).s2], (q)[(ix).s3]))
-#elif VW == 8
-#define LANES ((intv)(0, 1, 2, 3, 4, 5, 6, 7))
-#define GATHER_(T, q, ix) ((T)((q)[(ix).s0], (q)[(ix).s1], (q)[(ix).s2], (q)[(ix).s3], \
-                               (q)[(ix).s4], (q)[(ix).s5], (q)[(ix).s6], (q)[(ix).s7]))
-#else
-#error "VW must be 1, 2, 4 or 8"
-#endif
-#define GATHER(q, ix) GATHER_(realv, q, ix)
-#define GATHER_INT(q, ix) GATHER_(intv, q, ix)
-#endif
-
-/* Reads and writes at the work-item's own samples: the indices ix are consecutive
- * (ix = ix.s0 + lane) when the work-item's vector lies inside its row (`full`), else
- * some lanes are clamped and the reads are gathered; a clamped lane is never stored. */
-#if VW == 1
-#define LOADC(q, ix) ((q)[ix])
-#define STORE(out, ix, val) ((out)[ix] = (val))
-#else
-#define LOADC(q, ix) (full ? CAT(vload, VW)(0, (q) + (ix).s0) : GATHER(q, ix))
-#define STORE(out, ix, val)                                                        \
-    do {                                                                            \
-        const realv v_ = (val);                                                     \
-        if (full) {                                                                 \
-            CAT(vstore, VW)(v_, 0, (out) + (ix).s0);                               \
-        } else {                                                                    \
-            const intv ix_ = (ix);                                                  \
-            for (int l_ = 0; l_ < nlanes; ++l_)                                     \
-                (out)[((const int *)&ix_)[l_]] = ((const float *)&v_)[l_];          \
-        }                                                                           \
-    } while (0)
-#endif
-
 /* One axis of a trilinear lookup on a lattice of n >= 2 samples: lattice coordinate c
  * -> lower sample index (returned), step *d to the upper sample and its weight *t.
  * Clamp-to-edge: c is clamped to [0, n-1] first (a NaN becomes 0), after which

@@ -52,4 +52,75 @@
  * constant, which (1-t)*a + t*b does not guarantee) */
 #define LERP(a, b, t) ((a) + (t) * ((b) - (a)))
 
+/* Explicit vectors of VW samples per work-item (-DVW=1, 2, 4 or 8, chosen by the host
+ * from the device: clfluid.cl.launch.device_vector_width), for the kernels whose
+ * work-item loop PoCL's implicit vectorisation leaves scalar on some CPUs (gathers on
+ * a target without fast gathers, see kernels/advect.cl). realv/intv are float/int
+ * when VW is 1. GATHER reads VW arbitrary elements (VW scalar loads); LOADC and STORE
+ * read and write the work-item's own consecutive samples (vload/vstore when its lanes
+ * are all inside the row, `full`; else clamped lanes are gathered and not stored: the
+ * kernel defines `full` and `nlanes`). */
+#ifndef VW
+#define VW 1
+#endif
+
+#define CAT_(a, b) a##b
+#define CAT(a, b) CAT_(a, b)
+#if VW == 1
+typedef float realv;
+typedef int intv;
+#define TO_INT(x) ((int)(x))
+#define TO_REAL(x) ((float)(x))
+#define LANES 0
+#define GATHER(q, ix) ((q)[ix])
+#define GATHER_INT(q, ix) ((int)(q)[ix])
+#else
+typedef CAT(float, VW) realv;
+typedef CAT(int, VW) intv;
+#define TO_INT(x) CAT(convert_int, VW)(x)
+#define TO_REAL(x) CAT(convert_float, VW)(x)
+#if VW == 2
+#define LANES ((intv)(0, 1))
+#define GATHER_(T, q, ix) ((T)((q)[(ix).s0], (q)[(ix).s1]))
+#elif VW == 4
+#define LANES ((intv)(0, 1, 2, 3))
+#define GATHER_(T, q, ix) ((T)((q)[(ix).s0], (q)[(ix).s1], (q)[(ix).s2], (q)[(ix).s3]))
+#elif VW == 8
+#define LANES ((intv)(0, 1, 2, 3, 4, 5, 6, 7))
+#define GATHER_(T, q, ix) ((T)((q)[(ix).s0], (q)[(ix).s1], (q)[(ix).s2], (q)[(ix).s3], \
+                               (q)[(ix).s4], (q)[(ix).s5], (q)[(ix).s6], (q)[(ix).s7]))
+#else
+#error "VW must be 1, 2, 4 or 8"
+#endif
+#define GATHER(q, ix) GATHER_(realv, q, ix)
+#define GATHER_INT(q, ix) GATHER_(intv, q, ix)
+#endif
+
+/* Reads and writes at the work-item's own samples: the indices ix are consecutive
+ * (ix = ix.s0 + lane) when the work-item's vector lies inside its row (`full`), else
+ * some lanes are clamped and the reads are gathered; a clamped lane is never stored. */
+#if VW == 1
+#define LOADC(q, ix) ((q)[ix])
+#define STORE(out, ix, val) ((out)[ix] = (val))
+#else
+/* An unaligned vector type instead of vloadN/vstoreN: PoCL 3.0 calls those out of line
+ * where its library and the kernels are built for different CPU features (see
+ * kernels/forces.cl), one call per load; a dereference is an inline unaligned load. */
+typedef float realv_u __attribute__((ext_vector_type(VW), aligned(4)));
+#define VLOAD(p) (*(const __global realv_u *)(p))
+#define VSTORE(p, v) (*(__global realv_u *)(p) = (v))
+#define LOADC(q, ix) (full ? VLOAD((q) + (ix).s0) : GATHER(q, ix))
+#define STORE(out, ix, val)                                                        \
+    do {                                                                            \
+        const realv v_ = (val);                                                     \
+        if (full) {                                                                 \
+            VSTORE((out) + (ix).s0, v_);                                            \
+        } else {                                                                    \
+            const intv ix_ = (ix);                                                  \
+            for (int l_ = 0; l_ < nlanes; ++l_)                                     \
+                (out)[((const int *)&ix_)[l_]] = ((const float *)&v_)[l_];          \
+        }                                                                           \
+    } while (0)
+#endif
+
 #endif

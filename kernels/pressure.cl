@@ -459,13 +459,99 @@ INLINE void prolong_at(__global const float* b, __global const float* winv,
     }
 }
 
+/* The pairs as explicit vectors (common.h): work-item (I0 / VW, j, k) does the coarse
+ * columns I = I0 .. I0 + VW - 1, i.e. the 2 VW consecutive fine cells from 2 I0, read
+ * as one vector of 2 VW and split into the even (2I) and odd (2I+1) children, written
+ * back interleaved; the coarse neighbours along x (I-1, I+1) are gathered, clamped,
+ * selected 0 outside the grid. The arithmetic is prolong_at's, in its order. PoCL's
+ * implicit vectorisation left the pair loop scalar on AVX2 Zen (stride-2 accesses). */
+#if VW == 1
+#define VW2 2
+#define INTERLEAVE(a, b) ((float2)((a), (b)))
+#define UCHAR_TO_INTV(x) ((int)(x))
+#elif VW == 2
+#define VW2 4
+#define INTERLEAVE(a, b) __builtin_shufflevector((a), (b), 0, 2, 1, 3)
+#elif VW == 4
+#define VW2 8
+#define INTERLEAVE(a, b) __builtin_shufflevector((a), (b), 0, 4, 1, 5, 2, 6, 3, 7)
+#elif VW == 8
+#define VW2 16
+#define INTERLEAVE(a, b) __builtin_shufflevector((a), (b), 0, 8, 1, 9, 2, 10, 3, 11, 4, 12, 5, 13, 6, 14, 7, 15)
+#endif
+#ifndef UCHAR_TO_INTV
+#define UCHAR_TO_INTV(x) CAT(convert_int, VW)(x)
+#endif
+typedef CAT(float, VW2) realv2;
+/* unaligned vectors of the 2 VW children (not vloadN/vstoreN: common.h, VLOAD) */
+typedef float realv2_u __attribute__((ext_vector_type(VW2), aligned(4)));
+typedef uchar ucharv2_u __attribute__((ext_vector_type(VW2), aligned(1)));
+
 __kernel void prolong(__global const float* b, __global const float* winv,
                       __global const uchar* mask, __global const float* pw,
                       __global const float* ec, __global float* x,
                       int nx, int ny, int nz, int nxc, int nyc, int nzc)
 {
-    prolong_at(b, winv, mask, pw, ec, x, nx, ny, nz, nxc, nyc, nzc,
-               get_global_id(0), get_global_id(1), get_global_id(2), 1);
+    const int npairs = nx / 2;
+    const int I0 = get_global_id(0) * VW, j = get_global_id(1), k = get_global_id(2);
+    if (I0 >= npairs) return; /* padding work-items */
+    const int nlanes = npairs - I0 < VW ? npairs - I0 : VW;
+    const bool full = nlanes == VW;
+    const intv I = MINF((intv)I0 + LANES, (intv)(npairs - 1));
+    const int J = j >> 1, K = k >> 1;
+    const intv C = IDX3(I, J, K, nxc, nyc);
+    const int Js = (j & 1) ? J + 1 : J - 1, Ks = (k & 1) ? K + 1 : K - 1;
+    const intv in_m = I > 0, in_p = I + 1 < nxc;
+    const int in_y = (Js >= 0) & (Js < nyc), in_z = (Ks >= 0) & (Ks < nzc);
+    const int dy = (Js - J) * nxc, dz = (Ks - K) * nxc * nyc;
+    const intv Cm = in_m ? C - 1 : C, Cp = in_p ? C + 1 : C; /* in bounds */
+    const realv zero = (realv)0.0f;
+#define E_X(cond, idx) ((cond) ? GATHER(ec, idx) : zero)
+    /* e at the 3 x 2 x 2 coarse points, 0 outside the grid */
+    const realv e_0 = LOADC(ec, C);
+    const realv e_m = E_X(in_m, Cm), e_p = E_X(in_p, Cp);
+    const realv e_y = in_y ? LOADC(ec, C + dy) : zero;
+    const realv e_my = in_y ? E_X(in_m, Cm + dy) : zero;
+    const realv e_py = in_y ? E_X(in_p, Cp + dy) : zero;
+    const realv e_z = in_z ? LOADC(ec, C + dz) : zero;
+    const realv e_mz = in_z ? E_X(in_m, Cm + dz) : zero;
+    const realv e_pz = in_z ? E_X(in_p, Cp + dz) : zero;
+    const realv e_yz = (in_y & in_z) ? LOADC(ec, C + dy + dz) : zero;
+    const realv e_myz = (in_y & in_z) ? E_X(in_m, Cm + dy + dz) : zero;
+    const realv e_pyz = (in_y & in_z) ? E_X(in_p, Cp + dy + dz) : zero;
+#undef E_X
+    const realv yz = W_1 * (e_y + e_z) + W_2 * e_yz;
+    /* the children: even 2I, odd 2I+1 */
+    const int fb = IDX3(2 * I0, j, k, nx, ny);
+    const intv f = fb + 2 * (I - I0);
+    realv pw_e, pw_o, b_e, b_o, wi_e, wi_o;
+    intv m_e, m_o;
+    if (full) {
+        const realv2 p2 = *(const __global realv2_u *)(pw + fb);
+        const realv2 b2 = *(const __global realv2_u *)(b + fb);
+        const realv2 w2 = *(const __global realv2_u *)(winv + fb);
+        const ucharv2_u m2 = *(const __global ucharv2_u *)(mask + fb);
+        pw_e = p2.even; pw_o = p2.odd; b_e = b2.even; b_o = b2.odd;
+        wi_e = w2.even; wi_o = w2.odd;
+        m_e = UCHAR_TO_INTV(m2.even); m_o = UCHAR_TO_INTV(m2.odd);
+    } else {
+        pw_e = GATHER(pw, f); pw_o = GATHER(pw, f + 1);
+        b_e = GATHER(b, f); b_o = GATHER(b, f + 1);
+        wi_e = GATHER(winv, f); wi_o = GATHER(winv, f + 1);
+        m_e = GATHER_INT(mask, f); m_o = GATHER_INT(mask, f + 1);
+    }
+    const realv pe_m = pw_e * e_0 + yz + W_1 * e_m + W_2 * (e_my + e_mz) + W_3 * e_myz;
+    const realv x_e = ((m_e & (int)M_FACES) != 0) ? b_e * wi_e + pe_m : zero;
+    const realv pe_p = pw_o * e_0 + yz + W_1 * e_p + W_2 * (e_py + e_pz) + W_3 * e_pyz;
+    const realv x_o = ((m_o & (int)M_FACES) != 0) ? b_o * wi_o + pe_p : zero;
+    if (full) {
+        *(__global realv2_u *)(x + fb) = INTERLEAVE(x_e, x_o);
+    } else {
+        for (int l = 0; l < nlanes; ++l) {
+            x[fb + 2 * l] = ((const float *)&x_e)[l];
+            x[fb + 2 * l + 1] = ((const float *)&x_o)[l];
+        }
+    }
 }
 
 /* the last fine column of an odd nx (coarse column nxc - 1, even child only) */
@@ -478,8 +564,8 @@ __kernel void prolong_last_column(__global const float* b, __global const float*
                nxc - 1, get_global_id(1), get_global_id(2), 0);
 }
 
-/* Restriction bc = scale * P^T res, one work-item per coarse cell C (fine loads at
- * 2C + const: stride 2). Column C of P holds the parent weight pw_f of each child
+/* Restriction bc = scale * P^T res, one lane per coarse cell C (fine loads at
+ * 2C + const: stride 2), NDRange (ceil(nxc / VW), nyc, nzc). Column C of P holds the parent weight pw_f of each child
  * f, and for every other fine cell of the 4 x 4 x 4 block 2C-1 .. 2C+2 (the ring),
  * which has C as a side neighbour, the separable weight 3/4 (child) or 1/4 (ring)
  * per axis, provided C is usable: C in the coarse system, else bc = 0 anyway.
@@ -488,18 +574,35 @@ __kernel void restrict_residual(__global const float* res, __global const float*
                                 __global const float* sysc, __global float* bc,
                                 int nx, int ny, int nz, int nxc, int nyc, int nzc, float scale)
 {
-    const int I = get_global_id(0), J = get_global_id(1), K = get_global_id(2);
-    const int C = IDX3(I, J, K, nxc, nyc);
+    /* explicit vectors (common.h): work-item (I0 / VW, J, K) does the VW coarse cells
+     * I = I0 .. I0 + VW - 1 of a row; the stride-2 fine loads are gathers, which
+     * PoCL's implicit vectorisation left scalar where gathers are slow (AVX2 Zen) */
+    const int I0 = get_global_id(0) * VW, J = get_global_id(1), K = get_global_id(2);
+    if (I0 >= nxc) return; /* padding work-items */
+    const int nlanes = nxc - I0 < VW ? nxc - I0 : VW;
+    const bool full = nlanes == VW;
+    (void)full; (void)nlanes;
+    const intv I = MINF((intv)I0 + LANES, (intv)(nxc - 1));
+    const intv C = IDX3(I, J, K, nxc, nyc);
     const int sxy = nx * ny;
-    const int f0 = IDX3(2 * I, 2 * J, 2 * K, nx, ny);
-    /* fine offsets -1, 0, 1, 2 along each axis: names n, 0, 1, 2 */
-    const int in_xn = I > 0, in_x0 = 1, in_x1 = 2 * I + 1 < nx, in_x2 = 2 * I + 2 < nx;
+    const intv f0 = IDX3(2 * I, 2 * J, 2 * K, nx, ny);
+    /* fine offsets -1, 0, 1, 2 along each axis: names n, 0, 1, 2; along x per lane (a
+     * lane outside the fine grid reads a clamped cell and selects 0), along y and z
+     * uniform over the work-item (a row outside contributes 0 without a load) */
+    const intv in_xn = I > 0, in_x1 = 2 * I + 1 < nx, in_x2 = 2 * I + 2 < nx;
     const int in_yn = J > 0, in_y0 = 1, in_y1 = 2 * J + 1 < ny, in_y2 = 2 * J + 2 < ny;
     const int in_zn = K > 0, in_z0 = 1, in_z1 = 2 * K + 1 < nz, in_z2 = 2 * K + 2 < nz;
-    const int off_xn = -1, off_x0 = 0, off_x1 = 1, off_x2 = 2;
+    const intv off_xn = MAXF(2 * I - 1, (intv)0) - 2 * I, off_x0 = (intv)0;
+    const intv off_x1 = MINF(2 * I + 1, (intv)(nx - 1)) - 2 * I;
+    const intv off_x2 = MINF(2 * I + 2, (intv)(nx - 1)) - 2 * I;
     const int off_yn = -nx, off_y0 = 0, off_y1 = nx, off_y2 = 2 * nx;
     const int off_zn = -sxy, off_z0 = 0, off_z1 = sxy, off_z2 = 2 * sxy;
-#define AT(arr, a, b, c) ((in_x##a & in_y##b & in_z##c) ? (arr)[f0 + off_x##a + off_y##b + off_z##c] : 0.0f)
+#define IN_X_n(v) (in_xn ? (v) : (realv)0.0f)
+#define IN_X_0(v) (v)
+#define IN_X_1(v) (in_x1 ? (v) : (realv)0.0f)
+#define IN_X_2(v) (in_x2 ? (v) : (realv)0.0f)
+#define AT(arr, a, b, c) ((in_y##b & in_z##c) \
+    ? IN_X_##a(GATHER(arr, f0 + off_x##a + off_y##b + off_z##c)) : (realv)0.0f)
 #define RES(a, b, c) AT(res, a, b, c)
     /* ring weight 1/4 per axis where the fine cell is outside the children */
 #define ROW_RING(b, c) (0.25f * (RES(n, b, c) + RES(2, b, c)))
@@ -507,9 +610,9 @@ __kernel void restrict_residual(__global const float* res, __global const float*
     /* rows through the children (b, c in {0, 1}) without the children themselves */
 #define PLANE_ALL(c) (0.25f * (ROW_ALL(n, c) + ROW_ALL(2, c)) + 0.75f * (ROW_ALL(0, c) + ROW_ALL(1, c)))
 #define PLANE_INNER_RING(c) (0.25f * (ROW_ALL(n, c) + ROW_ALL(2, c)) + 0.75f * (ROW_RING(0, c) + ROW_RING(1, c)))
-    const float ring = 0.25f * (PLANE_ALL(n) + PLANE_ALL(2))
+    const realv ring = 0.25f * (PLANE_ALL(n) + PLANE_ALL(2))
                      + 0.75f * (PLANE_INNER_RING(0) + PLANE_INNER_RING(1));
-    const float children = AT(pw, 0, 0, 0) * RES(0, 0, 0) + AT(pw, 1, 0, 0) * RES(1, 0, 0)
+    const realv children = AT(pw, 0, 0, 0) * RES(0, 0, 0) + AT(pw, 1, 0, 0) * RES(1, 0, 0)
                          + AT(pw, 0, 1, 0) * RES(0, 1, 0) + AT(pw, 1, 1, 0) * RES(1, 1, 0)
                          + AT(pw, 0, 0, 1) * RES(0, 0, 1) + AT(pw, 1, 0, 1) * RES(1, 0, 1)
                          + AT(pw, 0, 1, 1) * RES(0, 1, 1) + AT(pw, 1, 1, 1) * RES(1, 1, 1);
@@ -519,9 +622,13 @@ __kernel void restrict_residual(__global const float* res, __global const float*
 #undef ROW_RING
 #undef RES
 #undef AT
+#undef IN_X_n
+#undef IN_X_0
+#undef IN_X_1
+#undef IN_X_2
     /* sysc is exactly 0 or 1; a select here made the compiler branch around the whole
      * computation, which it then failed to vectorise */
-    bc[C] = sysc[C] * scale * (ring + children);
+    STORE(bc, C, LOADC(sysc, C) * scale * (ring + children));
 }
 
 /* W-cycle, second visit of a coarse level: its right-hand side
@@ -555,13 +662,16 @@ __kernel void jacobi_sweep_add(__global const float* t, __global const float* b,
  * not vectorise a loop inside a kernel across work-items, so a row-per-work-item
  * loop ran scalar. A is symmetric, so column `col` of the rows is the contiguous
  * row `col` of the matrix. */
+/* an unaligned float8 (not vload8, which PoCL 3.0 may call out of line: common.h) */
+typedef float float8_u __attribute__((ext_vector_type(8), aligned(4)));
+
 __kernel void dense_solve(__global const float* ainv, __global const float* b,
                           __global float* x, int n, int n8)
 {
     const int g = get_global_id(0);
     float8 acc = (float8)(0.0f);
     for (int col = 0; col < n; ++col)
-        acc += vload8(g, ainv + (size_t)col * n8) * b[col];
+        acc += *(const __global float8_u *)(ainv + (size_t)col * n8 + 8 * g) * b[col];
     const int row = 8 * g;
     /* store only the rows that exist */
     const float r[8] = {acc.s0, acc.s1, acc.s2, acc.s3, acc.s4, acc.s5, acc.s6, acc.s7};

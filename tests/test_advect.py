@@ -273,7 +273,7 @@ def test_every_vector_width_gives_the_same_bits(rt, rng, res, scheme):
     multiples of VW: 5, 6, 1 and 2 lanes here) is clamped and not stored. Every width
     does the same arithmetic per sample, so the fields agree bit for bit, with
     obstacles, and match the reference."""
-    from clfluid.sim.advect import VECTOR_WIDTHS
+    from clfluid.cl.launch import VECTOR_WIDTHS
 
     g = Grid(*res, h=H)
     flags = (rng.random(g.shape) < 0.1).astype(np.uint8)
@@ -296,7 +296,7 @@ def test_every_vector_width_gives_the_same_bits(rt, rng, res, scheme):
 
 
 def test_vector_width_is_checked_and_chosen_from_the_device(rt):
-    from clfluid.sim.advect import VECTOR_WIDTHS, device_vector_width
+    from clfluid.cl.launch import VECTOR_WIDTHS, device_vector_width
 
     g = Grid(13, 11, 7, h=H)
     with pytest.raises(ValueError, match="vector_width"):

@@ -17,34 +17,13 @@ import logging
 import numpy as np
 
 from clfluid.cl.loader import load_kernels
-from clfluid.cl.launch import work_group
+from clfluid.cl.launch import VECTOR_WIDTHS, device_vector_width, work_group
 from clfluid.sim.grid import Boundaries, Grid, ndrange
 from clfluid.cl.checks import check_distinct, check_field, check_scalar, device_flags
 
 logger = logging.getLogger(__name__)
 
 SCHEMES = ("semi-lagrangian", "maccormack")
-
-VECTOR_WIDTHS = (1, 2, 4, 8)
-
-
-def device_vector_width(device) -> int:
-    """Samples per work-item of the advection kernels on ``device`` (``-DVW``).
-
-    On a CPU the kernels are written as vectors of the device's preferred float width
-    (``CL_DEVICE_PREFERRED_VECTOR_WIDTH_FLOAT``), since PoCL's own vectorisation of the
-    work-item loop is at the mercy of LLVM's cost model for gathers (scalar code on a
-    target without fast gathers); at most 8, the width of the AVX2 code PoCL generates
-    where it reports 16 (measured: docs/benchmarks.md). On a GPU, one sample per
-    work-item: its SIMD lanes are the work-items already.
-    """
-    import pyopencl as cl
-
-    if not device.type & cl.device_type.CPU:
-        return 1
-    pref = int(device.preferred_vector_width_float)
-    return max(w for w in VECTOR_WIDTHS if w <= min(max(pref, 1), 8))
-
 
 class Advector:
     """Advects cell-centred scalars and the MAC velocity on one grid.

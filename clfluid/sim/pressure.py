@@ -83,7 +83,7 @@ import numpy as np
 
 from clfluid.cl import load_kernels
 from clfluid.cl.constants import UPD_ITEMS, UPD_WG  # update_solution's group size, passed to pressure.cl as -D
-from clfluid.cl.launch import work_group
+from clfluid.cl.launch import device_vector_width, work_group
 from clfluid.cl.profile import read_back
 from clfluid.sim.grid import Boundaries, Grid, ndrange
 from clfluid.cl.checks import check_field
@@ -303,7 +303,9 @@ class PressureSolver:
         self.cycle = cycle
         self.smoother_weight = float(smoother_weight)
         self.warm_start = warm_start
-        self._ks = load_kernels(rt.context, "pressure", boundaries.defines())
+        # samples per work-item of the explicit-vector restriction (kernels/common.h)
+        self._vw = device_vector_width(rt.device)
+        self._ks = load_kernels(rt.context, "pressure", dict(boundaries.defines(), VW=self._vw))
         self._reducer = Reducer(rt)
 
         q = rt.queue
@@ -561,7 +563,8 @@ class PressureSolver:
         omega = self.smoother_weight
         ks.smoothed_residual(q, fine.nd, work_group(fine.nd), b.data, fine.winv.data, fine.mask.data, t.data,
                              *fine.resolution, omega)
-        ks.restrict_residual(q, coarse.nd, work_group(coarse.nd), t.data, fine.pw.data, coarse.sysf.data,
+        rnd = (-(-coarse.nd[0] // self._vw),) + tuple(coarse.nd[1:])
+        ks.restrict_residual(q, rnd, work_group(rnd), t.data, fine.pw.data, coarse.sysf.data,
                              coarse.b.data, *fine.resolution, *coarse.resolution, RESTRICTION_SCALE)
         self._cycle(li + 1, coarse.b, coarse.x)
         if self.cycle == "W" and li + 1 < len(levels) - 1:
@@ -572,7 +575,8 @@ class PressureSolver:
         args = (b.data, fine.winv.data, fine.mask.data, fine.pw.data, coarse.x.data, t.data,
                 *fine.resolution, *coarse.resolution)
         nxf, nyf, nzf = fine.resolution
-        ks.prolong(q, (nxf // 2, nyf, nzf), work_group((nxf // 2, nyf, nzf)), *args)
+        pnd = (-(-(nxf // 2) // self._vw), nyf, nzf)  # VW pairs per work-item
+        ks.prolong(q, pnd, work_group(pnd), *args)
         if nxf % 2:  # the last fine column has no odd twin
             ks.prolong_last_column(q, (1, nyf, nzf), work_group((1, nyf, nzf)), *args)
         sweep = ks.jacobi_sweep_add if accumulate else ks.jacobi_sweep
