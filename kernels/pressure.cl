@@ -260,34 +260,46 @@ __kernel void update_search(__global const float* z, __global const uchar* mask,
 #endif
 #define UPD_BLOCK (UPD_WG * UPD_ITEMS)
 
-__kernel void update_solution(__global const float* p, __global const float* q,
-                              __global float* x, __global float* r, float alpha,
-                              __global float* part, int n)
-{
-    __local float sh[UPD_WG];
-    const int l = get_local_id(0);
-    const int base = get_group_id(0) * UPD_BLOCK + l;
-    float rr = 0.0f;
-#pragma unroll
-    for (int t = 0; t < UPD_ITEMS; ++t) {
-        const int c = base + UPD_WG * t;
-        if (c < n) {
-            x[c] += alpha * p[c];
-            const float rn = r[c] - alpha * q[c];
-            r[c] = rn;
-            rr += rn * rn;
-        }
-    }
-    sh[l] = rr;
-    barrier(CLK_LOCAL_MEM_FENCE);
-    if (l == 0) {  /* 8 independent chains: a single one is latency-bound */
-        float a[8] = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};
-        for (int t = 0; t < UPD_WG; t += 8)
-            for (int u = 0; u < 8; ++u)
-                a[u] += sh[t + u];
-        part[get_group_id(0)] = ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]));
-    }
+/* Two kernels of one body: update_solution_full for the groups whose block lies inside
+ * the n cells (no bounds test: a conditional store per work-item kept PoCL's work-item
+ * loop scalar, 2.4 ms a launch at 0.5 Mcell on AVX2 Zen), update_solution for the last,
+ * partial group, launched as group g0 = the number of full groups. */
+#define UPDATE_SOLUTION(NAME, IN_RANGE)                                             \
+__kernel void NAME(__global const float* p, __global const float* q,                \
+                   __global float* x, __global float* r, float alpha,               \
+                   __global float* part, int n, int g0)                             \
+{                                                                                   \
+    __local float sh[UPD_WG];                                                       \
+    const int l = get_local_id(0);                                                  \
+    const int g = get_group_id(0) + g0;                                             \
+    const int base = g * UPD_BLOCK + l;                                             \
+    float rr = 0.0f;                                                                \
+    _Pragma("unroll")                                                               \
+    for (int t = 0; t < UPD_ITEMS; ++t) {                                           \
+        const int c = base + UPD_WG * t;                                            \
+        if (IN_RANGE(c)) {                                                          \
+            x[c] += alpha * p[c];                                                   \
+            const float rn = r[c] - alpha * q[c];                                   \
+            r[c] = rn;                                                              \
+            rr += rn * rn;                                                          \
+        }                                                                           \
+    }                                                                               \
+    sh[l] = rr;                                                                     \
+    barrier(CLK_LOCAL_MEM_FENCE);                                                   \
+    if (l == 0) {  /* 8 independent chains: a single one is latency-bound */        \
+        float a[8] = {0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f, 0.0f};              \
+        for (int t = 0; t < UPD_WG; t += 8)                                         \
+            for (int u = 0; u < 8; ++u)                                             \
+                a[u] += sh[t + u];                                                  \
+        part[g] = ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7])); \
+    }                                                                               \
 }
+#define IN_N(c) ((c) < n)
+#define ALWAYS(c) 1
+UPDATE_SOLUTION(update_solution, IN_N)
+UPDATE_SOLUTION(update_solution_full, ALWAYS)
+#undef IN_N
+#undef ALWAYS
 
 /* Extrapolated warm start: phi <- 2 phi - prev (the linear extrapolation of the last
  * two solutions), prev <- the old phi. Elementwise. */

@@ -76,3 +76,24 @@ def test_bad_arguments_are_named(rt, red):
         red.dot(d, cla.zeros(rt.queue, (11,), np.float32))
     with pytest.raises(TypeError, match="a: expected a pyopencl.array.Array"):
         red.max_abs(np.zeros(10, np.float32))
+
+
+def test_counting_several_arrays_at_once_matches_one_by_one(rt, red, rng):
+    """The simulator's per-step check: five fields of different sizes counted with one
+    read-back; each count is that array's own (empty arrays count 0)."""
+    from clfluid.cl.profile import KernelProfile
+
+    sizes = [AWKWARD[1], (14, 11, 7), (13, 12, 7), (13, 11, 8)]
+    arrays, expected = [], []
+    for k, (nx, ny, nz) in enumerate(sizes):
+        a = random_field(rng, (nz, ny, nx))
+        a.reshape(-1)[rng.choice(a.size, size=3 * k + 1, replace=False)] = [np.nan, np.inf, -np.inf] * k + [np.nan]
+        arrays.append(cla.to_device(rt.queue, a))
+        expected.append(ref.count_nonfinite(a))
+    arrays.insert(2, cla.empty(rt.queue, (0,), np.float32))
+    expected.insert(2, 0)
+    with KernelProfile() as prof:
+        got = red.count_nonfinite_each(arrays)
+    assert got == expected == [1, 4, 0, 7, 10]
+    assert got == [red.count_nonfinite(a) for a in arrays]
+    assert prof.read_backs == 1

@@ -113,12 +113,20 @@ class TimedKernel:
 
 def read_back(queue, host, buffer) -> None:
     """Blocking copy of ``buffer`` into the NumPy array ``host`` (counted in a profile)."""
+    read_back_all(queue, [(host, buffer)])
+
+
+def read_back_all(queue, pairs) -> None:
+    """Copies of each ``(host, buffer)`` pair, then one wait for all of them: a single
+    blocking read-back (one synchronisation of the queue) however many pairs."""
     import pyopencl as cl
 
     prof = active()
     t0 = time.perf_counter() if prof is not None else 0.0
-    cl.enqueue_copy(queue, host, buffer, is_blocking=True)
+    for host, buffer in pairs:
+        cl.enqueue_copy(queue, host, buffer, is_blocking=False)
+    queue.finish()
     if prof is not None:
         prof.read_backs += 1
-        prof.read_back_bytes += host.nbytes
+        prof.read_back_bytes += sum(h.nbytes for h, _ in pairs)
         prof.read_back_s += time.perf_counter() - t0

@@ -17,7 +17,7 @@ import numpy as np
 
 from clfluid.cl import load_kernels
 from clfluid.cl.constants import RED_ITEMS, RED_WG
-from clfluid.cl.profile import read_back
+from clfluid.cl.profile import read_back, read_back_all
 
 logger = logging.getLogger(__name__)
 
@@ -65,27 +65,32 @@ class Reducer:
         self._ks = load_kernels(rt.context, "reduce", {"RED_WG": work_group})
         self._partials: dict = {}
 
-    def _partial_buffer(self, ngroups: int, dtype):
+    def _partial_buffer(self, ngroups: int, dtype, slot: int = 0):
         import pyopencl.array as cla
 
-        key = np.dtype(dtype).str
+        key = (np.dtype(dtype).str, slot)
         buf = self._partials.get(key)
         if buf is None or buf.size < ngroups:
             buf = cla.empty(self.rt.queue, (max(ngroups, 64),), dtype)
             self._partials[key] = buf
         return buf
 
-    def _run(self, kernel, arrays, dtype):
-        """Run one stage-1 kernel over ``arrays`` and return the host partials."""
+    def _launch(self, kernel, arrays, dtype, slot=0):
+        """Enqueue one stage-1 kernel over ``arrays``; returns (host array to fill, the
+        device partials)."""
         n = arrays[0].size
         ngroups = (n + self._block - 1) // self._block
-        partial = self._partial_buffer(ngroups, dtype)
+        partial = self._partial_buffer(ngroups, dtype, slot)
         args = []
         for a in arrays:
             args += [a.base_data, a.offset // 4]
         kernel(self.rt.queue, (ngroups * self.work_group,), (self.work_group,), *args, partial.data, n)
-        host = np.empty(ngroups, dtype)
-        read_back(self.rt.queue, host, partial.data)
+        return np.empty(ngroups, dtype), partial.data
+
+    def _run(self, kernel, arrays, dtype):
+        """Run one stage-1 kernel over ``arrays`` and return the host partials."""
+        host, partial = self._launch(kernel, arrays, dtype)
+        read_back(self.rt.queue, host, partial)
         return host
 
     def dot(self, a, b) -> float:
@@ -128,3 +133,14 @@ class Reducer:
         if a.size == 0:
             return 0
         return int(self._run(self._ks.partial_count_nonfinite, (a,), np.uint32).sum(dtype=np.int64))
+
+    def count_nonfinite_each(self, arrays) -> list[int]:
+        """:meth:`count_nonfinite` of each array, with one read-back (one wait on the
+        queue) for all of them: the simulator checks five fields every step."""
+        for i, a in enumerate(arrays):
+            _check_array(a, f"arrays[{i}]")
+        launched = [self._launch(self._ks.partial_count_nonfinite, (a,), np.uint32, slot=i)
+                    for i, a in enumerate(arrays) if a.size]
+        read_back_all(self.rt.queue, launched)
+        counts = iter(int(h.sum(dtype=np.int64)) for h, _ in launched)
+        return [next(counts) if a.size else 0 for a in arrays]

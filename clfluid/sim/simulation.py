@@ -260,8 +260,9 @@ class Simulation:
         return rec
 
     def check_finite(self):
-        for name in ("density", "temperature", "u", "v", "w"):
-            bad = self.reducer.count_nonfinite(getattr(self, name))
+        names = ("density", "temperature", "u", "v", "w")
+        counts = self.reducer.count_nonfinite_each([getattr(self, n) for n in names])
+        for name, bad in zip(names, counts):
             if bad:
                 raise NonFiniteFieldError(
                     f"step {self.step_index} (t = {self.time:.4g} s): field '{name}' has {bad} non-finite "
