@@ -17,8 +17,9 @@ from clfluid.io.run_folder import write_json
 SHAPE = (4, 20, 16)  # (nz, ny, nx)
 
 
-def _plume_frames(root, name, x0, slope, count=6):
-    """A run folder of `count` frames: a Gaussian column in x around x0 + slope * y."""
+def _plume_frames(root, name, x0, slope, count=6, time=lambda k: 0.1 * k):
+    """A run folder of `count` frames: a Gaussian column in x around x0 + slope * y;
+    frame k carries the time ``time(k)``."""
     nz, ny, nx = SHAPE
     y = np.arange(ny)[:, None] + 0.5
     x = np.arange(nx)[None, :] + 0.5
@@ -27,7 +28,7 @@ def _plume_frames(root, name, x0, slope, count=6):
         img = np.exp(-0.5 * ((x - (x0 + 0.1 * k) - slope * y) / 1.5) ** 2)
         d = np.broadcast_to(img, SHAPE) * np.linspace(0.6, 1.0, nz)[:, None, None]
         write_frame(folder / "frames" / frame_name(k), d.astype(np.float32), voxel_size=0.04, frame=k,
-                    time=0.1 * k)
+                    time=time(k))
     write_json(folder / "run.json", {"kind": "simulation", "probe": {"mean_speed_m_s": 1.0}})
     return folder
 
@@ -383,3 +384,36 @@ def test_inputs_saved_at_different_intervals_are_paired_by_simulated_time(rt, tm
     assert len(out) == 3
     for k, i in enumerate((1, 3, 5)):
         np.testing.assert_allclose(out[k], read_frame(list_frames(a)[i]).density, atol=1e-5)
+
+
+@pytest.mark.parametrize("speed, every", [("{mode: none}", (1, 2)), ("{mode: paper, v1: 2.0, v2: 1.0}", (1, 1))])
+def test_interpolated_frames_carry_the_inputs_simulated_time(rt, tmp_path, speed, every):
+    """Output frame k carries the simulated time it stands for, as the simulations'
+    frames do (step times dt): with speed.mode none that of the input frames it was made
+    from (inputs saved every step and every other step: the first input's frames 1, 3,
+    5 and the second's 0, 1, 2); the speed modes re-time the inputs, and frame k stands
+    for the inputs' frame k. An interpolation of interpolations goes on from the times
+    its inputs recorded."""
+    dt = 0.05
+    runs = []
+    for name, x0, e in zip("ab", (5.0, 4.0), every):
+        folder = _plume_frames(tmp_path, name, x0, 0.2, count=6, time=lambda k, e=e: (k + 1) * e * dt)
+        write_json(folder / "run.json", {"kind": "simulation", "probe": {"mean_speed_m_s": 1.0},
+                                         "config": {"time": {"dt": dt, "save_every": e}}})
+        runs.append(folder)
+    a, b = runs
+    cfg = _config(tmp_path, a, b, method="tube", speed=speed, t="{kind: constant, value: 0.3}")
+    rec = run_interpolation(cfg, tmp_path / "out", rt, progress=False)
+    times = [read_frame(p).time for p in list_frames(tmp_path / "out")]
+    assert len(times) >= 3
+    if speed == "{mode: none}":
+        for k, (i, j) in enumerate(zip(rec["source_index"]["first"], rec["source_index"]["second"])):
+            assert times[k] == read_frame(list_frames(a)[int(i)]).time == read_frame(list_frames(b)[int(j)]).time
+    else:           # paper: the first input at half its speed, frame k at the inputs' frame k
+        assert rec["source_index"]["first"][1] == 0.5
+        assert times == [read_frame(p).time for p in list_frames(b)][:len(times)]
+    np.testing.assert_array_equal(np.float32(times), np.float32(rec["frames"]["time_s"]))   # a float32 in OpenEXR
+    again = _config(tmp_path, tmp_path / "out", tmp_path / "out", method="tube", speed="{mode: none}",
+                    t="{kind: constant, value: 0.5}")
+    run_interpolation(again, tmp_path / "again", rt, progress=False)
+    assert [read_frame(p).time for p in list_frames(tmp_path / "again")] == times

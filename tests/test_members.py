@@ -168,3 +168,9 @@ def test_members_saved_at_different_intervals_are_paired_by_simulated_time(rt, t
     assert rec["speed"]["aligned_by"] == "simulated time" and rec["speed"]["frame_interval_s"] == 0.2
     assert rec["source_index"]["members"] == [[1.0, 3.0, 5.0], [0.0, 1.0, 2.0]]
     assert len(list_frames(tmp_path / "out")) == 3
+    # each in-between frame carries the simulated time of the member frames it was made
+    # from (the fine member's frames 1, 3, 5 and the coarse one's 0, 1, 2: steps 2, 4, 6)
+    times = [read_frame(p).time for p in list_frames(tmp_path / "out")]
+    np.testing.assert_array_equal(times, np.float32([2 * 0.1, 4 * 0.1, 6 * 0.1]))   # a float32 in OpenEXR
+    assert rec["frames"]["time_s"] == [2 * 0.1, 4 * 0.1, 6 * 0.1]
+    assert rec["frames"]["time_from"] == "the inputs' simulated time"

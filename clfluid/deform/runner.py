@@ -3,8 +3,9 @@
 Streaming: every input frame is read once (by a reader thread, in the order needed) and
 kept in one of three device slots per input; output frames are read back into reused
 host buffers and written atomically by a writer thread as they are produced
-(:mod:`clfluid.io.pipeline`), then ``run.json`` with the resolved config, t and the
-fractional source indices of every output frame, the centre lines, speeds and timings
+(:mod:`clfluid.io.pipeline`), then ``run.json`` with the resolved config, t, the
+fractional source indices and the simulated time (:func:`output_times`, also the
+frames' ``time``) of every output frame, the centre lines, speeds and timings
 (below). When both centre lines are known before the loop (polylines, key frames,
 time-averaged ``auto``), every frame's MLS handles go to the device in one upload.
 
@@ -106,10 +107,9 @@ class InputSequence:
     def mean_speed(self):
         return self.record.get("probe", {}).get("mean_speed_m_s")
 
-    def frame_interval(self):
-        """Simulated seconds from one frame to the next (``time.dt * time.save_every`` of
-        the simulation that wrote them), or None where the record does not say (an
-        interpolation's frames)."""
+    def _saving(self):
+        """``(dt, save_every)`` of the simulation that wrote the frames, or None where the
+        record does not say (an interpolation's frames)."""
         if self.record.get("kind") != "simulation":
             return None
         try:
@@ -117,7 +117,33 @@ class InputSequence:
             dt, every = float(t["dt"]), int(t.get("save_every", 1))
         except (KeyError, TypeError, ValueError):
             return None
-        return dt * every if dt > 0 and every >= 1 and np.isfinite(dt) else None
+        return (dt, every) if dt > 0 and every >= 1 and np.isfinite(dt) else None
+
+    def frame_interval(self):
+        """Simulated seconds from one frame to the next (``time.dt * time.save_every`` of
+        the simulation that wrote them), or None where the record does not say (an
+        interpolation's frames)."""
+        saving = self._saving()
+        return None if saving is None else saving[0] * saving[1]
+
+    def frame_times(self):
+        """The simulated time of every frame, s (float64, one per frame), or None where
+        the record does not say. A simulation's frame ``i`` is taken after step
+        ``(i + 1) * save_every``, at that step times ``dt`` (the time its frame
+        carries); an interpolation's times are in its run.json (``frames.time_s``)."""
+        n = len(self)
+        saving = self._saving()
+        if saving is not None:
+            dt, every = saving
+            return np.arange(1, n + 1, dtype=np.int64) * every * dt
+        times = (self.record.get("frames") or {}).get("time_s")
+        try:
+            times = np.asarray(times, np.float64)
+        except (TypeError, ValueError):
+            return None
+        if times.ndim != 1 or times.size < n or not np.all(np.isfinite(times[:n])):
+            return None
+        return times[:n]
 
     def source_xy(self, index):
         """Where the simulation's first source is at (fractional) frame ``index``, in
@@ -171,6 +197,54 @@ def same_time_indices(intervals, lengths, frames=None):
         near = np.rint(idx)
         indices.append(np.where(np.abs(idx - near) <= speed_mod.INDEX_TOLERANCE, near, idx))
     return indices, step
+
+
+def _clock(times, index):
+    """The time at (fractional) frame ``index`` of frames at ``times``: linear between
+    two frames, and past the last one at the last frame interval."""
+    index = np.asarray(index, np.float64)
+    last = len(times) - 1
+    inside = np.interp(np.minimum(index, last), np.arange(len(times)), times)
+    step = times[-1] - times[-2] if len(times) > 1 else 0.0
+    return np.where(index > last, times[-1] + (index - last) * step, inside)
+
+
+def output_times(clocks, at, weights):
+    """The simulated time, s, that each output frame stands for.
+
+    ``clocks``: per input the times of its frames (:meth:`InputSequence.frame_times`);
+    ``at``: per input the (fractional) frame index of every output frame; ``weights``:
+    per input and output frame its weight (``(1 - t, t)``, or the members' weights).
+    Where the inputs' times agree (to 1e-9 relative) that time, otherwise their
+    weighted mean; None when any input's times are not known.
+    """
+    if any(c is None for c in clocks):
+        return None
+    per = np.stack([_clock(c, x) for c, x in zip(clocks, at)])
+    blend = np.sum(np.asarray(weights, np.float64) * per, axis=0)
+    agree = np.all(np.isclose(per, per[0], rtol=1e-9, atol=0.0), axis=0)
+    return np.where(agree, per[0], blend)
+
+
+def _frame_times(cfg, seqs, t_all, indices, weights=None):
+    """``(time of every output frame, where it came from)`` for run.json and the frames.
+
+    With ``speed.mode: none`` (and for members) output frame ``k`` is made from input
+    frames of the same simulated time, which is its time. The speed modes play the
+    inputs at other rates: output frame ``k`` then stands for the inputs' frame ``k``
+    (the output advances one input frame interval per frame). Where an input's record
+    gives no frame times (an interpolation written before clfluid recorded them), the
+    frame index, as the frames are then paired."""
+    n = len(t_all)
+    at = indices if cfg.speed.mode == "none" else [np.arange(n, dtype=np.float64)] * len(seqs)
+    if weights is None:
+        weights = np.stack([1.0 - np.asarray(t_all, np.float64), np.asarray(t_all, np.float64)])
+    else:
+        weights = np.broadcast_to(np.asarray(weights, np.float64)[:, None], (len(seqs), n))
+    times = output_times([seq.frame_times() for seq in seqs], at, weights)
+    if times is None:
+        return np.arange(n, dtype=np.float64), "frame index (an input's run.json gives no frame times)"
+    return times, "the inputs' simulated time"
 
 
 def _schedule(cfg, n1, n2, v1, v2, intervals=(None, None)):
@@ -283,7 +357,8 @@ def _run_members(cfg, real, rt, *, src, progress, io_threads, t_start, label):
     fk = FrameKernels(rt)
     sources = [line_source("auto", seq, cfg, key, src) for key, seq in zip(keys, seqs)]
     with staged_folder(real) as stage:
-        loop = FrameLoop(cfg, rt, fk, seqs, np.zeros(n), indices, sources, io_threads=io_threads)
+        loop = FrameLoop(cfg, rt, fk, seqs, np.zeros(n), indices, sources, weights=[m.weight for m in members],
+                         io_threads=io_threads)
         rec = _run_loop(loop, cfg, rt, stage, t_start, progress=progress, label=label,
                         inputs={"members": [{"dir": str(seq.dir), "frames": len(seq), "weight": m.weight}
                                             for seq, m in zip(seqs, members)]},
@@ -409,11 +484,15 @@ class FrameLoop:
     host fits lines).
     """
 
-    def __init__(self, cfg, rt, fk, seqs, t_all, indices, sources, *, io_threads=True, lookahead=None):
+    def __init__(self, cfg, rt, fk, seqs, t_all, indices, sources, *, weights=None, io_threads=True,
+                 lookahead=None):
         from clfluid.io.pipeline import FrameReader, FrameWriter, SerialReader, SerialWriter
 
         self.cfg, self.rt, self.fk, self.q = cfg, rt, fk, rt.queue
         self.seqs, self.t_all, self.indices, self.sources = seqs, t_all, indices, sources
+        # the simulated time of every output frame (s) and where it came from; ``weights``:
+        # the members' (None: (1 - t, t) of two inputs)
+        self.times, self.time_from = _frame_times(cfg, seqs, t_all, indices, weights)
         self.shape = seqs[0].shape
         _, ny, nx = self.shape
         self.n_out = len(t_all)
@@ -542,7 +621,8 @@ class FrameLoop:
         if not self.threaded:
             done.wait()                          # serial: the frame's device work counts as compute
         t0 = _time.perf_counter()
-        self.writer.put(k, host, event=done, voxel_size=self.seqs[0].voxel_size, time=float(k), step=-1)
+        self.writer.put(k, host, event=done, voxel_size=self.seqs[0].voxel_size, time=float(self.times[k]),
+                        step=-1)
         self.wait_s += _time.perf_counter() - t0
 
     def _write_frame(self, k, host, **kwargs):
@@ -900,7 +980,8 @@ def _run_loop(loop, cfg, rt, out, t_start, *, progress, label, centre_lines, **w
         "config_hash": config_hash(resolved),
         "provenance": provenance(rt),
         "inputs": what.pop("inputs"),
-        "frames": loop.out.frames_record(loop.n_out, channels=["density"]),
+        "frames": loop.out.frames_record(loop.n_out, channels=["density"], time_s=loop.times.tolist(),
+                                         time_from=loop.time_from),
         **what,
         "centre_lines": {**centre_lines, **lines},
         "diagnostics": diagnostics,
