@@ -213,6 +213,24 @@ def test_zarr_run_opens_lazily_with_xarray_and_dask(tmp_path, rng):
     np.testing.assert_array_equal(arr.sum(axis=0).compute(), np.sum(frames, axis=0, dtype=np.float32))
 
 
+def test_xarray_labels_a_zarr_run_in_seconds_and_metres(tmp_path, rng):
+    """xarray finds the coordinates: every frame's time in seconds (along ``frame``) and
+    the cell centres in metres, from the voxel size the frames were written with."""
+    xr = pytest.importorskip("xarray")
+    frames = _frames(rng, 3)
+    _write_run(tmp_path / "r", frames, "zarr")
+    ds = xr.open_zarr(tmp_path / "r" / "frames.zarr", consolidated=False)
+    assert set(ds.coords) == {"time", "z", "y", "x"} and set(ds["density"].coords) == {"time", "z", "y", "x"}
+    assert ds["time"].dims == ("frame",) and ds["time"].attrs["units"] == "s"
+    np.testing.assert_array_equal(ds["time"].values, [0.25, 0.5, 0.75])
+    for name, n in zip("zyx", SHAPE):
+        assert ds[name].dims == (name,) and ds[name].attrs["units"] == "m"
+        np.testing.assert_allclose(ds[name].values, 0.05 * (np.arange(n) + 0.5), rtol=1e-15)
+    by_time = ds.swap_dims(frame="time")["density"]
+    np.testing.assert_array_equal(by_time.sel(time=0.5).sel(x=0.125, y=0.275, z=0.175, method="nearest").values, frames[1][3, 5, 2])
+    assert RunFolder(tmp_path / "r").indices() == [0, 1, 2]
+
+
 def test_unknown_format_or_codec_is_refused_naming_the_key(tmp_path):
     with pytest.raises(FormatError, match="format: expected one of exr, zarr"):
         get_format("tiff")

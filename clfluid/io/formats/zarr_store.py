@@ -10,8 +10,16 @@ lazily:
 * ``time`` (float64, s) and ``step`` (int64): one value per frame, dimension ``frame``;
   a frame's ``time`` is written last, so a frame whose time is still NaN (the fill
   value) was cut short and is not counted;
+* ``x``, ``y``, ``z`` (float64, m): the cell centres ``(i + 0.5) * voxel_size_m`` along
+  each axis, dimensions ``x``, ``y``, ``z``;
 * group attributes ``voxel_size_m`` (the cubic cell's edge, metres), ``volume_shape_zyx``,
   ``codec`` and ``writer`` (``clfluid``).
+
+The volumes name ``time`` as a coordinate (CF's ``coordinates`` attribute) and every
+coordinate has its ``units``, so xarray opens a run with the coordinates ``time`` (s,
+along ``frame``) and ``z``, ``y``, ``x`` (m); ``ds.swap_dims(frame="time")`` indexes
+the frames by time. Stores written before the coordinates (no ``x``, ``y``, ``z``) are
+read as before.
 
 Codecs: Blosc with LZ4 (``lz4``, the default) or Zstandard (``zstd``), both with byte
 shuffle, or ``none``; all lossless.
@@ -36,6 +44,8 @@ from clfluid.io.formats import VELOCITY_CHANNELS, Frame, FrameError, FrameFormat
 
 STORE = "frames.zarr"
 DIMS = ("frame", "z", "y", "x")
+#: the cell-centre coordinate arrays, one per spatial dimension (metres)
+COORDS = ("z", "y", "x")
 
 
 def _compressors(codec):
@@ -176,16 +186,21 @@ class ZarrFormat(FrameFormat):
                                                 "volume_shape_zyx": list(shape), "codec": codec})
                 for name in ("density", *(VELOCITY_CHANNELS if velocity else ())):
                     g.create_array(name, shape=(0, *shape), chunks=(1, *shape), dtype="float32",
-                                   compressors=_compressors(codec), fill_value=0.0, dimension_names=DIMS)
+                                   compressors=_compressors(codec), fill_value=0.0, dimension_names=DIMS,
+                                   attributes={"coordinates": "time"})
                 g.create_array("time", shape=(0,), chunks=(1,), dtype="float64", fill_value=np.nan,
-                               compressors=None, dimension_names=("frame",))
+                               compressors=None, dimension_names=("frame",), attributes={"units": "s"})
                 g.create_array("step", shape=(0,), chunks=(1,), dtype="int64", fill_value=-1,
                                compressors=None, dimension_names=("frame",))
+                for name, n in zip(COORDS, shape):
+                    g.create_array(name, shape=(n,), dtype="float64", compressors=None, dimension_names=(name,),
+                                   attributes={"units": "m", "long_name": f"cell centre {name}"})
+                    g[name][:] = (np.arange(n) + 0.5) * voxel
             else:
                 g = zarr.open_group(str(path), mode="r+")
             opened = _Opened(g.arrays())
             opened.attrs, opened.identity = dict(g.attrs), _identity(path)
-            opened.chunks = {name: _Chunks.of(arr) for name, arr in opened.items()}
+            opened.chunks = {name: _Chunks.of(arr) for name, arr in opened.items() if name not in COORDS}
             self._groups[path] = opened
             return opened
 
