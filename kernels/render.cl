@@ -74,6 +74,19 @@
  * tau_skip per voxel of path, and a ray's transmittance is changed by less than a
  * factor exp(-tau_skip * voxels skipped).
  *
+ * Solids and the box (render config `scene`). A ray that meets one of the `n_solids`
+ * axis-aligned boxes (an obstacle's solid cells, voxels) stops at the nearest one's
+ * surface: the march covers [t0, min(t1, t_solid)] only, and the surface is lit as a
+ * diffuse reflector, colour * (light * max(0, n.l) * T_light + ambient), with n the
+ * normal of the face the ray enters through and T_light the light's transmittance
+ * there (the smoke's shadow on the solid), composited behind the smoke in front of it
+ * (alpha 1: a solid is opaque). The light pass does not know the solids: they cast no
+ * shadow on the smoke. A ray that meets no solid is marched exactly as without them.
+ * The box's 12 edges are drawn where a ray enters (front faces: over the smoke) or
+ * leaves (back faces: behind the smoke, hidden by a solid) the volume within `edge`
+ * of two of its faces; `edge` is a width in voxels, per unit distance along the ray
+ * for a perspective camera (so that it is the same number of pixels everywhere).
+ *
  * Camera parameters (cam[], 13 floats): o (3), du (3), dv (3), f (3), perspective flag.
  * For the pixel (col, row) let a = col + 0.5 - W/2, b = H/2 - row - 0.5 (row 0 is the
  * TOP of the image, y up in the volume): orthographic rays start at o + a du + b dv
@@ -245,12 +258,50 @@ INLINE float block_exit(const float o, const float dir, const int lo, const int 
     return 3.0e38f;
 }
 
+/* Entry parameter of the ray o + t dir into the box lo..hi (box[0..2] lo, box[3..5]
+ * hi, voxels), t >= 0, or 3e38 when the ray misses it; *axis = the axis of the face it
+ * enters through, -1 when o is inside. */
+INLINE float solid_entry(const float3 o, const float3 dir, __global const float *box, int *axis)
+{
+    const float oa[3] = {o.x, o.y, o.z}, da[3] = {dir.x, dir.y, dir.z};
+    float t0 = 0.0f, t1 = 3.0e38f;
+    int a = -1;
+    for (int k = 0; k < 3; ++k) {
+        const float lo = box[k], hi = box[3 + k];
+        if (da[k] != 0.0f) {
+            const float inv = 1.0f / da[k];
+            const float ta = (lo - oa[k]) * inv, tb = (hi - oa[k]) * inv;
+            const float tn = MINF(ta, tb);
+            if (tn > t0) {
+                t0 = tn;
+                a = k;
+            }
+            t1 = MINF(t1, MAXF(ta, tb));
+        } else if (oa[k] < lo || oa[k] > hi) {
+            return 3.0e38f;
+        }
+    }
+    *axis = a;
+    return t0 <= t1 ? t0 : 3.0e38f;
+}
+
+/* Whether point p on the volume's surface lies within w voxels of two of its faces:
+ * on one of the box's edges. */
+INLINE int on_edge(const float3 p, const int nx, const int ny, const int nz, const float w)
+{
+    return (MINF(p.x, (float)nx - p.x) < w) + (MINF(p.y, (float)ny - p.y) < w)
+           + (MINF(p.z, (float)nz - p.z) < w) >= 2;
+}
+
 /* One pixel per work-item, NDRange (width, height), dimension 0 = image column.
  *   vol: (nz, ny, nx) float2 (D, T_light); occ: (nbz, nby, nbx) uchar block flags;
  *   cam: 13 floats (see the header comment); ds: step, voxels; sig: extinction per
  *   unit density per voxel length (sigma_t * scale * h); albedo; g: Henyey-Greenstein
  *   anisotropy; (lx, ly, lz): unit vector towards the light; t_min: early termination;
- *   light / ambient / background colours; out: (height, width, 4) RGBA float32. */
+ *   light / ambient / background colours; solids: n_solids boxes of 6 floats (x0, y0,
+ *   z0, x1, y1, z1; voxels), (sr, sg, sb) their diffuse colour; edge: the box edges'
+ *   width (voxels, per unit distance in perspective; 0: no edges), (er, eg, eb) their
+ *   colour; out: (height, width, 4) RGBA float32. */
 __kernel void view_march(__global const float2 *restrict vol,
                          __global const uchar *restrict occ,
                          const int nx, const int ny, const int nz, const int bs,
@@ -262,6 +313,9 @@ __kernel void view_march(__global const float2 *restrict vol,
                          const float lr, const float lg, const float lb,
                          const float ar, const float ag, const float ab,
                          const float bgr, const float bgg, const float bgb, const float bga,
+                         __global const float *restrict solids, const int n_solids,
+                         const float sr, const float sg, const float sb,
+                         const float edge, const float er, const float eg, const float eb,
                          __global float *restrict out)
 {
     const int col = get_global_id(0), row = get_global_id(1);
@@ -286,6 +340,20 @@ __kernel void view_march(__global const float2 *restrict vol,
     slab(ox, dx, (float)nx, &t0, &t1);
     slab(oy, dy, (float)ny, &t0, &t1);
     slab(oz, dz, (float)nz, &t0, &t1);
+    const float t_exit = t1;               /* where the ray leaves the volume */
+    const float3 o3 = (float3)(ox, oy, oz), d3 = (float3)(dx, dy, dz);
+    float t_solid = 3.0e38f;
+    int solid_axis = -1;
+    for (int i = 0; i < n_solids; ++i) {
+        int axis;
+        const float t = solid_entry(o3, d3, solids + 6 * i, &axis);
+        if (t < t_solid) {
+            t_solid = t;
+            solid_axis = axis;
+        }
+    }
+    const int solid = t_solid < t1;
+    t1 = solid ? t_solid : t1;
 
     float T = 1.0f, sum_light = 0.0f, sum_amb = 0.0f;
     if (t0 < t1) {
@@ -353,9 +421,41 @@ __kernel void view_march(__global const float2 *restrict vol,
     const float den = 1.0f + g * g - 2.0f * g * mu;
     const float phase = (1.0f - g * g) / (den * sqrt(den));
     const float kl = albedo * phase * sum_light, ka = albedo * sum_amb;
+    /* what lies behind the smoke: a solid's lit surface, a back edge of the box, or the
+     * background */
+    float br = bgr, bg = bgg, bb = bgb, ba = bga;
+    if (solid) {
+        const float3 p = o3 + t_solid * d3;
+        const float dn = solid_axis == 0 ? dx : (solid_axis == 1 ? dy : dz);
+        const float ln = solid_axis == 0 ? lx : (solid_axis == 1 ? ly : lz);
+        const float diffuse = solid_axis < 0 ? 0.0f : MAXF(dn < 0.0f ? ln : -ln, 0.0f);
+        int x0, x1, y0, y1, z0, z1;
+        const float tx = axis_clamped(p.x, nx, &x0, &x1);
+        const float ty = axis_clamped(p.y, ny, &y0, &y1);
+        const float tz = axis_clamped(p.z, nz, &z0, &z1);
+        const float t_l = LERP(LERP(LERP(vol[IDX3(x0, y0, z0, nx, ny)].y, vol[IDX3(x1, y0, z0, nx, ny)].y, tx),
+                                    LERP(vol[IDX3(x0, y1, z0, nx, ny)].y, vol[IDX3(x1, y1, z0, nx, ny)].y, tx), ty),
+                               LERP(LERP(vol[IDX3(x0, y0, z1, nx, ny)].y, vol[IDX3(x1, y0, z1, nx, ny)].y, tx),
+                                    LERP(vol[IDX3(x0, y1, z1, nx, ny)].y, vol[IDX3(x1, y1, z1, nx, ny)].y, tx), ty),
+                               tz);
+        const float lit = diffuse * t_l;
+        br = sr * (lr * lit + ar);
+        bg = sg * (lg * lit + ag);
+        bb = sb * (lb * lit + ab);
+        ba = 1.0f;
+    } else if (edge > 0.0f && t0 < t_exit
+               && on_edge(o3 + t_exit * d3, nx, ny, nz, edge * (cam[12] != 0.0f ? t_exit : 1.0f))) {
+        br = er; bg = eg; bb = eb; ba = 1.0f;
+    }
+    float r = kl * lr + ka * ar + T * br, gr = kl * lg + ka * ag + T * bg, bl = kl * lb + ka * ab + T * bb;
+    float al = (1.0f - T) + T * ba;
+    if (edge > 0.0f && t0 > 0.0f && t0 < t_exit
+            && on_edge(o3 + t0 * d3, nx, ny, nz, edge * (cam[12] != 0.0f ? t0 : 1.0f))) {
+        r = er; gr = eg; bl = eb; al = 1.0f;      /* a front edge: over the smoke */
+    }
     const int o = 4 * (col + width * row);
-    out[o + 0] = kl * lr + ka * ar + T * bgr;
-    out[o + 1] = kl * lg + ka * ag + T * bgg;
-    out[o + 2] = kl * lb + ka * ab + T * bgb;
-    out[o + 3] = (1.0f - T) + T * bga;
+    out[o + 0] = r;
+    out[o + 1] = gr;
+    out[o + 2] = bl;
+    out[o + 3] = al;
 }

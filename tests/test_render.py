@@ -10,7 +10,9 @@ from clfluid.reference import render as ref
 from clfluid.render.camera import make_camera
 from clfluid.render.render import (
     VolumeRenderer,
+    obstacle_boxes,
     render_frame,
+    scene_settings,
     unit_light,
     view_settings,
 )
@@ -152,6 +154,65 @@ def test_view_matches_reference(rt, rng, case, nxyz):
     occ = r.occ.get()
     assert 0 < occ.mean() < 1  # empty blocks were skipped and full ones marched
     assert np.ptp(img[..., 0]) > 0.05
+
+
+#: two solids in a (13, 11, 7) volume (x, y, z cells), voxels: one inside, one on the floor and a side
+SOLIDS = np.array([[2.0, 3.0, 1.0, 6.0, 8.0, 5.0], [8.0, 0.0, 0.0, 13.0, 4.0, 7.0]])
+
+
+def _render_scene(rt, d, cfg, solids):
+    """The kernel's image and the reference's, with ``cfg.scene`` drawn."""
+    cam = make_camera(cfg.camera, cfg.image, d.shape)
+    img, _ = render_frame(VolumeRenderer(rt, d.shape, block=cfg.march.block), d, H, cfg, cam, solids=solids)
+    s = view_settings(cfg, H)
+    lt = ref.light_transmittance(d, s["light_dir"], s["sigma"]) if cfg.light.shadows else np.ones(d.shape)
+    expected = ref.render(d, lt, cam.rays(), **s, **scene_settings(cfg, cam, solids),
+                          perspective=cfg.camera.projection == "perspective")
+    return img, expected, cam
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_solids_and_box_edges_match_reference(rt, rng, case):
+    """Opaque boxes stop the rays and are lit (the smoke's shadow on them included), the
+    volume's edges are drawn in front of and behind the smoke: as the NumPy reference."""
+    d = _blobby(rng, (7, 11, 13), 0.3)
+    cfg = _cfg("smoke.extinction=15", "march.skip_optical_depth=0", "march.block=4", "scene.obstacles=true",
+               "scene.box=true", "scene.box_width=1.5", *CASES[case], w=41, h=37)
+    img, expected, cam = _render_scene(rt, d, cfg, SOLIDS)
+    assert_close(img, expected, rtol=1e-4, atol=2e-5, name=f"image {case}")
+    o, dirs = cam.rays()
+    t_solid, _ = ref.solid_hits(o.astype(np.float64), dirs.astype(np.float64), SOLIDS)
+    hit = np.isfinite(t_solid)
+    assert 0 < hit.mean() < 1 and np.all(img[hit, 3] == 1.0)       # the solids are seen, and opaque
+    plain, _, _ = _render_scene(rt, d, _cfg("smoke.extinction=15", "march.skip_optical_depth=0", "march.block=4",
+                                            *CASES[case], w=41, h=37), SOLIDS)
+    assert np.abs(img - plain).max() > 0.1                          # scene.* off: nothing drawn
+
+
+def test_solids_change_exactly_the_pixels_whose_rays_meet_them(rt, rng):
+    """With solids, only the rays that meet one change (they stop there); every other
+    pixel is the same bits as without."""
+    d = _blobby(rng, (7, 11, 13), 0.3)
+    cfg = _cfg("smoke.extinction=15", "march.skip_optical_depth=0", "scene.obstacles=true", *CASES["perspective"],
+               w=41, h=37)
+    img, _, cam = _render_scene(rt, d, cfg, SOLIDS)
+    plain, _, _ = _render_scene(rt, d, cfg, None)
+    o, dirs = cam.rays()
+    t_solid, _ = ref.solid_hits(o.astype(np.float64), dirs.astype(np.float64), SOLIDS)
+    changed = np.any(img != plain, axis=-1)
+    np.testing.assert_array_equal(changed, np.isfinite(t_solid))
+    assert changed.sum() > 50
+
+
+def test_obstacle_boxes_are_the_solid_cells_of_the_config():
+    """The simulator's rule: the cells whose centre lies inside (closed) the box."""
+    # h = 0.05: cell centres at 0.025, 0.075, ...; x in [0.265, 0.385] holds the centres of
+    # cells 5, 6, 7; y in [0.04, 0.16] those of 1, 2; z in [-0.075, 0.325] all 5
+    boxes = obstacle_boxes([{"centre": [0.325, 0.1, 0.125], "half_size": [0.06, 0.06, 0.2]},
+                            {"centre": [0.1, 0.1, 0.1], "half_size": [0.001, 0.001, 0.001]}], (5, 8, 9), 0.05)
+    np.testing.assert_array_equal(boxes, [[5, 1, 0, 8, 3, 5]])        # the second holds no cell centre
+    with pytest.raises(ValueError, match=r"obstacles\[0\]"):
+        obstacle_boxes([{"centre": [0.1, 0.1, 0.1]}], (5, 8, 9), 0.05)
 
 
 def test_early_termination_matches_reference(rt, rng):

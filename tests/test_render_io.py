@@ -102,7 +102,7 @@ def test_render_config_defaults_overrides_and_errors(tmp_path):
     assert isinstance(cfg, RenderConfig) and (cfg.image.width, cfg.image.height) == (512, 512)
     assert load_render_config(None, ["camera.yaw=30"]).camera.yaw == 30.0
     example = load_render_config(REPO / "experiments" / "renders" / "default.yaml")
-    assert example.light == cfg.light and example.march == cfg.march
+    assert example.light == cfg.light and example.march == cfg.march and example.scene == cfg.scene
     assert render_config_from_dict({"animation": {"gif": True}}).animation.gif
     with pytest.raises(ConfigError, match="camera.projection"):
         load_render_config(None, ["camera.projection=fisheye"])
@@ -153,6 +153,40 @@ def test_render_run_writes_images_and_record(rt, tmp_path):
     assert sorted(p.name for p in (out / "images").iterdir()) == names
     rec = render_run(run, out, cfg, rt, frames=[1], overwrite=True, progress=False)
     assert sorted(p.name for p in (out / "images").iterdir()) == ["frame_0001.exr", "frame_0001.png"]
+
+
+def test_render_draws_the_runs_obstacles_and_box_where_they_project(rt, tmp_path):
+    """scene.obstacles draws the obstacles of the run's own config (run.json) and
+    changes exactly the pixels they cover; scene.box the outermost ring of pixels of
+    this front view; every other pixel is unchanged."""
+    run = _run_folder(tmp_path / "run", n=1)              # (nz, ny, nx) = (5, 8, 9), h = 0.05
+    rec = json.loads((run / "run.json").read_text())
+    # the solid cells: x 5..7, y 1..2, every z (test_render's obstacle_boxes test)
+    rec["config"]["obstacles"] = [{"centre": [0.325, 0.1, 0.125], "half_size": [0.06, 0.06, 0.2]}]
+    (run / "run.json").write_text(json.dumps(rec))
+    size = ["image.width=18", "image.height=16"]          # half a voxel per pixel, the box fills the image
+
+    def image(name, *sets):
+        render_run(run, tmp_path / name, load_render_config(None, size + list(sets)), rt, progress=False)
+        return images.read_exr(tmp_path / name / "images" / "frame_0000.exr")
+
+    plain = image("plain")
+    with_obstacles = image("obstacles", "scene.obstacles=true")
+    with_box = image("box", "scene.box=true")
+    # pixel (col, row) looks along z at x = (col + 0.5) / 2, y = 8 - (row + 0.5) / 2 voxels
+    x = (np.arange(18) + 0.5) / 2
+    y = 8 - (np.arange(16) + 0.5) / 2
+    covered = ((y > 1) & (y < 3))[:, None] & ((x > 5) & (x < 8))[None, :]
+    np.testing.assert_array_equal(np.any(with_obstacles != plain, axis=-1), covered)
+    assert np.all(with_obstacles[covered, 3] == 1.0)
+    ring = np.ones((16, 18), bool)
+    ring[1:-1, 1:-1] = False
+    np.testing.assert_array_equal(np.any(with_box != plain, axis=-1), ring)
+    saved = json.loads((tmp_path / "obstacles" / "render.json").read_text())
+    assert saved["scene"] == {"obstacles_voxels": [[5.0, 1.0, 0.0, 8.0, 3.0, 5.0]], "box": False}
+    del rec["config"]["obstacles"]                        # a run without obstacles (an interpolation's)
+    (run / "run.json").write_text(json.dumps(rec))
+    np.testing.assert_array_equal(image("none", "scene.obstacles=true"), plain)
 
 
 def test_render_run_validates_before_writing(rt, tmp_path):

@@ -82,6 +82,15 @@ class AnimationConfig:
 
 
 @dataclass(frozen=True)
+class SceneConfig:
+    obstacles: bool = _f(False, "draw the run's obstacles: the solid cells of the `obstacles` in its run.json's simulation config, as opaque boxes lit like a matte surface by the light (shadowed by the smoke) and the ambient; smoke in front of them is drawn over them and smoke behind them is hidden; they cast no shadow on the smoke. A run whose config has no obstacles (an interpolation) draws none")
+    obstacle_colour: RGB = _f((0.45, 0.42, 0.38), "diffuse reflectance of the obstacles, linear RGB", min=0.0, max=1.0)
+    box: bool = _f(False, "draw the 12 edges of the domain's box: the front ones over the smoke, the back ones behind it (and behind obstacles)")
+    box_colour: RGB = _f((0.35, 0.35, 0.35), "colour of the box's edges, linear RGB", min=0.0)
+    box_width: float = _f(1.0, "width of the box's edges, pixels (about: the line is drawn on the faces next to each edge)", exclusive_min=0.0, max=32.0)
+
+
+@dataclass(frozen=True)
 class RenderConfig:
     """How density frames are turned into images; see each field's doc for units."""
 
@@ -95,6 +104,7 @@ class RenderConfig:
     march: MarchConfig = _f(MarchConfig(), "ray marching")
     output: OutputConfig = _f(OutputConfig(), "image files")
     animation: AnimationConfig = _f(AnimationConfig(), "animations of the rendered sequence")
+    scene: SceneConfig = _f(SceneConfig(), "what is drawn besides the smoke: the run's obstacles, the domain's box")
 
     def validate(self):
         if self.background[3] > 1.0:

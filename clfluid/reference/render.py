@@ -116,24 +116,55 @@ def light_transmittance(density, light_dir, sigma):
     return np.ascontiguousarray(np.moveaxis(out, 0, ax))
 
 
+def box_interval(o, d, lo, hi):
+    """Entry and exit parameters (t >= 0) of rays (o, d: (..., 3)) through the box
+    ``lo .. hi`` (3 numbers each, x y z), and the axis of the face each enters through
+    (-1: the ray starts inside); a ray misses where entry > exit."""
+    t0 = np.zeros(o.shape[:-1])
+    t1 = np.full(o.shape[:-1], np.inf)
+    face = np.full(o.shape[:-1], -1)
+    for axis in range(3):
+        oa, da = o[..., axis], d[..., axis]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ta, tb = (lo[axis] - oa) / da, (hi[axis] - oa) / da
+        par = da == 0
+        near = np.where(par, -np.inf, np.minimum(ta, tb))
+        far = np.where(par, np.where((oa < lo[axis]) | (oa > hi[axis]), -np.inf, np.inf), np.maximum(ta, tb))
+        face = np.where(near > t0, axis, face)
+        t0, t1 = np.maximum(t0, near), np.minimum(t1, far)
+    return t0, t1, face
+
+
 def _box_interval(o, d, shape):
     """Entry/exit parameters of rays (o, d: (..., 3)) through [0, nx] x [0, ny] x [0, nz]."""
     nz, ny, nx = shape
-    t0 = np.zeros(o.shape[:-1])
-    t1 = np.full(o.shape[:-1], np.inf)
-    for axis, n in enumerate((nx, ny, nz)):
-        oa, da = o[..., axis], d[..., axis]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ta, tb = (0.0 - oa) / da, (n - oa) / da
-        par = da == 0
-        lo = np.where(par, -np.inf, np.minimum(ta, tb))
-        hi = np.where(par, np.where((oa < 0) | (oa > n), -np.inf, np.inf), np.maximum(ta, tb))
-        t0, t1 = np.maximum(t0, lo), np.minimum(t1, hi)
+    t0, t1, _ = box_interval(o, d, (0.0, 0.0, 0.0), (nx, ny, nz))
     return t0, t1
 
 
+def solid_hits(o, d, solids):
+    """Where rays (o, d: (..., 3)) first meet one of the boxes ``solids`` ((n, 6): x0 y0
+    z0 x1 y1 z1): the entry parameter (inf where they meet none) and the axis of the
+    face they enter through."""
+    t_hit = np.full(o.shape[:-1], np.inf)
+    face = np.full(o.shape[:-1], -1)
+    for box in np.asarray(solids, np.float64).reshape(-1, 6):
+        t0, t1, f = box_interval(o, d, box[:3], box[3:])
+        nearer = (t0 <= t1) & (t0 < t_hit)
+        t_hit, face = np.where(nearer, t0, t_hit), np.where(nearer, f, face)
+    return t_hit, face
+
+
+def _on_edge(p, shape, w):
+    """Whether points p (..., 3) on the surface of [0, n] lie within w of two faces."""
+    nz, ny, nx = shape
+    near = [np.minimum(p[..., a], n - p[..., a]) < w for a, n in enumerate((nx, ny, nz))]
+    return near[0].astype(int) + near[1] + near[2] >= 2
+
+
 def render(density, light_t, rays, *, step, sigma, albedo, anisotropy, light_dir,
-           min_transmittance, light_rgb, ambient_rgb, background):
+           min_transmittance, light_rgb, ambient_rgb, background, solids=None, solid_rgb=(0.0, 0.0, 0.0),
+           edge=0.0, edge_rgb=(0.0, 0.0, 0.0), perspective=False):
     """Ray-march every pixel (the view pass of render.cl).
 
     Parameters
@@ -149,6 +180,12 @@ def render(density, light_t, rays, *, step, sigma, albedo, anisotropy, light_dir
     min_transmittance : float
     light_rgb, ambient_rgb : 3 floats (colour times intensity)
     background : 4 floats, linear RGBA
+    solids : (n, 6) floats, optional
+        Opaque boxes (x0, y0, z0, x1, y1, z1), voxels: rays stop at the nearest, whose
+        face shows ``solid_rgb * (light_rgb * max(0, n.l) * T_light + ambient_rgb)``.
+    edge : float
+        Width of the volume's edges, voxels (times the distance along the ray when
+        ``perspective``); 0: none. ``edge_rgb``: their colour.
 
     Returns
     -------
@@ -159,7 +196,10 @@ def render(density, light_t, rays, *, step, sigma, albedo, anisotropy, light_dir
     o = np.asarray(rays[0], dtype=np.float64)
     d = np.asarray(rays[1], dtype=np.float64)
     h, w = o.shape[:2]
-    t0, t1 = _box_interval(o, d, dens.shape)
+    t0, t_exit = _box_interval(o, d, dens.shape)
+    t_solid, face = solid_hits(o, d, np.zeros((0, 6)) if solids is None else solids)
+    solid = t_solid < t_exit
+    t1 = np.where(solid, t_solid, t_exit)
     hit = t0 < t1
     nsteps = np.where(hit, np.ceil(np.where(hit, t1 - t0, 0.0) / step), 0).astype(np.int64)
     T = np.ones((h, w))
@@ -188,8 +228,27 @@ def render(density, light_t, rays, *, step, sigma, albedo, anisotropy, light_dir
     mu = d @ np.asarray(light_dir, dtype=np.float64)
     den = 1.0 + g * g - 2.0 * g * mu
     phase = (1.0 - g * g) / den ** 1.5
+    behind = np.broadcast_to(np.asarray(background, np.float64), (h, w, 4)).copy()
+    if solid.any():
+        p = o[solid] + t_solid[solid][:, None] * d[solid]
+        f = face[solid]
+        dn = np.take_along_axis(d[solid], np.maximum(f, 0)[:, None], axis=1)[:, 0]
+        ln = np.asarray(light_dir, np.float64)[np.maximum(f, 0)]
+        diffuse = np.where(f < 0, 0.0, np.maximum(np.where(dn < 0, ln, -ln), 0.0))
+        lit = diffuse * trilinear(lt, p[:, 0], p[:, 1], p[:, 2])
+        behind[solid, :3] = np.asarray(solid_rgb) * (lit[:, None] * np.asarray(light_rgb) + np.asarray(ambient_rgb))
+        behind[solid, 3] = 1.0
+    front = np.zeros((h, w), bool)
+    if edge > 0:
+        inside = t0 < t_exit
+        scale = (lambda t: t) if perspective else (lambda t: 1.0)
+        t_back = np.where(inside, t_exit, 0.0)        # inf where a ray misses the volume
+        back = inside & ~solid & _on_edge(o + t_back[..., None] * d, dens.shape, edge * scale(t_back))
+        behind[back] = (*edge_rgb, 1.0)
+        front = inside & (t0 > 0) & _on_edge(o + t0[..., None] * d, dens.shape, edge * scale(t0))
     out = np.empty((h, w, 4))
     for c in range(3):
-        out[..., c] = albedo * (phase * s_light * light_rgb[c] + s_amb * ambient_rgb[c]) + T * background[c]
-    out[..., 3] = (1.0 - T) + T * background[3]
+        out[..., c] = albedo * (phase * s_light * light_rgb[c] + s_amb * ambient_rgb[c]) + T * behind[..., c]
+    out[..., 3] = (1.0 - T) + T * behind[..., 3]
+    out[front] = (*edge_rgb, 1.0)
     return out.astype(np.float32)

@@ -11,7 +11,9 @@ A frame is rendered in two passes over one interleaved device volume of
 2. :meth:`VolumeRenderer.view` marches one ray per pixel front to back with a step of
    a fraction of the voxel size, trilinear samples of both values, single scattering
    ``albedo * (light * T_light * phase + ambient)`` and early termination, composited
-   over the background into premultiplied linear RGBA, row 0 at the top.
+   over the background into premultiplied linear RGBA, row 0 at the top; optionally
+   stopped at opaque boxes (a run's obstacles) and with the volume's edges drawn
+   (:func:`scene_settings`).
 
 Units: positions and steps in voxels; the extinction handed to the kernels is per unit
 density per voxel length, ``sigma = extinction [1/m] * density_scale * h [m]``.
@@ -31,6 +33,8 @@ from clfluid.cl.launch import work_group
 from clfluid.cl.loader import FLUSH_DENORMALS
 from clfluid.render.camera import Camera
 from clfluid.cl.checks import check_field, check_fraction, check_scalar
+from clfluid.sim.grid import Grid
+from clfluid.sim.sources import obstacle_flags
 
 _INT32_MAX = 2**31 - 1
 
@@ -87,6 +91,7 @@ class VolumeRenderer:
         self._tau = None        # optical depths of the light sweep, allocated on first use
         self.occ = cla.empty(q, self.blocks, np.uint8)
         self._density = None
+        self._solids = None          # (host boxes, device boxes) of the last view
 
     # ------------------------------------------------------------ light pass
     def light(self, density, light_dir, sigma, *, shadows=True, skip_optical_depth=0.0):
@@ -161,7 +166,8 @@ class VolumeRenderer:
 
     # ------------------------------------------------------------- view pass
     def view(self, camera: Camera, *, step, sigma, albedo, anisotropy, light_dir,
-             min_transmittance, light_rgb, ambient_rgb, background, out=None):
+             min_transmittance, light_rgb, ambient_rgb, background, solids=None, solid_rgb=(0.0, 0.0, 0.0),
+             edge=0.0, edge_rgb=(0.0, 0.0, 0.0), out=None):
         """March one ray per pixel through :attr:`vol` (after :meth:`light`).
 
         Parameters
@@ -183,6 +189,13 @@ class VolumeRenderer:
             Linear colours times intensities.
         background : 4 floats >= 0
             Linear RGBA behind the smoke.
+        solids : array_like (n, 6), optional
+            Opaque boxes ``(x0, y0, z0, x1, y1, z1)``, voxels: a ray stops at the
+            nearest one's surface, lit as a diffuse reflector of colour ``solid_rgb``
+            (3 floats >= 0) by the light (times its transmittance there) and the ambient.
+        edge : float >= 0
+            Width of the volume's edges, voxels (per unit distance along the ray with a
+            perspective camera); 0 draws none. ``edge_rgb``: their colour.
         out : pyopencl.array.Array, (height, width, 4), float32, optional
 
         Returns
@@ -207,6 +220,10 @@ class VolumeRenderer:
         lc = _check_rgb("light_rgb", light_rgb)
         ac = _check_rgb("ambient_rgb", ambient_rgb)
         bg = _check_rgb("background", background, 4)
+        sc = _check_rgb("solid_rgb", solid_rgb)
+        ec = _check_rgb("edge_rgb", edge_rgb)
+        edge = check_scalar("edge", edge, min_value=0.0)
+        boxes = self._solid_buffer(solids)
         w, h = camera.width, camera.height
         if out is None:
             out = cla.empty(self.rt.queue, (h, w, 4), np.float32)
@@ -218,8 +235,21 @@ class VolumeRenderer:
         self.k.view_march(self.rt.queue, gsize, _view_group(gsize), self.vol.data, self.occ.data,
                           nx, ny, nz, self.block, nbx, nby, nbz, cam.data, w, h,
                           step, sigma, albedo, g, l[0], l[1], l[2], t_min,
-                          *lc, *ac, *bg, out.data)
+                          *lc, *ac, *bg, boxes.data, len(self._solids[0]), *sc, edge, *ec, out.data)
         return out
+
+    def _solid_buffer(self, solids):
+        """The device copy of ``solids`` ((n, 6) voxels), uploaded when it changes (a
+        render's frames share theirs); one unused box when there are none, so that
+        the kernel always gets a buffer."""
+        boxes = np.zeros((0, 6), np.float32) if solids is None else np.asarray(solids, np.float32)
+        if boxes.ndim != 2 or boxes.shape[1] != 6 or not np.all(np.isfinite(boxes)):
+            raise ValueError(f"solids: expected (n, 6) finite numbers (x0, y0, z0, x1, y1, z1), got shape "
+                             f"{np.shape(solids)}")
+        if self._solids is None or not np.array_equal(self._solids[0], boxes):
+            padded = boxes if len(boxes) else np.zeros((1, 6), np.float32)
+            self._solids = (boxes, cla.to_device(self.rt.queue, np.ascontiguousarray(padded)))
+        return self._solids[1]
 
     # ----------------------------------------------------------- convenience
     def upload(self, density):
@@ -264,8 +294,42 @@ def view_settings(cfg, voxel_size):
     }
 
 
-def render_frame(renderer: VolumeRenderer, density, voxel_size, cfg, camera: Camera):
-    """Render one host density with ``cfg``; returns ``(rgba, timings)``.
+def scene_settings(cfg, camera: Camera, solids=None):
+    """The :meth:`VolumeRenderer.view` keyword arguments of what is drawn besides the
+    smoke (``cfg.scene``): ``solids`` (boxes in voxels, e.g. :func:`obstacle_boxes`;
+    drawn only with ``scene.obstacles``) and the volume's edges (``scene.box``), their
+    width of ``scene.box_width`` pixels in voxels (per unit distance in perspective)."""
+    sc = cfg.scene
+    boxes = np.asarray(solids if sc.obstacles and solids is not None else np.zeros((0, 6)), np.float64)
+    return {"solids": boxes, "solid_rgb": tuple(sc.obstacle_colour),
+            "edge": sc.box_width * camera.pixel if sc.box else 0.0, "edge_rgb": tuple(sc.box_colour)}
+
+
+def obstacle_boxes(obstacles, shape, voxel_size):
+    """The boxes of solid cells that ``obstacles`` (the simulation config's list of
+    ``{centre, half_size}`` in metres) make on a grid ``(nz, ny, nx)`` of cell size
+    ``voxel_size`` m, as the simulator makes them (:func:`clfluid.sim.sources.obstacle_flags`:
+    the cells whose centre lies inside), in voxels ``(x0, y0, z0, x1, y1, z1)``, (n, 6)
+    float64; an obstacle that holds no cell centre gives no box."""
+    nz, ny, nx = (int(n) for n in shape)
+    grid = Grid(nx, ny, nz, float(voxel_size))
+    boxes = []
+    for n, box in enumerate(obstacles):
+        try:
+            flags = obstacle_flags(grid, [(box["centre"], box["half_size"])])
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"obstacles[{n}]: expected {{centre: [x, y, z], half_size: [x, y, z]}} in metres, "
+                             f"got {box!r}") from exc
+        z, y, x = np.nonzero(flags)
+        if x.size:
+            boxes.append([x.min(), y.min(), z.min(), x.max() + 1, y.max() + 1, z.max() + 1])
+    return np.asarray(boxes, np.float64).reshape(-1, 6)
+
+
+def render_frame(renderer: VolumeRenderer, density, voxel_size, cfg, camera: Camera, solids=None):
+    """Render one host density with ``cfg``; returns ``(rgba, timings)``. ``solids``:
+    the run's obstacle boxes in voxels (:func:`obstacle_boxes`), drawn with
+    ``cfg.scene.obstacles``.
 
     ``rgba`` is (height, width, 4) float32 premultiplied linear RGBA; ``timings`` has
     ``light_ms`` (upload excluded: light sweep or pack, and block flags) and ``view_ms``
@@ -280,9 +344,9 @@ def render_frame(renderer: VolumeRenderer, density, voxel_size, cfg, camera: Cam
                    skip_optical_depth=cfg.march.skip_optical_depth)
     q.finish()
     t1 = time.perf_counter()
-    img = renderer.view(camera, **s).get()
+    img = renderer.view(camera, **s, **scene_settings(cfg, camera, solids)).get()
     t2 = time.perf_counter()
     return img, {"light_ms": 1e3 * (t1 - t0), "view_ms": 1e3 * (t2 - t1)}
 
 
-__all__ = ["VolumeRenderer", "render_frame", "unit_light", "view_settings"]
+__all__ = ["VolumeRenderer", "obstacle_boxes", "render_frame", "scene_settings", "unit_light", "view_settings"]

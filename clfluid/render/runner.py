@@ -6,7 +6,8 @@ format (:class:`~clfluid.io.run_folder.RunFolder`), can be rendered. Output::
     DIR/images/frame_NNNN.exr   linear premultiplied RGBA (NNNN = the source frame index)
     DIR/images/frame_NNNN.png   8-bit sRGB RGBA
     DIR/animation.gif / .mp4    when cfg.animation asks for them
-    DIR/render.json             resolved config, source folder, frames, camera, timings
+    DIR/render.json             resolved config, source folder, frames, camera, the obstacle
+                                boxes drawn (scene.obstacles), timings
 
 Everything is checked (config, frame selection, first frame) before any file is
 written; images are written into a staging folder beside DIR, which is renamed into
@@ -98,7 +99,7 @@ def _render_claimed(run_dir, out, cfg, rt, available, chosen, progress, t_start,
     from clfluid.cl.memory import MemoryEstimate, check_fits
     from clfluid.render.camera import make_camera
     from clfluid.render.images import write_exr, write_png
-    from clfluid.render.render import VolumeRenderer, render_frame
+    from clfluid.render.render import VolumeRenderer, obstacle_boxes, render_frame
 
     check_not_being_written(run_dir, what="run folder")
     first = available.read(chosen[0])
@@ -116,6 +117,14 @@ def _render_claimed(run_dir, out, cfg, rt, available, chosen, progress, t_start,
     source = available.record if available.has_record() else {}
     absolute = RunFolder(run_dir.resolve(), format=available.format.name)     # where render.json says frames came from
     cam = make_camera(cfg.camera, cfg.image, shape)
+    solids = None
+    if cfg.scene.obstacles:     # the solid cells of the run's own simulation config
+        try:
+            solids = obstacle_boxes((source.get("config") or {}).get("obstacles") or [], shape, h)
+        except ValueError as exc:
+            raise RenderError(f"{available.record_path}: config.{exc}") from None
+        if not len(solids):
+            logger.warning("scene.obstacles: %s has no obstacles in its run.json config: none drawn", run_dir)
     renderer = VolumeRenderer(rt, shape, block=cfg.march.block)
     resolved = to_dict(cfg)
 
@@ -147,7 +156,7 @@ def _render_claimed(run_dir, out, cfg, rt, available, chosen, progress, t_start,
             fr = first if idx == chosen[0] else reader.get(idx)
             d = fr.density
             t1 = _time.perf_counter()
-            rgba, t = render_frame(renderer, d, h, cfg, cam)
+            rgba, t = render_frame(renderer, d, h, cfg, cam, solids=solids)
             meta = {"frame": idx, "source": absolute.location(idx), "time_s": fr.time,
                     "voxel_size_m": h, "camera": cam.to_dict(), "config_hash": config_hash(resolved)}
             pending.append(pool.submit(write, stage, idx, rgba, meta))
@@ -184,6 +193,7 @@ def _render_claimed(run_dir, out, cfg, rt, available, chosen, progress, t_start,
                        "images": [f"images/{image_name(i, e)}" for i in chosen
                                   for e, on in (("exr", cfg.output.exr), ("png", cfg.output.png)) if on]},
             "camera": cam.to_dict(),
+            "scene": {"obstacles_voxels": [] if solids is None else solids.tolist(), "box": cfg.scene.box},
             "animation": anim,
             "provenance": provenance(rt),
             "timings": {

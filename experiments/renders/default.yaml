@@ -28,3 +28,9 @@ march:
   block: 8                                # voxels per skipping block edge
 output: {exposure: 0.0, exr: true, png: true}   # exposure in stops, PNG only
 animation: {gif: false, mp4: false, fps: 24}    # from the PNGs: animation.gif / animation.mp4
+scene:                                    # what is drawn besides the smoke
+  obstacles: false                        # the run's obstacles (from its run.json), opaque matte boxes
+  obstacle_colour: [0.45, 0.42, 0.38]
+  box: false                              # the domain's 12 edges
+  box_colour: [0.35, 0.35, 0.35]
+  box_width: 1.0                          # pixels
