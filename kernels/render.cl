@@ -82,10 +82,13 @@
  * there (the smoke's shadow on the solid), composited behind the smoke in front of it
  * (alpha 1: a solid is opaque). The light pass does not know the solids: they cast no
  * shadow on the smoke. A ray that meets no solid is marched exactly as without them.
- * The box's 12 edges are drawn where a ray enters (front faces: over the smoke) or
- * leaves (back faces: behind the smoke, hidden by a solid) the volume within `edge`
- * of two of its faces; `edge` is a width in voxels, per unit distance along the ray
- * for a perspective camera (so that it is the same number of pixels everywhere).
+ * The box's 12 edges are lines of width `edge` voxels (per unit distance along the ray
+ * for a perspective camera, so that they are the same number of pixels everywhere): a
+ * pixel shows one where its ray passes within edge / 2 of it, which is the distance
+ * across the image for an orthographic camera whatever the angle of the faces. An
+ * edge point nearer than the middle of the ray's path through the volume (or on a ray
+ * that misses it: the outline) is drawn over the smoke, a farther one behind the smoke,
+ * hidden by a solid.
  *
  * Camera parameters (cam[], 13 floats): o (3), du (3), dv (3), f (3), perspective flag.
  * For the pixel (col, row) let a = col + 0.5 - W/2, b = H/2 - row - 0.5 (row 0 is the
@@ -285,12 +288,38 @@ INLINE float solid_entry(const float3 o, const float3 dir, __global const float 
     return t0 <= t1 ? t0 : 3.0e38f;
 }
 
-/* Whether point p on the volume's surface lies within w voxels of two of its faces:
- * on one of the box's edges. */
-INLINE int on_edge(const float3 p, const int nx, const int ny, const int nz, const float w)
+/* Which edges of the volume [0, nx] x [0, ny] x [0, nz] the ray o + s dir (|dir| = 1)
+ * passes within w / 2 of (w times s in perspective): bit 0 an edge point at s <= mid
+ * (in front), bit 1 one beyond. Per edge (axis a, the other two coordinates 0 or n)
+ * the edge point nearest the ray's line, clamped to the edge, then the ray's point
+ * nearest it. */
+INLINE int box_edges(const float3 o, const float3 dir, const int nx, const int ny, const int nz,
+                     const float w, const int perspective, const float mid)
 {
-    return (MINF(p.x, (float)nx - p.x) < w) + (MINF(p.y, (float)ny - p.y) < w)
-           + (MINF(p.z, (float)nz - p.z) < w) >= 2;
+    const float n[3] = {(float)nx, (float)ny, (float)nz};
+    const float oa[3] = {o.x, o.y, o.z}, da[3] = {dir.x, dir.y, dir.z};
+    int found = 0;
+    for (int a = 0; a < 3; ++a) {
+        const int b = a == 0 ? 1 : 0, c = a == 2 ? 1 : 2;
+        const float den = 1.0f - da[a] * da[a];
+        for (int k = 0; k < 4; ++k) {
+            float q[3];
+            q[a] = 0.0f;
+            q[b] = (k & 1) ? n[b] : 0.0f;
+            q[c] = (k & 2) ? n[c] : 0.0f;
+            const float w0 = oa[0] - q[0], w1 = oa[1] - q[1], w2 = oa[2] - q[2];
+            const float dw = da[0] * w0 + da[1] * w1 + da[2] * w2;
+            const float wa = a == 0 ? w0 : (a == 1 ? w1 : w2);
+            const float u = den > 1.0e-6f ? (wa - da[a] * dw) / den : 0.0f;   /* parallel: any point */
+            q[a] = MINF(MAXF(u, 0.0f), n[a]);
+            const float s = da[0] * (q[0] - oa[0]) + da[1] * (q[1] - oa[1]) + da[2] * (q[2] - oa[2]);
+            const float ex = oa[0] + s * da[0] - q[0], ey = oa[1] + s * da[1] - q[1], ez = oa[2] + s * da[2] - q[2];
+            const float reach = 0.5f * w * (perspective ? s : 1.0f);
+            if (s > 0.0f && ex * ex + ey * ey + ez * ez < reach * reach)
+                found |= s <= mid ? 1 : 2;
+        }
+    }
+    return found;
 }
 
 /* One pixel per work-item, NDRange (width, height), dimension 0 = image column.
@@ -424,6 +453,8 @@ __kernel void view_march(__global const float2 *restrict vol,
     /* what lies behind the smoke: a solid's lit surface, a back edge of the box, or the
      * background */
     float br = bgr, bg = bgg, bb = bgb, ba = bga;
+    const int edges = edge > 0.0f ? box_edges(o3, d3, nx, ny, nz, edge, cam[12] != 0.0f,
+                                              t0 < t_exit ? 0.5f * (t0 + t_exit) : 3.0e38f) : 0;
     if (solid) {
         const float3 p = o3 + t_solid * d3;
         const float dn = solid_axis == 0 ? dx : (solid_axis == 1 ? dy : dz);
@@ -443,15 +474,13 @@ __kernel void view_march(__global const float2 *restrict vol,
         bg = sg * (lg * lit + ag);
         bb = sb * (lb * lit + ab);
         ba = 1.0f;
-    } else if (edge > 0.0f && t0 < t_exit
-               && on_edge(o3 + t_exit * d3, nx, ny, nz, edge * (cam[12] != 0.0f ? t_exit : 1.0f))) {
+    } else if (edges & 2) {                /* a back edge */
         br = er; bg = eg; bb = eb; ba = 1.0f;
     }
     float r = kl * lr + ka * ar + T * br, gr = kl * lg + ka * ag + T * bg, bl = kl * lb + ka * ab + T * bb;
     float al = (1.0f - T) + T * ba;
-    if (edge > 0.0f && t0 > 0.0f && t0 < t_exit
-            && on_edge(o3 + t0 * d3, nx, ny, nz, edge * (cam[12] != 0.0f ? t0 : 1.0f))) {
-        r = er; gr = eg; bl = eb; al = 1.0f;      /* a front edge: over the smoke */
+    if (edges & 1) {                       /* a front edge: over the smoke */
+        r = er; gr = eg; bl = eb; al = 1.0f;
     }
     const int o = 4 * (col + width * row);
     out[o + 0] = r;

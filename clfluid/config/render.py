@@ -87,7 +87,7 @@ class SceneConfig:
     obstacle_colour: RGB = _f((0.45, 0.42, 0.38), "diffuse reflectance of the obstacles, linear RGB", min=0.0, max=1.0)
     box: bool = _f(False, "draw the 12 edges of the domain's box: the front ones over the smoke, the back ones behind it (and behind obstacles)")
     box_colour: RGB = _f((0.35, 0.35, 0.35), "colour of the box's edges, linear RGB", min=0.0)
-    box_width: float = _f(1.0, "width of the box's edges, pixels (about: the line is drawn on the faces next to each edge)", exclusive_min=0.0, max=32.0)
+    box_width: float = _f(1.5, "width of the box's edges, pixels", exclusive_min=0.0, max=32.0)
 
 
 @dataclass(frozen=True)

@@ -155,11 +155,35 @@ def solid_hits(o, d, solids):
     return t_hit, face
 
 
-def _on_edge(p, shape, w):
-    """Whether points p (..., 3) on the surface of [0, n] lie within w of two faces."""
+def box_edges(o, d, shape, width, mid, perspective=False):
+    """Whether rays (o, d: (..., 3), unit d) pass within ``width / 2`` (times the
+    distance along the ray in perspective) of an edge of ``[0, nx] x [0, ny] x [0, nz]``
+    at a ray parameter ``<= mid`` (``front``) or beyond it (``back``): per edge the point
+    of the segment nearest the ray's line, and the ray's point nearest that."""
     nz, ny, nx = shape
-    near = [np.minimum(p[..., a], n - p[..., a]) < w for a, n in enumerate((nx, ny, nz))]
-    return near[0].astype(int) + near[1] + near[2] >= 2
+    n = np.array([nx, ny, nz], np.float64)
+    front = np.zeros(o.shape[:-1], bool)
+    back = np.zeros(o.shape[:-1], bool)
+    for a in range(3):
+        b, c = [k for k in range(3) if k != a]
+        for qb in (0.0, n[b]):
+            for qc in (0.0, n[c]):
+                q0 = np.zeros(3)
+                q0[b], q0[c] = qb, qc
+                w0 = o - q0
+                dw = np.sum(d * w0, axis=-1)
+                den = 1.0 - d[..., a] ** 2
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    u = np.where(den > 1e-6, (w0[..., a] - d[..., a] * dw) / den, 0.0)
+                q = np.broadcast_to(q0, o.shape).copy()
+                q[..., a] = np.clip(u, 0.0, n[a])
+                s = np.sum(d * (q - o), axis=-1)
+                dist = np.linalg.norm(o + s[..., None] * d - q, axis=-1)
+                reach = 0.5 * width * (s if perspective else 1.0)
+                near = (s > 0) & (dist < reach)
+                front |= near & (s <= mid)
+                back |= near & (s > mid)
+    return front, back
 
 
 def render(density, light_t, rays, *, step, sigma, albedo, anisotropy, light_dir,
@@ -240,12 +264,9 @@ def render(density, light_t, rays, *, step, sigma, albedo, anisotropy, light_dir
         behind[solid, 3] = 1.0
     front = np.zeros((h, w), bool)
     if edge > 0:
-        inside = t0 < t_exit
-        scale = (lambda t: t) if perspective else (lambda t: 1.0)
-        t_back = np.where(inside, t_exit, 0.0)        # inf where a ray misses the volume
-        back = inside & ~solid & _on_edge(o + t_back[..., None] * d, dens.shape, edge * scale(t_back))
-        behind[back] = (*edge_rgb, 1.0)
-        front = inside & (t0 > 0) & _on_edge(o + t0[..., None] * d, dens.shape, edge * scale(t0))
+        mid = np.where(t0 < t_exit, 0.5 * (t0 + t_exit), np.inf)
+        front, back = box_edges(o, d, dens.shape, edge, mid, perspective)
+        behind[back & ~solid] = (*edge_rgb, 1.0)
     out = np.empty((h, w, 4))
     for c in range(3):
         out[..., c] = albedo * (phase * s_light * light_rgb[c] + s_amb * ambient_rgb[c]) + T * behind[..., c]

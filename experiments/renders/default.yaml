@@ -33,4 +33,4 @@ scene:                                    # what is drawn besides the smoke
   obstacle_colour: [0.45, 0.42, 0.38]
   box: false                              # the domain's 12 edges
   box_colour: [0.35, 0.35, 0.35]
-  box_width: 1.0                          # pixels
+  box_width: 1.5                          # pixels
