@@ -211,8 +211,10 @@ def test_obstacle_boxes_are_the_solid_cells_of_the_config():
     boxes = obstacle_boxes([{"centre": [0.325, 0.1, 0.125], "half_size": [0.06, 0.06, 0.2]},
                             {"centre": [0.1, 0.1, 0.1], "half_size": [0.001, 0.001, 0.001]}], (5, 8, 9), 0.05)
     np.testing.assert_array_equal(boxes, [[5, 1, 0, 8, 3, 5]])        # the second holds no cell centre
-    with pytest.raises(ValueError, match=r"obstacles\[0\]"):
+    with pytest.raises(ValueError, match=r"obstacles\[0\]: expected .*half_size"):
         obstacle_boxes([{"centre": [0.1, 0.1, 0.1]}], (5, 8, 9), 0.05)
+    with pytest.raises(ValueError, match=r"obstacles\[0\]"):
+        obstacle_boxes([{"centre": [0.1, 0.1], "half_size": [0.1, 0.1, 0.1]}], (5, 8, 9), 0.05)
 
 
 def test_early_termination_matches_reference(rt, rng):

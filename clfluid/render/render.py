@@ -317,9 +317,9 @@ def obstacle_boxes(obstacles, shape, voxel_size):
     for n, box in enumerate(obstacles):
         try:
             flags = obstacle_flags(grid, [(box["centre"], box["half_size"])])
-        except (KeyError, TypeError) as exc:
+        except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"obstacles[{n}]: expected {{centre: [x, y, z], half_size: [x, y, z]}} in metres, "
-                             f"got {box!r}") from exc
+                             f"got {box!r} ({type(exc).__name__}: {exc})") from None
         z, y, x = np.nonzero(flags)
         if x.size:
             boxes.append([x.min(), y.min(), z.min(), x.max() + 1, y.max() + 1, z.max() + 1])
