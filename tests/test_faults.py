@@ -12,6 +12,8 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
+import shlex
 import shutil
 import signal
 import subprocess
@@ -752,14 +754,16 @@ def test_a_full_disk_keeps_the_frames_and_the_checkpoint_resumes(capsys, tmp_pat
     out = small_disk / "out"
     code, err = cli(capsys, "simulate", cfg, "--out", out, "--no-progress")
     assert code == 2, err
-    assert "disk full" in err and "complete frame(s) kept" in err and "--resume" in err, err
+    assert "disk full" in err and "complete frame(s) kept" in err, err
     kept = list_frames(out)
     assert kept and len(kept) < 60
     for f in kept:
         read_frame(f)
     assert not [p for p in (out / "frames").iterdir() if not p.name.startswith("density_")]
     subprocess.run(["mount", "-o", "remount,size=64m", str(small_disk)], check=True)
-    code, err = cli(capsys, "simulate", cfg, "--out", out, "--resume", "--no-progress")
+    named = re.search(r"free some space and continue with `(clfluid [^`]*)`", err)   # the command the message names
+    assert named and "--resume" in named.group(1), err
+    code, err = cli(capsys, *shlex.split(named.group(1))[1:])
     assert code == 0, err
     code, err = cli(capsys, "simulate", cfg, "--out", tmp_path / "whole", "--no-progress")
     assert code == 0, err

@@ -6,6 +6,8 @@ import shutil
 import sys
 from pathlib import Path
 
+from clfluid.cli.command_line import command_line
+
 RUN_HELP = """\
 Run the stages of an experiment file in dependency order: simulations, the interpolation,
 renders, figures and the timing report. Each stage writes OUT/STAGE; a stage whose resolved
@@ -84,6 +86,7 @@ def run(args) -> int:
     from clfluid.experiment.runner import is_up_to_date, run_experiment
 
     plan = load_plan(args.experiment, out=args.out, quick=args.quick, overrides=args.overrides)
+    plan.command = command_line(args.command_line)   # the same command resumes an interrupted stage
     if args.list:
         todo = {s.name for s in plan.order(args.stages)}
         for s in plan.stages.values():

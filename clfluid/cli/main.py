@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 from clfluid.cl.runtime import DEVICE_ENV
+from clfluid.cli.command_line import command_line
 
 EPILOG = f"""\
 device selection: --device PLATFORM:DEVICE (e.g. 0:0) or a name substring (e.g. pocl);
@@ -209,6 +210,7 @@ def _die(msg, code=2):
 def main(argv=None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
+    args.command_line = [str(a) for a in (sys.argv[1:] if argv is None else argv)]   # what messages repeat
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     if args.command is None:
@@ -283,12 +285,16 @@ def _dispatch(args) -> int:
 def _simulate(args) -> int:
     from clfluid.cl import get_runtime
     from clfluid.config.simulation import load_simulation_config
-    from clfluid.sim.runner import run_simulation
+    from clfluid.sim.runner import NextCommands, run_simulation
 
     cfg = load_simulation_config(args.config, args.overrides)   # refused configs write nothing
     rt = get_runtime(args.device)
+    argv = args.command_line
+    commands = NextCommands(resume=command_line(argv, drop=("--overwrite",), add=("--resume",)),
+                            restart=command_line(argv, drop=("--resume",), add=("--overwrite",)),
+                            start=command_line(argv, drop=("--resume", "--overwrite")))
     rec = run_simulation(cfg, args.out, rt, resume=args.resume, overwrite=args.overwrite,
-                         progress=not args.no_progress)
+                         progress=not args.no_progress, commands=commands)
     t = rec["timings"]
     st = t["stages_ms_per_step"]
     print(f"{rec['status']}: {rec['steps_done']} steps, {rec['frames']['count']} frames in {args.out}/{rec['frames'].get('pattern', 'frames').split('/')[0]}\n"

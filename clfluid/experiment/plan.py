@@ -57,6 +57,9 @@ class Plan:
     overrides: list[str]
     stages: dict[str, Stage]              # in dependency order
     families: dict[str, FamilySpec] = field(default_factory=dict)
+    #: what messages name to go on after an interruption: running the plan again resumes
+    #: it (the command line sets the ``clfluid run`` command that made the plan)
+    command: str = "run_experiment(plan, rt) again"
 
     def order(self, wanted: Optional[list[str]] = None) -> list[Stage]:
         """Stages to run: all, or ``wanted`` (stage or family names) and everything upstream

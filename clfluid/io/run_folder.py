@@ -112,9 +112,9 @@ def load_checkpoint(path):
         if isinstance(exc, OSError) and exc.errno is not None:
             raise
         raise RecordError(f"{path}: the checkpoint is damaged ({type(exc).__name__}: {str(exc)[:200]}); "
-                          "it cannot be resumed: run again with --overwrite") from None
+                          "it cannot be resumed") from None
     if not isinstance(meta, dict):
-        raise RecordError(f"{path}: the checkpoint's metadata is not a JSON object; run again with --overwrite")
+        raise RecordError(f"{path}: the checkpoint's metadata is not a JSON object; it cannot be resumed")
     return state, meta
 
 

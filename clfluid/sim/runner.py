@@ -4,8 +4,8 @@ Memory stays bounded by the device state plus one host frame, whatever the numbe
 steps; it is estimated and checked against the device and the host before anything is
 allocated. The output folder is claimed (checked and locked) for the whole run
 (:mod:`clfluid.io.guard`). The first Ctrl-C (or SIGTERM) finishes the current step,
-writes its frame and a checkpoint and stops (exit status 130, or 143); ``--resume`` then
-continues from the last checkpoint and gives the same frames as an uninterrupted run
+writes its frame and a checkpoint and stops (exit status 130, or 143); resuming (``clfluid
+simulate --resume``, a ``clfluid run`` of the same experiment) continues from the last checkpoint and gives the same frames as an uninterrupted run
 (all kernels are deterministic). A schedule that runs "to the end of the run" is
 resolved to absolute times when the run starts, so extending a run cannot change the
 steps already taken: such an extension is refused with the explicit value to set.
@@ -41,7 +41,23 @@ from clfluid.io.run_folder import (CHECKPOINT, RUN_JSON, RunFolder, config_hash,
 logger = logging.getLogger(__name__)
 
 
-__all__ = ["Interrupted", "RunFolderError", "load_run", "prepare_out_dir", "resolve_schedules", "run_simulation"]
+__all__ = ["Interrupted", "NextCommands", "RunFolderError", "load_run", "prepare_out_dir", "resolve_schedules",
+           "run_simulation"]
+
+
+@dataclasses.dataclass(frozen=True)
+class NextCommands:
+    """What the messages of :func:`run_simulation` tell the user to do next.
+
+    ``resume`` continues the run from its checkpoint, ``restart`` replaces what the folder
+    holds, ``start`` runs into a folder that holds no run yet. The command line passes the
+    commands to type (``clfluid simulate ... --resume``; for an experiment's stage the
+    ``clfluid run`` command, which resumes by itself); the defaults name the Python call.
+    """
+
+    resume: str = "run_simulation(..., resume=True)"
+    restart: str = "run_simulation(..., overwrite=True)"
+    start: str = "run_simulation(...) without resume"
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -95,7 +111,7 @@ def _resume_key(resolved: dict) -> str:
     return config_hash(r)
 
 
-def prepare_out_dir(out: Path, *, resume: bool, overwrite: bool, shown=None):
+def prepare_out_dir(out: Path, *, resume: bool, overwrite: bool, shown=None, commands=NextCommands()):
     """Under the folder's lock: check there is something to resume, or remove the
     previous run's frames, checkpoint and run.json (``overwrite``; the claim has checked
     the folder is clfluid's)."""
@@ -103,16 +119,27 @@ def prepare_out_dir(out: Path, *, resume: bool, overwrite: bool, shown=None):
     shown = out if shown is None else shown
     if resume:
         if not (out / CHECKPOINT).is_file():
-            done = (out / RUN_JSON).is_file()
-            raise RunFolderError(f"{shown}: nothing to resume (no {CHECKPOINT}"
-                                 + ("; the run is complete: a completed run is not resumable" if done else "")
-                                 + "); run without --resume")
+            if not (out / RUN_JSON).is_file():
+                how = f"to start it: {commands.start}"
+            elif _status(out) == "complete":
+                how = f"the run is complete, and a completed run is not resumable; to run it again: {commands.restart}"
+            else:
+                how = f"to start it over: {commands.restart}"
+            raise RunFolderError(f"{shown}: nothing to resume (no {CHECKPOINT}); {how}")
         return
     if overwrite and out.is_dir():
         RunFolder(out).remove_frames()
         for name in (CHECKPOINT, RUN_JSON):
             if (out / name).exists():
                 (out / name).unlink()
+
+
+def _status(out: Path):
+    """The status ``run.json`` records, None where it cannot be read."""
+    try:
+        return read_json(out / RUN_JSON).get("status")
+    except (OSError, ValueError, AttributeError):
+        return None
 
 
 WARM_UP_STEPS = 2   # the second step launches what the first cannot (the solver's extrapolated warm start)
@@ -144,27 +171,30 @@ def warm_up(config: SimulationConfig, rt, steps: int = WARM_UP_STEPS) -> dict:
 
 def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite=False,
                    progress=True, max_steps=None, extra_meta=None, label=None,
-                   warm_up_steps=WARM_UP_STEPS) -> dict:
+                   warm_up_steps=WARM_UP_STEPS, commands: NextCommands = NextCommands()) -> dict:
     """Run ``config`` into folder ``out``; return the run record (also in ``out/run.json``).
 
     ``label`` names the progress bar (default: the folder's name, e.g. the stage).
     ``warm_up_steps`` throwaway steps first (:func:`warm_up`; 0: none), timed apart as
     ``timings.compile_s``. ``max_steps`` stops after that many steps of this call (tests
-    use it to simulate an interruption); the run can then be resumed.
+    use it to simulate an interruption); the run can then be resumed. ``commands``: what
+    the messages name to resume or replace the run (:class:`NextCommands`).
     """
     from clfluid.cl.memory import check_fits
     from clfluid.sim.simulation import memory_estimate
 
     check_fits(memory_estimate(config), rt, hint="use a smaller grid.resolution (or fewer time.steps)")
     shown = out
-    hint = "use --resume to continue it or --overwrite to replace its frames"
+    hint = f"to replace its frames: {commands.restart}"
+    if (Path(out) / CHECKPOINT).is_file():
+        hint = f"to continue the interrupted run: {commands.resume}; {hint}"
     with claim_output_folder(out, overwrite=overwrite and not resume, keep_contents=resume, hint=hint) as real:
-        prepare_out_dir(real, resume=resume, overwrite=overwrite, shown=shown)
+        prepare_out_dir(real, resume=resume, overwrite=overwrite, shown=shown, commands=commands)
         return _run_locked(config, real, shown, rt, resume=resume, progress=progress, max_steps=max_steps,
-                           extra_meta=extra_meta, label=label, warm_up_steps=warm_up_steps)
+                           extra_meta=extra_meta, label=label, warm_up_steps=warm_up_steps, commands=commands)
 
 
-def _check_resumable(config: SimulationConfig, meta: dict, shown) -> None:
+def _check_resumable(config: SimulationConfig, meta: dict, shown, commands: NextCommands) -> None:
     """Refuse a resume whose config differs from the checkpoint's beyond ``time.steps``,
     naming the first key that differs; and an extension of a schedule tied to the run's
     length, with the explicit value that keeps it."""
@@ -176,13 +206,13 @@ def _check_resumable(config: SimulationConfig, meta: dict, shown) -> None:
             f"{shown}: wind.strength ramps to the end of the run (t1: null), which for this run was "
             f"t1 = {t1_then!r} s when it started; resuming with time.steps = {config.time.steps} would move the "
             f"ramp's end to {config.end_time!r} s and change the wind of the steps already taken. To extend the "
-            f"run with the ramp as it ran, add --set wind.strength.t1={t1_then!r}; or start again with --overwrite")
+            f"run with the ramp as it ran, add --set wind.strength.t1={t1_then!r}; or start again: {commands.restart}")
     now = to_dict(resolve_schedules(config))
     if meta.get("resume_key") == _resume_key(now):
         return
     diff = _first_difference(before, now, skip={("time", "steps")})
     raise RunFolderError(f"{shown}: the checkpoint was made with a different config (only time.steps may change "
-                         f"to resume)" + (f": {diff}" if diff else ""))
+                         f"to resume)" + (f": {diff}" if diff else "") + f"; to start again: {commands.restart}")
 
 
 def _first_difference(a, b, skip=(), prefix=()):
@@ -200,7 +230,7 @@ def _first_difference(a, b, skip=(), prefix=()):
 
 
 def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, extra_meta, label,
-                warm_up_steps) -> dict:
+                warm_up_steps, commands) -> dict:
     import sys
 
     from tqdm import tqdm
@@ -211,11 +241,14 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
     meta = None
     folder = RunFolder(out, format=config.output.format, codec=config.output.codec)
     if resume:
-        state, meta = folder.load_checkpoint()
-        _check_resumable(config, meta, shown)
+        try:
+            state, meta = folder.load_checkpoint()
+        except RecordError as exc:
+            raise RecordError(f"{exc}; to start over: {commands.restart}") from None
+        _check_resumable(config, meta, shown, commands)
         if "step_index" not in state:
             raise RecordError(f"{shown}/{CHECKPOINT}: the checkpoint is damaged (no step_index); "
-                              "run again with --overwrite")
+                              f"to start over: {commands.restart}")
         if int(state["step_index"]) > config.time.steps:
             raise RunFolderError(f"{shown}: checkpoint is at step {int(state['step_index'])}, beyond "
                                  f"time.steps = {config.time.steps}; resume with time.steps >= {int(state['step_index'])}")
@@ -250,7 +283,7 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
             sim.load_state(state)
         except (KeyError, ValueError, TypeError) as exc:
             raise RecordError(f"{shown}/{CHECKPOINT}: the checkpoint is damaged ({type(exc).__name__}: "
-                              f"{str(exc)[:200]}); run again with --overwrite") from None
+                              f"{str(exc)[:200]}); to start over: {commands.restart}") from None
         previous = meta.get("record", {})
         logger.info("resuming %s at step %d", out, sim.step_index)
 
@@ -356,7 +389,7 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
         folder.write_record(rec)
     except (OSError, DiskFullError) as exc:
         if isinstance(exc, DiskFullError) or is_disk_full(exc):
-            raise DiskFullError(_disk_full_message(exc, folder, shown)) from None
+            raise DiskFullError(_disk_full_message(exc, folder, shown, commands)) from None
         raise
     except ComputationError as exc:       # the record says why the frames stop where they do
         writer.close()
@@ -368,11 +401,11 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
         (out / CHECKPOINT).unlink()
     if status == "interrupted" and sig["hit"]:
         raise Interrupted(f"interrupted ({signal.Signals(sig['signum']).name}) at step {sim.step_index}; "
-                          "continue with --resume", signum=sig["signum"])
+                          f"continue with {commands.resume}", signum=sig["signum"])
     return rec
 
 
-def _disk_full_message(exc, folder: RunFolder, shown) -> str:
+def _disk_full_message(exc, folder: RunFolder, shown, commands: NextCommands) -> str:
     """What was kept and how to go on, after the disk filled up."""
     kept = f"{len(folder.format.indices(folder.path))} complete frame(s) kept in {shown}/{folder.pattern.split('/')[0]}"
     if folder.checkpoint_path.is_file():
@@ -381,9 +414,9 @@ def _disk_full_message(exc, folder: RunFolder, shown) -> str:
             at = f" (step {meta.get('record', {}).get('steps_done', '?')})"
         except Exception:       # noqa: BLE001 - the message itself must not fail
             at = ""
-        how = f"the last checkpoint{at} is intact: free some space and run the same command with --resume"
+        how = f"the last checkpoint{at} is intact: free some space and continue with {commands.resume}"
     else:
-        how = "no checkpoint was written yet: free some space and run again with --overwrite"
+        how = f"no checkpoint was written yet: free some space and start again with {commands.restart}"
     return f"disk full: {exc}; {kept}; {how}"
 
 

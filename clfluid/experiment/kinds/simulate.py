@@ -19,10 +19,12 @@ class Simulate(StageKind):
         return simulation_config_from_dict(data, src=src)
 
     def run(self, stage, plan, rt, *, resume, progress):
-        from clfluid.sim.runner import run_simulation
+        from clfluid.sim.runner import NextCommands, run_simulation
 
+        # the same experiment again resumes an interrupted stage, and starts over a failed one
+        again = NextCommands(resume=plan.command, restart=plan.command, start=plan.command)
         rec = run_simulation(stage.config, stage.folder, rt, resume=resume, overwrite=not resume, progress=progress,
-                             label=stage.name)
+                             label=stage.name, commands=again)
         t = rec["timings"]
         return {"compute_s": t["simulate_s"], "io_s": t["frame_io_s"], "frames": rec["frames"]["count"],
                 "compile_s": t["compile_s"]}
