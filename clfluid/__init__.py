@@ -1,4 +1,4 @@
-"""clfluid: OpenCL smoke simulation and slice-wise MLS interpolation of 3D fluid movies.
+"""clfluid: OpenCL smoke simulation and interpolation of 3D fluid movies (after Tani et al.).
 
 Sub-packages, one per concern:
 

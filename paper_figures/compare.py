@@ -7,7 +7,7 @@ compared with reference frame k by the relative L1 distance ``sum |A - R| / sum 
 (:mod:`clfluid.validation.metrics`),
 both of the depth-integrated image (what the camera sees) and of the 3D field:
 
-* the interpolation (the paper's method: deform, then blend);
+* the interpolation (the stage's own method, the default or the paper's: deform, then blend);
 * a plain cross-fade ``(1 - t) D1 + t D2`` at the same source frames and t, without the
   deformation (what the deformation has to beat);
 * D1 and D2 alone (at the source frames the interpolation used).

@@ -30,6 +30,34 @@ def test_help_explains_the_commands():
     assert sim.returncode == 0 and "--resume" in sim.stdout and "run.json" in sim.stdout
 
 
+def test_interpolate_help_names_the_default_interpolation():
+    import re
+
+    import yaml
+
+    from clfluid.config.interpolation import InterpolationConfig
+
+    out = clfluid("interpolate", "--help")
+    text = " ".join(out.stdout.split())
+    default = re.search(r"The default \(([^)]*)\)", text)
+    assert out.returncode == 0 and default, text
+    stated = dict(item.split(": ") for item in default.group(1).split(", "))
+    assert {"centre_lines.auto.method", "deformation.method", "speed.mode"} <= set(stated), stated
+    for key, value in stated.items():
+        schema = InterpolationConfig()
+        for part in key.split("."):
+            schema = getattr(schema, part)
+        assert schema == value, f"help says {key}: {value}, the config's default is {schema}"
+        for path in sorted((REPO / "experiments" / "interpolations").glob("*.yaml")):
+            if path.stem.endswith("_paper"):
+                continue
+            node = yaml.safe_load(path.read_text())
+            for part in key.split("."):
+                node = (node or {}).get(part, value) if isinstance(node, dict) else node
+            assert node == value, f"{path.name}: {key} is {node}, the help's default says {value}"
+    assert "speed-matched" not in text.split("The paper's method")[0]
+
+
 def test_version_and_each_benchmark_has_its_own_options():
     from importlib.metadata import version
 

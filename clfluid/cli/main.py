@@ -24,6 +24,21 @@ default: ${DEVICE_ENV} if set, else the PoCL CPU device. `clfluid devices` lists
 """
 
 
+INTERPOLATE_HELP = """\
+Deform two simulation run folders onto an interpolated centre curve and blend them with
+ratio t. The default (centre_lines.auto.method: track, deformation.method: tube,
+deformation.space: view-plane, speed.mode: none) tracks each plume's centre curve from
+its source, deforms both inputs along the curves with the tube map (fold-free near them,
+mass kept), one map for every depth slice, and blends the frames of the same simulated
+time. The paper's method (centre_lines.auto.method: rows, deformation.method: mls with
+variant rigid; for the wind case speed.mode: paper, D1 played at v2/v1 its speed) is the
+configs experiments/interpolations/*_paper.yaml. Writes DIR/frames/density_NNNN.exr (same
+layout and output.format as simulate) and DIR/run.json (resolved config, t and fractional
+source indices per output frame, centre curves, speeds, timings); keys:
+docs/configuration.md.
+"""
+
+
 def _add_device(p):
     p.add_argument("--device", default=None,
                    help=f"OpenCL device: PLATFORM:DEVICE indices or a name substring (default: ${DEVICE_ENV}, else PoCL CPU)")
@@ -114,7 +129,7 @@ def _version() -> str:
 def _parser():
     parser = argparse.ArgumentParser(
         prog="clfluid",
-        description="OpenCL smoke simulation and slice-wise MLS interpolation of 3D fluid movies (Tani et al.).",
+        description="OpenCL smoke simulation and interpolation of 3D fluid movies (after Tani et al.).",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     parser.add_argument("--version", action="version", version=f"clfluid {_version()}")
@@ -130,12 +145,8 @@ def _parser():
     _add_run_args(s, "simulation", "time.steps=20")
     s.add_argument("--resume", action="store_true", help="continue an interrupted run from its last checkpoint")
 
-    i = sub.add_parser("interpolate", help="deform and blend two simulated sequences (the paper's method)",
-                       description="Deform two simulation run folders to a common, interpolated centre line "
-                                   "(slice-wise rigid MLS) and blend them with ratio t, speed-matched. Writes "
-                                   "DIR/frames/density_NNNN.exr (same layout and output.format as simulate) and DIR/run.json "
-                                   "(resolved config, t and fractional source indices per output frame, centre "
-                                   "lines, speeds, timings).",
+    i = sub.add_parser("interpolate", help="deform two simulated sequences onto an in-between centre curve and blend them",
+                       description=INTERPOLATE_HELP,
                        epilog="example: clfluid interpolate experiments/interpolations/wind_quick.yaml --out runs/wind_interp",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     _add_run_args(i, "interpolation", "t.value=0.25")

@@ -139,10 +139,10 @@ class InterpolationConfig:
 
     name: str = _f("interpolation", "a label for the run")
     inputs: InputsConfig = _f(InputsConfig(), "the input run folders: first and second, or members with weights")
-    centre_lines: CentreLinesConfig = _f(CentreLinesConfig(), "centre lines and control points")
-    deformation: DeformationConfig = _f(DeformationConfig(), "the MLS deformation")
+    centre_lines: CentreLinesConfig = _f(CentreLinesConfig(), "centre curves (tracked by default), and the paper's control points")
+    deformation: DeformationConfig = _f(DeformationConfig(), "the deformation: the tube map (default) or the paper's MLS map")
     t: TScheduleConfig = _f(TScheduleConfig(), "blend ratio over the output frames")
-    speed: SpeedConfig = _f(SpeedConfig(), "playback-speed matching")
+    speed: SpeedConfig = _f(SpeedConfig(), "which input frames are blended: the same simulated time (default) or speed-matched (the paper's)")
     frames: Optional[int] = _f(None, "number of output frames (null: as many as the inputs supply)", min=1)
     output: OutputConfig = _f(OutputConfig(), "how the output frames are stored")
 
