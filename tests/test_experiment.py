@@ -268,6 +268,23 @@ def test_ctrl_c_in_a_simulation_stage_resumes_to_the_uninterrupted_outputs(tmp_p
             np.testing.assert_array_equal(read_frame(fa).density, read_frame(fb).density)
 
 
+def test_list_shows_every_stage_with_its_folder_in_aligned_columns(tmp_path):
+    exp = REPO / "experiments" / "wind_smoke.yaml"     # holds render_interp_paper, the longest name
+    res = clfluid("run", str(exp), "--quick", "--out", str(tmp_path / "o"), "--list")
+    assert res.returncode == 0, detail(res)
+    assert not (tmp_path / "o").exists()                 # --list runs nothing
+    plan = load_plan(exp, out=tmp_path / "o", quick=True)
+    rows = {line.split()[0]: line for line in res.stdout.splitlines() if line[:1] != " "}
+    assert set(plan.stages) <= set(rows), res.stdout
+    for column in ("hash", "folder"):
+        starts = set()
+        for name, st in plan.stages.items():
+            value = st.hash if column == "hash" else str(st.folder)
+            assert value in rows[name], f"{name}: no {column} {value} in {rows[name]!r}"
+            starts.add(rows[name].index(value))
+        assert len(starts) == 1, f"the {column} column starts at {sorted(starts)}:\n{res.stdout}"
+
+
 def test_a_bad_render_frame_range_is_refused_with_the_stage_key():
     exp = REPO / "experiments" / "wind_smoke.yaml"
     with pytest.raises(ConfigError, match=r"stages.render_calm.frames'.*a:b:step.*'abc'"):

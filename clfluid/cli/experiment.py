@@ -83,19 +83,12 @@ def _add_location(p):
 
 def run(args) -> int:
     from clfluid.experiment.plan import load_plan
-    from clfluid.experiment.runner import is_up_to_date, run_experiment
+    from clfluid.experiment.runner import run_experiment
 
     plan = load_plan(args.experiment, out=args.out, quick=args.quick, overrides=args.overrides)
     plan.command = command_line(args.command_line)   # the same command resumes an interrupted stage
     if args.list:
-        todo = {s.name for s in plan.order(args.stages)}
-        for s in plan.stages.values():
-            state = "up to date" if is_up_to_date(s) else "to run"
-            mark = "" if s.name in todo else " (not selected)"
-            ins = ", ".join(f"{r}={'+'.join(n)}" for r, n in s.inputs.items())
-            print(f"{s.name:<18} {s.kind:<11} {s.hash}  {state}{mark}" + (f"  <- {ins}" if ins else ""))
-            if s.spec.description:
-                print(f"{'':<18} {s.spec.description}")
+        print(listing(plan, args.stages))
         return 0
     from clfluid.cl import get_runtime
 
@@ -110,6 +103,27 @@ def run(args) -> int:
                 if f.endswith((".png", ".md")):
                     print(f"  {f}")
     return 0
+
+
+def listing(plan, wanted=None) -> str:
+    """The stages of ``plan`` in order, one row each: name, kind, hash, state (of those
+    ``wanted`` and what they need), output folder and the stages it reads; a stage's
+    description on the line below. Columns are as wide as their longest entry."""
+    from clfluid.experiment.runner import is_up_to_date
+
+    todo = {s.name for s in plan.order(wanted)}
+    rows = [("stage", "kind", "hash", "state", "folder", "reads")]
+    for s in plan.stages.values():
+        state = ("up to date" if is_up_to_date(s) else "to run") + ("" if s.name in todo else " (not selected)")
+        rows.append((s.name, s.kind, s.hash, state, str(s.folder),
+                     ", ".join(f"{r}={'+'.join(n)}" for r, n in s.inputs.items())))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]) - 1)]
+    lines = []
+    for row, s in zip(rows, [None, *plan.stages.values()]):
+        lines.append("  ".join(f"{v:<{w}}" for v, w in zip(row, widths)) + "  " + row[-1])
+        if s is not None and s.spec.description:
+            lines.append(" " * (widths[0] + 2) + s.spec.description)
+    return "\n".join(line.rstrip() for line in lines)
 
 
 def _experiment_record(target: str, args) -> tuple[Path, dict]:
