@@ -129,6 +129,17 @@ def test_bad_inputs_are_refused_before_anything_is_written(two_plumes, tmp_path)
         assert not out.exists()
 
 
+def test_an_error_after_the_compiling_line_starts_a_line_of_its_own(tmp_path):
+    res = clfluid("interpolate", str(REPO / "experiments" / "interpolations" / "wind_quick.yaml"),
+                  "--out", str(tmp_path / "never"), "--set", f"inputs.first={tmp_path / 'missing'}")   # with progress
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.splitlines()
+    assert any("compiling OpenCL kernels" in line for line in lines), res.stderr
+    errors = [line for line in lines if "error:" in line]
+    assert errors and all(line.startswith("clfluid: error:") for line in errors), res.stderr
+    assert "missing is not a run folder" in errors[0] and not (tmp_path / "never").exists()
+
+
 def test_grids_that_differ_and_broken_frames_are_refused(two_plumes, tmp_path):
     import shutil
 

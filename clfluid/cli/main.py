@@ -323,13 +323,18 @@ def _interpolate(args) -> int:
     from clfluid.config.interpolation import load_interpolation_config
     from clfluid.deform.runner import run_interpolation
     from clfluid.experiment.runner import warm_up_interpolation
+    from clfluid.sim.runner import COMPILING
 
     cfg = load_interpolation_config(args.config, args.overrides, members=_family_members(args))
     rt = get_runtime(args.device)
     if not args.no_progress:   # compile the kernels first, so that the timings below leave it out
-        print(f"interpolate {Path(args.out).name}: compiling OpenCL kernels (first run of a grid size only, "
-              "then cached) ...", end="", file=sys.stderr, flush=True)
-    warmup_s = warm_up_interpolation(cfg, rt, src=args.config)
+        print(f"interpolate {Path(args.out).name}: {COMPILING} ...", end="", file=sys.stderr, flush=True)
+    try:
+        warmup_s = warm_up_interpolation(cfg, rt, src=args.config)
+    except BaseException:
+        if not args.no_progress:   # the message starts a line of its own
+            print(file=sys.stderr, flush=True)
+        raise
     if not args.no_progress:
         print(f" {warmup_s:.1f} s", file=sys.stderr, flush=True)
     rec = run_interpolation(cfg, args.out, rt, src=args.config, overwrite=args.overwrite,

@@ -270,6 +270,10 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
                                             "config_hash": config_hash(resolved), "provenance": provenance(rt),
                                             "steps_done": 0, "error": f"{exc} (in the warm-up before the run)"})
             raise
+        except BaseException:
+            if progress:    # the message starts a line of its own
+                print(file=sys.stderr, flush=True)
+            raise
         if progress:
             print(f" {compile_rec['compile_s']:.1f} s", file=sys.stderr, flush=True)
         logger.info("%s: kernels ready in %.2f s", label, compile_rec["compile_s"])
