@@ -268,6 +268,19 @@ def test_ctrl_c_in_a_simulation_stage_resumes_to_the_uninterrupted_outputs(tmp_p
             np.testing.assert_array_equal(read_frame(fa).density, read_frame(fb).density)
 
 
+def test_inputs_of_different_grids_are_refused_when_the_plan_is_made(tmp_path):
+    exp = write(tmp_path, EXPERIMENT)
+    out = tmp_path / "o"
+    res = clfluid("run", str(exp), "--out", str(out), "--no-progress", *TINY,
+                  "--set", "windy.grid.resolution=[30, 30, 15]")
+    assert res.returncode == 2, detail(res)
+    assert "stages.interp.inputs" in res.stderr and "grids differ" in res.stderr, res.stderr
+    assert "'calm' simulates grid.resolution [24, 24, 12]" in res.stderr, res.stderr
+    assert "'windy' simulates grid.resolution [30, 30, 15]" in res.stderr, res.stderr
+    assert not out.exists() and "Traceback" not in res.stderr        # nothing ran
+    load_plan(exp, out=out, overrides=TINY[1::2])                     # one grid: accepted
+
+
 def test_list_shows_every_stage_with_its_folder_in_aligned_columns(tmp_path):
     exp = REPO / "experiments" / "wind_smoke.yaml"     # holds render_interp_paper, the longest name
     res = clfluid("run", str(exp), "--quick", "--out", str(tmp_path / "o"), "--list")

@@ -209,6 +209,7 @@ def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
         elif items:
             raise ConfigError("--set", name, f"a {spec.kind} stage has no config of its own; set its entry with {name}.stage.KEY=VALUE")
         kind.check_plan(path, name, spec, specs)
+        kind.check_inputs(path, st, stages)
         resolved = kind.hashed_config(st.config, inputs)
         st.resolved = {
             "kind": spec.kind,

@@ -88,6 +88,10 @@ class StageKind:
     def check_plan(self, src, name: str, spec, specs: dict) -> None:
         """Checks across stages, once all entries are read; raise ``ConfigError``."""
 
+    def check_inputs(self, src, stage, stages: dict) -> None:
+        """Checks of ``stage`` against the stages it reads (``stages``: name -> planned
+        stage, their configs loaded), before anything runs; raise ``ConfigError``."""
+
     def warm_up(self, stage, plan, rt) -> float:
         """Compile the stage's kernels before it is timed; return the seconds spent."""
         return 0.0

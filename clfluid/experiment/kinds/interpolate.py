@@ -5,6 +5,7 @@ to 1: a point inside a family, see :mod:`clfluid.deform.members`)."""
 
 from __future__ import annotations
 
+from clfluid.config.loader import ConfigError
 from clfluid.experiment.kinds import StageKind
 
 PAIR = ("first", "second")
@@ -46,6 +47,15 @@ class Interpolate(StageKind):
                                                     "(or members, with options.weights)"))
         if spec.options:
             raise ValueError(("options", "only an interpolate stage of members takes options (weights)"))
+
+    def check_inputs(self, src, stage, stages):
+        # the interpolation needs one grid: found here, not after both simulations have run
+        grids = {n: list(stages[n].config.grid.resolution) for n in stage.upstream()}
+        if len({tuple(g) for g in grids.values()}) > 1:
+            names = [n for names in stage.inputs.values() for n in names]
+            found = ", ".join(f"stage {n!r} simulates grid.resolution {grids[n]}" for n in names)
+            raise ConfigError(src, f"stages.{stage.name}.inputs",
+                              f"the inputs' grids differ: {found}; an interpolation needs inputs of one grid")
 
     def load_config(self, data, src):
         from clfluid.config.interpolation import interpolation_config_from_dict
