@@ -7,7 +7,9 @@ import json
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
+from clfluid.config.interpolation import InterpolationConfig
 from clfluid.io.atomic import atomic_write_bytes
 
 
@@ -88,13 +90,55 @@ def draw_line(ax, pts, colour, label=None, marker="o"):
     ax.plot(pts[:, 0], pts[:, 1], marker, color=colour, ms=2.2, lw=0)
 
 
-def save(fig, path: Path, dpi=110) -> Path:
-    import matplotlib.pyplot as plt
+def method_label(rec: dict) -> str:
+    """What an interpolation's ``run.json`` record ran, in words, for a title: whose method
+    (clfluid's default, the paper's, or neither), its centre lines, its deformation and which frames
+    it blends, e.g. "clfluid's default: tracked centre curves, the tube map, frames of the
+    same simulated time"."""
+    default = InterpolationConfig()
+    cfg = rec.get("config")
+    if not cfg:
+        return "Interpolation"
+    lines_cfg = cfg.get("centre_lines") or {}
+    deform = cfg.get("deformation") or {}
+    method = deform.get("method", "mls")          # records from before the tube map were all MLS
+    space = deform.get("space", default.deformation.space)
+    lines = (lines_cfg.get("auto") or {}).get("method", "rows") if lines_cfg.get("first", "auto") == "auto" else None
+    speed = (cfg.get("speed") or {}).get("mode", default.speed.mode)
+    if (method, space, lines, speed) == (default.deformation.method, default.deformation.space,
+                                         default.centre_lines.auto.method, default.speed.mode):
+        who = "clfluid's default"
+    elif method == "mls" and deform.get("variant", "rigid") == "rigid" and lines == "rows":
+        who = "The paper's method"
+    else:
+        who = "Interpolation"
+    curves = {"track": "tracked centre curves", "rows": "row-by-row centre lines"}.get(lines, "given centre lines")
+    if method == "tube":
+        deformation = "the 3D tube map" if space == "volume" else "the tube map"
+    else:
+        deformation = f"the {deform.get('variant', 'rigid')} MLS map"
+    pairing = {"none": "frames of the same simulated time", "paper": "D1 played at v2/v1 its speed",
+               "interpolated": "both played at the in-between speed"}.get(speed, f"speed.mode {speed}")
+    return f"{who}: {curves}, {deformation}, {pairing}"
 
+
+def save(fig, path: Path, dpi=110) -> Path:
+    """Write ``fig`` as a PNG whose Description (a PNG text chunk) holds every word the
+    figure shows, so what an image says can be read back without looking at it."""
+    import matplotlib.pyplot as plt   # matplotlib only once drawing (pyplot() has chosen the Agg backend)
+    from matplotlib.text import Text
+
+    words = [t.get_text() for t in fig.findobj(Text) if t.get_visible() and t.get_text().strip()]
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
+    fig.savefig(buf, format="png", dpi=dpi, metadata={"Description": "\n".join(words)})
     plt.close(fig)
     return atomic_write_bytes(path, buf.getvalue())
+
+
+def figure_words(png: Path) -> str:
+    """The words a PNG written by :func:`save` shows, one text item a line ('' for another PNG)."""
+    with Image.open(png) as im:
+        return im.text.get("Description", "")
 
 
 def save_json(obj, path: Path) -> Path:

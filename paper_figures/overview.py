@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from paper_figures.common import (column, density, draw_line, interpolation_frame, one, pyplot, run_record, save,
-                                  save_json, show_column)
+from paper_figures.common import (column, density, draw_line, interpolation_frame, method_label, one, pyplot,
+                                  run_record, save, save_json, show_column)
 
 
 def deformed(d, frm, to, variant, alpha):
@@ -96,10 +96,12 @@ def draw(inputs, options, out, name="overview"):
     a.set_yticks([])
     show_column(ax[1, 2], cols[4], vmax, f"blend (1 - t) D1' + t D2' (output frame {k})")
     draw_line(ax[1, 2], r, "#68d391")
-    fig.suptitle("Overview: two simulations -> centre lines -> deformation -> blend (depth-integrated density)", fontsize=9)
+    label = method_label(rec)
+    fig.suptitle(f"{label}\ntwo simulations -> centre lines -> deformation -> blend "
+                 "(depth-integrated density)", fontsize=9)
     fig.tight_layout()
     png = save(fig, out / f"{name}.png")
-    js = save_json({"output_frame": k, "t": t, "source_index": [i1, i2], "interpolation": str(interp_dir),
+    js = save_json({"method": label, "output_frame": k, "t": t, "source_index": [i1, i2], "interpolation": str(interp_dir),
                     "max_abs_difference_recomputed_vs_saved": diff,
                     "saved_frame_max_density": float(blend.max())}, out / f"{name}.json")
     return [png, js]

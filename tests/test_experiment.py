@@ -14,6 +14,7 @@ import pytest
 
 from clfluid.config.loader import ConfigError
 from clfluid.experiment.plan import load_plan
+from paper_figures.common import figure_words, method_label
 
 REPO = Path(__file__).resolve().parents[1]
 SIM = REPO / "experiments" / "simulations" / "wind_paper.yaml"
@@ -164,6 +165,9 @@ def test_run_skips_what_is_up_to_date_and_reruns_what_changed(tmp_path):
     check = json.loads((out / "fig1" / "overview.json").read_text())
     assert check["max_abs_difference_recomputed_vs_saved"] < 1e-4 * max(1.0, check["saved_frame_max_density"])
     assert json.loads((out / "fig2" / "deformation.json").read_text())["max_control_point_landing_error_cells"] < 1e-3
+    # the overview's title names the method the interpolation ran (here the paper's)
+    label = method_label(json.loads((out / "interp" / "run.json").read_text()))
+    assert label.startswith("The paper's method") and label in figure_words(out / "fig1" / "overview.png")
 
     before = _mtimes(out)
     again = clfluid("run", str(exp), "--out", str(out), "--no-progress", *TINY)

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from clfluid.experiment.plan import load_plan
+from paper_figures.common import figure_words, method_label
 
 REPO = Path(__file__).resolve().parents[1]
 EXPERIMENTS = sorted((REPO / "experiments").glob("*.yaml"))
@@ -88,6 +89,11 @@ def test_experiment_runs_end_to_end_on_a_tiny_grid(tmp_path, path):
             if st["figure"] == "overview":       # the NumPy reference gives the frame OpenCL wrote
                 check = json.loads((folder / "overview.json").read_text())
                 assert check["max_abs_difference_recomputed_vs_saved"] <= 1e-3 * max(check["saved_frame_max_density"], 1e-6), name
+                # its title names the method the interpolation ran, e.g. overview_default clfluid's default
+                label = method_label(json.loads((out / st["inputs"]["interpolation"][0] / "run.json").read_text()))
+                assert label in figure_words(folder / "overview.png"), name
+                if name == "overview_default":
+                    assert label.startswith("clfluid's default"), label
         elif st["kind"] == "validate":
             val = json.loads((folder / "validation.json").read_text())
             assert set(val["candidates"]) >= {"cross-fade", "D1", "D2", *st["inputs"]["interpolation"]}

@@ -1,11 +1,15 @@
 """The figure helpers: fractional frames, frame choice, and clear errors for missing inputs."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from clfluid.io.frames import frame_name, write_frame
 from paper_figures import FigureError, draw_figure
-from paper_figures.common import density, interpolation_frame
+from paper_figures.common import density, figure_words, interpolation_frame, method_label
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def _run(tmp_path, frames):
@@ -67,3 +71,28 @@ def test_compare_scores_zero_for_the_reference_itself_and_more_for_the_others(tm
     expected = np.abs(fade - ref[k]).sum() / ref[k].sum()
     assert rec["distance"]["cross-fade"]["volume"][k] == pytest.approx(expected, rel=1e-6)
     assert (tmp_path / "fig" / "compare.png").stat().st_size > 1000
+    # the figure says what its scale means, and the metric agrees: an empty grid scores 1,
+    # as much smoke as the reference but none where it is 2
+    from clfluid.validation.metrics import image_rel_l1, volume_rel_l1
+
+    elsewhere = np.zeros((3, 6, 8), np.float32)
+    elsewhere[:, :3] = 1.0
+    away = np.zeros_like(elsewhere)
+    away[:, 3:] = elsewhere.sum() / elsewhere[:, 3:].size
+    assert volume_rel_l1(np.zeros_like(ref[0]), ref[0]) == pytest.approx(1.0)
+    assert image_rel_l1(np.zeros_like(ref[0]), ref[0]) == pytest.approx(1.0)
+    assert volume_rel_l1(away, elsewhere) == pytest.approx(2.0)
+    words = figure_words(tmp_path / "fig" / "compare.png")
+    assert "1 as far off as an empty grid" in words and "0 is the reference itself" in words, words
+
+
+def test_the_method_label_names_what_the_interpolation_ran():
+    from clfluid.config.interpolation import InterpolationConfig, load_interpolation_config
+    from clfluid.config.loader import to_dict
+
+    default = {"config": to_dict(InterpolationConfig())}
+    assert method_label(default).startswith("clfluid's default: tracked centre curves, the tube map")
+    paper = {"config": to_dict(load_interpolation_config(REPO / "experiments" / "interpolations" / "wind_smoke_paper.yaml"))}
+    assert method_label(paper) == "The paper's method: row-by-row centre lines, the rigid MLS map, D1 played at v2/v1 its speed"
+    mixed = {"config": {**default["config"], "centre_lines": {**default["config"]["centre_lines"], "auto": {"method": "rows"}}}}
+    assert method_label(mixed).startswith("Interpolation: row-by-row centre lines, the tube map")
