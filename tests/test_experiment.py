@@ -14,6 +14,7 @@ import pytest
 
 from clfluid.config.loader import ConfigError
 from clfluid.experiment.plan import load_plan
+from paper_figures.common import figure_words, method_label
 
 REPO = Path(__file__).resolve().parents[1]
 SIM = REPO / "experiments" / "simulations" / "wind_paper.yaml"
@@ -164,6 +165,9 @@ def test_run_skips_what_is_up_to_date_and_reruns_what_changed(tmp_path):
     check = json.loads((out / "fig1" / "overview.json").read_text())
     assert check["max_abs_difference_recomputed_vs_saved"] < 1e-4 * max(1.0, check["saved_frame_max_density"])
     assert json.loads((out / "fig2" / "deformation.json").read_text())["max_control_point_landing_error_cells"] < 1e-3
+    # the overview's title names the method the interpolation ran (here the paper's)
+    label = method_label(json.loads((out / "interp" / "run.json").read_text()))
+    assert label.startswith("The paper's method") and label in figure_words(out / "fig1" / "overview.png")
 
     before = _mtimes(out)
     again = clfluid("run", str(exp), "--out", str(out), "--no-progress", *TINY)
@@ -266,6 +270,36 @@ def test_ctrl_c_in_a_simulation_stage_resumes_to_the_uninterrupted_outputs(tmp_p
         assert len(a) == len(b) == 40
         for fa, fb in zip(a, b):
             np.testing.assert_array_equal(read_frame(fa).density, read_frame(fb).density)
+
+
+def test_inputs_of_different_grids_are_refused_when_the_plan_is_made(tmp_path):
+    exp = write(tmp_path, EXPERIMENT)
+    out = tmp_path / "o"
+    res = clfluid("run", str(exp), "--out", str(out), "--no-progress", *TINY,
+                  "--set", "windy.grid.resolution=[30, 30, 15]")
+    assert res.returncode == 2, detail(res)
+    assert "stages.interp.inputs" in res.stderr and "grids differ" in res.stderr, res.stderr
+    assert "'calm' simulates grid.resolution [24, 24, 12]" in res.stderr, res.stderr
+    assert "'windy' simulates grid.resolution [30, 30, 15]" in res.stderr, res.stderr
+    assert not out.exists() and "Traceback" not in res.stderr        # nothing ran
+    load_plan(exp, out=out, overrides=TINY[1::2])                     # one grid: accepted
+
+
+def test_list_shows_every_stage_with_its_folder_in_aligned_columns(tmp_path):
+    exp = REPO / "experiments" / "wind_smoke.yaml"     # holds render_interp_paper, the longest name
+    res = clfluid("run", str(exp), "--quick", "--out", str(tmp_path / "o"), "--list")
+    assert res.returncode == 0, detail(res)
+    assert not (tmp_path / "o").exists()                 # --list runs nothing
+    plan = load_plan(exp, out=tmp_path / "o", quick=True)
+    rows = {line.split()[0]: line for line in res.stdout.splitlines() if line[:1] != " "}
+    assert set(plan.stages) <= set(rows), res.stdout
+    for column in ("hash", "folder"):
+        starts = set()
+        for name, st in plan.stages.items():
+            value = st.hash if column == "hash" else str(st.folder)
+            assert value in rows[name], f"{name}: no {column} {value} in {rows[name]!r}"
+            starts.add(rows[name].index(value))
+        assert len(starts) == 1, f"the {column} column starts at {sorted(starts)}:\n{res.stdout}"
 
 
 def test_a_bad_render_frame_range_is_refused_with_the_stage_key():

@@ -16,10 +16,26 @@ import sys
 from pathlib import Path
 
 from clfluid.cl.runtime import DEVICE_ENV
+from clfluid.cli.command_line import command_line
 
 EPILOG = f"""\
 device selection: --device PLATFORM:DEVICE (e.g. 0:0) or a name substring (e.g. pocl);
 default: ${DEVICE_ENV} if set, else the PoCL CPU device. `clfluid devices` lists them.
+"""
+
+
+INTERPOLATE_HELP = """\
+Deform two simulation run folders onto an interpolated centre curve and blend them with
+ratio t. The default (centre_lines.auto.method: track, deformation.method: tube,
+deformation.space: view-plane, speed.mode: none) tracks each plume's centre curve from
+its source, deforms both inputs along the curves with the tube map (fold-free near them,
+mass kept), one map for every depth slice, and blends the frames of the same simulated
+time. The paper's method (centre_lines.auto.method: rows, deformation.method: mls with
+variant rigid; for the wind case speed.mode: paper, D1 played at v2/v1 its speed) is the
+configs experiments/interpolations/*_paper.yaml. Writes DIR/frames/density_NNNN.exr (same
+layout and output.format as simulate) and DIR/run.json (resolved config, t and fractional
+source indices per output frame, centre curves, speeds, timings); keys:
+docs/configuration.md.
 """
 
 
@@ -117,7 +133,7 @@ def _version() -> str:
 def _parser():
     parser = argparse.ArgumentParser(
         prog="clfluid",
-        description="OpenCL smoke simulation and slice-wise MLS interpolation of 3D fluid movies (Tani et al.).",
+        description="OpenCL smoke simulation and interpolation of 3D fluid movies (after Tani et al.).",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     parser.add_argument("--version", action="version", version=f"clfluid {_version()}")
@@ -133,12 +149,8 @@ def _parser():
     _add_run_args(s, "simulation", "time.steps=20")
     s.add_argument("--resume", action="store_true", help="continue an interrupted run from its last checkpoint")
 
-    i = sub.add_parser("interpolate", help="deform and blend two simulated sequences (the paper's method)",
-                       description="Deform two simulation run folders to a common, interpolated centre line "
-                                   "(slice-wise rigid MLS) and blend them with ratio t, speed-matched. Writes "
-                                   "DIR/frames/density_NNNN.exr (same layout and output.format as simulate) and DIR/run.json "
-                                   "(resolved config, t and fractional source indices per output frame, centre "
-                                   "lines, speeds, timings).",
+    i = sub.add_parser("interpolate", help="deform two simulated sequences onto an in-between centre curve and blend them",
+                       description=INTERPOLATE_HELP,
                        epilog="example: clfluid interpolate experiments/interpolations/wind_quick.yaml --out runs/wind_interp",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     _add_run_args(i, "interpolation", "t.value=0.25")
@@ -213,6 +225,7 @@ def _die(msg, code=2):
 def main(argv=None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
+    args.command_line = [str(a) for a in (sys.argv[1:] if argv is None else argv)]   # what messages repeat
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     if args.command is None:
@@ -287,12 +300,16 @@ def _dispatch(args) -> int:
 def _simulate(args) -> int:
     from clfluid.cl import get_runtime
     from clfluid.config.simulation import load_simulation_config
-    from clfluid.sim.runner import run_simulation
+    from clfluid.sim.runner import NextCommands, run_simulation
 
     cfg = load_simulation_config(args.config, args.overrides)   # refused configs write nothing
     rt = get_runtime(args.device)
+    argv = args.command_line
+    commands = NextCommands(resume=command_line(argv, drop=("--overwrite",), add=("--resume",)),
+                            restart=command_line(argv, drop=("--resume",), add=("--overwrite",)),
+                            start=command_line(argv, drop=("--resume", "--overwrite")))
     rec = run_simulation(cfg, args.out, rt, resume=args.resume, overwrite=args.overwrite,
-                         progress=not args.no_progress)
+                         progress=not args.no_progress, commands=commands)
     t = rec["timings"]
     st = t["stages_ms_per_step"]
     print(f"{rec['status']}: {rec['steps_done']} steps, {rec['frames']['count']} frames in {args.out}/{rec['frames'].get('pattern', 'frames').split('/')[0]}\n"
@@ -310,13 +327,18 @@ def _interpolate(args) -> int:
     from clfluid.config.interpolation import load_interpolation_config
     from clfluid.deform.runner import run_interpolation
     from clfluid.experiment.runner import warm_up_interpolation
+    from clfluid.sim.runner import COMPILING
 
     cfg = load_interpolation_config(args.config, args.overrides, members=_family_members(args))
     rt = get_runtime(args.device)
     if not args.no_progress:   # compile the kernels first, so that the timings below leave it out
-        print(f"interpolate {Path(args.out).name}: compiling OpenCL kernels (first run of a grid size only, "
-              "then cached) ...", end="", file=sys.stderr, flush=True)
-    warmup_s = warm_up_interpolation(cfg, rt, src=args.config)
+        print(f"interpolate {Path(args.out).name}: {COMPILING} ...", end="", file=sys.stderr, flush=True)
+    try:
+        warmup_s = warm_up_interpolation(cfg, rt, src=args.config)
+    except BaseException:
+        if not args.no_progress:   # the message starts a line of its own
+            print(file=sys.stderr, flush=True)
+        raise
     if not args.no_progress:
         print(f" {warmup_s:.1f} s", file=sys.stderr, flush=True)
     rec = run_interpolation(cfg, args.out, rt, src=args.config, overwrite=args.overwrite,

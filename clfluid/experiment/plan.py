@@ -57,6 +57,9 @@ class Plan:
     overrides: list[str]
     stages: dict[str, Stage]              # in dependency order
     families: dict[str, FamilySpec] = field(default_factory=dict)
+    #: what messages name to go on after an interruption: running the plan again resumes
+    #: it (the command line sets the ``clfluid run`` command that made the plan)
+    command: str = "run_experiment(plan, rt) again"
 
     def order(self, wanted: Optional[list[str]] = None) -> list[Stage]:
         """Stages to run: all, or ``wanted`` (stage or family names) and everything upstream
@@ -206,6 +209,7 @@ def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
         elif items:
             raise ConfigError("--set", name, f"a {spec.kind} stage has no config of its own; set its entry with {name}.stage.KEY=VALUE")
         kind.check_plan(path, name, spec, specs)
+        kind.check_inputs(path, st, stages)
         resolved = kind.hashed_config(st.config, inputs)
         st.resolved = {
             "kind": spec.kind,
