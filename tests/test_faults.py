@@ -108,7 +108,7 @@ def interp_yaml(path: Path, first, second) -> Path:
     return write(path, f"""\
         name: faults
         inputs: {{first: {first}, second: {second}}}
-        centre_lines: {{first: [[3, 1], [3, 6]], second: [[4, 1], [5, 6]], control_points: 4}}
+        centre_lines: {{first: [[3, 1], [3, 6]], second: [[4, 1], [5, 6]]}}
         t: {{kind: constant, value: 0.5}}
         speed: {{mode: none}}
         """)

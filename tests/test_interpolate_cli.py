@@ -45,7 +45,7 @@ def two_plumes(tmp_path_factory):
 
 def interp_config(root, **extra):
     lines = {"name": "test", "inputs": f"{{first: {root / 'calm'}, second: {root / 'windy'}}}",
-             "centre_lines": "{first: auto, second: auto, control_points: 16}",
+             "centre_lines": "{first: auto, second: auto}",
              "t": "{kind: constant, value: 0.5}", "speed": "{mode: none}", **extra}
     data = "".join(f"{key}: {value}\n" for key, value in lines.items())
     path = root / "interp.yaml"
@@ -119,7 +119,7 @@ def test_bad_inputs_are_refused_before_anything_is_written(two_plumes, tmp_path)
         (["--set", f"inputs.second={tmp_path / 'nowhere'}"], "not a run folder"),
         (["--set", "centre_lines.first=[[1, 1], [30, 5]]"], "leaves the view plane"),
         (["--set", "centre_lines.first=[[3, 3]]"], "at least 2 points"),
-        (["--set", "centre_lines.control_points=1"], "centre_lines.control_points"),
+        (["--set", "deformation.method=mls", "--set", "centre_lines.control_points=1"], "centre_lines.control_points"),
         (["--set", "t.value=1.5"], "t.value"),
     ]
     for args, message in cases:

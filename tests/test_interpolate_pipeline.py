@@ -45,7 +45,7 @@ METHODS = {"mls": "{method: rows, threshold: 0.02, per_frame: %s}", "tube": "{me
 def _config(tmp_path, a, b, per_frame=True, method="mls", **extra):
     auto = METHODS[method] % str(per_frame).lower()
     text = (f"name: pipe\ninputs: {{first: {a}, second: {b}}}\n"
-            f"centre_lines: {{first: auto, second: auto, control_points: 8, auto: {auto}}}\n"
+            f"centre_lines: {{first: auto, second: auto, {'control_points: 8, ' if method == 'mls' else ''}auto: {auto}}}\n"
             f"deformation: {extra.pop('deformation', f'{{method: {method}}}')}\n"
             f"t: {extra.pop('t', '{kind: ramp, start: 0.0, end: 1.0}')}\n"
             # by default fractional frames of the first input

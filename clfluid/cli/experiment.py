@@ -43,6 +43,10 @@ def add_parsers(sub, add_device):
                    help="re-run these stages (and what depends on them) even if up to date, e.g. after changing "
                         "clfluid's code; no names: every selected stage")
     r.add_argument("--list", action="store_true", help="print the stages, their order, hashes and state; run nothing")
+    r.add_argument("--print-config", action="store_true",
+                   help="print the resolved config of each stage named by --stages (default: every stage with a "
+                        "config), overrides applied, as YAML documents that `clfluid simulate`, `interpolate` "
+                        "or `render --config` take; run and write nothing")
     r.add_argument("--no-progress", action="store_true", help="no progress bars")
     dask = r.add_mutually_exclusive_group()
     dask.add_argument("--workers", type=int, default=None, metavar="N",
@@ -84,6 +88,9 @@ def run(args) -> int:
     from clfluid.experiment.runner import is_up_to_date, run_experiment
 
     plan = load_plan(args.experiment, out=args.out, quick=args.quick, overrides=args.overrides)
+    if args.print_config:
+        print(stage_configs_yaml(plan, args.stages), end="")
+        return 0
     if args.list:
         todo = {s.name for s in plan.order(args.stages)}
         for s in plan.stages.values():
@@ -107,6 +114,24 @@ def run(args) -> int:
                 if f.endswith((".png", ".md")):
                     print(f"  {f}")
     return 0
+
+
+def stage_configs_yaml(plan, wanted=None) -> str:
+    """The resolved configs of the stages ``wanted`` (names; a family: its members; None:
+    every stage with a config of its own), one YAML document each, headed by a comment
+    naming the stage."""
+    from clfluid.config.loader import ConfigError, config_yaml
+
+    plan.order(wanted)         # unknown names are refused here
+    names = [n for w in (wanted or [n for n, s in plan.stages.items() if s.config is not None])
+             for n in (plan.families[w].members if w in plan.families else [w])]
+    docs = []
+    for name in names:
+        stage = plan.stages[name]
+        if stage.config is None:
+            raise ConfigError("--stages", name, f"a {stage.kind} stage has no config of its own to print")
+        docs.append(f"# stage {name} ({stage.kind})\n{config_yaml(stage.config)}")
+    return "---\n".join(docs)
 
 
 def _experiment_record(target: str, args) -> tuple[Path, dict]:

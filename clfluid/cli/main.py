@@ -31,9 +31,12 @@ def _add_device(p):
 def _add_run_args(p, kind, example):
     """The arguments every run command shares."""
     p.add_argument("config", help=f"{kind} config (YAML); keys and units: docs/configuration.md")
-    p.add_argument("--out", required=True, help="output run folder (created)")
+    p.add_argument("--out", help="output run folder (created; required unless --print-config)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help=f"override a config value, dotted key, YAML value (repeatable), e.g. {example}")
+    p.add_argument("--print-config", action="store_true",
+                   help="print the resolved config (YAML: the keys the run reads, --set applied) and exit; "
+                        "runs and writes nothing")
     p.add_argument("--overwrite", action="store_true", help="replace the frames of an existing run folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_device(p)
@@ -137,7 +140,7 @@ def _parser():
                                    "lines, speeds, timings).",
                        epilog="example: clfluid interpolate experiments/interpolations/wind_quick.yaml --out runs/wind_interp",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    _add_run_args(i, "interpolation", "t.value=0.25")
+    _add_run_args(i, "interpolation", "'t={kind: constant, value: 0.25}'")
     i.add_argument("--family", metavar="OUT[:NAME]",
                    help="take the inputs from a family of simulations run by `clfluid run` (its output folder, "
                         "and the family's name when it has several): the members around --at, with linear "
@@ -251,6 +254,9 @@ def main(argv=None) -> int:
 
 
 def _dispatch(args) -> int:
+    if args.command in ("simulate", "interpolate") and args.out is None and not args.print_config:
+        from clfluid.errors import UsageError
+        raise UsageError(f"{args.command}: --out is required (the run folder to write), unless --print-config")
     if args.command == "simulate":
         return _simulate(args)
     if args.command == "interpolate":
@@ -286,6 +292,8 @@ def _simulate(args) -> int:
     from clfluid.sim.runner import run_simulation
 
     cfg = load_simulation_config(args.config, args.overrides)   # refused configs write nothing
+    if args.print_config:
+        return _print_config(cfg)
     rt = get_runtime(args.device)
     rec = run_simulation(cfg, args.out, rt, resume=args.resume, overwrite=args.overwrite,
                          progress=not args.no_progress)
@@ -308,6 +316,8 @@ def _interpolate(args) -> int:
     from clfluid.experiment.runner import warm_up_interpolation
 
     cfg = load_interpolation_config(args.config, args.overrides, members=_family_members(args))
+    if args.print_config:
+        return _print_config(cfg)
     rt = get_runtime(args.device)
     if not args.no_progress:   # compile the kernels first, so that the timings below leave it out
         print(f"interpolate {Path(args.out).name}: compiling OpenCL kernels (first run of a grid size only, "
@@ -333,6 +343,13 @@ def _interpolate(args) -> int:
           f"speed mode {rec['speed']['mode']}); wall {t['total_s']:.2f} s, frame loop {t['frame_loop_wall_s']:.2f} s "
           f"= compute {t['compute_s']:.2f} s ({t['compute_ms_per_frame']:.1f} ms/frame) + I/O wait "
           f"{t['io_wait_s']:.2f} s (kernel compilation before it: {warmup_s:.2f} s, not included)\n  {io}")
+    return 0
+
+
+def _print_config(cfg) -> int:
+    from clfluid.config.loader import config_yaml
+
+    print(config_yaml(cfg), end="")
     return 0
 
 

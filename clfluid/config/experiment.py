@@ -19,7 +19,8 @@ of a stage entry that depend on its kind (required inputs, which kinds they may 
 ``frames``, ``figure``) are the kind's :meth:`~clfluid.experiment.kinds.StageKind.check_entry`.
 
 Every stage writes into ``OUT/STAGE_NAME/``. Paths in ``config`` are relative to the
-experiment file's folder. ``set`` maps dotted keys of the stage's own config to values,
+experiment file's folder (``--set STAGE.stage.config=PATH``, given on the command line:
+to the working folder). ``set`` maps dotted keys of the stage's own config to values,
 exactly like ``--set`` on ``clfluid simulate``. ``quick`` holds the overrides that
 ``--quick`` applies, keyed ``TARGET.dotted.key`` where TARGET is a stage name or a stage
 kind (all stages of that kind), e.g. ``simulate.time.steps: 30``.
@@ -30,7 +31,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Optional
 
-from clfluid.config.loader import ConfigError, build_dataclass, option as _f
+from pathlib import Path
+
+from clfluid.config.loader import ConfigError, build_dataclass, option as _f, read_yaml, resolve_paths
 
 FIGURES = ("overview", "deformation", "strip", "compare", "validation", "density", "family_plane")
 
@@ -49,7 +52,7 @@ def input_kinds(kind: str, role: str) -> tuple:
 @dataclass(frozen=True)
 class StageConfig:
     kind: str = _f(None, "what the stage does: simulate, interpolate, render, figure, report, validate or a registered kind (clfluid.experiment.kinds)")
-    config: Optional[str] = _f(None, "path of the stage's own config YAML, relative to the experiment file (render: optional)")
+    config: Optional[str] = _f(None, "path of the stage's own config YAML, relative to the experiment file (render: optional)", path=True)
     set: Any = _f(None, "overrides of the stage's config: a mapping of dotted keys to values, as with --set")
     inputs: Any = _f(None, "the stages this one reads, by name: interpolate {first, second}; render {run}; validate {first, second, reference, interpolation (one or a list)}; figure/report: role -> stage name or list of names")
     frames: Optional[str] = _f(None, "render: which frames, 'a:b:step' like a Python slice (null: all)")
@@ -129,11 +132,19 @@ def build_experiment(data: dict, src) -> ExperimentConfig:
     return cfg
 
 
-def load_experiment_config(path) -> ExperimentConfig:
-    from clfluid.config.loader import read_yaml
+def read_experiment(path) -> dict:
+    """The raw mapping of experiment file ``path``, each stage's ``config`` path made
+    relative to the file's folder (absolute)."""
+    raw = read_yaml(path)
+    if isinstance(raw.get("stages"), dict):
+        raw["stages"] = {name: resolve_paths(StageConfig, entry, Path(path).parent)
+                         for name, entry in raw["stages"].items()}
+    return raw
 
-    return build_experiment(read_yaml(path), src=path)
+
+def load_experiment_config(path) -> ExperimentConfig:
+    return build_experiment(read_experiment(path), src=path)
 
 
 __all__ = ["ExperimentConfig", "StageConfig", "FIGURES", "input_kinds",
-           "build_experiment", "load_experiment_config"]
+           "build_experiment", "load_experiment_config", "read_experiment"]

@@ -9,15 +9,15 @@ centre at x = i + 0.5); frame indices count the inputs' saved frames.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any, ClassVar, Optional
 
-from clfluid.config.loader import load_config, option as _f
+from clfluid.config.loader import apply_overrides, build_dataclass, load_config, option as _f, read_config
 from clfluid.config.simulation import CODEC_DOC, FORMAT_DOC, check_frame_format
 
 
 @dataclass(frozen=True)
 class MemberConfig:
-    run: str = _f(None, "run folder of this input, as written by clfluid simulate")
+    run: str = _f(None, "run folder of this input, as written by clfluid simulate", path=True)
     weight: float = _f(None, "its weight in the blend (the weights of all members sum to 1)", min=0.0, max=1.0)
 
     def validate(self):
@@ -32,8 +32,8 @@ WEIGHT_SUM_TOLERANCE = 1e-6
 
 @dataclass(frozen=True)
 class InputsConfig:
-    first: Optional[str] = _f(None, "run folder of D1 (t = 0), as written by clfluid simulate")
-    second: Optional[str] = _f(None, "run folder of D2 (t = 1)")
+    first: Optional[str] = _f(None, "run folder of D1 (t = 0), as written by clfluid simulate", path=True)
+    second: Optional[str] = _f(None, "run folder of D2 (t = 1)", path=True)
     members: Optional[tuple[MemberConfig, ...]] = _f(None, "instead of first and second: two or more inputs with weights that sum to 1, e.g. the four members around a point of a 2D parameter family ([{run: DIR, weight: W}, ...]; the tube deformation only, t is not used, speed.mode none); `clfluid interpolate --family` fills it in")
 
     def validate(self):
@@ -68,6 +68,8 @@ class AutoLineConfig:
     half_width: float = _f(0.15, "track: how far across the curve a cross-section looks, as a fraction of the view plane's larger side", exclusive_min=0.0, max=1.0)
     min_radius: float = _f(0.125, "track: the tightest bend the curve may take, radius as a fraction of the view plane's larger side (a plume's rolled-up cap is not followed)", exclusive_min=0.0)
 
+    READS: ClassVar[dict] = {"method": {"track": ("start", "min_radius"), "rows": ("axis",)}}
+
 
 @dataclass(frozen=True)
 class CentreLinesConfig:
@@ -90,6 +92,9 @@ class DeformationConfig:
     falloff: tuple[float, float] = _f((3.0, 6.0), "tube: [inner, outer] distances from the curve, in plume widths (standard deviations across the curve): the tube rule holds within inner and gives way to a smooth translation by outer", exclusive_min=0.0)
     space: str = _f("view-plane", "view-plane: one 2D map applied to every depth slice (the paper's); volume: a 3D map on 3D centre curves (depth motion)", choices=("view-plane", "volume"))
 
+    READS: ClassVar[dict] = {"method": {"tube": ("width", "conserve_mass", "falloff", "space"),
+                                        "mls": ("variant", "alpha")}}
+
     def validate(self):
         if self.falloff[1] <= self.falloff[0]:
             raise ValueError(("falloff", f"expected inner < outer, got {list(self.falloff)}"))
@@ -104,6 +109,8 @@ class TScheduleConfig:
     start: float = _f(0.0, "t at the first output frame (kind ramp)", min=0.0, max=1.0)
     end: float = _f(1.0, "t at the last output frame (kind ramp)", min=0.0, max=1.0)
     keys: tuple[tuple[float, float], ...] = _f((), "(output frame, t) pairs (kind keys), frames increasing")
+
+    READS: ClassVar[dict] = {"kind": {"constant": ("value",), "ramp": ("start", "end"), "keys": ("keys",)}}
 
     def validate(self):
         if self.kind == "keys":
@@ -122,6 +129,8 @@ class SpeedConfig:
     mode: str = _f("none", "none: the frames of the same simulated time from both (frame k of each where they were saved at the same interval, else at the coarser input's interval; the best measured for inputs whose sources start together: docs/validation.md); paper: D1 played at v2/v1 times its speed (section 6.2), v from the probe; interpolated: both resampled to (1 - t) v1 + t v2", choices=("none", "paper", "interpolated"))
     v1: Optional[float] = _f(None, "D1's mean probe speed, m/s (null: read from its run.json)", exclusive_min=0.0)
     v2: Optional[float] = _f(None, "D2's mean probe speed, m/s (null: read from its run.json)", exclusive_min=0.0)
+
+    READS: ClassVar[dict] = {"mode": {"none": (), "paper": ("v1", "v2"), "interpolated": ("v1", "v2")}}
 
 
 @dataclass(frozen=True)
@@ -146,6 +155,13 @@ class InterpolationConfig:
     frames: Optional[int] = _f(None, "number of output frames (null: as many as the inputs supply)", min=1)
     output: OutputConfig = _f(OutputConfig(), "how the output frames are stored")
 
+    # the centre-line keys that only one deformation reads (half_width: the tube's
+    # cross-sections, of tracked and of hand-given curves alike)
+    READS: ClassVar[dict] = {"deformation.method": {
+        "tube": ("centre_lines.correspondence", "centre_lines.step", "centre_lines.stretch_leaving",
+                 "centre_lines.auto.half_width"),
+        "mls": ("centre_lines.control_points",)}}
+
     def validate(self):
         if self.inputs.members is None:
             return
@@ -169,9 +185,8 @@ def load_interpolation_config(path, overrides=(), *, members=None) -> Interpolat
     of whatever the file says (``clfluid interpolate --family``, the density study)."""
     if members is None:
         return load_config(InterpolationConfig, path, overrides)
-    from clfluid.config.loader import apply_overrides, read_yaml
-
-    return config_with_members(apply_overrides(read_yaml(path), overrides), members, src=path)
+    data = apply_overrides(read_config(InterpolationConfig, path), overrides, schema=InterpolationConfig)
+    return config_with_members(data, members, src=path)
 
 
 def config_with_members(data: dict, members, src="<dict>") -> InterpolationConfig:
@@ -182,6 +197,4 @@ def config_with_members(data: dict, members, src="<dict>") -> InterpolationConfi
 
 
 def interpolation_config_from_dict(data: dict, src="<dict>") -> InterpolationConfig:
-    from clfluid.config.loader import build_dataclass
-
     return build_dataclass(InterpolationConfig, data, src=src)

@@ -5,11 +5,23 @@ Every field of a config dataclass may carry ``metadata`` with
 * ``doc``: what it is, with units (shown in error messages and the schema docs);
 * ``min`` / ``max`` / ``exclusive_min``: numeric range;
 * ``choices``: allowed string values;
-* ``length``: exact length of a list/tuple field.
+* ``length``: exact length of a list/tuple field;
+* ``path``: the string is a file or folder path. Written in a config file, a relative
+  path is relative to that file's folder (:func:`read_config`); given on the command
+  line (``--set``), relative to the working folder.
+
+A config class whose keys depend on a kind or mode declares which keys each reads, in a
+class attribute ``READS = {SELECTOR: {VALUE: (KEY, ...)}}`` (dotted paths relative to
+the class; a key listed under no value is read whatever the selector says). A key that
+the chosen kind does not read is refused (:func:`check_reads`), in files and ``--set``
+alike, so that a value that would be ignored never is; ``--set SELECTOR=VALUE`` switches
+the kind, dropping the keys the file gave for the old one (:func:`apply_overrides`);
+:func:`read_dict` is the config with only the keys it reads.
 
 Unknown keys, wrong types and out-of-range values raise :class:`ConfigError`, whose
 message names the file, the dotted key, what was expected and what was found (a value is
-quoted as a short excerpt, never in full).
+quoted as a short excerpt, never in full); an unknown key comes with the closest known
+ones.
 
 YAML is read with bounded work (:func:`load_yaml_text`): files larger than
 :data:`MAX_CONFIG_BYTES` are refused unread, and so are documents whose aliases would
@@ -19,8 +31,12 @@ aliases, nesting deeper than :data:`MAX_DEPTH`, duplicate keys and non-text file
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import difflib
+import os
 import re
+import shlex
 import types
 import typing
 from pathlib import Path
@@ -195,18 +211,31 @@ def option(default, doc, **meta):
 
 def load_config(cls, path, overrides=()):
     """Read YAML ``path``, apply ``--set`` overrides, validate into dataclass ``cls``."""
-    return build_dataclass(cls, apply_overrides(read_yaml(path), overrides), src=path)
+    return build_dataclass(cls, apply_overrides(read_config(cls, path), overrides, schema=cls), src=path)
+
+
+def read_config(cls, path) -> dict:
+    """The mapping of config file ``path`` (schema ``cls``), its relative paths made
+    relative to the file's folder (absolute, so that they mean the same from anywhere)."""
+    return resolve_paths(cls, read_yaml(path), Path(path).parent)
+
+
+def did_you_mean(word, options) -> str:
+    """`` (did you mean 'x'?)`` for the options closest to ``word``, or ``""``."""
+    close = difflib.get_close_matches(str(word), [str(o) for o in options], n=3, cutoff=0.6)
+    return f" (did you mean {' or '.join(repr(c) for c in close)}?)" if close else ""
 
 
 def build_dataclass(cls, data: dict, src="<config>", prefix=""):
-    """Build dataclass ``cls`` from the mapping ``data``; refuse unknown keys."""
+    """Build dataclass ``cls`` from the mapping ``data``; refuse unknown keys and keys
+    that the chosen kind or mode does not read (``READS``, see the module docstring)."""
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     for k in data:
         if k not in fields:
             name = str(k) if len(str(k)) <= EXCERPT else excerpt(str(k))
             key = f"{prefix}.{name}" if prefix else name
-            raise ConfigError(src, key, f"unknown key (allowed here: {', '.join(sorted(fields))})")
+            raise ConfigError(src, key, f"unknown key{did_you_mean(k, fields)} (allowed here: {', '.join(sorted(fields))})")
     kwargs = {}
     for name, f in fields.items():
         key = f"{prefix}.{name}" if prefix else name
@@ -228,7 +257,239 @@ def build_dataclass(cls, data: dict, src="<config>", prefix=""):
                 sub, msg = exc.args[0]
                 raise ConfigError(src, f"{prefix}.{sub}" if prefix else sub, msg) from None
             raise ConfigError(src, prefix, msg) from None
+    check_reads(obj, data, src, prefix)      # after validate: its messages say more where both apply
     return obj
+
+
+# --- keys that depend on a kind or mode (READS) --------------------------------------
+
+def _reads(cls) -> dict:
+    return getattr(cls, "READS", None) or {}
+
+
+def _read_by(table: dict, value) -> tuple:
+    """The keys that selector value ``value`` reads (none for a value not in ``table``)."""
+    try:
+        return tuple(table.get(value, ()))
+    except TypeError:               # an unhashable value: refused by the schema anyway
+        return ()
+
+
+def _switched(table: dict) -> list:
+    """Every key some value of the selector reads, in declaration order."""
+    return list(dict.fromkeys(k for keys in table.values() for k in keys))
+
+
+def _raw_at(data, parts):
+    """(True, value) at ``parts`` of a raw mapping (list items by index), or (False, None)."""
+    node = data
+    for part in parts:
+        if isinstance(node, dict) and part in node:
+            node = node[part]
+        elif isinstance(node, list) and str(part).isdigit() and int(part) < len(node):
+            node = node[int(part)]
+        else:
+            return False, None
+    return True, node
+
+
+def _pop(data, dotted: str) -> None:
+    """Remove dotted key ``dotted`` from the raw mapping ``data`` where it is there."""
+    *parents, leaf = dotted.split(".")
+    found, parent = _raw_at(data, parents)
+    if found and isinstance(parent, dict):
+        parent.pop(leaf, None)
+
+
+def _attr_at(obj, dotted: str):
+    for part in dotted.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def _flow(value) -> str:
+    """``value`` as one line of YAML (``{kind: constant, value: 0.25}``), or ``VALUE``
+    where that would be long."""
+    text = yaml.safe_dump(value, default_flow_style=True, width=1 << 16).strip()
+    text = text.removesuffix("...").strip()
+    return text if len(text) <= EXCERPT else "VALUE"
+
+
+def _set_path(key: str) -> str:
+    """A schema key (``sources[0].radius``) as a ``--set`` key (``sources.0.radius``)."""
+    return re.sub(r"\[(\d+)\]", r".\1", key)
+
+
+def _unread(cls, prefix, selector, chosen, key, value, table) -> str:
+    """What to say about ``key``, which ``selector``'s value ``chosen`` does not read:
+    the kind, and the form that works (the section whole where it holds nothing but the
+    selector and its keys, else the selector set with the key)."""
+    join = (lambda k: f"{prefix}.{k}" if prefix else k)
+    readers = [v for v, keys in table.items() if key in keys]
+    own = {f.name for f in dataclasses.fields(cls)}
+    msg = f"{join(selector)}: {chosen} does not read {key}"
+    if prefix and "." not in selector and "." not in key and own <= {selector, *_switched(table)}:
+        read = _read_by(table, chosen)
+        section = _flow({selector: readers[0], key: value})
+        return (msg + (f" (it reads {', '.join(read)})" if read else "")
+                + f"; {key} is read by {selector} {' or '.join(map(str, readers))}: write {prefix}: {section} "
+                  f"(--set {shlex.quote(f'{_set_path(prefix)}={section}')})")
+    return (msg + f"; {key} is read by {join(selector)} {' or '.join(map(str, readers))}: "
+                  f"--set {_set_path(join(selector))}={_flow(readers[0])} "
+                  f"--set {shlex.quote(f'{_set_path(join(key))}={_flow(value)}')}")
+
+
+def check_reads(obj, data: dict, src, prefix="") -> None:
+    """Refuse a key of the raw mapping ``data`` that the kind or mode chosen in the built
+    config ``obj`` does not read (its class's ``READS``); the message names the key, the
+    kind and the form that works."""
+    cls = type(obj)
+    for selector, table in _reads(cls).items():
+        chosen = _attr_at(obj, selector)
+        read = _read_by(table, chosen)
+        for key in _switched(table):
+            found, value = _raw_at(data, key.split("."))
+            if found and key not in read:
+                raise ConfigError(src, f"{prefix}.{key}" if prefix else key,
+                                  _unread(cls, prefix, selector, chosen, key, value, table))
+
+
+def read_dict(obj):
+    """A config as plain data with only the keys its kinds and modes read and its paths
+    absolute: what a run uses, as YAML that loads back to ``obj`` from any folder
+    (``--print-config``)."""
+    if isinstance(obj, (list, tuple)):
+        return [read_dict(v) for v in obj]
+    if not dataclasses.is_dataclass(obj):
+        return obj
+    out = {}
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if f.metadata.get("path") and isinstance(value, str):
+            value = os.path.realpath(value)
+        out[f.name] = read_dict(value)
+    for selector, table in _reads(type(obj)).items():
+        read = _read_by(table, _attr_at(obj, selector))
+        for key in _switched(table):
+            if key not in read:
+                _pop(out, key)
+    return out
+
+
+def config_yaml(obj) -> str:
+    """:func:`read_dict` of config ``obj`` as a YAML document, keys in schema order."""
+    return yaml.safe_dump(read_dict(obj), sort_keys=False, default_flow_style=None, width=100)
+
+
+def _classes_along(cls, parts) -> list:
+    """``(depth, config class)`` of every section that dotted key ``parts`` (list
+    indices included) passes through, from ``cls`` (depth 0) down."""
+    out, tp, i = [(0, cls)], cls, 0
+    while i < len(parts) and dataclasses.is_dataclass(tp):
+        hints = typing.get_type_hints(tp)
+        if parts[i] not in hints:
+            break
+        tp = _is_optional(hints[parts[i]])[1]
+        i += 1
+        if typing.get_origin(tp) in (tuple, list) and i < len(parts) and str(parts[i]).isdigit():
+            args = typing.get_args(tp)
+            tp = _is_optional(args[0] if args else typing.Any)[1]
+            i += 1
+        if dataclasses.is_dataclass(tp) and i < len(parts):
+            out.append((i, tp))
+    return out
+
+
+def _switches(cls, parts) -> list:
+    """The selectors (``(depth, class, selector, table)``) whose value an override of
+    ``parts`` may change: the selector itself or a mapping holding it."""
+    out = []
+    for depth, node_cls in _classes_along(cls, parts):
+        for selector, table in _reads(node_cls).items():
+            full = list(parts[:depth]) + selector.split(".")
+            if full[:len(parts)] == list(parts):
+                out.append((depth, node_cls, selector, table))
+    return out
+
+
+def _chosen(data, parts, depth, node_cls, selector):
+    """The selector's value in raw ``data`` (its default where the data leaves it out)."""
+    found, node = _raw_at(data, parts[:depth])
+    found, value = _raw_at(node, selector.split(".")) if found else (False, None)
+    return value if found else _attr_at(node_cls(), selector)
+
+
+def apply_overrides(data: dict, overrides, src="--set", schema=None) -> dict:
+    """Apply ``--set`` overrides to the raw mapping (before validation).
+
+    With the config class ``schema``, an override that changes a kind or mode (a
+    selector of a ``READS``) drops the keys of that section which the new kind does not
+    read, unless these overrides give them: ``--set t.kind=constant --set t.value=0.5``
+    on a file whose t is a ramp means t: {kind: constant, value: 0.5}."""
+    data = copy.deepcopy(data)
+    given = []
+    for text in overrides or ():
+        path, value = parse_override(text, src)
+        switches = _switches(schema, path) if schema is not None else []
+        before = [_chosen(data, path, *s[:3]) for s in switches]
+        node = data
+        for i, part in enumerate(path[:-1]):
+            if isinstance(node, list):
+                node = node[_list_index(node, part, path[: i + 1], src)]
+                continue
+            nxt = node.get(part)
+            if nxt is None:
+                nxt = {}
+                node[part] = nxt
+            if not isinstance(nxt, (dict, list)):
+                raise ConfigError(src, ".".join(path[: i + 1]), f"is not a mapping, cannot set {'.'.join(path)}")
+            node = nxt
+        if isinstance(node, list):
+            node[_list_index(node, path[-1], path, src)] = value
+        else:
+            node[path[-1]] = value
+        given.append(path)
+        for (depth, node_cls, selector, table), old in zip(switches, before):
+            new = _chosen(data, path, depth, node_cls, selector)
+            if new != old:
+                _drop_unread(data, path[:depth], table, new, given)
+    return data
+
+
+def _drop_unread(data, at, table, chosen, given):
+    """Remove the keys under ``at`` that ``chosen`` does not read and no override gave."""
+    found, node = _raw_at(data, at)
+    if not found:
+        return
+    read = _read_by(table, chosen)
+    for key in _switched(table):
+        full = list(at) + key.split(".")
+        if key in read or any(full[:len(g)] == g or g[:len(full)] == full for g in given):
+            continue
+        _pop(node, key)
+
+
+def resolve_paths(cls, data, base):
+    """A copy of raw ``data`` (schema ``cls``) whose relative ``path`` fields are joined
+    to folder ``base`` and made absolute."""
+    if not (dataclasses.is_dataclass(cls) and isinstance(data, dict)):
+        return data
+    hints = typing.get_type_hints(cls)
+    out = dict(data)
+    for f in dataclasses.fields(cls):
+        if f.name not in data:
+            continue
+        value = data[f.name]
+        tp = _is_optional(hints[f.name])[1]
+        if f.metadata.get("path") and isinstance(value, str):
+            out[f.name] = value if os.path.isabs(value) else os.path.realpath(os.path.join(base, value))
+        elif typing.get_origin(tp) in (tuple, list) and isinstance(value, list):
+            args = typing.get_args(tp)
+            elem = _is_optional(args[0])[1] if args else None
+            out[f.name] = [resolve_paths(elem, v, base) for v in value]
+        else:
+            out[f.name] = resolve_paths(tp, value, base)
+    return out
 
 
 def to_dict(obj):
@@ -269,32 +530,6 @@ def parse_override(text: str, src="--set"):
         raise ConfigError(src, None, f"expected KEY=VALUE with a dotted key, got {excerpt(text)}")
     value = load_yaml_text(raw, src, key=key, what=f"value {excerpt(raw)}")
     return key.split("."), value
-
-
-def apply_overrides(data: dict, overrides, src="--set") -> dict:
-    """Apply ``--set`` overrides to the raw mapping (before validation)."""
-    import copy
-
-    data = copy.deepcopy(data)
-    for text in overrides or ():
-        path, value = parse_override(text, src)
-        node = data
-        for i, part in enumerate(path[:-1]):
-            if isinstance(node, list):
-                node = node[_list_index(node, part, path[: i + 1], src)]
-                continue
-            nxt = node.get(part)
-            if nxt is None:
-                nxt = {}
-                node[part] = nxt
-            if not isinstance(nxt, (dict, list)):
-                raise ConfigError(src, ".".join(path[: i + 1]), f"is not a mapping, cannot set {'.'.join(path)}")
-            node = nxt
-        if isinstance(node, list):
-            node[_list_index(node, path[-1], path, src)] = value
-        else:
-            node[path[-1]] = value
-    return data
 
 
 def _list_index(node: list, part: str, path, src) -> int:

@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
-from clfluid.config.loader import build_dataclass, load_config, to_dict
+from clfluid.config.loader import apply_overrides, build_dataclass, load_config, to_dict
 from clfluid.config.loader import option as _f
 
 RGB = tuple[float, float, float]
@@ -31,6 +32,8 @@ class CameraConfig:
     elevation: float = _f(0.0, "rotation of the camera above the horizontal plane, degrees (positive looks down on the volume)", min=-89.0, max=89.0)
     zoom: float = _f(1.0, "magnification: 1 fits the volume's projected bounding box into the image, 2 shows half of it", exclusive_min=0.0)
     fov: float = _f(30.0, "vertical field of view of the perspective camera at zoom 1, degrees", exclusive_min=0.0, max=170.0)
+
+    READS: ClassVar[dict] = {"projection": {"orthographic": (), "perspective": ("fov",)}}
 
 
 @dataclass(frozen=True)
@@ -109,9 +112,7 @@ class RenderConfig:
 def load_render_config(path=None, overrides=()) -> RenderConfig:
     """Read (``path``; ``None``: the defaults), override (``--set a.b=value``) and validate."""
     if path is None:
-        from clfluid.config.loader import apply_overrides
-
-        return build_dataclass(RenderConfig, apply_overrides({}, overrides), src="--set")
+        return build_dataclass(RenderConfig, apply_overrides({}, overrides, schema=RenderConfig), src="--set")
     return load_config(RenderConfig, path, overrides)
 
 

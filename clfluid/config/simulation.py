@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional
+from typing import ClassVar, Optional
 
 from clfluid.config.loader import build_dataclass, load_config, option as _f, to_dict
 
@@ -68,6 +68,8 @@ class ScheduleConfig:
     t0: float = _f(0.0, "ramp start time, seconds", min=0.0)
     t1: Optional[float] = _f(None, "ramp end time, seconds (null: the end of the run)", min=0.0)
 
+    READS: ClassVar[dict] = {"kind": {"constant": ("value",), "ramp": ("start", "end", "t0", "t1")}}
+
     def at(self, time: float, end_time: float) -> float:
         """Strength at ``time`` (seconds); ``end_time`` stands in for a null ``t1``."""
         if self.kind == "constant":
@@ -90,7 +92,9 @@ class WindConfig:
     mode: str = _f("force", "force: horizontal acceleration (m/s^2) on the flow; inflow: the x = 0 face (must be a wall) blows in at the scheduled speed (m/s)", choices=("force", "inflow"))
     strength: ScheduleConfig = _f(ScheduleConfig(), "wind strength over time: m/s^2 (force) or m/s (inflow), +x blows from the left")
     y_range: Optional[tuple[float, float]] = _f(None, "force mode: only cells whose centre height (metres) lies in [lo, hi] (null: everywhere)")
-    direction: tuple[float, float] = _f((1.0, 0.0), "force mode: horizontal direction (dx, dz) the wind blows towards, normalised (+z: away from the camera at z = 0, -z: towards it); inflow mode needs the default [1, 0]")
+    direction: tuple[float, float] = _f((1.0, 0.0), "force mode: horizontal direction (dx, dz) the wind blows towards, normalised (+z: away from the camera at z = 0, -z: towards it); inflow blows along +x, through the x = 0 face")
+
+    READS: ClassVar[dict] = {"mode": {"force": ("y_range", "direction"), "inflow": ()}}
 
     def validate(self):
         dx, dz = self.direction
@@ -112,6 +116,8 @@ class SourceConfig:
     moving_velocity: Vec3 = _f((0.0, 0.0, 0.0), "velocity of the source itself, m/s: centre(t) = centre + moving_velocity*t")
     start: float = _f(0.0, "emission starts at this time, seconds", min=0.0)
     stop: Optional[float] = _f(None, "emission stops at this time, seconds (null: never)", min=0.0)
+
+    READS: ClassVar[dict] = {"shape": {"sphere": ("radius",), "box": ("half_size",)}}
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Optional
 
-from clfluid.config.experiment import ExperimentConfig, StageConfig, build_experiment
-from clfluid.config.loader import ConfigError, apply_overrides, parse_override, read_yaml, to_dict
+from clfluid.config.experiment import ExperimentConfig, StageConfig, build_experiment, read_experiment
+from clfluid.config.loader import (ConfigError, apply_overrides, did_you_mean, parse_override, read_config, read_yaml,
+                                   to_dict)
 from clfluid.experiment.family import FamilySpec, check_family_keys, expand_families
 from clfluid.experiment.kinds import KINDS, StageKind
 from clfluid.io.run_folder import config_hash
@@ -111,6 +112,17 @@ def _dotted_items(mapping: dict) -> list[str]:
     return [f"{k}={json.dumps(v)}" for k, v in (mapping or {}).items()]
 
 
+def _check_not_filled(kind: StageKind, name: str, spec: StageConfig, items, src) -> None:
+    """Refuse an override of a key the plan fills in for ``kind`` (it would be ignored)."""
+    for where, prefix, texts in ((src, f"stages.{name}.set", _dotted_items(spec.set)), ("--set", name, items)):
+        for text in texts:
+            key = text.split("=", 1)[0].strip()
+            if key.split(".")[0] in kind.filled_keys:
+                raise ConfigError(where, f"{prefix}.{key}",
+                                  f"{_article(kind.name)} {kind.name} stage takes its {key.split('.')[0]} from the "
+                                  "stages its entry names (inputs: ...); a value set here would be ignored")
+
+
 def _article(word: str) -> str:
     return "an" if word[0] in "aeiou" else "a"
 
@@ -145,9 +157,8 @@ def _toposort(src, stages: dict[str, StageConfig]) -> list[str]:
 def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
     """Read and check the experiment at ``path``; nothing is run or written."""
     path = Path(path)
-    raw = read_yaml(path)
+    raw = read_experiment(path)
     cfg = build_experiment(raw, src=path)
-    base = path.parent
     out = Path(out) if out is not None else Path("runs") / (cfg.name + ("-quick" if quick else ""))
 
     entries, raw_entries, families = expand_families(cfg.stages, raw["stages"], path)
@@ -158,7 +169,8 @@ def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
     for src_name, items in ((f"{path}: quick", _quick_items(cfg) if quick else []), ("--set", list(overrides))):
         for target, rest in _split_overrides(items, src_name, entries).items():
             if target not in targets and target not in KINDS:
-                raise ConfigError(src_name, target, f"is neither a stage or family ({', '.join(targets)}) nor a stage kind ({', '.join(KINDS)})")
+                raise ConfigError(src_name, target, f"is neither a stage or family{did_you_mean(target, [*targets, *KINDS])} "
+                                                    f"({', '.join(targets)}) nor a stage kind ({', '.join(KINDS)})")
             by_target.setdefault(target, []).extend(rest)
 
     # stage-level overrides (TARGET.stage.key=value) rebuild the stage entry itself
@@ -188,20 +200,23 @@ def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
         if kind.has_config:
             data = {}
             cfg_src = f"{path}: stage '{name}'"
+            schema = kind.config_schema()
             if spec.config is not None:
-                cfg_path = base / spec.config
+                cfg_path = Path(spec.config)      # the file's own entry: relative to it (read_experiment)
                 if not cfg_path.is_file():
                     raise ConfigError(path, f"stages.{name}.config", f"file not found: {cfg_path}")
-                data = read_yaml(cfg_path)
+                data = read_config(schema, cfg_path) if schema is not None else read_yaml(cfg_path)
                 cfg_src = f"{path}: stage '{name}' ({cfg_path})"
+            _check_not_filled(kind, name, spec, items, path)
             fam = families.get(family_of.get(name))
             if fam is not None and name == next(iter(fam.members)):   # the keys it varies, once per family
                 common = {k: v for k, v in (spec.set or {}).items() if k not in fam.keys}
-                common = apply_overrides(apply_overrides(data, _dotted_items(common), src=f"{path}: stages.{fam.name}.set"),
-                                         items, src=f"{cfg_src} overrides")
+                common = apply_overrides(apply_overrides(data, _dotted_items(common), src=f"{path}: stages.{fam.name}.set",
+                                                         schema=schema),
+                                         items, src=f"{cfg_src} overrides", schema=schema)
                 check_family_keys(path, fam, to_dict(kind.load_config(kind.config_data(common, inputs, out, spec), cfg_src)))
-            data = apply_overrides(data, _dotted_items(spec.set), src=f"{path}: stages.{name}.set")
-            data = apply_overrides(data, items, src=f"{cfg_src} overrides")
+            data = apply_overrides(data, _dotted_items(spec.set), src=f"{path}: stages.{name}.set", schema=schema)
+            data = apply_overrides(data, items, src=f"{cfg_src} overrides", schema=schema)
             st.config = kind.load_config(kind.config_data(data, inputs, out, spec), cfg_src)
         elif items:
             raise ConfigError("--set", name, f"a {spec.kind} stage has no config of its own; set its entry with {name}.stage.KEY=VALUE")

@@ -1,13 +1,13 @@
 # Interpolation between a calm and a windy quick plume (the paper's Fig. 3b, small).
-# Make the inputs first (paths are relative to where clfluid runs):
+# Make the inputs first, from the repository root:
 #   clfluid simulate experiments/simulations/wind_quick.yaml --out runs/calm  --set 'wind.strength={kind: constant, value: 0.0}'
 #   clfluid simulate experiments/simulations/wind_quick.yaml --out runs/windy --set 'wind.strength={kind: constant, value: 0.6}'
 # then: clfluid interpolate experiments/interpolations/wind_quick.yaml --out runs/wind_interp
 # Lengths are in cells of the view plane (x right, y up); see clfluid/config/interpolation.py.
 name: wind_quick_interp
-inputs:
-  first: runs/calm              # D1, t = 0
-  second: runs/windy            # D2, t = 1
+inputs:                         # paths in a file are relative to the file's folder: runs/ of the root
+  first: ../../runs/calm        # D1, t = 0
+  second: ../../runs/windy      # D2, t = 1
 centre_lines:
   first: auto                   # a curve tracked from the source in each frame's depth-integrated density
   second: auto

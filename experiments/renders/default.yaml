@@ -1,5 +1,6 @@
 # Render settings for `clfluid render RUN_DIR --out DIR --config experiments/renders/default.yaml`.
-# These are the built-in defaults, written out; see clfluid/config/render.py for every key.
+# These are the built-in defaults, written out; see clfluid/config/render.py for every key
+# (a key that the chosen projection does not read is refused, so fov is left commented).
 # Axes: x right, y up, z depth (the default camera looks along +z). Colours linear RGB.
 name: default
 image: {width: 512, height: 512}          # pixels
@@ -8,7 +9,7 @@ camera:
   yaw: 0.0                                # degrees about the up axis; 90 looks along +x
   elevation: 0.0                          # degrees above the horizontal plane
   zoom: 1.0                               # 1 fits the volume into the image
-  fov: 30.0                               # degrees, vertical (perspective only)
+  # fov: 30.0                             # degrees, vertical: with projection: perspective only
 smoke:
   extinction: 30.0                        # 1/m per unit density: optical depth = extinction * density * metres
   albedo: 0.9                             # scattering / extinction

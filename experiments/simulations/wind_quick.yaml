@@ -18,7 +18,6 @@ fluid:
 wind:
   mode: inflow
   strength: {kind: ramp, start: 0.0, end: 0.6, t0: 0.0}   # m/s blowing in at x = 0, ramp to the end of the run
-  y_range: null
 sources:
   - shape: sphere
     centre: [0.30, 0.10, 0.24]  # m

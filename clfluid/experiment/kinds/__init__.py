@@ -45,6 +45,9 @@ class StageKind:
     lists_files = False
     #: the commands (``figures``, ``report``) that redraw it from saved outputs
     redrawn_by: tuple = ()
+    #: top-level keys of the kind's config that :meth:`config_data` fills in from the
+    #: plan (``set`` and ``--set`` may not give them: they would be ignored)
+    filled_keys: tuple = ()
 
     def allowed_input_kinds(self, role: str) -> tuple:
         """The stage kinds that input ``role`` may name."""
@@ -69,6 +72,11 @@ class StageKind:
             if getattr(spec, field, None) is not None and field not in self.fields:
                 takers = [k.name for k in KINDS.values() if field in k.fields]
                 raise ValueError((field, f"only {' or '.join(takers)} stages take {field} (this is a {self.name} stage)"))
+
+    def config_schema(self):
+        """The config dataclass of the kind's ``config`` file (its paths and kind switches,
+        :mod:`clfluid.config.loader`), or None."""
+        return None
 
     def load_config(self, data: dict, src):
         """The kind's validated config object from the merged mapping ``data``."""

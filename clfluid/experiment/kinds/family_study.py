@@ -33,6 +33,7 @@ class FamilyStudy(StageKind):
     description = "every member of a 1D family interpolated from neighbours at a few spacings"
     needs_config = True
     has_config = True
+    filled_keys = ("inputs",)
     required_inputs = ("family",)
     input_kinds = ("simulate",)
     warms_up = False
@@ -46,6 +47,11 @@ class FamilyStudy(StageKind):
         except ValueError as exc:
             key, msg = exc.args[0]
             raise ValueError((f"options.{key}", msg)) from None
+
+    def config_schema(self):
+        from clfluid.config.interpolation import InterpolationConfig
+
+        return InterpolationConfig
 
     def load_config(self, data, src):
         from clfluid.config.interpolation import config_with_members

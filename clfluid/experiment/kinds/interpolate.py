@@ -19,6 +19,7 @@ class Interpolate(StageKind):
     description = "the deformation and blend of two simulations (or of several, with weights)"
     needs_config = True
     has_config = True
+    filled_keys = ("inputs",)
     single_inputs = PAIR
     input_kinds = ("simulate",)
     warms_up = True
@@ -46,6 +47,11 @@ class Interpolate(StageKind):
                                                     "(or members, with options.weights)"))
         if spec.options:
             raise ValueError(("options", "only an interpolate stage of members takes options (weights)"))
+
+    def config_schema(self):
+        from clfluid.config.interpolation import InterpolationConfig
+
+        return InterpolationConfig
 
     def load_config(self, data, src):
         from clfluid.config.interpolation import interpolation_config_from_dict

@@ -16,6 +16,11 @@ class Render(StageKind):
     input_kinds = ("simulate", "interpolate")
     fields = ("frames",)
 
+    def config_schema(self):
+        from clfluid.config.render import RenderConfig
+
+        return RenderConfig
+
     def load_config(self, data, src):
         from clfluid.config.render import render_config_from_dict
 

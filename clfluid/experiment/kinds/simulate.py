@@ -13,6 +13,11 @@ class Simulate(StageKind):
     resumable = True
     forms_families = True
 
+    def config_schema(self):
+        from clfluid.config.simulation import SimulationConfig
+
+        return SimulationConfig
+
     def load_config(self, data, src):
         from clfluid.config.simulation import simulation_config_from_dict
 
