@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shlex
 import shutil
 import signal
 import subprocess
@@ -613,6 +614,84 @@ def test_overwrite_of_a_folder_whose_record_is_damaged_says_so(capsys, tmp_path,
     code, err = cli(capsys, "simulate", sim_yaml, "--out", out, "--overwrite", "--no-progress")
     assert code == 2 and "run.json is damaged" in err, err
     assert snapshot(out) == before
+
+
+# --- overrides that would be ignored: a key the chosen kind or mode does not read ---------
+
+EXP = REPO / "experiments"
+INTERP_DEFAULT = EXP / "interpolations" / "wind_smoke.yaml"       # tube, tracked curves, t ramp, speed none
+INTERP_PAPER = EXP / "interpolations" / "wind_smoke_paper.yaml"   # mls, rows
+# a tiny wind_quick.yaml: inflow, the wind strength a ramp
+SIM_RAMP = SIM + "wind: {mode: inflow, strength: {kind: ramp, start: 0.0, end: 1.0}}\n"
+# command, its arguments before the override (SIM: SIM_RAMP's file; RUNS: the runs fixture), the
+# override, the key and the kind the message names; before these were refused, each ran and exited 0
+IGNORED = {
+    "interpolate_help_example": ("interpolate", [INTERP_DEFAULT, "RUNS"], "t.value=0.25", "t.value", "t.kind: ramp"),
+    "ramp_end_of_a_constant_t": ("interpolate", [INTERP_DEFAULT, "RUNS"], "t={kind: constant, value: 0.5, end: 1}",
+                                 "t.end", "t.kind: constant"),
+    "wind_value_of_a_ramp": ("simulate", ["SIM"], "wind.strength.value=0.3", "wind.strength.value",
+                             "wind.strength.kind: ramp"),
+    "y_range_of_inflow": ("simulate", ["SIM"], "wind.y_range=[0, 0.3]", "wind.y_range", "wind.mode: inflow"),
+    "box_size_of_a_sphere": ("simulate", ["SIM"], "sources.0.half_size=[0.1, 0.1, 0.1]",
+                             "sources[0].half_size", "sources[0].shape: sphere"),
+    "speeds_of_mode_none": ("interpolate", [INTERP_DEFAULT, "RUNS"], "speed.v1=2.0", "speed.v1", "speed.mode: none"),
+    "mls_points_of_the_tube": ("interpolate", [INTERP_DEFAULT, "RUNS"], "centre_lines.control_points=64",
+                               "centre_lines.control_points", "deformation.method: tube"),
+    "tube_falloff_of_mls": ("interpolate", [INTERP_PAPER, "RUNS"], "deformation.falloff=[2, 5]",
+                            "deformation.falloff", "deformation.method: mls"),
+    "rows_axis_of_tracking": ("interpolate", [INTERP_DEFAULT, "RUNS"], "centre_lines.auto.axis=x",
+                              "centre_lines.auto.axis", "centre_lines.auto.method: track"),
+    "fov_of_orthographic": ("render", ["RUNS/calm"], "camera.fov=40", "camera.fov", "camera.projection: orthographic"),
+    # --list: the plan is checked as for a run, and nothing runs
+    "a_kind_target_reaching_a_ramp_stage": ("run", [EXP / "wind_smoke.yaml", "--list"],
+                                            "simulate.wind.strength.value=0.3", "wind.strength.value",
+                                            "stage 'gradual'"),
+    "inputs_of_an_interpolate_stage": ("run", [EXP / "wind_smoke.yaml", "--list"], "interp.inputs.first=elsewhere",
+                                       "interp.inputs.first", "takes its inputs from the stages"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(IGNORED))
+def test_an_override_the_chosen_kind_would_ignore_exits_2_and_writes_nothing(capsys, tmp_path, runs, case):
+    command, args, override, key, kind = IGNORED[case]
+    sim = write(tmp_path / "sim.yaml", SIM_RAMP)
+    words = {"SIM": [sim], "RUNS": ["--set", f"inputs.first={runs / 'calm'}", "--set", f"inputs.second={runs / 'windy'}"],
+             "RUNS/calm": [runs / "calm"]}
+    args = [w for a in args for w in words.get(a, [a])]
+    before = snapshot(tmp_path, runs)
+    code, err = cli(capsys, command, *args, "--out", tmp_path / "out", "--set", override, "--no-progress")
+    assert code == 2 and f"key '{key}'" in err and kind in err and "Traceback" not in err, err
+    assert snapshot(tmp_path, runs) == before
+
+
+def test_the_form_the_message_shows_is_taken(capsys, tmp_path):
+    sim = write(tmp_path / "sim.yaml", SIM_RAMP)
+    code, err = cli(capsys, "simulate", sim, "--out", tmp_path / "out", "--set", "wind.strength.value=0.3",
+                    "--no-progress")
+    assert code == 2, err
+    shown = shlex.split(err.split("(--set ", 1)[1].strip().rstrip(")"))
+    code, err = cli(capsys, "simulate", sim, "--out", tmp_path / "out", "--set", shown[0], "--no-progress")
+    assert code == 0, err
+    rec = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert rec["config"]["wind"]["strength"]["kind"] == "constant" and rec["config"]["wind"]["strength"]["value"] == 0.3
+
+
+def test_an_interpolation_finds_the_inputs_its_file_names_from_another_folder(capsys, tmp_path, runs, monkeypatch):
+    for name in ("calm", "windy"):
+        copy_run(runs, name, tmp_path / "inputs" / name)
+    cfg = interp_yaml(tmp_path / "configs" / "wind" / "interp.yaml", "../../inputs/calm", "../../inputs/windy")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    code, err = cli(capsys, "interpolate", os.path.relpath(cfg), "--out", "out", "--no-progress")
+    assert code == 0, err
+    rec = json.loads((elsewhere / "out" / "run.json").read_text())
+    assert rec["inputs"]["first"]["dir"] == str((tmp_path / "inputs" / "calm").resolve())
+    # on the command line a path is relative to the working folder
+    shutil.move(tmp_path / "inputs" / "windy", elsewhere / "windy")
+    code, err = cli(capsys, "interpolate", cfg, "--out", "out2", "--no-progress", "--set", "inputs.second=windy")
+    assert code == 0, err
+    assert json.loads((elsewhere / "out2" / "run.json").read_text())["inputs"]["second"]["dir"] == "windy"
 
 
 # --- resume --------------------------------------------------------------------------------
