@@ -319,3 +319,17 @@ def test_paths_in_a_file_are_relative_to_it_and_on_the_command_line_to_the_worki
     (elsewhere / "mine.yaml").write_text("time: {steps: 9}\n")
     plan = load_plan("../project/exp.yaml", overrides=["calm.stage.config=mine.yaml"])
     assert plan.stages["calm"].config.time.steps == 9
+
+
+@pytest.mark.parametrize("command, config", [("simulate", "simulations/wind_quick.yaml"),
+                                             ("interpolate", "interpolations/wind_smoke.yaml")])
+def test_the_set_example_of_help_works_on_a_shipped_config(capsys, monkeypatch, command, config):
+    monkeypatch.setenv("COLUMNS", "1000")
+    with pytest.raises(SystemExit):
+        main([command, "--help"])
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.lstrip().startswith("--set"))
+    example = shlex.split(line.split("e.g. ", 1)[1])
+    assert len(example) == 1, line
+    out = _print_config(capsys, command, REPO / "experiments" / config, "--print-config", "--set", example[0])
+    key, value = example[0].split("=", 1)
+    assert value_at(yaml.safe_load(out), key) == yaml.safe_load(value)

@@ -664,6 +664,21 @@ def test_an_override_the_chosen_kind_would_ignore_exits_2_and_writes_nothing(cap
     assert snapshot(tmp_path, runs) == before
 
 
+def test_a_family_over_a_key_its_kind_does_not_read_is_refused(capsys, tmp_path):
+    """A family over the wind's value of a config whose wind is a ramp would be one
+    simulation run five times."""
+    exp = write(tmp_path / "exp.yaml", f"""\
+        stages:
+          wind:
+            kind: simulate
+            config: {EXP / "simulations" / "wind_quick.yaml"}
+            family: {{over: {{wind.strength.value: [0, 0.3]}}}}
+        """)
+    code, err = cli(capsys, "run", exp, "--list", "--out", tmp_path / "out")
+    assert code == 2 and "key 'stages.wind.family.over.wind.strength.value'" in err, err
+    assert "a constant wind strength" in err and not (tmp_path / "out").exists()
+
+
 def test_the_form_the_message_shows_is_taken(capsys, tmp_path):
     sim = write(tmp_path / "sim.yaml", SIM_RAMP)
     code, err = cli(capsys, "simulate", sim, "--out", tmp_path / "out", "--set", "wind.strength.value=0.3",

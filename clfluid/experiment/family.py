@@ -169,7 +169,8 @@ def expand_families(stages: dict, raw_stages: dict, src):
 
 
 def check_family_keys(src, fam: FamilySpec, base: dict) -> None:
-    """Each varied key exists in the stage's resolved config (``base``, with defaults) and holds a number."""
+    """Each varied key exists in the stage's resolved config (``base``, with defaults, only
+    the keys its kinds read: :func:`clfluid.config.loader.read_dict`) and holds a number."""
     from clfluid.config.loader import value_at
 
     for key in fam.keys:
@@ -177,8 +178,9 @@ def check_family_keys(src, fam: FamilySpec, base: dict) -> None:
             node = value_at(base, key)
         except KeyError:
             raise ConfigError(src, f"stages.{fam.name}.family.over.{key}",
-                              f"unknown key: the stage's config has no {key} (set it in the stage's set "
-                              "or config first, e.g. a constant wind strength for wind.strength.value)") from None
+                              f"unknown key, or one its kind does not read: the stage's config has no {key} "
+                              "(set it in the stage's set or config first, e.g. a constant wind strength for "
+                              "wind.strength.value)") from None
         if not _number(node):
             raise ConfigError(src, f"stages.{fam.name}.family.over.{key}",
                               f"is {node!r} in the stage's config; a family varies numbers")

@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import Any, Optional
 
 from clfluid.config.experiment import ExperimentConfig, StageConfig, build_experiment, read_experiment
-from clfluid.config.loader import (ConfigError, apply_overrides, did_you_mean, parse_override, read_config, read_yaml,
-                                   to_dict)
+from clfluid.config.loader import (ConfigError, apply_overrides, did_you_mean, parse_override, read_config, read_dict,
+                                   read_yaml)
 from clfluid.experiment.family import FamilySpec, check_family_keys, expand_families
 from clfluid.experiment.kinds import KINDS, StageKind
 from clfluid.io.run_folder import config_hash
@@ -214,7 +214,9 @@ def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
                 common = apply_overrides(apply_overrides(data, _dotted_items(common), src=f"{path}: stages.{fam.name}.set",
                                                          schema=schema),
                                          items, src=f"{cfg_src} overrides", schema=schema)
-                check_family_keys(path, fam, to_dict(kind.load_config(kind.config_data(common, inputs, out, spec), cfg_src)))
+                # only the keys its kinds read: a family over a key its kind ignores would be one simulation
+                check_family_keys(path, fam, read_dict(kind.load_config(kind.config_data(common, inputs, out, spec),
+                                                                        cfg_src)))
             data = apply_overrides(data, _dotted_items(spec.set), src=f"{path}: stages.{name}.set", schema=schema)
             data = apply_overrides(data, items, src=f"{cfg_src} overrides", schema=schema)
             st.config = kind.load_config(kind.config_data(data, inputs, out, spec), cfg_src)
