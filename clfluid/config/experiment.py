@@ -29,9 +29,8 @@ kind (all stages of that kind), e.g. ``simulate.time.steps: 30``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Optional
-
 from pathlib import Path
+from typing import Any, Optional
 
 from clfluid.config.loader import ConfigError, build_dataclass, option as _f, read_yaml, resolve_paths
 
