@@ -20,6 +20,7 @@ class Interpolate(StageKind):
     description = "the deformation and blend of two simulations (or of several, with weights)"
     needs_config = True
     has_config = True
+    filled_keys = ("inputs",)
     single_inputs = PAIR
     input_kinds = ("simulate",)
     warms_up = True
@@ -56,6 +57,11 @@ class Interpolate(StageKind):
             found = ", ".join(f"stage {n!r} simulates grid.resolution {grids[n]}" for n in names)
             raise ConfigError(src, f"stages.{stage.name}.inputs",
                               f"the inputs' grids differ: {found}; an interpolation needs inputs of one grid")
+
+    def config_schema(self):
+        from clfluid.config.interpolation import InterpolationConfig
+
+        return InterpolationConfig
 
     def load_config(self, data, src):
         from clfluid.config.interpolation import interpolation_config_from_dict
