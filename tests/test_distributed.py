@@ -1,6 +1,6 @@
 """Stages on Dask distributed: a tiny family run serially, on a LocalCluster (--workers 2) and on
 a real `dask scheduler` with two `dask worker` processes gives the same frames, byte for byte,
-the same records, skips what is done, and stops cleanly on Ctrl-C."""
+the same records, skips what is done, and stops cleanly on Ctrl-C, as the serial runner does."""
 
 import json
 import os
@@ -36,24 +36,28 @@ def clfluid(*args, timeout=300, env=None):
                           text=True, timeout=timeout, env=env)
 
 
-def frame_bytes(out: Path) -> dict[str, bytes]:
-    """Every frame of every simulate and interpolate stage, by path."""
-    return {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.glob("*/frames/*"))}
+def frame_bytes(out: Path, stages=None) -> dict[str, bytes]:
+    """Every frame of every simulate and interpolate stage (of ``stages``, default all), by path."""
+    return {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.glob("*/frames/*"))
+            if stages is None or p.parent.parent.name in stages}
 
 
-def check_same_run(serial: Path, other: Path):
-    ref, got = frame_bytes(serial), frame_bytes(other)
+def check_same_run(serial: Path, other: Path, stages=None):
+    """``other`` ran ``stages`` (default: all) of the serial run's experiment to the same frames and records."""
+    ref, got = frame_bytes(serial, stages), frame_bytes(other)
     assert ref and set(got) == set(ref)
     differ = [k for k in ref if ref[k] != got[k]]
     assert not differ, f"frames differ from the serial run: {differ[:5]}"
     a, b = (json.loads((d / "experiment.json").read_text()) for d in (serial, other))
     assert a["stages"].keys() == b["stages"].keys()
-    for name, st in a["stages"].items():
+    for name in stages or a["stages"]:
+        st = a["stages"][name]
         assert b["stages"][name]["hash"] == st["hash"]
         assert b["runs"][name]["status"] == "complete", (name, b["runs"][name])
         rec = json.loads((other / name / "stage.json").read_text())
         assert rec["hash"] == st["hash"] and rec["provenance"]["device"]
-    assert (other / "timing" / "timing.md").is_file()
+    if stages is None:
+        assert (other / "timing" / "timing.md").is_file()
 
 
 @pytest.fixture(scope="module")
@@ -119,36 +123,60 @@ def test_an_external_scheduler_with_two_workers_writes_the_serial_frames(experim
     check_same_run(serial, out)
 
 
-def test_ctrl_c_cancels_and_the_same_command_resumes(experiment, tmp_path):
+HOLD = 3     # the step after which the test hook holds every simulation (CLFLUID_TEST_HOLD)
+MEMBERS = ["wind_s0", "wind_s0.3", "wind_s0.6"]
+
+
+def ctrl_c_when_held(cmd, gate: Path, count: int):
+    """Run ``cmd`` as a terminal does (in a process group of its own) with the test hook holding
+    every simulation after step HOLD until it is asked to stop; once ``count`` of them wait there,
+    send SIGINT to the whole group, as Ctrl-C does. Return the exit status, the simulations that
+    were held, stdout and stderr."""
+    gate.mkdir()
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, env={**os.environ, "CLFLUID_TEST_HOLD": f"{HOLD}:{gate}"})
+    deadline = time.monotonic() + 120
+    while len(list(gate.glob("*.held"))) < count:
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            stdout, stderr = proc.communicate()
+            pytest.fail(f"{count} simulation(s) never held at step {HOLD}:\n{stdout}\n{stderr[-3000:]}")
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    return proc.returncode, sorted(p.stem for p in gate.glob("*.held")), stdout, stderr
+
+
+@pytest.mark.parametrize("workers", [2, None], ids=["workers", "serial"])
+def test_ctrl_c_stops_the_members_after_a_step_and_the_same_command_resumes(experiment, tmp_path, workers):
     exp, serial = experiment
     out = tmp_path / "stopped"
-    longer = [*TINY[:-1], "simulate.time.steps=300"]             # members that run for several seconds
-    cmd = [sys.executable, "-m", "clfluid", "run", str(exp), "--out", str(out), "--no-progress",
-           "--workers", "2", *longer]
-    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    seen = ""
-    deadline = time.monotonic() + 120
-    while "running" not in seen and time.monotonic() < deadline and proc.poll() is None:
-        seen += proc.stdout.readline()            # until a stage has been submitted
-    time.sleep(1.0)
-    proc.send_signal(signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=120)
-    assert proc.returncode == 130, f"{seen}{stdout}\n{stderr[-3000:]}"
-    assert "Traceback" not in stderr, stderr[-3000:]
-    rec = json.loads((out / "experiment.json").read_text())
-    assert not any(r.get("status") == "running" for r in rec["runs"].values()), rec["runs"]
-    assert any(r.get("status") == "interrupted" for r in rec["runs"].values()), rec["runs"]
-    for name, run in rec["runs"].items():     # nothing counts as done that is not complete on disk
-        assert (run.get("status") == "complete") == (out / name / "stage.json").is_file(), name
-        if run.get("status") != "complete":
-            assert not (out / name / "run.json").is_file()
-    res = clfluid("run", exp, "--out", out, "--no-progress", "--workers", 2, *longer)
+    args = ["run", exp, "--out", out, "--no-progress", "--stages", "wind", *(["--workers", workers] if workers else []),
+            *TINY]
+    code, held, stdout, stderr = ctrl_c_when_held([sys.executable, "-m", "clfluid", *map(str, args)],
+                                                  tmp_path / "gate", workers or 1)
+    assert code == 130, f"{stdout}\n{stderr[-3000:]}"
+    assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr[-3000:]
+    assert f"run the same command again to resume: clfluid run {exp} --out {out} --no-progress --stages wind" \
+        in stderr, stderr[-3000:]
+    runs = json.loads((out / "experiment.json").read_text())["runs"]
+    assert set(runs) <= set(MEMBERS), runs
+    for name in MEMBERS:
+        assert not (out / name / "stage.json").exists(), name
+        if name in held:      # stopped after step HOLD: its checkpoint, and a record that says so
+            assert runs[name]["status"] == "interrupted", runs[name]
+            run = json.loads((out / name / "run.json").read_text())
+            assert run["status"] == "interrupted" and run["steps_done"] == HOLD, (name, run["status"])
+            assert (out / name / "checkpoint.npz").is_file(), name
+        else:                 # never started: recorded so on the cluster, not reached serially
+            assert runs.get(name, {}).get("status") == ("interrupted" if workers else None), runs.get(name)
+            assert not (out / name / "run.json").exists(), name
+    assert not list(tmp_path.rglob(".*.lock")), "locks left behind"
+
+    res = clfluid(*args)
     assert res.returncode == 0, detail(res)
-    rec = json.loads((out / "experiment.json").read_text())
-    assert all(r["status"] == "complete" for r in rec["runs"].values()), rec["runs"]
-    done_before = [n for n, r in rec["runs"].items() if "skipped_at" in r]
-    assert res.stdout.count("up to date") == len(done_before)
+    assert sorted(n for n in MEMBERS if f"simulate {n}: resuming" in res.stdout) == held, res.stdout
+    check_same_run(serial, out, MEMBERS)
 
 
 def test_without_dask_the_option_names_the_extra(tmp_path, experiment):

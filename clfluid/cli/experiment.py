@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import shlex
 import shutil
 import sys
 from pathlib import Path
+
+from clfluid.errors import Interrupted
 
 RUN_HELP = """\
 Run the stages of an experiment file in dependency order: simulations, the interpolation,
@@ -97,8 +100,11 @@ def run(args) -> int:
     from clfluid.cl import get_runtime
 
     rt = get_runtime(args.device)
-    rec = run_experiment(plan, rt, stages=args.stages, force=args.force, progress=not args.no_progress,
-                         workers=args.workers, scheduler=args.scheduler, device=args.device)
+    try:
+        rec = run_experiment(plan, rt, stages=args.stages, force=args.force, progress=not args.no_progress,
+                             workers=args.workers, scheduler=args.scheduler, device=args.device)
+    except Interrupted as exc:      # the command that resumes is this one again
+        raise Interrupted(f"{exc}: {shlex.join(['clfluid', *sys.argv[1:]])}", exc.signum) from None
     done = [n for n, r in rec["runs"].items() if r.get("status") == "complete"]
     print(f"complete: {len(done)} stage(s) in {plan.out} (record: {plan.out}/experiment.json)")
     for s in plan.order(args.stages):

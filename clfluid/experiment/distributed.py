@@ -14,11 +14,16 @@ which PoCL 3 honours, and ``POCL_CPU_MAX_CU_COUNT``, its name from PoCL 4 on), s
 workers share the cores instead of each spawning a thread per core. With ``--scheduler``
 the workers are someone else's: start them with those variables set (docs/dask.md).
 
-Ctrl-C cancels the stages not yet started and stops the local cluster (its workers, and
-the stages they run, with it); every stage writes through a staging folder or a
-checkpoint, so nothing half-written is left as a result, and the same command again
-resumes: complete stages are skipped, an interrupted simulation resumes from its
-checkpoint. On an external cluster a stage already running finishes on its worker.
+Ctrl-C (or SIGTERM) in ``clfluid run`` asks the stages of this run to stop: a simulation
+running on a worker stops after its current step, with its checkpoint and a ``run.json``
+that says ``interrupted`` (:func:`clfluid.sim.runner.stop_requested_by`), a stage not yet
+started returns without touching its folder, and other stages (which write through
+staging folders) run to their end. The client records each outcome, the workers release
+their locks, and the command exits with 130 (143); the same command again skips what is
+complete and resumes the rest. A second Ctrl-C aborts at once, stopping the local
+cluster's workers where they are. The local cluster's worker processes ignore SIGINT and
+SIGTERM, so that a Ctrl-C in the terminal, which reaches the whole process group, stops
+them only through their client, never in the middle of writing a frame.
 
 Dask is optional: ``pip install 'clfluid[dask]'``.
 """
@@ -27,9 +32,16 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
 import time as _time
+import uuid
+from contextlib import contextmanager
 
-from clfluid.errors import ClfluidError, Interrupted, exit_code_of
+from clfluid.cl import get_runtime
+from clfluid.errors import ClfluidError, Terminated, exit_code_of
+from clfluid.experiment.runner import STAGE_JSON, execute_stage, interruption, is_interruption, is_up_to_date
+from clfluid.io.run_folder import read_json
+from clfluid.sim.runner import stop_requested_by
 
 logger = logging.getLogger(__name__)
 
@@ -87,6 +99,26 @@ class Cluster:
             self.local = None
 
 
+@contextmanager
+def _stop_signals_ignored():
+    """SIGINT and SIGTERM ignored for the block (outside the main thread: left alone).
+
+    A process started meanwhile keeps them ignored: Python leaves an ignored SIGINT alone
+    at start-up instead of turning it into ``KeyboardInterrupt``. The local cluster's
+    worker processes start here (:func:`connect`), so a Ctrl-C in the terminal, which
+    reaches the whole process group, reaches their stages only through the client."""
+    try:
+        previous = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:   # not in the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
 def connect(*, workers: int | None = None, scheduler: str | None = None, timeout: float = 10.0,
             worker_timeout: float = 60.0) -> Cluster:
     """A :class:`Cluster`: a new local one of ``workers`` processes, or the one at ``scheduler``."""
@@ -113,34 +145,47 @@ def connect(*, workers: int | None = None, scheduler: str | None = None, timeout
     threads = max(1, (os.cpu_count() or 1) // workers)
     # the workers' own chatter (connections opened and closed) stays out of clfluid's output
     quiet = {"DASK_LOGGING__DISTRIBUTED": "error"}
-    local = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                     env={**pocl_env(threads), **quiet}, dashboard_address=None,
-                                     silence_logs=logging.ERROR)
+    with _stop_signals_ignored():      # the worker processes start, and go on, ignoring them
+        local = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                         env={**pocl_env(threads), **quiet}, dashboard_address=None,
+                                         silence_logs=logging.ERROR)
     return Cluster(distributed.Client(local), local)
 
 
-def run_stage(plan, name: str, resume: bool, device: str | None) -> dict:
+#: on a worker: the runs (their tokens) whose client asked their stages to stop, and the signal
+_STOPPED: dict[str, int] = {}
+
+
+def request_stop(token: str, signum: int):
+    """On a worker (``client.run``): the stages of run ``token`` stop after their current step,
+    and those that have not started return at once."""
+    _STOPPED[token] = signum
+
+
+def run_stage(plan, name: str, resume: bool, device: str | None, token: str) -> dict:
     """On a worker: run stage ``name`` of ``plan`` with this worker's own OpenCL device.
 
-    Returns ``{"done": record}`` or, when the stage fails, ``{"error": ..., "exit_code":
-    ..., "interrupted": ...}`` (clfluid's errors are returned as text, not pickled)."""
-    from clfluid.cl import get_runtime
-    from clfluid.experiment.runner import execute_stage
-
+    Returns ``{"done": record}``; ``{"unstarted": True}`` when run ``token`` was asked to
+    stop before the stage began; or, when the stage fails or stops, ``{"error": ...,
+    "exit_code": ..., "interrupted": ...}`` (clfluid's errors are returned as text, not pickled)."""
+    if token in _STOPPED:
+        return {"unstarted": True}
     t0 = _time.perf_counter()
     try:
         rt = get_runtime(device)
-        return {"done": execute_stage(plan, plan.stages[name], rt, resume=resume, progress=False,
-                                      log=logger.info, head=name)}
+        with stop_requested_by(lambda: _STOPPED.get(token)):
+            return {"done": execute_stage(plan, plan.stages[name], rt, resume=resume, progress=False,
+                                          log=logger.info, head=name)}
     except BaseException as exc:   # noqa: BLE001 - every failure goes back to the runner as a record
         return {"error": str(exc) or type(exc).__name__, "exit_code": exit_code_of(exc),
-                "interrupted": isinstance(exc, (Interrupted, KeyboardInterrupt)), "wall_s": _time.perf_counter() - t0}
+                "interrupted": is_interruption(exc), "wall_s": _time.perf_counter() - t0}
 
 
 def run_on_cluster(cluster: Cluster, plan, todo, forced, records, log, *, device=None) -> dict:
     """Run stages ``todo`` of ``plan`` on ``cluster``: each as soon as the stages it reads are done."""
     distributed = _distributed()
     client = cluster.client
+    token = uuid.uuid4().hex          # this run, for request_stop
     heads = {st.name: f"[{i}/{len(todo)}] {st.kind} {st.name}" for i, st in enumerate(todo, 1)}
     waiting = {st.name: st for st in todo if not records.skip(st, forced, log, heads[st.name])}
     futures: dict = {}                # future -> stage
@@ -151,37 +196,36 @@ def run_on_cluster(cluster: Cluster, plan, todo, forced, records, log, *, device
             if busy.intersection(st.upstream()):
                 continue
             resume = records.start(st, log, heads[name], where=" (on the cluster)")
-            futures[client.submit(run_stage, plan, name, resume, device, pure=False,
+            futures[client.submit(run_stage, plan, name, resume, device, token, pure=False,
                                   key=f"clfluid-{name}-{st.hash}-{_time.time_ns()}")] = st
             del waiting[name]
+
+    def record(st, out) -> StageFailed | None:
+        """Record what stage ``st`` returned; the error to raise if it failed."""
+        if "done" in out:
+            records.done(st, out["done"], log, heads[st.name])
+            return None
+        if "unstarted" in out:
+            records.failed(st, interrupted=True, wall_s=0.0, error="not started: the run was stopped")
+            return None
+        records.failed(st, interrupted=out["interrupted"], wall_s=out["wall_s"], error=out["error"])
+        return StageFailed(f"stage {st.name}: {out['error']}", out["exit_code"])
 
     try:
         submit_ready()
         pending = distributed.as_completed(list(futures))
         for fut in pending:
-            st = futures.pop(fut)
-            out = fut.result()
-            if "error" in out:
-                records.failed(st, interrupted=out["interrupted"], wall_s=out["wall_s"], error=out["error"])
-                raise StageFailed(f"stage {st.name}: {out['error']}", out["exit_code"])
-            records.done(st, out["done"], log, heads[st.name])
+            failed = record(futures.pop(fut), _outcome(fut))
+            if failed:
+                raise failed
             before = set(futures)
             submit_ready()
             pending.update([f for f in futures if f not in before])
     except BaseException as exc:
-        from clfluid.experiment.runner import STAGE_JSON, is_up_to_date
-        from clfluid.io.run_folder import read_json
-
-        running = list(futures.values()) + [st for st in waiting.values()
-                                            if records.runs.get(st.name, {}).get("status") == "running"]
-        client.cancel(list(futures), force=True)
-        cluster.close()          # a local cluster's workers stop here, and the stages they ran
-        for st in running:
-            if is_up_to_date(st):     # it finished before the workers stopped
-                rec = read_json(st.folder / STAGE_JSON)
-                records.done(st, {k: v for k, v in rec.items() if k not in _STAGE_ONLY}, log, heads[st.name])
-            else:
-                records.failed(st, interrupted=True, wall_s=0.0, error="cancelled: " + (str(exc) or type(exc).__name__))
+        signum = signal.SIGTERM if isinstance(exc, Terminated) else signal.SIGINT
+        stopped = _stop_running(client, token, futures, record, records, log, signum)
+        if is_interruption(exc):
+            raise interruption(exc, stopped) from None
         raise
     if waiting:     # cannot happen with a valid plan: every upstream stage is in todo or up to date
         raise AssertionError(f"stages never became ready: {sorted(waiting)}")
@@ -189,5 +233,45 @@ def run_on_cluster(cluster: Cluster, plan, todo, forced, records, log, *, device
     return records.record
 
 
+def _outcome(fut) -> dict:
+    """What a stage's future returned (see :func:`run_stage`); a future that failed itself
+    (its worker died) as a failure record."""
+    try:
+        return fut.result()
+    except Exception as exc:     # noqa: BLE001 - the stage did not finish, and the record says why
+        return {"error": f"its worker failed: {str(exc) or type(exc).__name__}", "exit_code": exit_code_of(exc),
+                "interrupted": False, "wall_s": 0.0}
+
+
+def _stop_running(client, token, futures, record, records, log, signum) -> list[str]:
+    """After an interrupt or a failed stage: ask the stages of run ``token`` to stop after
+    their current step (those not started return at once), wait for each and ``record``
+    it; return the names of those that did not complete. A second interrupt cancels what
+    still runs (the cluster's close then stops it where it is)."""
+    distributed = _distributed()
+    stopped = []
+    if not futures:
+        return stopped
+    log(f"{signal.Signals(signum).name}: stopping {len(futures)} stage(s) after their current step "
+        "(again to abort at once)")
+    try:
+        client.run(request_stop, token, int(signum))
+        for fut in distributed.as_completed(list(futures)):
+            st = futures.pop(fut)
+            record(st, _outcome(fut))
+            if records.runs[st.name]["status"] != "complete":
+                stopped.append(st.name)
+    except BaseException as exc:
+        client.cancel(list(futures), force=True)
+        for st in futures.values():
+            if is_up_to_date(st):     # it finished before the abort
+                rec = read_json(st.folder / STAGE_JSON)
+                records.done(st, {k: v for k, v in rec.items() if k not in _STAGE_ONLY}, log, st.name)
+            else:
+                records.failed(st, interrupted=True, wall_s=0.0, error=f"aborted ({str(exc) or type(exc).__name__})")
+        raise
+    return stopped
+
+
 __all__ = ["Cluster", "ClusterError", "DaskNotInstalledError", "StageFailed", "connect", "pocl_env",
-           "run_on_cluster", "run_stage"]
+           "request_stop", "run_on_cluster", "run_stage"]

@@ -22,11 +22,12 @@ and not part of its ``wall_s``.
 from __future__ import annotations
 
 import logging
+import signal
 import time as _time
 from datetime import datetime, timezone
 from pathlib import Path
 
-from clfluid.errors import Interrupted
+from clfluid.errors import Interrupted, Terminated
 from clfluid.experiment.plan import Plan, Stage
 from clfluid.io.guard import claim_output_folder
 from clfluid.io.run_folder import CHECKPOINT, provenance, read_json, write_json
@@ -223,6 +224,19 @@ def execute_stage(plan: Plan, st: Stage, rt, *, resume: bool, progress: bool, lo
     return done
 
 
+def is_interruption(exc: BaseException) -> bool:
+    """Whether ``exc`` is a stop by SIGINT or SIGTERM (a simulation's checkpointed stop, or an unwinding)."""
+    return isinstance(exc, (Interrupted, KeyboardInterrupt))
+
+
+def interruption(exc: BaseException, stopped) -> Interrupted:
+    """The error a run of stages ends with after interruption ``exc``, naming the stages
+    ``stopped``: the same command resumes them (the CLI adds which command that is)."""
+    signum = getattr(exc, "signum", signal.SIGTERM if isinstance(exc, Terminated) else signal.SIGINT)
+    return Interrupted(f"interrupted ({signal.Signals(signum).name}); stopped: {', '.join(stopped) or 'none'}; "
+                       "run the same command again to resume", signum=signum)
+
+
 def _run_serial(plan: Plan, rt, todo, forced, records: Records, progress, log) -> dict:
     """Run stages ``todo`` of ``plan`` one after another, in order."""
     for i, st in enumerate(todo, 1):
@@ -234,8 +248,10 @@ def _run_serial(plan: Plan, rt, todo, forced, records: Records, progress, log) -
         try:
             done = execute_stage(plan, st, rt, resume=resume, progress=progress, log=log, head=head)
         except BaseException as exc:
-            records.failed(st, interrupted=isinstance(exc, (Interrupted, KeyboardInterrupt)),
-                           wall_s=_time.perf_counter() - t0, error=str(exc) or type(exc).__name__)
+            records.failed(st, interrupted=is_interruption(exc), wall_s=_time.perf_counter() - t0,
+                           error=str(exc) or type(exc).__name__)
+            if is_interruption(exc):
+                raise interruption(exc, [st.name]) from None
             raise
         records.done(st, done, log, head)
     records.save()

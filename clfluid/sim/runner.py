@@ -20,9 +20,11 @@ only.
 
 from __future__ import annotations
 
+import contextvars
 import dataclasses
 import gc
 import logging
+import os
 import signal
 import time as _time
 from contextlib import contextmanager
@@ -41,7 +43,8 @@ from clfluid.io.run_folder import (CHECKPOINT, RUN_JSON, RunFolder, config_hash,
 logger = logging.getLogger(__name__)
 
 
-__all__ = ["Interrupted", "RunFolderError", "load_run", "prepare_out_dir", "resolve_schedules", "run_simulation"]
+__all__ = ["Interrupted", "RunFolderError", "load_run", "prepare_out_dir", "resolve_schedules", "run_simulation",
+           "stop_requested_by"]
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -73,6 +76,57 @@ def _deferred_sigint():
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+
+
+#: what a simulation outside the main thread polls between steps (see :func:`stop_requested_by`)
+_stop_request = contextvars.ContextVar("clfluid_stop_request", default=None)
+
+
+@contextmanager
+def stop_requested_by(check):
+    """While the block runs, a simulation run in it also stops after its current step, as on a
+    first SIGINT (checkpoint, ``run.json`` status ``interrupted``, :class:`Interrupted`), once
+    ``check()`` returns a signal number (``None`` until then).
+
+    For simulations in a thread other than the main one, where no signal handler can be
+    installed: a Dask worker's stage, whose client asks it to stop
+    (:mod:`clfluid.experiment.distributed`)."""
+    token = _stop_request.set(check)
+    try:
+        yield
+    finally:
+        _stop_request.reset(token)
+
+
+def _stopping(sig) -> bool:
+    """Whether the run stops after this step: a signal arrived, or a stop was requested."""
+    check = _stop_request.get()
+    if not sig["hit"] and check is not None:
+        signum = check()
+        if signum:
+            sig["hit"], sig["signum"] = True, signum
+    return sig["hit"]
+
+
+#: Test hook, for tests that interrupt a run at a known step whatever the machine's speed
+#: (tests/test_distributed.py): with ``CLFLUID_TEST_HOLD=N:DIR`` every simulation, after its
+#: step N, creates ``DIR/NAME.held`` (NAME: its run folder's name) and waits there until it is
+#: asked to stop (a signal, or :func:`stop_requested_by`). Unset, as outside tests, it does nothing.
+TEST_HOLD_ENV = "CLFLUID_TEST_HOLD"
+
+
+def _test_hold() -> tuple[int, Path] | None:
+    spec = os.environ.get(TEST_HOLD_ENV)
+    if not spec:
+        return None
+    step, _, folder = spec.partition(":")
+    return int(step), Path(folder)
+
+
+def _hold(marker: Path, sig):
+    marker.touch()
+    while not _stopping(sig):
+        _time.sleep(0.02)
 
 
 def resolve_schedules(config: SimulationConfig) -> SimulationConfig:
@@ -318,6 +372,7 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
 
     total = cfg_t.steps
     done_this_call = 0
+    hold = _test_hold()
     status = "running"
     try:
         if not resume:       # the folder's record from the start: --overwrite recognises it
@@ -343,7 +398,9 @@ def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, ex
                 bar.update(1)
                 bar.set_postfix(it=rec.iterations, refresh=False)
                 done_this_call += 1
-                stop = sig["hit"] or (max_steps is not None and done_this_call >= max_steps)
+                if hold is not None and sim.step_index == hold[0]:
+                    _hold(hold[1] / f"{out.name}.held", sig)
+                stop = _stopping(sig) or (max_steps is not None and done_this_call >= max_steps)
                 if sim.step_index % config.output.checkpoint_every == 0 or (stop and sim.step_index < total):
                     checkpoint("interrupted" if stop else "running")
                 if stop and sim.step_index < total:
