@@ -106,7 +106,10 @@ def _stop_signals_ignored():
     A process started meanwhile keeps them ignored: Python leaves an ignored SIGINT alone
     at start-up instead of turning it into ``KeyboardInterrupt``. The local cluster's
     worker processes start here (:func:`connect`), so a Ctrl-C in the terminal, which
-    reaches the whole process group, reaches their stages only through the client."""
+    reaches the whole process group, reaches their stages only through the client. The
+    price: a Ctrl-C while they start (seconds) is lost. Blocking the signals instead
+    (``pthread_sigmask``, inherited the same way) does not hold: multiprocessing's
+    resource tracker unblocks both in the thread that starts the workers."""
     try:
         previous = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
     except ValueError:   # not in the main thread
@@ -140,11 +143,13 @@ def connect(*, workers: int | None = None, scheduler: str | None = None, timeout
         return Cluster(client)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ClusterError(f"--workers: expected a positive number of worker processes, got {workers!r}")
-    if logging.getLogger().getEffectiveLevel() > logging.DEBUG:   # clfluid -v shows Dask's own log too
+    verbose = logging.getLogger().getEffectiveLevel() <= logging.DEBUG   # clfluid -v shows Dask's own log too
+    if not verbose:
         logging.getLogger("distributed").setLevel(logging.ERROR)
     threads = max(1, (os.cpu_count() or 1) // workers)
-    # the workers' own chatter (connections opened and closed) stays out of clfluid's output
-    quiet = {"DASK_LOGGING__DISTRIBUTED": "error"}
+    # the workers' own chatter (connections opened and closed; at shutdown, a heartbeat that meets the
+    # scheduler closing) stays out of clfluid's output: a stage's failure comes back as its record
+    quiet = {} if verbose else {"DASK_LOGGING__DISTRIBUTED": "critical"}
     with _stop_signals_ignored():      # the worker processes start, and go on, ignoring them
         local = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                          env={**pocl_env(threads), **quiet}, dashboard_address=None,
@@ -215,7 +220,8 @@ def run_on_cluster(cluster: Cluster, plan, todo, forced, records, log, *, device
         submit_ready()
         pending = distributed.as_completed(list(futures))
         for fut in pending:
-            failed = record(futures.pop(fut), _outcome(fut))
+            failed = record(futures[fut], _outcome(fut))
+            del futures[fut]      # only once recorded: an interrupt in between leaves it to _stop_running
             if failed:
                 raise failed
             before = set(futures)
@@ -257,8 +263,9 @@ def _stop_running(client, token, futures, record, records, log, signum) -> list[
     try:
         client.run(request_stop, token, int(signum))
         for fut in distributed.as_completed(list(futures)):
-            st = futures.pop(fut)
+            st = futures[fut]
             record(st, _outcome(fut))
+            del futures[fut]
             if records.runs[st.name]["status"] != "complete":
                 stopped.append(st.name)
     except BaseException as exc:
