@@ -229,7 +229,8 @@ def run_on_cluster(cluster: Cluster, plan, todo, forced, records, log, *, device
             pending.update([f for f in futures if f not in before])
     except BaseException as exc:
         signum = signal.SIGTERM if isinstance(exc, Terminated) else signal.SIGINT
-        stopped = _stop_running(client, token, futures, record, records, log, signum)
+        why = signal.Signals(signum).name if is_interruption(exc) else "a stage failed"
+        stopped = _stop_running(client, token, futures, record, records, log, signum, why)
         if is_interruption(exc):
             raise interruption(exc, stopped) from None
         raise
@@ -249,17 +250,17 @@ def _outcome(fut) -> dict:
                 "interrupted": False, "wall_s": 0.0}
 
 
-def _stop_running(client, token, futures, record, records, log, signum) -> list[str]:
+def _stop_running(client, token, futures, record, records, log, signum, why) -> list[str]:
     """After an interrupt or a failed stage: ask the stages of run ``token`` to stop after
     their current step (those not started return at once), wait for each and ``record``
-    it; return the names of those that did not complete. A second interrupt cancels what
-    still runs (the cluster's close then stops it where it is)."""
+    it; return the names of those that did not complete. A second interrupt (or a cluster
+    that no longer answers) cancels what still runs; the cluster's close then stops it
+    where it is."""
     distributed = _distributed()
     stopped = []
     if not futures:
         return stopped
-    log(f"{signal.Signals(signum).name}: stopping {len(futures)} stage(s) after their current step "
-        "(again to abort at once)")
+    log(f"{why}: stopping {len(futures)} stage(s) after their current step (Ctrl-C to abort at once)")
     try:
         client.run(request_stop, token, int(signum))
         for fut in distributed.as_completed(list(futures)):
@@ -276,7 +277,10 @@ def _stop_running(client, token, futures, record, records, log, signum) -> list[
                 records.done(st, {k: v for k, v in rec.items() if k not in _STAGE_ONLY}, log, st.name)
             else:
                 records.failed(st, interrupted=True, wall_s=0.0, error=f"aborted ({str(exc) or type(exc).__name__})")
-        raise
+                stopped.append(st.name)
+        if isinstance(exc, KeyboardInterrupt):
+            raise
+        logger.warning("the cluster did not answer the request to stop (%s); its stages were cancelled", exc)
     return stopped
 
 
