@@ -231,6 +231,10 @@ def run_on_cluster(cluster: Cluster, plan, todo, forced, records, log, *, device
         signum = signal.SIGTERM if isinstance(exc, Terminated) else signal.SIGINT
         why = signal.Signals(signum).name if is_interruption(exc) else "a stage failed"
         stopped = _stop_running(client, token, futures, record, records, log, signum, why)
+        for st in todo:     # marked running, but not (yet) submitted when the interrupt came
+            if records.runs.get(st.name, {}).get("status") == "running":
+                records.failed(st, interrupted=True, wall_s=0.0, error="not started: the run was stopped")
+                stopped.append(st.name)
         if is_interruption(exc):
             raise interruption(exc, stopped) from None
         raise
