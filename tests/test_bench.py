@@ -81,3 +81,50 @@ def test_print_table_aligns_titles_to_the_column_widths(capsys):
     head, rule, row = capsys.readouterr().out.splitlines()
     assert head == " grid (nx,ny,nz)    n      ms" and rule == "-" * len(head)
     assert row == "  (100, 100, 50)   32   12.30" and len(row) == len(head)
+
+
+def test_bench_sim_profile_lists_every_kernel_with_its_launches(tmp_path):
+    out = tmp_path / "bench.json"
+    res = subprocess.run([sys.executable, "-m", "clfluid", "bench", "sim", "--resolution", "20,20,10",
+                          "--steps", "2", "--warmup", "1", "--profile", "--json", str(out)],
+                         cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert "profile at (20, 20, 10)" in res.stdout and "blocking read-backs" in res.stdout
+    (prof,) = json.loads(out.read_text())["profiles"]
+    kernels = prof["kernels"]
+    # one launch a step of each advection kernel, the solver's kernels at least once
+    for name in ("advect.advect_u", "advect.advect_v", "advect.advect_w", "advect.advect_scalars2"):
+        assert kernels[name]["launches_per_step"] == 1.0, name
+        assert kernels[name]["ms_per_step"] > 0 and kernels[name]["bytes_per_step"] > 0, name
+        assert name in res.stdout
+    assert kernels["pressure.subtract_gradient"]["launches_per_step"] == 1.0
+    assert 0 < prof["device_busy_ms_per_step"] <= prof["wall_ms_per_step"]
+    assert prof["read_backs_per_step"] >= 1
+
+
+def test_kernel_profile_records_only_while_active(rt):
+    """Launches through a KernelSet are recorded inside a profile and not outside;
+    read-backs are counted; the busy time is the union of the kernels' intervals."""
+    import numpy as np
+    import pyopencl.array as cla
+
+    from clfluid.cl import get_runtime
+    from clfluid.cl.profile import KernelProfile, read_back
+    from clfluid.sim.reduce import Reducer
+
+    prt = get_runtime(profiling=True)
+    assert prt is not rt and prt is get_runtime(profiling=True)
+    red = Reducer(prt)
+    a = cla.to_device(prt.queue, np.ones(5000, np.float32))
+    assert red.sum(a) == 5000.0               # outside: nothing to record, works as before
+    with KernelProfile() as prof:
+        assert red.sum(a) == 5000.0 and red.dot(a, a) == 5000.0
+        host = np.empty(4, np.float32)
+        read_back(prt.queue, host, a.data)
+    assert red.sum(a) == 5000.0
+    stats = prof.kernels()
+    assert set(stats) == {"reduce.partial_sum", "reduce.partial_dot"}
+    assert all(s.launches == 1 and s.ns > 0 for s in stats.values())
+    assert stats["reduce.partial_dot"].bytes == 2 * a.nbytes + red._partials[("<f4", 0)].nbytes
+    assert prof.read_backs == 3
+    assert 0 < prof.busy_ns() <= sum(s.ns for s in stats.values())

@@ -107,7 +107,7 @@ def test_ctrl_c_in_run_names_the_same_command_and_it_resumes(capsys, here, ctrl_
     ctrl_c_at_step(3)
     code, msg = cli(capsys, "run", "exp.yaml", "--out", "out", "--no-progress")
     assert code == 130, msg
-    command = named(msg, "continue with")
+    command = named(msg, "run the same command again to resume:")
     assert "--resume" not in command
     res = type_in(command, here)
     assert res.returncode == 0, res.stderr
