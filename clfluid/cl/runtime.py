@@ -13,7 +13,11 @@ case-insensitive substring matched against the platform's name, vendor and versi
 PoCL keeps compiled kernels in ``POCL_CACHE_DIR``; unless the user set it, it is pointed
 at a per-user cache directory (``$XDG_CACHE_HOME/clfluid/pocl`` or
 ``~/.cache/clfluid/pocl``) before the first context is created, never inside the
-installed package.
+installed package. PoCL's work-group functions are compiled once per kernel, not once
+per local size (``POCL_WORK_GROUP_SPECIALIZATION=0`` unless the user set it): a test
+suite or a study over many grid sizes otherwise recompiled every kernel for each new
+grid (about 3 s for the advection kernels alone), and the steps measured no slower
+(docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ def user_cache_dir() -> Path:
 
 
 def _configure_pocl_cache() -> None:
+    os.environ.setdefault("POCL_WORK_GROUP_SPECIALIZATION", "0")
     if "POCL_CACHE_DIR" not in os.environ:
         cache = user_cache_dir() / "pocl"
         cache.mkdir(parents=True, exist_ok=True)
