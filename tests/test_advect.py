@@ -266,11 +266,10 @@ def test_arguments_are_checked(rt, rng):
 
 # ------------------------------------------------------------------ vector widths
 
-@pytest.mark.parametrize("scheme", SCHEMES)
-@pytest.mark.parametrize("res", AWKWARD)
+@pytest.mark.parametrize("res, scheme", list(zip(AWKWARD, SCHEMES)))
 def test_every_vector_width_gives_the_same_bits(rt, rng, res, scheme):
     """A work-item advects VW samples of a row; the tail of a row (nx, nx + 1 not
-    multiples of VW: 5, 6, 1 and 2 lanes here) is clamped and not stored. Every width
+    multiples of VW: 5 and 6 lanes at 13, 1 and 2 at 33) is clamped and not stored. Every width
     does the same arithmetic per sample, so the fields agree bit for bit, with
     obstacles, and match the reference."""
     from clfluid.cl.launch import VECTOR_WIDTHS

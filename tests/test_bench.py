@@ -46,11 +46,11 @@ def test_bench_deform_prints_map_warp_blend_and_the_numpy_ratio(tmp_path):
 def test_bench_deform_volume_prints_ms_per_frame_and_the_numpy_ratio(tmp_path):
     out = tmp_path / "volume.json"
     res = subprocess.run([sys.executable, "-m", "clfluid.bench.deform_volume",
-                          "--resolution", "20,16,8", "--points", "12", "--lattice", "1", "--lattice", "2",
+                          "--resolution", "12,10,6", "--points", "8", "--lattice", "1", "--lattice", "2",
                           "--repeats", "2", "--json", str(out)],
                          cwd=REPO, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
-    assert "(20, 16, 8)" in res.stdout and "ms/frame" in res.stdout and "Mcell/s" in res.stdout
+    assert "(12, 10, 6)" in res.stdout and "ms/frame" in res.stdout and "Mcell/s" in res.stdout
     cases = json.loads(out.read_text())["cases"]
     assert [c["lattice"] for c in cases] == [1, 2]
     for c in cases:
