@@ -41,7 +41,7 @@
  * whatever the target, and the gathers become VW scalar loads each.  Lanes past the
  * end of a row are clamped onto its last sample (computed, not stored), so every read
  * stays inside the arrays; the samples of full vectors are read and written with
- * vload/vstore.  Every lane does exactly the arithmetic of the scalar code, in the same
+ * whole-vector loads and stores.  Every lane does exactly the arithmetic of the scalar code, in the same
  * order, so the result does not depend on VW.
  */
 

@@ -57,7 +57,7 @@
  * work-item loop PoCL's implicit vectorisation leaves scalar on some CPUs (gathers on
  * a target without fast gathers, see kernels/advect.cl). realv/intv are float/int
  * when VW is 1. GATHER reads VW arbitrary elements (VW scalar loads); LOADC and STORE
- * read and write the work-item's own consecutive samples (vload/vstore when its lanes
+ * read and write the work-item's own consecutive samples (whole unaligned vectors when its lanes
  * are all inside the row, `full`; else clamped lanes are gathered and not stored: the
  * kernel defines `full` and `nlanes`). */
 #ifndef VW
