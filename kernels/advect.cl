@@ -88,7 +88,35 @@ INLINE corner_t lattice_corner(const realv cx, const realv cy, const realv cz,
 }
 
 /* The 8 gathers of a trilinear sample; neighbouring lanes read neighbouring addresses
- * as long as the flow is smooth, so the gathers stay within few cache lines. */
+ * as long as the flow is smooth, so the gathers stay within few cache lines.
+ * Contiguous fast path (VW > 1): where the lanes' corners are consecutive samples of
+ * one row (base = base.s0 + lane) with the same steps dx, dy, dz on every lane (true
+ * wherever the back-traced positions of neighbouring samples stay in neighbouring
+ * cells, most of a smooth flow), each of the 8 corner vectors is one unaligned vector
+ * load of exactly the addresses the gathers would read: the same values, so the same
+ * result bit for bit, at a fraction of the instructions (a gather is VW scalar loads
+ * and VW - 1 inserts on a CPU). */
+#if VW > 1
+#define CONTIGUOUS(r) (all((r).base == (intv)((r).base.s0) + LANES) && all((r).dx == (intv)((r).dx.s0)) && \
+                       all((r).dy == (intv)((r).dy.s0)) && all((r).dz == (intv)((r).dz.s0)))
+#define LOAD8(q, r)                                                                 \
+    realv c000, c100, c010, c110, c001, c101, c011, c111;                           \
+    if (CONTIGUOUS(r)) {                                                            \
+        const __global float *p_ = (q) + (r).base.s0;                               \
+        const int dx_ = (r).dx.s0, dy_ = (r).dy.s0, dz_ = (r).dz.s0;                \
+        c000 = VLOAD(p_); c100 = VLOAD(p_ + dx_);                                   \
+        c010 = VLOAD(p_ + dy_); c110 = VLOAD(p_ + dy_ + dx_);                       \
+        c001 = VLOAD(p_ + dz_); c101 = VLOAD(p_ + dz_ + dx_);                       \
+        c011 = VLOAD(p_ + dz_ + dy_); c111 = VLOAD(p_ + dz_ + dy_ + dx_);           \
+    } else {                                                                        \
+        const intv b_ = (r).base;                                                   \
+        c000 = GATHER(q, b_); c100 = GATHER(q, b_ + (r).dx);                        \
+        c010 = GATHER(q, b_ + (r).dy); c110 = GATHER(q, b_ + (r).dy + (r).dx);      \
+        c001 = GATHER(q, b_ + (r).dz); c101 = GATHER(q, b_ + (r).dz + (r).dx);      \
+        c011 = GATHER(q, b_ + (r).dz + (r).dy);                                     \
+        c111 = GATHER(q, b_ + (r).dz + (r).dy + (r).dx);                            \
+    }
+#else
 #define LOAD8(q, r)                                                                 \
     const intv b_ = (r).base;                                                       \
     const realv c000 = GATHER(q, b_), c100 = GATHER(q, b_ + (r).dx);                \
@@ -96,6 +124,7 @@ INLINE corner_t lattice_corner(const realv cx, const realv cy, const realv cz,
     const realv c001 = GATHER(q, b_ + (r).dz), c101 = GATHER(q, b_ + (r).dz + (r).dx); \
     const realv c011 = GATHER(q, b_ + (r).dz + (r).dy);                             \
     const realv c111 = GATHER(q, b_ + (r).dz + (r).dy + (r).dx)
+#endif
 
 #define TRILERP(r)                                                                  \
     LERP(LERP(LERP(c000, c100, (r).tx), LERP(c010, c110, (r).tx), (r).ty),          \

@@ -72,6 +72,7 @@ typedef int intv;
 #define TO_INT(x) ((int)(x))
 #define TO_REAL(x) ((float)(x))
 #define LANES 0
+#define LANE0(x) (x)
 #define GATHER(q, ix) ((q)[ix])
 #define GATHER_INT(q, ix) ((int)(q)[ix])
 #else
@@ -93,6 +94,7 @@ typedef CAT(int, VW) intv;
 #error "VW must be 1, 2, 4 or 8"
 #endif
 #define GATHER(q, ix) GATHER_(realv, q, ix)
+#define LANE0(x) ((x).s0)
 #define GATHER_INT(q, ix) GATHER_(intv, q, ix)
 #endif
 

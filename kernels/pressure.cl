@@ -518,19 +518,33 @@ __kernel void prolong(__global const float* b, __global const float* winv,
     const int dy = (Js - J) * nxc, dz = (Ks - K) * nxc * nyc;
     const intv Cm = in_m ? C - 1 : C, Cp = in_p ? C + 1 : C; /* in bounds */
     const realv zero = (realv)0.0f;
-#define E_X(cond, idx) ((cond) ? GATHER(ec, idx) : zero)
+    /* the x neighbours I - 1 and I + 1 of every lane: one unaligned vector from
+     * C - 1 or C + 1 (the gathers' values where the lane is inside the grid, which
+     * the select keeps; lanes clamped onto the row's end are never stored) unless it
+     * would leave the array, then clamped gathers */
+#if VW > 1
+    const int c0 = LANE0(C), ncoarse = nxc * nyc * nzc;
+#define E_X(cond, idx, o, s) ((cond) ? ((c0 + (o) + (s) >= 0 && c0 + (o) + (s) + VW <= ncoarse) \
+                                        ? VLOAD(ec + c0 + (o) + (s)) : GATHER(ec, idx)) : zero)
+#else
+#define E_X(cond, idx, o, s) ((cond) ? GATHER(ec, idx) : zero)
+#endif
+#define E_M(o) E_X(in_m, Cm + (o), o, -1)
+#define E_P(o) E_X(in_p, Cp + (o), o, 1)
     /* e at the 3 x 2 x 2 coarse points, 0 outside the grid */
     const realv e_0 = LOADC(ec, C);
-    const realv e_m = E_X(in_m, Cm), e_p = E_X(in_p, Cp);
+    const realv e_m = E_M(0), e_p = E_P(0);
     const realv e_y = in_y ? LOADC(ec, C + dy) : zero;
-    const realv e_my = in_y ? E_X(in_m, Cm + dy) : zero;
-    const realv e_py = in_y ? E_X(in_p, Cp + dy) : zero;
+    const realv e_my = in_y ? E_M(dy) : zero;
+    const realv e_py = in_y ? E_P(dy) : zero;
     const realv e_z = in_z ? LOADC(ec, C + dz) : zero;
-    const realv e_mz = in_z ? E_X(in_m, Cm + dz) : zero;
-    const realv e_pz = in_z ? E_X(in_p, Cp + dz) : zero;
+    const realv e_mz = in_z ? E_M(dz) : zero;
+    const realv e_pz = in_z ? E_P(dz) : zero;
     const realv e_yz = (in_y & in_z) ? LOADC(ec, C + dy + dz) : zero;
-    const realv e_myz = (in_y & in_z) ? E_X(in_m, Cm + dy + dz) : zero;
-    const realv e_pyz = (in_y & in_z) ? E_X(in_p, Cp + dy + dz) : zero;
+    const realv e_myz = (in_y & in_z) ? E_M(dy + dz) : zero;
+    const realv e_pyz = (in_y & in_z) ? E_P(dy + dz) : zero;
+#undef E_M
+#undef E_P
 #undef E_X
     const realv yz = W_1 * (e_y + e_z) + W_2 * e_yz;
     /* the children: even 2I, odd 2I+1 */
@@ -609,13 +623,54 @@ __kernel void restrict_residual(__global const float* res, __global const float*
     const intv off_x2 = MINF(2 * I + 2, (intv)(nx - 1)) - 2 * I;
     const int off_yn = -nx, off_y0 = 0, off_y1 = nx, off_y2 = 2 * nx;
     const int off_zn = -sxy, off_z0 = 0, off_z1 = sxy, off_z2 = 2 * sxy;
+    /* The fine values of one row (b, c) of the block: r<a>_<bc> = res at x offset a
+     * (n = -1, 0, 1, 2) of every lane, 0 outside the grid. Each row is read as three
+     * unaligned vectors of 2 VW (from 2 I0 - 2, 2 I0, 2 I0 + 2), whose odd and even
+     * lanes are the values the gathers would read (so the same bits, for 3 loads
+     * instead of 4 VW); the lanes outside the grid are selected 0 as the gathers' are.
+     * Lanes clamped onto the end of the row read past it (into the next row: never
+     * stored). Only a row whose vectors would leave the array is gathered. */
+    const int nfine = sxy * nz;
 #define IN_X_n(v) (in_xn ? (v) : (realv)0.0f)
 #define IN_X_0(v) (v)
 #define IN_X_1(v) (in_x1 ? (v) : (realv)0.0f)
 #define IN_X_2(v) (in_x2 ? (v) : (realv)0.0f)
-#define AT(arr, a, b, c) ((in_y##b & in_z##c) \
-    ? IN_X_##a(GATHER(arr, f0 + off_x##a + off_y##b + off_z##c)) : (realv)0.0f)
-#define RES(a, b, c) AT(res, a, b, c)
+#define GATHER_X(arr, a, o) IN_X_##a(GATHER(arr, f0 + off_x##a + (o)))
+#define V2(arr, o) (*(const __global realv2_u *)((arr) + LANE0(f0) + (o)))
+#define IN_ARRAY(o) (LANE0(f0) + (o) >= 2 && LANE0(f0) + (o) + 2 * VW + 2 <= nfine)
+#define ROW(b, c)                                                                   \
+    realv rn_##b##c = (realv)0.0f, r0_##b##c = (realv)0.0f;                         \
+    realv r1_##b##c = (realv)0.0f, r2_##b##c = (realv)0.0f;                         \
+    if (in_y##b & in_z##c) {                                                        \
+        const int o_ = off_y##b + off_z##c;                                         \
+        if (IN_ARRAY(o_)) {                                                         \
+            const realv2 v0_ = V2(res, o_);                                         \
+            r0_##b##c = v0_.even; r1_##b##c = IN_X_1(v0_.odd);                      \
+            rn_##b##c = IN_X_n(V2(res, o_ - 2).odd);                                \
+            r2_##b##c = IN_X_2(V2(res, o_ + 2).even);                               \
+        } else {                                                                    \
+            rn_##b##c = GATHER_X(res, n, o_); r0_##b##c = GATHER_X(res, 0, o_);     \
+            r1_##b##c = GATHER_X(res, 1, o_); r2_##b##c = GATHER_X(res, 2, o_);     \
+        }                                                                           \
+    }
+#define PW_ROW(b, c)                                                                \
+    realv p0_##b##c = (realv)0.0f, p1_##b##c = (realv)0.0f;                         \
+    if (in_y##b & in_z##c) {                                                        \
+        const int o_ = off_y##b + off_z##c;                                         \
+        if (IN_ARRAY(o_)) {                                                         \
+            const realv2 v0_ = V2(pw, o_);                                          \
+            p0_##b##c = v0_.even; p1_##b##c = IN_X_1(v0_.odd);                      \
+        } else {                                                                    \
+            p0_##b##c = GATHER_X(pw, 0, o_); p1_##b##c = GATHER_X(pw, 1, o_);       \
+        }                                                                           \
+    }
+    ROW(n, n) ROW(0, n) ROW(1, n) ROW(2, n)
+    ROW(n, 0) ROW(0, 0) ROW(1, 0) ROW(2, 0)
+    ROW(n, 1) ROW(0, 1) ROW(1, 1) ROW(2, 1)
+    ROW(n, 2) ROW(0, 2) ROW(1, 2) ROW(2, 2)
+    PW_ROW(0, 0) PW_ROW(1, 0) PW_ROW(0, 1) PW_ROW(1, 1)
+#define RES(a, b, c) r##a##_##b##c
+#define PW(a, b, c) p##a##_##b##c
     /* ring weight 1/4 per axis where the fine cell is outside the children */
 #define ROW_RING(b, c) (0.25f * (RES(n, b, c) + RES(2, b, c)))
 #define ROW_ALL(b, c) (ROW_RING(b, c) + 0.75f * (RES(0, b, c) + RES(1, b, c)))
@@ -624,16 +679,21 @@ __kernel void restrict_residual(__global const float* res, __global const float*
 #define PLANE_INNER_RING(c) (0.25f * (ROW_ALL(n, c) + ROW_ALL(2, c)) + 0.75f * (ROW_RING(0, c) + ROW_RING(1, c)))
     const realv ring = 0.25f * (PLANE_ALL(n) + PLANE_ALL(2))
                      + 0.75f * (PLANE_INNER_RING(0) + PLANE_INNER_RING(1));
-    const realv children = AT(pw, 0, 0, 0) * RES(0, 0, 0) + AT(pw, 1, 0, 0) * RES(1, 0, 0)
-                         + AT(pw, 0, 1, 0) * RES(0, 1, 0) + AT(pw, 1, 1, 0) * RES(1, 1, 0)
-                         + AT(pw, 0, 0, 1) * RES(0, 0, 1) + AT(pw, 1, 0, 1) * RES(1, 0, 1)
-                         + AT(pw, 0, 1, 1) * RES(0, 1, 1) + AT(pw, 1, 1, 1) * RES(1, 1, 1);
+    const realv children = PW(0, 0, 0) * RES(0, 0, 0) + PW(1, 0, 0) * RES(1, 0, 0)
+                         + PW(0, 1, 0) * RES(0, 1, 0) + PW(1, 1, 0) * RES(1, 1, 0)
+                         + PW(0, 0, 1) * RES(0, 0, 1) + PW(1, 0, 1) * RES(1, 0, 1)
+                         + PW(0, 1, 1) * RES(0, 1, 1) + PW(1, 1, 1) * RES(1, 1, 1);
 #undef PLANE_INNER_RING
 #undef PLANE_ALL
 #undef ROW_ALL
 #undef ROW_RING
 #undef RES
-#undef AT
+#undef PW
+#undef ROW
+#undef PW_ROW
+#undef V2
+#undef IN_ARRAY
+#undef GATHER_X
 #undef IN_X_n
 #undef IN_X_0
 #undef IN_X_1

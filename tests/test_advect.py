@@ -266,18 +266,32 @@ def test_arguments_are_checked(rt, rng):
 
 # ------------------------------------------------------------------ vector widths
 
-@pytest.mark.parametrize("res, scheme", list(zip(AWKWARD, SCHEMES)))
-def test_every_vector_width_gives_the_same_bits(rt, rng, res, scheme):
+def _smooth_velocity(grid):
+    """A drift of a fraction of a cell per step plus a gentle shear: the back-traced
+    corners of most vectors of VW samples are consecutive (the kernels' whole-vector
+    loads), those where a vector straddles a cell edge are not (gathers)."""
+    out = []
+    for axis, (shape, drift) in enumerate(zip((grid.u_shape, grid.v_shape, grid.w_shape), (0.9, -0.6, 0.4))):
+        z, y, x = np.meshgrid(*(np.arange(n, dtype=np.float64) for n in shape), indexing="ij")
+        speed = drift + 0.3 * np.sin(0.2 * x + 0.3 * y + 0.1 * z + axis)  # m/s, DT / H = 0.8 cells per m/s
+        out.append(speed.astype(np.float32))
+    return tuple(out)
+
+
+@pytest.mark.parametrize("res, scheme, flow", [(r, s, f) for r, s in zip(AWKWARD, SCHEMES)
+                                               for f in ("random", "smooth")])
+def test_every_vector_width_gives_the_same_bits(rt, rng, res, scheme, flow):
     """A work-item advects VW samples of a row; the tail of a row (nx, nx + 1 not
     multiples of VW: 5 and 6 lanes at 13, 1 and 2 at 33) is clamped and not stored. Every width
     does the same arithmetic per sample, so the fields agree bit for bit, with
-    obstacles, and match the reference."""
+    obstacles, and match the reference: in a random flow (every trilinear lookup
+    gathered) and a smooth one (most read as whole vectors, kernels/advect.cl LOAD8)."""
     from clfluid.cl.launch import VECTOR_WIDTHS
 
     g = Grid(*res, h=H)
     flags = (rng.random(g.shape) < 0.1).astype(np.uint8)
     q1, q2 = random_field(rng, g.shape), random_field(rng, g.shape, 0.0, 300.0)
-    vel = _velocity(rng, g)
+    vel = _velocity(rng, g) if flow == "random" else _smooth_velocity(g)
     dvel = [_dev(rt, c) for c in vel]
     results = {}
     for vw in (1, max(VECTOR_WIDTHS)):  # every build compiles per local size: the two ends
