@@ -74,28 +74,66 @@ INLINE float diag_of(uint m)
     return BITF(m, 0) + BITF(m, 1) + BITF(m, 2) + BITF(m, 3) + BITF(m, 4) + BITF(m, 5);
 }
 
-/* Neighbour values of cell c = (i, j, k) of a cell array; 0 outside the domain. */
-#define LOAD_NEIGHBOURS(arr, pre)                                         \
-    const float pre##xl = (i > 0) ? (arr)[c - 1] : 0.0f;                  \
-    const float pre##xh = (i < nx - 1) ? (arr)[c + 1] : 0.0f;             \
-    const float pre##yl = (j > 0) ? (arr)[c - nx] : 0.0f;                 \
-    const float pre##yh = (j < ny - 1) ? (arr)[c + nx] : 0.0f;            \
-    const float pre##zl = (k > 0) ? (arr)[c - sxy] : 0.0f;                \
-    const float pre##zh = (k < nz - 1) ? (arr)[c + sxy] : 0.0f;
+/* --- explicit-vector stencils ----------------------------------------------------
+ * The kernels run every pass over a level (stencils and CG updates) do VW cells of a
+ * row per work-item (-DVW, common.h): work-item (i0 / VW, j, k) of the NDRange
+ * (ceil(nx / VW), ny, nz) (PressureSolver's row_nd) does cells i0 .. i0 + VW - 1;
+ * lanes past the row's end are clamped onto its last cell, computed and never
+ * stored. The x neighbours are unaligned vectors at c - 1 and c + 1 (selected 0 at
+ * the grid edge, like the scalar expressions), the y and z neighbours whole rows under
+ * a test that is the same for every lane. Each lane does the arithmetic of the scalar
+ * expressions of the one-cell-per-work-item kernels they replaced, in their order, so the results do not depend on VW. (PoCL's
+ * implicit vectorisation of the one-cell-per-work-item stencils spent most of their
+ * instructions on per-lane 64-bit index arithmetic: 2-3x slower, docs/benchmarks.md.) */
+#define ROW_PROLOGUE(NX, NY)                                                      \
+    const int i0 = get_global_id(0) * VW, j = get_global_id(1), k = get_global_id(2); \
+    if (i0 >= (NX)) return; /* padding work-items */                              \
+    const int nlanes = (NX) - i0 < VW ? (NX) - i0 : VW;                           \
+    const bool full = nlanes == VW;                                               \
+    const intv i = MINF((intv)i0 + LANES, (intv)((NX) - 1));                      \
+    const intv c = IDX3(i, j, k, NX, NY);                                         \
+    (void)full; (void)nlanes
+
+#if VW == 1
+#define LOAD_SHIFT(q, ix, s, n) ((q)[(ix) + (s)])
+#define LOADC_U8(q, ix) ((int)(q)[ix])
+#else
+/* q[ix + s] (s = -1 or 1): one unaligned vector unless the vector is partial or would
+ * leave the array, then gathered at clamped indices (a lane whose neighbour is beyond
+ * the grid edge reads something in bounds, and the caller selects 0) */
+#define LOAD_SHIFT(q, ix, s, n) ((full && LANE0(ix) + (s) >= 0 && LANE0(ix) + (s) + VW <= (n)) \
+    ? VLOAD((q) + LANE0(ix) + (s)) : GATHER(q, MAXF(MINF((ix) + (s), (intv)((n) - 1)), (intv)0)))
+typedef uchar ucharv_u __attribute__((ext_vector_type(VW), aligned(1)));
+#define LOADC_U8(q, ix) (full ? TO_INT(*(const __global ucharv_u *)((q) + LANE0(ix))) : GATHER_INT(q, ix))
+#endif
+#define BITV(m, b) TO_REAL(((m) >> (b)) & 1)
+#define FACES_SET(m) (((m) & (int)M_FACES) != 0)
+
+/* Neighbour values of the row vector c of a cell array, 0 outside the domain (ntot:
+ * the cells of the level) */
+#define VLOAD_NEIGHBOURS(arr, pre)                                                \
+    const realv pre##xl = (i > 0) ? LOAD_SHIFT(arr, c, -1, ntot) : (realv)0.0f;   \
+    const realv pre##xh = (i < nx - 1) ? LOAD_SHIFT(arr, c, 1, ntot) : (realv)0.0f; \
+    const realv pre##yl = (j > 0) ? LOADC(arr, c - nx) : (realv)0.0f;             \
+    const realv pre##yh = (j < ny - 1) ? LOADC(arr, c + nx) : (realv)0.0f;        \
+    const realv pre##zl = (k > 0) ? LOADC(arr, c - sxy) : (realv)0.0f;            \
+    const realv pre##zh = (k < nz - 1) ? LOADC(arr, c + sxy) : (realv)0.0f;
 
 /* sum of the coupled neighbour values (ghosts beyond open faces are 0) */
-#define COUPLED_SUM(m, pre)                                               \
-    (BITF(m, 0) * pre##xl + BITF(m, 1) * pre##xh + BITF(m, 2) * pre##yl + \
-     BITF(m, 3) * pre##yh + BITF(m, 4) * pre##zl + BITF(m, 5) * pre##zh)
+#define VCOUPLED_SUM(m, pre)                                                      \
+    (BITV(m, 0) * pre##xl + BITV(m, 1) * pre##xh + BITV(m, 2) * pre##yl +         \
+     BITV(m, 3) * pre##yh + BITV(m, 4) * pre##zl + BITV(m, 5) * pre##zh)
 
-/* (L x)_c */
-INLINE float apply_at(__global const float* x, uint m, int c, int i, int j, int k,
-                      int nx, int ny, int nz)
-{
-    const int sxy = nx * ny;
-    LOAD_NEIGHBOURS(x, n_)
-    return diag_of(m) * x[c] - COUPLED_SUM(m, n_);
-}
+/* diagonal of L: the number of non-fixed faces (diag_of) */
+#define VDIAG(m) (BITV(m, 0) + BITV(m, 1) + BITV(m, 2) + BITV(m, 3) + BITV(m, 4) + BITV(m, 5))
+
+/* (L x) at the row vector c; the caller has sxy, ntot, full, nlanes */
+#define VAPPLY(x, m, res_)                                                        \
+    realv res_;                                                                   \
+    {                                                                             \
+        VLOAD_NEIGHBOURS(x, n_)                                                   \
+        res_ = VDIAG(m) * LOADC(x, c) - VCOUPLED_SUM(m, n_);                      \
+    }
 
 /* ------------------------------------------------------------------------------ */
 /* Setup: masks and coarse flags (run when the obstacle flags change).            */
@@ -145,24 +183,26 @@ __kernel void coarsen_flags(__global const uchar* fine, __global uchar* coarse,
 
 /* div_c = (u[i+1]-u[i]) + (v[j+1]-v[j]) + (w[k+1]-w[k]) on fluid cells, 0 on solid.
  * All six faces count, fixed ones included (a prescribed inflow is a real source). */
-INLINE float divergence_at(__global const float* u, __global const float* v,
-                           __global const float* w, int i, int j, int k,
-                           int nx, int ny, int nz)
-{
-    const int cu = IDX3(i, j, k, nx + 1, ny);
-    const int cv = IDX3(i, j, k, nx, ny + 1);
-    const int cw = IDX3(i, j, k, nx, ny);
-    return (u[cu + 1] - u[cu]) + (v[cv + nx] - v[cv]) + (w[cw + nx * ny] - w[cw]);
-}
+/* (u[i+1]-u[i]) + (v[j+1]-v[j]) + (w[k+1]-w[k]) at the row vector c */
+#define VDIVERGENCE(d_)                                                           \
+    realv d_;                                                                     \
+    {                                                                             \
+        const intv cu = IDX3(i, j, k, nx + 1, ny);                                \
+        const intv cv = IDX3(i, j, k, nx, ny + 1);                                \
+        const intv cw = IDX3(i, j, k, nx, ny);                                    \
+        d_ = (LOAD_SHIFT(u, cu, 1, (nx + 1) * ny * nz) - LOADC(u, cu))            \
+           + (LOADC(v, cv + nx) - LOADC(v, cv)) + (LOADC(w, cw + nx * ny) - LOADC(w, cw)); \
+    }
 
+/* NDRange row_nd (the explicit-vector stencils above), as every kernel below that
+ * starts with ROW_PROLOGUE. */
 __kernel void divergence(__global const float* u, __global const float* v,
                          __global const float* w, __global const uchar* mask,
                          __global float* div, int nx, int ny, int nz)
 {
-    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
-    const int c = IDX3(i, j, k, nx, ny);
-    const float d = divergence_at(u, v, w, i, j, k, nx, ny, nz);
-    div[c] = (mask[c] & M_FLUID) ? d : 0.0f;
+    ROW_PROLOGUE(nx, ny);
+    VDIVERGENCE(d);
+    STORE(div, c, ((LOADC_U8(mask, c) & (int)M_FLUID) != 0) ? d : (realv)0.0f);
 }
 
 /* First CG pass, one read of the velocities: b = -div u on system cells (0 elsewhere)
@@ -172,17 +212,23 @@ __kernel void divergence_residual(__global const float* u, __global const float*
                                   __global const float* x, __global float* b,
                                   __global float* r, int nx, int ny, int nz)
 {
-    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
-    const int c = IDX3(i, j, k, nx, ny);
-    const uint m = mask[c];
-    const float bc = (m & M_FACES) ? -divergence_at(u, v, w, i, j, k, nx, ny, nz) : 0.0f;
-    b[c] = bc;
-    r[c] = bc - apply_at(x, m, c, i, j, k, nx, ny, nz);
+    ROW_PROLOGUE(nx, ny);
+    const int sxy = nx * ny, ntot = sxy * nz;
+    const intv m = LOADC_U8(mask, c);
+    VDIVERGENCE(d);
+    const realv bc = FACES_SET(m) ? -d : (realv)0.0f;
+    VAPPLY(x, m, lx);
+    STORE(b, c, bc);
+    STORE(r, c, bc - lx);
 }
+
+/* the lane of a vector that holds the last cell of the row (i == nx - 1) */
+#define LAST_OF(vec) (((const float *)&(vec))[nlanes - 1])
+#define LAST_OF_INT(vec) (((const int *)&(vec))[nlanes - 1])
 
 /* u_f -= phi_hi - phi_lo on every non-fixed face (ghost phi = 0 beyond open faces),
  * fixed faces untouched. Work-item (i, j, k) owns the low faces u[i], v[j], w[k] of
- * its cell and, on the last layer, the domain's high faces too, so every face is
+ * its cells and, on the last layer, the domain's high faces too, so every face is
  * written exactly once, and only faces it owns are read (the update is in place, so
  * reading a neighbour-owned face would race with its owner's write).
  * The low face of a solid cell may be the high face of a fluid neighbour: its bit is
@@ -191,22 +237,24 @@ __kernel void subtract_gradient(__global float* u, __global float* v, __global f
                                 __global const uchar* mask, __global const float* phi,
                                 int nx, int ny, int nz)
 {
-    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
-    const int sxy = nx * ny;
-    const int c = IDX3(i, j, k, nx, ny);
-    const uint m = mask[c];
-    const float p = phi[c];
-    LOAD_NEIGHBOURS(phi, n_)
-    const int cu = IDX3(i, j, k, nx + 1, ny);
-    const int cv = IDX3(i, j, k, nx, ny + 1);
-    const int cw = IDX3(i, j, k, nx, ny);
-    /* BITF = 0 keeps a fixed face as it is */
-    u[cu] -= BITF(m, 0) * (p - n_xl);
-    v[cv] -= BITF(m, 2) * (p - n_yl);
-    w[cw] -= BITF(m, 4) * (p - n_zl);
-    if (i == nx - 1) u[cu + 1] -= BITF(m, 1) * (n_xh - p);
-    if (j == ny - 1) v[cv + nx] -= BITF(m, 3) * (n_yh - p);
-    if (k == nz - 1) w[cw + sxy] -= BITF(m, 5) * (n_zh - p);
+    ROW_PROLOGUE(nx, ny);
+    const int sxy = nx * ny, ntot = sxy * nz;
+    const intv m = LOADC_U8(mask, c);
+    const realv p = LOADC(phi, c);
+    VLOAD_NEIGHBOURS(phi, n_)
+    const intv cu = IDX3(i, j, k, nx + 1, ny);
+    const intv cv = IDX3(i, j, k, nx, ny + 1);
+    const intv cw = IDX3(i, j, k, nx, ny);
+    /* BITV = 0 keeps a fixed face as it is */
+    STORE(u, cu, LOADC(u, cu) - BITV(m, 0) * (p - n_xl));
+    STORE(v, cv, LOADC(v, cv) - BITV(m, 2) * (p - n_yl));
+    STORE(w, cw, LOADC(w, cw) - BITV(m, 4) * (p - n_zl));
+    if (i0 + nlanes == nx) { /* the row's last cell owns the high x face */
+        const realv gx = BITV(m, 1) * (n_xh - p);
+        u[LAST_OF_INT(cu) + 1] -= LAST_OF(gx);
+    }
+    if (j == ny - 1) STORE(v, cv + nx, LOADC(v, cv + nx) - BITV(m, 3) * (n_yh - p));
+    if (k == nz - 1) STORE(w, cw + sxy, LOADC(w, cw + sxy) - BITV(m, 5) * (n_zh - p));
 }
 
 /* ------------------------------------------------------------------------------ */
@@ -216,9 +264,11 @@ __kernel void subtract_gradient(__global float* u, __global float* v, __global f
 __kernel void apply_operator(__global const float* x, __global const uchar* mask,
                              __global float* y, int nx, int ny, int nz)
 {
-    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
-    const int c = IDX3(i, j, k, nx, ny);
-    y[c] = apply_at(x, mask[c], c, i, j, k, nx, ny, nz);
+    ROW_PROLOGUE(nx, ny);
+    const int sxy = nx * ny, ntot = sxy * nz;
+    const intv m = LOADC_U8(mask, c);
+    VAPPLY(x, m, lx);
+    STORE(y, c, lx);
 }
 
 /* New search direction and its image, fused (one stencil pass instead of an update
@@ -231,15 +281,15 @@ __kernel void update_search(__global const float* z, __global const uchar* mask,
                             __global float* p, __global float* q,
                             float beta, float zmean, int first, int nx, int ny, int nz)
 {
-    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
-    const int c = IDX3(i, j, k, nx, ny);
-    const uint m = mask[c];
-    const float lz = apply_at(z, m, c, i, j, k, nx, ny, nz);
-    const float pold = first ? 0.0f : p[c];
-    const float qold = first ? 0.0f : q[c];
-    const float in_system = (m & M_FACES) ? 1.0f : 0.0f;
-    p[c] = in_system * ((z[c] - zmean) + beta * pold);
-    q[c] = lz + beta * qold;
+    ROW_PROLOGUE(nx, ny);
+    const int sxy = nx * ny, ntot = sxy * nz;
+    const intv m = LOADC_U8(mask, c);
+    VAPPLY(z, m, lz);
+    const realv pold = first ? (realv)0.0f : LOADC(p, c);
+    const realv qold = first ? (realv)0.0f : LOADC(q, c);
+    const realv in_system = FACES_SET(m) ? (realv)1.0f : (realv)0.0f;
+    STORE(p, c, in_system * ((LOADC(z, c) - zmean) + beta * pold));
+    STORE(q, c, lz + beta * qold);
 }
 
 /* x += alpha p, r -= alpha q, with partial sums of r.r for CG's stopping test.
@@ -349,16 +399,15 @@ __kernel void smoothed_residual(__global const float* b, __global const float* w
                                 __global const uchar* mask, __global float* res,
                                 int nx, int ny, int nz, float omega)
 {
-    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
-    const int sxy = nx * ny;
-    const int c = IDX3(i, j, k, nx, ny);
-    const uint m = mask[c];
-    LOAD_NEIGHBOURS(b, b_)
-    LOAD_NEIGHBOURS(winv, w_)
-    const float y_xl = b_xl * w_xl, y_xh = b_xh * w_xh;
-    const float y_yl = b_yl * w_yl, y_yh = b_yh * w_yh;
-    const float y_zl = b_zl * w_zl, y_zh = b_zh * w_zh;
-    res[c] = (1.0f - omega) * b[c] + COUPLED_SUM(m, y_);
+    ROW_PROLOGUE(nx, ny);
+    const int sxy = nx * ny, ntot = sxy * nz;
+    const intv m = LOADC_U8(mask, c);
+    VLOAD_NEIGHBOURS(b, b_)
+    VLOAD_NEIGHBOURS(winv, w_)
+    const realv y_xl = b_xl * w_xl, y_xh = b_xh * w_xh;
+    const realv y_yl = b_yl * w_yl, y_yh = b_yh * w_yh;
+    const realv y_zl = b_zl * w_zl, y_zh = b_zh * w_zh;
+    STORE(res, c, (1.0f - omega) * LOADC(b, c) + VCOUPLED_SUM(m, y_));
 }
 
 /* One damped Jacobi sweep  out = x + winv (b - L x)  (0 outside the system). */
@@ -366,11 +415,11 @@ __kernel void jacobi_sweep(__global const float* x, __global const float* b,
                            __global const float* winv, __global const uchar* mask,
                            __global float* out, int nx, int ny, int nz)
 {
-    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
-    const int c = IDX3(i, j, k, nx, ny);
-    const uint m = mask[c];
-    const float lx = apply_at(x, m, c, i, j, k, nx, ny, nz);
-    out[c] = (m & M_FACES) ? x[c] + winv[c] * (b[c] - lx) : 0.0f;
+    ROW_PROLOGUE(nx, ny);
+    const int sxy = nx * ny, ntot = sxy * nz;
+    const intv m = LOADC_U8(mask, c);
+    VAPPLY(x, m, lx);
+    STORE(out, c, FACES_SET(m) ? LOADC(x, c) + LOADC(winv, c) * (LOADC(b, c) - lx) : (realv)0.0f);
 }
 
 /* --- trilinear transfer ---------------------------------------------------------
@@ -708,11 +757,11 @@ __kernel void restrict_residual(__global const float* res, __global const float*
 __kernel void residual(__global const float* b, __global const float* x,
                        __global const uchar* mask, __global float* out, int nx, int ny, int nz)
 {
-    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
-    const int c = IDX3(i, j, k, nx, ny);
-    const uint m = mask[c];
-    const float lx = apply_at(x, m, c, i, j, k, nx, ny, nz);
-    out[c] = (m & M_FACES) ? b[c] - lx : 0.0f;
+    ROW_PROLOGUE(nx, ny);
+    const int sxy = nx * ny, ntot = sxy * nz;
+    const intv m = LOADC_U8(mask, c);
+    VAPPLY(x, m, lx);
+    STORE(out, c, FACES_SET(m) ? LOADC(b, c) - lx : (realv)0.0f);
 }
 
 /* ... and, instead of the last jacobi_sweep of that second visit,
@@ -721,11 +770,11 @@ __kernel void jacobi_sweep_add(__global const float* t, __global const float* b,
                                __global const float* winv, __global const uchar* mask,
                                __global float* x, int nx, int ny, int nz)
 {
-    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
-    const int c = IDX3(i, j, k, nx, ny);
-    const uint m = mask[c];
-    const float lt = apply_at(t, m, c, i, j, k, nx, ny, nz);
-    x[c] += (m & M_FACES) ? t[c] + winv[c] * (b[c] - lt) : 0.0f;
+    ROW_PROLOGUE(nx, ny);
+    const int sxy = nx * ny, ntot = sxy * nz;
+    const intv m = LOADC_U8(mask, c);
+    VAPPLY(t, m, lt);
+    STORE(x, c, LOADC(x, c) + (FACES_SET(m) ? LOADC(t, c) + LOADC(winv, c) * (LOADC(b, c) - lt) : (realv)0.0f));
 }
 
 /* Coarsest level: x = A^+ b with the (pseudo-)inverse precomputed on the host as a

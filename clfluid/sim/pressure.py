@@ -182,6 +182,12 @@ class MultigridLevel:
         """NDRange of a cell-wise kernel on this level."""
         return tuple(self.resolution)
 
+    def row_nd(self, vw: int):
+        """NDRange of the explicit-vector kernels (``kernels/pressure.cl``): ``vw``
+        cells of a row per work-item."""
+        nx, ny, nz = self.resolution
+        return (-(-nx // vw), ny, nz)
+
 
 def level_resolutions(resolution, coarsest_cells: int = COARSEST_CELLS):
     """Resolutions ``(nx, ny, nz)`` of the multigrid levels, finest first.
@@ -311,6 +317,8 @@ class PressureSolver:
         q = rt.queue
         self._res = tuple(np.int32(n) for n in grid.resolution)
         self._nd = ndrange(grid.shape)
+        nx, ny, nz = grid.resolution
+        self._rnd = (-(-nx // self._vw), ny, nz)  # the explicit-vector kernels' NDRange
         shape = grid.shape
         self._phi = cla.zeros(q, shape, np.float32)
         self._b = cla.zeros(q, shape, np.float32)
@@ -474,7 +482,7 @@ class PressureSolver:
         """
         self._check_velocity(u, v, w)
         out = self._out(out)
-        self._ks.divergence(self.rt.queue, self._nd, work_group(self._nd), u.data, v.data, w.data,
+        self._ks.divergence(self.rt.queue, self._rnd, work_group(self._rnd), u.data, v.data, w.data,
                             self.levels[0].mask.data, out.data, *self._res)
         return out
 
@@ -499,7 +507,7 @@ class PressureSolver:
         """
         check_field("x", x, self.grid.shape)
         out = self._out(out)
-        self._ks.apply_operator(self.rt.queue, self._nd, work_group(self._nd), x.data, self.levels[0].mask.data,
+        self._ks.apply_operator(self.rt.queue, self._rnd, work_group(self._rnd), x.data, self.levels[0].mask.data,
                                 out.data, *self._res)
         return out
 
@@ -561,15 +569,17 @@ class PressureSolver:
         fine, coarse = levels[li], levels[li + 1]
         t = self._t if li == 0 else fine.t
         omega = self.smoother_weight
-        ks.smoothed_residual(q, fine.nd, work_group(fine.nd), b.data, fine.winv.data, fine.mask.data, t.data,
+        fnd = fine.row_nd(self._vw)
+        ks.smoothed_residual(q, fnd, work_group(fnd), b.data, fine.winv.data, fine.mask.data, t.data,
                              *fine.resolution, omega)
-        rnd = (-(-coarse.nd[0] // self._vw),) + tuple(coarse.nd[1:])
+        rnd = coarse.row_nd(self._vw)
         ks.restrict_residual(q, rnd, work_group(rnd), t.data, fine.pw.data, coarse.sysf.data,
                              coarse.b.data, *fine.resolution, *coarse.resolution, RESTRICTION_SCALE)
         self._cycle(li + 1, coarse.b, coarse.x)
         if self.cycle == "W" and li + 1 < len(levels) - 1:
             # second coarse correction: x_c += cycle(b_c - L_c x_c)
-            ks.residual(q, coarse.nd, work_group(coarse.nd), coarse.b.data, coarse.x.data, coarse.mask.data,
+            cnd = coarse.row_nd(self._vw)
+            ks.residual(q, cnd, work_group(cnd), coarse.b.data, coarse.x.data, coarse.mask.data,
                         coarse.b2.data, *coarse.resolution)
             self._cycle(li + 1, coarse.b2, coarse.x, accumulate=True)
         args = (b.data, fine.winv.data, fine.mask.data, fine.pw.data, coarse.x.data, t.data,
@@ -580,7 +590,7 @@ class PressureSolver:
         if nxf % 2:  # the last fine column has no odd twin
             ks.prolong_last_column(q, (1, nyf, nzf), work_group((1, nyf, nzf)), *args)
         sweep = ks.jacobi_sweep_add if accumulate else ks.jacobi_sweep
-        sweep(q, fine.nd, work_group(fine.nd), t.data, b.data, fine.winv.data, fine.mask.data,
+        sweep(q, fnd, work_group(fnd), t.data, b.data, fine.winv.data, fine.mask.data,
               x.data, *fine.resolution)
 
     # --- the projection -------------------------------------------------------------
@@ -606,13 +616,13 @@ class PressureSolver:
         q = self.rt.queue
         red = self._reducer
         mask = self.levels[0].mask
-        self._ks.divergence_residual(q, self._nd, work_group(self._nd), u.data, v.data, w.data, mask.data,
+        self._ks.divergence_residual(q, self._rnd, work_group(self._rnd), u.data, v.data, w.data, mask.data,
                                      self._phi.data, self._b.data, self._r.data, *self._res)
         bb, rr = red.dot(self._b, self._b), red.dot(self._r, self._r)
         if rr > bb and self._phi_prev is not None and self._prev_valid:
             # the extrapolated guess is worse than zero: try the plain previous solution
             cl.enqueue_copy(q, self._phi.data, self._phi_prev.data, byte_count=self._phi.nbytes)
-            self._ks.divergence_residual(q, self._nd, work_group(self._nd), u.data, v.data, w.data, mask.data,
+            self._ks.divergence_residual(q, self._rnd, work_group(self._rnd), u.data, v.data, w.data, mask.data,
                                          self._phi.data, self._b.data, self._r.data, *self._res)
             rr = red.dot(self._r, self._r)
         if rr > bb:  # the warm start is worse than starting from zero
@@ -668,7 +678,7 @@ class PressureSolver:
                 if it > 0:
                     beta = rz_new / rz
                 rz = rz_new
-                ks.update_search(q, self._nd, work_group(self._nd), z.data, mask.data, p.data, qv.data,
+                ks.update_search(q, self._rnd, work_group(self._rnd), z.data, mask.data, p.data, qv.data,
                                  beta, zmean, int(it == 0), *self._res)
                 pq = red.dot(p, qv)
                 if not (pq > 0.0 and rz > 0.0):  # breakdown: rounding level reached
@@ -681,7 +691,7 @@ class PressureSolver:
                     break
                 if it >= self.max_iterations:
                     break
-        ks.subtract_gradient(q, self._nd, work_group(self._nd), u.data, v.data, w.data, mask.data,
+        ks.subtract_gradient(q, self._rnd, work_group(self._rnd), u.data, v.data, w.data, mask.data,
                              self._phi.data, *self._res)
         if self._phi_prev is not None and not self._prev_valid:
             # after the first solve the only history is this solution: guess it next time
