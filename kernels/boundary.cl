@@ -5,10 +5,12 @@
  * velocity: 0, or on the xlo wall the inflow speed. Tangential components are not
  * touched (free slip), and faces on BC_OPEN domain faces are left to the projection.
  *
- * Both kernels run over (nx+1, ny+1, nz+1) work-items; work-item (i, j, k) owns
- * u-face (i, j, k), v-face (i, j, k) and w-face (i, j, k) where those exist. One fused
- * launch reads each flag byte from cache for all three components, and a face that is
- * not fixed is never written, so the pass costs little more than reading the flags.
+ * fixed_face_masks runs the predicates below over (nx+1, ny+1, nz+1) work-items;
+ * work-item (i, j, k) owns u-face (i, j, k), v-face (i, j, k) and w-face (i, j, k)
+ * where those exist. The obstacles do not move, so clfluid/sim/boundary.py lists the
+ * fixed faces once from these masks, and every step enforce_listed_faces writes just
+ * those (the walls and the obstacles' surfaces: a few per cent of the faces; a sweep
+ * over every face testing the flags took 19 ms a step at (200, 200, 100)).
  */
 
 /* flags of cell (i, j, k); the caller guarantees the index is inside the grid */
@@ -55,22 +57,22 @@ inline int w_face_fixed(__global const uchar *flags, int i, int j, int k, int nx
     return (k > 0 && SOLID(i, j, k - 1)) || (k < nz && SOLID(i, j, k));
 }
 
-/* Set the normal velocity of every fixed face: inflow_u (m/s) on the xlo faces whose
- * cell 0 is fluid, 0 everywhere else. Only fixed faces are written. */
-__kernel void enforce_fixed_faces(__global float *u, __global float *v, __global float *w,
-                                  __global const uchar *flags, const int nx, const int ny,
-                                  const int nz, const float inflow_u)
+/* Set the normal velocity of every listed fixed face: work-item n < nu writes u-face
+ * faces[n], then nv v-faces, then the w-faces, up to n_all. A u-face gets inflow_u
+ * where inflow[n] is set (the xlo face of a fluid cell: the inflow; a solid cell 0
+ * blocks it), every other fixed face 0. */
+__kernel void enforce_listed_faces(__global float *u, __global float *v, __global float *w,
+                                   __global const int *faces, __global const uchar *inflow,
+                                   const int nu, const int nv, const int n_all,
+                                   const float inflow_u)
 {
-    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
-    if (j < ny && k < nz && u_face_fixed(flags, i, j, k, nx, ny)) {
-        /* the xlo face of a fluid cell is the inflow; a solid cell 0 blocks it */
-        const int inflow = (i == 0) && !SOLID(0, j, k);
-        u[IDX3(i, j, k, nx + 1, ny)] = inflow ? inflow_u : 0.0f;
-    }
-    if (i < nx && k < nz && v_face_fixed(flags, i, j, k, nx, ny))
-        v[IDX3(i, j, k, nx, ny + 1)] = 0.0f;
-    if (i < nx && j < ny && w_face_fixed(flags, i, j, k, nx, ny, nz))
-        w[IDX3(i, j, k, nx, ny)] = 0.0f;
+    const int n = get_global_id(0);
+    if (n < nu)
+        u[faces[n]] = inflow[n] ? inflow_u : 0.0f;
+    else if (n < nu + nv)
+        v[faces[n]] = 0.0f;
+    else if (n < n_all)
+        w[faces[n]] = 0.0f;
 }
 
 /* 1 on fixed faces, 0 elsewhere, for the u, v and w face arrays; the same predicates as

@@ -125,4 +125,43 @@ typedef float realv_u __attribute__((ext_vector_type(VW), aligned(4)));
     } while (0)
 #endif
 
+/* Row kernels: work-item (i0 / VW, j, k) of the NDRange (ceil(nx / VW), ny, nz) does the
+ * VW cells i0 .. i0 + VW - 1 of row (j, k); lanes past the row's end are clamped onto
+ * its last cell (i, c), computed and never stored (STORE). */
+#define ROW_PROLOGUE(NX, NY)                                                      \
+    const int i0 = get_global_id(0) * VW, j = get_global_id(1), k = get_global_id(2); \
+    if (i0 >= (NX)) return; /* padding work-items */                              \
+    const int nlanes = (NX) - i0 < VW ? (NX) - i0 : VW;                           \
+    const bool full = nlanes == VW;                                               \
+    const intv i = MINF((intv)i0 + LANES, (intv)((NX) - 1));                      \
+    const intv c = IDX3(i, j, k, NX, NY);                                         \
+    (void)full; (void)nlanes
+
+/* The loads of a row function (x_row), which takes `vec`: true where every whole
+ * vector it reads lies inside the arrays (a fit test of the kernel's program), so that the x neighbours
+ * (c - 1, c + 1), the rows above and below and the partial vector at a row's end are
+ * all unaligned vector loads (the lanes past the row read cells of the next row, and
+ * are never stored); false for the few work-items at the ends of the array, which
+ * gather at clamped indices. Each kernel calls its row function with a literal true or
+ * false (ROW_DISPATCH_IF), so each copy is compiled without a test per load: per-load
+ * tests cost about 2x. A lane whose neighbour lies beyond the grid edge reads
+ * something in bounds, and the caller selects 0. */
+#if VW == 1
+#define RL(q, ix) ((q)[ix])
+#define RLS(q, ix, s, n) ((q)[(ix) + (s)])
+#define RLU8(q, ix) ((int)(q)[ix])
+#define RLU8S(q, ix, s, n) ((int)(q)[(ix) + (s)])
+#else
+#define RL(q, ix) (vec ? VLOAD((q) + LANE0(ix)) : GATHER(q, ix))
+#define RLS(q, ix, s, n) (vec ? VLOAD((q) + LANE0(ix) + (s)) \
+                              : GATHER(q, MAXF(MINF((ix) + (s), (intv)((n) - 1)), (intv)0)))
+typedef uchar ucharv_u __attribute__((ext_vector_type(VW), aligned(1)));
+#define RLU8(q, ix) (vec ? TO_INT(*(const __global ucharv_u *)((q) + LANE0(ix))) : GATHER_INT(q, ix))
+#define RLU8S(q, ix, s, n) (vec ? TO_INT(*(const __global ucharv_u *)((q) + LANE0(ix) + (s))) \
+                                : GATHER_INT(q, MAXF(MINF((ix) + (s), (intv)((n) - 1)), (intv)0)))
+#endif
+
+#define ROW_DISPATCH_IF(fits, fn, ...) \
+    do { if (fits) fn(__VA_ARGS__, true); else fn(__VA_ARGS__, false); } while (0)
+
 #endif

@@ -85,39 +85,31 @@ INLINE float diag_of(uint m)
  * expressions of the one-cell-per-work-item kernels they replaced, in their order, so the results do not depend on VW. (PoCL's
  * implicit vectorisation of the one-cell-per-work-item stencils spent most of their
  * instructions on per-lane 64-bit index arithmetic: 2-3x slower, docs/benchmarks.md.) */
-#define ROW_PROLOGUE(NX, NY)                                                      \
-    const int i0 = get_global_id(0) * VW, j = get_global_id(1), k = get_global_id(2); \
-    if (i0 >= (NX)) return; /* padding work-items */                              \
-    const int nlanes = (NX) - i0 < VW ? (NX) - i0 : VW;                           \
-    const bool full = nlanes == VW;                                               \
-    const intv i = MINF((intv)i0 + LANES, (intv)((NX) - 1));                      \
-    const intv c = IDX3(i, j, k, NX, NY);                                         \
-    (void)full; (void)nlanes
 
-#if VW == 1
-#define LOAD_SHIFT(q, ix, s, n) ((q)[(ix) + (s)])
-#define LOADC_U8(q, ix) ((int)(q)[ix])
-#else
-/* q[ix + s] (s = -1 or 1): one unaligned vector unless the vector is partial or would
- * leave the array, then gathered at clamped indices (a lane whose neighbour is beyond
- * the grid edge reads something in bounds, and the caller selects 0) */
-#define LOAD_SHIFT(q, ix, s, n) ((full && LANE0(ix) + (s) >= 0 && LANE0(ix) + (s) + VW <= (n)) \
-    ? VLOAD((q) + LANE0(ix) + (s)) : GATHER(q, MAXF(MINF((ix) + (s), (intv)((n) - 1)), (intv)0)))
-typedef uchar ucharv_u __attribute__((ext_vector_type(VW), aligned(1)));
-#define LOADC_U8(q, ix) (full ? TO_INT(*(const __global ucharv_u *)((q) + LANE0(ix))) : GATHER_INT(q, ix))
-#endif
+/* Whether the work-item's whole-vector reads stay inside its level's arrays: the cell
+ * arrays from c - 1 to the farthest neighbour row it reads plus VW, which also bounds
+ * the face arrays' reads of the divergence kernels (each is larger by a row or slice). */
+INLINE bool row_vectors_fit(const int nx, const int ny, const int nz)
+{
+    const int i0 = get_global_id(0) * VW, j = get_global_id(1), k = get_global_id(2);
+    const int c0 = IDX3(i0, j, k, nx, ny), ntot = nx * ny * nz;
+    const int reach = (k < nz - 1) ? nx * ny : ((j < ny - 1) ? nx : 1);
+    return VW == 1 || (c0 >= 1 && c0 + reach + VW <= ntot);
+}
+#define ROW_DISPATCH(fn, ...) ROW_DISPATCH_IF(row_vectors_fit(nx, ny, nz), fn, __VA_ARGS__)
+
 #define BITV(m, b) TO_REAL(((m) >> (b)) & 1)
 #define FACES_SET(m) (((m) & (int)M_FACES) != 0)
 
 /* Neighbour values of the row vector c of a cell array, 0 outside the domain (ntot:
  * the cells of the level) */
 #define VLOAD_NEIGHBOURS(arr, pre)                                                \
-    const realv pre##xl = (i > 0) ? LOAD_SHIFT(arr, c, -1, ntot) : (realv)0.0f;   \
-    const realv pre##xh = (i < nx - 1) ? LOAD_SHIFT(arr, c, 1, ntot) : (realv)0.0f; \
-    const realv pre##yl = (j > 0) ? LOADC(arr, c - nx) : (realv)0.0f;             \
-    const realv pre##yh = (j < ny - 1) ? LOADC(arr, c + nx) : (realv)0.0f;        \
-    const realv pre##zl = (k > 0) ? LOADC(arr, c - sxy) : (realv)0.0f;            \
-    const realv pre##zh = (k < nz - 1) ? LOADC(arr, c + sxy) : (realv)0.0f;
+    const realv pre##xl = (i > 0) ? RLS(arr, c, -1, ntot) : (realv)0.0f;   \
+    const realv pre##xh = (i < nx - 1) ? RLS(arr, c, 1, ntot) : (realv)0.0f; \
+    const realv pre##yl = (j > 0) ? RL(arr, c - nx) : (realv)0.0f;             \
+    const realv pre##yh = (j < ny - 1) ? RL(arr, c + nx) : (realv)0.0f;        \
+    const realv pre##zl = (k > 0) ? RL(arr, c - sxy) : (realv)0.0f;            \
+    const realv pre##zh = (k < nz - 1) ? RL(arr, c + sxy) : (realv)0.0f;
 
 /* sum of the coupled neighbour values (ghosts beyond open faces are 0) */
 #define VCOUPLED_SUM(m, pre)                                                      \
@@ -132,7 +124,7 @@ typedef uchar ucharv_u __attribute__((ext_vector_type(VW), aligned(1)));
     realv res_;                                                                   \
     {                                                                             \
         VLOAD_NEIGHBOURS(x, n_)                                                   \
-        res_ = VDIAG(m) * LOADC(x, c) - VCOUPLED_SUM(m, n_);                      \
+        res_ = VDIAG(m) * RL(x, c) - VCOUPLED_SUM(m, n_);                      \
     }
 
 /* ------------------------------------------------------------------------------ */
@@ -190,36 +182,51 @@ __kernel void coarsen_flags(__global const uchar* fine, __global uchar* coarse,
         const intv cu = IDX3(i, j, k, nx + 1, ny);                                \
         const intv cv = IDX3(i, j, k, nx, ny + 1);                                \
         const intv cw = IDX3(i, j, k, nx, ny);                                    \
-        d_ = (LOAD_SHIFT(u, cu, 1, (nx + 1) * ny * nz) - LOADC(u, cu))            \
-           + (LOADC(v, cv + nx) - LOADC(v, cv)) + (LOADC(w, cw + nx * ny) - LOADC(w, cw)); \
+        d_ = (RLS(u, cu, 1, (nx + 1) * ny * nz) - RL(u, cu))            \
+           + (RL(v, cv + nx) - RL(v, cv)) + (RL(w, cw + nx * ny) - RL(w, cw)); \
     }
 
 /* NDRange row_nd (the explicit-vector stencils above), as every kernel below that
  * starts with ROW_PROLOGUE. */
+INLINE void divergence_row(__global const float* u, __global const float* v,
+                         __global const float* w, __global const uchar* mask,
+                         __global float* div, int nx, int ny, int nz,
+                           const bool vec)
+{
+    ROW_PROLOGUE(nx, ny);
+    VDIVERGENCE(d);
+    STORE(div, c, ((RLU8(mask, c) & (int)M_FLUID) != 0) ? d : (realv)0.0f);
+}
 __kernel void divergence(__global const float* u, __global const float* v,
                          __global const float* w, __global const uchar* mask,
                          __global float* div, int nx, int ny, int nz)
 {
-    ROW_PROLOGUE(nx, ny);
-    VDIVERGENCE(d);
-    STORE(div, c, ((LOADC_U8(mask, c) & (int)M_FLUID) != 0) ? d : (realv)0.0f);
+    ROW_DISPATCH(divergence_row, u, v, w, mask, div, nx, ny, nz);
 }
 
 /* First CG pass, one read of the velocities: b = -div u on system cells (0 elsewhere)
  * and r = b - L x for the warm start x. */
-__kernel void divergence_residual(__global const float* u, __global const float* v,
+INLINE void divergence_residual_row(__global const float* u, __global const float* v,
                                   __global const float* w, __global const uchar* mask,
                                   __global const float* x, __global float* b,
-                                  __global float* r, int nx, int ny, int nz)
+                                  __global float* r, int nx, int ny, int nz,
+                                    const bool vec)
 {
     ROW_PROLOGUE(nx, ny);
     const int sxy = nx * ny, ntot = sxy * nz;
-    const intv m = LOADC_U8(mask, c);
+    const intv m = RLU8(mask, c);
     VDIVERGENCE(d);
     const realv bc = FACES_SET(m) ? -d : (realv)0.0f;
     VAPPLY(x, m, lx);
     STORE(b, c, bc);
     STORE(r, c, bc - lx);
+}
+__kernel void divergence_residual(__global const float* u, __global const float* v,
+                                  __global const float* w, __global const uchar* mask,
+                                  __global const float* x, __global float* b,
+                                  __global float* r, int nx, int ny, int nz)
+{
+    ROW_DISPATCH(divergence_residual_row, u, v, w, mask, x, b, r, nx, ny, nz);
 }
 
 /* the lane of a vector that holds the last cell of the row (i == nx - 1) */
@@ -233,42 +240,55 @@ __kernel void divergence_residual(__global const float* u, __global const float*
  * reading a neighbour-owned face would race with its owner's write).
  * The low face of a solid cell may be the high face of a fluid neighbour: its bit is
  * 0 in the solid cell's mask (0) and in the neighbour's, so both agree it is fixed. */
-__kernel void subtract_gradient(__global float* u, __global float* v, __global float* w,
+INLINE void subtract_gradient_row(__global float* u, __global float* v, __global float* w,
                                 __global const uchar* mask, __global const float* phi,
-                                int nx, int ny, int nz)
+                                int nx, int ny, int nz,
+                                  const bool vec)
 {
     ROW_PROLOGUE(nx, ny);
     const int sxy = nx * ny, ntot = sxy * nz;
-    const intv m = LOADC_U8(mask, c);
-    const realv p = LOADC(phi, c);
+    const intv m = RLU8(mask, c);
+    const realv p = RL(phi, c);
     VLOAD_NEIGHBOURS(phi, n_)
     const intv cu = IDX3(i, j, k, nx + 1, ny);
     const intv cv = IDX3(i, j, k, nx, ny + 1);
     const intv cw = IDX3(i, j, k, nx, ny);
     /* BITV = 0 keeps a fixed face as it is */
-    STORE(u, cu, LOADC(u, cu) - BITV(m, 0) * (p - n_xl));
-    STORE(v, cv, LOADC(v, cv) - BITV(m, 2) * (p - n_yl));
-    STORE(w, cw, LOADC(w, cw) - BITV(m, 4) * (p - n_zl));
+    STORE(u, cu, RL(u, cu) - BITV(m, 0) * (p - n_xl));
+    STORE(v, cv, RL(v, cv) - BITV(m, 2) * (p - n_yl));
+    STORE(w, cw, RL(w, cw) - BITV(m, 4) * (p - n_zl));
     if (i0 + nlanes == nx) { /* the row's last cell owns the high x face */
         const realv gx = BITV(m, 1) * (n_xh - p);
         u[LAST_OF_INT(cu) + 1] -= LAST_OF(gx);
     }
-    if (j == ny - 1) STORE(v, cv + nx, LOADC(v, cv + nx) - BITV(m, 3) * (n_yh - p));
-    if (k == nz - 1) STORE(w, cw + sxy, LOADC(w, cw + sxy) - BITV(m, 5) * (n_zh - p));
+    if (j == ny - 1) STORE(v, cv + nx, RL(v, cv + nx) - BITV(m, 3) * (n_yh - p));
+    if (k == nz - 1) STORE(w, cw + sxy, RL(w, cw + sxy) - BITV(m, 5) * (n_zh - p));
+}
+__kernel void subtract_gradient(__global float* u, __global float* v, __global float* w,
+                                __global const uchar* mask, __global const float* phi,
+                                int nx, int ny, int nz)
+{
+    ROW_DISPATCH(subtract_gradient_row, u, v, w, mask, phi, nx, ny, nz);
 }
 
 /* ------------------------------------------------------------------------------ */
 /* Operator and CG vector updates.                                                */
 
 /* y = L x */
-__kernel void apply_operator(__global const float* x, __global const uchar* mask,
-                             __global float* y, int nx, int ny, int nz)
+INLINE void apply_operator_row(__global const float* x, __global const uchar* mask,
+                             __global float* y, int nx, int ny, int nz,
+                               const bool vec)
 {
     ROW_PROLOGUE(nx, ny);
     const int sxy = nx * ny, ntot = sxy * nz;
-    const intv m = LOADC_U8(mask, c);
+    const intv m = RLU8(mask, c);
     VAPPLY(x, m, lx);
     STORE(y, c, lx);
+}
+__kernel void apply_operator(__global const float* x, __global const uchar* mask,
+                             __global float* y, int nx, int ny, int nz)
+{
+    ROW_DISPATCH(apply_operator_row, x, mask, y, nx, ny, nz);
 }
 
 /* New search direction and its image, fused (one stencil pass instead of an update
@@ -277,19 +297,26 @@ __kernel void apply_operator(__global const float* x, __global const uchar* mask
  * pure-Neumann case, the only one where zmean != 0).
  * first != 0: p and q are not read (they may hold anything) and beta is ignored.
  * Cells outside the system get p = q = 0. */
+INLINE void update_search_row(__global const float* z, __global const uchar* mask,
+                            __global float* p, __global float* q,
+                            float beta, float zmean, int first, int nx, int ny, int nz,
+                              const bool vec)
+{
+    ROW_PROLOGUE(nx, ny);
+    const int sxy = nx * ny, ntot = sxy * nz;
+    const intv m = RLU8(mask, c);
+    VAPPLY(z, m, lz);
+    const realv pold = first ? (realv)0.0f : RL(p, c);
+    const realv qold = first ? (realv)0.0f : RL(q, c);
+    const realv in_system = FACES_SET(m) ? (realv)1.0f : (realv)0.0f;
+    STORE(p, c, in_system * ((RL(z, c) - zmean) + beta * pold));
+    STORE(q, c, lz + beta * qold);
+}
 __kernel void update_search(__global const float* z, __global const uchar* mask,
                             __global float* p, __global float* q,
                             float beta, float zmean, int first, int nx, int ny, int nz)
 {
-    ROW_PROLOGUE(nx, ny);
-    const int sxy = nx * ny, ntot = sxy * nz;
-    const intv m = LOADC_U8(mask, c);
-    VAPPLY(z, m, lz);
-    const realv pold = first ? (realv)0.0f : LOADC(p, c);
-    const realv qold = first ? (realv)0.0f : LOADC(q, c);
-    const realv in_system = FACES_SET(m) ? (realv)1.0f : (realv)0.0f;
-    STORE(p, c, in_system * ((LOADC(z, c) - zmean) + beta * pold));
-    STORE(q, c, lz + beta * qold);
+    ROW_DISPATCH(update_search_row, z, mask, p, q, beta, zmean, first, nx, ny, nz);
 }
 
 /* x += alpha p, r -= alpha q, with partial sums of r.r for CG's stopping test.
@@ -395,31 +422,45 @@ __kernel void level_weights(__global const uchar* mask, __global float* winv,
 
 /* Residual after the first smoothing sweep from zero, y = w D^-1 b:
  *     res = b - L y = (1 - w) b_c + sum_coupled winv_n b_n     (0 outside) */
-__kernel void smoothed_residual(__global const float* b, __global const float* winv,
+INLINE void smoothed_residual_row(__global const float* b, __global const float* winv,
                                 __global const uchar* mask, __global float* res,
-                                int nx, int ny, int nz, float omega)
+                                int nx, int ny, int nz, float omega,
+                                  const bool vec)
 {
     ROW_PROLOGUE(nx, ny);
     const int sxy = nx * ny, ntot = sxy * nz;
-    const intv m = LOADC_U8(mask, c);
+    const intv m = RLU8(mask, c);
     VLOAD_NEIGHBOURS(b, b_)
     VLOAD_NEIGHBOURS(winv, w_)
     const realv y_xl = b_xl * w_xl, y_xh = b_xh * w_xh;
     const realv y_yl = b_yl * w_yl, y_yh = b_yh * w_yh;
     const realv y_zl = b_zl * w_zl, y_zh = b_zh * w_zh;
-    STORE(res, c, (1.0f - omega) * LOADC(b, c) + VCOUPLED_SUM(m, y_));
+    STORE(res, c, (1.0f - omega) * RL(b, c) + VCOUPLED_SUM(m, y_));
+}
+__kernel void smoothed_residual(__global const float* b, __global const float* winv,
+                                __global const uchar* mask, __global float* res,
+                                int nx, int ny, int nz, float omega)
+{
+    ROW_DISPATCH(smoothed_residual_row, b, winv, mask, res, nx, ny, nz, omega);
 }
 
 /* One damped Jacobi sweep  out = x + winv (b - L x)  (0 outside the system). */
+INLINE void jacobi_sweep_row(__global const float* x, __global const float* b,
+                           __global const float* winv, __global const uchar* mask,
+                           __global float* out, int nx, int ny, int nz,
+                             const bool vec)
+{
+    ROW_PROLOGUE(nx, ny);
+    const int sxy = nx * ny, ntot = sxy * nz;
+    const intv m = RLU8(mask, c);
+    VAPPLY(x, m, lx);
+    STORE(out, c, FACES_SET(m) ? RL(x, c) + RL(winv, c) * (RL(b, c) - lx) : (realv)0.0f);
+}
 __kernel void jacobi_sweep(__global const float* x, __global const float* b,
                            __global const float* winv, __global const uchar* mask,
                            __global float* out, int nx, int ny, int nz)
 {
-    ROW_PROLOGUE(nx, ny);
-    const int sxy = nx * ny, ntot = sxy * nz;
-    const intv m = LOADC_U8(mask, c);
-    VAPPLY(x, m, lx);
-    STORE(out, c, FACES_SET(m) ? LOADC(x, c) + LOADC(winv, c) * (LOADC(b, c) - lx) : (realv)0.0f);
+    ROW_DISPATCH(jacobi_sweep_row, x, b, winv, mask, out, nx, ny, nz);
 }
 
 /* --- trilinear transfer ---------------------------------------------------------
@@ -754,27 +795,40 @@ __kernel void restrict_residual(__global const float* res, __global const float*
 
 /* W-cycle, second visit of a coarse level: its right-hand side
  * out = b - L x (0 outside the system) ... */
-__kernel void residual(__global const float* b, __global const float* x,
-                       __global const uchar* mask, __global float* out, int nx, int ny, int nz)
+INLINE void residual_row(__global const float* b, __global const float* x,
+                       __global const uchar* mask, __global float* out, int nx, int ny, int nz,
+                         const bool vec)
 {
     ROW_PROLOGUE(nx, ny);
     const int sxy = nx * ny, ntot = sxy * nz;
-    const intv m = LOADC_U8(mask, c);
+    const intv m = RLU8(mask, c);
     VAPPLY(x, m, lx);
-    STORE(out, c, FACES_SET(m) ? LOADC(b, c) - lx : (realv)0.0f);
+    STORE(out, c, FACES_SET(m) ? RL(b, c) - lx : (realv)0.0f);
+}
+__kernel void residual(__global const float* b, __global const float* x,
+                       __global const uchar* mask, __global float* out, int nx, int ny, int nz)
+{
+    ROW_DISPATCH(residual_row, b, x, mask, out, nx, ny, nz);
 }
 
 /* ... and, instead of the last jacobi_sweep of that second visit,
  * x += t + winv (b - L t): the sweep and the addition of its result in one pass. */
+INLINE void jacobi_sweep_add_row(__global const float* t, __global const float* b,
+                               __global const float* winv, __global const uchar* mask,
+                               __global float* x, int nx, int ny, int nz,
+                                 const bool vec)
+{
+    ROW_PROLOGUE(nx, ny);
+    const int sxy = nx * ny, ntot = sxy * nz;
+    const intv m = RLU8(mask, c);
+    VAPPLY(t, m, lt);
+    STORE(x, c, RL(x, c) + (FACES_SET(m) ? RL(t, c) + RL(winv, c) * (RL(b, c) - lt) : (realv)0.0f));
+}
 __kernel void jacobi_sweep_add(__global const float* t, __global const float* b,
                                __global const float* winv, __global const uchar* mask,
                                __global float* x, int nx, int ny, int nz)
 {
-    ROW_PROLOGUE(nx, ny);
-    const int sxy = nx * ny, ntot = sxy * nz;
-    const intv m = LOADC_U8(mask, c);
-    VAPPLY(t, m, lt);
-    STORE(x, c, LOADC(x, c) + (FACES_SET(m) ? LOADC(t, c) + LOADC(winv, c) * (LOADC(b, c) - lt) : (realv)0.0f));
+    ROW_DISPATCH(jacobi_sweep_add_row, t, b, winv, mask, x, nx, ny, nz);
 }
 
 /* Coarsest level: x = A^+ b with the (pseudo-)inverse precomputed on the host as a

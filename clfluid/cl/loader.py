@@ -142,7 +142,7 @@ class KernelSet:
 
         self.name = name
         self.program = program
-        kernels = {}
+        kernels, self.arg_dtypes = {}, {}
         for knl in program.all_kernels():
             dtypes = []
             for i in range(knl.num_args):
@@ -159,6 +159,7 @@ class KernelSet:
                     dtypes.append(None)
             knl.set_scalar_arg_dtypes(dtypes)
             kernels[knl.function_name] = knl
+            self.arg_dtypes[knl.function_name] = tuple(dtypes)
         self.kernels = MappingProxyType(kernels)
 
     def __getattr__(self, item):

@@ -48,6 +48,24 @@ class BoundaryConditions:
         self.boundaries = boundaries
         self.flags = device_flags_or_zeros(rt, grid, flags)
         self.k = load_kernels(rt.context, "boundary", boundaries.defines())
+        self._list_fixed_faces()
+
+    def _list_fixed_faces(self):
+        """The fixed faces, listed once (the flags do not change): their indices in the
+        u, then v, then w arrays, and which u-faces are the inflow (the xlo face of a
+        fluid cell)."""
+        mu, mv, mw = self.fixed_face_masks()
+        iu, iv, iw = (np.flatnonzero(m).astype(np.int32) for m in (mu, mv, mw))
+        g = self.grid
+        fluid0 = self.flags.get()[:, :, 0] == 0  # (nz, ny): cell 0 of each row is fluid
+        k, rest = np.divmod(iu, (g.nx + 1) * g.ny)
+        j, i = np.divmod(rest, g.nx + 1)
+        inflow = ((i == 0) & fluid0[k, j]).astype(np.uint8)
+        q = self.rt.queue
+        self._n = (len(iu), len(iv), len(iu) + len(iv) + len(iw))
+        faces = np.concatenate([iu, iv, iw]) if self._n[2] else np.zeros(1, np.int32)
+        self._faces = cla.to_device(q, faces)
+        self._inflow = cla.to_device(q, inflow if len(iu) else np.zeros(1, np.uint8))
 
     def _range(self):
         g = self.grid
@@ -77,8 +95,11 @@ class BoundaryConditions:
         inflow_u = check_scalar("inflow_u", inflow_u)
         if inflow_u != 0.0 and self.boundaries.is_open("xlo"):
             raise ValueError("inflow_u: the inflow face xlo must be of kind 'wall', got 'open'")
-        self.k.enforce_fixed_faces(self.rt.queue, self._range(), work_group(self._range()), u.data, v.data, w.data,
-                                   self.flags.data, g.nx, g.ny, g.nz, inflow_u)
+        nu, nv, n_all = self._n
+        if n_all:
+            nd = (-(-n_all // 256) * 256,)
+            self.k.enforce_listed_faces(self.rt.queue, nd, (256,), u.data, v.data, w.data, self._faces.data,
+                                        self._inflow.data, nu, nv, n_all, inflow_u)
         return u, v, w
 
     def fixed_face_masks(self):

@@ -18,10 +18,10 @@ import numpy as np
 import pyopencl.array as cla
 
 from clfluid.cl import load_kernels
-from clfluid.cl.launch import work_group
+from clfluid.cl.launch import device_vector_width, work_group
 from clfluid.sim.boundary import device_flags_or_zeros
 from clfluid.cl.checks import check_field, check_scalar
-from clfluid.sim.grid import Boundaries, Grid, ndrange
+from clfluid.sim.grid import Boundaries, Grid
 
 logger = logging.getLogger(__name__)
 
@@ -46,8 +46,15 @@ class Forces:
         self.grid = grid
         self.boundaries = boundaries
         self.flags = device_flags_or_zeros(rt, grid, flags)
-        self.k = load_kernels(rt.context, "forces", boundaries.defines())
+        # cells per work-item of the row kernels (kernels/forces.cl, common.h)
+        self._vw = device_vector_width(rt.device)
+        self.k = load_kernels(rt.context, "forces", dict(boundaries.defines(), VW=self._vw))
         self._scratch = None  # vorticity confinement: omega x, y, z and |omega|
+
+    def _row_nd(self):
+        """NDRange of the row kernels: VW cells of a row per work-item."""
+        g = self.grid
+        return (-(-g.nx // self._vw), g.ny, g.nz)
 
     def _check_velocity(self, u, v, w):
         g = self.grid
@@ -89,7 +96,8 @@ class Forces:
         beta = check_scalar("beta", beta)
         ambient = check_scalar("ambient", ambient)
         dt = check_scalar("dt", dt, min_value=0.0)
-        self.k.buoyancy(self.rt.queue, (g.nx, g.ny - 1, g.nz), work_group((g.nx, g.ny - 1, g.nz)), v.data, density.data,
+        nd = (-(-g.nx // self._vw), g.ny - 1, g.nz)
+        self.k.buoyancy(self.rt.queue, nd, work_group(nd), v.data, density.data,
                         temperature.data, self.flags.data, g.nx, g.ny, g.nz,
                         alpha, beta, ambient, dt)
         return v
@@ -119,7 +127,8 @@ class Forces:
             raise ValueError(f"out: expected 4 arrays (omega x, y, z, |omega|), got {len(out)}")
         for name, o in zip(("omega_x", "omega_y", "omega_z", "magnitude"), out):
             check_field(f"out {name}", o, g.shape)
-        self.k.vorticity(self.rt.queue, ndrange(g.shape), work_group(ndrange(g.shape)), u.data, v.data, w.data,
+        nd = self._row_nd()
+        self.k.vorticity(self.rt.queue, nd, work_group(nd), u.data, v.data, w.data,
                          *(o.data for o in out), g.nx, g.ny, g.nz, 1.0 / g.h)
         return tuple(out)
 
@@ -155,7 +164,7 @@ class Forces:
         if self._scratch is None:
             self._scratch = tuple(cla.empty(self.rt.queue, g.shape, np.float32) for _ in range(4))
         ox, oy, oz, om = self.vorticity(u, v, w, out=self._scratch)
-        q, rng = self.rt.queue, ndrange(g.shape)
+        q, rng = self.rt.queue, self._row_nd()
         # omega components are overwritten with N x omega
         self.k.confinement_force(q, rng, work_group(rng), ox.data, oy.data, oz.data, om.data,
                                  g.nx, g.ny, g.nz, 1.0 / g.h)

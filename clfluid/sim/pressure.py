@@ -85,6 +85,7 @@ from clfluid.cl import load_kernels
 from clfluid.cl.constants import UPD_ITEMS, UPD_WG  # update_solution's group size, passed to pressure.cl as -D
 from clfluid.cl.launch import device_vector_width, work_group
 from clfluid.cl.profile import read_back
+from clfluid.cl.schedule import LaunchSchedule
 from clfluid.sim.grid import Boundaries, Grid, ndrange
 from clfluid.cl.checks import check_field
 
@@ -346,6 +347,7 @@ class PressureSolver:
                 lev.pw = cla.empty(q, lshape, np.float32)
             self.levels.append(lev)
         self._ainv = None
+        self._schedule, self._schedule_key = None, None
         self.set_flags(flags)
 
     # --- configuration -------------------------------------------------------------
@@ -402,6 +404,7 @@ class PressureSolver:
         if self.preconditioner == "multigrid":
             cmask = mask0 if len(self.levels) == 1 else self.levels[-1].mask.get()
             self._ainv = cla.to_device(q, _padded_rows(pseudo_inverse(operator_matrix(cmask))))
+        self._schedule = None  # bound to the old coarsest inverse
         logger.debug("pressure: %d system cells of %d, singular=%s, levels %s", self._n_system,
                      self.grid.ncells, self.singular, [lv.resolution for lv in self.levels])
         self.reset()
@@ -549,8 +552,30 @@ class PressureSolver:
             return
         if len(self.levels) == 1:  # tiny grid: the dense solve is the whole preconditioner
             self._dense_solve(r, z)
+        elif r is self._r and z is self._z:  # CG's own vectors: the bound cycle
+            self._cycle_schedule().enqueue(self.rt.queue)
         else:
             self._cycle(0, r, z)
+
+    def _cycle_schedule(self):
+        """The multigrid cycle from CG's r into z as a :class:`LaunchSchedule` (its ~100
+        launches bound once: on the coarse levels the host's per-launch cost exceeded the
+        device's); rebuilt when the cycle or the smoother weight change, and dropped by
+        :meth:`set_flags` (new coarsest inverse)."""
+        key = (self.cycle, self.smoother_weight)
+        if self._schedule is None or self._schedule_key != key:
+            ks = self._ks
+            try:
+                self._schedule = LaunchSchedule(ks, lambda rec: self._cycle_with(rec, 0, self._r, self._z))
+            finally:
+                self._ks = ks
+            self._schedule_key = key
+        return self._schedule
+
+    def _cycle_with(self, kernels, li, b, x):
+        """_cycle with ``kernels`` standing in for the program (LaunchSchedule)."""
+        self._ks = kernels
+        self._cycle(li, b, x)
 
     def _dense_solve(self, b, x):
         n = self.levels[-1].ncells
