@@ -23,8 +23,11 @@
  * measured cheaper on the 2-core CPU.
  *
  * All kernels take an element offset `off` so that views (pyopencl arrays with a
- * nonzero offset) can be reduced without a copy. The last group is partial: indices
- * >= n contribute the neutral element.
+ * nonzero offset) can be reduced without a copy. Each reduction comes twice: NAME for
+ * the groups whose block lies inside the n elements, without a bounds test (a
+ * conditional load per element kept PoCL's work-item loop on masked loads, 2-3x slower
+ * per element), and NAME_tail for the last, partial group, launched as group g0 (the
+ * number of full groups): indices >= n contribute the neutral element.
  */
 
 #ifndef RED_WG
@@ -37,6 +40,8 @@
 #error "GROUP_SUM adds RED_WG values in 8 chains: RED_WG must be a multiple of 8"
 #endif
 #define RED_BLOCK (RED_WG * RED_ITEMS)
+#define IN_N(e) ((e) < n)
+#define ALWAYS(e) 1
 
 /* Sum of the RED_WG local values by work-item 0, in 8 interleaved partial sums: 8
  * independent dependency chains instead of one (a single serial chain, or a Kahan
@@ -55,102 +60,114 @@
                  + ((a_[4] + a_[5]) + (a_[6] + a_[7]));                   \
     } while (0)
 
-__kernel void partial_dot(__global const float* a, int a_off,
-                          __global const float* b, int b_off,
-                          __global float* partial, int n)
-{
-    __local float sh[RED_WG];
-    const int l = get_local_id(0);
-    const int base = get_group_id(0) * RED_BLOCK + l;
-    float acc = 0.0f;
-#pragma unroll
-    for (int t = 0; t < RED_ITEMS; ++t) {
-        const int e = base + RED_WG * t;
-        if (e < n)
-            acc += a[a_off + e] * b[b_off + e];
-    }
-    sh[l] = acc;
-    barrier(CLK_LOCAL_MEM_FENCE);
-    if (l == 0) {
-        float s;
-        GROUP_SUM(sh, s);
-        partial[get_group_id(0)] = s;
-    }
+#define PARTIAL_DOT(NAME, IN_RANGE)                                \
+__kernel void NAME(__global const float* a, int a_off,             \
+                          __global const float* b, int b_off,      \
+                          __global float* partial, int n, int g0)  \
+{                                                                  \
+    __local float sh[RED_WG];                                      \
+    const int l = get_local_id(0);                                 \
+    const int base = (get_group_id(0) + g0) * RED_BLOCK + l;       \
+    float acc = 0.0f;                                              \
+_Pragma("unroll")                                                  \
+    for (int t = 0; t < RED_ITEMS; ++t) {                          \
+        const int e = base + RED_WG * t;                           \
+        if (IN_RANGE(e))                                           \
+            acc += a[a_off + e] * b[b_off + e];                    \
+    }                                                              \
+    sh[l] = acc;                                                   \
+    barrier(CLK_LOCAL_MEM_FENCE);                                  \
+    if (l == 0) {                                                  \
+        float s;                                                   \
+        GROUP_SUM(sh, s);                                          \
+        partial[get_group_id(0) + g0] = s;                         \
+    }                                                              \
 }
+PARTIAL_DOT(partial_dot, ALWAYS)
+PARTIAL_DOT(partial_dot_tail, IN_N)
 
-__kernel void partial_sum(__global const float* a, int a_off,
-                          __global float* partial, int n)
-{
-    __local float sh[RED_WG];
-    const int l = get_local_id(0);
-    const int base = get_group_id(0) * RED_BLOCK + l;
-    float acc = 0.0f;
-#pragma unroll
-    for (int t = 0; t < RED_ITEMS; ++t) {
-        const int e = base + RED_WG * t;
-        if (e < n)
-            acc += a[a_off + e];
-    }
-    sh[l] = acc;
-    barrier(CLK_LOCAL_MEM_FENCE);
-    if (l == 0) {
-        float s;
-        GROUP_SUM(sh, s);
-        partial[get_group_id(0)] = s;
-    }
+#define PARTIAL_SUM(NAME, IN_RANGE)                                \
+__kernel void NAME(__global const float* a, int a_off,             \
+                          __global float* partial, int n, int g0)  \
+{                                                                  \
+    __local float sh[RED_WG];                                      \
+    const int l = get_local_id(0);                                 \
+    const int base = (get_group_id(0) + g0) * RED_BLOCK + l;       \
+    float acc = 0.0f;                                              \
+_Pragma("unroll")                                                  \
+    for (int t = 0; t < RED_ITEMS; ++t) {                          \
+        const int e = base + RED_WG * t;                           \
+        if (IN_RANGE(e))                                           \
+            acc += a[a_off + e];                                   \
+    }                                                              \
+    sh[l] = acc;                                                   \
+    barrier(CLK_LOCAL_MEM_FENCE);                                  \
+    if (l == 0) {                                                  \
+        float s;                                                   \
+        GROUP_SUM(sh, s);                                          \
+        partial[get_group_id(0) + g0] = s;                         \
+    }                                                              \
 }
+PARTIAL_SUM(partial_sum, ALWAYS)
+PARTIAL_SUM(partial_sum_tail, IN_N)
 
 /* max |a| over the finite and infinite elements. Written with comparisons, not
  * fmax/fabs, which PoCL implements as calls that stop the work-item loop from
  * vectorising. A comparison with NaN is false, so NaNs are skipped (count them with
  * partial_count_nonfinite). */
-__kernel void partial_max_abs(__global const float* a, int a_off,
-                              __global float* partial, int n)
-{
-    __local float sh[RED_WG];
-    const int l = get_local_id(0);
-    const int base = get_group_id(0) * RED_BLOCK + l;
-    float acc = 0.0f;
-#pragma unroll
-    for (int t = 0; t < RED_ITEMS; ++t) {
-        const int e = base + RED_WG * t;
-        if (e < n) {
-            const float v = a[a_off + e];
-            const float m = (v < 0.0f) ? -v : v;
-            acc = (m > acc) ? m : acc;
-        }
-    }
-    sh[l] = acc;
-    barrier(CLK_LOCAL_MEM_FENCE);
-    if (l == 0) {
-        float s = 0.0f;
-        for (int t = 0; t < RED_WG; ++t)
-            s = (sh[t] > s) ? sh[t] : s;
-        partial[get_group_id(0)] = s;
-    }
+#define PARTIAL_MAX_ABS(NAME, IN_RANGE)                                \
+__kernel void NAME(__global const float* a, int a_off,                 \
+                              __global float* partial, int n, int g0)  \
+{                                                                      \
+    __local float sh[RED_WG];                                          \
+    const int l = get_local_id(0);                                     \
+    const int base = (get_group_id(0) + g0) * RED_BLOCK + l;           \
+    float acc = 0.0f;                                                  \
+_Pragma("unroll")                                                      \
+    for (int t = 0; t < RED_ITEMS; ++t) {                              \
+        const int e = base + RED_WG * t;                               \
+        if (IN_RANGE(e)) {                                             \
+            const float v = a[a_off + e];                              \
+            const float m = (v < 0.0f) ? -v : v;                       \
+            acc = (m > acc) ? m : acc;                                 \
+        }                                                              \
+    }                                                                  \
+    sh[l] = acc;                                                       \
+    barrier(CLK_LOCAL_MEM_FENCE);                                      \
+    if (l == 0) {                                                      \
+        float s = 0.0f;                                                \
+        for (int t = 0; t < RED_WG; ++t)                               \
+            s = (sh[t] > s) ? sh[t] : s;                               \
+        partial[get_group_id(0) + g0] = s;                             \
+    }                                                                  \
 }
+PARTIAL_MAX_ABS(partial_max_abs, ALWAYS)
+PARTIAL_MAX_ABS(partial_max_abs_tail, IN_N)
 
 /* Non-finite test on the bit pattern (exponent all ones = inf or NaN), so it holds
  * whatever floating-point assumptions the compiler makes about isnan/isinf. */
-__kernel void partial_count_nonfinite(__global const float* a, int a_off,
-                                      __global uint* partial, int n)
-{
-    __local uint sh[RED_WG];
-    const int l = get_local_id(0);
-    const int base = get_group_id(0) * RED_BLOCK + l;
-    uint acc = 0u;
-#pragma unroll
-    for (int t = 0; t < RED_ITEMS; ++t) {
-        const int e = base + RED_WG * t;
-        if (e < n)
-            acc += ((as_uint(a[a_off + e]) & 0x7f800000u) == 0x7f800000u) ? 1u : 0u;
-    }
-    sh[l] = acc;
-    barrier(CLK_LOCAL_MEM_FENCE);
-    if (l == 0) {
-        uint s = 0u;
-        for (int t = 0; t < RED_WG; ++t)
-            s += sh[t];
-        partial[get_group_id(0)] = s;
-    }
+#define PARTIAL_COUNT_NONFINITE(NAME, IN_RANGE)                                       \
+__kernel void NAME(__global const float* a, int a_off,                                \
+                                      __global uint* partial, int n, int g0)          \
+{                                                                                     \
+    __local uint sh[RED_WG];                                                          \
+    const int l = get_local_id(0);                                                    \
+    const int base = (get_group_id(0) + g0) * RED_BLOCK + l;                          \
+    uint acc = 0u;                                                                    \
+_Pragma("unroll")                                                                     \
+    for (int t = 0; t < RED_ITEMS; ++t) {                                             \
+        const int e = base + RED_WG * t;                                              \
+        if (IN_RANGE(e))                                                              \
+            acc += ((as_uint(a[a_off + e]) & 0x7f800000u) == 0x7f800000u) ? 1u : 0u;  \
+    }                                                                                 \
+    sh[l] = acc;                                                                      \
+    barrier(CLK_LOCAL_MEM_FENCE);                                                     \
+    if (l == 0) {                                                                     \
+        uint s = 0u;                                                                  \
+        for (int t = 0; t < RED_WG; ++t)                                              \
+            s += sh[t];                                                               \
+        partial[get_group_id(0) + g0] = s;                                            \
+    }                                                                                 \
 }
+PARTIAL_COUNT_NONFINITE(partial_count_nonfinite, ALWAYS)
+PARTIAL_COUNT_NONFINITE(partial_count_nonfinite_tail, IN_N)

@@ -123,7 +123,9 @@ def test_kernel_profile_records_only_while_active(rt):
         read_back(prt.queue, host, a.data)
     assert red.sum(a) == 5000.0
     stats = prof.kernels()
-    assert set(stats) == {"reduce.partial_sum", "reduce.partial_dot"}
+    # 5000 elements: the full groups, then the partial last one
+    assert set(stats) == {"reduce.partial_sum", "reduce.partial_dot", "reduce.partial_sum_tail",
+                          "reduce.partial_dot_tail"}
     assert all(s.launches == 1 and s.ns > 0 for s in stats.values())
     assert stats["reduce.partial_dot"].bytes == 2 * a.nbytes + red._partials[("<f4", 0)].nbytes
     assert prof.read_backs == 3
