@@ -97,8 +97,8 @@ INLINE corner_t lattice_corner(const realv cx, const realv cy, const realv cz,
  * result bit for bit, at a fraction of the instructions (a gather is VW scalar loads
  * and VW - 1 inserts on a CPU). */
 #if VW > 1
-#define CONTIGUOUS(r) (all((r).base == (intv)((r).base.s0) + LANES) && all((r).dx == (intv)((r).dx.s0)) && \
-                       all((r).dy == (intv)((r).dy.s0)) && all((r).dz == (intv)((r).dz.s0)))
+#define CONTIGUOUS(r) (ALL_LANES(((r).base == (intv)((r).base.s0) + LANES) & ((r).dx == (intv)((r).dx.s0)) & \
+                                 ((r).dy == (intv)((r).dy.s0)) & ((r).dz == (intv)((r).dz.s0))))
 #define LOAD8(q, r)                                                                 \
     realv c000, c100, c010, c110, c001, c101, c011, c111;                           \
     if (CONTIGUOUS(r)) {                                                            \

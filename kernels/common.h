@@ -95,6 +95,12 @@ typedef CAT(int, VW) intv;
 #endif
 #define GATHER(q, ix) GATHER_(realv, q, ix)
 #define LANE0(x) ((x).s0)
+/* all lanes of a comparison result (-1 or 0 each) set, inline: PoCL calls the
+ * library's all() out of line (see MINF), which took a sixth of the advection */
+#define ALL2_(m) (((m).s0 & (m).s1) != 0)
+#define ALL4_(m) ALL2_((m).lo & (m).hi)
+#define ALL8_(m) ALL4_((m).lo & (m).hi)
+#define ALL_LANES(m) CAT(CAT(ALL, VW), _)(m)
 #define GATHER_INT(q, ix) GATHER_(intv, q, ix)
 #endif
 
