@@ -134,8 +134,11 @@ typedef float realv_u __attribute__((ext_vector_type(VW), aligned(4)));
 /* Row kernels: work-item (i0 / VW, j, k) of the NDRange (ceil(nx / VW), ny, nz) does the
  * VW cells i0 .. i0 + VW - 1 of row (j, k); lanes past the row's end are clamped onto
  * its last cell (i, c), computed and never stored (STORE). */
-#define ROW_PROLOGUE(NX, NY)                                                      \
-    const int i0 = get_global_id(0) * VW, j = get_global_id(1), k = get_global_id(2); \
+#define ROW_PROLOGUE(NX, NY) ROW_PROLOGUE_AT(NX, NY, get_global_id(0), get_global_id(1), get_global_id(2))
+/* the same for the row vector (gx, gy, gz) given as arguments (a row function called
+ * from a loop, kernels/pressure.cl coarse_visit) */
+#define ROW_PROLOGUE_AT(NX, NY, GX, GY, GZ)                                       \
+    const int i0 = (GX) * VW, j = (GY), k = (GZ);                                 \
     if (i0 >= (NX)) return; /* padding work-items */                              \
     const int nlanes = (NX) - i0 < VW ? (NX) - i0 : VW;                           \
     const bool full = nlanes == VW;                                               \

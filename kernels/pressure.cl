@@ -86,17 +86,21 @@ INLINE float diag_of(uint m)
  * implicit vectorisation of the one-cell-per-work-item stencils spent most of their
  * instructions on per-lane 64-bit index arithmetic: 2-3x slower, docs/benchmarks.md.) */
 
+/* the row vector of a row function: (gx, gy, gz), a work-item's global id */
+#define ROW_POS const int gx, const int gy, const int gz
 /* Whether the work-item's whole-vector reads stay inside its level's arrays: the cell
  * arrays from c - 1 to the farthest neighbour row it reads plus VW, which also bounds
  * the face arrays' reads of the divergence kernels (each is larger by a row or slice). */
-INLINE bool row_vectors_fit(const int nx, const int ny, const int nz)
+INLINE bool row_vectors_fit(const int nx, const int ny, const int nz, ROW_POS)
 {
-    const int i0 = get_global_id(0) * VW, j = get_global_id(1), k = get_global_id(2);
+    const int i0 = gx * VW, j = gy, k = gz;
     const int c0 = IDX3(i0, j, k, nx, ny), ntot = nx * ny * nz;
     const int reach = (k < nz - 1) ? nx * ny : ((j < ny - 1) ? nx : 1);
     return VW == 1 || (c0 >= 1 && c0 + reach + VW <= ntot);
 }
-#define ROW_DISPATCH(fn, ...) ROW_DISPATCH_IF(row_vectors_fit(nx, ny, nz), fn, __VA_ARGS__)
+#define ROW_DISPATCH(fn, ...) ROW_DISPATCH_AT(get_global_id(0), get_global_id(1), get_global_id(2), fn, __VA_ARGS__)
+#define ROW_DISPATCH_AT(gx_, gy_, gz_, fn, ...)                                   \
+    ROW_DISPATCH_IF(row_vectors_fit(nx, ny, nz, gx_, gy_, gz_), fn, __VA_ARGS__, gx_, gy_, gz_)
 
 #define BITV(m, b) TO_REAL(((m) >> (b)) & 1)
 #define FACES_SET(m) (((m) & (int)M_FACES) != 0)
@@ -191,9 +195,9 @@ __kernel void coarsen_flags(__global const uchar* fine, __global uchar* coarse,
 INLINE void divergence_row(__global const float* u, __global const float* v,
                          __global const float* w, __global const uchar* mask,
                          __global float* div, int nx, int ny, int nz,
-                           const bool vec)
+                           ROW_POS, const bool vec)
 {
-    ROW_PROLOGUE(nx, ny);
+    ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     VDIVERGENCE(d);
     STORE(div, c, ((RLU8(mask, c) & (int)M_FLUID) != 0) ? d : (realv)0.0f);
 }
@@ -210,9 +214,9 @@ INLINE void divergence_residual_row(__global const float* u, __global const floa
                                   __global const float* w, __global const uchar* mask,
                                   __global const float* x, __global float* b,
                                   __global float* r, int nx, int ny, int nz,
-                                    const bool vec)
+                                    ROW_POS, const bool vec)
 {
-    ROW_PROLOGUE(nx, ny);
+    ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;
     const intv m = RLU8(mask, c);
     VDIVERGENCE(d);
@@ -243,9 +247,9 @@ __kernel void divergence_residual(__global const float* u, __global const float*
 INLINE void subtract_gradient_row(__global float* u, __global float* v, __global float* w,
                                 __global const uchar* mask, __global const float* phi,
                                 int nx, int ny, int nz,
-                                  const bool vec)
+                                  ROW_POS, const bool vec)
 {
-    ROW_PROLOGUE(nx, ny);
+    ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;
     const intv m = RLU8(mask, c);
     const realv p = RL(phi, c);
@@ -277,9 +281,9 @@ __kernel void subtract_gradient(__global float* u, __global float* v, __global f
 /* y = L x */
 INLINE void apply_operator_row(__global const float* x, __global const uchar* mask,
                              __global float* y, int nx, int ny, int nz,
-                               const bool vec)
+                               ROW_POS, const bool vec)
 {
-    ROW_PROLOGUE(nx, ny);
+    ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;
     const intv m = RLU8(mask, c);
     VAPPLY(x, m, lx);
@@ -300,9 +304,9 @@ __kernel void apply_operator(__global const float* x, __global const uchar* mask
 INLINE void update_search_row(__global const float* z, __global const uchar* mask,
                             __global float* p, __global float* q,
                             float beta, float zmean, int first, int nx, int ny, int nz,
-                              const bool vec)
+                              ROW_POS, const bool vec)
 {
-    ROW_PROLOGUE(nx, ny);
+    ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;
     const intv m = RLU8(mask, c);
     VAPPLY(z, m, lz);
@@ -425,9 +429,9 @@ __kernel void level_weights(__global const uchar* mask, __global float* winv,
 INLINE void smoothed_residual_row(__global const float* b, __global const float* winv,
                                 __global const uchar* mask, __global float* res,
                                 int nx, int ny, int nz, float omega,
-                                  const bool vec)
+                                  ROW_POS, const bool vec)
 {
-    ROW_PROLOGUE(nx, ny);
+    ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;
     const intv m = RLU8(mask, c);
     VLOAD_NEIGHBOURS(b, b_)
@@ -448,9 +452,9 @@ __kernel void smoothed_residual(__global const float* b, __global const float* w
 INLINE void jacobi_sweep_row(__global const float* x, __global const float* b,
                            __global const float* winv, __global const uchar* mask,
                            __global float* out, int nx, int ny, int nz,
-                             const bool vec)
+                             ROW_POS, const bool vec)
 {
-    ROW_PROLOGUE(nx, ny);
+    ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;
     const intv m = RLU8(mask, c);
     VAPPLY(x, m, lx);
@@ -589,13 +593,13 @@ typedef CAT(float, VW2) realv2;
 typedef float realv2_u __attribute__((ext_vector_type(VW2), aligned(4)));
 typedef uchar ucharv2_u __attribute__((ext_vector_type(VW2), aligned(1)));
 
-__kernel void prolong(__global const float* b, __global const float* winv,
-                      __global const uchar* mask, __global const float* pw,
-                      __global const float* ec, __global float* x,
-                      int nx, int ny, int nz, int nxc, int nyc, int nzc)
+INLINE void prolong_row(__global const float* b, __global const float* winv,
+                        __global const uchar* mask, __global const float* pw,
+                        __global const float* ec, __global float* x,
+                        int nx, int ny, int nz, int nxc, int nyc, int nzc, ROW_POS)
 {
     const int npairs = nx / 2;
-    const int I0 = get_global_id(0) * VW, j = get_global_id(1), k = get_global_id(2);
+    const int I0 = gx * VW, j = gy, k = gz;
     if (I0 >= npairs) return; /* padding work-items */
     const int nlanes = npairs - I0 < VW ? npairs - I0 : VW;
     const bool full = nlanes == VW;
@@ -670,6 +674,16 @@ __kernel void prolong(__global const float* b, __global const float* winv,
     }
 }
 
+/* NDRange (ceil((nx / 2) / VW), ny, nz): the complete pairs */
+__kernel void prolong(__global const float* b, __global const float* winv,
+                      __global const uchar* mask, __global const float* pw,
+                      __global const float* ec, __global float* x,
+                      int nx, int ny, int nz, int nxc, int nyc, int nzc)
+{
+    prolong_row(b, winv, mask, pw, ec, x, nx, ny, nz, nxc, nyc, nzc,
+                get_global_id(0), get_global_id(1), get_global_id(2));
+}
+
 /* the last fine column of an odd nx (coarse column nxc - 1, even child only) */
 __kernel void prolong_last_column(__global const float* b, __global const float* winv,
                                   __global const uchar* mask, __global const float* pw,
@@ -686,14 +700,15 @@ __kernel void prolong_last_column(__global const float* b, __global const float*
  * which has C as a side neighbour, the separable weight 3/4 (child) or 1/4 (ring)
  * per axis, provided C is usable: C in the coarse system, else bc = 0 anyway.
  * res is 0 outside the fine system; cells outside the fine grid are skipped. */
-__kernel void restrict_residual(__global const float* res, __global const float* pw,
-                                __global const float* sysc, __global float* bc,
-                                int nx, int ny, int nz, int nxc, int nyc, int nzc, float scale)
+INLINE void restrict_residual_row(__global const float* res, __global const float* pw,
+                                  __global const float* sysc, __global float* bc,
+                                  int nx, int ny, int nz, int nxc, int nyc, int nzc, float scale,
+                                  ROW_POS)
 {
     /* explicit vectors (common.h): work-item (I0 / VW, J, K) does the VW coarse cells
      * I = I0 .. I0 + VW - 1 of a row; the stride-2 fine loads are gathers, which
      * PoCL's implicit vectorisation left scalar where gathers are slow (AVX2 Zen) */
-    const int I0 = get_global_id(0) * VW, J = get_global_id(1), K = get_global_id(2);
+    const int I0 = gx * VW, J = gy, K = gz;
     if (I0 >= nxc) return; /* padding work-items */
     const int nlanes = nxc - I0 < VW ? nxc - I0 : VW;
     const bool full = nlanes == VW;
@@ -793,13 +808,21 @@ __kernel void restrict_residual(__global const float* res, __global const float*
     STORE(bc, C, LOADC(sysc, C) * scale * (ring + children));
 }
 
+__kernel void restrict_residual(__global const float* res, __global const float* pw,
+                                __global const float* sysc, __global float* bc,
+                                int nx, int ny, int nz, int nxc, int nyc, int nzc, float scale)
+{
+    restrict_residual_row(res, pw, sysc, bc, nx, ny, nz, nxc, nyc, nzc, scale,
+                          get_global_id(0), get_global_id(1), get_global_id(2));
+}
+
 /* W-cycle, second visit of a coarse level: its right-hand side
  * out = b - L x (0 outside the system) ... */
 INLINE void residual_row(__global const float* b, __global const float* x,
                        __global const uchar* mask, __global float* out, int nx, int ny, int nz,
-                         const bool vec)
+                         ROW_POS, const bool vec)
 {
-    ROW_PROLOGUE(nx, ny);
+    ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;
     const intv m = RLU8(mask, c);
     VAPPLY(x, m, lx);
@@ -816,9 +839,9 @@ __kernel void residual(__global const float* b, __global const float* x,
 INLINE void jacobi_sweep_add_row(__global const float* t, __global const float* b,
                                __global const float* winv, __global const uchar* mask,
                                __global float* x, int nx, int ny, int nz,
-                                 const bool vec)
+                                 ROW_POS, const bool vec)
 {
-    ROW_PROLOGUE(nx, ny);
+    ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;
     const intv m = RLU8(mask, c);
     VAPPLY(t, m, lt);
@@ -840,10 +863,9 @@ __kernel void jacobi_sweep_add(__global const float* t, __global const float* b,
 /* an unaligned float8 (not vload8, which PoCL 3.0 may call out of line: common.h) */
 typedef float float8_u __attribute__((ext_vector_type(8), aligned(4)));
 
-__kernel void dense_solve(__global const float* ainv, __global const float* b,
-                          __global float* x, int n, int n8)
+INLINE void dense_rows(__global const float* ainv, __global const float* b,
+                       __global float* x, int n, int n8, const int g)
 {
-    const int g = get_global_id(0);
     float8 acc = (float8)(0.0f);
     for (int col = 0; col < n; ++col)
         acc += *(const __global float8_u *)(ainv + (size_t)col * n8 + 8 * g) * b[col];
@@ -853,4 +875,55 @@ __kernel void dense_solve(__global const float* ainv, __global const float* b,
     for (int t = 0; t < 8; ++t)
         if (row + t < n)
             x[row + t] = r[t];
+}
+
+__kernel void dense_solve(__global const float* ainv, __global const float* b,
+                          __global float* x, int n, int n8)
+{
+    dense_rows(ainv, b, x, n, n8, get_global_id(0));
+}
+
+/* A whole visit of the last level above the coarsest, by one work-item: the cycle's
+ * steps on level f (fine, nx x ny x nz) and the dense solve on level c (the coarsest),
+ *   1. t = smoothed_residual(b),   2. bc = restrict(t),   3. ec = A^+ bc,
+ *   4. t = w D^-1 b + P ec (prolong, and the last column of an odd nx),
+ *   5. x = jacobi_sweep(t) or, accumulate != 0, x += jacobi_sweep(t)
+ * with the row functions of the separate launches, looped over their row vectors, in
+ * the same order: the same bits. On those small levels (13 x 13 x 7 at both paper
+ * grids) each launch computed for a few microseconds and cost ~20 us of the device's
+ * time between launches; a visit was 6 launches, 8 visits a cycle (W). Launched as a
+ * single work-item (global size 1). */
+__kernel void coarse_visit(__global const float* b, __global float* x, __global float* t,
+                           __global const float* winv, __global const uchar* mask,
+                           __global const float* pw, __global const float* sysc,
+                           __global float* bc, __global float* ec, __global const float* ainv,
+                           int nx, int ny, int nz, int nxc, int nyc, int nzc,
+                           float omega, float scale, int n8, int accumulate)
+{
+    const int rows = ny * nz;
+    const int gx_cells = (nx + VW - 1) / VW;
+#define FOR_ROWS(gxn, body)                                                       \
+    for (int r_ = 0; r_ < rows; ++r_)                                             \
+        for (int g_ = 0; g_ < (gxn); ++g_) {                                      \
+            const int gy_ = r_ % ny, gz_ = r_ / ny;                               \
+            body;                                                                 \
+        }
+    FOR_ROWS(gx_cells, ROW_DISPATCH_AT(g_, gy_, gz_, smoothed_residual_row, b, winv, mask, t, nx, ny, nz, omega));
+    for (int r_ = 0; r_ < nyc * nzc; ++r_)
+        for (int g_ = 0; g_ < (nxc + VW - 1) / VW; ++g_)
+            restrict_residual_row(t, pw, sysc, bc, nx, ny, nz, nxc, nyc, nzc, scale, g_, r_ % nyc, r_ / nyc);
+    for (int g_ = 0; g_ < n8 / 8; ++g_)
+        dense_rows(ainv, bc, ec, nxc * nyc * nzc, n8, g_);
+    FOR_ROWS((nx / 2 + VW - 1) / VW,
+             prolong_row(b, winv, mask, pw, ec, t, nx, ny, nz, nxc, nyc, nzc, g_, gy_, gz_));
+    if (nx % 2) {
+        for (int r_ = 0; r_ < rows; ++r_)
+            prolong_at(b, winv, mask, pw, ec, t, nx, ny, nz, nxc, nyc, nzc, nxc - 1, r_ % ny, r_ / ny, 0);
+    }
+    if (accumulate) {
+        FOR_ROWS(gx_cells, ROW_DISPATCH_AT(g_, gy_, gz_, jacobi_sweep_add_row, t, b, winv, mask, x, nx, ny, nz));
+    } else {
+        FOR_ROWS(gx_cells, ROW_DISPATCH_AT(g_, gy_, gz_, jacobi_sweep_row, t, b, winv, mask, x, nx, ny, nz));
+    }
+#undef FOR_ROWS
 }

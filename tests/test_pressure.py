@@ -486,3 +486,24 @@ def test_bad_arguments_are_named(rt):
         s.project(u, v, cla.zeros(rt.queue, g.w_shape, np.float64))
     with pytest.raises(TypeError, match="u: expected a pyopencl.array.Array"):
         s.divergence(np.zeros(g.u_shape, np.float32), v, w)
+
+
+@pytest.mark.parametrize("cycle", ["W", "V"])
+@pytest.mark.parametrize("res,bc,obst", CASES[::3], ids=CASE_IDS[::3])
+def test_the_one_work_item_coarse_visit_gives_the_bits_of_the_separate_launches(rt, rng, monkeypatch,
+                                                                               res, bc, obst, cycle):
+    """The visit of the level above the coarsest runs as one work-item (coarse_visit)
+    where that level is small; with the threshold at 0 the same cycle runs as separate
+    launches. The preconditioner's output is the same bit for bit (W: both visits,
+    the second accumulating), and it is not the identity."""
+    import clfluid.sim.pressure as pressure
+
+    s = solver_for(rt, res, bc, obst, cycle=cycle)
+    assert len(s.levels) >= 2 and s.levels[-2].ncells <= pressure.COARSE_VISIT_CELLS
+    system = ref.system_cells(fluid_of(res, obst), BOUNDARIES[bc])
+    r = dev(rt, on_system(rng, s.grid.shape, system))
+    one = s.apply_preconditioner(r).get()
+    monkeypatch.setattr(pressure, "COARSE_VISIT_CELLS", 0)
+    separate = s.apply_preconditioner(r).get()
+    assert np.array_equal(one, separate), f"differs by {np.abs(one - separate).max()}"
+    assert np.abs(one - r.get()).max() > 1e-3

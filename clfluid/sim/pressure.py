@@ -97,6 +97,9 @@ WARM_STARTS = ("previous", "extrapolate")
 
 #: the coarsest multigrid level has at most this many cells (dense pseudo-inverse)
 COARSEST_CELLS = 512
+#: a visit of the level above the coarsest with at most this many cells runs as one
+#: work-item (``coarse_visit``): launches there were dearer than their work
+COARSE_VISIT_CELLS = 4096
 #: damped-Jacobi weight of the multigrid smoother (6/7: best smoothing factor of
 #: damped Jacobi for the 7-point Laplacian)
 SMOOTHER_WEIGHT = 6.0 / 7.0
@@ -594,6 +597,13 @@ class PressureSolver:
         fine, coarse = levels[li], levels[li + 1]
         t = self._t if li == 0 else fine.t
         omega = self.smoother_weight
+        if li == len(levels) - 2 and fine.ncells <= COARSE_VISIT_CELLS:
+            # the whole visit in one work-item (kernels/pressure.cl coarse_visit)
+            ks.coarse_visit(q, (1,), (1,), b.data, x.data, t.data, fine.winv.data, fine.mask.data, fine.pw.data,
+                            coarse.sysf.data, coarse.b.data, coarse.x.data, self._ainv.data,
+                            *fine.resolution, *coarse.resolution, omega, RESTRICTION_SCALE,
+                            self._ainv.shape[1], int(accumulate))
+            return
         fnd = fine.row_nd(self._vw)
         ks.smoothed_residual(q, fnd, work_group(fnd), b.data, fine.winv.data, fine.mask.data, t.data,
                              *fine.resolution, omega)
