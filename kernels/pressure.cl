@@ -526,9 +526,8 @@ __kernel void parent_weights(__global const uchar* mask, __global const float* s
  * coarse loads are at I-1, I, I+1 with offsets that are the same for all work-items
  * of a vector (j, k fixed), fine accesses at 2I and 2I+1 (a first version with one
  * work-item per fine cell computed i >> 1 per lane and ran on gathers). No store is
- * conditional per work-item (PoCL could not vectorise that, nor a condition on a
- * kernel argument): `prolong` runs over the complete pairs, and for an odd nx
- * `prolong_last_column` does the last fine column. */
+ * conditional per lane: `prolong` runs over the complete pairs as vectors, and for an
+ * odd nx the last work-item of each row does the last fine column with prolong_at. */
 INLINE void prolong_at(__global const float* b, __global const float* winv,
                        __global const uchar* mask, __global const float* pw,
                        __global const float* ec, __global float* x,
@@ -600,6 +599,9 @@ INLINE void prolong_row(__global const float* b, __global const float* winv,
 {
     const int npairs = nx / 2;
     const int I0 = gx * VW, j = gy, k = gz;
+    /* the last work-item of the row (the only one when there is no pair) */
+    if ((nx & 1) && gx == MAXF((npairs + VW - 1) / VW, 1) - 1)
+        prolong_at(b, winv, mask, pw, ec, x, nx, ny, nz, nxc, nyc, nzc, nxc - 1, j, k, 0);
     if (I0 >= npairs) return; /* padding work-items */
     const int nlanes = npairs - I0 < VW ? npairs - I0 : VW;
     const bool full = nlanes == VW;
@@ -674,7 +676,7 @@ INLINE void prolong_row(__global const float* b, __global const float* winv,
     }
 }
 
-/* NDRange (ceil((nx / 2) / VW), ny, nz): the complete pairs */
+/* NDRange (max(ceil((nx / 2) / VW), 1), ny, nz) (PressureSolver's prolong_nd) */
 __kernel void prolong(__global const float* b, __global const float* winv,
                       __global const uchar* mask, __global const float* pw,
                       __global const float* ec, __global float* x,
@@ -682,16 +684,6 @@ __kernel void prolong(__global const float* b, __global const float* winv,
 {
     prolong_row(b, winv, mask, pw, ec, x, nx, ny, nz, nxc, nyc, nzc,
                 get_global_id(0), get_global_id(1), get_global_id(2));
-}
-
-/* the last fine column of an odd nx (coarse column nxc - 1, even child only) */
-__kernel void prolong_last_column(__global const float* b, __global const float* winv,
-                                  __global const uchar* mask, __global const float* pw,
-                                  __global const float* ec, __global float* x,
-                                  int nx, int ny, int nz, int nxc, int nyc, int nzc)
-{
-    prolong_at(b, winv, mask, pw, ec, x, nx, ny, nz, nxc, nyc, nzc,
-               nxc - 1, get_global_id(1), get_global_id(2), 0);
 }
 
 /* Restriction bc = scale * P^T res, one lane per coarse cell C (fine loads at
@@ -886,44 +878,57 @@ __kernel void dense_solve(__global const float* ainv, __global const float* b,
 /* A whole visit of the last level above the coarsest, by one work-item: the cycle's
  * steps on level f (fine, nx x ny x nz) and the dense solve on level c (the coarsest),
  *   1. t = smoothed_residual(b),   2. bc = restrict(t),   3. ec = A^+ bc,
- *   4. t = w D^-1 b + P ec (prolong, and the last column of an odd nx),
- *   5. x = jacobi_sweep(t) or, accumulate != 0, x += jacobi_sweep(t)
+ *   4. t = w D^-1 b + P ec (prolong),
+ *   5. x = jacobi_sweep(t) or, accumulate, x += jacobi_sweep(t)
  * with the row functions of the separate launches, looped over their row vectors, in
  * the same order: the same bits. On those small levels (13 x 13 x 7 at both paper
  * grids) each launch computed for a few microseconds and cost ~20 us of the device's
- * time between launches; a visit was 6 launches, 8 visits a cycle (W). Launched as a
- * single work-item (global size 1). */
+ * time between launches; a visit was 6 launches, 8 visits a cycle (W). */
+#define FOR_ROWS(gxn, rows_, ny_, body)                                           \
+    for (int r_ = 0; r_ < (rows_); ++r_)                                          \
+        for (int g_ = 0; g_ < (gxn); ++g_) {                                      \
+            const int gy_ = r_ % (ny_), gz_ = r_ / (ny_);                         \
+            body;                                                                 \
+        }
+INLINE void visit_above_coarsest(__global const float* b, __global float* x, __global float* t,
+                                 __global const float* winv, __global const uchar* mask,
+                                 __global const float* pw, __global const float* sysc,
+                                 __global float* bc, __global float* ec, __global const float* ainv,
+                                 int nx, int ny, int nz, int nxc, int nyc, int nzc,
+                                 float omega, float scale, int n8, int accumulate)
+{
+    const int rows = ny * nz, gx_cells = (nx + VW - 1) / VW;
+    FOR_ROWS(gx_cells, rows, ny, ROW_DISPATCH_AT(g_, gy_, gz_, smoothed_residual_row, b, winv, mask, t, nx, ny, nz, omega));
+    FOR_ROWS((nxc + VW - 1) / VW, nyc * nzc, nyc,
+             restrict_residual_row(t, pw, sysc, bc, nx, ny, nz, nxc, nyc, nzc, scale, g_, gy_, gz_));
+    for (int g_ = 0; g_ < n8 / 8; ++g_)
+        dense_rows(ainv, bc, ec, nxc * nyc * nzc, n8, g_);
+    FOR_ROWS(MAXF((nx / 2 + VW - 1) / VW, 1), rows, ny,
+             prolong_row(b, winv, mask, pw, ec, t, nx, ny, nz, nxc, nyc, nzc, g_, gy_, gz_));
+    if (accumulate) {
+        FOR_ROWS(gx_cells, rows, ny, ROW_DISPATCH_AT(g_, gy_, gz_, jacobi_sweep_add_row, t, b, winv, mask, x, nx, ny, nz));
+    } else {
+        FOR_ROWS(gx_cells, rows, ny, ROW_DISPATCH_AT(g_, gy_, gz_, jacobi_sweep_row, t, b, winv, mask, x, nx, ny, nz));
+    }
+}
+
+/* One work-item (global size 1): the visit above, and with twice != 0 (the W-cycle's
+ * two visits from the level above) also b2 = b - L x (residual) and a second,
+ * accumulating visit on b2: the 14 launches of the two visits in one. */
 __kernel void coarse_visit(__global const float* b, __global float* x, __global float* t,
                            __global const float* winv, __global const uchar* mask,
                            __global const float* pw, __global const float* sysc,
                            __global float* bc, __global float* ec, __global const float* ainv,
-                           int nx, int ny, int nz, int nxc, int nyc, int nzc,
-                           float omega, float scale, int n8, int accumulate)
+                           __global float* b2, int nx, int ny, int nz, int nxc, int nyc, int nzc,
+                           float omega, float scale, int n8, int accumulate, int twice)
 {
-    const int rows = ny * nz;
-    const int gx_cells = (nx + VW - 1) / VW;
-#define FOR_ROWS(gxn, body)                                                       \
-    for (int r_ = 0; r_ < rows; ++r_)                                             \
-        for (int g_ = 0; g_ < (gxn); ++g_) {                                      \
-            const int gy_ = r_ % ny, gz_ = r_ / ny;                               \
-            body;                                                                 \
-        }
-    FOR_ROWS(gx_cells, ROW_DISPATCH_AT(g_, gy_, gz_, smoothed_residual_row, b, winv, mask, t, nx, ny, nz, omega));
-    for (int r_ = 0; r_ < nyc * nzc; ++r_)
-        for (int g_ = 0; g_ < (nxc + VW - 1) / VW; ++g_)
-            restrict_residual_row(t, pw, sysc, bc, nx, ny, nz, nxc, nyc, nzc, scale, g_, r_ % nyc, r_ / nyc);
-    for (int g_ = 0; g_ < n8 / 8; ++g_)
-        dense_rows(ainv, bc, ec, nxc * nyc * nzc, n8, g_);
-    FOR_ROWS((nx / 2 + VW - 1) / VW,
-             prolong_row(b, winv, mask, pw, ec, t, nx, ny, nz, nxc, nyc, nzc, g_, gy_, gz_));
-    if (nx % 2) {
-        for (int r_ = 0; r_ < rows; ++r_)
-            prolong_at(b, winv, mask, pw, ec, t, nx, ny, nz, nxc, nyc, nzc, nxc - 1, r_ % ny, r_ / ny, 0);
+    visit_above_coarsest(b, x, t, winv, mask, pw, sysc, bc, ec, ainv, nx, ny, nz, nxc, nyc, nzc,
+                         omega, scale, n8, accumulate);
+    if (twice) {
+        FOR_ROWS((nx + VW - 1) / VW, ny * nz, ny,
+                 ROW_DISPATCH_AT(g_, gy_, gz_, residual_row, b, x, mask, b2, nx, ny, nz));
+        visit_above_coarsest(b2, x, t, winv, mask, pw, sysc, bc, ec, ainv, nx, ny, nz, nxc, nyc, nzc,
+                             omega, scale, n8, 1);
     }
-    if (accumulate) {
-        FOR_ROWS(gx_cells, ROW_DISPATCH_AT(g_, gy_, gz_, jacobi_sweep_add_row, t, b, winv, mask, x, nx, ny, nz));
-    } else {
-        FOR_ROWS(gx_cells, ROW_DISPATCH_AT(g_, gy_, gz_, jacobi_sweep_row, t, b, winv, mask, x, nx, ny, nz));
-    }
-#undef FOR_ROWS
 }
+#undef FOR_ROWS

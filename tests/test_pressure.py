@@ -219,15 +219,12 @@ def test_transfer_and_smoother_kernels_match_the_reference(rt, rng, res, bc, obs
         rmat = ref.restriction_matrix(fluid, bnd)
         assert_close(dbc.get(), (rmat @ dt.get().ravel().astype(np.float64)).reshape(coarse.shape),
                      atol=1e-5, name=f"restrict {li}")
-        # prolong (+ prolong_last_column for odd nx): x = w D^-1 b + P e
+        # prolong (the last work-item of a row also does the last cell of an odd nx): x = w D^-1 b + P e
         e = on_system(rng, coarse.shape, csys)
         de, dx = dev(rt, e), dev(rt, np.full(fine.shape, np.nan))
         args = (db.data, fine.winv.data, fine.mask.data, fine.pw.data, de.data, dx.data,
                 *fine.resolution, *coarse.resolution)
-        nxf, nyf, nzf = fine.resolution
-        launch(s, "prolong", (nxf // 2, nyf, nzf), *args)
-        if nxf % 2:
-            launch(s, "prolong_last_column", (1, nyf, nzf), *args)
+        launch(s, "prolong", fine.prolong_nd(s._vw), *args)
         pmat = ref.prolongation_matrix(fluid, bnd)
         x1 = y + (pmat @ e.ravel().astype(np.float64)).reshape(fine.shape)
         assert_close(dx.get(), x1, atol=1e-5, name=f"prolong {li}")

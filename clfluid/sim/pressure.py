@@ -186,6 +186,12 @@ class MultigridLevel:
         """NDRange of a cell-wise kernel on this level."""
         return tuple(self.resolution)
 
+    def prolong_nd(self, vw: int):
+        """NDRange of ``prolong`` onto this level: ``vw`` fine-cell pairs a work-item
+        (the last work-item of a row also does the last cell of an odd ``nx``)."""
+        nx, ny, nz = self.resolution
+        return (max(-(-(nx // 2) // vw), 1), ny, nz)
+
     def row_nd(self, vw: int):
         """NDRange of the explicit-vector kernels (``kernels/pressure.cl``): ``vw``
         cells of a row per work-item."""
@@ -597,12 +603,8 @@ class PressureSolver:
         fine, coarse = levels[li], levels[li + 1]
         t = self._t if li == 0 else fine.t
         omega = self.smoother_weight
-        if li == len(levels) - 2 and fine.ncells <= COARSE_VISIT_CELLS:
-            # the whole visit in one work-item (kernels/pressure.cl coarse_visit)
-            ks.coarse_visit(q, (1,), (1,), b.data, x.data, t.data, fine.winv.data, fine.mask.data, fine.pw.data,
-                            coarse.sysf.data, coarse.b.data, coarse.x.data, self._ainv.data,
-                            *fine.resolution, *coarse.resolution, omega, RESTRICTION_SCALE,
-                            self._ainv.shape[1], int(accumulate))
+        if self._visit_in_one(li):
+            self._coarse_visit(li, b, x, accumulate=accumulate, twice=False)
             return
         fnd = fine.row_nd(self._vw)
         ks.smoothed_residual(q, fnd, work_group(fnd), b.data, fine.winv.data, fine.mask.data, t.data,
@@ -610,23 +612,41 @@ class PressureSolver:
         rnd = coarse.row_nd(self._vw)
         ks.restrict_residual(q, rnd, work_group(rnd), t.data, fine.pw.data, coarse.sysf.data,
                              coarse.b.data, *fine.resolution, *coarse.resolution, RESTRICTION_SCALE)
-        self._cycle(li + 1, coarse.b, coarse.x)
-        if self.cycle == "W" and li + 1 < len(levels) - 1:
-            # second coarse correction: x_c += cycle(b_c - L_c x_c)
-            cnd = coarse.row_nd(self._vw)
-            ks.residual(q, cnd, work_group(cnd), coarse.b.data, coarse.x.data, coarse.mask.data,
-                        coarse.b2.data, *coarse.resolution)
-            self._cycle(li + 1, coarse.b2, coarse.x, accumulate=True)
+        # W: a second coarse correction, x_c += cycle(b_c - L_c x_c)
+        second = self.cycle == "W" and li + 1 < len(levels) - 1
+        if self._visit_in_one(li + 1):
+            self._coarse_visit(li + 1, coarse.b, coarse.x, accumulate=False, twice=second)
+        else:
+            self._cycle(li + 1, coarse.b, coarse.x)
+            if second:
+                cnd = coarse.row_nd(self._vw)
+                ks.residual(q, cnd, work_group(cnd), coarse.b.data, coarse.x.data, coarse.mask.data,
+                            coarse.b2.data, *coarse.resolution)
+                self._cycle(li + 1, coarse.b2, coarse.x, accumulate=True)
         args = (b.data, fine.winv.data, fine.mask.data, fine.pw.data, coarse.x.data, t.data,
                 *fine.resolution, *coarse.resolution)
-        nxf, nyf, nzf = fine.resolution
-        pnd = (-(-(nxf // 2) // self._vw), nyf, nzf)  # VW pairs per work-item
+        pnd = fine.prolong_nd(self._vw)
         ks.prolong(q, pnd, work_group(pnd), *args)
-        if nxf % 2:  # the last fine column has no odd twin
-            ks.prolong_last_column(q, (1, nyf, nzf), work_group((1, nyf, nzf)), *args)
         sweep = ks.jacobi_sweep_add if accumulate else ks.jacobi_sweep
         sweep(q, fnd, work_group(fnd), t.data, b.data, fine.winv.data, fine.mask.data,
               x.data, *fine.resolution)
+
+    def _visit_in_one(self, li) -> bool:
+        """Whether a visit of level li runs as one work-item (coarse_visit): li is the
+        level above the coarsest and small."""
+        return li == len(self.levels) - 2 and self.levels[li].ncells <= COARSE_VISIT_CELLS
+
+    def _coarse_visit(self, li, b, x, *, accumulate, twice):
+        """The visit of level li (above the coarsest) in one launch; ``twice``: the
+        W-cycle's second, accumulating visit on ``b - L x`` as well."""
+        fine, coarse = self.levels[li], self.levels[li + 1]
+        t = self._t if li == 0 else fine.t
+        b2 = fine.b2 if fine.b2 is not None else t  # (twice is only asked on coarse levels)
+        self._ks.coarse_visit(self.rt.queue, (1,), (1,), b.data, x.data, t.data, fine.winv.data,
+                              fine.mask.data, fine.pw.data, coarse.sysf.data, coarse.b.data, coarse.x.data,
+                              self._ainv.data, b2.data, *fine.resolution, *coarse.resolution,
+                              self.smoother_weight, RESTRICTION_SCALE, self._ainv.shape[1], int(accumulate),
+                              int(twice))
 
     # --- the projection -------------------------------------------------------------
     def _update_solution(self, alpha) -> float:
