@@ -592,16 +592,14 @@ typedef CAT(float, VW2) realv2;
 typedef float realv2_u __attribute__((ext_vector_type(VW2), aligned(4)));
 typedef uchar ucharv2_u __attribute__((ext_vector_type(VW2), aligned(1)));
 
-INLINE void prolong_row(__global const float* b, __global const float* winv,
-                        __global const uchar* mask, __global const float* pw,
-                        __global const float* ec, __global float* x,
-                        int nx, int ny, int nz, int nxc, int nyc, int nzc, ROW_POS)
+INLINE void prolong_pairs(__global const float* b, __global const float* winv,
+                          __global const uchar* mask, __global const float* pw,
+                          __global const float* ec, __global float* x,
+                          int nx, int ny, int nz, int nxc, int nyc, int nzc, ROW_POS,
+                          const bool vec)
 {
     const int npairs = nx / 2;
     const int I0 = gx * VW, j = gy, k = gz;
-    /* the last work-item of the row (the only one when there is no pair) */
-    if ((nx & 1) && gx == MAXF((npairs + VW - 1) / VW, 1) - 1)
-        prolong_at(b, winv, mask, pw, ec, x, nx, ny, nz, nxc, nyc, nzc, nxc - 1, j, k, 0);
     if (I0 >= npairs) return; /* padding work-items */
     const int nlanes = npairs - I0 < VW ? npairs - I0 : VW;
     const bool full = nlanes == VW;
@@ -614,41 +612,42 @@ INLINE void prolong_row(__global const float* b, __global const float* winv,
     const int dy = (Js - J) * nxc, dz = (Ks - K) * nxc * nyc;
     const intv Cm = in_m ? C - 1 : C, Cp = in_p ? C + 1 : C; /* in bounds */
     const realv zero = (realv)0.0f;
-    /* the x neighbours I - 1 and I + 1 of every lane: one unaligned vector from
-     * C - 1 or C + 1 (the gathers' values where the lane is inside the grid, which
-     * the select keeps; lanes clamped onto the row's end are never stored) unless it
-     * would leave the array, then clamped gathers */
+    /* vec (prolong_fits): every vector read below lies inside its array, so the coarse
+     * values at C + o (o: -1, 0, 1 along x, plus the y and z offsets) are unaligned
+     * vectors from LANE0(C) + o, and the children whole vectors of 2 VW; selected 0
+     * outside the grid like the gathers (the lanes past a row's end read the next row
+     * and are never stored). Else clamped gathers. */
 #if VW > 1
-    const int c0 = LANE0(C), ncoarse = nxc * nyc * nzc;
-#define E_X(cond, idx, o, s) ((cond) ? ((c0 + (o) + (s) >= 0 && c0 + (o) + (s) + VW <= ncoarse) \
-                                        ? VLOAD(ec + c0 + (o) + (s)) : GATHER(ec, idx)) : zero)
+#define E_LD(idx, o) (vec ? VLOAD(ec + LANE0(C) + (o)) : GATHER(ec, idx))
 #else
-#define E_X(cond, idx, o, s) ((cond) ? GATHER(ec, idx) : zero)
+#define E_LD(idx, o) (ec[idx])
 #endif
-#define E_M(o) E_X(in_m, Cm + (o), o, -1)
-#define E_P(o) E_X(in_p, Cp + (o), o, 1)
+#define E_M(o) (in_m ? E_LD(Cm + (o), (o) - 1) : zero)
+#define E_P(o) (in_p ? E_LD(Cp + (o), (o) + 1) : zero)
+#define E_0(o) E_LD(C + (o), o)
     /* e at the 3 x 2 x 2 coarse points, 0 outside the grid */
-    const realv e_0 = LOADC(ec, C);
+    const realv e_0 = E_0(0);
     const realv e_m = E_M(0), e_p = E_P(0);
-    const realv e_y = in_y ? LOADC(ec, C + dy) : zero;
+    const realv e_y = in_y ? E_0(dy) : zero;
     const realv e_my = in_y ? E_M(dy) : zero;
     const realv e_py = in_y ? E_P(dy) : zero;
-    const realv e_z = in_z ? LOADC(ec, C + dz) : zero;
+    const realv e_z = in_z ? E_0(dz) : zero;
     const realv e_mz = in_z ? E_M(dz) : zero;
     const realv e_pz = in_z ? E_P(dz) : zero;
-    const realv e_yz = (in_y & in_z) ? LOADC(ec, C + dy + dz) : zero;
+    const realv e_yz = (in_y & in_z) ? E_0(dy + dz) : zero;
     const realv e_myz = (in_y & in_z) ? E_M(dy + dz) : zero;
     const realv e_pyz = (in_y & in_z) ? E_P(dy + dz) : zero;
+#undef E_0
 #undef E_M
 #undef E_P
-#undef E_X
+#undef E_LD
     const realv yz = W_1 * (e_y + e_z) + W_2 * e_yz;
     /* the children: even 2I, odd 2I+1 */
     const int fb = IDX3(2 * I0, j, k, nx, ny);
     const intv f = fb + 2 * (I - I0);
     realv pw_e, pw_o, b_e, b_o, wi_e, wi_o;
     intv m_e, m_o;
-    if (full) {
+    if (vec) {
         const realv2 p2 = *(const __global realv2_u *)(pw + fb);
         const realv2 b2 = *(const __global realv2_u *)(b + fb);
         const realv2 w2 = *(const __global realv2_u *)(winv + fb);
@@ -674,6 +673,30 @@ INLINE void prolong_row(__global const float* b, __global const float* winv,
             x[fb + 2 * l + 1] = ((const float *)&x_o)[l];
         }
     }
+}
+
+/* Whether prolong_pairs' vector reads of work-item (gx, gy, gz) stay inside the arrays:
+ * the coarse ones from C - 1 (and the row and slice before) to C + VW (and after),
+ * the children 2 VW from the first. */
+INLINE bool prolong_fits(int nx, int ny, int nz, int nxc, int nyc, int nzc, ROW_POS)
+{
+    const int c0 = IDX3(gx * VW, gy >> 1, gz >> 1, nxc, nyc), sc = nxc * nyc;
+    return c0 - 1 - nxc - sc >= 0 && c0 + VW + 1 + nxc + sc <= sc * nzc
+        && IDX3(2 * gx * VW, gy, gz, nx, ny) + 2 * VW <= nx * ny * nz;
+}
+
+INLINE void prolong_row(__global const float* b, __global const float* winv,
+                        __global const uchar* mask, __global const float* pw,
+                        __global const float* ec, __global float* x,
+                        int nx, int ny, int nz, int nxc, int nyc, int nzc, ROW_POS)
+{
+    /* the last work-item of the row (the only one when there is no pair) */
+    if ((nx & 1) && gx == MAXF((nx / 2 + VW - 1) / VW, 1) - 1)
+        prolong_at(b, winv, mask, pw, ec, x, nx, ny, nz, nxc, nyc, nzc, nxc - 1, gy, gz, 0);
+    if (VW == 1 || prolong_fits(nx, ny, nz, nxc, nyc, nzc, gx, gy, gz))
+        prolong_pairs(b, winv, mask, pw, ec, x, nx, ny, nz, nxc, nyc, nzc, gx, gy, gz, true);
+    else
+        prolong_pairs(b, winv, mask, pw, ec, x, nx, ny, nz, nxc, nyc, nzc, gx, gy, gz, false);
 }
 
 /* NDRange (max(ceil((nx / 2) / VW), 1), ny, nz) (PressureSolver's prolong_nd) */
