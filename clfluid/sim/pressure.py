@@ -31,6 +31,13 @@ diagonal (``"jacobi"``) or nothing (``"none"``) for comparison. The cycle on lev
    pseudo-inverse;
 4. ``x = y + P e_c`` (``prolong``), then one damped Jacobi sweep (``jacobi_sweep``).
 
+Launches. On the small levels a launch costs the device more time (~20 us between
+kernels) than its work, so a visit of the level above the coarsest (13 x 13 x 7 at both
+paper grids), with the W-cycle's second visit, runs as one work-item in one launch
+(``coarse_visit``, the same row functions looped: the same bits), and the ~60 launches
+of a cycle from CG's own vectors are bound once as a
+:class:`~clfluid.cl.schedule.LaunchSchedule` (no Python argument setting per launch).
+
 Coarsening halves every axis rounding up; a coarse cell is fluid if any child is;
 coarse operators are rediscretised with the same boundary kinds. ``P`` is
 cell-centred trilinear interpolation (a coarse neighbour beyond an open face stands
