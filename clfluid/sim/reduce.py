@@ -75,9 +75,9 @@ class Reducer:
             self._partials[key] = buf
         return buf
 
-    def _launch(self, name, arrays, dtype, slot=0):
-        """Enqueue the stage-1 kernels ``name`` (the full groups) and ``name_tail`` (the
-        last, partial group) over ``arrays``; returns (host array to fill, the device
+    def _launch(self, names, arrays, dtype, slot=0):
+        """Enqueue the stage-1 kernels ``names`` = (the full groups' kernel, the last
+        partial group's) over ``arrays``; returns (host array to fill, the device
         partials)."""
         n = arrays[0].size
         ngroups = (n + self._block - 1) // self._block
@@ -88,9 +88,9 @@ class Reducer:
             args += [a.base_data, a.offset // 4]
         q, wg = self.rt.queue, self.work_group
         if full:
-            getattr(self._ks, name)(q, (full * wg,), (wg,), *args, partial.data, n, 0)
+            getattr(self._ks, names[0])(q, (full * wg,), (wg,), *args, partial.data, n, 0)
         if ngroups > full:
-            getattr(self._ks, f"{name}_tail")(q, (wg,), (wg,), *args, partial.data, n, full)
+            getattr(self._ks, names[1])(q, (wg,), (wg,), *args, partial.data, n, full)
         return np.empty(ngroups, dtype), partial.data
 
     def _run(self, kernel, arrays, dtype):
@@ -117,35 +117,37 @@ class Reducer:
             raise ValueError(f"b: expected {a.size} elements (the size of a), got {b.size}")
         if a.size == 0:
             return 0.0
-        return float(self._run("partial_dot", (a, b), np.float32).sum(dtype=np.float64))
+        return float(self._run(("partial_dot", "partial_dot_tail"), (a, b), np.float32).sum(dtype=np.float64))
 
     def sum(self, a) -> float:
         """Sum of the elements of a float32 array."""
         _check_array(a, "a")
         if a.size == 0:
             return 0.0
-        return float(self._run("partial_sum", (a,), np.float32).sum(dtype=np.float64))
+        return float(self._run(("partial_sum", "partial_sum_tail"), (a,), np.float32).sum(dtype=np.float64))
 
     def max_abs(self, a) -> float:
         """``max |a|`` (0 for an empty array). NaNs are ignored, infinities count."""
         _check_array(a, "a")
         if a.size == 0:
             return 0.0
-        return float(self._run("partial_max_abs", (a,), np.float32).max())
+        return float(self._run(("partial_max_abs", "partial_max_abs_tail"), (a,), np.float32).max())
 
     def count_nonfinite(self, a) -> int:
         """Number of elements that are NaN or +-inf."""
         _check_array(a, "a")
         if a.size == 0:
             return 0
-        return int(self._run("partial_count_nonfinite", (a,), np.uint32).sum(dtype=np.int64))
+        counts = self._run(("partial_count_nonfinite", "partial_count_nonfinite_tail"), (a,), np.uint32)
+        return int(counts.sum(dtype=np.int64))
 
     def count_nonfinite_each(self, arrays) -> list[int]:
         """:meth:`count_nonfinite` of each array, with one read-back (one wait on the
         queue) for all of them: the simulator checks five fields every step."""
         for i, a in enumerate(arrays):
             _check_array(a, f"arrays[{i}]")
-        launched = [self._launch("partial_count_nonfinite", (a,), np.uint32, slot=i)
+        names = ("partial_count_nonfinite", "partial_count_nonfinite_tail")
+        launched = [self._launch(names, (a,), np.uint32, slot=i)
                     for i, a in enumerate(arrays) if a.size]
         read_back_all(self.rt.queue, launched)
         counts = iter(int(h.sum(dtype=np.int64)) for h, _ in launched)
