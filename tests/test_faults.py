@@ -866,6 +866,38 @@ def test_a_full_disk_keeps_the_frames_and_the_checkpoint_resumes(capsys, tmp_pat
         np.testing.assert_array_equal(x, y)
 
 
+@pytest.fixture
+def three_mb_disk(tmp_path):
+    if os.geteuid() != 0:
+        pytest.skip("a small tmpfs needs root")
+    disk = tmp_path / "disk3"
+    disk.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", str(disk)], capture_output=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.decode().strip()}")
+    yield disk
+    subprocess.run(["umount", "--lazy", str(disk)], check=True)   # lazy: a failed run may still hold a file
+
+
+def test_a_frame_cut_short_by_a_full_disk_is_not_kept_under_its_name(capsys, tmp_path, three_mb_disk):
+    """The OpenEXR writer can return normally from a write the full disk cut short: the
+    file must then not be renamed to a frame's name (clfluid/io/exr.py checks it against
+    its chunk table). The plume of wind_quick.yaml at (48, 48, 24) fills a 3 MB disk in
+    the middle of a frame; every frame kept must read, and the count the message gives
+    is the number of frames on disk."""
+    code, err = cli(capsys, "simulate", str(REPO / "experiments/simulations/wind_quick.yaml"),
+                    "--out", three_mb_disk / "run", "--no-progress",
+                    "--set", "grid={resolution: [48, 48, 24], cell_size: 0.04}",
+                    "--set", "time={dt: 0.04, steps: 60}", "--set", "probe={cell: [15, 20, 12]}")
+    assert code == 2, err
+    kept = list_frames(three_mb_disk / "run")
+    assert re.search(rf"disk full: .*; {len(kept)} complete frame\(s\) kept", err), err
+    assert 0 < len(kept) < 61
+    for f in kept:
+        read_frame(f)
+    assert not [p for p in (three_mb_disk / "run" / "frames").iterdir() if not p.name.startswith("density_")]
+
+
 @pytest.mark.parametrize("command", ["interpolate", "render"])
 def test_a_full_disk_during_a_staged_command_leaves_the_old_output(capsys, tmp_path, runs, small_disk, command):
     old = copy_run(runs, "calm", small_disk / "out")      # fills most of the disk: no room for another copy

@@ -82,3 +82,22 @@ def test_a_staged_folder_replaces_the_output_whole_or_not_at_all(tmp_path):
     with staged_folder(out) as stage:
         (stage / "new.txt").write_text("new")
     assert [p.name for p in out.iterdir()] == ["new.txt"]
+
+
+@pytest.mark.parametrize("codec", ["zip", "zips", "piz", "none"])
+def test_a_truncated_exr_is_told_from_a_whole_one_by_its_chunk_table(tmp_path, rng, codec):
+    """clfluid.io.exr.exr_is_whole (what write_exr checks before it renames a frame into
+    place): a whole frame passes; cut anywhere, in the header, the offset table or the
+    last chunk, it does not; and OpenEXR itself cannot read the cut file."""
+    from clfluid.io.exr import exr_is_whole
+
+    dens = rng.random((6, 40, 24)).astype(np.float32)
+    path = write_frame(tmp_path / "density_0000.exr", dens, voxel_size=0.1, frame=0, time=0.0, codec=codec)
+    assert exr_is_whole(path)
+    data = path.read_bytes()
+    for cut in (4, 40, len(data) // 3, len(data) - 200, len(data) - 1):
+        bad = tmp_path / f"cut_{cut}.exr"
+        bad.write_bytes(data[:cut])
+        assert not exr_is_whole(bad), cut
+        with pytest.raises(FrameError):
+            read_frame(bad)

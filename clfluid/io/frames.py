@@ -11,8 +11,9 @@ Layout of ``frames/density_NNNN.exr``:
   otherwise (:data:`CODECS`; ``*-half`` store half floats: lossy, about 3 significant
   digits).
 
-Frames are written atomically: to a temporary file in the same folder, then renamed, so
-an interrupted run never leaves a half-written frame under its final name.
+Frames are written atomically (:func:`clfluid.io.exr.write_exr`): to a temporary file in
+the same folder, checked whole against its own chunk table, then renamed, so an
+interrupted run or a full disk never leaves a half-written frame under its final name.
 """
 
 from __future__ import annotations
@@ -21,8 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from clfluid.errors import DiskFullError, is_disk_full
-from clfluid.io.atomic import atomic_path
+from clfluid.io.exr import write_exr
 from clfluid.io.formats import VELOCITY_CHANNELS, Frame, FrameError, check_volume
 
 __all__ = ["CODECS", "Frame", "FrameError", "VELOCITY_CHANNELS", "frame_name", "list_frames", "read_frame",
@@ -82,15 +82,7 @@ def write_frame(path, density, *, voxel_size, frame, time, step=-1, velocity=Non
         "step": int(step),
         "time": float(time),
     }
-    with atomic_path(path) as tmp:
-        try:
-            with OpenEXR.File(header, channels) as f:
-                f.write(tmp)
-        except RuntimeError as exc:     # OpenEXR reports I/O failures as RuntimeError
-            if is_disk_full(exc):
-                raise DiskFullError(f"{path}: no space left on device while writing the frame") from None
-            raise FrameError(f"{path}: cannot write the OpenEXR frame ({str(exc)[:300]})") from None
-    return Path(path)
+    return write_exr(path, header, channels, what="frame", error=FrameError)
 
 
 def read_frame(path, *, velocity=False) -> Frame:

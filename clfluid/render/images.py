@@ -22,8 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from clfluid.errors import ClfluidError, DiskFullError, is_disk_full
+from clfluid.errors import ClfluidError
 from clfluid.io.atomic import atomic_path
+from clfluid.io import exr as exr_file
 
 PNG_META_KEY = "clfluid:render"
 EXR_CHANNELS = ("R", "G", "B", "A")
@@ -90,14 +91,7 @@ def write_exr(path, rgba, meta: dict):
     if "voxel_size_m" in meta:
         header["voxelSize"] = float(meta["voxel_size_m"])
     channels = {c: np.ascontiguousarray(a[..., i]) for i, c in enumerate(EXR_CHANNELS)}
-    with atomic_path(path) as tmp, OpenEXR.File(header, channels) as f:
-        try:
-            f.write(tmp)
-        except RuntimeError as exc:     # OpenEXR reports I/O failures as RuntimeError
-            if is_disk_full(exc):
-                raise DiskFullError(f"{path}: no space left on device while writing the image") from None
-            raise ImageError(f"{path}: cannot write the OpenEXR image ({str(exc)[:300]})") from None
-    return Path(path)
+    return exr_file.write_exr(path, header, channels, what="image", error=ImageError)
 
 
 def read_exr(path) -> np.ndarray:
