@@ -61,3 +61,26 @@ def test_a_family_too_small_or_unordered_is_refused(rt, tmp_path, lean_family):
         study(values[:2], members[:2], cfg, tmp_path / "s", rt)
     with pytest.raises(DensityStudyError, match="must increase"):
         study(values[::-1], members, cfg, tmp_path / "s", rt)
+
+
+def test_a_family_stored_as_zarr_is_studied_like_its_exr_twin(rt, tmp_path, lean_family):
+    """Members written with output.format: zarr: the study reads their frames through
+    RunFolder (it globbed frames/*.exr and found none) and scores them exactly as the
+    same family stored as OpenEXR."""
+    from clfluid.io.run_folder import RunFolder
+
+    values, members = lean_family
+    zarr = []
+    for m in members:
+        src, dst = RunFolder.with_frames(m), RunFolder(tmp_path / "zarr" / m.name, format="zarr")
+        for i in src.indices():
+            dst.write_frame(i, src.density(i), voxel_size=0.04, time=0.1 * i)
+        dst.write_record({"kind": "simulation"})
+        zarr.append(dst.path)
+    assert RunFolder.with_frames(zarr[0]).format.name == "zarr" and not list(zarr[0].rglob("*.exr"))
+    cfg = tmp_path / "interp.yaml"
+    cfg.write_text("name: lean\n" + TRACK)
+    got = study(values, zarr, cfg, tmp_path / "study_zarr", rt, spacings=(2,), windows={"all": [0, 4]})
+    want = study(values, members, cfg, tmp_path / "study_exr", rt, spacings=(2,), windows={"all": [0, 4]})
+    assert got["rows"][0]["frames"] == [0, 1, 2, 3, 4]
+    assert got["by_spacing"] == want["by_spacing"]

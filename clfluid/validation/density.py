@@ -51,18 +51,30 @@ def linear_weight(values, lo, i, hi) -> float:
 
 
 def _frames(folder):
-    from clfluid.io.frames import list_frames
+    """The frames of a run folder in whichever format they are (EXR, Zarr, VDB), as a
+    list of readers of their densities (float64), in frame order."""
+    from clfluid.io.formats import FrameError
+    from clfluid.io.run_folder import RunFolder
 
-    paths = list_frames(folder)
-    if not paths:
-        raise DensityStudyError(f"{folder}: no frames")
-    return paths
+    try:
+        run = RunFolder.with_frames(folder)
+    except FrameError as exc:
+        raise DensityStudyError(str(exc)) from None
+    return [_DensityOf(run, i) for i in run.indices()]
 
 
-def _density(path):
-    from clfluid.io.frames import read_frame
+class _DensityOf:
+    """Frame ``index`` of ``run``, read when called."""
 
-    return read_frame(path).density.astype(np.float64)
+    def __init__(self, run, index):
+        self.run, self.index = run, index
+
+    def __call__(self) -> np.ndarray:
+        return self.run.density(self.index).astype(np.float64)
+
+
+def _density(frame):
+    return frame()
 
 
 def study(values, members, interpolation, out, rt, *, spacings=(1, 2, 4), windows=None, every=1,

@@ -77,14 +77,14 @@ class FamilyStudy(StageKind):
                           "expected the name of a family (a simulate stage with family: {over: ...})")
 
     def run(self, stage, plan, rt, *, resume, progress):
-        from clfluid.io.frames import list_frames
+        from clfluid.io.run_folder import RunFolder
         from clfluid.validation.density import DENSITY_JSON, DENSITY_MD, study
         from clfluid.validation.study import scale_windows
 
         opts = check_options(stage.spec.options)
         values, key = self._values(plan, stage)
         folders = [plan.stages[m].folder for m in stage.inputs["family"]]
-        count = min(len(list_frames(f)) for f in folders)
+        count = min(len(RunFolder.with_frames(f)) for f in folders)   # frames in any format
         windows = scale_windows(opts["windows"], opts["windows_at"], count)
         study(values, folders, stage.config, stage.folder, rt, spacings=opts["spacings"], windows=windows,
               every=opts["every"], progress=progress, src=f"{plan.path}: stage '{stage.name}'")
