@@ -30,6 +30,7 @@ import time
 import numpy as np
 
 from clfluid.bench.table import grid, print_table
+from clfluid.bench.timing import device_median_ms
 
 GRIDS = [(100, 100, 50), (200, 200, 100)]
 CONTROL_POINTS = [32, 64, 128]
@@ -44,18 +45,6 @@ def _plume(shape, line, width=3.0):
     img = np.exp(-0.5 * ((x - cx) / width) ** 2)
     return np.ascontiguousarray(np.broadcast_to(img, shape) * np.linspace(0.5, 1.0, nz)[:, None, None],
                                 dtype=np.float32)
-
-
-def _median_ms(rt, fn, repeats):
-    fn()
-    rt.queue.finish()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        rt.queue.finish()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
 
 
 def bench_case(rt, shape, n, *, repeats=9, numpy_repeats=1, t=0.5) -> dict:
@@ -80,10 +69,10 @@ def bench_case(rt, shape, n, *, repeats=9, numpy_repeats=1, t=0.5) -> dict:
     w = interp.warper
     res = {
         "grid": [nx, ny, nz], "n": n,
-        "map_ms": _median_ms(rt, lambda: interp.maps(p, q, t), repeats),
-        "warp_x2_ms": _median_ms(rt, lambda: (w.warp(d1, m1, out=tmp1), w.warp(d2, m2, out=tmp2)), repeats),
-        "blend_ms": _median_ms(rt, lambda: w.blend(tmp1, tmp2, t, out=out), repeats),
-        "warp_blend_ms": _median_ms(rt, lambda: w.warp_blend(d1, m1, d2, m2, t, out=out), repeats),
+        "map_ms": device_median_ms(rt, lambda: interp.maps(p, q, t), repeats),
+        "warp_x2_ms": device_median_ms(rt, lambda: (w.warp(d1, m1, out=tmp1), w.warp(d2, m2, out=tmp2)), repeats),
+        "blend_ms": device_median_ms(rt, lambda: w.blend(tmp1, tmp2, t, out=out), repeats),
+        "warp_blend_ms": device_median_ms(rt, lambda: w.warp_blend(d1, m1, d2, m2, t, out=out), repeats),
     }
     # what warp_blend moves at the least: both fields and the output once, both maps
     res["warp_blend_gb_s"] = (3 * h1.nbytes + 2 * m1.nbytes) / (res["warp_blend_ms"] * 1e-3) / 1e9
@@ -142,13 +131,13 @@ def bench_tube_case(rt, shape, *, repeats=9, numpy_repeats=1, t=0.5) -> dict:
     geo = geometry()
     td.maps(geo.stations, geo.handles)
     res = {"grid": [nx, ny, nz], "stations": int(geo.stations.shape[0]),
-           "curves_ms": _median_ms(rt, track, repeats),
-           "curves_host_ms": _median_ms(rt, lambda: track(None), repeats),
-           "geometry_ms": _median_ms(rt, geometry, repeats),
-           "maps_ms": _median_ms(rt, lambda: td.maps(geo.stations, geo.handles), repeats),
-           "weights_ms": _median_ms(rt, lambda: td.fold_free_weights(t), repeats)}
+           "curves_ms": device_median_ms(rt, track, repeats),
+           "curves_host_ms": device_median_ms(rt, lambda: track(None), repeats),
+           "geometry_ms": device_median_ms(rt, geometry, repeats),
+           "maps_ms": device_median_ms(rt, lambda: td.maps(geo.stations, geo.handles), repeats),
+           "weights_ms": device_median_ms(rt, lambda: td.fold_free_weights(t), repeats)}
     w1, w2, _, res["unfold_steps"] = td.fold_free_weights(t)
-    res["warp_blend_ms"] = _median_ms(rt, lambda: td.warper.warp_blend_weighted(
+    res["warp_blend_ms"] = device_median_ms(rt, lambda: td.warper.warp_blend_weighted(
         d1, td.map1, w1, d2, td.map2, w2, out=out), repeats)
     res["frame_ms"] = res["geometry_ms"] + res["maps_ms"] + res["weights_ms"] + res["warp_blend_ms"]
     res["projected_180_frames_s"] = PAPER_FRAMES * res["frame_ms"] / 1e3

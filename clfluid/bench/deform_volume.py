@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from clfluid.bench.deform import _median_ms  # one timing helper for both benchmarks
+from clfluid.bench.timing import device_median_ms
 from clfluid.bench.table import grid, print_table
 
 GRIDS = [(100, 100, 50)]
@@ -81,14 +81,14 @@ def bench_volume(rt, shape, lattices, *, m=STATIONS, repeats=9, numpy=True, t=0.
 
     sw = SliceWarp(rt)
     ident = cla.to_device(rt.queue, cell_centres(nx, ny))
-    view_ms = _median_ms(rt, lambda: sw.warp_blend(d1, ident, d2, ident, t, out=out), repeats)
+    view_ms = device_median_ms(rt, lambda: sw.warp_blend(d1, ident, d2, ident, t, out=out), repeats)
     rows = []
     for lat in lattices:
         v = VolumeTubeDeform(rt, shape, lattice=lat)
         row = {"grid": [nx, ny, nz], "stations": m, "lattice": lat, "view_warp_blend_ms": view_ms}
-        row["maps_ms"] = _median_ms(rt, lambda: v.maps(r, p, q, **kw), repeats)
-        row["warp_blend_fold_ms"] = _median_ms(rt, lambda: v.warp_blend(d1, d2, t, out=out), repeats)
-        row["frame_ms"] = _median_ms(rt, lambda: v.frame(d1, d2, r, p, q, t, out=out, **kw), repeats)
+        row["maps_ms"] = device_median_ms(rt, lambda: v.maps(r, p, q, **kw), repeats)
+        row["warp_blend_fold_ms"] = device_median_ms(rt, lambda: v.warp_blend(d1, d2, t, out=out), repeats)
+        row["frame_ms"] = device_median_ms(rt, lambda: v.frame(d1, d2, r, p, q, t, out=out, **kw), repeats)
         row["mcell_s"] = nx * ny * nz / (row["frame_ms"] * 1e-3) / 1e6
         _, fold = v.frame(d1, d2, r, p, q, t, out=out, **kw)
         row["fold_fraction"] = fold

@@ -13,10 +13,11 @@ does not depend on the image; the output says which size it used).
 
 from __future__ import annotations
 
-import statistics
 import time
 
 import numpy as np
+
+from clfluid.bench.timing import median_ms
 
 GRIDS = [(100, 100, 50), (200, 200, 100)]
 REFERENCE_MAX_PIXELS = 128 * 128
@@ -45,15 +46,6 @@ def plume(shape, seed=7) -> np.ndarray:
     d = 0.6 * np.exp(-dist2) * np.clip(wobble, 0.0, None) * (y < 0.95)
     d = np.where(d > 1e-6, d, 0.0)
     return np.ascontiguousarray(d, dtype=np.float32)
-
-
-def _median_ms(fn, repeats):
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
 
 
 def bench_grid(rt, res, *, repeats=5, image=(512, 512), cfg=None) -> dict:
@@ -89,8 +81,8 @@ def bench_grid(rt, res, *, repeats=5, image=(512, 512), cfg=None) -> dict:
 
     light()
     view()                                         # first launches compile the work-group functions
-    light_ms = _median_ms(light, repeats)
-    view_ms = _median_ms(view, repeats)
+    light_ms = median_ms(light, repeats)
+    view_ms = median_ms(view, repeats)
     occ = r.occ.get()
 
     # the NumPy reference, on a smaller image if needed, scaled by the pixel count
