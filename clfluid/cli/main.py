@@ -17,6 +17,7 @@ from pathlib import Path
 
 from clfluid.cl.runtime import DEVICE_ENV
 from clfluid.cli.command_line import command_line
+from clfluid.io.formats import FORMAT_NAMES
 
 EPILOG = f"""\
 device selection: --device PLATFORM:DEVICE (e.g. 0:0) or a name substring (e.g. pocl);
@@ -200,7 +201,7 @@ def _parser():
                        epilog="example: clfluid export runs/calm --format zarr --out runs/calm_zarr --frames 0:90:10",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     e.add_argument("run_dir", metavar="RUN", help="run folder written by clfluid simulate or clfluid interpolate")
-    e.add_argument("--format", required=True, choices=("exr", "zarr", "vdb"), help="the frame format to write")
+    e.add_argument("--format", required=True, choices=FORMAT_NAMES, help="the frame format to write")
     e.add_argument("--codec", default=None,
                    help="the format's codec (default: its own, lossless): exr zip, zips, piz, none, zip-half, "
                         "piz-half; zarr lz4, zstd, none")

@@ -13,6 +13,7 @@ from typing import Any, ClassVar, Optional
 
 from clfluid.config.loader import apply_overrides, build_dataclass, load_config, option as _f, read_config
 from clfluid.config.simulation import CODEC_DOC, FORMAT_DOC, check_frame_format
+from clfluid.io.formats import FORMAT_NAMES  # the format registry's names
 
 
 @dataclass(frozen=True)
@@ -135,7 +136,7 @@ class SpeedConfig:
 
 @dataclass(frozen=True)
 class OutputConfig:
-    format: str = _f("exr", FORMAT_DOC, choices=("exr", "zarr", "vdb"))
+    format: str = _f("exr", FORMAT_DOC, choices=FORMAT_NAMES)
     codec: Optional[str] = _f(None, CODEC_DOC)
 
     def validate(self):

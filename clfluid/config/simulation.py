@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import ClassVar, Optional
 
 from clfluid.config.loader import build_dataclass, load_config, option as _f, to_dict
+from clfluid.io.formats import FORMAT_NAMES  # the format registry's names
 
 Vec3 = tuple[float, float, float]
 
@@ -170,7 +171,7 @@ CODEC_DOC = ("the format's compression (null: its default, lossless): exr zip (d
 class OutputConfig:
     save_velocity: bool = _f(False, "also write cell-centred velocity channels vx, vy, vz (m/s) into each frame")
     checkpoint_every: int = _f(20, "write a resumable checkpoint every this many steps", min=1)
-    format: str = _f("exr", FORMAT_DOC, choices=("exr", "zarr", "vdb"))
+    format: str = _f("exr", FORMAT_DOC, choices=FORMAT_NAMES)
     codec: Optional[str] = _f(None, CODEC_DOC)
 
     def validate(self):
