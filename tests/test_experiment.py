@@ -134,6 +134,16 @@ def test_bad_overrides_name_the_target(tmp_path):
         load_plan(exp, overrides=["fig1.frame=3"])
     with pytest.raises(ConfigError, match="unknown stage 'nope'"):
         load_plan(exp).order(["nope"])
+    # --stages and --force name a stage alike: the option, the name, the stages there are
+    from clfluid.experiment.runner import run_experiment
+
+    plan = load_plan(exp)
+    for option, call in (("--stages", lambda: plan.order(["nope"])),
+                         ("--force", lambda: run_experiment(plan, None, force=["nope"]))):
+        with pytest.raises(ConfigError) as err:
+            call()
+        text = str(err.value)
+        assert option in text and "unknown stage 'nope'" in text and ", ".join(plan.stages) in text, text
 
 
 # --- running --------------------------------------------------------------------------------

@@ -62,20 +62,27 @@ class Plan:
     #: it (the command line sets the ``clfluid run`` command that made the plan)
     command: str = "run_experiment(plan, rt) again"
 
+    def stage_names(self, given, option: str) -> list[str]:
+        """The stage names ``given`` on the command line (``option``: ``--stages``,
+        ``--force``), a family's name standing for all its members; an unknown name is a
+        :class:`ConfigError` naming the option and listing the stages and families."""
+        names = []
+        for g in given:
+            if g in self.families:
+                names += list(self.families[g].members)
+            elif g in self.stages:
+                names.append(g)
+            else:
+                raise ConfigError(option, None, f"unknown stage {g!r} (stages of {self.path}: "
+                                                f"{', '.join(list(self.stages) + list(self.families))})")
+        return names
+
     def order(self, wanted: Optional[list[str]] = None) -> list[Stage]:
         """Stages to run: all, or ``wanted`` (stage or family names) and everything upstream
         of them, in order."""
         if not wanted:
             return list(self.stages.values())
-        todo = []
-        for w in wanted:
-            if w in self.families:
-                todo += list(self.families[w].members)
-            elif w in self.stages:
-                todo.append(w)
-            else:
-                raise ConfigError("--stages", None, f"unknown stage {w!r} (stages of {self.path}: "
-                                                    f"{', '.join(list(self.stages) + list(self.families))})")
+        todo = self.stage_names(wanted, "--stages")
         need = set()
         while todo:
             n = todo.pop()

@@ -120,15 +120,7 @@ def run_experiment(plan: Plan, rt, *, stages=None, force=None, progress=True, lo
     """
     todo = plan.order(stages)
     if force is not None:
-        names = []
-        for f in force:
-            if f in plan.families:
-                names += list(plan.families[f].members)
-            elif f in plan.stages:
-                names.append(f)
-            else:
-                from clfluid.config.loader import ConfigError
-                raise ConfigError("--force", None, f"unknown stage {f!r} (stages of {plan.path}: {', '.join(plan.stages)})")
+        names = plan.stage_names(force, "--force")
         forced = downstream(plan, names) if force else {s.name for s in todo}
     else:
         forced = set()
