@@ -33,10 +33,8 @@ from pathlib import Path
 from typing import Any, Optional
 
 from clfluid.config.loader import ConfigError, build_dataclass, option as _f, read_yaml, resolve_paths
-from paper_figures import FIGURES as _FIGURE_MODULES
 
-#: figure names: the figure registry of paper_figures (the one list)
-FIGURES = tuple(_FIGURE_MODULES)
+FIGURES = ("overview", "deformation", "strip", "compare", "validation", "density", "family_plane")
 
 
 def _kinds():
