@@ -193,8 +193,8 @@ __kernel void coarsen_flags(__global const uchar* fine, __global uchar* coarse,
 /* NDRange row_nd (the explicit-vector stencils above), as every kernel below that
  * starts with ROW_PROLOGUE. */
 INLINE void divergence_row(__global const float* u, __global const float* v,
-                         __global const float* w, __global const uchar* mask,
-                         __global float* div, int nx, int ny, int nz,
+                           __global const float* w, __global const uchar* mask,
+                           __global float* div, int nx, int ny, int nz,
                            ROW_POS, const bool vec)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
@@ -211,9 +211,9 @@ __kernel void divergence(__global const float* u, __global const float* v,
 /* First CG pass, one read of the velocities: b = -div u on system cells (0 elsewhere)
  * and r = b - L x for the warm start x. */
 INLINE void divergence_residual_row(__global const float* u, __global const float* v,
-                                  __global const float* w, __global const uchar* mask,
-                                  __global const float* x, __global float* b,
-                                  __global float* r, int nx, int ny, int nz,
+                                    __global const float* w, __global const uchar* mask,
+                                    __global const float* x, __global float* b,
+                                    __global float* r, int nx, int ny, int nz,
                                     ROW_POS, const bool vec)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
@@ -245,8 +245,8 @@ __kernel void divergence_residual(__global const float* u, __global const float*
  * The low face of a solid cell may be the high face of a fluid neighbour: its bit is
  * 0 in the solid cell's mask (0) and in the neighbour's, so both agree it is fixed. */
 INLINE void subtract_gradient_row(__global float* u, __global float* v, __global float* w,
-                                __global const uchar* mask, __global const float* phi,
-                                int nx, int ny, int nz,
+                                  __global const uchar* mask, __global const float* phi,
+                                  int nx, int ny, int nz,
                                   ROW_POS, const bool vec)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
@@ -280,7 +280,7 @@ __kernel void subtract_gradient(__global float* u, __global float* v, __global f
 
 /* y = L x */
 INLINE void apply_operator_row(__global const float* x, __global const uchar* mask,
-                             __global float* y, int nx, int ny, int nz,
+                               __global float* y, int nx, int ny, int nz,
                                ROW_POS, const bool vec)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
@@ -302,8 +302,8 @@ __kernel void apply_operator(__global const float* x, __global const uchar* mask
  * first != 0: p and q are not read (they may hold anything) and beta is ignored.
  * Cells outside the system get p = q = 0. */
 INLINE void update_search_row(__global const float* z, __global const uchar* mask,
-                            __global float* p, __global float* q,
-                            float beta, float zmean, int first, int nx, int ny, int nz,
+                              __global float* p, __global float* q,
+                              float beta, float zmean, int first, int nx, int ny, int nz,
                               ROW_POS, const bool vec)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
@@ -427,8 +427,8 @@ __kernel void level_weights(__global const uchar* mask, __global float* winv,
 /* Residual after the first smoothing sweep from zero, y = w D^-1 b:
  *     res = b - L y = (1 - w) b_c + sum_coupled winv_n b_n     (0 outside) */
 INLINE void smoothed_residual_row(__global const float* b, __global const float* winv,
-                                __global const uchar* mask, __global float* res,
-                                int nx, int ny, int nz, float omega,
+                                  __global const uchar* mask, __global float* res,
+                                  int nx, int ny, int nz, float omega,
                                   ROW_POS, const bool vec)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
@@ -448,17 +448,27 @@ __kernel void smoothed_residual(__global const float* b, __global const float* w
     ROW_DISPATCH(smoothed_residual_row, b, winv, mask, res, nx, ny, nz, omega);
 }
 
+/* x + winv (b - L x) at the row vector c (0 outside the system): one damped Jacobi
+ * sweep, stored by jacobi_sweep_row, added by jacobi_sweep_add_row; the caller has
+ * sxy, ntot, full, nlanes, vec */
+#define VJACOBI(x, b, winv, m, res_)                                              \
+    realv res_;                                                                   \
+    {                                                                             \
+        VAPPLY(x, m, lx_);                                                        \
+        res_ = FACES_SET(m) ? RL(x, c) + RL(winv, c) * (RL(b, c) - lx_) : (realv)0.0f; \
+    }
+
 /* One damped Jacobi sweep  out = x + winv (b - L x)  (0 outside the system). */
 INLINE void jacobi_sweep_row(__global const float* x, __global const float* b,
-                           __global const float* winv, __global const uchar* mask,
-                           __global float* out, int nx, int ny, int nz,
+                             __global const float* winv, __global const uchar* mask,
+                             __global float* out, int nx, int ny, int nz,
                              ROW_POS, const bool vec)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;
     const intv m = RLU8(mask, c);
-    VAPPLY(x, m, lx);
-    STORE(out, c, FACES_SET(m) ? RL(x, c) + RL(winv, c) * (RL(b, c) - lx) : (realv)0.0f);
+    VJACOBI(x, b, winv, m, sweep);
+    STORE(out, c, sweep);
 }
 __kernel void jacobi_sweep(__global const float* x, __global const float* b,
                            __global const float* winv, __global const uchar* mask,
@@ -834,7 +844,7 @@ __kernel void restrict_residual(__global const float* res, __global const float*
 /* W-cycle, second visit of a coarse level: its right-hand side
  * out = b - L x (0 outside the system) ... */
 INLINE void residual_row(__global const float* b, __global const float* x,
-                       __global const uchar* mask, __global float* out, int nx, int ny, int nz,
+                         __global const uchar* mask, __global float* out, int nx, int ny, int nz,
                          ROW_POS, const bool vec)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
@@ -852,15 +862,15 @@ __kernel void residual(__global const float* b, __global const float* x,
 /* ... and, instead of the last jacobi_sweep of that second visit,
  * x += t + winv (b - L t): the sweep and the addition of its result in one pass. */
 INLINE void jacobi_sweep_add_row(__global const float* t, __global const float* b,
-                               __global const float* winv, __global const uchar* mask,
-                               __global float* x, int nx, int ny, int nz,
+                                 __global const float* winv, __global const uchar* mask,
+                                 __global float* x, int nx, int ny, int nz,
                                  ROW_POS, const bool vec)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;
     const intv m = RLU8(mask, c);
-    VAPPLY(t, m, lt);
-    STORE(x, c, RL(x, c) + (FACES_SET(m) ? RL(t, c) + RL(winv, c) * (RL(b, c) - lt) : (realv)0.0f));
+    VJACOBI(t, b, winv, m, sweep);
+    STORE(x, c, RL(x, c) + sweep);
 }
 __kernel void jacobi_sweep_add(__global const float* t, __global const float* b,
                                __global const float* winv, __global const uchar* mask,

@@ -823,17 +823,22 @@ def test_sigterm_during_a_render_leaves_the_old_output_and_no_staging_folder(tmp
 
 # --- a full disk -----------------------------------------------------------------------------
 
-@pytest.fixture
-def small_disk(tmp_path):
+def _tmpfs(folder: Path, size: str):
+    """A tmpfs of ``size`` mounted at ``folder`` for the test (a real file system that
+    fills up); unmounted lazily after it, as a failed run may still hold a file."""
     if os.geteuid() != 0:
         pytest.skip("a small tmpfs needs root")
-    disk = tmp_path / "disk"
-    disk.mkdir()
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=160k", "tmpfs", str(disk)], capture_output=True)
+    folder.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(folder)], capture_output=True)
     if r.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here: {r.stderr.decode().strip()}")
-    yield disk
-    subprocess.run(["umount", str(disk)], check=True)
+    yield folder
+    subprocess.run(["umount", "--lazy", str(folder)], check=True)
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    yield from _tmpfs(tmp_path / "disk", "160k")
 
 
 def test_a_full_disk_keeps_the_frames_and_the_checkpoint_resumes(capsys, tmp_path, small_disk):
@@ -868,15 +873,7 @@ def test_a_full_disk_keeps_the_frames_and_the_checkpoint_resumes(capsys, tmp_pat
 
 @pytest.fixture
 def three_mb_disk(tmp_path):
-    if os.geteuid() != 0:
-        pytest.skip("a small tmpfs needs root")
-    disk = tmp_path / "disk3"
-    disk.mkdir()
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", str(disk)], capture_output=True)
-    if r.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here: {r.stderr.decode().strip()}")
-    yield disk
-    subprocess.run(["umount", "--lazy", str(disk)], check=True)   # lazy: a failed run may still hold a file
+    yield from _tmpfs(tmp_path / "disk3", "3m")
 
 
 def test_a_frame_cut_short_by_a_full_disk_is_not_kept_under_its_name(capsys, tmp_path, three_mb_disk):
