@@ -181,7 +181,7 @@ def test_a_member_not_yet_simulated_is_named(tiny_family, tmp_path):
 
 def bilinear_family(tmp_path):
     """A 2D family's record as ``clfluid run`` writes it, from its plan (nothing simulated)."""
-    from clfluid.experiment.runner import plan_record
+    from clfluid.experiment.records import plan_record
 
     plan = load_plan(write(tmp_path, GRID), out=tmp_path / "o")
     rec = plan_record(plan)

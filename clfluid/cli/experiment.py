@@ -120,7 +120,7 @@ def listing(plan, wanted=None) -> str:
     """The stages of ``plan`` in order, one row each: name, kind, hash, state (of those
     ``wanted`` and what they need), output folder and the stages it reads; a stage's
     description on the line below. Columns are as wide as their longest entry."""
-    from clfluid.experiment.runner import is_up_to_date
+    from clfluid.experiment.records import is_up_to_date
 
     todo = {s.name for s in plan.order(wanted)}
     rows = [("stage", "kind", "hash", "state", "folder", "reads")]
@@ -158,8 +158,8 @@ def stage_configs_yaml(plan, wanted=None) -> str:
 def _experiment_record(target: str, args) -> tuple[Path, dict]:
     from clfluid.config.loader import ConfigError
     from clfluid.experiment.plan import load_plan
-    from clfluid.experiment.runner import EXPERIMENT_JSON, plan_record
-    from clfluid.io.run_folder import read_json
+    from clfluid.experiment.records import plan_record
+    from clfluid.io.run_folder import EXPERIMENT_JSON, read_json
 
     path = Path(target)
     if path.is_file():

@@ -334,8 +334,7 @@ def _simulate(args) -> int:
 def _interpolate(args) -> int:
     from clfluid.cl import get_runtime
     from clfluid.config.interpolation import load_interpolation_config
-    from clfluid.deform.runner import run_interpolation
-    from clfluid.experiment.runner import warm_up_interpolation
+    from clfluid.deform.runner import run_interpolation, warm_up_interpolation
     from clfluid.sim.runner import COMPILING
 
     cfg = load_interpolation_config(args.config, args.overrides, members=_family_members(args))

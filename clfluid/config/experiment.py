@@ -14,9 +14,11 @@ An experiment is a set of named **stages** that refer to each other by name:
   and the inputs (``inputs: {first, second, reference: STAGE, interpolation: STAGE or
   list}``, ``options``: frame windows and labels; see :mod:`clfluid.validation.study`).
 
-The kinds are registered in :mod:`clfluid.experiment.kinds` (one module each); the checks
-of a stage entry that depend on its kind (required inputs, which kinds they may name,
-``frames``, ``figure``) are the kind's :meth:`~clfluid.experiment.kinds.StageKind.check_entry`.
+The kinds are registered in :mod:`clfluid.experiment.kinds` (one module each). This schema
+checks what every stage entry shares; the checks that depend on its kind (that the kind
+exists, required inputs, which kinds they may name, ``frames``, ``figure``, ``family``, a
+stage not named like a kind) are the plan's (:func:`clfluid.experiment.plan.check_stage`),
+which asks the registry.
 
 Every stage writes into ``OUT/STAGE_NAME/``. Paths in ``config`` are relative to the
 experiment file's folder (``--set STAGE.stage.config=PATH``, given on the command line:
@@ -28,6 +30,7 @@ kind (all stages of that kind), e.g. ``simulate.time.steps: 30``.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
@@ -35,17 +38,6 @@ from typing import Any, Optional
 from clfluid.config.loader import ConfigError, build_dataclass, option as _f, read_yaml, resolve_paths
 
 FIGURES = ("overview", "deformation", "strip", "compare", "validation", "density", "family_plane")
-
-
-def _kinds():
-    from clfluid.experiment.kinds import KINDS
-
-    return KINDS
-
-
-def input_kinds(kind: str, role: str) -> tuple:
-    """The stage kinds an input ``role`` of a ``kind`` stage may name."""
-    return _kinds()[kind].allowed_input_kinds(role)
 
 
 @dataclass(frozen=True)
@@ -61,11 +53,7 @@ class StageConfig:
     family: Any = _f(None, "simulate: one stage per value of a list or grid, {over: {dotted.key: [numbers], ...}, labels: {dotted.key: short}}; see clfluid/experiment/family.py")
 
     def validate(self):
-        kinds = _kinds()
-        if self.kind is None:
-            raise ValueError(("kind", f"missing: one of {list(kinds)}"))
-        if self.kind not in kinds:
-            raise ValueError(("kind", f"expected one of {list(kinds)}, got {self.kind!r}"))
+        """The checks every stage entry shares, whatever its kind (those of its kind: the plan's)."""
         if self.set is not None and not isinstance(self.set, dict):
             raise ValueError(("set", f"expected a mapping of dotted keys to values, got {type(self.set).__name__}"))
         if self.options is not None and not isinstance(self.options, dict):
@@ -77,10 +65,6 @@ class StageConfig:
             names = ref if isinstance(ref, list) else [ref]
             if not names or not all(isinstance(n, str) for n in names):
                 raise ValueError((f"inputs.{role}", f"expected a stage name or a list of names, got {ref!r}"))
-        if self.family is not None and not kinds[self.kind].forms_families:
-            takers = [k for k, v in kinds.items() if v.forms_families]
-            raise ValueError(("family", f"only {' or '.join(takers)} stages form families (this is a {self.kind} stage)"))
-        kinds[self.kind].check_entry(self)
 
     def input_names(self) -> list[tuple[str, str]]:
         """(role, stage name) pairs, lists flattened."""
@@ -108,12 +92,8 @@ class ExperimentConfig:
 
 
 def _check_name(src, name):
-    import re
-
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_-]*", name):
         raise ConfigError(src, f"stages.{name}", "a stage name must be letters, digits, '_' or '-' (it names a folder)")
-    if name in _kinds():
-        raise ConfigError(src, f"stages.{name}", f"a stage may not be named like a stage kind {list(_kinds())} (--set and quick use those for all stages of a kind)")
 
 
 def build_experiment(data: dict, src) -> ExperimentConfig:
@@ -145,5 +125,5 @@ def load_experiment_config(path) -> ExperimentConfig:
     return build_experiment(read_experiment(path), src=path)
 
 
-__all__ = ["ExperimentConfig", "StageConfig", "FIGURES", "input_kinds",
+__all__ = ["ExperimentConfig", "StageConfig", "FIGURES",
            "build_experiment", "load_experiment_config", "read_experiment"]

@@ -29,7 +29,9 @@ Timings in run.json (seconds, wall clock):
 
 from __future__ import annotations
 
+import dataclasses
 import logging
+import tempfile
 import time as _time
 from functools import lru_cache
 from pathlib import Path
@@ -291,6 +293,29 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
             claim_output_folder(out, overwrite=overwrite, inputs=inputs, replaces_whole=True) as real:
         return _run_claimed(cfg, real, rt, src=src, progress=progress, io_threads=io_threads, t_start=t_start,
                             label=f"interpolate {Path(out).name}")
+
+
+WARM_UP_FRAMES = 2
+
+
+def warm_up_interpolation(cfg: InterpolationConfig, rt, src="<config>") -> float:
+    """Run ``cfg`` for :data:`WARM_UP_FRAMES` output frames into a temporary folder (deleted)
+    so that its kernels are built and first launched; return the wall seconds.
+
+    On a fresh PoCL cache this is where the interpolation's kernels compile (see
+    :mod:`clfluid.sim.runner`); with a warm cache it costs two frames and their reads.
+    """
+    t0 = _time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="clfluid-warm-up-") as tmp:
+        for n in range(WARM_UP_FRAMES, 0, -1):
+            try:
+                run_interpolation(dataclasses.replace(cfg, frames=n), Path(tmp) / f"run{n}", rt,
+                                  src=src, progress=False)
+                break
+            except ConfigError:   # short inputs played at a ratio of speeds may give fewer frames
+                if n == 1:
+                    raise
+    return _time.perf_counter() - t0
 
 
 def _run_claimed(cfg, real, rt, *, src, progress, io_threads, t_start, label):

@@ -4,7 +4,7 @@ The process that runs ``clfluid run`` keeps what the serial runner keeps: the lo
 the output folder, the plan, the decisions (up to date, resume) and ``experiment.json``.
 It submits each stage whose inputs are done to the cluster as one task; the worker
 selects its own OpenCL device, runs the stage exactly as the serial runner does
-(:func:`clfluid.experiment.runner.execute_stage`: the same kernels, the same frames, its
+(:func:`clfluid.experiment.execution.execute_stage`: the same kernels, the same frames, its
 ``stage.json``) and returns the stage's record. Stages that read nothing from each other
 run at the same time, as many as there are workers.
 
@@ -39,8 +39,9 @@ from contextlib import contextmanager
 
 from clfluid.cl import get_runtime
 from clfluid.errors import ClfluidError, Terminated, exit_code_of
-from clfluid.experiment.runner import STAGE_JSON, execute_stage, interruption, is_interruption, is_up_to_date
-from clfluid.io.run_folder import read_json
+from clfluid.experiment.execution import execute_stage, interruption, is_interruption
+from clfluid.experiment.records import is_up_to_date
+from clfluid.io.run_folder import STAGE_JSON, read_json
 from clfluid.sim.runner import stop_requested_by
 
 logger = logging.getLogger(__name__)
@@ -74,7 +75,7 @@ def pocl_env(threads: int) -> dict[str, str]:
 
 
 def _distributed():
-    try:
+    try:   # here, not at the top: Dask is optional, and only --workers and --scheduler need it
         import distributed
     except ImportError:
         raise DaskNotInstalledError(f"--workers and --scheduler run stages on Dask distributed, which is not "

@@ -31,12 +31,15 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from clfluid.config.loader import ConfigError
+from clfluid.config.loader import ConfigError, value_at
 from clfluid.errors import ExperimentError
+from clfluid.io.run_folder import EXPERIMENT_JSON, read_json
 
 _LABEL = re.compile(r"[A-Za-z0-9_-]*")
 _KEY = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z0-9_]+)*")
 MAX_KEYS = 2
+#: what a message about an entry that names a family adds
+FAMILY_NAME_NOTE = " (a family's name stands for all its members)"
 
 
 class FamilyError(ExperimentError):
@@ -129,7 +132,8 @@ def expand_families(stages: dict, raw_stages: dict, src):
 
     Returns ``(stages, raw_entries, families)``: the stage entries (``StageConfig``) by
     name, their raw mappings (for ``STAGE.stage.KEY`` overrides) and the
-    :class:`FamilySpec` of each family by name.
+    :class:`FamilySpec` of each family by name. An entry whose inputs named a family is
+    checked again here as the schema checks it; the plan checks it again for its kind.
     """
     families = {name: parse_family(name, spec.family, src) for name, spec in stages.items()
                 if spec.family is not None}
@@ -163,7 +167,7 @@ def expand_families(stages: dict, raw_stages: dict, src):
             new.validate()
         except ValueError as exc:
             key, msg = exc.args[0]
-            raise ConfigError(src, f"stages.{name}.{key}", msg + " (a family's name stands for all its members)") from None
+            raise ConfigError(src, f"stages.{name}.{key}", msg + FAMILY_NAME_NOTE) from None
         out[name] = new
     return out, raw_out, families
 
@@ -171,8 +175,6 @@ def expand_families(stages: dict, raw_stages: dict, src):
 def check_family_keys(src, fam: FamilySpec, base: dict) -> None:
     """Each varied key exists in the stage's resolved config (``base``, with defaults, only
     the keys its kinds read: :func:`clfluid.config.loader.read_dict`) and holds a number."""
-    from clfluid.config.loader import value_at
-
     for key in fam.keys:
         try:
             node = value_at(base, key)
@@ -198,9 +200,6 @@ class Family:
     """
 
     def __init__(self, out, name: str | None = None):
-        from clfluid.experiment.runner import EXPERIMENT_JSON
-        from clfluid.io.run_folder import read_json
-
         self.out = Path(out)
         path = self.out / EXPERIMENT_JSON
         if not path.is_file():

@@ -10,14 +10,16 @@ anywhere upstream changes the hash of everything downstream.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
+from graphlib import CycleError, TopologicalSorter
 from pathlib import Path
 from typing import Any, Optional
 
 from clfluid.config.experiment import ExperimentConfig, StageConfig, build_experiment, read_experiment
-from clfluid.config.loader import (ConfigError, apply_overrides, did_you_mean, parse_override, read_config, read_dict,
-                                   read_yaml)
-from clfluid.experiment.family import FamilySpec, check_family_keys, expand_families
+from clfluid.config.loader import (ConfigError, apply_overrides, build_dataclass, did_you_mean, parse_override,
+                                   read_config, read_dict, read_yaml)
+from clfluid.experiment.family import FAMILY_NAME_NOTE, FamilySpec, check_family_keys, expand_families
 from clfluid.experiment.kinds import KINDS, StageKind
 from clfluid.io.run_folder import config_hash
 
@@ -111,14 +113,10 @@ def _split_overrides(items, src, names=()) -> dict[str, list[str]]:
 
 
 def _quick_items(cfg: ExperimentConfig) -> list[str]:
-    import json
-
     return [f"{k}={json.dumps(v)}" for k, v in (cfg.quick or {}).items()]
 
 
 def _dotted_items(mapping: dict) -> list[str]:
-    import json
-
     return [f"{k}={json.dumps(v)}" for k, v in (mapping or {}).items()]
 
 
@@ -137,11 +135,51 @@ def _article(word: str) -> str:
     return "an" if word[0] in "aeiou" else "a"
 
 
+def _check_kind(name: str, spec: StageConfig) -> None:
+    """:func:`check_stage`'s checks; raise ``ValueError((key, message))`` (key: under the stage)."""
+    if name in KINDS:
+        raise ValueError(("", f"a stage may not be named like a stage kind {list(KINDS)} (--set and quick use "
+                              "those for all stages of a kind)"))
+    if spec.kind is None:
+        raise ValueError(("kind", f"missing: one of {list(KINDS)}"))
+    if spec.kind not in KINDS:
+        raise ValueError(("kind", f"expected one of {list(KINDS)}, got {spec.kind!r}"))
+    kind = KINDS[spec.kind]
+    if spec.family is not None and not kind.forms_families:
+        takers = [k for k, v in KINDS.items() if v.forms_families]
+        raise ValueError(("family", f"only {' or '.join(takers)} stages form families (this is a {spec.kind} stage)"))
+    kind.check_entry(spec)
+
+
+def check_stage(src, name: str, spec: StageConfig, note: str = "") -> None:
+    """The checks of stage entry ``name`` that depend on its kind, which the registry
+    (:mod:`clfluid.experiment.kinds`) decides: a stage not named like a kind, a kind that
+    exists, ``family`` only where the kind forms families, and the kind's own
+    :meth:`~clfluid.experiment.kinds.StageKind.check_entry`. A failure is a
+    :class:`ConfigError` at ``stages.NAME.KEY``, its message ending in ``note``."""
+    try:
+        _check_kind(name, spec)
+    except ValueError as exc:
+        key, msg = exc.args[0] if exc.args and isinstance(exc.args[0], tuple) else ("", str(exc))
+        raise ConfigError(src, f"stages.{name}.{key}" if key else f"stages.{name}", msg + note) from None
+
+
+def _expanded_entries(src, cfg: ExperimentConfig, raw: dict):
+    """:func:`~clfluid.experiment.family.expand_families` of ``cfg``'s stage entries, each
+    entry checked for its kind (:func:`check_stage`) before, and those naming a family
+    again after (they then read all its members)."""
+    for name, spec in cfg.stages.items():
+        check_stage(src, name, spec)
+    entries, raw_entries, families = expand_families(cfg.stages, raw["stages"], src)
+    for name, spec in entries.items():
+        if name in cfg.stages and any(ref in families for _, ref in cfg.stages[name].input_names()):
+            check_stage(src, name, spec, note=FAMILY_NAME_NOTE)
+    return entries, raw_entries, families
+
+
 def _toposort(src, stages: dict[str, StageConfig]) -> list[str]:
     """Stage names in dependency order; a missing stage, a cycle or an input of the wrong
     kind is a :class:`ConfigError` naming the stages."""
-    from graphlib import CycleError, TopologicalSorter
-
     for name, st in stages.items():
         for role, ref in st.input_names():
             if ref not in stages:
@@ -171,7 +209,7 @@ def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
     cfg = build_experiment(raw, src=path)
     out = Path(out) if out is not None else Path("runs") / (cfg.name + ("-quick" if quick else ""))
 
-    entries, raw_entries, families = expand_families(cfg.stages, raw["stages"], path)
+    entries, raw_entries, families = _expanded_entries(path, cfg, raw)
     family_of = {m: f for f, fam in families.items() for m in fam.members}
     targets = list(entries) + list(families)
 
@@ -193,8 +231,8 @@ def load_plan(path, *, out=None, quick=False, overrides=()) -> Plan:
         stage_items[name] = [i for i in items if not i.startswith("stage.")]
         if own:
             entry = apply_overrides(raw_entries[name], own, src=f"--set {name}.stage")
-            from clfluid.config.loader import build_dataclass
             spec = build_dataclass(StageConfig, entry, src=path, prefix=f"stages.{name}")
+            check_stage(path, name, spec)
         specs[name] = spec
 
     order = _toposort(path, specs)

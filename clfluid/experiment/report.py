@@ -13,7 +13,10 @@ Both are listed apart in the report. Nothing is re-run here.
 from __future__ import annotations
 
 import io
+import json
 from pathlib import Path
+
+import numpy as np
 
 from clfluid.errors import ExperimentError
 from clfluid.io.atomic import atomic_write_bytes
@@ -146,10 +149,11 @@ def markdown(table: dict, title: str) -> str:
 
 
 def bar_chart(table: dict, title: str) -> bytes:
+    # here, not at the top: matplotlib.pyplot takes about 0.9 s to import (the experiment
+    # layer as a whole about 0.4 s), and only a report stage draws
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     rows = table["rows"]
     y = np.arange(len(rows))
@@ -185,8 +189,6 @@ def bar_chart(table: dict, title: str) -> bytes:
 
 def write_report(inputs: dict[str, list[Path]], options: dict, out, *, title="experiment") -> list[Path]:
     """Write ``timing.md``, ``timing.json`` and ``timing.png`` into ``out``; return their paths."""
-    import json
-
     table = timing_table(inputs, options)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -24,6 +24,10 @@ from clfluid.io.atomic import atomic_write_bytes
 
 RUN_JSON = "run.json"
 CHECKPOINT = "checkpoint.npz"
+#: the record of one stage of an experiment, in its stage folder (:mod:`clfluid.experiment.records`)
+STAGE_JSON = "stage.json"
+#: the record of an experiment's plan and runs, in its output folder
+EXPERIMENT_JSON = "experiment.json"
 
 
 def write_json(path, obj):

@@ -1,16 +1,20 @@
 """Stage kinds: what each kind of experiment stage checks, reads, runs and redraws.
 
 A kind is one :class:`StageKind` subclass in a module of this package plus one
-:func:`register` call; the experiment schema (:mod:`clfluid.config.experiment`), the plan
-(:mod:`clfluid.experiment.plan`), the runner (:mod:`clfluid.experiment.runner`) and the
-command line (:mod:`clfluid.cli.experiment`) ask the registry, never a kind's name.
-Importing a kind module is cheap: the heavy imports (pyopencl, matplotlib) are made by
-the methods that need them.
+:func:`register` call; the plan (:mod:`clfluid.experiment.plan`, which also makes the
+checks of a stage entry that depend on its kind), the runner
+(:mod:`clfluid.experiment.runner`) and the command line (:mod:`clfluid.cli.experiment`)
+ask the registry, never a kind's name; the experiment schema
+(:mod:`clfluid.config.experiment`) does not ask it at all. Importing a kind module is
+cheap: the heavy imports (pyopencl, the paper's figures and matplotlib) are made by the
+methods that need them, and say so.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+
+from clfluid.config.loader import to_dict
 
 
 class StageKind:
@@ -89,8 +93,6 @@ class StageKind:
 
     def hashed_config(self, config, inputs: dict[str, list[str]]) -> dict:
         """What the stage hash covers of its config (not where the outputs happen to live)."""
-        from clfluid.config.loader import to_dict
-
         return to_dict(config) if config is not None else {}
 
     def check_plan(self, src, name: str, spec, specs: dict) -> None:
@@ -143,6 +145,8 @@ def entry_of(stage) -> dict:
 
 
 def _register_builtins():
+    # here, not at the top: the kind modules import this package (StageKind) and are
+    # imported once it is defined
     from clfluid.experiment.kinds import family_study, figure, interpolate, render, report, simulate, validate
 
     for module in (simulate, interpolate, render, figure, report, validate, family_study):

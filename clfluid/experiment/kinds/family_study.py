@@ -6,16 +6,22 @@ replaces, ``options``: ``spacings`` (default [1, 2, 4]), ``windows`` / ``windows
 
 from __future__ import annotations
 
+import json
+
+from clfluid.config.interpolation import InterpolationConfig, config_with_members
 from clfluid.config.loader import ConfigError
 from clfluid.experiment.kinds import StageKind
+from clfluid.io.atomic import atomic_write_bytes
+from clfluid.io.run_folder import RunFolder
+from clfluid.validation.density import DENSITY_JSON, DENSITY_MD, markdown, study
+from clfluid.validation.study import check_options as check_windows
+from clfluid.validation.study import scale_windows
 
 OPTIONS = ("spacings", "windows", "windows_at", "every", "title")
 
 
 def check_options(options) -> dict:
     """The stage's options, checked; raises ``ValueError((key, message))``."""
-    from clfluid.validation.study import check_options as check_windows
-
     options = dict(options or {})
     for key in options:
         if key not in OPTIONS:
@@ -49,13 +55,9 @@ class FamilyStudy(StageKind):
             raise ValueError((f"options.{key}", msg)) from None
 
     def config_schema(self):
-        from clfluid.config.interpolation import InterpolationConfig
-
         return InterpolationConfig
 
     def load_config(self, data, src):
-        from clfluid.config.interpolation import config_with_members
-
         config_with_members(data, [("<member>", 0.5), ("<member>", 0.5)], src=src)   # every key checked now
         return data
 
@@ -77,10 +79,6 @@ class FamilyStudy(StageKind):
                           "expected the name of a family (a simulate stage with family: {over: ...})")
 
     def run(self, stage, plan, rt, *, resume, progress):
-        from clfluid.io.run_folder import RunFolder
-        from clfluid.validation.density import DENSITY_JSON, DENSITY_MD, study
-        from clfluid.validation.study import scale_windows
-
         opts = check_options(stage.spec.options)
         values, key = self._values(plan, stage)
         folders = [plan.stages[m].folder for m in stage.inputs["family"]]
@@ -91,11 +89,6 @@ class FamilyStudy(StageKind):
         return {"files": [str(stage.folder / DENSITY_JSON), str(stage.folder / DENSITY_MD)], "parameter": key}
 
     def redraw(self, inputs, entry, folder, title):
-        import json
-
-        from clfluid.io.atomic import atomic_write_bytes
-        from clfluid.validation.density import DENSITY_JSON, DENSITY_MD, markdown
-
         rec = json.loads((folder / DENSITY_JSON).read_text())
         return [atomic_write_bytes(folder / DENSITY_MD, markdown(rec).encode())]
 

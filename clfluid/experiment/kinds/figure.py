@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from clfluid.config.experiment import FIGURES
 from clfluid.experiment.kinds import StageKind, entry_of, stage_inputs
 
 
@@ -17,8 +18,6 @@ class Figure(StageKind):
     def check_entry(self, spec):
         super().check_entry(spec)
         if spec.figure is None:
-            from clfluid.config.experiment import FIGURES
-
             raise ValueError(("figure", f"missing: one of {list(FIGURES)}"))
 
     def run(self, stage, plan, rt, *, resume, progress):
@@ -26,6 +25,8 @@ class Figure(StageKind):
         return {"files": [str(f) for f in files]}
 
     def redraw(self, inputs, entry, folder, title):
+        # here, not at the top: importing clfluid.experiment does not load the paper's
+        # figures (a layer above it, tests/test_stage_kinds.py), nor matplotlib with them
         from paper_figures import draw_figure
 
         return draw_figure(entry["figure"], inputs, entry.get("options") or {}, folder)

@@ -5,6 +5,7 @@ to 1: a point inside a family, see :mod:`clfluid.deform.members`)."""
 
 from __future__ import annotations
 
+from clfluid.config.interpolation import InterpolationConfig, interpolation_config_from_dict
 from clfluid.config.loader import ConfigError
 from clfluid.experiment.kinds import StageKind
 
@@ -59,13 +60,9 @@ class Interpolate(StageKind):
                               f"the inputs' grids differ: {found}; an interpolation needs inputs of one grid")
 
     def config_schema(self):
-        from clfluid.config.interpolation import InterpolationConfig
-
         return InterpolationConfig
 
     def load_config(self, data, src):
-        from clfluid.config.interpolation import interpolation_config_from_dict
-
         return interpolation_config_from_dict(data, src=src)
 
     def config_data(self, data, inputs, out, spec=None):
@@ -86,7 +83,8 @@ class Interpolate(StageKind):
         return resolved
 
     def warm_up(self, stage, plan, rt):
-        from clfluid.experiment.runner import warm_up_interpolation
+        # here and in run, not at the top: the interpolation loads pyopencl (0.25 s of import)
+        from clfluid.deform.runner import warm_up_interpolation
 
         return warm_up_interpolation(stage.config, rt, src=f"{plan.path}: stage '{stage.name}'")
 

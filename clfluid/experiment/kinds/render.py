@@ -4,7 +4,10 @@
 from __future__ import annotations
 
 from clfluid.config.loader import ConfigError
+from clfluid.config.render import RenderConfig, render_config_from_dict
 from clfluid.experiment.kinds import StageKind
+from clfluid.io.selection import FrameSelectionError, parse_frames
+from clfluid.render.runner import render_run
 
 
 class Render(StageKind):
@@ -17,29 +20,20 @@ class Render(StageKind):
     fields = ("frames",)
 
     def config_schema(self):
-        from clfluid.config.render import RenderConfig
-
         return RenderConfig
 
     def load_config(self, data, src):
-        from clfluid.config.render import render_config_from_dict
-
         return render_config_from_dict(data, src=src)
 
     def check_plan(self, src, name, spec, specs):
         if spec.frames is None:
             return
-        from clfluid.io.selection import FrameSelectionError, parse_frames
-
         try:
             parse_frames(spec.frames)
         except FrameSelectionError as exc:
             raise ConfigError(src, f"stages.{name}.frames", str(exc).replace("--frames: ", "")) from None
 
     def run(self, stage, plan, rt, *, resume, progress):
-        from clfluid.io.selection import parse_frames
-        from clfluid.render.runner import render_run
-
         source = plan.stages[stage.inputs["run"][0]].folder
         frames = None if stage.spec.frames is None else parse_frames(stage.spec.frames)
         rec = render_run(source, stage.folder, stage.config, rt, frames=frames,

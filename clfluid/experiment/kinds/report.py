@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from clfluid.experiment.kinds import StageKind, entry_of, stage_inputs
+from clfluid.experiment.report import write_report
 
 
 class Report(StageKind):
@@ -18,8 +19,6 @@ class Report(StageKind):
         return {"files": [str(f) for f in files]}
 
     def redraw(self, inputs, entry, folder, title):
-        from clfluid.experiment.report import write_report
-
         return write_report(inputs, entry.get("options") or {}, folder, title=title)
 
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from clfluid.config.simulation import SimulationConfig, simulation_config_from_dict
 from clfluid.experiment.kinds import StageKind
+from clfluid.sim.runner import NextCommands, run_simulation
 
 
 class Simulate(StageKind):
@@ -14,18 +16,12 @@ class Simulate(StageKind):
     forms_families = True
 
     def config_schema(self):
-        from clfluid.config.simulation import SimulationConfig
-
         return SimulationConfig
 
     def load_config(self, data, src):
-        from clfluid.config.simulation import simulation_config_from_dict
-
         return simulation_config_from_dict(data, src=src)
 
     def run(self, stage, plan, rt, *, resume, progress):
-        from clfluid.sim.runner import NextCommands, run_simulation
-
         # the same experiment again resumes an interrupted stage, and starts over a failed one
         again = NextCommands(resume=plan.command, restart=plan.command, start=plan.command)
         rec = run_simulation(stage.config, stage.folder, rt, resume=resume, overwrite=not resume, progress=progress,

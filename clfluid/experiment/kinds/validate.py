@@ -6,6 +6,8 @@ from __future__ import annotations
 
 from clfluid.config.loader import ConfigError
 from clfluid.experiment.kinds import StageKind, stage_inputs
+from clfluid.validation.study import VALIDATION_JSON, check_options, validate
+from clfluid.validation.table import write_table
 
 
 class Validate(StageKind):
@@ -20,8 +22,6 @@ class Validate(StageKind):
 
     def check_plan(self, src, name, spec, specs):
         """Its options, and its interpolations read its own first and second inputs."""
-        from clfluid.validation.study import check_options
-
         try:
             check_options(spec.options)
         except ValueError as exc:
@@ -37,16 +37,11 @@ class Validate(StageKind):
                                       f"{reads.get(role)!r}: the cross-fade and the inputs must be that interpolation's")
 
     def run(self, stage, plan, rt, *, resume, progress):
-        from clfluid.validation.study import VALIDATION_JSON, validate
-        from clfluid.validation.table import write_table
-
         validate(stage_inputs(plan, stage), stage.spec.options or {}, stage.folder, progress=progress)
         files = [stage.folder / VALIDATION_JSON, *write_table(stage.folder)]
         return {"files": [str(f) for f in files]}
 
     def redraw(self, inputs, entry, folder, title):
-        from clfluid.validation.table import write_table
-
         return write_table(folder)
 
 
