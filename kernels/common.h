@@ -173,4 +173,21 @@ typedef uchar ucharv_u __attribute__((ext_vector_type(VW), aligned(1)));
 #define ROW_DISPATCH_IF(fits, fn, ...) \
     do { if (fits) fn(__VA_ARGS__, true); else fn(__VA_ARGS__, false); } while (0)
 
+/* Whole float8 reads and writes at any float address (the chunk layout of
+ * kernels/reduce.cl and update_solution_chunk, the dense coarsest solve): an unaligned
+ * vector type, which PoCL turns into inline unaligned loads (vload8 can be a call, see
+ * realv_u above) */
+typedef float float8_u __attribute__((ext_vector_type(8), aligned(4)));
+typedef uint uint8_u __attribute__((ext_vector_type(8), aligned(4)));
+#define LD8(p) (*(const __global float8_u *)(p))
+#define LD8U(p) (*(const __global uint8_u *)(p))
+#define ST8(p, v) (*(__global float8_u *)(p) = (v))
+/* the pairwise sum of the lanes of s (a float8 or int8) into the scalar out */
+#define HSUM8(s, out)                                                     \
+    do {                                                                  \
+        const __typeof__((s).lo) h4_ = (s).lo + (s).hi;                   \
+        const __typeof__((s).s01) h2_ = h4_.lo + h4_.hi;                  \
+        (out) = h2_.x + h2_.y;                                            \
+    } while (0)
+
 #endif

@@ -382,6 +382,55 @@ UPDATE_SOLUTION(update_solution_full, ALWAYS)
 #undef IN_N
 #undef ALWAYS
 
+/* The same update in the chunk layout of kernels/reduce.cl (CPU devices): work-item g
+ * alone updates the RED_CHUNK cells from g * RED_CHUNK as float8 vectors and adds their
+ * r.r in four chains per lane into part[g]; one launch, no barrier (PressureSolver
+ * takes the layout of its Reducer). Each cell's x and r are computed by the expressions
+ * of update_solution, so only the sum's order differs between the two layouts. */
+#ifndef RED_CHUNK
+#error "RED_CHUNK is defined once in Python (clfluid/cl/constants.py) and passed as -D by clfluid.cl.load_kernels"
+#endif
+#if RED_CHUNK % 32 != 0
+#error "update_solution_chunk updates RED_CHUNK cells in four chains of float8: RED_CHUNK must be a multiple of 32"
+#endif
+#define UPD_CHUNK_STEP(o, acc)                                                      \
+    do {                                                                            \
+        ST8(x + t + (o), LD8(x + t + (o)) + alpha * LD8(p + t + (o)));             \
+        const float8 rn_ = LD8(r + t + (o)) - alpha * LD8(q + t + (o));            \
+        ST8(r + t + (o), rn_);                                                      \
+        (acc) += rn_ * rn_;                                                         \
+    } while (0)
+__kernel void update_solution_chunk(__global const float* p, __global const float* q,
+                                    __global float* x, __global float* r, float alpha,
+                                    __global float* part, int n)
+{
+    const int g = get_global_id(0), e0 = g * RED_CHUNK;
+    p += e0;
+    q += e0;
+    x += e0;
+    r += e0;
+    float rr = 0.0f;
+    if (e0 + RED_CHUNK <= n) {
+        float8 s0 = 0.0f, s1 = 0.0f, s2 = 0.0f, s3 = 0.0f;
+        for (int t = 0; t < RED_CHUNK; t += 32) {
+            UPD_CHUNK_STEP(0, s0);
+            UPD_CHUNK_STEP(8, s1);
+            UPD_CHUNK_STEP(16, s2);
+            UPD_CHUNK_STEP(24, s3);
+        }
+        const float8 s = (s0 + s1) + (s2 + s3);
+        HSUM8(s, rr);
+    } else {
+        for (int t = 0; t < n - e0; ++t) {
+            x[t] += alpha * p[t];
+            const float rn = r[t] - alpha * q[t];
+            r[t] = rn;
+            rr += rn * rn;
+        }
+    }
+    part[g] = rr;
+}
+
 /* Extrapolated warm start: phi <- 2 phi - prev (the linear extrapolation of the last
  * two solutions), prev <- the old phi. Elementwise. */
 __kernel void extrapolate_guess(__global float* phi, __global float* prev, int nx, int ny, int nz)
@@ -884,16 +933,13 @@ __kernel void jacobi_sweep_add(__global const float* t, __global const float* b,
  * Work-item g computes rows 8g .. 8g+7 with explicit float8 arithmetic: PoCL does
  * not vectorise a loop inside a kernel across work-items, so a row-per-work-item
  * loop ran scalar. A is symmetric, so column `col` of the rows is the contiguous
- * row `col` of the matrix. */
-/* an unaligned float8 (not vload8, which PoCL 3.0 may call out of line: common.h) */
-typedef float float8_u __attribute__((ext_vector_type(8), aligned(4)));
-
+ * row `col` of the matrix (an unaligned float8 read, LD8 of common.h). */
 INLINE void dense_rows(__global const float* ainv, __global const float* b,
                        __global float* x, int n, int n8, const int g)
 {
     float8 acc = (float8)(0.0f);
     for (int col = 0; col < n; ++col)
-        acc += *(const __global float8_u *)(ainv + (size_t)col * n8 + 8 * g) * b[col];
+        acc += LD8(ainv + (size_t)col * n8 + 8 * g) * b[col];
     const int row = 8 * g;
     /* store only the rows that exist */
     const float r[8] = {acc.s0, acc.s1, acc.s2, acc.s3, acc.s4, acc.s5, acc.s6, acc.s7};

@@ -39,6 +39,9 @@
 #if RED_WG % 8 != 0
 #error "GROUP_SUM adds RED_WG values in 8 chains: RED_WG must be a multiple of 8"
 #endif
+#ifndef RED_CHUNK
+#error "RED_CHUNK is defined once in Python (clfluid/cl/constants.py) and passed as -D by clfluid.cl.load_kernels"
+#endif
 #define RED_BLOCK (RED_WG * RED_ITEMS)
 #define IN_N(e) ((e) < n)
 #define ALWAYS(e) 1
@@ -171,3 +174,118 @@ _Pragma("unroll")                                                               
 }
 PARTIAL_COUNT_NONFINITE(partial_count_nonfinite, ALWAYS)
 PARTIAL_COUNT_NONFINITE(partial_count_nonfinite_tail, IN_N)
+
+/* --- the chunk layout (CPU devices) ----------------------------------------------
+ * Work-item g alone reduces the RED_CHUNK consecutive elements from g * RED_CHUNK, as
+ * unaligned float8 loads into four float8 accumulators (four independent chains per
+ * lane: an add's latency is four of its issue slots), then adds the 32 chain sums
+ * pairwise; the last, partial chunk is added by its work-item element by element. One
+ * kernel, one launch, no barrier and no local memory: on the 2-core CPU the group
+ * kernels above spent most of their time in PoCL's barrier regions and the serial
+ * group sum (a dot of 0.5 M elements: 0.35-0.46 ms in a step against 0.07 ms alone
+ * for this one). Accuracy: a chain adds RED_CHUNK / 32 = 32 values, then 5 pairwise
+ * levels: ~37 float32 roundings relative to the chunk's sum of magnitudes, as the
+ * group layout's ~27. The host adds the ceil(n / RED_CHUNK) partials in float64.
+ * Elements are the float8 lanes; a chunk is 32 float8 per chain step, so RED_CHUNK
+ * must be a multiple of 32. */
+#if RED_CHUNK % 32 != 0
+#error "the chunk kernels read RED_CHUNK elements as four chains of float8: RED_CHUNK must be a multiple of 32"
+#endif
+
+__kernel void chunk_dot(__global const float* a, int a_off, __global const float* b, int b_off,
+                        __global float* partial, int n)
+{
+    const int g = get_global_id(0), e0 = g * RED_CHUNK;
+    a += a_off + e0;
+    b += b_off + e0;
+    float out;
+    if (e0 + RED_CHUNK <= n) {
+        float8 s0 = 0.0f, s1 = 0.0f, s2 = 0.0f, s3 = 0.0f;
+        for (int t = 0; t < RED_CHUNK; t += 32) {
+            s0 += LD8(a + t) * LD8(b + t);
+            s1 += LD8(a + t + 8) * LD8(b + t + 8);
+            s2 += LD8(a + t + 16) * LD8(b + t + 16);
+            s3 += LD8(a + t + 24) * LD8(b + t + 24);
+        }
+        const float8 s = (s0 + s1) + (s2 + s3);
+        HSUM8(s, out);
+    } else {
+        out = 0.0f;
+        for (int t = 0; t < n - e0; ++t)
+            out += a[t] * b[t];
+    }
+    partial[g] = out;
+}
+
+__kernel void chunk_sum(__global const float* a, int a_off, __global float* partial, int n)
+{
+    const int g = get_global_id(0), e0 = g * RED_CHUNK;
+    a += a_off + e0;
+    float out;
+    if (e0 + RED_CHUNK <= n) {
+        float8 s0 = 0.0f, s1 = 0.0f, s2 = 0.0f, s3 = 0.0f;
+        for (int t = 0; t < RED_CHUNK; t += 32) {
+            s0 += LD8(a + t);
+            s1 += LD8(a + t + 8);
+            s2 += LD8(a + t + 16);
+            s3 += LD8(a + t + 24);
+        }
+        const float8 s = (s0 + s1) + (s2 + s3);
+        HSUM8(s, out);
+    } else {
+        out = 0.0f;
+        for (int t = 0; t < n - e0; ++t)
+            out += a[t];
+    }
+    partial[g] = out;
+}
+
+/* max |a|, NaNs skipped (a comparison with NaN is false), as partial_max_abs */
+#define MAX_ABS_STEP(acc, v)                                              \
+    do {                                                                  \
+        const float8 v_ = (v);                                            \
+        const float8 m_ = (v_ < 0.0f) ? -v_ : v_;                         \
+        (acc) = (m_ > (acc)) ? m_ : (acc);                                \
+    } while (0)
+__kernel void chunk_max_abs(__global const float* a, int a_off, __global float* partial, int n)
+{
+    const int g = get_global_id(0), e0 = g * RED_CHUNK;
+    a += a_off + e0;
+    float out = 0.0f;
+    if (e0 + RED_CHUNK <= n) {
+        float8 s0 = 0.0f, s1 = 0.0f;
+        for (int t = 0; t < RED_CHUNK; t += 16) {
+            MAX_ABS_STEP(s0, LD8(a + t));
+            MAX_ABS_STEP(s1, LD8(a + t + 8));
+        }
+        MAX_ABS_STEP(s0, s1);
+        for (int l = 0; l < 8; ++l)
+            out = (s0[l] > out) ? s0[l] : out;
+    } else {
+        for (int t = 0; t < n - e0; ++t) {
+            const float m = (a[t] < 0.0f) ? -a[t] : a[t];
+            out = (m > out) ? m : out;
+        }
+    }
+    partial[g] = out;
+}
+
+/* the number of NaN and +-inf elements, on the bit pattern as partial_count_nonfinite */
+__kernel void chunk_count_nonfinite(__global const float* a, int a_off, __global uint* partial, int n)
+{
+    const int g = get_global_id(0), e0 = g * RED_CHUNK;
+    a += a_off + e0;
+    uint out = 0u;
+    if (e0 + RED_CHUNK <= n) {
+        int8 s = 0; /* a true comparison is -1 in every lane */
+        for (int t = 0; t < RED_CHUNK; t += 8)
+            s -= (LD8U(a + t) & 0x7f800000u) == 0x7f800000u;
+        int hs;
+        HSUM8(s, hs);
+        out = (uint)hs;
+    } else {
+        for (int t = 0; t < n - e0; ++t)
+            out += ((as_uint(a[t]) & 0x7f800000u) == 0x7f800000u) ? 1u : 0u;
+    }
+    partial[g] = out;
+}

@@ -39,7 +39,7 @@ def test_a_build_without_the_defines_is_refused_by_name(rt, name):
 
 @pytest.mark.parametrize("work_group", [8, 64, 256])
 def test_reductions_with_another_work_group_match_float64(rt, rng, work_group):
-    red = Reducer(rt, work_group=work_group)
+    red = Reducer(rt, work_group=work_group, layout="group")  # (the chunk layout has no groups)
     assert f"-DRED_WG={work_group}" in build_options(rt, red._ks).split()
     for n in (1, work_group * 8 - 1, 3 * BLOCK + 77):
         a = random_field(rng, (n,))

@@ -191,6 +191,24 @@ def test_operator_and_cg_updates_match_the_reference(rt, rng, res, bc, obst):
     assert_close(dz.get(), np.where(d > 0, r / np.maximum(d, 1), 0), atol=1e-6, name="z jacobi")
 
 
+@pytest.mark.parametrize("layout", ["chunk", "group"])
+@pytest.mark.parametrize("res", [AWKWARD[1], (33, 17, 9)], ids=["awkward", "partial-chunk"])
+def test_the_solution_update_matches_the_reference_in_both_reduction_layouts(rt, rng, res, layout):
+    """update_solution_chunk (the CPU default) and the group kernels: phi += alpha p and
+    r -= alpha q cell by cell, r.r to float32 rounding, over whole and partial chunks."""
+    s = solver_for(rt, res, "open_top", False, reduction_layout=layout)
+    assert s._reducer.layout == layout
+    system = ref.system_cells(fluid_of(res, False), BOUNDARIES["open_top"])
+    phi, r, p, qv = (on_system(rng, s.grid.shape, system) for _ in range(4))
+    for dst, a in zip((s.phi, s._r, s._p, s._q), (phi, r, p, qv)):
+        dst.set(a)
+    rr = s._update_solution(-0.45)
+    assert_close(s.phi.get(), phi - 0.45 * p, atol=1e-6, name="phi")
+    assert_close(s._r.get(), r + 0.45 * qv, atol=1e-6, name="r")
+    r_new = (r + 0.45 * qv).astype(np.float64)
+    assert rr == pytest.approx(np.sum(r_new * r_new), rel=1e-5)
+
+
 # --- multigrid kernels -----------------------------------------------------------
 
 @pytest.mark.parametrize("res,bc,obst", CASES, ids=CASE_IDS)

@@ -1,22 +1,50 @@
-"""Reducer (kernels/reduce.cl) against float64 NumPy, on awkward and block-edge sizes."""
+"""Reducer (kernels/reduce.cl) against float64 NumPy, on awkward and block-edge sizes,
+in both first-stage layouts (chunk: the CPU default; group: other devices)."""
 
 import numpy as np
 import pyopencl.array as cla
 import pytest
 
 from clfluid.reference import reduce as ref
-from clfluid.sim.reduce import BLOCK, Reducer
+from clfluid.cl.constants import RED_CHUNK
+from clfluid.sim.reduce import BLOCK, Reducer, default_layout
 from clfluid.testing import random_field
 from tests.conftest import AWKWARD
 
 # Awkward 3D grids, 1D sizes around the 1024-element block (partial last group), and
 # one multi-million array for the accumulation error.
 SHAPES = [(nz, ny, nx) for nx, ny, nz in AWKWARD] + [(1,), (BLOCK - 1,), (BLOCK + 1,), (5 * BLOCK + 77,)]
+SHAPES += [(n,) for n in (RED_CHUNK - 1, RED_CHUNK, RED_CHUNK + 1, 3 * RED_CHUNK + 33) if (n,) not in SHAPES]
 
 
-@pytest.fixture(scope="module")
-def red(rt):
-    return Reducer(rt)
+@pytest.fixture(scope="module", params=["chunk", "group"])
+def red(rt, request):
+    r = Reducer(rt, layout=request.param)
+    assert r.layout == request.param
+    return r
+
+
+def test_a_cpu_device_reduces_in_chunks_by_default(rt):
+    import pyopencl as cl
+
+    expected = "chunk" if rt.queue.device.type & cl.device_type.CPU else "group"
+    assert default_layout(rt.queue.device) == expected == Reducer(rt).layout
+    with pytest.raises(ValueError, match="layout: expected one of .*got 'rows'"):
+        Reducer(rt, layout="rows")
+
+
+def test_the_layouts_agree_to_float32_rounding_and_exactly_on_max_and_counts(rt, rng):
+    a = random_field(rng, (7 * RED_CHUNK + 5,))
+    b = random_field(rng, (7 * RED_CHUNK + 5,), 0.0, 2.0)
+    a[::97] = np.nan
+    da, db = cla.to_device(rt.queue, a), cla.to_device(rt.queue, b)
+    finite = cla.to_device(rt.queue, np.nan_to_num(a))
+    chunk, group = Reducer(rt, layout="chunk"), Reducer(rt, layout="group")
+    assert chunk.max_abs(da) == group.max_abs(da) == ref.max_abs(a)
+    assert chunk.count_nonfinite(da) == group.count_nonfinite(da) == ref.count_nonfinite(a) > 0
+    scale = float(np.abs(np.nan_to_num(a)).astype(np.float64).sum())
+    assert abs(chunk.dot(finite, db) - group.dot(finite, db)) <= 4e-6 * scale
+    assert abs(chunk.sum(finite) - group.sum(finite)) <= 2e-6 * scale
 
 
 @pytest.mark.parametrize("shape", SHAPES)

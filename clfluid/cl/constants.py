@@ -14,6 +14,9 @@ from types import MappingProxyType
 
 #: work-items per group of the stage-1 reductions (kernels/reduce.cl) and the elements each adds
 RED_WG, RED_ITEMS = 128, 8
+#: elements one work-item reduces in the chunk layout of the reductions and of update_solution_chunk
+#: (CPU devices: kernels/reduce.cl, "the chunk layout"); a multiple of 32
+RED_CHUNK = 1024
 #: the same for update_solution, the conjugate-gradient update with its residual norm (kernels/pressure.cl)
 UPD_WG, UPD_ITEMS = 128, 8
 #: points per work-item of the MLS kernels (kernels/mls.cl computes them in float8: must be 8)
@@ -22,8 +25,8 @@ MLS_LANES = 8
 TUBE_LANES = 8
 
 PROGRAM_DEFINES = MappingProxyType({
-    "reduce": {"RED_WG": RED_WG, "RED_ITEMS": RED_ITEMS},
-    "pressure": {"UPD_WG": UPD_WG, "UPD_ITEMS": UPD_ITEMS},
+    "reduce": {"RED_WG": RED_WG, "RED_ITEMS": RED_ITEMS, "RED_CHUNK": RED_CHUNK},
+    "pressure": {"UPD_WG": UPD_WG, "UPD_ITEMS": UPD_ITEMS, "RED_CHUNK": RED_CHUNK},
     "mls": {"MLS_LANES": MLS_LANES},
     "tube": {"TUBE_LANES": TUBE_LANES},
 })

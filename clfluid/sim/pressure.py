@@ -89,7 +89,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from clfluid.cl import load_kernels
-from clfluid.cl.constants import UPD_ITEMS, UPD_WG  # update_solution's group size, passed to pressure.cl as -D
+# update_solution's group size and chunk, passed to pressure.cl as -D
+from clfluid.cl.constants import RED_CHUNK, UPD_ITEMS, UPD_WG
 from clfluid.cl.launch import device_vector_width, work_group
 from clfluid.cl.profile import read_back
 from clfluid.cl.schedule import LaunchSchedule
@@ -283,6 +284,10 @@ class PressureSolver:
         loses definiteness on the checkerboard mode).
     warm_start : {"previous", "extrapolate"}
         Initial guess: the last solution, or the linear extrapolation of the last two.
+    reduction_layout : {"chunk", "group"} or None
+        Layout of CG's dot products and of the solution update with its ``r.r``
+        (:class:`~clfluid.sim.reduce.Reducer`); None: the device's default (chunk on a
+        CPU). The two add in different orders, so their iterates differ in the last bits.
 
     Attributes
     ----------
@@ -295,7 +300,8 @@ class PressureSolver:
     def __init__(self, rt, grid: Grid, boundaries: Boundaries, flags=None, *,
                  tolerance: float = 1e-4, max_iterations: int = 200,
                  preconditioner: str = "multigrid", cycle: str = "W",
-                 smoother_weight: float = SMOOTHER_WEIGHT, warm_start: str = "previous"):
+                 smoother_weight: float = SMOOTHER_WEIGHT, warm_start: str = "previous",
+                 reduction_layout: str | None = None):
         import pyopencl.array as cla
 
         from clfluid.sim.reduce import Reducer
@@ -329,7 +335,7 @@ class PressureSolver:
         # samples per work-item of the explicit-vector restriction (kernels/common.h)
         self._vw = device_vector_width(rt.device)
         self._ks = load_kernels(rt.context, "pressure", dict(boundaries.defines(), VW=self._vw))
-        self._reducer = Reducer(rt)
+        self._reducer = Reducer(rt, layout=reduction_layout)
 
         q = rt.queue
         self._res = tuple(np.int32(n) for n in grid.resolution)
@@ -347,7 +353,8 @@ class PressureSolver:
         # the solution before the last one ("extrapolate"); valid once a solve is done
         self._phi_prev = cla.zeros(q, shape, np.float32) if warm_start == "extrapolate" else None
         self._prev_valid = False
-        ngroups = -(-grid.ncells // (UPD_WG * UPD_ITEMS))
+        block = RED_CHUNK if self._reducer.layout == "chunk" else UPD_WG * UPD_ITEMS
+        ngroups = -(-grid.ncells // block)
         self._upd_part = cla.empty(q, (ngroups,), np.float32)  # partials of r.r
         self._upd_host = np.empty(ngroups, np.float32)
 
@@ -661,8 +668,12 @@ class PressureSolver:
         q = self.rt.queue
         n = self.grid.ncells
         ngroups = self._upd_part.size
-        full = n // (UPD_WG * UPD_ITEMS)  # groups wholly inside the n cells, then the partial one
         args = (self._p.data, self._q.data, self._phi.data, self._r.data, alpha, self._upd_part.data, n)
+        if self._reducer.layout == "chunk":
+            self._ks.update_solution_chunk(q, (ngroups,), None, *args)
+            read_back(q, self._upd_host, self._upd_part.data)
+            return float(self._upd_host.sum(dtype=np.float64))
+        full = n // (UPD_WG * UPD_ITEMS)  # groups wholly inside the n cells, then the partial one
         if full:
             self._ks.update_solution_full(q, (full * UPD_WG,), (UPD_WG,), *args, 0)
         if ngroups > full:

@@ -1,12 +1,21 @@
 """Reductions of float32 device arrays: dot product, sum, max |a|, non-finite count.
 
 Two stages: the kernels of ``kernels/reduce.cl`` reduce blocks of 1024 consecutive
-elements to one float32 partial per work-group (each work-item adds 8 elements, the
-128 work-item values of a group in 8 interleaved chains); the host adds the
-``ceil(n / 1024)`` partials in float64. The result's error is a few float32 ulps of
-the sum of the magnitudes of the terms, independent of ``n`` (about 1e-6 relative to
-``sum |a_i b_i|`` measured on 2e6 elements), so it is fine for CG scalars and for
-diagnostics of fields up to tens of millions of cells.
+elements to one float32 partial each; the host adds the ``ceil(n / 1024)`` partials in
+float64. Two layouts of the first stage, chosen from the device:
+
+- ``"chunk"`` (CPU devices): one work-item reduces a block alone, in float8 vectors, in
+  one launch without barriers (on the 2-core CPU a dot of 0.5 M elements: 0.07 ms
+  against 0.35-0.46 ms in the group layout);
+- ``"group"`` (other devices): a work-group of 128 work-items reduces a block, each
+  adding 8 elements, then work-item 0 the 128 values in 8 interleaved chains (full
+  groups and the last, partial one are two launches).
+
+Either way the result's error is a few float32 ulps of the sum of the magnitudes of the
+terms, independent of ``n`` (about 1e-6 relative to ``sum |a_i b_i|`` measured on 2e6
+elements), so it is fine for CG scalars and for diagnostics of fields up to tens of
+millions of cells. The two layouts add in different orders, so their dots and sums
+differ in the last bits; max, counts are the same.
 """
 
 from __future__ import annotations
@@ -16,13 +25,24 @@ import logging
 import numpy as np
 
 from clfluid.cl import load_kernels
-from clfluid.cl.constants import RED_ITEMS, RED_WG
+from clfluid.cl.constants import RED_CHUNK, RED_ITEMS, RED_WG
 from clfluid.cl.profile import read_back, read_back_all
 
 logger = logging.getLogger(__name__)
 
 WORK_GROUP = RED_WG  # work-items per group of the stage-1 kernels
 BLOCK = RED_WG * RED_ITEMS  # RED_BLOCK in reduce.cl: elements reduced by one work-group
+LAYOUTS = ("chunk", "group")
+
+
+def default_layout(device) -> str:
+    """The first-stage layout for ``device``: ``"chunk"`` on a CPU (its work-items are
+    loop iterations, and a barrier costs more than the arithmetic), ``"group"`` elsewhere
+    (a GPU's work-items are SIMD lanes, and one work-item per block would leave most of
+    them idle)."""
+    import pyopencl as cl  # local, as in the loader: the CLI's --help does not load OpenCL
+
+    return "chunk" if device.type & cl.device_type.CPU else "group"
 
 
 def _check_array(arr, name: str):
@@ -46,8 +66,11 @@ class Reducer:
     rt : clfluid.cl.runtime.Runtime
         Context and queue the arrays live on.
     work_group : int
-        Work-items per group of the stage-1 kernels, a multiple of 8 (default
-        :data:`WORK_GROUP`); built into the kernels as ``-D RED_WG``.
+        Work-items per group of the stage-1 kernels of the group layout, a multiple of
+        8 (default :data:`WORK_GROUP`); built into the kernels as ``-D RED_WG``.
+    layout : {"chunk", "group"} or None
+        The stage-1 layout (see the module docstring); None: :func:`default_layout` of
+        the queue's device.
 
     Notes
     -----
@@ -56,11 +79,16 @@ class Reducer:
     Python number.
     """
 
-    def __init__(self, rt, *, work_group: int = WORK_GROUP):
+    def __init__(self, rt, *, work_group: int = WORK_GROUP, layout: str | None = None):
         if isinstance(work_group, bool) or not isinstance(work_group, int) or work_group < 8 or work_group % 8:
             raise ValueError(f"work_group: expected a positive multiple of 8, got {work_group!r}")
+        if layout is None:
+            layout = default_layout(rt.queue.device)
+        if layout not in LAYOUTS:
+            raise ValueError(f"layout: expected one of {LAYOUTS} or None, got {layout!r}")
         self.rt = rt
         self.work_group = work_group
+        self.layout = layout
         self._block = work_group * RED_ITEMS
         self._ks = load_kernels(rt.context, "reduce", {"RED_WG": work_group})
         self._partials: dict = {}
@@ -76,17 +104,22 @@ class Reducer:
         return buf
 
     def _launch(self, names, arrays, dtype, slot=0):
-        """Enqueue the stage-1 kernels ``names`` = (the full groups' kernel, the last
-        partial group's) over ``arrays``; returns (host array to fill, the device
-        partials)."""
+        """Enqueue the stage-1 kernels of reduction ``names`` = (the full groups' kernel,
+        the last partial group's, the chunk layout's kernel) over ``arrays``; returns
+        (host array to fill, the device partials)."""
         n = arrays[0].size
-        ngroups = (n + self._block - 1) // self._block
-        full = n // self._block
-        partial = self._partial_buffer(ngroups, dtype, slot)
         args = []
         for a in arrays:
             args += [a.base_data, a.offset // 4]
         q, wg = self.rt.queue, self.work_group
+        if self.layout == "chunk":
+            nchunks = (n + RED_CHUNK - 1) // RED_CHUNK
+            partial = self._partial_buffer(nchunks, dtype, slot)
+            getattr(self._ks, names[2])(q, (nchunks,), None, *args, partial.data, n)
+            return np.empty(nchunks, dtype), partial.data
+        ngroups = (n + self._block - 1) // self._block
+        full = n // self._block
+        partial = self._partial_buffer(ngroups, dtype, slot)
         if full:
             getattr(self._ks, names[0])(q, (full * wg,), (wg,), *args, partial.data, n, 0)
         if ngroups > full:
@@ -117,28 +150,28 @@ class Reducer:
             raise ValueError(f"b: expected {a.size} elements (the size of a), got {b.size}")
         if a.size == 0:
             return 0.0
-        return float(self._run(("partial_dot", "partial_dot_tail"), (a, b), np.float32).sum(dtype=np.float64))
+        return float(self._run(("partial_dot", "partial_dot_tail", "chunk_dot"), (a, b), np.float32).sum(dtype=np.float64))
 
     def sum(self, a) -> float:
         """Sum of the elements of a float32 array."""
         _check_array(a, "a")
         if a.size == 0:
             return 0.0
-        return float(self._run(("partial_sum", "partial_sum_tail"), (a,), np.float32).sum(dtype=np.float64))
+        return float(self._run(("partial_sum", "partial_sum_tail", "chunk_sum"), (a,), np.float32).sum(dtype=np.float64))
 
     def max_abs(self, a) -> float:
         """``max |a|`` (0 for an empty array). NaNs are ignored, infinities count."""
         _check_array(a, "a")
         if a.size == 0:
             return 0.0
-        return float(self._run(("partial_max_abs", "partial_max_abs_tail"), (a,), np.float32).max())
+        return float(self._run(("partial_max_abs", "partial_max_abs_tail", "chunk_max_abs"), (a,), np.float32).max())
 
     def count_nonfinite(self, a) -> int:
         """Number of elements that are NaN or +-inf."""
         _check_array(a, "a")
         if a.size == 0:
             return 0
-        counts = self._run(("partial_count_nonfinite", "partial_count_nonfinite_tail"), (a,), np.uint32)
+        counts = self._run(("partial_count_nonfinite", "partial_count_nonfinite_tail", "chunk_count_nonfinite"), (a,), np.uint32)
         return int(counts.sum(dtype=np.int64))
 
     def count_nonfinite_each(self, arrays) -> list[int]:
@@ -146,7 +179,7 @@ class Reducer:
         queue) for all of them: the simulator checks five fields every step."""
         for i, a in enumerate(arrays):
             _check_array(a, f"arrays[{i}]")
-        names = ("partial_count_nonfinite", "partial_count_nonfinite_tail")
+        names = ("partial_count_nonfinite", "partial_count_nonfinite_tail", "chunk_count_nonfinite")
         launched = [self._launch(names, (a,), np.uint32, slot=i)
                     for i, a in enumerate(arrays) if a.size]
         read_back_all(self.rt.queue, launched)
