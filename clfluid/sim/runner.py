@@ -21,24 +21,29 @@ only.
 from __future__ import annotations
 
 import contextvars
+import copy
 import dataclasses
 import gc
 import logging
 import os
 import signal
+import sys
 import time as _time
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
+from clfluid.cl.loader import build_seconds
+from clfluid.cl.memory import check_fits
 from clfluid.config.loader import to_dict
 from clfluid.config.simulation import SimulationConfig
 from clfluid.errors import (ComputationError, DiskFullError, Interrupted, RecordError, RunFolderError, Terminated,
                             is_disk_full)
 from clfluid.io.guard import claim_output_folder
-from clfluid.io.run_folder import (CHECKPOINT, RUN_JSON, RunFolder, config_hash, load_checkpoint, provenance,
-                                   read_json)
+from clfluid.io.pipeline import FrameWriter
+from clfluid.io.run_folder import CHECKPOINT, RUN_JSON, RunFolder, config_hash, provenance, read_json
 
 logger = logging.getLogger(__name__)
 
@@ -157,8 +162,6 @@ def resolve_schedules(config: SimulationConfig) -> SimulationConfig:
 
 def _resume_key(resolved: dict) -> str:
     """Hash of everything that must match to resume (time.steps may grow)."""
-    import copy
-
     r = copy.deepcopy(resolved)
     r["time"].pop("steps", None)
     return config_hash(r)
@@ -209,8 +212,7 @@ def warm_up(config: SimulationConfig, rt, steps: int = WARM_UP_STEPS) -> dict:
     zero at t = 0) compile when first launched. Returns ``{"compile_s": wall seconds,
     "kernel_build_s": the part spent building programs}``.
     """
-    from clfluid.cl.loader import build_seconds
-    from clfluid.sim.simulation import Simulation
+    from clfluid.sim.simulation import Simulation   # pyopencl: see SimulationRun.start
 
     t0, b0 = _time.perf_counter(), build_seconds()
     sim = Simulation(config, rt)
@@ -233,8 +235,7 @@ def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite
     use it to simulate an interruption); the run can then be resumed. ``commands``: what
     the messages name to resume or replace the run (:class:`NextCommands`).
     """
-    from clfluid.cl.memory import check_fits
-    from clfluid.sim.simulation import memory_estimate
+    from clfluid.sim.simulation import memory_estimate   # pyopencl: see SimulationRun.start
 
     check_fits(memory_estimate(config), rt, hint="use a smaller grid.resolution (or fewer time.steps)")
     shown = out
@@ -243,8 +244,8 @@ def run_simulation(config: SimulationConfig, out, rt, *, resume=False, overwrite
         hint = f"to continue the interrupted run: {commands.resume}; {hint}"
     with claim_output_folder(out, overwrite=overwrite and not resume, keep_contents=resume, hint=hint) as real:
         prepare_out_dir(real, resume=resume, overwrite=overwrite, shown=shown, commands=commands)
-        return _run_locked(config, real, shown, rt, resume=resume, progress=progress, max_steps=max_steps,
-                           extra_meta=extra_meta, label=label, warm_up_steps=warm_up_steps, commands=commands)
+        return SimulationRun(config, real, shown, rt, resume=resume, progress=progress, max_steps=max_steps,
+                             extra_meta=extra_meta, label=label, warm_up_steps=warm_up_steps, commands=commands).run()
 
 
 def _check_resumable(config: SimulationConfig, meta: dict, shown, commands: NextCommands) -> None:
@@ -282,187 +283,270 @@ def _first_difference(a, b, skip=(), prefix=()):
     return None
 
 
-def _run_locked(config, out: Path, shown, rt, *, resume, progress, max_steps, extra_meta, label,
-                warm_up_steps, commands) -> dict:
-    import sys
+@dataclasses.dataclass
+class StepRecord:
+    """What ``run.json`` accumulates step by step: the per-step series and the timing
+    totals, continued from the record of the run a resumed call takes up."""
 
-    from tqdm import tqdm
+    iterations: list
+    residuals: list
+    divergences: list
+    step_ms: list
+    substeps: list
+    #: per stage, the seconds of the calls before this one (this call's: the simulation's timer)
+    stages_s: dict
+    #: the steps' wait for frames: the calls before this one, plus this call's copies to the
+    #: host (the writer times this call's other waits)
+    frame_io_s: float
+    #: the writer thread's busy time in the calls before this one
+    frame_write_s: float
 
-    from clfluid.io.pipeline import FrameWriter
-    from clfluid.sim.simulation import STAGES, Simulation
+    @classmethod
+    def continuing(cls, previous: dict) -> "StepRecord":
+        """The record of a run that continues ``previous`` (a run record; ``{}``: a new run)."""
+        solver, timings = previous.get("solver", {}), previous.get("timings", {})
+        return cls(iterations=list(solver.get("iterations", [])), residuals=list(solver.get("residual", [])),
+                   divergences=list(solver.get("max_divergence_cells_per_step", [])),
+                   step_ms=list(timings.get("step_ms", [])), substeps=list(previous.get("substeps", [])),
+                   stages_s=timings.get("stages_s", {}), frame_io_s=float(timings.get("frame_io_s", 0.0)),
+                   frame_write_s=float(timings.get("frame_write_s", 0.0)))
 
-    meta = None
-    folder = RunFolder(out, format=config.output.format, codec=config.output.codec)
-    if resume:
+    def add(self, rec, ms: float) -> None:
+        """One step: its solver record ``rec`` and its wall time ``ms``."""
+        self.step_ms.append(ms)
+        self.iterations.append(rec.iterations)
+        self.residuals.append(rec.residual)
+        self.divergences.append(rec.max_divergence)
+        self.substeps.append(rec.substeps)
+
+
+class SimulationRun:
+    """One call of :func:`run_simulation`, once its output folder is claimed: the
+    simulation, its frame writer and its :class:`StepRecord` in one object, each step a
+    method: :meth:`resume_point` (the checkpoint a resumed run takes up, checked),
+    :meth:`warm_up` (the kernels compiled before the timed run), :meth:`start` (the
+    simulation, at the checkpoint's step when resuming), :meth:`step` (one step, and its
+    frame when one is due: :meth:`save_frame`), :meth:`checkpoint`, :meth:`record` (what
+    ``run.json`` holds) and :meth:`finish`; :meth:`run` drives them.
+
+    Frames are written by a thread while the simulation steps on
+    (:mod:`clfluid.io.pipeline`); every frame is on disk before a checkpoint or a record
+    counts it (the writer's ``flush``).
+    """
+
+    def __init__(self, config: SimulationConfig, out: Path, shown, rt, *, resume, progress, max_steps, extra_meta,
+                 label, warm_up_steps, commands: NextCommands):
+        self.out, self.shown, self.rt = out, shown, rt
+        self.resume, self.progress, self.max_steps, self.extra_meta = resume, progress, max_steps, extra_meta
+        self.warm_up_steps, self.commands = warm_up_steps, commands
+        self.folder = RunFolder(out, format=config.output.format, codec=config.output.codec)
+        self.state, meta = self.resume_point(config) if resume else (None, None)
+        self.config = resolve_schedules(config)
+        self.resolved = to_dict(self.config)
+        self.key = _resume_key(self.resolved)
+        self.label = f"simulate {label or Path(shown).name}"
+        self.previous = meta.get("record", {}) if resume else {}
+        self.compile_rec = {"compile_s": 0.0, "kernel_build_s": 0.0}
+        self.sim = self.writer = self.provenance = self.hold = None
+        self.stage_names: tuple = ()
+        self.history: StepRecord | None = None
+        self.setup_s = 0.0
+        self.steps_this_call = 0
+        self.status = "running"
+
+    def resume_point(self, config: SimulationConfig) -> tuple:
+        """The checkpoint's state and metadata, checked against ``config`` (as given: its
+        schedules not yet resolved) and its number of steps."""
         try:
-            state, meta = folder.load_checkpoint()
+            state, meta = self.folder.load_checkpoint()
         except RecordError as exc:
-            raise RecordError(f"{exc}; to start over: {commands.restart}") from None
-        _check_resumable(config, meta, shown, commands)
+            raise RecordError(f"{exc}; to start over: {self.commands.restart}") from None
+        _check_resumable(config, meta, self.shown, self.commands)
         if "step_index" not in state:
-            raise RecordError(f"{shown}/{CHECKPOINT}: the checkpoint is damaged (no step_index); "
-                              f"to start over: {commands.restart}")
+            raise RecordError(f"{self.shown}/{CHECKPOINT}: the checkpoint is damaged (no step_index); "
+                              f"to start over: {self.commands.restart}")
         if int(state["step_index"]) > config.time.steps:
-            raise RunFolderError(f"{shown}: checkpoint is at step {int(state['step_index'])}, beyond "
+            raise RunFolderError(f"{self.shown}: checkpoint is at step {int(state['step_index'])}, beyond "
                                  f"time.steps = {config.time.steps}; resume with time.steps >= {int(state['step_index'])}")
-    config = resolve_schedules(config)
-    resolved = to_dict(config)
-    key = _resume_key(resolved)
-    label = f"simulate {label or Path(shown).name}"
-    compile_rec = {"compile_s": 0.0, "kernel_build_s": 0.0}
-    if warm_up_steps > 0:
-        if progress:
-            print(f"{label}: {COMPILING} ...", end="", file=sys.stderr, flush=True)
+        return state, meta
+
+    def warm_up(self) -> None:
+        """:func:`warm_up` before the timed run, said on stderr; a config that fails there
+        leaves a failed record (a new run; a resumed one keeps its own)."""
+        if self.warm_up_steps <= 0:
+            return
+        if self.progress:
+            print(f"{self.label}: {COMPILING} ...", end="", file=sys.stderr, flush=True)
         try:
-            compile_rec = warm_up(config, rt, warm_up_steps)
+            self.compile_rec = warm_up(self.config, self.rt, self.warm_up_steps)
         except ComputationError as exc:     # the config itself fails: the record says why
-            if progress:
+            if self.progress:
                 print(" failed", file=sys.stderr, flush=True)
-            if not resume:
-                folder.write_record({"kind": "simulation", "status": "failed", "config": resolved,
-                                            "config_hash": config_hash(resolved), "provenance": provenance(rt),
-                                            "steps_done": 0, "error": f"{exc} (in the warm-up before the run)"})
+            if not self.resume:
+                self.folder.write_record({"kind": "simulation", "status": "failed", "config": self.resolved,
+                                          "config_hash": config_hash(self.resolved), "provenance": provenance(self.rt),
+                                          "steps_done": 0, "error": f"{exc} (in the warm-up before the run)"})
             raise
         except BaseException:
-            if progress:    # the message starts a line of its own
+            if self.progress:    # the message starts a line of its own
                 print(file=sys.stderr, flush=True)
             raise
-        if progress:
-            print(f" {compile_rec['compile_s']:.1f} s", file=sys.stderr, flush=True)
-        logger.info("%s: kernels ready in %.2f s", label, compile_rec["compile_s"])
-    t_setup = _time.perf_counter()
-    sim = Simulation(config, rt)
-    setup_s = _time.perf_counter() - t_setup
+        if self.progress:
+            print(f" {self.compile_rec['compile_s']:.1f} s", file=sys.stderr, flush=True)
+        logger.info("%s: kernels ready in %.2f s", self.label, self.compile_rec["compile_s"])
 
-    previous = {}
-    if resume:
-        try:
-            sim.load_state(state)
-        except (KeyError, ValueError, TypeError) as exc:
-            raise RecordError(f"{shown}/{CHECKPOINT}: the checkpoint is damaged ({type(exc).__name__}: "
-                              f"{str(exc)[:200]}); to start over: {commands.restart}") from None
-        previous = meta.get("record", {})
-        logger.info("resuming %s at step %d", out, sim.step_index)
+    def start(self) -> None:
+        """The simulation (at the checkpoint's state when resuming), the frame format
+        prepared for the run's frames, and the frame writer."""
+        # here, not at the top: the simulation loads pyopencl (0.2 s of import), which the
+        # experiment layer importing this module does not need
+        from clfluid.sim.simulation import STAGES, Simulation
 
-    folder.format.prepare(out, frames=config.time.steps // config.time.save_every)
-    cfg_t = config.time
-    h = config.grid.cell_size
-    iterations = list(previous.get("solver", {}).get("iterations", []))
-    residuals = list(previous.get("solver", {}).get("residual", []))
-    divergences = list(previous.get("solver", {}).get("max_divergence_cells_per_step", []))
-    step_ms = list(previous.get("timings", {}).get("step_ms", []))
-    substeps = list(previous.get("substeps", []))
-    stage_prev = previous.get("timings", {}).get("stages_s", {})
-    io_s = float(previous.get("timings", {}).get("frame_io_s", 0.0))    # + writer.wait_s of this call
+        self.stage_names = STAGES
+        t_setup = _time.perf_counter()
+        self.sim = Simulation(self.config, self.rt)
+        self.setup_s = _time.perf_counter() - t_setup
+        if self.resume:
+            try:
+                self.sim.load_state(self.state)
+            except (KeyError, ValueError, TypeError) as exc:
+                raise RecordError(f"{self.shown}/{CHECKPOINT}: the checkpoint is damaged ({type(exc).__name__}: "
+                                  f"{str(exc)[:200]}); to start over: {self.commands.restart}") from None
+            logger.info("resuming %s at step %d", self.out, self.sim.step_index)
+        self.folder.format.prepare(self.out, frames=self.config.time.steps // self.config.time.save_every)
+        self.history = StepRecord.continuing(self.previous)
+        self.provenance = provenance(self.rt)
+        self.writer = FrameWriter(depth=2, write=self.folder.write_frame)
+        self.hold = _test_hold()
 
-    prov = provenance(rt)
-    # frames are written by a thread while the simulation steps on (clfluid.io.pipeline);
-    # every frame is on disk before a checkpoint or a record counts it (writer.flush)
-    writer = FrameWriter(depth=2, write=folder.write_frame)
-    write_busy_s = float(previous.get("timings", {}).get("frame_write_s", 0.0))
+    def step(self):
+        """One step of the simulation, recorded, and its frame handed to the writer when
+        one is due; returns the step's solver record."""
+        t_step = _time.perf_counter()
+        rec = self.sim.step()
+        self.history.add(rec, 1e3 * (_time.perf_counter() - t_step))
+        if self.sim.step_index % self.config.time.save_every == 0:
+            self.save_frame()
+        self.steps_this_call += 1
+        return rec
 
-    def record(status):
+    def save_frame(self) -> None:
+        """The current state's frame, copied to the host and handed to the writer."""
+        sim = self.sim
+        t0 = _time.perf_counter()
+        idx = sim.step_index // self.config.time.save_every - 1
+        vel = sim.cell_velocity() if self.config.output.save_velocity else None
+        density = sim.density.get()
+        self.history.frame_io_s += _time.perf_counter() - t0     # the copy to the host; the writer times its waits
+        self.writer.put(idx, density, voxel_size=self.config.grid.cell_size, time=sim.time, step=sim.step_index,
+                        velocity=vel)
+
+    def record(self, status: str) -> dict:
+        """The run record (``run.json``) as it stands, with ``status``."""
+        sim, config, history = self.sim, self.config, self.history
+        cfg_t = config.time
         probe = sim.probe_record()
-        stages = {s: sim.timer.totals.get(s, 0.0) + float(stage_prev.get(s, 0.0)) for s in STAGES}
+        stages = {s: sim.timer.totals.get(s, 0.0) + float(history.stages_s.get(s, 0.0)) for s in self.stage_names}
         sim_s = sum(stages.values())
         n = max(sim.step_index, 1)
+        step_ms, iterations = history.step_ms, history.iterations
         rec = {
             "kind": "simulation",
             "status": status,
-            "config": resolved,
-            "config_hash": config_hash(resolved),
-            "resume_key": key,
-            "provenance": prov,
-            "grid": {"resolution": list(config.grid.resolution), "cell_size_m": h,
+            "config": self.resolved,
+            "config_hash": config_hash(self.resolved),
+            "resume_key": self.key,
+            "provenance": self.provenance,
+            "grid": {"resolution": list(config.grid.resolution), "cell_size_m": config.grid.cell_size,
                      "array_shape_zyx": list(sim.grid.shape)},
             "steps_done": sim.step_index,
             "time_s": sim.time,
-            "frames": folder.frames_record(sim.step_index // cfg_t.save_every, save_every=cfg_t.save_every,
-                                           channels=["density"] + (["vx", "vy", "vz"] if config.output.save_velocity else [])),
+            "frames": self.folder.frames_record(sim.step_index // cfg_t.save_every, save_every=cfg_t.save_every,
+                                                channels=["density"] + (["vx", "vy", "vz"] if config.output.save_velocity else [])),
             # compile_s: the warm-up of this call (kernel builds and first launches), not in the others
             # frame_io_s: the steps' wait for frames (copy to the host, a full writer queue,
             # flushes); frame_write_s: the writer thread's encoding and writing, beside the steps
-            "timings": {"stages_s": stages, "simulate_s": sim_s, "frame_io_s": io_s + writer.wait_s,
-                        "frame_write_s": write_busy_s + writer.busy_s, "setup_s": setup_s,
-                        **compile_rec,
+            "timings": {"stages_s": stages, "simulate_s": sim_s, "frame_io_s": history.frame_io_s + self.writer.wait_s,
+                        "frame_write_s": history.frame_write_s + self.writer.busy_s, "setup_s": self.setup_s,
+                        **self.compile_rec,
                         "ms_per_step": 1e3 * sim_s / n, "stages_ms_per_step": {s: 1e3 * v / n for s, v in stages.items()},
                         "step_ms": step_ms,
                         "median_ms_per_step": float(np.median(step_ms)) if step_ms else float("nan")},
             "solver": {"tolerance": config.pressure.tolerance, "preconditioner": config.pressure.preconditioner,
-                       "iterations": iterations, "residual": residuals,
-                       "max_divergence_cells_per_step": divergences,
+                       "iterations": iterations, "residual": history.residuals,
+                       "max_divergence_cells_per_step": history.divergences,
                        "mean_iterations": float(np.mean(iterations)) if iterations else 0.0},
-            "substeps": substeps,
+            "substeps": history.substeps,
             "probe": {"cell": list(sim.probe_cell), "speed_m_s": probe.tolist(),
                       "mean_speed_m_s": float(probe.mean()) if probe.size else float("nan")},
         }
-        if extra_meta:
-            rec.update(extra_meta)
+        if self.extra_meta:
+            rec.update(self.extra_meta)
         return rec
 
-    def checkpoint(status):
-        writer.flush()
-        rec = record(status)
-        folder.save_checkpoint(sim.state(), {"resume_key": key, "record": rec})
+    def checkpoint(self, status: str) -> dict:
+        """Every frame so far on disk, then the checkpoint (the state and the record with
+        ``status``); returns that record."""
+        self.writer.flush()
+        rec = self.record(status)
+        self.folder.save_checkpoint(self.sim.state(), {"resume_key": self.key, "record": rec})
         return rec
 
-    total = cfg_t.steps
-    done_this_call = 0
-    hold = _test_hold()
-    status = "running"
-    try:
-        if not resume:       # the folder's record from the start: --overwrite recognises it
-            folder.write_record(record("running"))
-        with _deferred_sigint() as sig, tqdm(total=total, initial=sim.step_index, unit="step",
-                                             desc=label, disable=not progress,
-                                             dynamic_ncols=True) as bar:
-            while sim.step_index < total:
-                t_step = _time.perf_counter()
-                rec = sim.step()
-                step_ms.append(1e3 * (_time.perf_counter() - t_step))
-                iterations.append(rec.iterations)
-                residuals.append(rec.residual)
-                divergences.append(rec.max_divergence)
-                substeps.append(rec.substeps)
-                if sim.step_index % cfg_t.save_every == 0:
-                    t0 = _time.perf_counter()
-                    idx = sim.step_index // cfg_t.save_every - 1
-                    vel = sim.cell_velocity() if config.output.save_velocity else None
-                    density = sim.density.get()
-                    io_s += _time.perf_counter() - t0     # the copy to the host; the writer times its waits
-                    writer.put(idx, density, voxel_size=h, time=sim.time, step=sim.step_index, velocity=vel)
-                bar.update(1)
-                bar.set_postfix(it=rec.iterations, refresh=False)
-                done_this_call += 1
-                if hold is not None and sim.step_index == hold[0]:
-                    _hold(hold[1] / f"{out.name}.held", sig)
-                stop = _stopping(sig) or (max_steps is not None and done_this_call >= max_steps)
-                if sim.step_index % config.output.checkpoint_every == 0 or (stop and sim.step_index < total):
-                    checkpoint("interrupted" if stop else "running")
-                if stop and sim.step_index < total:
-                    status = "interrupted"
-                    break
-            else:
-                status = "complete"
-        writer.close()
-        rec = record(status)
-        folder.write_record(rec)
-    except (OSError, DiskFullError) as exc:
-        if isinstance(exc, DiskFullError) or is_disk_full(exc):
-            raise DiskFullError(_disk_full_message(exc, folder, shown, commands)) from None
-        raise
-    except ComputationError as exc:       # the record says why the frames stop where they do
-        writer.close()
-        folder.write_record({**record("failed"), "error": str(exc)})
-        raise
-    finally:
-        writer.abort()
-    if status == "complete" and (out / CHECKPOINT).exists():
-        (out / CHECKPOINT).unlink()
-    if status == "interrupted" and sig["hit"]:
-        raise Interrupted(f"interrupted ({signal.Signals(sig['signum']).name}) at step {sim.step_index}; "
-                          f"continue with {commands.resume}", signum=sig["signum"])
-    return rec
+    def steps(self, sig, bar) -> None:
+        """Step to ``time.steps``, or until a stop (a signal or stop request ``sig``, or
+        ``max_steps``) with a checkpoint; checkpoints every ``output.checkpoint_every``
+        steps; sets :attr:`status`."""
+        total = self.config.time.steps
+        while self.sim.step_index < total:
+            rec = self.step()
+            bar.update(1)
+            bar.set_postfix(it=rec.iterations, refresh=False)
+            if self.hold is not None and self.sim.step_index == self.hold[0]:
+                _hold(self.hold[1] / f"{self.out.name}.held", sig)
+            stop = _stopping(sig) or (self.max_steps is not None and self.steps_this_call >= self.max_steps)
+            if self.sim.step_index % self.config.output.checkpoint_every == 0 or (stop and self.sim.step_index < total):
+                self.checkpoint("interrupted" if stop else "running")
+            if stop and self.sim.step_index < total:
+                self.status = "interrupted"
+                return
+        self.status = "complete"
+
+    def run(self) -> dict:
+        """Warm up, start and step the run to its end or a stop; returns the run record
+        (also in ``run.json``). A stop by a signal is :class:`Interrupted`; a full disk a
+        :class:`DiskFullError` saying what was kept."""
+        self.warm_up()
+        self.start()
+        try:
+            if not self.resume:       # the folder's record from the start: --overwrite recognises it
+                self.folder.write_record(self.record("running"))
+            with _deferred_sigint() as sig, tqdm(total=self.config.time.steps, initial=self.sim.step_index,
+                                                 unit="step", desc=self.label, disable=not self.progress,
+                                                 dynamic_ncols=True) as bar:
+                self.steps(sig, bar)
+            self.writer.close()
+            rec = self.record(self.status)
+            self.folder.write_record(rec)
+        except (OSError, DiskFullError) as exc:
+            if isinstance(exc, DiskFullError) or is_disk_full(exc):
+                raise DiskFullError(_disk_full_message(exc, self.folder, self.shown, self.commands)) from None
+            raise
+        except ComputationError as exc:       # the record says why the frames stop where they do
+            self.writer.close()
+            self.folder.write_record({**self.record("failed"), "error": str(exc)})
+            raise
+        finally:
+            self.writer.abort()
+        return self.finish(rec, sig)
+
+    def finish(self, rec: dict, sig) -> dict:
+        """A complete run's checkpoint removed; a run stopped by a signal :class:`Interrupted`."""
+        if self.status == "complete" and (self.out / CHECKPOINT).exists():
+            (self.out / CHECKPOINT).unlink()
+        if self.status == "interrupted" and sig["hit"]:
+            raise Interrupted(f"interrupted ({signal.Signals(sig['signum']).name}) at step {self.sim.step_index}; "
+                              f"continue with {self.commands.resume}", signum=sig["signum"])
+        return rec
 
 
 def _disk_full_message(exc, folder: RunFolder, shown, commands: NextCommands) -> str:
