@@ -95,6 +95,27 @@ def test_writer_error_surfaces_and_stops_writing(tmp_path, rng, writer_cls):
     assert sorted(p.name for p in tmp_path.iterdir()) == [p.name for p in paths[:2]]  # no temporaries
 
 
+@pytest.mark.parametrize("writer_cls", [FrameWriter, SerialWriter])
+def test_writer_lets_go_of_written_frames_unless_it_recycles_them(writer_cls):
+    """The simulator hands the writer a new array per frame and never takes one back: the
+    writer must not keep them all (it did: every frame of a run stayed in host memory)."""
+    for recycle in (False, True):
+        opts = {"recycle": True} if recycle else {}      # without: as the simulator and the renderer make it
+        w = writer_cls(depth=2, write=lambda target, host, **kw: None, **opts)
+        arrays = [np.full(4, k, np.float32) for k in range(6)]
+        for k, a in enumerate(arrays):
+            w.put(k, a)
+        w.flush()
+        kept = []
+        while (b := w.free_buffer()) is not None:
+            kept.append(b)
+        w.close()
+        if recycle:
+            assert sorted(int(b[0]) for b in kept) == list(range(6))
+        else:
+            assert kept == []
+
+
 @pytest.mark.parametrize("reader_cls", [FrameReader, SerialReader])
 def test_reader_delivers_in_plan_order_and_raises_at_the_failing_frame(reader_cls):
     def load(i):

@@ -549,7 +549,7 @@ class FrameLoop:
         self.threaded = bool(io_threads)
         self.reader = (FrameReader if self.threaded else SerialReader)(
             [((j, i), (lambda seq=seqs[j], i=i: seq.read(i))) for j, i, _ in self.loads], depth=4)
-        self.writer = (FrameWriter if self.threaded else SerialWriter)(depth=3, write=self._write_frame)
+        self.writer = (FrameWriter if self.threaded else SerialWriter)(depth=3, write=self._write_frame, recycle=True)
         self.out = None              # the output RunFolder, set by run()
         # pyopencl's transfer events keep the host array alive and wait for the transfer
         # when dropped, so every non-blocking copy's event is kept until it is complete

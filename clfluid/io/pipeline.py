@@ -18,7 +18,11 @@ checkpoint, so a checkpoint never counts a frame that is not on disk).
   target; default :func:`clfluid.io.frames.write_frame`, a path as the target; atomic). The first error stops the writer; the main
   thread sees it at its next :meth:`FrameWriter.put` or at :meth:`FrameWriter.close`
   (the run then fails and the runner removes its staging folder, so nothing half-written
-  is left). Host buffers come back through :meth:`FrameWriter.free_buffer` for reuse.
+  is left). With ``recycle`` (the interpolation, which reads its frames back into reused
+  host buffers) the written buffers come back through :meth:`FrameWriter.free_buffer`;
+  without it (the simulator and the renderer, which hand over a new array per frame) the
+  writer lets go of each once it is written, so it holds at most ``depth`` frames plus the
+  one it writes, whatever the number of frames.
 
 Both record the seconds they were busy (``busy_s``); the writer also the seconds its
 callers waited in :meth:`FrameWriter.put`, :meth:`~FrameWriter.flush` and
@@ -113,10 +117,13 @@ class FrameWriter:
     write : callable, optional
         ``write(target, array, **kwargs)`` writes one frame (default
         :func:`clfluid.io.frames.write_frame`, ``target`` a path).
+    recycle : bool
+        Keep each written array for :meth:`free_buffer` (False: let go of it).
     """
 
-    def __init__(self, depth=3, write=None):
+    def __init__(self, depth=3, write=None, recycle=False):
         self._write = write
+        self._recycle = bool(recycle)
         self._q = queue.Queue(maxsize=max(1, int(depth)))
         self._free = queue.Queue()
         self.error = None
@@ -143,7 +150,8 @@ class FrameWriter:
                 except BaseException as exc:
                     self.error = exc
                 self.busy_s += time.perf_counter() - t0
-                self._free.put(host)
+                if self._recycle:
+                    self._free.put(host)
             finally:
                 self._q.task_done()
 
@@ -160,7 +168,10 @@ class FrameWriter:
         self.wait_s += time.perf_counter() - t0
 
     def free_buffer(self, block=False):
-        """A host buffer whose frame is written (None if none is free and not ``block``)."""
+        """A host buffer whose frame is written (None if none is free and not ``block``;
+        always None without ``recycle``)."""
+        if not self._recycle:
+            return None
         try:
             return self._free.get(block=block)
         except queue.Empty:
@@ -216,8 +227,9 @@ class SerialReader:
 class SerialWriter:
     """:class:`FrameWriter`'s interface, writing in the caller's thread on :meth:`put`."""
 
-    def __init__(self, depth=None, write=None):
+    def __init__(self, depth=None, write=None, recycle=False):
         self._write = write
+        self._recycle = bool(recycle)
         self.error = None
         self.busy_s = 0.0
         self.wait_s = 0.0
@@ -231,7 +243,8 @@ class SerialWriter:
             self.written.append(path)
         finally:
             self.busy_s += time.perf_counter() - t0
-        self._free.append(host)
+        if self._recycle:
+            self._free.append(host)
 
     def free_buffer(self, block=False):
         return self._free.pop() if self._free else None
