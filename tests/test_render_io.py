@@ -17,6 +17,7 @@ from clfluid.config.render import (
 )
 from clfluid.io.frames import FrameError, write_frame
 from clfluid.render import animation, images, layout
+from clfluid.render import runner as render_runner
 from clfluid.io.selection import FrameSelectionError, parse_frames, select_frames
 from clfluid.render.runner import RenderError, render_run
 from clfluid.sim.runner import RunFolderError
@@ -216,7 +217,7 @@ def test_a_failed_image_write_in_the_writer_thread_stops_the_render_and_leaves_n
         written.append(meta["frame"])
         return real(path, rgba, meta, **kw)
 
-    monkeypatch.setattr(images, "write_png", flaky)
+    monkeypatch.setattr(render_runner, "write_png", flaky)     # the name the runner calls
     with pytest.raises(OSError, match="disk full"):
         render_run(run, tmp_path / "out", cfg, rt, progress=False)
     assert written[0] == 0 and 1 not in written            # in order; the failed frame never landed
