@@ -29,7 +29,8 @@ def test_a_field_against_itself_scores_zero_distance_and_full_overlap():
     rng = np.random.default_rng(11)
     d = rng.random(SHAPE) ** 3
     got = M.frame_metrics(d, d)
-    assert got == {"image_l1": 0.0, "volume_l1": 0.0, "iou": 1.0, "centroid_cells": 0.0, "mass_ratio": 1.0}
+    assert got == {"image_l1": 0.0, "volume_l1": 0.0, "iou": 1.0, "centroid_cells": 0.0, "mass_ratio": 1.0,
+                   "detail": 1.0}
 
 
 def test_relative_l1_matches_the_definition_written_as_loops():
@@ -126,6 +127,50 @@ def test_frame_metrics_with_a_cached_reference_equal_the_single_metric_functions
     a = np.roll(r, 3, axis=2) * 0.7 + 0.01 * rng.random(SHAPE)
     got = M.frame_metrics(a, M.Reference(r))
     want = {"image_l1": M.image_rel_l1(a, r), "volume_l1": M.volume_rel_l1(a, r), "iou": M.iou(a, r),
-            "centroid_cells": M.centroid_distance(a, r), "mass_ratio": M.mass_ratio(a, r)}
+            "centroid_cells": M.centroid_distance(a, r), "mass_ratio": M.mass_ratio(a, r),
+            "detail": M.detail(a, r)}
     assert got == pytest.approx(want, rel=1e-12)
     assert 0 < got["iou"] < 1 and got["centroid_cells"] > 1 and got["mass_ratio"] < 1
+
+
+def _blur_by_loops(img, sigma):
+    """The Gaussian blur written out: a normalised kernel to 4 sigma, edges mirrored
+    (d c b a | a b c d), one axis after the other."""
+    radius = int(4 * sigma + 0.5)
+    k = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
+    k /= k.sum()
+    out = np.asarray(img, np.float64)
+    for axis in (0, 1):
+        pad = [(0, 0), (0, 0)]
+        pad[axis] = (radius, radius)
+        p = np.pad(out, pad, mode="symmetric")
+        res = np.zeros_like(out)
+        for idx in np.ndindex(out.shape):
+            acc = 0.0
+            for o in range(-radius, radius + 1):
+                src = list(idx)
+                src[axis] += radius + o
+                acc += k[o + radius] * p[tuple(src)]
+            res[idx] = acc
+        out = res
+    return out
+
+
+def test_detail_is_the_share_of_fine_structure_against_the_references():
+    rng = np.random.default_rng(14)
+    z, y, x = np.indices(SHAPE)
+    smooth = np.exp(-((x - 5.0) ** 2 + (y - 6.0) ** 2) / 40.0)
+    r = smooth * (0.5 + rng.random(SHAPE[1:]))          # the same grain on every slice: in the image
+    img = r.sum(axis=0)
+    want = np.abs(img - _blur_by_loops(img, M.DETAIL_SIGMA)).sum() / img.sum()
+    assert M.high_frequency(img) == pytest.approx(want, rel=1e-9)
+    # a blurred candidate has less, a flat one none, a sharper one more
+    assert M.detail(smooth, r) < 0.5
+    assert M.detail(np.ones(SHAPE), r) == pytest.approx(0.0, abs=1e-12)
+    sharper = r.copy()
+    sharper[:, ::2, ::2] = 0.0
+    assert M.detail(sharper, r) > 1.2
+    assert M.detail(3.0 * r, r) == pytest.approx(1.0)  # a scale change is no detail
+    assert math.isnan(M.detail(r, np.zeros(SHAPE)))
+    with pytest.raises(ValueError, match="expected a 2D image"):
+        M.high_frequency(r)

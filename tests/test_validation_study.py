@@ -14,6 +14,7 @@ from clfluid.config.loader import ConfigError
 from clfluid.experiment.plan import load_plan
 from clfluid.io.frames import frame_name, write_frame
 from clfluid.validation.study import ValidationError, scale_windows, validate
+from clfluid.validation import metrics as M
 from clfluid.validation.table import markdown, table, write_table
 from paper_figures import draw_figure
 
@@ -157,6 +158,8 @@ def test_validation_scores_against_independent_computations(case):
     want = np.abs(fade.sum(0) - r.sum(0)).sum() / r.sum(0).sum()
     assert c["cross-fade"]["per_frame"]["image_l1"][k] == pytest.approx(want, rel=1e-6)
     assert c["D2"]["per_frame"]["mass_ratio"][k] == pytest.approx(case["d2"][k].sum() / r.sum(), rel=1e-5)
+    assert exact["detail"] == [1.0] * N
+    assert c["cross-fade"]["per_frame"]["detail"][k] == pytest.approx(M.detail(fade, r), rel=1e-9)
     # the floor: D2 keeps 1 - 0.1 k of its smoke
     floor = rec["mass_loss_floor"]["per_frame"]
     np.testing.assert_allclose(floor, [1 - (0.5 + 0.5 * (1 - 0.1 * k)) * case["d1"][k].sum() / case["ref"][k].sum()
@@ -174,6 +177,7 @@ def test_validation_scores_against_independent_computations(case):
     tab = table(rec)
     md = markdown(tab)
     assert "| the method | 0.00 |" in md and "| cross-fade (1 - t) D1 + t D2 |" in md
+    assert "| candidate | image L1 | image L1 - floor | detail |" in md  # beside image L1
     row = next(r for r in tab["rows"] if r["candidate"] == "shifted")
     assert row["values"]["all"]["fold_fraction"] is None and " n/a |" in md
     fade_row = next(r for r in tab["rows"] if r["candidate"] == "cross-fade")

@@ -15,7 +15,12 @@ candidate is what stands in for the reference: an interpolation, a cross-fade
   0.46 over frames 30..177 with this mask; a 3D mask at the same fraction gives 0.31, a
   2 % image mask 0.48);
 * **centroid distance** between the density-weighted centres of the 3D fields, in cells;
-* **mass ratio** ``sum D / sum D_ref`` (total smoke in the grid).
+* **mass ratio** ``sum D / sum D_ref`` (total smoke in the grid);
+* **detail** ``hf(I) / hf(I_ref)``, where ``hf(I) = sum |I - G(I)| / sum I`` is the share of
+  an image's smoke in its fine structure, ``G`` a Gaussian blur of ``DETAIL_SIGMA`` = 2
+  pixels (cells of the reference's grid; edges reflected): under 1 a blurred or coarse
+  candidate, over 1 a noisier one. Image L1 alone favours a blur that sits where the
+  reference's smoke is on average; detail says what that costs.
 
 A frame whose reference holds no smoke has no relative distance: those functions return
 NaN there, and :func:`window_median` leaves NaN out.
@@ -30,18 +35,23 @@ floor is positive, so scores are reported beside it.
 from __future__ import annotations
 
 import numpy as np
+from scipy import ndimage
 
 # a pixel is smoke where the depth-integrated density exceeds this fraction of the
 # reference image's maximum (see iou)
 MASK_FRACTION = 0.05
+# standard deviation, in pixels of the depth-integrated image, of the blur whose
+# residual the detail metric measures (see high_frequency)
+DETAIL_SIGMA = 2.0
 
-METRICS = ("image_l1", "volume_l1", "iou", "centroid_cells", "mass_ratio")
+METRICS = ("image_l1", "volume_l1", "iou", "centroid_cells", "mass_ratio", "detail")
 METRIC_LABELS = {
     "image_l1": "image rel. L1",
     "volume_l1": "3D rel. L1",
     "iou": "IoU",
     "centroid_cells": "centroid distance (cells)",
     "mass_ratio": "mass ratio",
+    "detail": "detail (fine structure / the reference's)",
     "fold_fraction": "fold fraction",
 }
 
@@ -133,6 +143,28 @@ def mass_ratio(candidate, reference) -> float:
     return mass(candidate) / m_ref if m_ref > 0 else float("nan")
 
 
+def high_frequency(image, sigma=DETAIL_SIGMA) -> float:
+    """``sum |I - G(I)| / sum I`` of an image (2D, float): the share of its smoke in
+    structure finer than the Gaussian blur ``G`` of ``sigma`` pixels; NaN for an image
+    without smoke."""
+    img = np.asarray(image, dtype=np.float64)
+    if img.ndim != 2:
+        raise ValueError(f"image: expected a 2D image, got shape {img.shape}")
+    total = img.sum()
+    if not total > 0:
+        return float("nan")
+    return float(np.abs(img - ndimage.gaussian_filter(img, sigma, mode="reflect")).sum() / total)
+
+
+def detail(candidate, reference, sigma=DETAIL_SIGMA) -> float:
+    """``hf(I) / hf(I_ref)`` of the depth-integrated images (:func:`high_frequency`);
+    NaN when either image holds no smoke or the reference has no fine structure."""
+    a, ref = _field(candidate, "candidate"), _field(reference, "reference")
+    _same_shape(a, ref)
+    h_ref = high_frequency(ref.sum(axis=0), sigma)
+    return high_frequency(a.sum(axis=0), sigma) / h_ref if h_ref > 0 else float("nan")
+
+
 class Reference:
     """A reference frame with what every candidate is compared against computed once:
     its image, norms, mask and centroid (:func:`frame_metrics` of several candidates)."""
@@ -146,6 +178,7 @@ class Reference:
         self.threshold = fraction * self.image.max()
         self.mask = smoke_mask(self.image, self.threshold)
         self.centroid = _centroid_of(self.image, self.field.sum(axis=(1, 2)))
+        self.high_frequency = high_frequency(self.image)
 
     @property
     def shape(self):
@@ -185,6 +218,7 @@ def frame_metrics(candidate, reference) -> dict:
         "iou": overlap,
         "centroid_cells": float(np.linalg.norm(_centroid_of(img, a.sum(axis=(1, 2))) - ref.centroid)),
         "mass_ratio": float(img.sum()) / ref.mass if not empty else nan,
+        "detail": high_frequency(img) / ref.high_frequency if ref.high_frequency > 0 else nan,
     }
 
 
@@ -217,6 +251,6 @@ def window_median(values, frames, window):
     return float(np.median(picked)) if picked else None
 
 
-__all__ = ["MASK_FRACTION", "METRICS", "METRIC_LABELS", "centroid", "centroid_distance", "crossfade",
-           "depth_integrated", "frame_metrics", "image_rel_l1", "iou", "mass", "mass_loss_floor",
+__all__ = ["DETAIL_SIGMA", "MASK_FRACTION", "METRICS", "METRIC_LABELS", "centroid", "centroid_distance", "crossfade",
+           "depth_integrated", "detail", "frame_metrics", "high_frequency", "image_rel_l1", "iou", "mass", "mass_loss_floor",
            "mass_ratio", "Reference", "rel_l1", "smoke_mask", "volume_rel_l1", "window_median"]

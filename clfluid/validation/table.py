@@ -17,8 +17,8 @@ from clfluid.validation.study import read_validation
 
 COLUMNS = (*METRICS, "fold_fraction")
 SHORT = {"image_l1": "image L1", "above_floor": "image L1 - floor", "volume_l1": "3D L1", "iou": "IoU",
-         "centroid_cells": "centroid (cells)", "mass_ratio": "mass ratio", "fold_fraction": "folds"}
-SHOWN = ("image_l1", "above_floor", "volume_l1", "iou", "centroid_cells", "mass_ratio", "fold_fraction")
+         "centroid_cells": "centroid (cells)", "mass_ratio": "mass ratio", "detail": "detail", "fold_fraction": "folds"}
+SHOWN = ("image_l1", "above_floor", "detail", "volume_l1", "iou", "centroid_cells", "mass_ratio", "fold_fraction")
 
 
 def _fmt(x, metric):
@@ -69,7 +69,8 @@ def markdown(tab: dict) -> str:
         lines.append("")
     lines += [f"image L1: `sum |I - I_ref| / sum I_ref` of the depth-integrated images (summed over z); 3D L1: the "
               f"same on the fields; IoU: of the image masks `I > {tab['mask_fraction']:g} max(I_ref)`; centroid: "
-              "distance of the density-weighted centres; mass ratio: `sum D / sum D_ref`; folds: the "
+              "distance of the density-weighted centres; mass ratio: `sum D / sum D_ref`; detail: `hf(I) / hf(I_ref)`, "
+              "`hf(I) = sum |I - G(I)| / sum I` with a Gaussian blur G of 2 pixels (under 1: blurred); folds: the "
               "interpolation's fold fraction (`diagnostics.fold_fraction` in its run.json; n/a: not recorded; 0 "
               "for the undeformed cross-fade and inputs). Mass-loss floor: `1 - ((1 - t) M1 + t M2) / M_ref`, the "
               "image L1 a method that keeps the inputs' mass cannot go below where it is positive.", ""]
