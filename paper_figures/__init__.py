@@ -8,19 +8,14 @@ the folder ``out`` as ``NAME.png`` (plus ``NAME.json`` with the numbers it shows
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 
+from clfluid.config.experiment import FIGURES as FIGURE_NAMES
 from clfluid.errors import ExperimentError
 
-FIGURES = {
-    "overview": "paper_figures.overview",        # Fig. 1
-    "deformation": "paper_figures.deformation",  # Fig. 2
-    "strip": "paper_figures.strip",              # Fig. 3 and 4: rendered frames side by side
-    "compare": "paper_figures.compare",          # the interpolation against the simulation it replaces
-    "validation": "paper_figures.validation",    # the validation study's cases, one row each
-    "density": "paper_figures.density",          # the family-density study: error against the spacing
-    "family_plane": "paper_figures.family_plane",  # in-betweens on a 2D family's plane beside held-out members
-}
+#: figure name -> the module that draws it (the names: the experiment schema's, one list)
+FIGURES = {name: f"{__name__}.{name}" for name in FIGURE_NAMES}
 
 
 class FigureError(ExperimentError):
@@ -28,8 +23,6 @@ class FigureError(ExperimentError):
 
 
 def draw_figure(name: str, inputs: dict, options: dict, out) -> list[Path]:
-    import importlib
-
     if name not in FIGURES:
         raise FigureError(f"unknown figure {name!r}; expected one of {sorted(FIGURES)}")
     module = importlib.import_module(FIGURES[name])

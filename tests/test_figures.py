@@ -1,5 +1,6 @@
 """The figure helpers: fractional frames, frame choice, and clear errors for missing inputs."""
 
+import importlib
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +34,19 @@ def test_the_shown_frame_follows_t_or_the_fraction():
     assert interpolation_frame(rec, {"frame": 0.5}) == 5
     assert interpolation_frame(rec, {"frame": 9}) == 9
     assert interpolation_frame(rec, {"frame": 40}) == 10
+
+
+def test_every_figure_of_the_schema_has_its_module_and_every_module_a_name():
+    """The figure names are the experiment schema's (one list); each is a module of
+    paper_figures that draws it, and each drawing module is named there."""
+    from clfluid.config.experiment import FIGURES as NAMES
+    from paper_figures import FIGURES
+
+    assert list(FIGURES) == list(NAMES)
+    drawing = {p.stem for p in (REPO / "paper_figures").glob("*.py") if "\ndef draw(" in p.read_text()}
+    assert drawing == set(NAMES)
+    for name, module in FIGURES.items():
+        assert callable(importlib.import_module(module).draw), name
 
 
 def test_missing_inputs_are_named(tmp_path):

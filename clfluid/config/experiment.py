@@ -37,7 +37,17 @@ from typing import Any, Optional
 
 from clfluid.config.loader import ConfigError, build_dataclass, option as _f, read_yaml, resolve_paths
 
-FIGURES = ("overview", "deformation", "strip", "compare", "validation", "density", "family_plane")
+#: the paper's figures a figure stage may draw, each the module of that name in
+#: :mod:`paper_figures` (which takes this list: importing clfluid.experiment does not load it)
+FIGURES = (
+    "overview",       # Fig. 1
+    "deformation",    # Fig. 2
+    "strip",          # Fig. 3 and 4: rendered frames side by side
+    "compare",        # the interpolation against the simulation it replaces
+    "validation",     # the validation study's cases, one row each
+    "density",        # the family-density study: error against the spacing
+    "family_plane",   # in-betweens on a 2D family's plane beside held-out members
+)
 
 
 @dataclass(frozen=True)

@@ -12,8 +12,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, Optional
 
 from clfluid.config.loader import apply_overrides, build_dataclass, load_config, option as _f, read_config
-from clfluid.config.simulation import CODEC_DOC, FORMAT_DOC, check_frame_format
-from clfluid.io.formats import FORMAT_NAMES  # the format registry's names
+from clfluid.config.simulation import FrameOutputConfig
 
 
 @dataclass(frozen=True)
@@ -135,15 +134,6 @@ class SpeedConfig:
 
 
 @dataclass(frozen=True)
-class OutputConfig:
-    format: str = _f("exr", FORMAT_DOC, choices=FORMAT_NAMES)
-    codec: Optional[str] = _f(None, CODEC_DOC)
-
-    def validate(self):
-        check_frame_format(self.format, self.codec)
-
-
-@dataclass(frozen=True)
 class InterpolationConfig:
     """Deformation and interpolation of two simulated density sequences."""
 
@@ -154,7 +144,7 @@ class InterpolationConfig:
     t: TScheduleConfig = _f(TScheduleConfig(), "blend ratio over the output frames")
     speed: SpeedConfig = _f(SpeedConfig(), "which input frames are blended: the same simulated time (default) or speed-matched (the paper's)")
     frames: Optional[int] = _f(None, "number of output frames (null: as many as the inputs supply)", min=1)
-    output: OutputConfig = _f(OutputConfig(), "how the output frames are stored")
+    output: FrameOutputConfig = _f(FrameOutputConfig(), "how the output frames are stored")
 
     # the centre-line keys that only one deformation reads (half_width: the tube's
     # cross-sections, of tracked and of hand-given curves alike)

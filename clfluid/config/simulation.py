@@ -168,14 +168,23 @@ CODEC_DOC = ("the format's compression (null: its default, lossless): exr zip (d
 
 
 @dataclass(frozen=True)
-class OutputConfig:
-    save_velocity: bool = _f(False, "also write cell-centred velocity channels vx, vy, vz (m/s) into each frame")
-    checkpoint_every: int = _f(20, "write a resumable checkpoint every this many steps", min=1)
+class FrameOutputConfig:
+    """How a run's frames are stored: an interpolation's ``output``, and the frame part of
+    a simulation's (:class:`OutputConfig`)."""
+
     format: str = _f("exr", FORMAT_DOC, choices=FORMAT_NAMES)
     codec: Optional[str] = _f(None, CODEC_DOC)
 
     def validate(self):
         check_frame_format(self.format, self.codec)
+
+
+@dataclass(frozen=True)
+class OutputConfig(FrameOutputConfig):
+    """What a simulation writes: its frames (:class:`FrameOutputConfig`), and more."""
+
+    save_velocity: bool = _f(False, "also write cell-centred velocity channels vx, vy, vz (m/s) into each frame")
+    checkpoint_every: int = _f(20, "write a resumable checkpoint every this many steps", min=1)
 
 
 @dataclass(frozen=True)
