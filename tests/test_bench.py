@@ -114,7 +114,7 @@ def test_kernel_profile_records_only_while_active(rt):
 
     prt = get_runtime(profiling=True)
     assert prt is not rt and prt is get_runtime(profiling=True)
-    red = Reducer(prt)
+    red = Reducer(prt, layout="group")
     a = cla.to_device(prt.queue, np.ones(5000, np.float32))
     assert red.sum(a) == 5000.0               # outside: nothing to record, works as before
     with KernelProfile() as prof:
@@ -130,3 +130,6 @@ def test_kernel_profile_records_only_while_active(rt):
     assert stats["reduce.partial_dot"].bytes == 2 * a.nbytes + red._partials[("<f4", 0)].nbytes
     assert prof.read_backs == 3
     assert 0 < prof.busy_ns() <= sum(s.ns for s in stats.values())
+    with KernelProfile() as prof:          # the chunk layout (the CPU default): one launch a reduction
+        assert Reducer(prt, layout="chunk").dot(a, a) == 5000.0
+    assert {n: s.launches for n, s in prof.kernels().items()} == {"reduce.chunk_dot": 1}

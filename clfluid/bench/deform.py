@@ -170,7 +170,7 @@ def bench_interpolation(rt, config, overrides=(), *, repeats=3) -> dict:
 
     from clfluid.config.interpolation import load_interpolation_config
     from clfluid.deform.runner import run_interpolation
-    from clfluid.experiment.runner import warm_up_interpolation
+    from clfluid.deform.runner import warm_up_interpolation
 
     cfg = load_interpolation_config(config, overrides)
     warm_up_interpolation(cfg, rt, src=config)

@@ -85,16 +85,4 @@ def _run_serial(plan: Plan, rt, todo, forced, records: Records, progress, log) -
     return records.record
 
 
-def __getattr__(name):
-    """``warm_up_interpolation`` and ``WARM_UP_FRAMES``, which live beside the interpolation
-    they warm (:mod:`clfluid.deform.runner`), for the callers that still take them from here
-    (``clfluid.bench.deform``). Imported on demand: that module loads pyopencl (0.25 s of
-    import), which ``clfluid run --list`` does not need."""
-    if name in ("warm_up_interpolation", "WARM_UP_FRAMES"):
-        from clfluid.deform import runner
-
-        return getattr(runner, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 __all__ = ["downstream", "run_experiment"]
