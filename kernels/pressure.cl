@@ -98,22 +98,57 @@ INLINE bool row_vectors_fit(const int nx, const int ny, const int nz, ROW_POS)
     const int reach = (k < nz - 1) ? nx * ny : ((j < ny - 1) ? nx : 1);
     return VW == 1 || (c0 >= 1 && c0 + reach + VW <= ntot);
 }
+/* Whether the work-item's VW cells are all interior: every face coupled to a fluid
+ * neighbour inside the grid (mask M_FLUID | M_FACES, and no cell on the grid's faces,
+ * where a set bit means an open face with a ghost 0). There the stencils need no edge
+ * tests and no coupling bits (each is 1, the diagonal 6): most of the cells of a smoke
+ * simulation. Only called where row_vectors_fit. */
+#ifndef ROW_INTERIOR
+#define ROW_INTERIOR 1 /* 0: every row function runs its general copy (the tests compare the two) */
+#endif
+INLINE bool row_interior(__global const uchar* mask, const int nx, const int ny, const int nz, ROW_POS)
+{
+#if VW == 1 || !ROW_INTERIOR
+    (void)mask; (void)nx; (void)ny; (void)nz; (void)gx; (void)gy; (void)gz;
+    return false;
+#else
+    const int i0 = gx * VW;
+    if (!(i0 > 0 && i0 + VW < nx && gy > 0 && gy < ny - 1 && gz > 0 && gz < nz - 1))
+        return false;
+    const intv m = TO_INT(*(const __global ucharv_u *)(mask + IDX3(i0, gy, gz, nx, ny)));
+    return ALL_LANES(m == (intv)(M_FLUID | M_FACES));
+#endif
+}
+/* Each row function x_row(..., ROW_POS, vec, inner) is compiled three times, each with
+ * literal flags: gathers at the ends of an array (vec false), whole vectors, and whole
+ * vectors of interior cells (inner: the edge tests and coupling bits below fold away;
+ * 1.0 times a value is the value, so the same bits). The kernels name their cell mask
+ * `mask`. */
 #define ROW_DISPATCH(fn, ...) ROW_DISPATCH_AT(get_global_id(0), get_global_id(1), get_global_id(2), fn, __VA_ARGS__)
 #define ROW_DISPATCH_AT(gx_, gy_, gz_, fn, ...)                                   \
-    ROW_DISPATCH_IF(row_vectors_fit(nx, ny, nz, gx_, gy_, gz_), fn, __VA_ARGS__, gx_, gy_, gz_)
+    do {                                                                          \
+        if (!row_vectors_fit(nx, ny, nz, gx_, gy_, gz_))                          \
+            fn(__VA_ARGS__, gx_, gy_, gz_, false, false);                         \
+        else if (row_interior(mask, nx, ny, nz, gx_, gy_, gz_))                   \
+            fn(__VA_ARGS__, gx_, gy_, gz_, true, true);                           \
+        else                                                                      \
+            fn(__VA_ARGS__, gx_, gy_, gz_, true, false);                          \
+    } while (0)
 
-#define BITV(m, b) TO_REAL(((m) >> (b)) & 1)
-#define FACES_SET(m) (((m) & (int)M_FACES) != 0)
+/* coupling bit b of the mask as 0 / 1 (1 in an interior row function: `inner`) */
+#define BITV(m, b) (inner ? (realv)1.0f : TO_REAL(((m) >> (b)) & 1))
+#define FACES_SET(m) (inner ? (intv)(-1) : (((m) & (int)M_FACES) != 0))
 
 /* Neighbour values of the row vector c of a cell array, 0 outside the domain (ntot:
  * the cells of the level) */
+#define IN_GRID(cond, load) (inner ? (load) : ((cond) ? (load) : (realv)0.0f))
 #define VLOAD_NEIGHBOURS(arr, pre)                                                \
-    const realv pre##xl = (i > 0) ? RLS(arr, c, -1, ntot) : (realv)0.0f;   \
-    const realv pre##xh = (i < nx - 1) ? RLS(arr, c, 1, ntot) : (realv)0.0f; \
-    const realv pre##yl = (j > 0) ? RL(arr, c - nx) : (realv)0.0f;             \
-    const realv pre##yh = (j < ny - 1) ? RL(arr, c + nx) : (realv)0.0f;        \
-    const realv pre##zl = (k > 0) ? RL(arr, c - sxy) : (realv)0.0f;            \
-    const realv pre##zh = (k < nz - 1) ? RL(arr, c + sxy) : (realv)0.0f;
+    const realv pre##xl = IN_GRID(i > 0, RLS(arr, c, -1, ntot));                \
+    const realv pre##xh = IN_GRID(i < nx - 1, RLS(arr, c, 1, ntot));            \
+    const realv pre##yl = IN_GRID(j > 0, RL(arr, c - nx));                      \
+    const realv pre##yh = IN_GRID(j < ny - 1, RL(arr, c + nx));                 \
+    const realv pre##zl = IN_GRID(k > 0, RL(arr, c - sxy));                     \
+    const realv pre##zh = IN_GRID(k < nz - 1, RL(arr, c + sxy));
 
 /* sum of the coupled neighbour values (ghosts beyond open faces are 0) */
 #define VCOUPLED_SUM(m, pre)                                                      \
@@ -195,7 +230,7 @@ __kernel void coarsen_flags(__global const uchar* fine, __global uchar* coarse,
 INLINE void divergence_row(__global const float* u, __global const float* v,
                            __global const float* w, __global const uchar* mask,
                            __global float* div, int nx, int ny, int nz,
-                           ROW_POS, const bool vec)
+                           ROW_POS, const bool vec, const bool inner)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     VDIVERGENCE(d);
@@ -214,7 +249,7 @@ INLINE void divergence_residual_row(__global const float* u, __global const floa
                                     __global const float* w, __global const uchar* mask,
                                     __global const float* x, __global float* b,
                                     __global float* r, int nx, int ny, int nz,
-                                    ROW_POS, const bool vec)
+                                    ROW_POS, const bool vec, const bool inner)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;
@@ -247,7 +282,7 @@ __kernel void divergence_residual(__global const float* u, __global const float*
 INLINE void subtract_gradient_row(__global float* u, __global float* v, __global float* w,
                                   __global const uchar* mask, __global const float* phi,
                                   int nx, int ny, int nz,
-                                  ROW_POS, const bool vec)
+                                  ROW_POS, const bool vec, const bool inner)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;
@@ -281,7 +316,7 @@ __kernel void subtract_gradient(__global float* u, __global float* v, __global f
 /* y = L x */
 INLINE void apply_operator_row(__global const float* x, __global const uchar* mask,
                                __global float* y, int nx, int ny, int nz,
-                               ROW_POS, const bool vec)
+                               ROW_POS, const bool vec, const bool inner)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;
@@ -304,7 +339,7 @@ __kernel void apply_operator(__global const float* x, __global const uchar* mask
 INLINE void update_search_row(__global const float* z, __global const uchar* mask,
                               __global float* p, __global float* q,
                               float beta, float zmean, int first, int nx, int ny, int nz,
-                              ROW_POS, const bool vec)
+                              ROW_POS, const bool vec, const bool inner)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;
@@ -478,7 +513,7 @@ __kernel void level_weights(__global const uchar* mask, __global float* winv,
 INLINE void smoothed_residual_row(__global const float* b, __global const float* winv,
                                   __global const uchar* mask, __global float* res,
                                   int nx, int ny, int nz, float omega,
-                                  ROW_POS, const bool vec)
+                                  ROW_POS, const bool vec, const bool inner)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;
@@ -511,7 +546,7 @@ __kernel void smoothed_residual(__global const float* b, __global const float* w
 INLINE void jacobi_sweep_row(__global const float* x, __global const float* b,
                              __global const float* winv, __global const uchar* mask,
                              __global float* out, int nx, int ny, int nz,
-                             ROW_POS, const bool vec)
+                             ROW_POS, const bool vec, const bool inner)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;
@@ -894,7 +929,7 @@ __kernel void restrict_residual(__global const float* res, __global const float*
  * out = b - L x (0 outside the system) ... */
 INLINE void residual_row(__global const float* b, __global const float* x,
                          __global const uchar* mask, __global float* out, int nx, int ny, int nz,
-                         ROW_POS, const bool vec)
+                         ROW_POS, const bool vec, const bool inner)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;
@@ -913,7 +948,7 @@ __kernel void residual(__global const float* b, __global const float* x,
 INLINE void jacobi_sweep_add_row(__global const float* t, __global const float* b,
                                  __global const float* winv, __global const uchar* mask,
                                  __global float* x, int nx, int ny, int nz,
-                                 ROW_POS, const bool vec)
+                                 ROW_POS, const bool vec, const bool inner)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;

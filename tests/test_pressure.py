@@ -522,3 +522,39 @@ def test_the_one_work_item_coarse_visit_gives_the_bits_of_the_separate_launches(
     separate = s.apply_preconditioner(r).get()
     assert np.array_equal(one, separate), f"differs by {np.abs(one - separate).max()}"
     assert np.abs(one - r.get()).max() > 1e-3
+
+
+@pytest.mark.parametrize("bc,obst", [("open_top", True), ("open_top_right", False), ("walls", True)])
+def test_the_interior_copies_of_the_stencils_give_the_bits_of_the_general_ones(rt, rng, monkeypatch, bc, obst):
+    """Row vectors of interior cells (all six faces coupled, none on the grid's faces) run
+    a copy of each stencil without edge tests and coupling bits; built with
+    ROW_INTERIOR=0 every vector runs the general copy. The operator, the preconditioner
+    (its smoother, residual and transfer passes) and a whole projection come out the same
+    bit for bit, on a grid where most vectors are interior."""
+    from clfluid.cl import load_kernels
+
+    res = (41, 30, 19)
+    s = solver_for(rt, res, bc, obst)
+    assert s._vw == 1 or res[0] > 3 * s._vw   # interior vectors exist (not on a GPU's VW = 1)
+    system = ref.system_cells(fluid_of(res, obst), BOUNDARIES[bc])
+    x = dev(rt, on_system(rng, s.grid.shape, system))
+    u, v, w = random_velocity(rng, s.grid)
+
+    def run():
+        s.reset()
+        s._schedule = None                    # the bound cycle takes the kernels in use
+        du, dv, dw = (dev(rt, a) for a in (u, v, w))
+        st = s.project(du, dv, dw)
+        return [s.apply_operator(x).get(), s.apply_preconditioner(x).get(), du.get(), dv.get(), dw.get(),
+                s.phi.get()], st.iterations
+
+    fast, it_fast = run()
+    general = load_kernels(rt.context, "pressure", dict(BOUNDARIES[bc].defines(), VW=s._vw, ROW_INTERIOR=0))
+    assert general is not s._ks
+    monkeypatch.setattr(s, "_ks", general)
+    slow, it_slow = run()
+    assert it_fast == it_slow > 0
+    for name, a, b in zip(("Lx", "M^-1 x", "u", "v", "w", "phi"), fast, slow):
+        assert np.array_equal(a, b), f"{name} differs by {np.abs(a - b).max()}"
+    monkeypatch.undo()
+    s._schedule = None
