@@ -1,0 +1,200 @@
+"""One in-between frame at a time: the interpolation of ``clfluid interpolate`` for a
+notebook (and, later, the studio), without a run folder.
+
+``Inbetween(config).frame(k, t)`` deforms and blends the inputs' frames of output frame
+``k`` at ratio ``t``, with the config's centre lines and deformation, by the code the
+batch run uses (:mod:`clfluid.deform.runner`'s input sequences, schedule, line sources
+and deformers), so a frame equals the batch run's frame ``k`` at that ``t`` bit for bit.
+What a frame needs is kept: the last :data:`FIELDS_KEPT` input frames of each input on
+the device, and every input frame's depth-integrated image and centre curve. Moving ``t`` at a fixed ``k`` reads no
+file and tracks no curve again; only the maps, the warp and the blend run.
+
+Two inputs (``inputs.first``, ``inputs.second``) for now; ``inputs.members`` (a family
+point) is refused with a message naming the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import OrderedDict
+
+import numpy as np
+import pyopencl.array as cla
+
+from clfluid.cl.checks import check_fraction
+from clfluid.config.interpolation import InterpolationConfig
+from clfluid.config.loader import ConfigError
+from clfluid.deform.centroids import FrameKernels
+from clfluid.deform.line_sources import LineSource, line_source
+from clfluid.deform.runner import FoldRecord, InputSequence, MLSFrames, TubeFrames, _schedule, blend_profiles
+
+#: input frames kept on the device per input (least recently used out): a scrub back and
+#: forth over a few frames reads nothing again; images and curves are kept for all
+FIELDS_KEPT = 6
+
+
+@dataclasses.dataclass(frozen=True)
+class InbetweenFrame:
+    """One in-between frame: ``density`` (nz, ny, nx) float32 on the host; ``t``; the
+    input frame indices it was made from (fractional: blended); ``curves``: the first
+    input's, the second's and the in-between's centre curve in view-plane cells (x, y)
+    as (n, 2) arrays (the tube) or their control points (MLS)."""
+
+    k: int
+    t: float
+    source_index: tuple
+    density: np.ndarray
+    curves: tuple
+
+
+class _CachedCurves(LineSource):
+    """A line source that tracks each input frame once (``clfluid interpolate`` tracks
+    per output frame; here ``t`` changes while the frame stays)."""
+
+    def __init__(self, inner):
+        super().__init__(inner.desc)
+        self.inner, self.needs = inner, inner.needs
+        self._curves, self._lines = {}, {}
+
+    def curve(self, index, data):
+        key = float(index)
+        if key not in self._curves:
+            self._curves[key] = self.inner.curve(index, data)
+        return self._curves[key]
+
+    def line(self, index, data):
+        key = float(index)
+        if key not in self._lines:
+            self._lines[key] = self.inner.line(index, data)
+        return self._lines[key]
+
+
+class Inbetween:
+    """In-between frames of ``config``'s two inputs, one at a time (see the module doc).
+
+    Parameters
+    ----------
+    config : InterpolationConfig
+        As for ``clfluid interpolate`` (:func:`clfluid.config.interpolation.load_interpolation_config`);
+        its ``t`` is replaced by the ``t`` given to :meth:`frame`, its output section unused.
+    rt : clfluid.cl.runtime.Runtime
+    src : str
+        What messages name as the config (its file).
+    """
+
+    def __init__(self, config: InterpolationConfig, rt, *, src="<config>"):
+        if config.inputs.members is not None:
+            raise ConfigError(src, "inputs.members", "an Inbetween takes two inputs (inputs.first, inputs.second); "
+                                                     "a family point is interpolated by clfluid interpolate")
+        self.cfg, self.rt, self.q = config, rt, rt.queue
+        s1 = InputSequence(config.inputs.first, "first", src)
+        s2 = InputSequence(config.inputs.second, "second", src)
+        if s1.shape != s2.shape:
+            raise ConfigError(src, "inputs", f"the two inputs' grids differ: {s1.dir} has (nz, ny, nx) = "
+                                             f"{s1.shape}, {s2.dir} has {s2.shape}")
+        v1 = config.speed.v1 if config.speed.v1 is not None else s1.mean_speed()
+        v2 = config.speed.v2 if config.speed.v2 is not None else s2.mean_speed()
+        _, index1, index2 = _schedule(config, len(s1), len(s2), v1, v2,
+                                      intervals=(s1.frame_interval(), s2.frame_interval()))
+        if index1 is None or not len(index1):
+            raise ConfigError(src, "frames", f"no output frame: the inputs have {len(s1)} and {len(s2)} frames")
+        self.seqs, self.shape = (s1, s2), s1.shape
+        self.indices = (np.asarray(index1, np.float64), np.asarray(index2, np.float64))
+        self.n_out = len(index1)
+        self.t_all = np.zeros(self.n_out)       # the deformers read t_all[k]; frame() sets it
+        self.fk = FrameKernels(rt)
+        self.sources = [line_source(config.centre_lines.first, s1, config, "first", src),
+                        line_source(config.centre_lines.second, s2, config, "second", src)]
+        _, ny, nx = self.shape
+        self.axis = config.centre_lines.auto.axis
+        self.n_lines = ny if self.axis == "y" else nx
+        self.result = cla.empty(self.q, self.shape, np.float32)
+        self.image = cla.empty(self.q, (ny, nx), np.float32)
+        if config.deformation.method == "tube":
+            self.deformer = TubeFrames(self)     # (puts per-frame tracking on the device)
+        else:
+            self.deformer = MLSFrames(self)
+            self.deformer.static = None          # its handles depend on t: made per frame
+        self.sources = [_CachedCurves(s) for s in self.sources]
+        self._fields = OrderedDict()             # (input, frame) -> device field, most recent last
+        self._data: dict = {}                    # (input, frame) -> its image or profile (host)
+        self.reads = 0                           # input frames read from disk so far
+
+    def __len__(self):
+        return self.n_out
+
+    def _field(self, j, i):
+        key = (j, i)
+        if key in self._fields:
+            self._fields.move_to_end(key)
+        else:
+            self._fields[key] = cla.to_device(self.q, self.seqs[j].read(i))
+            self.reads += 1
+            if sum(1 for jj, _ in self._fields if jj == j) > FIELDS_KEPT:
+                del self._fields[next(kk for kk in self._fields if kk[0] == j)]
+        return self._fields[key]
+
+    def _analysis_of(self, j, i):
+        """Input ``j``'s frame ``i`` as its line source needs it, as the frame loop
+        computes it (:meth:`clfluid.deform.runner.FrameLoop._analyse`)."""
+        key = (j, i)
+        if key not in self._data:
+            field, needs = self._field(j, i), self.sources[j].needs
+            if needs == "profile":
+                mass, cen = (cla.empty(self.q, (self.n_lines,), np.float32) for _ in range(2))
+                self.fk.depth_integral(field, out=self.image)
+                self.fk.line_centroids(self.image, self.axis, out=(mass, cen))
+                self._data[key] = (mass.get(), cen.get())
+            elif needs == "image":
+                self._data[key] = (self.fk.depth_integral(field, out=self.image).get(),)
+            else:
+                self._data[key] = None
+        return self._data[key]
+
+    def _inputs_at(self, k):
+        """The two inputs at output frame ``k`` on the device (fractional frames blended
+        as the frame loop blends them) and their analyses."""
+        fields, data = [], []
+        for j in range(2):
+            i0, w = self.seqs[j].split(self.indices[j][k])
+            parts = [self._analysis_of(j, i) for i in ([i0, i0 + 1] if w else [i0])]
+            if w:
+                fields.append(self.fk.frame_lerp(self._field(j, i0), self._field(j, i0 + 1), w))
+            else:
+                fields.append(self._field(j, i0))
+            needs = self.sources[j].needs
+            if needs is None:
+                data.append(None)
+            elif needs == "profile":
+                lo, hi = parts[0], parts[-1]
+                data.append(blend_profiles(lo[0], lo[1], hi[0], hi[1], w))
+            else:
+                img = parts[0][0].astype(np.float64)
+                data.append(img if not w else (1.0 - w) * img + w * parts[1][0].astype(np.float64))
+        return fields, data
+
+    def frame(self, k, t) -> InbetweenFrame:
+        """Output frame ``k`` (0 .. len - 1) at ratio ``t`` in [0, 1]."""
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < self.n_out:
+            raise ValueError(f"k: expected an output frame 0 .. {self.n_out - 1}, got {k!r}")
+        k = int(k)
+        self.t_all[k] = check_fraction("t", t)
+        fields, data = self._inputs_at(k)
+        d = self.deformer
+        d.deform(k, fields, (None, None), data)
+        density = self.result.get()
+        d.finish()
+        if isinstance(d, TubeFrames):
+            c1, c2, r = d.curves[-1]
+            curves = (np.asarray(c1.points), np.asarray(c2.points), np.asarray(r))
+            d.curves, d.stretch, d.unfold_steps = d.curves[-1:], d.stretch[-1:], d.unfold_steps[-1:]
+            d.depth_curves = d.depth_curves[-1:]
+        else:
+            p, q = np.asarray(d.lines_p[-1]), np.asarray(d.lines_q[-1])
+            curves = (p, q, (1.0 - t) * p + t * q)
+            d.lines_p, d.lines_q = d.lines_p[-1:], d.lines_q[-1:]
+        d.folds = FoldRecord()        # (the batch run's fold fractions: not kept here)
+        return InbetweenFrame(k, float(t), (float(self.indices[0][k]), float(self.indices[1][k])), density, curves)
+
+
+__all__ = ["Inbetween", "InbetweenFrame"]
