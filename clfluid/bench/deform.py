@@ -25,12 +25,30 @@ alone; repeated into temporary folders, the median and the range printed.
 from __future__ import annotations
 
 import statistics
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
+import pyopencl.array as cla
 
+from clfluid.bench.bandwidth import copy_bandwidth
+from clfluid.bench.deform_volume import main_volume
+from clfluid.bench.sim import parse_resolutions
 from clfluid.bench.table import grid, print_table
 from clfluid.bench.timing import device_median_ms
+from clfluid.cl import get_runtime
+from clfluid.config.interpolation import load_interpolation_config
+from clfluid.deform import curves
+from clfluid.deform.centre_line import resample
+from clfluid.deform.interpolate import Interpolator
+from clfluid.deform.runner import run_interpolation, warm_up_interpolation
+from clfluid.deform.track import device_tracker
+from clfluid.deform.tube import TubeDeform, frame_geometry
+from clfluid.io.run_folder import write_json
+from clfluid.reference import mls as ref_mls
+from clfluid.reference import warp as ref_warp
+from clfluid.reference.tube import view_plane_frame
 
 GRIDS = [(100, 100, 50), (200, 200, 100)]
 CONTROL_POINTS = [32, 64, 128]
@@ -48,13 +66,6 @@ def _plume(shape, line, width=3.0):
 
 
 def bench_case(rt, shape, n, *, repeats=9, numpy_repeats=1, t=0.5) -> dict:
-    import pyopencl.array as cla
-
-    from clfluid.deform.centre_line import resample
-    from clfluid.deform.interpolate import Interpolator
-    from clfluid.reference import mls as ref_mls
-    from clfluid.reference import warp as ref_warp
-
     nz, ny, nx = shape
     p = resample([(0.3 * nx, 0.05 * ny), (0.3 * nx, 0.9 * ny)], n)
     q = resample([(0.3 * nx, 0.05 * ny), (0.55 * nx, 0.5 * ny), (0.9 * nx, 0.9 * ny)], n)
@@ -96,14 +107,6 @@ def bench_case(rt, shape, n, *, repeats=9, numpy_repeats=1, t=0.5) -> dict:
 def bench_tube_case(rt, shape, *, repeats=9, numpy_repeats=1, t=0.5) -> dict:
     """Times of one tube-deformed output frame of two synthetic plumes (a straight and a
     bent one, as :func:`bench_case`), medians over ``repeats``; see the module doc."""
-    import pyopencl.array as cla
-
-    from clfluid.deform import curves
-    from clfluid.deform.centre_line import resample
-    from clfluid.deform.track import device_tracker
-    from clfluid.deform.tube import TubeDeform, frame_geometry
-    from clfluid.reference.tube import view_plane_frame
-
     nz, ny, nx = shape
     p = resample([(0.3 * nx, 0.05 * ny), (0.3 * nx, 0.9 * ny)], 64)
     q = resample([(0.3 * nx, 0.05 * ny), (0.55 * nx, 0.5 * ny), (0.9 * nx, 0.9 * ny)], 64)
@@ -152,26 +155,10 @@ def bench_tube_case(rt, shape, *, repeats=9, numpy_repeats=1, t=0.5) -> dict:
     return res
 
 
-def add_arguments(parser):
-    """``--interpolation`` and ``--set`` for ``clfluid bench deform``'s parser."""
-    parser.add_argument("--interpolation", metavar="CONFIG", default=None,
-                        help="time this interpolation config end to end instead (file I/O in the loop, left out; "
-                             "--repeats runs, default 9)")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                        help="with --interpolation: override a config value, as for clfluid interpolate")
-
-
 def bench_interpolation(rt, config, overrides=(), *, repeats=3) -> dict:
     """Run the interpolation ``config`` (with ``overrides``) ``repeats`` times into
     temporary folders without I/O threads, after one warm-up; returns run.json's
     ``compute_ms_per_frame`` of each run, their median and the diagnostics of the last."""
-    import tempfile
-    from pathlib import Path
-
-    from clfluid.config.interpolation import load_interpolation_config
-    from clfluid.deform.runner import run_interpolation
-    from clfluid.deform.runner import warm_up_interpolation
-
     cfg = load_interpolation_config(config, overrides)
     warm_up_interpolation(cfg, rt, src=config)
     runs = []
@@ -189,8 +176,6 @@ def bench_interpolation(rt, config, overrides=(), *, repeats=3) -> dict:
 
 
 def main_interpolation(args) -> int:
-    from clfluid.cl import get_runtime
-
     rt = get_runtime(args.device)
     res = bench_interpolation(rt, args.interpolation, args.overrides, repeats=max(1, args.repeats))
     ms = res["compute_ms_per_frame"]
@@ -200,7 +185,6 @@ def main_interpolation(args) -> int:
           f"{res['frames_unfolded']} frames unfolded ({res['unfold_steps']} steps), max fold fraction "
           f"{res['max_fold_fraction']}")
     if args.json:
-        from clfluid.io.run_folder import write_json
         write_json(args.json, {"interpolation": res, "device": rt.describe()})
     return 0
 
@@ -230,10 +214,7 @@ def _print_tube(rows):
 
 
 def main(args) -> int:
-    from clfluid.cl import get_runtime
-
     if getattr(args, "space", "view") == "volume":
-        from clfluid.bench.deform_volume import main_volume
         return main_volume(args)
     if getattr(args, "interpolation", None):
         return main_interpolation(args)
@@ -241,10 +222,8 @@ def main(args) -> int:
     rt = get_runtime(args.device)
     grids = GRIDS
     if args.resolution:
-        from clfluid.bench.sim import parse_resolutions
         grids = parse_resolutions(args.resolution)
     points = args.points or CONTROL_POINTS
-    from clfluid.bench.bandwidth import copy_bandwidth
 
     tube_rows = [bench_tube_case(rt, (nz, ny, nx), repeats=args.repeats) for nx, ny, nz in grids]
     rows = [bench_case(rt, (nz, ny, nx), n, repeats=args.repeats) for nx, ny, nz in grids for n in points]
@@ -262,6 +241,5 @@ def main(args) -> int:
           f"(2 fields, 2 maps, the output) per second, against the copy kernel's {copy_gb_s:.1f} GB/s in this run "
           "(the warp's 8 gathered reads per voxel, not the bandwidth, bound it).")
     if args.json:
-        from clfluid.io.run_folder import write_json
         write_json(args.json, {"tube": tube_rows, "cases": rows, "device": rt.describe()})
     return 0

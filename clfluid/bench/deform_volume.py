@@ -12,18 +12,28 @@ target their mean (t = 0.5), fall-off 10 -> 30 cells.
 
 Run it as ``python -m clfluid.bench.deform_volume [--resolution NX,NY,NZ] [--lattice L]
 [--points M] [--repeats N] [--json FILE]``, or through ``clfluid bench deform --space
-volume`` where the CLI's ``deform`` parser has :func:`add_arguments` (``--space``,
-``--lattice``).
+volume`` where the CLI's ``deform`` parser has
+:func:`clfluid.bench.options.volume_arguments` (``--space``, ``--lattice``).
 """
 
 from __future__ import annotations
 
+import argparse
+import sys
 import time
 
 import numpy as np
+import pyopencl.array as cla
 
-from clfluid.bench.timing import device_median_ms
+from clfluid.bench.options import volume_arguments
+from clfluid.bench.sim import parse_resolutions
 from clfluid.bench.table import grid, print_table
+from clfluid.bench.timing import device_median_ms
+from clfluid.cl import get_runtime
+from clfluid.deform.tube_volume import VolumeTubeDeform
+from clfluid.deform.warp import SliceWarp, cell_centres
+from clfluid.io.run_folder import write_json
+from clfluid.reference import tube_volume as ref
 
 GRIDS = [(100, 100, 50)]
 LATTICES = [1, 2, 3]
@@ -54,14 +64,7 @@ def case_fields(shape, p, q, width=4.0):
     return out
 
 
-
-
 def bench_volume(rt, shape, lattices, *, m=STATIONS, repeats=9, numpy=True, t=0.5) -> list:
-    import pyopencl.array as cla
-
-    from clfluid.deform.tube_volume import VolumeTubeDeform
-    from clfluid.reference import tube_volume as ref
-
     nz, ny, nx = shape
     r, p, q = case_curves(shape, m)
     h1, h2 = case_fields(shape, p, q)
@@ -77,8 +80,6 @@ def bench_volume(rt, shape, lattices, *, m=STATIONS, repeats=9, numpy=True, t=0.
         numpy_ms = 1e3 * (time.perf_counter() - t0)
     # the view-plane warp+blend of the same fields (kernels/warp.cl), as a yardstick of
     # the machine's state in this run (1.5 ms at (100, 100, 50) on a quiet machine)
-    from clfluid.deform.warp import SliceWarp, cell_centres
-
     sw = SliceWarp(rt)
     ident = cla.to_device(rt.queue, cell_centres(nx, ny))
     view_ms = device_median_ms(rt, lambda: sw.warp_blend(d1, ident, d2, ident, t, out=out), repeats)
@@ -103,16 +104,6 @@ def bench_volume(rt, shape, lattices, *, m=STATIONS, repeats=9, numpy=True, t=0.
     return rows
 
 
-def add_arguments(parser):
-    """``--space`` and ``--lattice`` for ``clfluid bench deform``'s parser."""
-    parser.add_argument("--space", choices=["view", "volume"], default="view",
-                        help="view (the view-plane deformations: the tube and the paper's MLS; default) or "
-                             "volume (the 3D tube deformation; --points then sets the stations per curve, "
-                             "default 150)")
-    parser.add_argument("--lattice", type=int, action="append", default=None, metavar="L",
-                        help="--space volume: lattice step(s) of the maps, repeatable (default: 1, 2 and 3)")
-
-
 def _or_nan(key):
     return lambda r: r.get(key, float("nan"))
 
@@ -127,12 +118,9 @@ VOLUME_COLUMNS = (("grid (nx,ny,nz)", ">16", grid), ("m", "4d", "stations"), ("l
 
 
 def main_volume(args) -> int:
-    from clfluid.cl import get_runtime
-
     rt = get_runtime(args.device)
     grids = GRIDS
     if args.resolution:
-        from clfluid.bench.sim import parse_resolutions
         grids = parse_resolutions(args.resolution)
     lattices = args.lattice or LATTICES
     m = (args.points or [STATIONS])[0]
@@ -147,14 +135,11 @@ def main_volume(args) -> int:
           "2D w+b = the view-plane warp_blend of the same fields (kernels/warp.cl), a yardstick of the machine's "
           "load in this run (about 1.5 ms on a quiet machine).")
     if args.json:
-        from clfluid.io.run_folder import write_json
         write_json(args.json, {"cases": rows, "device": rt.describe()})
     return 0
 
 
 def _parser():
-    import argparse
-
     ap = argparse.ArgumentParser(prog="python -m clfluid.bench.deform_volume", description=__doc__.splitlines()[0])
     ap.add_argument("--resolution", action="append", default=None, metavar="NX,NY,NZ",
                     help="grid(s), repeatable (default 100,100,50)")
@@ -163,11 +148,9 @@ def _parser():
     ap.add_argument("--repeats", type=int, default=9, help="timed repeats per case (default 9)")
     ap.add_argument("--json", default=None, help="also write the results to this JSON file")
     ap.add_argument("--device", default=None, help="OpenCL device (default: $CLFLUID_DEVICE, else PoCL CPU)")
-    add_arguments(ap)
+    volume_arguments(ap)
     return ap
 
 
 if __name__ == "__main__":
-    import sys
-
     sys.exit(main_volume(_parser().parse_args()))

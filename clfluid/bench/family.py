@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import statistics
 import subprocess
 import sys
@@ -50,8 +51,6 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default="runs/bench-family", help="folder for the two runs (replaced)")
     args = ap.parse_args(argv)
-    import shutil
-
     root = Path(args.out)
     shutil.rmtree(root, ignore_errors=True)
     serial = run_mode(args.experiment, args.family, root / "serial", [], args.quick)

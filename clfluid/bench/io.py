@@ -13,6 +13,7 @@ does for frames written shortly before (the interpolation reading a fresh simula
 
 from __future__ import annotations
 
+import json
 import shutil
 import statistics
 import tempfile
@@ -22,6 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from clfluid.bench.table import print_table
+from clfluid.io.formats import FormatError
+from clfluid.io.run_folder import RunFolder
 
 #: (format, codec) cases, in the printed order
 CASES = [("exr", "none"), ("exr", "zips"), ("exr", "zip"), ("exr", "piz"), ("exr", "zip-half"),
@@ -41,8 +44,6 @@ def _size(path: Path) -> int:
 def bench_case(frames, voxel, fmt, codec, workdir: Path, repeats=1) -> dict:
     """Write ``frames`` (list of (index, array)) as ``fmt``/``codec`` into a fresh folder
     under ``workdir`` and read them back; times in ms per frame (medians)."""
-    from clfluid.io.run_folder import RunFolder
-
     write_ms, read_ms, err, size = [], [], 0.0, 0
     for _ in range(repeats):
         folder = workdir / f"{fmt}-{codec}"
@@ -70,11 +71,6 @@ def bench_case(frames, voxel, fmt, codec, workdir: Path, repeats=1) -> dict:
 
 
 def main(args) -> int:
-    import json
-
-    from clfluid.io.formats import FormatError
-    from clfluid.io.run_folder import RunFolder
-
     src = RunFolder(args.run)
     idx = src.indices()
     n = max(1, min(args.frames, len(idx)))

@@ -17,7 +17,15 @@ import time
 
 import numpy as np
 
+from clfluid.bench.bandwidth import copy_bandwidth
+from clfluid.bench.sim import parse_resolutions
 from clfluid.bench.timing import median_ms
+from clfluid.cl import get_runtime
+from clfluid.config.render import load_render_config
+from clfluid.io.run_folder import write_json
+from clfluid.reference import render as ref
+from clfluid.render.camera import make_camera
+from clfluid.render.render import VolumeRenderer, view_settings
 
 GRIDS = [(100, 100, 50), (200, 200, 100)]
 REFERENCE_MAX_PIXELS = 128 * 128
@@ -49,11 +57,6 @@ def plume(shape, seed=7) -> np.ndarray:
 
 
 def bench_grid(rt, res, *, repeats=5, image=(512, 512), cfg=None) -> dict:
-    from clfluid.config.render import load_render_config
-    from clfluid.reference import render as ref
-    from clfluid.render.camera import make_camera
-    from clfluid.render.render import VolumeRenderer, view_settings
-
     nx, ny, nz = res
     shape = (nz, ny, nx)
     width, height = image
@@ -123,13 +126,9 @@ def parse_image(text) -> tuple[int, int]:
 
 
 def main(args) -> int:
-    from clfluid.bench.bandwidth import copy_bandwidth
-    from clfluid.cl import get_runtime
-
     rt = get_runtime(args.device)
     grids = GRIDS
     if args.resolution:
-        from clfluid.bench.sim import parse_resolutions
         grids = parse_resolutions(args.resolution)
     image = parse_image(getattr(args, "image", None) or "512")
     rows = [bench_grid(rt, g, repeats=args.repeats, image=image) for g in grids]
@@ -153,6 +152,5 @@ def main(args) -> int:
           + (f", its view pass timed on a {vt[0]} x {vt[1]} image and scaled by the pixel count"
              if tuple(vt) != tuple(image) else "") + "; ratio = NumPy total / OpenCL total.")
     if args.json:
-        from clfluid.io.run_folder import write_json
         write_json(args.json, {"grids": rows, "device": d, "copy_bandwidth_GBs": bw})
     return 0

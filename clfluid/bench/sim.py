@@ -13,7 +13,19 @@ from __future__ import annotations
 import statistics
 import time
 
+import pyopencl.array as cla
+from tqdm import tqdm
+
 from clfluid.bench.bandwidth import copy_bandwidth
+from clfluid.bench.table import print_table
+from clfluid.cl import get_runtime
+from clfluid.cl.memory import check_fits
+from clfluid.cl.profile import KernelProfile
+from clfluid.config.loader import ConfigError
+from clfluid.config.simulation import simulation_config_from_dict
+from clfluid.io.run_folder import write_json
+from clfluid.reference.advect import advect_scalar as ref_advect
+from clfluid.sim.simulation import STAGES, Simulation, memory_estimate
 
 PAPER_GRIDS = [(100, 100, 50), (200, 200, 100)]
 PAPER_STEPS = 180
@@ -30,8 +42,6 @@ def bench_config(res, tolerance=None):
     the same 0.96 m wide box and source, the inflow wind ramping from 0 to 0.6 m/s over
     3.6 s, dt = 2.08 h s (0.02 s at the paper's grid, 180 steps for the ramp), so every
     grid sees the same flow in cells per step."""
-    from clfluid.config.simulation import simulation_config_from_dict
-
     nx, ny, nz = res
     h = 0.96 / nx
     data = {
@@ -49,10 +59,6 @@ def bench_config(res, tolerance=None):
 
 
 def bench_grid(rt, res, *, steps, warmup, tolerance=None, progress=True) -> dict:
-    from tqdm import tqdm
-
-    from clfluid.sim.simulation import STAGES, Simulation
-
     cfg = bench_config(res, tolerance)
     sim = Simulation(cfg, rt)
     for _ in tqdm(range(warmup), desc=f"warm-up {res}", disable=not progress, leave=False):
@@ -89,10 +95,6 @@ def bench_grid(rt, res, *, steps, warmup, tolerance=None, progress=True) -> dict
 
 def numpy_ratio(rt, sim, repeats=3) -> dict:
     """Advection of one scalar: the kernel versus the NumPy reference, same data, same run."""
-    import pyopencl.array as cla
-
-    from clfluid.reference.advect import advect_scalar as ref_advect
-
     q = rt.queue
     cfg = sim.config
     host = [a.get() for a in (sim.density, sim.u, sim.v, sim.w)]
@@ -144,12 +146,6 @@ def profile_grid(res, *, device, steps, warmup, tolerance=None, progress=True) -
     profiling events on a profiling queue of its own: launches, ms and buffer bytes
     per step for each kernel, the device's busy time (union of the kernels' intervals)
     against the step's wall time, and the blocking read-backs per step."""
-    from tqdm import tqdm
-
-    from clfluid.cl import get_runtime
-    from clfluid.cl.profile import KernelProfile
-    from clfluid.sim.simulation import Simulation
-
     rt = get_runtime(device, profiling=True)
     sim = Simulation(bench_config(res, tolerance), rt)
     for _ in tqdm(range(warmup), desc=f"warm-up {res} (profile)", disable=not progress, leave=False):
@@ -175,8 +171,6 @@ def profile_grid(res, *, device, steps, warmup, tolerance=None, progress=True) -
 
 
 def _profile_table(p, bw):
-    from clfluid.bench.table import print_table
-
     step = p["wall_ms_per_step"]
     print(f"\nprofile at {tuple(p['resolution'])}, {p['steps']} steps, {p['iterations_mean']:.1f} CG iterations "
           f"a step: {step:.1f} ms/step wall, device busy {p['device_busy_ms_per_step']:.1f} ms "
@@ -199,8 +193,6 @@ def _profile_table(p, bw):
 
 def parse_resolutions(texts):
     """``["100,100,50", ...]`` -> ``[(100, 100, 50), ...]``; ConfigError on a bad one."""
-    from clfluid.config.loader import ConfigError
-
     grids = []
     for text in texts:
         try:
@@ -212,13 +204,8 @@ def parse_resolutions(texts):
 
 
 def main(args) -> int:
-    from clfluid.cl import get_runtime
-
     rt = get_runtime(args.device)
     grids = parse_resolutions(args.resolution) if args.resolution else PAPER_GRIDS
-    from clfluid.cl.memory import check_fits
-    from clfluid.sim.simulation import memory_estimate
-
     for g in grids:                  # every grid checked before the first one runs
         check_fits(memory_estimate(bench_config(g, args.tolerance)), rt, hint="use a smaller --resolution")
     bw = copy_bandwidth(rt)
@@ -234,7 +221,6 @@ def main(args) -> int:
         for p in profiles:
             _profile_table(p, bw)
     if args.json:
-        from clfluid.io.run_folder import write_json
         write_json(args.json, {"copy_bandwidth_GBs": bw, "grids": results, "device": rt.describe(),
                                **({"profiles": profiles} if profiles else {})})
     return 0

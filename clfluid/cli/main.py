@@ -15,6 +15,7 @@ import signal
 import sys
 from pathlib import Path
 
+from clfluid.bench.options import interpolation_arguments, volume_arguments
 from clfluid.cl.runtime import DEVICE_ENV
 from clfluid.cli.command_line import command_line
 from clfluid.io.formats import FORMAT_NAMES
@@ -97,11 +98,8 @@ def _add_bench_parsers(sub):
     d.add_argument("--points", type=int, action="append", default=None, metavar="N",
                    help="control points per line, repeatable (default: 32, 64 and 128)")
     d.add_argument("--repeats", type=int, default=9, help="timed repeats per case (default 9)")
-    from clfluid.bench.deform import add_arguments as end_to_end_arguments
-    from clfluid.bench.deform_volume import add_arguments as volume_arguments
-
     volume_arguments(d)
-    end_to_end_arguments(d)
+    interpolation_arguments(d)
 
     io = bsub.add_parser("io", help="frame formats and codecs: write and read ms per frame, size",
                          description="Write and read frames of a run folder (any format) in every frame format "
