@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import argparse
 import shutil
 import sys
 from pathlib import Path
 
+from clfluid.cl import get_runtime
 from clfluid.cli.command_line import command_line
 from clfluid.errors import Interrupted
 
@@ -32,8 +34,6 @@ examples:
 
 
 def add_parsers(sub, add_device):
-    import argparse
-
     r = sub.add_parser("run", help="run an experiment file (simulations -> interpolation -> renders -> figures -> report)",
                        description=RUN_HELP, epilog=RUN_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     r.add_argument("experiment", help="experiment YAML (see experiments/*.yaml; the format: docs/experiments.md)")
@@ -87,6 +87,9 @@ def _add_location(p):
 
 
 def run(args) -> int:
+    # here, not at the top (and so in the functions below): `clfluid --help` imports this
+    # module for add_parsers, and the experiment layer costs 0.3 s of import (PyYAML, the
+    # configs, every stage kind), the config loader alone 0.05 s, io.run_folder 0.03 s
     from clfluid.experiment.plan import load_plan
     from clfluid.experiment.runner import run_experiment
 
@@ -98,8 +101,6 @@ def run(args) -> int:
     if args.list:
         print(listing(plan, args.stages))
         return 0
-    from clfluid.cl import get_runtime
-
     rt = get_runtime(args.device)
     try:
         rec = run_experiment(plan, rt, stages=args.stages, force=args.force, progress=not args.no_progress,
@@ -120,7 +121,7 @@ def listing(plan, wanted=None) -> str:
     """The stages of ``plan`` in order, one row each: name, kind, hash, state (of those
     ``wanted`` and what they need), output folder and the stages it reads; a stage's
     description on the line below. Columns are as wide as their longest entry."""
-    from clfluid.experiment.records import is_up_to_date
+    from clfluid.experiment.records import is_up_to_date   # local: see run
 
     todo = {s.name for s in plan.order(wanted)}
     rows = [("stage", "kind", "hash", "state", "folder", "reads")]
@@ -141,7 +142,7 @@ def stage_configs_yaml(plan, wanted=None) -> str:
     """The resolved configs of the stages ``wanted`` (names; a family: its members; None:
     every stage with a config of its own), one YAML document each, headed by a comment
     naming the stage."""
-    from clfluid.config.loader import ConfigError, config_yaml
+    from clfluid.config.loader import ConfigError, config_yaml   # local: see run
 
     plan.order(wanted)         # unknown names are refused here
     names = [n for w in (wanted or [n for n, s in plan.stages.items() if s.config is not None])
@@ -156,6 +157,7 @@ def stage_configs_yaml(plan, wanted=None) -> str:
 
 
 def _experiment_record(target: str, args) -> tuple[Path, dict]:
+    # local: see run
     from clfluid.config.loader import ConfigError
     from clfluid.experiment.plan import load_plan
     from clfluid.experiment.records import plan_record
@@ -177,7 +179,7 @@ def _experiment_record(target: str, args) -> tuple[Path, dict]:
 
 def _draw(out: Path, rec: dict, command: str) -> list[tuple[str, Path]]:
     """Redraw, from saved outputs, every stage whose kind ``command`` (figures, report) redraws."""
-    from clfluid.experiment.kinds import KINDS
+    from clfluid.experiment.kinds import KINDS   # local: see run
 
     made = []
     for name, st in rec["stages"].items():

@@ -11,14 +11,20 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from clfluid.bench.options import interpolation_arguments, volume_arguments
+from clfluid.cl import get_runtime
 from clfluid.cl.runtime import DEVICE_ENV
+from clfluid.cli import experiment
 from clfluid.cli.command_line import command_line
+from clfluid.errors import ClfluidError, Interrupted, Terminated, UsageError, describe_os_error, exit_code_of
 from clfluid.io.formats import FORMAT_NAMES
+from clfluid.io.selection import FrameSelectionError, parse_frames
 
 EPILOG = f"""\
 device selection: --device PLATFORM:DEVICE (e.g. 0:0) or a name substring (e.g. pocl);
@@ -124,8 +130,6 @@ def _add_bench_parsers(sub):
 
 
 def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
         return version("clfluid")
     except PackageNotFoundError:   # run from a source tree without an install
@@ -211,8 +215,7 @@ def _parser():
 
     _add_bench_parsers(sub)
 
-    from clfluid.cli import experiment as _experiment
-    _experiment.add_parsers(sub, _add_device)
+    experiment.add_parsers(sub, _add_device)
 
     d = sub.add_parser("devices", help="list the OpenCL platforms and devices")
     del d
@@ -234,8 +237,6 @@ def main(argv=None) -> int:
         parser.print_help()
         return 2
 
-    from clfluid.errors import ClfluidError, Interrupted, Terminated, describe_os_error, exit_code_of
-
     def terminate(signum, frame):
         raise Terminated
 
@@ -254,7 +255,6 @@ def main(argv=None) -> int:
         print("clfluid: " + ("terminated (SIGTERM)" if isinstance(exc, Terminated) else "aborted"), file=sys.stderr)
         return exit_code_of(exc)
     except BrokenPipeError:          # stdout piped into e.g. `head`, which has exited
-        import os
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
     except OSError as exc:
@@ -271,7 +271,6 @@ def main(argv=None) -> int:
 
 def _dispatch(args) -> int:
     if args.command in ("simulate", "interpolate") and args.out is None and not args.print_config:
-        from clfluid.errors import UsageError
         raise UsageError(f"{args.command}: --out is required (the run folder to write), unless --print-config")
     if args.command == "simulate":
         return _simulate(args)
@@ -282,6 +281,10 @@ def _dispatch(args) -> int:
     if args.command == "export":
         return _export(args)
     if args.command == "bench":
+        # here, not at the top (and so in the commands below): what a command runs costs
+        # import time that `clfluid --help` and the other commands do not need: the
+        # benchmarks 0.7-0.9 s (pyopencl, the SciPy references; bench io 0.03 s), the
+        # runs 0.2-0.3 s (pyopencl), their configs 0.05-0.08 s (PyYAML)
         if args.what == "io":
             from clfluid.bench.io import main as bench_io
             return bench_io(args)
@@ -296,14 +299,13 @@ def _dispatch(args) -> int:
     if args.command == "devices":
         return _devices()
     if args.command in ("run", "figures", "report"):
-        from clfluid.cli import experiment
         return getattr(experiment, args.command)(args)
     return 2
     return 2
 
 
 def _simulate(args) -> int:
-    from clfluid.cl import get_runtime
+    # local: the config (PyYAML) and the run (see _dispatch)
     from clfluid.config.simulation import load_simulation_config
     from clfluid.sim.runner import NextCommands, run_simulation
 
@@ -330,7 +332,7 @@ def _simulate(args) -> int:
 
 
 def _interpolate(args) -> int:
-    from clfluid.cl import get_runtime
+    # local: the config (PyYAML) and the run (see _dispatch)
     from clfluid.config.interpolation import load_interpolation_config
     from clfluid.deform.runner import run_interpolation, warm_up_interpolation
     from clfluid.sim.runner import COMPILING
@@ -371,7 +373,7 @@ def _interpolate(args) -> int:
 
 
 def _print_config(cfg) -> int:
-    from clfluid.config.loader import config_yaml
+    from clfluid.config.loader import config_yaml   # local: PyYAML (see _dispatch)
 
     print(config_yaml(cfg), end="")
     return 0
@@ -379,15 +381,13 @@ def _print_config(cfg) -> int:
 
 def _family_members(args):
     """``--family OUT[:NAME] --at VALUE[,VALUE]``: the bracketing members and weights, or None."""
-    from clfluid.errors import UsageError
-
     if args.family is None:
         if args.at is not None:
             raise UsageError("--at: needs --family (the family of simulations to interpolate in)")
         return None
     if args.at is None:
         raise UsageError("--family: needs --at VALUE (1D) or --at VALUE,VALUE (2D), the point to interpolate at")
-    from clfluid.experiment.family import Family
+    from clfluid.experiment.family import Family   # local: PyYAML (see _dispatch)
 
     out, _, name = args.family.partition(":")
     try:
@@ -404,8 +404,7 @@ def _family_members(args):
 
 
 def _export(args) -> int:
-    from clfluid.io.export import ExportError, export_run
-    from clfluid.io.selection import FrameSelectionError, parse_frames
+    from clfluid.io.export import ExportError, export_run   # local: 0.03 s of import (see _dispatch)
 
     try:
         frames = parse_frames(args.frames) if args.frames is not None else None
@@ -420,9 +419,8 @@ def _export(args) -> int:
 
 
 def _render(args) -> int:
-    from clfluid.cl import get_runtime
+    # local: the config (PyYAML) and the run (see _dispatch)
     from clfluid.config.render import load_render_config
-    from clfluid.io.selection import parse_frames
     from clfluid.render.runner import render_run
 
     cfg = load_render_config(args.config, args.overrides)
@@ -440,7 +438,7 @@ def _render(args) -> int:
 
 
 def _devices() -> int:
-    import pyopencl as cl
+    import pyopencl as cl   # local: 0.05 s of import (see _dispatch)
 
     try:
         platforms = cl.get_platforms()
