@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import ClassVar, Optional
 
 from clfluid.config.loader import build_dataclass, load_config, option as _f, to_dict
-from clfluid.io.formats import FORMAT_NAMES  # the format registry's names
+from clfluid.io.formats import FORMAT_NAMES, FormatError, get_format  # the format registry and its names
 
 Vec3 = tuple[float, float, float]
 
@@ -147,8 +147,6 @@ class ProbeConfig:
 
 def check_frame_format(fmt, codec):
     """Refuse a codec the frame format does not take (``validate`` of the output sections)."""
-    from clfluid.io.formats import FormatError, get_format
-
     try:
         frame_format = get_format(fmt)
     except FormatError as exc:

@@ -15,11 +15,15 @@ from __future__ import annotations
 import time as _time
 from pathlib import Path
 
+from tqdm import tqdm
+
+import clfluid
 from clfluid.errors import ClfluidError
 from clfluid.io.formats import FrameError
 from clfluid.io.guard import check_not_being_written
 from clfluid.io.pipeline import FrameWriter
 from clfluid.io.run_folder import RunFolder, create_run_folder
+from clfluid.io.selection import FrameSelectionError, select_frames
 
 
 class ExportError(ClfluidError, ValueError):
@@ -42,10 +46,6 @@ def export_run(run_dir, out, *, format, codec=None, frames=None, overwrite=False
 
     Returns the record written to ``out/run.json``.
     """
-    from tqdm import tqdm
-
-    from clfluid.io.selection import FrameSelectionError, select_frames
-
     t0 = _time.perf_counter()
     run_dir = Path(run_dir)
     try:
@@ -81,8 +81,6 @@ def export_run(run_dir, out, *, format, codec=None, frames=None, overwrite=False
                "export": {"source": str(run_dir.resolve()), "source_format": src.format.name,
                           "frames": chosen, "seconds": _time.perf_counter() - t0}}
         if "provenance" not in rec:         # --overwrite recognises the folder by it
-            import clfluid
-
             rec["provenance"] = {"clfluid": clfluid.__version__}
         dst.write_record(rec)
     return rec

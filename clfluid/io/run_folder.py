@@ -10,17 +10,23 @@ a file; see docs/run-folders.md.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import platform
 import subprocess
 import sys
+import zipfile
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
+import clfluid
 from clfluid.errors import RecordError
-from clfluid.io.atomic import atomic_write_bytes
+from clfluid.io import formats
+from clfluid.io.atomic import atomic_write_bytes, staged_folder
+from clfluid.io.formats import FormatError, FrameError, detect_format, get_format
+from clfluid.io.guard import claim_output_folder, staged_disk_full
 
 RUN_JSON = "run.json"
 CHECKPOINT = "checkpoint.npz"
@@ -79,9 +85,9 @@ def git_revision() -> str | None:
 
 
 def provenance(rt) -> dict:
+    # here, not at the top: pyopencl costs 0.05 s of import, and the experiment layer
+    # (`clfluid run --list`) loads this module without running anything
     import pyopencl as cl
-
-    import clfluid
 
     return {
         "clfluid": clfluid.__version__,
@@ -96,8 +102,6 @@ def provenance(rt) -> dict:
 
 def save_checkpoint(path, state: dict, meta: dict):
     """Write ``state`` (name -> ndarray/scalar) and ``meta`` (JSON) atomically as .npz."""
-    import io
-
     buf = io.BytesIO()
     np.savez(buf, __meta__=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8), **state)
     return atomic_write_bytes(path, buf.getvalue())
@@ -106,8 +110,6 @@ def save_checkpoint(path, state: dict, meta: dict):
 def load_checkpoint(path):
     """``(state, meta)`` saved by :func:`save_checkpoint`; a damaged file raises
     :class:`~clfluid.errors.RecordError`."""
-    import zipfile
-
     try:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(bytes(z["__meta__"]).decode())
@@ -144,8 +146,6 @@ class RunFolder:
     """
 
     def __init__(self, path, *, format=None, codec=None):
-        from clfluid.io.formats import get_format
-
         self.path = Path(path)
         self._format = None if format is None else get_format(format)
         self.codec = None if self._format is None else self._format.codec(codec)
@@ -157,8 +157,6 @@ class RunFolder:
     def with_frames(cls, path):
         """The run folder ``path`` for reading; :class:`~clfluid.io.formats.FrameError`
         when it is missing or holds no frames in any format."""
-        from clfluid.io.formats import FrameError
-
         path = Path(path)
         if not path.is_dir():
             raise FrameError(f"{path}: run folder not found")
@@ -188,8 +186,6 @@ class RunFolder:
     def format(self):
         """The frame format (:class:`clfluid.io.formats.FrameFormat`)."""
         if self._format is None:
-            from clfluid.io.formats import detect_format
-
             self._format = detect_format(self.path, self.record if self.has_record() else None)
         return self._format
 
@@ -207,8 +203,6 @@ class RunFolder:
         idx = self.indices()
         if idx != list(range(len(idx))):
             missing = sorted(set(range(max(idx) + 1)) - set(idx))
-            from clfluid.io.formats import FrameError
-
             raise FrameError(f"{self.path}/{self.format.pattern.split('/')[0]}: frames are not numbered "
                              f"0..{len(idx) - 1} (missing {[self.format.location(self.path, i) for i in missing[:3]]})")
 
@@ -228,8 +222,6 @@ class RunFolder:
     def read(self, index, *, velocity=False, check=True):
         """Frame ``index`` (:class:`clfluid.io.formats.Frame`); with ``check`` its
         density must have the shape of the first frame read and be finite."""
-        from clfluid.io.formats import FrameError
-
         fr = self.format.read(self.path, int(index), velocity=velocity)
         if check:
             d = fr.density
@@ -256,8 +248,6 @@ class RunFolder:
         tolerance`` or at the last frame), as the interpolation reads its inputs."""
         idx = self.indices()
         if not idx:
-            from clfluid.io.formats import FrameError
-
             raise FrameError(f"{self.path}: no frames")
         i0, w = split_index(index, len(idx), tolerance)
         d = self.density(idx[i0])
@@ -277,9 +267,7 @@ class RunFolder:
 
     def remove_frames(self):
         """Remove the frames of every known format (``--overwrite`` of a run folder)."""
-        from clfluid.io.formats import FORMAT_NAMES, FormatError, get_format
-
-        for name in FORMAT_NAMES:
+        for name in formats.FORMAT_NAMES:     # as it is now: formats.register adds to it
             try:
                 get_format(name).remove_all(self.path)
             except FormatError:
@@ -319,9 +307,6 @@ def create_run_folder(out, *, format=None, codec=None, overwrite=False, inputs=(
     write into a staging folder beside it and commit it whole when the block succeeds
     (:func:`clfluid.io.atomic.staged_folder`); yields the staging :class:`RunFolder`.
     A failure, a full disk or an interrupt leaves ``out`` as it was."""
-    from clfluid.io.atomic import staged_folder
-    from clfluid.io.guard import claim_output_folder, staged_disk_full
-
     with staged_disk_full(out), \
             claim_output_folder(out, overwrite=overwrite, inputs=inputs, replaces_whole=True) as real, \
             staged_folder(real) as stage:
