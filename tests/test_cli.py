@@ -72,6 +72,19 @@ def test_version_and_each_benchmark_has_its_own_options():
     assert bad.returncode == 2 and "unrecognized arguments: --points" in bad.stderr
 
 
+@pytest.mark.parametrize("args", [("--help",), ("bench", "deform", "--help"), ("run", "--help"),
+                                  ("run", "experiments/wind_smoke.yaml", "--list")])
+def test_help_and_run_list_load_neither_pyopencl_nor_matplotlib_nor_scipy(args):
+    # what the CLI's modules import at their tops: these cost 0.05-1 s of import each
+    res = subprocess.run([sys.executable, "-X", "importtime", "-m", "clfluid", *args], cwd=REPO,
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    loaded = {line.rsplit("|", 1)[-1].strip() for line in res.stderr.splitlines() if line.startswith("import time:")}
+    assert "clfluid.cli.main" in loaded
+    heavy = sorted(m for m in loaded if m.split(".")[0] in ("pyopencl", "matplotlib", "scipy"))
+    assert not heavy, heavy
+
+
 def test_every_page_the_help_points_at_exists():
     import re
 

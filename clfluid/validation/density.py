@@ -17,8 +17,14 @@ import logging
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
+from clfluid.config.interpolation import config_with_members
+from clfluid.config.loader import read_yaml
 from clfluid.errors import ClfluidError
+from clfluid.io.atomic import atomic_write_bytes
+from clfluid.io.formats import FrameError
+from clfluid.io.run_folder import RunFolder, write_json
 from clfluid.validation import metrics as M
 
 logger = logging.getLogger(__name__)
@@ -53,9 +59,6 @@ def linear_weight(values, lo, i, hi) -> float:
 def _frames(folder):
     """The frames of a run folder in whichever format they are (EXR, Zarr, VDB), as a
     list of readers of their densities (float64), in frame order."""
-    from clfluid.io.formats import FrameError
-    from clfluid.io.run_folder import RunFolder
-
     try:
         run = RunFolder.with_frames(folder)
     except FrameError as exc:
@@ -85,11 +88,10 @@ def study(values, members, interpolation, out, rt, *, spacings=(1, 2, 4), window
     replaced; ``src`` names it in errors), then ``density.json`` and
     ``density.md``. ``windows``: name -> ``[first, last]`` frames (inclusive) to take
     medians over (default ``{"all": every frame}``). Returns the record."""
-    from clfluid.config.interpolation import config_with_members
-    from clfluid.config.loader import read_yaml
+    # here, not at the top: the interpolation costs 0.2 s of import (pyopencl and the
+    # deformation's modules), and `clfluid run --list` imports this module (the
+    # family_study stage kind) without running anything
     from clfluid.deform.runner import run_interpolation
-    from clfluid.io.atomic import atomic_write_bytes
-    from clfluid.io.run_folder import write_json
 
     values = np.asarray(values, np.float64)
     members = [Path(m) for m in members]
@@ -112,7 +114,6 @@ def study(values, members, interpolation, out, rt, *, spacings=(1, 2, 4), window
     rows = []
     bar = None
     if progress:
-        from tqdm import tqdm
         bar = tqdm(total=len(cases), desc=f"family study {out.name}", unit="member", dynamic_ncols=True)
     for s, i, lo, hi in cases:
         w = linear_weight(values, lo, i, hi)

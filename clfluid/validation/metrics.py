@@ -35,7 +35,6 @@ floor is positive, so scores are reported beside it.
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage
 
 # a pixel is smoke where the depth-integrated density exceeds this fraction of the
 # reference image's maximum (see iou)
@@ -153,6 +152,10 @@ def high_frequency(image, sigma=DETAIL_SIGMA) -> float:
     total = img.sum()
     if not total > 0:
         return float("nan")
+    # here, not at the top: SciPy costs 0.4 s of import, and `clfluid run --list` imports
+    # this module (the validate and family_study stage kinds) without scoring anything
+    from scipy import ndimage
+
     return float(np.abs(img - ndimage.gaussian_filter(img, sigma, mode="reflect")).sum() / total)
 
 

@@ -35,7 +35,11 @@ import logging
 import math
 from pathlib import Path
 
+from tqdm import tqdm
+
 from clfluid.errors import ExperimentError
+from clfluid.io.formats import FrameError
+from clfluid.io.run_folder import RUN_JSON, RunFolder, read_json, write_json
 from clfluid.validation import metrics as M
 
 logger = logging.getLogger(__name__)
@@ -99,9 +103,6 @@ class _Run:
     """The frames and record of one input run folder."""
 
     def __init__(self, role: str, folder: Path, kind: str):
-        from clfluid.io.formats import FrameError
-        from clfluid.io.run_folder import RUN_JSON, RunFolder
-
         self.role, self.folder = role, Path(folder)
         path = self.folder / RUN_JSON
         if not path.is_file():
@@ -166,8 +167,6 @@ def _nan_to_none(x):
 
 def validate(inputs: dict, options: dict, out, *, progress=False) -> dict:
     """Score every candidate against the reference; write ``out/validation.json``; return its record."""
-    from clfluid.io.run_folder import write_json
-
     opts = check_options(options)
     first = _Run("first", _one(inputs, "first"), "simulation")
     second = _Run("second", _one(inputs, "second"), "simulation")
@@ -189,7 +188,6 @@ def validate(inputs: dict, options: dict, out, *, progress=False) -> dict:
 
     bar = None
     if progress:
-        from tqdm import tqdm
         bar = tqdm(total=len(frames), desc="validate", unit="frame", leave=False)
     for k in frames:
         ref = reference.density(k)
@@ -264,8 +262,6 @@ def validate(inputs: dict, options: dict, out, *, progress=False) -> dict:
 
 def read_validation(folder) -> dict:
     """``validation.json`` of a validate stage's folder."""
-    from clfluid.io.run_folder import read_json
-
     path = Path(folder) / VALIDATION_JSON
     if not path.is_file():
         raise ValidationError(f"{folder}: no {VALIDATION_JSON}; run its validate stage first "
