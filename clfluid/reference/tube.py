@@ -42,6 +42,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from clfluid.reference.mls import mls
+from clfluid.reference.warp import warp
+
 
 def vertex_tangents(curve):
     """Unit tangents ``(m, D)`` at the stations of ``curve`` ``(m, D)``: central
@@ -220,9 +223,6 @@ def view_plane_frame(d1, d2, stations, handles, t, *, conserve_mass=True, unfold
     while a map of non-zero weight folds (at most ``unfold_max``), the |det J| weights
     and the blend of the two warped fields (nz, ny, nx). Returns ``(out, fold)``,
     ``fold`` (ny, nx) bool: the columns still folded."""
-    from clfluid.reference.mls import mls
-    from clfluid.reference.warp import warp
-
     nz, ny, nx = np.shape(d1)
     st = np.asarray(stations, np.float64)
     h = np.asarray(handles, np.float64)

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
+from clfluid.render.images import read_png
+
 
 def _image(img):
     if isinstance(img, (str, Path)):
-        from clfluid.render.images import read_png
-
         img = read_png(img)
     a = np.asarray(img)
     if a.ndim != 3 or a.shape[2] not in (3, 4):

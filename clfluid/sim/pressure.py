@@ -95,6 +95,7 @@ from clfluid.cl.launch import device_vector_width, work_group
 from clfluid.cl.profile import read_back
 from clfluid.cl.schedule import LaunchSchedule
 from clfluid.sim.grid import Boundaries, Grid, ndrange
+from clfluid.sim.reduce import Reducer
 from clfluid.cl.checks import check_field
 
 logger = logging.getLogger(__name__)
@@ -303,8 +304,6 @@ class PressureSolver:
                  smoother_weight: float = SMOOTHER_WEIGHT, warm_start: str = "previous",
                  reduction_layout: str | None = None):
         import pyopencl.array as cla
-
-        from clfluid.sim.reduce import Reducer
 
         if not isinstance(grid, Grid):
             raise TypeError(f"grid: expected a clfluid.sim.grid.Grid, got {type(grid).__name__}")

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pyopencl.array as cla
 
+from clfluid.cl.memory import MemoryEstimate
 from clfluid.config.simulation import SimulationConfig
 from clfluid.errors import ComputationError
 from clfluid.sim.advect import Advector
@@ -285,8 +286,6 @@ def memory_estimate(config: SimulationConfig):
     compressed into memory: ~24 floats per cell). ``tests/test_faults.py`` checks the
     device figure against what a simulation actually holds.
     """
-    from clfluid.cl.memory import MemoryEstimate
-
     nx, ny, nz = (int(n) for n in config.grid.resolution)
     cells = nx * ny * nz
     faces = (nx + 1) * ny * nz + nx * (ny + 1) * nz + nx * ny * (nz + 1)
