@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 import pyopencl.array as cla
 
-from clfluid.cl import load_kernels
+from clfluid.cl import get_runtime, load_kernels
 from clfluid.cl.launch import work_group
 from clfluid.cl.loader import FLUSH_DENORMALS
 from clfluid.deform.warp import SliceWarp
@@ -191,7 +191,6 @@ def frame_lerp(a, b, s, *, out=None, rt=None):
     ``b`` live on.
     """
     if rt is None:
-        from clfluid.cl import get_runtime
         rt = get_runtime()
     s = check_fraction("s", s)
     return SliceWarp(rt).blend(a, b, s, out=out)
@@ -200,6 +199,5 @@ def frame_lerp(a, b, s, *, out=None, rt=None):
 def row_centroids(field, *, axis="y", rt=None):
     """Host float64 ``(mass, centroid)`` profiles; see :meth:`FrameKernels.row_centroids`."""
     if rt is None:
-        from clfluid.cl import get_runtime
         rt = get_runtime()
     return FrameKernels(rt).row_centroids(field, axis)

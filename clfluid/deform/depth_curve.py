@@ -100,7 +100,7 @@ def lift_from_moments(mass, moment, curve, *, depth, radius=3.0, smooth=2.0,
         idx = np.arange(m)
         z = np.interp(idx, idx[ok], w1[ok] / w0[ok])
         if smooth > 0:
-            from scipy.ndimage import gaussian_filter1d
+            from scipy.ndimage import gaussian_filter1d  # local: SciPy costs ~0.4 s of import, for this smoothing only
 
             w = np.where(ok, w0, 0.0)
             num = gaussian_filter1d(w * z, smooth, mode="nearest")

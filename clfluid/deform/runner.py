@@ -39,18 +39,26 @@ from pathlib import Path
 import numpy as np
 import pyopencl as cl
 import pyopencl.array as cla
+from tqdm import tqdm
 
+from clfluid.cl.memory import MemoryEstimate, check_fits
 from clfluid.config.interpolation import InterpolationConfig
 from clfluid.config.loader import ConfigError, to_dict
+from clfluid.deform import curves
 from clfluid.deform import speed as speed_mod
 from clfluid.deform.centroids import FrameKernels
-from clfluid.deform.interpolate import Interpolator
+from clfluid.deform.depth_curve import DepthCurve
+from clfluid.deform.interpolate import Interpolator, frame_handles
 from clfluid.deform.line_sources import TrackPerFrame, curves_at, line_source
-from clfluid.deform.tube import MapWeights
+from clfluid.deform.members import member_geometry, pairs
+from clfluid.deform.track import device_tracker
+from clfluid.deform.tube import MapWeights, TubeDeform, blended_curve, fold_fraction, frame_geometry
+from clfluid.deform.tube_volume import VolumeTubeDeform
 from clfluid.deform.warp import row_order_min_cells
 from clfluid.io.atomic import staged_folder
 from clfluid.io.formats import FrameError
 from clfluid.io.guard import check_not_being_written, claim_output_folder, staged_disk_full
+from clfluid.io.pipeline import FrameReader, FrameWriter, SerialReader, SerialWriter
 from clfluid.io.run_folder import RUN_JSON, RunFolder, config_hash, provenance, split_index
 
 logger = logging.getLogger(__name__)
@@ -320,8 +328,6 @@ def warm_up_interpolation(cfg: InterpolationConfig, rt, src="<config>") -> float
 
 def _run_claimed(cfg, real, rt, *, src, progress, io_threads, t_start, label):
     """:func:`run_interpolation` once its output folder ``real`` is checked and locked."""
-    from clfluid.cl.memory import check_fits
-
     if cfg.inputs.members is not None:
         return _run_members(cfg, real, rt, src=src, progress=progress, io_threads=io_threads, t_start=t_start,
                             label=label)
@@ -359,8 +365,6 @@ def _run_claimed(cfg, real, rt, *, src, progress, io_threads, t_start, label):
 def _run_members(cfg, real, rt, *, src, progress, io_threads, t_start, label):
     """:func:`_run_claimed` for ``inputs.members``: two or more inputs with weights, frame
     k of each (:class:`MemberTubeFrames`)."""
-    from clfluid.cl.memory import check_fits
-
     members = cfg.inputs.members
     keys = [f"inputs.members[{i}].run" for i in range(len(members))]
     for key, m in zip(keys, members):
@@ -398,8 +402,6 @@ def interpolation_memory(shape, inputs=2):
     the device 5 input slots and a blended input each, the result and the MLS scratch
     (~16 floats per cell for two); on the host the reader's and writer's queues, the
     cached frames and the time-averaged centre-line sum (~20 floats per cell for two)."""
-    from clfluid.cl.memory import MemoryEstimate
-
     cells = int(np.prod([int(n) for n in shape]))
     extra = max(int(inputs) - 2, 0)
     return MemoryEstimate(device=(64 + 28 * extra) * cells + (2 << 20), largest_buffer=4 * cells,
@@ -511,8 +513,6 @@ class FrameLoop:
 
     def __init__(self, cfg, rt, fk, seqs, t_all, indices, sources, *, weights=None, io_threads=True,
                  lookahead=None):
-        from clfluid.io.pipeline import FrameReader, FrameWriter, SerialReader, SerialWriter
-
         self.cfg, self.rt, self.fk, self.q = cfg, rt, fk, rt.queue
         self.seqs, self.t_all, self.indices, self.sources = seqs, t_all, indices, sources
         # the simulated time of every output frame (s) and where it came from; ``weights``:
@@ -656,8 +656,6 @@ class FrameLoop:
 
     def run(self, out_dir, progress=True, label="interpolate"):
         """All output frames into ``out_dir``; returns the timings (see the module doc)."""
-        from tqdm import tqdm
-
         self.out = RunFolder(out_dir, format=self.cfg.output.format, codec=self.cfg.output.codec)
         self.out.format.prepare(out_dir, frames=self.n_out)
         t_loop = _time.perf_counter()
@@ -716,8 +714,6 @@ class FoldRecord:
         self._pending = (k, host, event)
 
     def resolve(self):
-        from clfluid.deform.tube import fold_fraction
-
         if self._pending is None:
             return
         k, host, event = self._pending
@@ -745,8 +741,6 @@ class MLSFrames:
     in one upload."""
 
     def __init__(self, loop):
-        from clfluid.deform.interpolate import frame_handles
-
         cfg = loop.cfg
         self.loop = loop
         self.n = cfg.centre_lines.control_points
@@ -799,8 +793,6 @@ def _track_on_device(loop):
     """Per-frame curve tracking on the device (kernels/track.cl) where it can."""
     per_frame = [src for src in loop.sources if isinstance(src, TrackPerFrame)]
     if per_frame:
-        from clfluid.deform.track import device_tracker
-
         tracker = device_tracker(loop.rt)
         for src in per_frame:
             src.tracking.on_device(tracker)
@@ -813,15 +805,10 @@ class TubeFrames:
     warp and blend; the fold fraction of every frame."""
 
     def __init__(self, loop):
-        from clfluid.deform.tube import TubeDeform
-
         self.loop = loop
         self.cfg = loop.cfg
         self.td = self.volume = None
         if self.cfg.deformation.space == "volume":
-            from clfluid.deform.depth_curve import DepthCurve
-            from clfluid.deform.tube_volume import VolumeTubeDeform
-
             self.volume = (VolumeTubeDeform(loop.rt, loop.shape), DepthCurve(loop.rt))
         else:
             self.td = TubeDeform(loop.rt, loop.shape)
@@ -833,9 +820,6 @@ class TubeFrames:
         self.depth_curves = []    # space volume, per output frame: the 3D curves (first, second, in-between)
 
     def deform(self, k, fields, occupied, data):
-        from clfluid.deform import curves
-        from clfluid.deform.tube import frame_geometry
-
         loop, cfg = self.loop, self.cfg
         t = float(loop.t_all[k])
         c1, c2 = curves_at(loop.sources, (loop.indices[0][k], loop.indices[1][k]), data)   # one launch
@@ -863,8 +847,6 @@ class TubeFrames:
         depth along them (:class:`~clfluid.deform.depth_curve.DepthCurve`), the volume
         tube map (:class:`~clfluid.deform.tube_volume.VolumeTubeDeform`) with the view
         plane's width scales and fall-off, the |det J| weighted trilinear blend."""
-        from clfluid.deform.tube import blended_curve
-
         vt, dc = self.volume
         p3 = dc.lift(fields[0], geo.p)
         q3 = dc.lift(fields[1], geo.q)
@@ -902,9 +884,6 @@ class MemberTubeFrames:
     their total weights; the fold fraction of every frame (any pair's folds)."""
 
     def __init__(self, loop):
-        from clfluid.deform.members import pairs
-        from clfluid.deform.tube import TubeDeform
-
         self.loop = loop
         self.cfg = loop.cfg
         self.weights = np.array([m.weight for m in self.cfg.inputs.members], np.float64)
@@ -918,9 +897,6 @@ class MemberTubeFrames:
         self.stretch = []
 
     def deform(self, k, fields, occupied, data):
-        from clfluid.deform import curves
-        from clfluid.deform.members import member_geometry
-
         loop, cfg = self.loop, self.cfg
         cs = curves_at(loop.sources, [loop.indices[j][k] for j in range(len(loop.seqs))], data)   # one launch
         stretch = 0.0
