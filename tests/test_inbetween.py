@@ -83,3 +83,5 @@ def test_bad_requests_are_named(rt, tmp_path, inputs):
                                                                  MemberConfig(str(inputs[1]), 0.5))))
     with pytest.raises(ConfigError, match="inputs.members"):
         Inbetween(fam, rt)
+    with pytest.raises(ConfigError, match="speed.mode.*interpolated"):
+        Inbetween(_config(tmp_path, *inputs, method="tube", speed="{mode: interpolated, v1: 2.0, v2: 1.0}"), rt)

@@ -10,7 +10,8 @@ the device, and every input frame's depth-integrated image and centre curve. Mov
 file and tracks no curve again; only the maps, the warp and the blend run.
 
 Two inputs (``inputs.first``, ``inputs.second``) for now; ``inputs.members`` (a family
-point) is refused with a message naming the key.
+point) and ``speed.mode: interpolated`` (whose playback schedule depends on ``t``) are
+refused with a message naming the key.
 """
 
 from __future__ import annotations
@@ -86,6 +87,9 @@ class Inbetween:
         if config.inputs.members is not None:
             raise ConfigError(src, "inputs.members", "an Inbetween takes two inputs (inputs.first, inputs.second); "
                                                      "a family point is interpolated by clfluid interpolate")
+        if config.speed.mode == "interpolated":
+            raise ConfigError(src, "speed.mode", "an Inbetween plays the inputs at a schedule that does not "
+                                                 "depend on t: speed.mode none or paper, got interpolated")
         self.cfg, self.rt, self.q = config, rt, rt.queue
         s1 = InputSequence(config.inputs.first, "first", src)
         s2 = InputSequence(config.inputs.second, "second", src)
