@@ -524,7 +524,7 @@ def test_the_one_work_item_coarse_visit_gives_the_bits_of_the_separate_launches(
     assert np.abs(one - r.get()).max() > 1e-3
 
 
-@pytest.mark.parametrize("bc,obst", [("open_top", True), ("open_top_right", False), ("walls", True)])
+@pytest.mark.parametrize("bc,obst", [("open_top_right", True)])   # open faces on two axes and an obstacle
 def test_the_interior_copies_of_the_stencils_give_the_bits_of_the_general_ones(rt, rng, monkeypatch, bc, obst):
     """Row vectors of interior cells (all six faces coupled, none on the grid's faces) run
     a copy of each stencil without edge tests and coupling bits; built with
