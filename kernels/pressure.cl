@@ -134,6 +134,16 @@ INLINE bool row_interior(__global const uchar* mask, const int nx, const int ny,
         else                                                                      \
             fn(__VA_ARGS__, gx_, gy_, gz_, true, false);                          \
     } while (0)
+/* the two copies without the interior one, for a row function whose reads do not
+ * depend on the coupling bits (divergence_row): a third copy would be the second */
+#define ROW_DISPATCH_EDGES(fn, ...)                                               \
+    do {                                                                          \
+        const int gx_ = get_global_id(0), gy_ = get_global_id(1), gz_ = get_global_id(2); \
+        if (row_vectors_fit(nx, ny, nz, gx_, gy_, gz_))                           \
+            fn(__VA_ARGS__, gx_, gy_, gz_, true, false);                          \
+        else                                                                      \
+            fn(__VA_ARGS__, gx_, gy_, gz_, false, false);                         \
+    } while (0)
 
 /* coupling bit b of the mask as 0 / 1 (1 in an interior row function: `inner`) */
 #define BITV(m, b) (inner ? (realv)1.0f : TO_REAL(((m) >> (b)) & 1))
@@ -240,7 +250,7 @@ __kernel void divergence(__global const float* u, __global const float* v,
                          __global const float* w, __global const uchar* mask,
                          __global float* div, int nx, int ny, int nz)
 {
-    ROW_DISPATCH(divergence_row, u, v, w, mask, div, nx, ny, nz);
+    ROW_DISPATCH_EDGES(divergence_row, u, v, w, mask, div, nx, ny, nz);
 }
 
 /* First CG pass, one read of the velocities: b = -div u on system cells (0 elsewhere)

@@ -27,7 +27,7 @@ from clfluid.config.interpolation import InterpolationConfig
 from clfluid.config.loader import ConfigError
 from clfluid.deform.centroids import FrameKernels
 from clfluid.deform.line_sources import LineSource, line_source
-from clfluid.deform.runner import FoldRecord, InputSequence, MLSFrames, TubeFrames, _schedule, blend_profiles
+from clfluid.deform.runner import FoldRecord, InputSequence, MLSFrames, TubeFrames, _schedule, blend_analyses
 
 #: input frames kept on the device per input (least recently used out): a scrub back and
 #: forth over a few frames reads nothing again; images and curves are kept for all
@@ -167,14 +167,7 @@ class Inbetween:
             else:
                 fields.append(self._field(j, i0))
             needs = self.sources[j].needs
-            if needs is None:
-                data.append(None)
-            elif needs == "profile":
-                lo, hi = parts[0], parts[-1]
-                data.append(blend_profiles(lo[0], lo[1], hi[0], hi[1], w))
-            else:
-                img = parts[0][0].astype(np.float64)
-                data.append(img if not w else (1.0 - w) * img + w * parts[1][0].astype(np.float64))
+            data.append(None if needs is None else blend_analyses(needs, parts, w))
         return fields, data
 
     def frame(self, k, t) -> InbetweenFrame:

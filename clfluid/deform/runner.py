@@ -479,6 +479,19 @@ def blend_profiles(mass_lo, centroid_lo, mass_hi, centroid_hi, w):
 LOOKAHEAD = 2
 
 
+def blend_analyses(needs, parts, w):
+    """The analysis of the fractional frame ``(1 - w) D[i] + w D[i + 1]`` from ``parts``,
+    the host analyses of ``D[i]`` (and of ``D[i + 1]`` where ``w``): ``(mass, centroid)``
+    float64 for ``needs == "profile"``, the depth-integrated image float64 for ``"image"``
+    (see :class:`FrameLoop`)."""
+    if needs == "profile":
+        lo = parts[0]
+        hi = parts[1] if w else parts[0]
+        return blend_profiles(lo[0], lo[1], hi[0], hi[1], w)
+    img = parts[0][0].astype(np.float64)
+    return img if not w else (1.0 - w) * img + w * parts[1][0].astype(np.float64)
+
+
 class FrameLoop:
     """The frame loop of one interpolation, its state in one object and each step a
     method: :meth:`issue` (read, upload and analyse the input frames an output frame
@@ -613,12 +626,7 @@ class FrameLoop:
             events, host = self.analyses[j][i]
             cl.wait_for_events(list(events))
             parts.append(host)
-        if needs == "profile":
-            lo = parts[0]
-            hi = parts[1] if w else parts[0]
-            return blend_profiles(lo[0], lo[1], hi[0], hi[1], w)
-        img = parts[0][0].astype(np.float64)
-        return img if not w else (1.0 - w) * img + w * parts[1][0].astype(np.float64)
+        return blend_analyses(needs, parts, w)
 
     def fields(self, k):
         """The inputs at output frame ``k`` on the device (fractional: blended), and

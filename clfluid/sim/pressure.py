@@ -670,13 +670,12 @@ class PressureSolver:
         args = (self._p.data, self._q.data, self._phi.data, self._r.data, alpha, self._upd_part.data, n)
         if self._reducer.layout == "chunk":
             self._ks.update_solution_chunk(q, (ngroups,), None, *args)
-            read_back(q, self._upd_host, self._upd_part.data)
-            return float(self._upd_host.sum(dtype=np.float64))
-        full = n // (UPD_WG * UPD_ITEMS)  # groups wholly inside the n cells, then the partial one
-        if full:
-            self._ks.update_solution_full(q, (full * UPD_WG,), (UPD_WG,), *args, 0)
-        if ngroups > full:
-            self._ks.update_solution(q, (UPD_WG,), (UPD_WG,), *args, full)
+        else:
+            full = n // (UPD_WG * UPD_ITEMS)  # groups wholly inside the n cells, then the partial one
+            if full:
+                self._ks.update_solution_full(q, (full * UPD_WG,), (UPD_WG,), *args, 0)
+            if ngroups > full:
+                self._ks.update_solution(q, (UPD_WG,), (UPD_WG,), *args, full)
         read_back(q, self._upd_host, self._upd_part.data)
         return float(self._upd_host.sum(dtype=np.float64))
 
