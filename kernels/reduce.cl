@@ -182,8 +182,8 @@ PARTIAL_COUNT_NONFINITE(partial_count_nonfinite_tail, IN_N)
  * pairwise; the last, partial chunk is added by its work-item element by element. One
  * kernel, one launch, no barrier and no local memory: on the 2-core CPU the group
  * kernels above spent most of their time in PoCL's barrier regions and the serial
- * group sum (a dot of 0.5 M elements: 0.35-0.46 ms in a step against 0.07 ms alone
- * for this one). Accuracy: a chain adds RED_CHUNK / 32 = 32 values, then 5 pairwise
+ * group sum (a dot of 0.5 M elements in a step: 66 us against 49 us for this one,
+ * 464 against 197 us in a loaded phase; docs/benchmarks.md). Accuracy: a chain adds RED_CHUNK / 32 = 32 values, then 5 pairwise
  * levels: ~37 float32 roundings relative to the chunk's sum of magnitudes, as the
  * group layout's ~27. The host adds the ceil(n / RED_CHUNK) partials in float64.
  * Elements are the float8 lanes; a chunk is 32 float8 per chain step, so RED_CHUNK

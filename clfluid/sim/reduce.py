@@ -5,8 +5,9 @@ elements to one float32 partial each; the host adds the ``ceil(n / 1024)`` parti
 float64. Two layouts of the first stage, chosen from the device:
 
 - ``"chunk"`` (CPU devices): one work-item reduces a block alone, in float8 vectors, in
-  one launch without barriers (on the 2-core CPU a dot of 0.5 M elements: 0.07 ms
-  against 0.35-0.46 ms in the group layout);
+  one launch without barriers (on the 2-core CPU a dot of 0.5 M elements in a step: 49
+  against 66 µs in the group layout, 197 against 464 µs in a loaded phase; see
+  docs/benchmarks.md);
 - ``"group"`` (other devices): a work-group of 128 work-items reduces a block, each
   adding 8 elements, then work-item 0 the 128 values in 8 interleaved chains (full
   groups and the last, partial one are two launches).
