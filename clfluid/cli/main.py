@@ -213,6 +213,32 @@ def _parser():
     e.add_argument("--overwrite", action="store_true", help="replace an existing output folder clfluid wrote")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    st = sub.add_parser("studio", help="look at in-betweens live in the browser: scrub, drag t, orbit, save as run",
+                        description="Start a local web server showing the in-between of two simulations beside "
+                                    "them, rendered by clfluid's renderer: a frame scrubber with play, the t slider, "
+                                    "the method (clfluid's tube, the paper's MLS, a cross-fade), the centre curves "
+                                    "over the images, the camera orbiting by drag; 'Save as run' writes the settings "
+                                    "as an interpolation config and runs clfluid interpolate on it into a new folder "
+                                    "under --out. Prints the URL to open, with a token (every request needs it); "
+                                    "Ctrl-C stops it. Needs the extra: pip install 'clfluid[studio]'. "
+                                    "docs/studio.md tells more.",
+                        epilog="examples: clfluid studio runs/calm runs/windy\n"
+                               "          clfluid studio experiments/interpolations/wind_quick.yaml --port 0",
+                        formatter_class=argparse.RawDescriptionHelpFormatter)
+    st.add_argument("source", nargs="+", metavar="SOURCE",
+                    help="two simulation run folders (RUN_A RUN_B: t = 0 and t = 1, clfluid's default "
+                         "interpolation) or an interpolation config (YAML) with inputs.first and inputs.second")
+    st.add_argument("--port", type=int, default=8642, help="TCP port (default 8642; 0: any free port)")
+    st.add_argument("--host", default="127.0.0.1",
+                    help="address to listen on (default 127.0.0.1, this machine only; another one prints a warning)")
+    st.add_argument("--out", default="runs/studio", metavar="ROOT",
+                    help="where 'Save as run' writes ROOT/NAME.yaml and the run folder ROOT/NAME "
+                         "(default runs/studio; new names only)")
+    st.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a value of the interpolation config (dotted key, YAML value; repeatable), "
+                         "e.g. speed.mode=paper")
+    _add_device(st)
+
     _add_bench_parsers(sub)
 
     experiment.add_parsers(sub, _add_device)
@@ -298,6 +324,8 @@ def _dispatch(args) -> int:
         return bench_sim(args)
     if args.command == "devices":
         return _devices()
+    if args.command == "studio":
+        return _studio(args)
     if args.command in ("run", "figures", "report"):
         return getattr(experiment, args.command)(args)
     return 2
@@ -416,6 +444,22 @@ def _export(args) -> int:
     print(f"exported {f['count']} frames of {args.run_dir} ({rec['export']['source_format']}) to {args.out}/"
           f"{f['pattern'].split('/')[0]} as {f['format']} ({f['codec']}) in {rec['export']['seconds']:.2f} s")
     return 0
+
+
+#: the optional extra clfluid studio needs (setup.cfg: extras_require studio)
+STUDIO_MODULES = ("starlette", "uvicorn")
+
+
+def _studio(args) -> int:
+    # local: the web server (Starlette, uvicorn; an optional extra) and the runs (see _dispatch)
+    try:
+        from clfluid.studio.server import main as studio_main
+    except ModuleNotFoundError as exc:
+        if exc.name not in STUDIO_MODULES:
+            raise
+        raise UsageError(f"studio: needs the optional extra 'studio' ({', '.join(STUDIO_MODULES)}; {exc.name} is "
+                         "missing): pip install 'clfluid[studio]'") from None
+    return studio_main(args)
 
 
 def _render(args) -> int:

@@ -155,26 +155,40 @@ class Inbetween:
                 self._data[key] = None
         return self._data[key]
 
+    def _check_k(self, k):
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < self.n_out:
+            raise ValueError(f"k: expected an output frame 0 .. {self.n_out - 1}, got {k!r}")
+        return int(k)
+
+    def _field_at(self, j, k):
+        """Input ``j`` at output frame ``k`` on the device (a fractional frame blended as
+        the frame loop blends it)."""
+        i0, w = self.seqs[j].split(self.indices[j][k])
+        if w:
+            return self.fk.frame_lerp(self._field(j, i0), self._field(j, i0 + 1), w)
+        return self._field(j, i0)
+
     def _inputs_at(self, k):
-        """The two inputs at output frame ``k`` on the device (fractional frames blended
-        as the frame loop blends them) and their analyses."""
+        """The two inputs at output frame ``k`` on the device and their analyses."""
         fields, data = [], []
         for j in range(2):
             i0, w = self.seqs[j].split(self.indices[j][k])
             parts = [self._analysis_of(j, i) for i in ([i0, i0 + 1] if w else [i0])]
-            if w:
-                fields.append(self.fk.frame_lerp(self._field(j, i0), self._field(j, i0 + 1), w))
-            else:
-                fields.append(self._field(j, i0))
+            fields.append(self._field_at(j, k))
             needs = self.sources[j].needs
             data.append(None if needs is None else blend_analyses(needs, parts, w))
         return fields, data
 
+    def inputs(self, k) -> tuple:
+        """The two inputs' densities that output frame ``k`` blends, (nz, ny, nx) float32
+        on the host (fractional frames blended): what a cross-fade mixes and what the
+        studio shows beside the in-between."""
+        k = self._check_k(k)
+        return tuple(self._field_at(j, k).get() for j in range(2))
+
     def frame(self, k, t) -> InbetweenFrame:
         """Output frame ``k`` (0 .. len - 1) at ratio ``t`` in [0, 1]."""
-        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < self.n_out:
-            raise ValueError(f"k: expected an output frame 0 .. {self.n_out - 1}, got {k!r}")
-        k = int(k)
+        k = self._check_k(k)
         self.t_all[k] = check_fraction("t", t)
         fields, data = self._inputs_at(k)
         d = self.deformer

@@ -1,0 +1,96 @@
+"""The studio's request parameters, checked at the boundary: every refusal names the
+parameter and says what was expected and what came (a 400 with that message)."""
+
+from __future__ import annotations
+
+import math
+import re
+
+from clfluid.io.formats import FORMAT_NAMES
+from clfluid.studio.session import METHODS, SIZE_MAX, SIZE_MIN, WHATS, View
+
+#: an export's run name: a folder name under ROOT, nothing that climbs out of it
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+
+
+class BadRequest(ValueError):
+    """A request parameter that cannot be served; ``str(err)`` names it."""
+
+    def __init__(self, parameter, expected, got=None, *, message=None):
+        self.parameter = parameter
+        super().__init__(f"{parameter}: " + (message or f"expected {expected}, got {got!r}"))
+
+
+def _number(name, raw, lo, hi, integer=False):
+    what = f"{'an integer' if integer else 'a number'} {lo} <= {name} <= {hi}"
+    if isinstance(raw, bool) or raw is None:
+        raise BadRequest(name, what, raw)
+    try:
+        x = (int(raw) if not isinstance(raw, float) or raw.is_integer() else None) if integer else float(raw)
+    except (TypeError, ValueError):
+        x = None
+    if x is None or (not integer and not math.isfinite(x)) or not lo <= x <= hi:
+        raise BadRequest(name, what, raw)
+    return x
+
+
+def _choice(name, raw, choices):
+    if raw not in choices:
+        raise BadRequest(name, f"one of {', '.join(choices)}", raw)
+    return raw
+
+
+def check_known(params, known):
+    """Refuse a parameter the endpoint does not read (no file names, no typos)."""
+    for key in params:
+        if key not in known and key != "token":
+            raise BadRequest(key, None, message=f"unknown parameter; expected only {', '.join(known)}")
+
+
+def view_of(params, n_frames) -> View:
+    """A :class:`~clfluid.studio.session.View` from query parameters ``k``, ``t``,
+    ``method``, ``yaw``, ``elevation``, ``size`` (``k`` and ``t`` required)."""
+    for name in ("k", "t"):
+        if name not in params:
+            raise BadRequest(name, None, message="missing (required)")
+    return View(k=_number("k", params["k"], 0, n_frames - 1, integer=True),
+                t=_number("t", params["t"], 0.0, 1.0),
+                method=_choice("method", params.get("method", "tube"), METHODS),
+                yaw=_number("yaw", params.get("yaw", 0.0), -360.0, 360.0),
+                elevation=_number("elevation", params.get("elevation", 0.0), -89.0, 89.0),
+                size=_number("size", params.get("size", 384), SIZE_MIN, SIZE_MAX, integer=True))
+
+
+VIEW_PARAMS = ("k", "t", "method", "yaw", "elevation", "size")
+
+
+def what_of(params) -> str:
+    return _choice("what", params.get("what", "between"), WHATS)
+
+
+def export_of(body, n_frames) -> dict:
+    """An export request (JSON object): ``t``, ``method`` (tube or mls), optional ``name``
+    and ``format``."""
+    if not isinstance(body, dict):
+        raise BadRequest("body", "a JSON object {t, method, name?, format?}", type(body).__name__)
+    check_known(body, ("t", "method", "name", "format", "k"))
+    if "t" not in body:
+        raise BadRequest("t", None, message="missing (required)")
+    out = {"t": _number("t", body["t"], 0.0, 1.0),
+           "method": _choice("method", body.get("method", "tube"), [m for m in METHODS if m != "crossfade"])
+           if body.get("method") != "crossfade" else None,
+           "format": _choice("format", body.get("format", "exr"), FORMAT_NAMES)}
+    if out["method"] is None:
+        raise BadRequest("method", "tube or mls (a cross-fade deforms nothing: clfluid interpolate has no such "
+                                   "method to save)", "crossfade")
+    name = body.get("name")
+    if name is not None and (not isinstance(name, str) or not NAME_PATTERN.fullmatch(name)):
+        raise BadRequest("name", "a folder name of letters, digits, '_', '.', '-' (up to 64, not starting "
+                                 "with '.' or '-')", name)
+    out["name"] = name
+    if "k" in body:
+        _number("k", body["k"], 0, n_frames - 1, integer=True)
+    return out
+
+
+__all__ = ["BadRequest", "NAME_PATTERN", "VIEW_PARAMS", "check_known", "export_of", "view_of", "what_of"]

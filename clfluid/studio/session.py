@@ -1,0 +1,305 @@
+"""What the studio shows, without the web server: one interpolation source, its
+in-between frames by method, rendered by clfluid's renderer and encoded as PNG.
+
+A :class:`Studio` holds one :class:`~clfluid.deform.inbetween.Inbetween` per deformation
+method (made on first use), the volume renderer, and caches of the in-between densities
+(per frame, t and method) and of the encoded images (per view: frame, t, method, camera,
+size), so that orbiting the camera deforms nothing again and a view seen before costs a
+dictionary look-up. Every OpenCL call goes through one lock: the web server calls a
+Studio from several threads (two tabs), and the kernels are shared objects of one
+context.
+
+The methods (:data:`METHODS`):
+
+* ``tube``: clfluid's default (tracked centre curves, the tube map);
+* ``mls``: the paper's setting (one point per height row, the rigid MLS map);
+* ``crossfade``: ``(1 - t) D1 + t D2`` of the same input frames, no deformation.
+
+``tube`` and ``mls`` are the source's interpolation config with the method's keys set
+(:data:`METHOD_SETTINGS`, those of the shipped configs); the source's own method keeps its
+config as given. Both keep the source's speed mode and frame count, so frame ``k`` blends
+the same input frames whatever the method.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import threading
+import time
+from collections import OrderedDict
+
+import numpy as np
+from PIL import Image
+
+from clfluid.config.interpolation import (AutoLineConfig, DeformationConfig, InterpolationConfig,
+                                         interpolation_config_from_dict)
+from clfluid.config.loader import read_dict
+from clfluid.config.render import RenderConfig
+from clfluid.deform.inbetween import Inbetween
+from clfluid.render.camera import Camera, make_camera
+from clfluid.render.images import to_display
+from clfluid.render.render import VolumeRenderer, render_frame
+from clfluid.validation.metrics import crossfade
+
+METHODS = ("tube", "mls", "crossfade")
+METHOD_LABELS = {"tube": "clfluid default (tube)", "mls": "paper (rows + rigid MLS)", "crossfade": "cross-fade"}
+
+#: the keys a method sets in the source's config: those of
+#: experiments/interpolations/wind_quick.yaml (tube) and wind_smoke_paper.yaml (mls)
+METHOD_SETTINGS = {
+    "tube": {"centre_lines": {"auto": {"method": "track", "threshold": 0.1, "smooth": 2.0}},
+             "deformation": {"method": "tube"}},
+    "mls": {"centre_lines": {"auto": {"method": "rows", "threshold": 0.02, "smooth": 2.0, "axis": "y"},
+                             "control_points": 32},
+            "deformation": {"method": "mls", "variant": "rigid", "alpha": 1.0}},
+}
+
+#: what an image can show
+WHATS = ("between", "first", "second")
+#: image edge in pixels: the smallest and the largest a request may ask for
+SIZE_MIN, SIZE_MAX = 16, 1024
+DEFAULT_SIZE = 384
+#: in-between densities kept (each a grid's worth of float32) and encoded images kept
+DENSITIES_KEPT, IMAGES_KEPT = 16, 512
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _merge(out.get(key) or {}, value) if isinstance(value, dict) else value
+    return out
+
+
+def _drop_unread(data: dict, section: tuple, reads: dict, chosen: str):
+    """Remove from ``data``'s ``section`` the keys that only the other choices of
+    ``reads`` (a schema's ``READS`` entry) read: the config would refuse them."""
+    where = data
+    for name in section:
+        where = where.get(name) or {}
+    keep = set(reads.get(chosen, ()))
+    for other, keys in reads.items():
+        for key in keys:
+            if other != chosen and key not in keep:
+                parent, _, leaf = key.rpartition(".")
+                d = where
+                for name in parent.split(".") if parent else ():
+                    d = d.get(name) or {}
+                d.pop(leaf, None)
+
+
+def method_config(config: InterpolationConfig, method: str, src="<config>") -> InterpolationConfig:
+    """``config`` with ``method``'s keys (:data:`METHOD_SETTINGS`) set, and the keys only
+    the other method reads dropped; ``config`` itself where it already uses that
+    deformation."""
+    if method not in METHOD_SETTINGS:
+        raise ValueError(f"method: expected one of {', '.join(METHOD_SETTINGS)}, got {method!r}")
+    if config.deformation.method == method:
+        return config
+    data = _merge(read_dict(config), METHOD_SETTINGS[method])
+    _drop_unread(data, ("centre_lines", "auto"), AutoLineConfig.READS["method"],
+                 METHOD_SETTINGS[method]["centre_lines"]["auto"]["method"])
+    _drop_unread(data, ("deformation",), DeformationConfig.READS["method"], method)
+    _drop_unread(data, (), InterpolationConfig.READS["deformation.method"], method)
+    return interpolation_config_from_dict(data, src=src)
+
+
+@dataclasses.dataclass(frozen=True)
+class View:
+    """One image request, checked (:mod:`clfluid.studio.params`): output frame ``k``,
+    ratio ``t``, ``method``, the camera's ``yaw`` and ``elevation`` (degrees, as the
+    render config's) and the image edge ``size`` in pixels."""
+
+    k: int
+    t: float
+    method: str = "tube"
+    yaw: float = 0.0
+    elevation: float = 0.0
+    size: int = DEFAULT_SIZE
+
+
+@dataclasses.dataclass(frozen=True)
+class RenderedImage:
+    """An encoded image and what making it cost, ms by step (0 where cached)."""
+
+    png: bytes
+    timings: dict
+
+
+class _Kept:
+    """The last ``n`` values by key (least recently used out), safe across threads."""
+
+    def __init__(self, n):
+        self.n, self._d, self._lock = n, OrderedDict(), threading.Lock()
+
+    def get(self, key):
+        with self._lock:
+            if key in self._d:
+                self._d.move_to_end(key)
+                return self._d[key]
+        return None
+
+    def put(self, key, value):
+        with self._lock:
+            self._d[key] = value
+            self._d.move_to_end(key)
+            while len(self._d) > self.n:
+                self._d.popitem(last=False)
+        return value
+
+
+def project(points, camera: Camera, depth: float) -> np.ndarray:
+    """View-plane points ``(x, y)`` in cells (n, 2), placed at depth ``z = depth``
+    voxels, as image coordinates ``(column, row)`` in pixels from the top-left corner
+    (pixel edges; a pixel's centre is at ``+ 0.5``) of ``camera``'s image."""
+    p = np.asarray(points, np.float64).reshape(-1, 2)
+    pos = np.column_stack([p, np.full(len(p), float(depth))]) - np.asarray(camera.origin)
+    right, up, fwd = (np.asarray(v) for v in (camera.right, camera.up, camera.forward))
+    scale = camera.pixel * (pos @ fwd if camera.projection == "perspective" else 1.0)
+    col = (pos @ right) / scale + camera.width / 2.0
+    row = camera.height / 2.0 - (pos @ up) / scale
+    return np.column_stack([col, row])
+
+
+def encode_png(pixels: np.ndarray) -> bytes:
+    """8-bit RGBA pixels (H, W, 4) as PNG bytes (fast zlib level: the page decodes them)."""
+    buf = io.BytesIO()
+    Image.fromarray(pixels, "RGBA").save(buf, format="PNG", compress_level=1)
+    return buf.getvalue()
+
+
+class Studio:
+    """The in-betweens of one source, rendered (see the module doc).
+
+    Parameters
+    ----------
+    config : InterpolationConfig
+        Two inputs (``inputs.first``, ``inputs.second``); its ``t`` is the page's.
+    rt : clfluid.cl.runtime.Runtime
+    render : RenderConfig, optional
+        How images look (default: the render defaults); image size and camera angles
+        come with each request.
+    src : str
+        What messages name as the config.
+    """
+
+    def __init__(self, config: InterpolationConfig, rt, *, render: RenderConfig | None = None, src="<config>"):
+        self.base, self.rt, self.src = config, rt, src
+        self.render_cfg = render if render is not None else RenderConfig()
+        self.default_method = config.deformation.method
+        self.lock = threading.RLock()
+        self._inbetweens: dict = {}
+        with self.lock:
+            inb = self.inbetween(self.default_method)      # the inputs checked now, not at a request
+            self.n_frames, self.shape = len(inb), inb.shape
+            voxel = inb.seqs[0].voxel_size
+            self.h = float(voxel[0])
+            self.renderer = VolumeRenderer(rt, self.shape, block=self.render_cfg.march.block)
+        self.input_dirs = tuple(str(s.dir) for s in inb.seqs)
+        self.input_lengths = tuple(len(s) for s in inb.seqs)
+        self._frames = _Kept(DENSITIES_KEPT)
+        self._inputs = _Kept(DENSITIES_KEPT)
+        self._images = _Kept(IMAGES_KEPT)
+
+    # ------------------------------------------------------------ densities
+    def inbetween(self, method: str) -> Inbetween:
+        """The :class:`Inbetween` of ``method`` (``tube`` or ``mls``), made on first use."""
+        with self.lock:
+            if method not in self._inbetweens:
+                self._inbetweens[method] = Inbetween(method_config(self.base, method, self.src), self.rt,
+                                                     src=self.src)
+            return self._inbetweens[method]
+
+    def config(self, method: str) -> InterpolationConfig:
+        """The interpolation config that ``method`` runs (``tube`` or ``mls``)."""
+        return self.inbetween(method).cfg
+
+    def inputs(self, k: int) -> tuple:
+        """The two inputs' densities at output frame ``k`` (host, float32)."""
+        got = self._inputs.get(k)
+        if got is None:
+            with self.lock:
+                got = self._inputs.put(k, self.inbetween(self.default_method).inputs(k))
+        return got
+
+    def frame(self, k: int, t: float, method: str):
+        """``(density, curves)`` of the in-between at frame ``k``, ratio ``t``: curves
+        are the first input's, the second's and the in-between's centre curve (view-plane
+        cells, (n, 2)); the cross-fade has no in-between curve (None) and shows the default
+        method's input curves."""
+        key = (k, t, method)
+        got = self._frames.get(key)
+        if got is None:
+            if method == "crossfade":
+                d1, d2 = self.inputs(k)
+                density = crossfade(d1, d2, t).astype(np.float32)
+                _, curves = self.frame(k, t, self.default_method)
+                got = (density, (curves[0], curves[1], None))
+            else:
+                with self.lock:
+                    f = self.inbetween(method).frame(k, t)
+                got = (f.density, f.curves)
+            self._frames.put(key, got)
+        return got
+
+    # ------------------------------------------------------------ images
+    def render_config(self, view: View) -> RenderConfig:
+        """The render config of ``view``: the studio's, with its image size and camera."""
+        c = self.render_cfg
+        return dataclasses.replace(c, image=dataclasses.replace(c.image, width=view.size, height=view.size),
+                                   camera=dataclasses.replace(c.camera, yaw=view.yaw, elevation=view.elevation))
+
+    def camera(self, view: View) -> Camera:
+        cfg = self.render_config(view)
+        return make_camera(cfg.camera, cfg.image, self.shape)
+
+    def image(self, view: View, what: str = "between") -> RenderedImage:
+        """``what`` (:data:`WHATS`) of ``view`` as PNG; the in-between's ``t`` and
+        ``method`` do not change an input's image."""
+        if what != "between":
+            view = dataclasses.replace(view, t=0.0, method="")
+        key = (view, what)
+        got = self._images.get(key)
+        if got is not None:
+            return RenderedImage(got.png, {"cache": 1.0})
+        t0 = time.perf_counter()
+        if what == "between":
+            density, _ = self.frame(view.k, view.t, view.method)
+        else:
+            density = self.inputs(view.k)[WHATS.index(what) - 1]
+        t1 = time.perf_counter()
+        cfg = self.render_config(view)
+        with self.lock:
+            rgba, _ = render_frame(self.renderer, density, self.h, cfg, make_camera(cfg.camera, cfg.image, self.shape))
+        t2 = time.perf_counter()
+        png = encode_png(to_display(rgba, cfg.output.exposure))
+        t3 = time.perf_counter()
+        timings = {"frame": 1e3 * (t1 - t0), "render": 1e3 * (t2 - t1), "encode": 1e3 * (t3 - t2)}
+        return self._images.put(key, RenderedImage(png, timings))
+
+    def curves(self, view: View) -> dict:
+        """The centre curves of ``view`` in its image's pixels (``(column, row)`` lists,
+        top-left origin) and in view-plane cells, placed at the volume's mid depth."""
+        _, curves = self.frame(view.k, view.t, view.method)
+        camera = self.camera(view)
+        depth = self.shape[0] / 2.0
+        out = {"width": view.size, "height": view.size}
+        for name, c in zip(WHATS[1:] + WHATS[:1], curves):
+            out[name] = None if c is None else {"pixels": project(c, camera, depth).round(3).tolist(),
+                                                "cells": np.asarray(c, np.float64).round(4).tolist()}
+        return out
+
+    def describe(self) -> dict:
+        """What the page needs to know of the source."""
+        c = self.base
+        return {"frames": self.n_frames, "grid_zyx": list(self.shape), "voxel_size_m": self.h,
+                "inputs": [{"name": d.rstrip("/").rsplit("/", 1)[-1], "frames": n}
+                           for d, n in zip(self.input_dirs, self.input_lengths)],
+                "name": c.name, "t": float(c.t.value) if c.t.kind == "constant" else 0.5,
+                "method": self.default_method, "methods": [{"id": m, "label": METHOD_LABELS[m]} for m in METHODS],
+                "speed_mode": c.speed.mode, "size": {"default": DEFAULT_SIZE, "min": SIZE_MIN, "max": SIZE_MAX},
+                "camera": {"yaw": self.render_cfg.camera.yaw, "elevation": self.render_cfg.camera.elevation}}
+
+
+__all__ = ["DEFAULT_SIZE", "METHODS", "METHOD_SETTINGS", "SIZE_MAX", "SIZE_MIN", "Studio", "View", "WHATS",
+           "encode_png", "method_config", "project"]

@@ -1,0 +1,233 @@
+// The studio page: the in-between beside its two inputs, the frame scrubber, t, the
+// method, overlays, the camera orbit, Save image and Save as run.
+import { getJSON, postJSON, query, ImageLoader } from "./api.js";
+import { drawCurves, clear } from "./overlay.js";
+
+const $ = (sel) => document.querySelector(sel);
+const PLAY_FPS = 12;
+const SIZES = [256, 384, 512, 768, 1024];
+
+const state = { k: 0, t: 0.5, method: "tube", yaw: 0, elevation: 0, size: 384, playing: false };
+let session = null;
+let curvesWanted = null;
+let curvesBusy = false;
+
+function showError(message) {
+  const box = $("#error");
+  box.textContent = message;
+  box.hidden = false;
+}
+
+function clearError() {
+  $("#error").hidden = true;
+  $("#error").textContent = "";
+}
+
+function view(extra = {}) {
+  const { k, t, method, yaw, elevation, size } = state;
+  return { k, t, method, yaw, elevation, size, ...extra };
+}
+
+const loaders = {};
+for (const what of ["first", "between", "second"]) {
+  loaders[what] = new ImageLoader($(`#${what} img`), {
+    onLoad: (meta, ms, timing) => {
+      if (what !== "between") return;
+      clearError();
+      $("#latency").textContent = `in-between on screen ${ms.toFixed(0)} ms after the request` +
+        (timing ? ` (server, ms: ${timing.replaceAll(";dur=", " ")})` : "");
+      if (state.playing) scheduleNextFrame(ms);
+    },
+    onError: (err) => {
+      showError(err.message);
+      if (state.playing) togglePlay();
+    },
+  });
+}
+
+function update() {
+  $("#frame-value").textContent = `${state.k} / ${session.frames - 1}`;
+  $("#t-value").textContent = state.t.toFixed(2);
+  $("#between .t").textContent = state.t.toFixed(2);
+  $("#between .method").textContent = session.methods.find((m) => m.id === state.method).label;
+  $("#yaw").textContent = state.yaw.toFixed(0);
+  $("#elevation").textContent = state.elevation.toFixed(0);
+  const v = view();
+  loaders.between.request(`/api/image?${query({ what: "between", ...v })}`, v);
+  for (const what of ["first", "second"]) {
+    const vi = view({ t: 0, method: "tube" });
+    loaders[what].request(`/api/image?${query({ what, ...vi })}`, { k: vi.k, yaw: vi.yaw, elevation: vi.elevation, size: vi.size });
+  }
+  requestCurves();
+}
+
+function overlaysOn() {
+  return { inputs: $("#overlay-inputs").checked, between: $("#overlay-between").checked };
+}
+
+function requestCurves() {
+  const on = overlaysOn();
+  if (!on.inputs && !on.between) {
+    for (const what of ["first", "between", "second"]) clear($(`#${what} canvas`));
+    return;
+  }
+  curvesWanted = view();
+  if (!curvesBusy) nextCurves();
+}
+
+async function nextCurves() {
+  const v = curvesWanted;
+  curvesWanted = null;
+  if (!v) return;
+  curvesBusy = true;
+  try {
+    const c = await getJSON(`/api/curves?${query(v)}`);
+    const on = overlaysOn();
+    const inputs = on.inputs ? ["first", "second"] : [];
+    drawCurves($("#between canvas"), c, [...inputs, ...(on.between ? ["between"] : [])]);
+    drawCurves($("#first canvas"), c, on.inputs ? ["first"] : []);
+    drawCurves($("#second canvas"), c, on.inputs ? ["second"] : []);
+    $("#between canvas").dataset.key = JSON.stringify(v);
+  } catch (err) {
+    showError(err.message);
+  } finally {
+    curvesBusy = false;
+    if (curvesWanted) nextCurves();
+  }
+}
+
+// ------------------------------------------------------------ playback
+let playTimer = null;
+
+function scheduleNextFrame(ms) {
+  clearTimeout(playTimer);
+  playTimer = setTimeout(() => {
+    if (!state.playing) return;
+    state.k = (state.k + 1) % session.frames;
+    $("#frame").value = String(state.k);
+    update();
+  }, Math.max(0, 1000 / PLAY_FPS - ms));
+}
+
+function togglePlay() {
+  state.playing = !state.playing;
+  $("#play").textContent = state.playing ? "Pause" : "Play";
+  if (state.playing) scheduleNextFrame(0);
+  else clearTimeout(playTimer);
+}
+
+// ------------------------------------------------------------ camera orbit
+function orbit(stage) {
+  let start = null;
+  stage.addEventListener("pointerdown", (e) => {
+    start = { x: e.clientX, y: e.clientY, yaw: state.yaw, elevation: state.elevation };
+    stage.setPointerCapture(e.pointerId);
+    stage.classList.add("dragging");
+  });
+  stage.addEventListener("pointermove", (e) => {
+    if (!start) return;
+    const scale = 180 / stage.clientWidth;          // a drag across the image turns half round
+    let yaw = start.yaw - (e.clientX - start.x) * scale;
+    yaw = ((yaw + 540) % 360) - 180;
+    const elevation = Math.max(-89, Math.min(89, start.elevation + (e.clientY - start.y) * scale));
+    if (Math.round(yaw) !== state.yaw || Math.round(elevation) !== state.elevation) {
+      state.yaw = Math.round(yaw);
+      state.elevation = Math.round(elevation);
+      update();
+    }
+  });
+  const end = () => { start = null; stage.classList.remove("dragging"); };
+  stage.addEventListener("pointerup", end);
+  stage.addEventListener("pointercancel", end);
+  stage.addEventListener("dblclick", resetCamera);
+}
+
+function resetCamera() {
+  state.yaw = session.camera.yaw;
+  state.elevation = session.camera.elevation;
+  update();
+}
+
+// ------------------------------------------------------------ saving
+function saveImage() {
+  const img = $("#between img");
+  const canvas = document.createElement("canvas");
+  canvas.width = img.naturalWidth;
+  canvas.height = img.naturalHeight;
+  const g = canvas.getContext("2d");
+  g.drawImage(img, 0, 0);
+  g.drawImage($("#between canvas"), 0, 0, canvas.width, canvas.height);
+  canvas.toBlob((blob) => {
+    const a = document.createElement("a");
+    a.href = URL.createObjectURL(blob);
+    a.download = `clfluid_studio_k${state.k}_t${state.t.toFixed(3)}_${state.method}.png`;
+    a.click();
+    setTimeout(() => URL.revokeObjectURL(a.href), 10000);
+  }, "image/png");
+}
+
+async function saveRun() {
+  const status = $("#export-status");
+  const bar = $("#export-progress");
+  const name = $("#export-name").value.trim();
+  try {
+    let job = await postJSON("/api/export", { t: state.t, method: state.method, format: $("#export-format").value, ...(name ? { name } : {}) });
+    bar.hidden = false;
+    bar.max = job.total;
+    status.dataset.state = job.state;
+    while (job.state === "running") {
+      bar.value = job.done;
+      status.textContent = `saving ${job.name}: ${job.done} / ${job.total} frames`;
+      await new Promise((r) => setTimeout(r, 300));
+      job = await getJSON(`/api/export/${job.id}`);
+    }
+    bar.value = job.done;
+    status.textContent = job.state === "complete" ? `saved ${job.folder} (config ${job.config})` : `export failed: ${job.message}`;
+    status.dataset.state = job.state;
+    status.dataset.folder = job.folder;
+    if (job.state !== "complete") showError(`export failed: ${job.message}`);
+  } catch (err) {
+    status.dataset.state = "refused";
+    showError(err.message);
+  }
+}
+
+// ------------------------------------------------------------ start
+async function start() {
+  try {
+    session = await getJSON("/api/session");
+  } catch (err) {
+    showError(err.message);
+    return;
+  }
+  Object.assign(state, { t: session.t, method: session.method, yaw: session.camera.yaw,
+                         elevation: session.camera.elevation, size: session.size.default });
+  $("#source").textContent = `${session.name}: ${session.frames} frames, grid (nz, ny, nx) = (${session.grid_zyx.join(", ")})`;
+  $("#first .name").textContent = session.inputs[0].name;
+  $("#second .name").textContent = session.inputs[1].name;
+  const frame = $("#frame");
+  frame.max = String(session.frames - 1);
+  const t = $("#t");
+  t.value = String(state.t);
+  const method = $("#method");
+  for (const m of session.methods) method.add(new Option(m.label, m.id, m.id === state.method, m.id === state.method));
+  const size = $("#size");
+  for (const s of SIZES.filter((s) => s >= session.size.min && s <= session.size.max)) {
+    size.add(new Option(`${s}²`, String(s), s === state.size, s === state.size));
+  }
+  frame.addEventListener("input", () => { state.k = Number(frame.value); update(); });
+  t.addEventListener("input", () => { state.t = Number(t.value); update(); });
+  method.addEventListener("change", () => { state.method = method.value; update(); });
+  size.addEventListener("change", () => { state.size = Number(size.value); update(); });
+  $("#overlay-inputs").addEventListener("change", requestCurves);
+  $("#overlay-between").addEventListener("change", requestCurves);
+  $("#play").addEventListener("click", togglePlay);
+  $("#camera-reset").addEventListener("click", resetCamera);
+  $("#save-image").addEventListener("click", saveImage);
+  $("#export").addEventListener("click", saveRun);
+  orbit($("#between .stage"));
+  document.body.dataset.ready = "true";
+  update();
+}
+
+start();

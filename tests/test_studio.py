@@ -1,0 +1,316 @@
+"""clfluid studio's server over plain HTTP (no browser: tests/test_studio_browser.py):
+the token, the images against Inbetween rendered by clfluid's renderer, the curves'
+projection, refusals (400) and failures (500) with the server still serving, two
+clients at once, "Save as run" against clfluid interpolate, and the command line."""
+
+import dataclasses
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.parse
+import urllib.request
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from clfluid.config.interpolation import interpolation_config_from_dict, load_interpolation_config
+from clfluid.config.render import RenderConfig
+from clfluid.deform.inbetween import Inbetween
+from clfluid.io.frames import frame_name, write_frame
+from clfluid.io.run_folder import RunFolder, write_json
+from clfluid.render.camera import make_camera
+from clfluid.render.images import to_display
+from clfluid.render.render import VolumeRenderer, render_frame
+from clfluid.studio.server import StudioServer
+from clfluid.studio.session import Studio, View
+
+REPO = Path(__file__).resolve().parents[1]
+#: the quick grid (nz, ny, nx) of experiments/simulations/wind_quick.yaml
+QUICK = (24, 48, 48)
+FRAMES = 12
+
+
+def plume_run(folder, slope, count=FRAMES, shape=QUICK, broken=()):
+    """A run folder of a column rising from a source at x = 14 cells that grows three
+    cells a frame, leaning to +x by ``slope`` cells per row (the wind), as a simulation's
+    record says (its source, time step); frames in ``broken`` are written as garbage (a
+    frame that cannot be read)."""
+    nz, ny, nx = shape
+    z, y, x = np.meshgrid(*(np.arange(n) + 0.5 for n in shape), indexing="ij")
+    for k in range(count):
+        cx = 14.0 + slope * y
+        d = np.exp(-0.5 * ((x - cx) / 3.0) ** 2 - 0.5 * ((z - nz / 2) / 4.0) ** 2) / (1 + np.exp((y - 12 - 3 * k) / 1.5))
+        path = folder / "frames" / frame_name(k)
+        write_frame(path, d.astype(np.float32), voxel_size=0.02, frame=k, time=0.04 * (k + 1))
+        if k in broken:
+            path.write_bytes(b"not an OpenEXR file")
+    config = {"grid": {"cell_size": 0.02}, "time": {"dt": 0.04, "save_every": 1},
+              "sources": [{"centre": [0.28, 0.02, 0.24]}]}
+    write_json(folder / "run.json", {"kind": "simulation", "config": config, "probe": {"mean_speed_m_s": 0.3}})
+    return folder
+
+
+def pair_config(a, b, **extra):
+    return interpolation_config_from_dict({"name": "studio_test", "inputs": {"first": str(a), "second": str(b)},
+                                           "t": {"kind": "constant", "value": 0.5}, "speed": {"mode": "none"},
+                                           **extra})
+
+
+@pytest.fixture(scope="module")
+def pair(tmp_path_factory):
+    root = tmp_path_factory.mktemp("studio_pair")
+    return plume_run(root / "calm", 0.0), plume_run(root / "windy", 0.4)
+
+
+@pytest.fixture(scope="module")
+def studio(rt, pair):
+    return Studio(pair_config(*pair), rt)
+
+
+@pytest.fixture(scope="module")
+def server(studio, tmp_path_factory):
+    s = StudioServer(studio, root=tmp_path_factory.mktemp("studio_exports")).start()
+    yield s
+    s.stop()
+
+
+def get(url, data=None):
+    """``(status, headers, body bytes)`` of a GET (or a POST of ``data``)."""
+    req = urllib.request.Request(url, data=data, headers={"Content-Type": "application/json"} if data else {})
+    try:
+        with urllib.request.urlopen(req, timeout=120) as r:
+            return r.status, r.headers, r.read()
+    except urllib.error.HTTPError as e:
+        return e.code, e.headers, e.read()
+
+
+def api(server, path, **params):
+    q = urllib.parse.urlencode({"token": server.token, **params})
+    return get(f"{server.base}{path}?{q}")
+
+
+def pixels(png: bytes) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGBA"))
+
+
+def rendered(density, shape, rt, *, yaw=0.0, elevation=0.0, size=384):
+    """``density`` rendered by clfluid's renderer with the render defaults at that camera,
+    as the 8-bit sRGB pixels its PNGs hold: what the studio must show."""
+    base = RenderConfig()
+    cfg = dataclasses.replace(base, image=dataclasses.replace(base.image, width=size, height=size),
+                              camera=dataclasses.replace(base.camera, yaw=yaw, elevation=elevation))
+    rgba, _ = render_frame(VolumeRenderer(rt, shape), density, 0.02, cfg, make_camera(cfg.camera, cfg.image, shape))
+    return to_display(rgba)
+
+
+def test_every_request_needs_the_token(server):
+    for path in ("/", "/api/session", "/api/image?k=0&t=0.5", "/static/studio.js"):
+        status, _, body = get(server.base + path)
+        assert status == 403 and b"token: missing" in body, (path, status, body)
+        sep = "&" if "?" in path else "?"
+        status, _, body = get(f"{server.base}{path}{sep}token=not-{server.token}")
+        assert status == 403 and b"token: wrong" in body, (path, status, body)
+    status, headers, body = get(server.url)
+    assert status == 200 and b"<title>clfluid studio</title>" in body
+    cookie = headers["set-cookie"].split(";")[0]
+    req = urllib.request.Request(f"{server.base}/static/studio.js", headers={"Cookie": cookie})
+    with urllib.request.urlopen(req, timeout=30) as r:     # the page's scripts come with the cookie
+        assert r.status == 200 and b"ImageLoader" in r.read()
+    status, _, body = api(server, "/api/session")
+    info = json.loads(body)
+    assert status == 200 and info["frames"] == FRAMES and info["grid_zyx"] == list(QUICK)
+    assert [m["id"] for m in info["methods"]] == ["tube", "mls", "crossfade"]
+
+
+@pytest.mark.parametrize("method", ["tube", "mls", "crossfade"])
+def test_the_image_is_the_inbetween_rendered_by_clfluid(rt, server, pair, method):
+    k, t, yaw, elevation, size = 7, 0.3, 25.0, 10.0, 160
+    status, headers, body = api(server, "/api/image", k=k, t=t, method=method, yaw=yaw, elevation=elevation,
+                                size=size)
+    assert status == 200 and headers["content-type"] == "image/png"
+    assert "render;dur=" in headers["server-timing"]
+    got = pixels(body)
+    if method == "crossfade":
+        d1, d2 = Inbetween(pair_config(*pair), rt).inputs(k)
+        density = ((1.0 - t) * d1.astype(np.float64) + t * d2).astype(np.float32)
+    else:
+        cfg = server.studio.config(method)
+        assert cfg.deformation.method == method
+        density = Inbetween(cfg, rt).frame(k, t).density
+    want = rendered(density, QUICK, rt, yaw=yaw, elevation=elevation, size=size)
+    assert got.shape == want.shape == (size, size, 4)
+    assert np.array_equal(got, want), f"{method}: {np.count_nonzero(got != want)} values differ"
+    # another t is another image; the inputs are the inputs' frames k
+    assert not np.array_equal(pixels(api(server, "/api/image", k=k, t=0.9, method=method, size=size)[2]), got)
+    first = pixels(api(server, "/api/image", what="first", k=k, t=t, size=size)[2])
+    assert np.array_equal(first, rendered(RunFolder(pair[0]).density(k), QUICK, rt, size=size))
+
+
+def test_the_paper_method_is_rows_and_rigid_mls(studio):
+    mls, tube = studio.config("mls"), studio.config("tube")
+    assert (mls.deformation.method, mls.deformation.variant, mls.centre_lines.auto.method) == ("mls", "rigid", "rows")
+    assert tube is studio.base and tube.centre_lines.auto.method == "track"
+    assert mls.inputs == tube.inputs and mls.speed == tube.speed
+
+
+def test_curves_come_in_cells_and_in_the_images_pixels(server, studio):
+    status, _, body = api(server, "/api/curves", k=6, t=0.5, size=384)
+    c = json.loads(body)
+    assert status == 200 and c["width"] == c["height"] == 384
+    # the default camera looks along +z at the whole 48 x 48 view plane: 8 pixels a cell, y up
+    for name in ("first", "second", "between"):
+        cells, px = np.asarray(c[name]["cells"]), np.asarray(c[name]["pixels"])
+        assert len(cells) >= 3 and cells.shape == px.shape
+        np.testing.assert_allclose(px, np.column_stack([8 * cells[:, 0], 8 * (48 - cells[:, 1])]), atol=2e-3)
+    _, curves = studio.frame(6, 0.5, "tube")
+    np.testing.assert_allclose(c["between"]["cells"], curves[2], atol=1e-4)
+    # the windy input's curve bends to +x, the calm one's stays near x = 14
+    first, second = np.asarray(c["first"]["cells"]), np.asarray(c["second"]["cells"])
+    assert abs(first[:, 0] - 14).max() < 1.5 and second[-1, 0] > first[-1, 0] + 5
+    assert json.loads(api(server, "/api/curves", k=6, t=0.5, method="crossfade")[2])["between"] is None
+
+
+BAD = [
+    ("/api/image", dict(k=3, t=1.5), "t: expected a number 0.0 <= t <= 1.0, got '1.5'"),
+    ("/api/image", dict(k=3, t="half"), "t: expected a number 0.0 <= t <= 1.0, got 'half'"),
+    ("/api/image", dict(k=FRAMES, t=0.5), f"k: expected an integer 0 <= k <= {FRAMES - 1}, got '{FRAMES}'"),
+    ("/api/image", dict(k=2.5, t=0.5), "k: expected an integer"),
+    ("/api/image", dict(t=0.5), "k: missing (required)"),
+    ("/api/image", dict(k=3, t=0.5, size=2048), "size: expected an integer 16 <= size <= 1024, got '2048'"),
+    ("/api/image", dict(k=3, t=0.5, elevation=90), "elevation: expected a number -89.0 <= elevation <= 89.0"),
+    ("/api/image", dict(k=3, t=0.5, method="optical-flow"), "method: expected one of tube, mls, crossfade"),
+    ("/api/image", dict(k=3, t=0.5, what="third"), "what: expected one of between, first, second"),
+    ("/api/image", dict(k=3, t=0.5, run="/etc"), "run: unknown parameter"),
+    ("/api/curves", dict(k=-1, t=0.5), "k: expected an integer 0 <= k <= 11, got '-1'"),
+]
+
+
+@pytest.mark.parametrize("path, params, message", BAD, ids=[m.split(":")[0] + str(i) for i, (_, _, m) in enumerate(BAD)])
+def test_bad_requests_are_400_naming_the_parameter_and_the_server_serves_on(server, path, params, message):
+    status, _, body = api(server, path, **params)
+    assert status == 400, (status, body)
+    assert message in json.loads(body)["error"]
+    assert api(server, "/api/image", k=3, t=0.5, size=64)[0] == 200
+
+
+@pytest.mark.parametrize("body, message", [
+    (b"{not json", "body: expected a JSON object"),
+    (b"[0.5]", "body: expected a JSON object"),
+    (b'{"t": 2}', "t: expected a number 0.0 <= t <= 1.0, got 2"),
+    (b'{"t": 0.5, "method": "crossfade"}', "method: expected tube or mls"),
+    (b'{"t": 0.5, "name": "../escape"}', "name: expected a folder name"),
+    (b'{"t": 0.5, "path": "/tmp/x"}', "path: unknown parameter"),
+])
+def test_bad_exports_are_400_and_write_nothing(server, body, message):
+    before = sorted(server.exports.root.iterdir()) if server.exports.root.exists() else []
+    status, _, got = get(f"{server.base}/api/export?token={server.token}", data=body)
+    assert status == 400 and message in json.loads(got)["error"], got
+    assert (sorted(server.exports.root.iterdir()) if server.exports.root.exists() else []) == before
+
+
+def test_two_clients_at_once_get_what_one_gets_alone(server):
+    views = [dict(k=k, t=t, size=96, yaw=y) for k in (1, 9) for t in (0.15, 0.85) for y in (0.0, -40.0)]
+    with ThreadPoolExecutor(4) as pool:
+        together = list(pool.map(lambda v: api(server, "/api/image", **v), views))
+    assert all(s == 200 for s, _, _ in together)
+    server.studio._images = type(server.studio._images)(16)      # forget them: computed again, one by one
+    for v, (_, _, body) in zip(views, together):
+        assert np.array_equal(pixels(body), pixels(api(server, "/api/image", **v)[2])), v
+
+
+@pytest.fixture(scope="module")
+def broken_server(rt, tmp_path_factory, pair):
+    root = tmp_path_factory.mktemp("studio_broken")
+    s = StudioServer(Studio(pair_config(pair[0], plume_run(root / "windy", 0.4, broken=(5,))), rt),
+                     root=root / "exports").start()
+    yield s
+    s.stop()
+
+
+def test_a_frame_that_fails_is_500_with_its_error_and_the_server_serves_on(broken_server):
+    status, _, body = api(broken_server, "/api/image", k=5, t=0.5, size=64)
+    error = json.loads(body)["error"]
+    assert status == 500 and "between image of frame 5 at t = 0.5 (tube) failed" in error
+    assert "density_0005" in error, error
+    assert api(broken_server, "/api/image", k=4, t=0.5, size=64)[0] == 200
+    assert api(broken_server, "/api/image", k=5, t=0.5, size=64)[0] == 500      # not cached as a success
+
+
+def wait_export(server, job, timeout=300):
+    deadline = time.monotonic() + timeout
+    while job["state"] == "running":
+        assert time.monotonic() < deadline, job
+        time.sleep(0.2)     # polling the job, as the page does
+        job = json.loads(api(server, f"/api/export/{job['id']}")[2])
+    return job
+
+
+def test_save_as_run_is_the_run_clfluid_interpolate_gives_byte_for_byte(rt, server, tmp_path):
+    t = 0.35
+    status, _, body = get(f"{server.base}/api/export?token={server.token}",
+                          data=json.dumps({"t": t, "method": "tube", "name": "saved"}).encode())
+    assert status == 202, body
+    job = wait_export(server, json.loads(body))
+    assert job["state"] == "complete" and job["done"] == job["total"] == FRAMES, job
+    saved = server.exports.root / "saved.yaml"
+    assert job["config"] == str(saved) and job["folder"] == str(server.exports.root / "saved")
+    cfg = load_interpolation_config(saved)
+    assert (cfg.t.kind, cfg.t.value, cfg.deformation.method) == ("constant", t, "tube")
+    res = subprocess.run([sys.executable, "-m", "clfluid", "interpolate", str(saved), "--out", str(tmp_path / "cli"),
+                          "--no-progress"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    ours, theirs = (sorted((d / "frames").iterdir()) for d in (server.exports.root / "saved", tmp_path / "cli"))
+    assert [p.name for p in ours] == [p.name for p in theirs] and len(ours) == FRAMES
+    for a, b in zip(ours, theirs):
+        assert a.read_bytes() == b.read_bytes(), a.name
+    # and it is what the page showed: frame k of the run is the studio's in-between at t
+    density, _ = server.studio.frame(8, t, "tube")
+    assert np.array_equal(RunFolder(server.exports.root / "saved").density(8), density)
+    # a name is taken once
+    status, _, body = get(f"{server.base}/api/export?token={server.token}",
+                          data=json.dumps({"t": t, "method": "tube", "name": "saved"}).encode())
+    assert status == 400 and "name: expected a name not yet taken" in json.loads(body)["error"]
+
+
+def test_the_command_prints_the_url_and_stops_on_ctrl_c(pair, tmp_path):
+    proc = subprocess.Popen([sys.executable, "-m", "clfluid", "studio", str(pair[0]), str(pair[1]), "--port", "0",
+                             "--out", str(tmp_path / "exports")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        url = None
+        for line in proc.stdout:                      # blocks until the server says where it is
+            if "?token=" in line:
+                url = line.split()[-1]
+                break
+        assert url and url.startswith("http://127.0.0.1:"), url
+        with urllib.request.urlopen(url.replace("/?", "/api/session?"), timeout=60) as r:
+            assert json.loads(r.read())["frames"] == FRAMES
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert "clfluid studio: stopped" in err and "Traceback" not in err, err
+
+
+def test_the_command_refuses_a_bad_source_and_names_the_missing_extra(tmp_path):
+    def studio(*args, pre=""):
+        code = f"import sys; {pre}from clfluid.cli.main import main; sys.exit(main({list(args)!r}))"
+        return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+
+    res = studio("studio", str(tmp_path))
+    assert res.returncode == 2 and "SOURCE: expected RUN_A RUN_B" in res.stderr and "one folder" in res.stderr
+    res = studio("studio", str(tmp_path), str(tmp_path / "absent"))
+    assert res.returncode == 2 and "is not a folder" in res.stderr
+    res = studio("studio", "a", "b", pre="sys.modules['uvicorn'] = None; ")
+    assert res.returncode == 2 and "pip install 'clfluid[studio]'" in res.stderr and "uvicorn" in res.stderr
+    assert "Traceback" not in res.stderr
