@@ -340,6 +340,103 @@ __kernel void apply_operator(__global const float* x, __global const uchar* mask
     ROW_DISPATCH(apply_operator_row, x, mask, y, nx, ny, nz);
 }
 
+/* --- CG's scalars on the device ------------------------------------------------
+ * So that the host can enqueue whole CG iterations without waiting for a dot product
+ * (a blocking read-back drains the queue, and PoCL's threads sleep and wake around
+ * it), the scalars of an iteration are computed by one-work-item kernels from the
+ * reductions' partials (kernels/reduce.cl, still on the device), and the update
+ * kernels read them from the float vector cg:
+ *     cg[CG_ALPHA], cg[CG_BETA], cg[CG_ZMEAN]: the iteration's alpha, beta and the mean of z;
+ *     cg[CG_SKIP] != 0: CG has stopped (converged or broken down): update_search and
+ *         update_solution do nothing, so iterations enqueued past the stop change
+ *         nothing (CG's own vectors keep the values of the stop).
+ * The state st (CG_REAL: double where the device has cl_khr_fp64, as the host's
+ * scalars were) holds r.z, r.r, the stopping target, the iterations done, the flags
+ * converged / broken down, and whether an update's r.r is still to be checked; the
+ * host reads it once a batch of iterations. Each sum of partials runs in CG_REAL, one
+ * after another; the formulas are those of the host loop they replace:
+ *     cg_check:  r.r after the update, one iteration more, stop (converged) where
+ *                sqrt(r.r) <= target (only once per update: CGS_PENDING);
+ *     cg_search: the check of the last update first, then rz' = r.z (or r.r without a
+ *                preconditioner), beta = rz' / rz (0 on the first iteration),
+ *                zmean = sum(z) / n_system (pure Neumann, else 0);
+ *     cg_alpha:  alpha = rz / p.q, or stop (broken down) unless p.q > 0 and rz > 0.
+ * An iteration is cg_search, update_search, cg_alpha, update_solution; a batch ends
+ * with cg_check. */
+#ifndef CG_FP64
+#define CG_FP64 0 /* the host passes 1 where the device has cl_khr_fp64 */
+#endif
+#if CG_FP64
+#pragma OPENCL EXTENSION cl_khr_fp64 : enable
+typedef double CG_REAL;
+#else
+typedef float CG_REAL;
+#endif
+#if !defined(CG_ALPHA) || !defined(CG_BETA) || !defined(CG_ZMEAN) || !defined(CG_SKIP) || !defined(CGS_RZ) || \
+    !defined(CGS_RR) || !defined(CGS_TARGET) || !defined(CGS_ITERATIONS) || !defined(CGS_CONVERGED) || \
+    !defined(CGS_BREAKDOWN) || !defined(CGS_PENDING)
+#error "CG_ALPHA .. CG_SKIP and CGS_BREAKDOWN .. CGS_TARGET (CG's scalar slots) are defined once in Python (clfluid/cl/constants.py) and passed as -D by clfluid.cl.load_kernels"
+#endif
+
+INLINE CG_REAL cg_sum(__global const float* part, const int n)
+{
+    CG_REAL s = (CG_REAL)0;
+    for (int i = 0; i < n; ++i)
+        s += (CG_REAL)part[i];
+    return s;
+}
+
+INLINE void cg_check_update(__global const float* rr_part, const int n, __global CG_REAL* st,
+                            __global float* cg)
+{
+    if (st[CGS_PENDING] == (CG_REAL)0)
+        return;
+    st[CGS_PENDING] = (CG_REAL)0;
+    const CG_REAL rr = cg_sum(rr_part, n);
+    st[CGS_RR] = rr;
+    st[CGS_ITERATIONS] += (CG_REAL)1;
+    if (sqrt(rr) <= st[CGS_TARGET]) {
+        st[CGS_CONVERGED] = (CG_REAL)1;
+        cg[CG_SKIP] = 1.0f;
+    }
+}
+
+/* NDRange (1). rr_part: the n_rr partials of r.r from update_solution. */
+__kernel void cg_check(__global const float* rr_part, int n_rr, __global CG_REAL* st, __global float* cg)
+{
+    cg_check_update(rr_part, n_rr, st, cg);
+}
+
+/* NDRange (1). rz_part: the n_rz partials of r.z (n_rz 0: r.z is st's r.r, no
+ * preconditioner); z_part: the n_z partials of sum(z) (n_z 0: not pure Neumann). */
+__kernel void cg_search(__global const float* rr_part, int n_rr,
+                        __global const float* rz_part, int n_rz, __global const float* z_part, int n_z,
+                        int n_system, int first, __global CG_REAL* st, __global float* cg)
+{
+    cg_check_update(rr_part, n_rr, st, cg);
+    if (cg[CG_SKIP] != 0.0f)
+        return;
+    const CG_REAL rz = n_rz > 0 ? cg_sum(rz_part, n_rz) : st[CGS_RR];
+    cg[CG_BETA] = first ? 0.0f : (float)(rz / st[CGS_RZ]);
+    cg[CG_ZMEAN] = n_z > 0 ? (float)(cg_sum(z_part, n_z) / (CG_REAL)n_system) : 0.0f;
+    st[CGS_RZ] = rz;
+}
+
+/* NDRange (1). pq_part: the n partials of p.q (q = L p). */
+__kernel void cg_alpha(__global const float* pq_part, int n, __global CG_REAL* st, __global float* cg)
+{
+    if (cg[CG_SKIP] != 0.0f)
+        return;
+    const CG_REAL pq = cg_sum(pq_part, n), rz = st[CGS_RZ];
+    if (!(pq > (CG_REAL)0 && rz > (CG_REAL)0)) { /* breakdown: rounding level reached */
+        st[CGS_BREAKDOWN] = (CG_REAL)1;
+        cg[CG_SKIP] = 1.0f;
+        return;
+    }
+    cg[CG_ALPHA] = (float)(rz / pq);
+    st[CGS_PENDING] = (CG_REAL)1;
+}
+
 /* New search direction and its image, fused (one stencil pass instead of an update
  * of p followed by L p):
  *     p <- (z - zmean) + beta p,   q <- L z + beta q   (= L p: L 1 = 0 in the
@@ -361,10 +458,15 @@ INLINE void update_search_row(__global const float* z, __global const uchar* mas
     STORE(p, c, in_system * ((RL(z, c) - zmean) + beta * pold));
     STORE(q, c, lz + beta * qold);
 }
+/* beta and zmean from CG's scalars (cg_search below), as the whole iteration is: the
+ * host enqueues iterations without waiting for their scalars */
 __kernel void update_search(__global const float* z, __global const uchar* mask,
                             __global float* p, __global float* q,
-                            float beta, float zmean, int first, int nx, int ny, int nz)
+                            __global const float* cg, int first, int nx, int ny, int nz)
 {
+    if (cg[CG_SKIP] != 0.0f)
+        return;
+    const float beta = cg[CG_BETA], zmean = cg[CG_ZMEAN];
     ROW_DISPATCH(update_search_row, z, mask, p, q, beta, zmean, first, nx, ny, nz);
 }
 
@@ -392,9 +494,12 @@ __kernel void update_search(__global const float* z, __global const uchar* mask,
  * partial group, launched as group g0 = the number of full groups. */
 #define UPDATE_SOLUTION(NAME, IN_RANGE)                                             \
 __kernel void NAME(__global const float* p, __global const float* q,                \
-                   __global float* x, __global float* r, float alpha,               \
+                   __global float* x, __global float* r, __global const float* cg,  \
                    __global float* part, int n, int g0)                             \
 {                                                                                   \
+    if (cg[CG_SKIP] != 0.0f) /* the same for every work-item: before the barrier */  \
+        return;                                                                     \
+    const float alpha = cg[CG_ALPHA];                                               \
     __local float sh[UPD_WG];                                                       \
     const int l = get_local_id(0);                                                  \
     const int g = get_group_id(0) + g0;                                             \
@@ -446,9 +551,12 @@ UPDATE_SOLUTION(update_solution_full, ALWAYS)
         (acc) += rn_ * rn_;                                                         \
     } while (0)
 __kernel void update_solution_chunk(__global const float* p, __global const float* q,
-                                    __global float* x, __global float* r, float alpha,
+                                    __global float* x, __global float* r, __global const float* cg,
                                     __global float* part, int n)
 {
+    if (cg[CG_SKIP] != 0.0f)
+        return;
+    const float alpha = cg[CG_ALPHA];
     const int g = get_global_id(0), e0 = g * RED_CHUNK;
     p += e0;
     q += e0;

@@ -21,6 +21,8 @@ from clfluid.sim.pressure import (
     SolveStats,
     level_resolutions,
 )
+from clfluid.cl.constants import (CG_ALPHA, CG_BETA, CG_SKIP, CG_SLOTS, CG_ZMEAN, CGS_BREAKDOWN, CGS_CONVERGED,
+                                  CGS_ITERATIONS, CGS_PENDING, CGS_RR, CGS_RZ, CGS_SLOTS, CGS_TARGET)
 from clfluid.cl.launch import work_group
 from clfluid.testing import assert_close, random_field
 from tests.conftest import AWKWARD
@@ -75,6 +77,20 @@ def launch(s, name, nd, *args):
 
 def dev(rt, a):
     return cla.to_device(rt.queue, np.ascontiguousarray(a, dtype=np.float32))
+
+
+def set_scalars(s, alpha=0.0, beta=0.0, zmean=0.0, skip=0.0):
+    """CG's float scalars, as the update kernels read them (kernels/pressure.cl)."""
+    vec = np.zeros(CG_SLOTS, np.float32)
+    vec[CG_ALPHA], vec[CG_BETA], vec[CG_ZMEAN], vec[CG_SKIP] = alpha, beta, zmean, skip
+    s._cg.set(vec)
+
+
+def update_solution(s, alpha) -> float:
+    """phi += alpha p, r -= alpha q by the solver's kernels; r.r from their partials."""
+    set_scalars(s, alpha=alpha)
+    s._enqueue_update_solution()
+    return float(s._upd_part.get().astype(np.float64).sum())
 
 
 # --- setup kernels ---------------------------------------------------------------
@@ -164,21 +180,28 @@ def test_operator_and_cg_updates_match_the_reference(rt, rng, res, bc, obst):
     # update_search: p = (z - zmean) + beta p on the system, q = L z + beta q
     z, p, qv = (on_system(rng, g.shape, system) for _ in range(3))
     dz, dp, dq = dev(rt, z), dev(rt, p), dev(rt, qv)
-    launch(s, "update_search", s._nd, dz.data, mask, dp.data, dq.data, 0.7, 0.25, 0, *s._res)
+    set_scalars(s, beta=0.7, zmean=0.25)
+    launch(s, "update_search", s._rnd, dz.data, mask, dp.data, dq.data, s._cg.data, 0, *s._res)
     assert_close(dp.get(), ((z - 0.25) + 0.7 * p) * system, atol=1e-6, name="p")
     assert_close(dq.get(), ref.apply_operator(z, fluid, b) + 0.7 * qv, atol=1e-5, name="q")
     dp.fill(np.float32(np.nan))  # first iteration: old p and q are never read
     dq.fill(np.float32(np.nan))
-    launch(s, "update_search", s._nd, dz.data, mask, dp.data, dq.data, 0.7, 0.0, 1, *s._res)
+    set_scalars(s, beta=0.7)
+    launch(s, "update_search", s._rnd, dz.data, mask, dp.data, dq.data, s._cg.data, 1, *s._res)
     assert_close(dp.get(), z, atol=0, name="p (first)")
     assert_close(dq.get(), ref.apply_operator(z, fluid, b), atol=1e-5, name="q (first)")
+    # once CG has stopped (cg's skip flag) the update leaves p and q alone
+    before = dp.get(), dq.get()
+    set_scalars(s, beta=0.7, skip=1.0)
+    launch(s, "update_search", s._rnd, dz.data, mask, dp.data, dq.data, s._cg.data, 0, *s._res)
+    assert np.array_equal(dp.get(), before[0]) and np.array_equal(dq.get(), before[1])
     # update_solution: phi += alpha p, r -= alpha q, returns r.r
     phi, r = (on_system(rng, g.shape, system) for _ in range(2))
     s.phi.set(phi)
     s._r.set(r)
     s._p.set(p)
     s._q.set(qv)
-    rr = s._update_solution(0.3)
+    rr = update_solution(s, 0.3)
     assert_close(s.phi.get(), phi + 0.3 * p, atol=1e-6, name="phi")
     assert_close(s._r.get(), r - 0.3 * qv, atol=1e-6, name="r")
     r_new = (r - 0.3 * qv).astype(np.float64)
@@ -202,11 +225,116 @@ def test_the_solution_update_matches_the_reference_in_both_reduction_layouts(rt,
     phi, r, p, qv = (on_system(rng, s.grid.shape, system) for _ in range(4))
     for dst, a in zip((s.phi, s._r, s._p, s._q), (phi, r, p, qv)):
         dst.set(a)
-    rr = s._update_solution(-0.45)
+    rr = update_solution(s, -0.45)
     assert_close(s.phi.get(), phi - 0.45 * p, atol=1e-6, name="phi")
     assert_close(s._r.get(), r + 0.45 * qv, atol=1e-6, name="r")
     r_new = (r + 0.45 * qv).astype(np.float64)
     assert rr == pytest.approx(np.sum(r_new * r_new), rel=1e-5)
+
+
+def test_the_solution_update_does_nothing_once_cg_has_stopped(rt, rng):
+    s = solver_for(rt, AWKWARD[1], "open_top", False)
+    for dst in (s.phi, s._r, s._p, s._q):
+        dst.set(random_field(rng, s.grid.shape))
+    before = s.phi.get(), s._r.get()
+    set_scalars(s, alpha=0.5, skip=1.0)
+    s._enqueue_update_solution()
+    assert np.array_equal(s.phi.get(), before[0]) and np.array_equal(s._r.get(), before[1])
+
+
+def _scalar_kernels(s, fp64):
+    """The solver's program (fp64 True) or the same built with float32 CG scalars."""
+    from clfluid.cl import load_kernels
+
+    if fp64:
+        return s._ks, np.float64
+    return load_kernels(s.rt.context, "pressure", dict(s.defines, CG_FP64=0)), np.float32
+
+
+@pytest.mark.parametrize("fp64", [True, False], ids=["float64", "float32"])
+def test_cg_scalar_kernels_follow_the_cg_formulas(rt, rng, fp64):
+    """cg_search, cg_alpha and cg_check against the formulas in NumPy float64: beta, the
+    mean of z, alpha, r.r, the iteration count and the stop flags (converged, broken
+    down), each update checked once, nothing done once stopped."""
+    if fp64 and "cl_khr_fp64" not in rt.device.extensions:
+        pytest.skip("the device has no cl_khr_fp64: the solver builds its scalars in float32")
+    s = solver_for(rt, AWKWARD[0], "open_top", False)
+    ks, real = _scalar_kernels(s, fp64)
+    rel = 1e-12 if fp64 else 1e-5
+    q = rt.queue
+    parts = {name: (rng.random(n).astype(np.float32) + 0.5) for name, n in (("rr", 37), ("rz", 53), ("z", 11), ("pq", 29))}
+    dparts = {name: dev(rt, a) for name, a in parts.items()}
+    total = {name: float(a.astype(np.float64).sum()) for name, a in parts.items()}
+    st = cla.to_device(q, np.zeros(CGS_SLOTS, real))
+    cg = cla.zeros(q, (CG_SLOTS,), np.float32)
+
+    def state(**values):
+        a = np.zeros(CGS_SLOTS, real)
+        for key, v in values.items():
+            a[globals()[f"CGS_{key.upper()}"]] = v
+        st.set(a)
+
+    def run(name, *args):
+        getattr(ks, name)(q, (1,), None, *args, st.data, cg.data)
+        return st.get().astype(np.float64), cg.get()
+
+    def search(first, n_rz=53, n_z=11):
+        return run("cg_search", dparts["rr"].data, 37, dparts["rz"].data, n_rz, dparts["z"].data, n_z, 1000, first)
+
+    # first iteration: beta 0, the mean of z, r.z kept; no update to check yet
+    state(rr=9.0, target=1.0)
+    got, vec = search(1)
+    assert got[CGS_RZ] == pytest.approx(total["rz"], rel=rel) and got[CGS_ITERATIONS] == 0
+    assert vec[CG_BETA] == 0.0 and vec[CG_ZMEAN] == pytest.approx(total["z"] / 1000, rel=1e-6)
+    # alpha = rz / p.q, and its update is pending a check
+    got, vec = run("cg_alpha", dparts["pq"].data, 29)
+    assert vec[CG_ALPHA] == pytest.approx(total["rz"] / total["pq"], rel=1e-6) and got[CGS_PENDING] == 1
+    # the next search checks that update first: r.r, one iteration, not converged (target 1)
+    got, vec = search(0)
+    assert got[CGS_RR] == pytest.approx(total["rr"], rel=rel) and got[CGS_ITERATIONS] == 1
+    assert got[CGS_PENDING] == 0 and got[CGS_CONVERGED] == 0 and vec[CG_SKIP] == 0
+    assert vec[CG_BETA] == pytest.approx(1.0, rel=1e-6)  # the same r.z again: beta = rz' / rz = 1
+    # a check with nothing pending does nothing; after an update, sqrt(r.r) <= target stops CG
+    run("cg_check", dparts["rr"].data, 37)
+    assert st.get()[CGS_ITERATIONS] == 1
+    state(rz=2.0, target=math.sqrt(total["rr"]) * 1.001, pending=1)
+    got, vec = run("cg_check", dparts["rr"].data, 37)
+    assert got[CGS_CONVERGED] == 1 and got[CGS_ITERATIONS] == 1 and vec[CG_SKIP] == 1
+    # stopped: nothing changes any more
+    cg.set(np.array([0.25, 0.5, 0.0, 1.0], np.float32))
+    before = st.get()
+    got, vec = search(0)
+    got2, vec2 = run("cg_alpha", dparts["pq"].data, 29)
+    assert np.array_equal(st.get(), before) and list(vec2) == [0.25, 0.5, 0.0, 1.0]
+    # without a preconditioner r.z is r.r; a non-positive p.q is a breakdown
+    cg.fill(np.float32(0))
+    state(rr=4.0, rz=8.0, target=1.0)
+    got, vec = search(0, n_rz=0, n_z=0)
+    assert got[CGS_RZ] == 4.0 and vec[CG_BETA] == 0.5 and vec[CG_ZMEAN] == 0.0
+    dparts["pq"].set(-parts["pq"])
+    got, vec = run("cg_alpha", dparts["pq"].data, 29)
+    assert got[CGS_BREAKDOWN] == 1 and vec[CG_SKIP] == 1 and got[CGS_PENDING] == 0
+
+
+@pytest.mark.parametrize("max_iterations", [200, 3])
+def test_the_solve_does_not_depend_on_the_iterations_enqueued_ahead(rt, rng, max_iterations):
+    """The host enqueues as many iterations as the last solves needed before it waits;
+    iterations past CG's stop do nothing, so one at a time and fifty ahead give the same
+    bits, iterations and residual, converged or stopped at max_iterations."""
+    res = AWKWARD[1]
+    results = []
+    for ahead in ([], [50, 50]):
+        s = PressureSolver(rt, Grid(*res), BOUNDARIES["open_top"], obstacle_flags(res, True),
+                           tolerance=1e-5, max_iterations=max_iterations)
+        u, v, w = (dev(rt, a) for a in random_velocity(np.random.default_rng(7), s.grid))
+        s._recent_iterations = ahead
+        stats = s.project(u, v, w)
+        results.append((stats, s.phi.get(), u.get(), w.get()))
+    (s1, *a1), (s2, *a2) = results
+    assert s1 == s2 and s1.iterations == min(s1.iterations, max_iterations)
+    assert s1.converged == (max_iterations == 200) and s1.iterations > 1
+    for x, y in zip(a1, a2):
+        assert np.array_equal(x, y)
 
 
 # --- multigrid kernels -----------------------------------------------------------
@@ -549,7 +677,7 @@ def test_the_interior_copies_of_the_stencils_give_the_bits_of_the_general_ones(r
                 s.phi.get()], st.iterations
 
     fast, it_fast = run()
-    general = load_kernels(rt.context, "pressure", dict(BOUNDARIES[bc].defines(), VW=s._vw, ROW_INTERIOR=0))
+    general = load_kernels(rt.context, "pressure", dict(s.defines, ROW_INTERIOR=0))
     assert general is not s._ks
     monkeypatch.setattr(s, "_ks", general)
     slow, it_slow = run()

@@ -90,7 +90,8 @@ import numpy as np
 
 from clfluid.cl import load_kernels
 # update_solution's group size and chunk, passed to pressure.cl as -D
-from clfluid.cl.constants import RED_CHUNK, UPD_ITEMS, UPD_WG
+from clfluid.cl.constants import (CG_SLOTS, CGS_BREAKDOWN, CGS_CONVERGED, CGS_ITERATIONS, CGS_RR,
+                                  CGS_SLOTS, CGS_TARGET, RED_CHUNK, UPD_ITEMS, UPD_WG)
 from clfluid.cl.launch import device_vector_width, work_group
 from clfluid.cl.profile import read_back
 from clfluid.cl.schedule import LaunchSchedule
@@ -296,6 +297,17 @@ class PressureSolver:
         The hierarchy, finest first (only the finest for "jacobi"/"none").
     singular : bool
         No free face on an open domain face: pure Neumann (see module docstring).
+    defines : dict
+        The ``-D`` defines of its build of ``kernels/pressure.cl`` (boundary kinds, the
+        vector width, ``CG_FP64``: CG's scalars in float64 where the device has
+        ``cl_khr_fp64``, else float32).
+
+    Notes
+    -----
+    CG runs on the device without a wait per iteration (``kernels/pressure.cl``, "CG's
+    scalars"): the host enqueues as many iterations as the last solves needed, then
+    one at a time, and reads CG's state once a batch. Iterations enqueued past CG's
+    stop change nothing, so the result does not depend on how many were enqueued.
     """
 
     def __init__(self, rt, grid: Grid, boundaries: Boundaries, flags=None, *,
@@ -333,7 +345,10 @@ class PressureSolver:
         self.warm_start = warm_start
         # samples per work-item of the explicit-vector restriction (kernels/common.h)
         self._vw = device_vector_width(rt.device)
-        self._ks = load_kernels(rt.context, "pressure", dict(boundaries.defines(), VW=self._vw))
+        # CG's scalars in float64 on the device where it has cl_khr_fp64 (kernels/pressure.cl)
+        fp64 = "cl_khr_fp64" in rt.device.extensions
+        self.defines = dict(boundaries.defines(), VW=self._vw, CG_FP64=int(fp64))  # of its pressure.cl build
+        self._ks = load_kernels(rt.context, "pressure", self.defines)
         self._reducer = Reducer(rt, layout=reduction_layout)
 
         q = rt.queue
@@ -356,6 +371,13 @@ class PressureSolver:
         ngroups = -(-grid.ncells // block)
         self._upd_part = cla.empty(q, (ngroups,), np.float32)  # partials of r.r
         self._upd_host = np.empty(ngroups, np.float32)
+        # CG's scalars on the device: the vector the update kernels read, the state the
+        # scalar kernels keep, and its host copy (read once a solve)
+        self._cg = cla.zeros(q, (CG_SLOTS,), np.float32)
+        self._cg_state = cla.zeros(q, (CGS_SLOTS,), np.float64 if fp64 else np.float32)
+        self._cg_host = np.zeros(CGS_SLOTS, self._cg_state.dtype)
+        self._cg_start = (np.zeros(CG_SLOTS, np.float32), np.zeros(CGS_SLOTS, self._cg_state.dtype))
+        self._recent_iterations = []  # of the last solves: how many to enqueue before the first wait
 
         resolutions = level_resolutions(grid.resolution) if preconditioner == "multigrid" else [grid.resolution]
         self.levels = []
@@ -662,12 +684,13 @@ class PressureSolver:
                               int(twice))
 
     # --- the projection -------------------------------------------------------------
-    def _update_solution(self, alpha) -> float:
-        """phi += alpha p, r -= alpha q; returns r.r."""
+    def _enqueue_update_solution(self):
+        """phi += alpha p, r -= alpha q with alpha from CG's scalars (nothing once CG has
+        stopped), and the partials of r.r into ``_upd_part``."""
         q = self.rt.queue
         n = self.grid.ncells
         ngroups = self._upd_part.size
-        args = (self._p.data, self._q.data, self._phi.data, self._r.data, alpha, self._upd_part.data, n)
+        args = (self._p.data, self._q.data, self._phi.data, self._r.data, self._cg.data, self._upd_part.data, n)
         if self._reducer.layout == "chunk":
             self._ks.update_solution_chunk(q, (ngroups,), None, *args)
         else:
@@ -676,8 +699,63 @@ class PressureSolver:
                 self._ks.update_solution_full(q, (full * UPD_WG,), (UPD_WG,), *args, 0)
             if ngroups > full:
                 self._ks.update_solution(q, (UPD_WG,), (UPD_WG,), *args, full)
-        read_back(q, self._upd_host, self._upd_part.data)
-        return float(self._upd_host.sum(dtype=np.float64))
+
+    def _enqueue_iteration(self, first: bool) -> None:
+        """One CG iteration, its scalars computed on the device (``kernels/pressure.cl``,
+        "CG's scalars"): nothing in it waits for the device. Its r.r is checked by the
+        next iteration's ``cg_search``, or by the ``cg_check`` that ends a batch."""
+        q, ks, red = self.rt.queue, self._ks, self._reducer
+        r, p, qv, st, cg = self._r, self._p, self._q, self._cg_state.data, self._cg.data
+        none = self.preconditioner == "none"
+        z = r if none else self._z
+        if not none:
+            self._precondition(r, z)
+        rz_part, n_rz = (self._upd_part.data, 0) if none else red.partial_dot(r, z, slot=10)
+        singular = self.singular and self._n_system > 0
+        z_part, n_z = red.partial_sum(z, slot=11) if singular else (self._upd_part.data, 0)
+        n_rr = self._upd_part.size
+        ks.cg_search(q, (1,), None, self._upd_part.data, n_rr, rz_part, n_rz, z_part, n_z, self._n_system,
+                     int(first), st, cg)
+        ks.update_search(q, self._rnd, work_group(self._rnd), z.data, self.levels[0].mask.data, p.data, qv.data,
+                         cg, int(first), *self._res)
+        pq_part, n_pq = red.partial_dot(p, qv, slot=12)
+        ks.cg_alpha(q, (1,), None, pq_part, n_pq, st, cg)
+        self._enqueue_update_solution()
+
+    def _conjugate_gradient(self, rr: float, target: float):
+        """CG from the residual in ``r`` (``r.r = rr``) until ``sqrt(r.r) <= target``, a
+        breakdown or ``max_iterations``: returns (iterations, r.r, converged).
+
+        The iterations are enqueued without waiting: as many as the last solves needed
+        (the fewest of the last two), then one at a time, the state read after each
+        batch. Iterations enqueued past CG's stop change nothing (CG's scalars tell the
+        update kernels to skip), so the result does not depend on how many were."""
+        import pyopencl as cl
+
+        q = self.rt.queue
+        cg0, st0 = self._cg_start
+        st0[:] = 0
+        st0[CGS_RR], st0[CGS_TARGET] = rr, target
+        cl.enqueue_copy(q, self._cg.data, cg0, is_blocking=False)
+        cl.enqueue_copy(q, self._cg_state.data, st0, is_blocking=False)
+        st = self._cg_host
+        batch = min(min(self._recent_iterations, default=1) or 1, self.max_iterations)
+        enqueued = 0
+        while True:
+            for _ in range(batch):
+                self._enqueue_iteration(first=enqueued == 0)
+                enqueued += 1
+            self._ks.cg_check(q, (1,), None, self._upd_part.data, self._upd_part.size, self._cg_state.data,
+                              self._cg.data)
+            read_back(q, st, self._cg_state.data)
+            if st[CGS_CONVERGED] or st[CGS_BREAKDOWN] or enqueued >= self.max_iterations:
+                break
+            batch = 1
+        it = int(st[CGS_ITERATIONS])
+        if st[CGS_BREAKDOWN]:
+            logger.debug("pressure CG breakdown at iteration %d (rounding level reached)", it)
+        self._recent_iterations = [*self._recent_iterations[-1:], it]
+        return it, float(st[CGS_RR]), bool(st[CGS_CONVERGED])
 
     def _residual(self, u, v, w):
         """b = -div u, r = b - L phi (after the warm-start check and the pure-Neumann
@@ -724,7 +802,6 @@ class PressureSolver:
         self._check_velocity(u, v, w)
         q = self.rt.queue
         ks = self._ks
-        red = self._reducer
         mask = self.levels[0].mask
         if self._phi_prev is not None and self._prev_valid:
             ks.extrapolate_guess(q, self._nd, work_group(self._nd), self._phi.data, self._phi_prev.data,
@@ -735,33 +812,7 @@ class PressureSolver:
         it = 0
         converged = bb == 0.0 or math.sqrt(rr) <= target
         if not converged and self.max_iterations > 0:
-            r, p, qv = self._r, self._p, self._q
-            none = self.preconditioner == "none"
-            z = r if none else self._z
-            singular = self.singular and self._n_system > 0
-            beta, rz = 0.0, 0.0
-            while True:
-                # z = M^-1 r, rho = r.z, and (pure Neumann) the mean of z to remove
-                if not none:
-                    self._precondition(r, z)
-                rz_new = rr if none else red.dot(r, z)
-                zmean = red.sum(z) / self._n_system if singular else 0.0
-                if it > 0:
-                    beta = rz_new / rz
-                rz = rz_new
-                ks.update_search(q, self._rnd, work_group(self._rnd), z.data, mask.data, p.data, qv.data,
-                                 beta, zmean, int(it == 0), *self._res)
-                pq = red.dot(p, qv)
-                if not (pq > 0.0 and rz > 0.0):  # breakdown: rounding level reached
-                    logger.debug("pressure CG breakdown at iteration %d (p.Lp = %g, r.z = %g)", it, pq, rz)
-                    break
-                rr = self._update_solution(rz / pq)
-                it += 1
-                if math.sqrt(rr) <= target:
-                    converged = True
-                    break
-                if it >= self.max_iterations:
-                    break
+            it, rr, converged = self._conjugate_gradient(rr, target)
         ks.subtract_gradient(q, self._rnd, work_group(self._rnd), u.data, v.data, w.data, mask.data,
                              self._phi.data, *self._res)
         if self._phi_prev is not None and not self._prev_valid:

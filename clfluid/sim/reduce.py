@@ -127,6 +127,27 @@ class Reducer:
             getattr(self._ks, names[1])(q, (wg,), (wg,), *args, partial.data, n, full)
         return np.empty(ngroups, dtype), partial.data
 
+    def partial_dot(self, a, b, *, slot: int = 0):
+        """Enqueue the first stage of ``a . b`` only, for a kernel that adds the partials on
+        the device (CG's scalars, ``kernels/pressure.cl``): returns ``(buffer, count)``,
+        the device buffer whose first ``count`` float32 values sum to the dot product.
+        Each ``slot`` has a buffer of its own, overwritten by the next reduction in it."""
+        return self._enqueue(("partial_dot", "partial_dot_tail", "chunk_dot"), (a, b), slot)
+
+    def partial_sum(self, a, *, slot: int = 0):
+        """:meth:`partial_dot` for ``sum(a)``."""
+        return self._enqueue(("partial_sum", "partial_sum_tail", "chunk_sum"), (a,), slot)
+
+    def _enqueue(self, names, arrays, slot):
+        for i, a in enumerate(arrays):
+            _check_array(a, "ab"[i])
+        if arrays[-1].size != arrays[0].size:
+            raise ValueError(f"b: expected {arrays[0].size} elements (the size of a), got {arrays[-1].size}")
+        if arrays[0].size == 0:
+            raise ValueError("a: expected at least one element, got an empty array")
+        host, partial = self._launch(names, arrays, np.float32, slot)
+        return partial, host.size
+
     def _run(self, kernel, arrays, dtype):
         """Run one stage-1 kernel over ``arrays`` and return the host partials."""
         host, partial = self._launch(kernel, arrays, dtype)
