@@ -5,22 +5,30 @@ import { drawCurves, clear } from "./overlay.js";
 
 const $ = (sel) => document.querySelector(sel);
 const PLAY_FPS = 12;
-const SIZES = [256, 384, 512, 768, 1024];
+const SIZES = [128, 256, 384, 512, 768, 1024];
 
 const state = { k: 0, t: 0.5, method: "tube", yaw: 0, elevation: 0, size: 384, playing: false };
 let session = null;
 let curvesWanted = null;
 let curvesBusy = false;
 
-function showError(message) {
+// what failed, by source (a view, the curves, an export), shown together until each
+// source succeeds again
+const errors = new Map();
+
+function renderErrors() {
   const box = $("#error");
-  box.textContent = message;
-  box.hidden = false;
+  box.textContent = [...errors.values()].join("\n");
+  box.hidden = errors.size === 0;
 }
 
-function clearError() {
-  $("#error").hidden = true;
-  $("#error").textContent = "";
+function showError(message, source = "page") {
+  errors.set(source, message);
+  renderErrors();
+}
+
+function clearError(source) {
+  if (errors.delete(source)) renderErrors();
 }
 
 function view(extra = {}) {
@@ -32,14 +40,14 @@ const loaders = {};
 for (const what of ["first", "between", "second"]) {
   loaders[what] = new ImageLoader($(`#${what} img`), {
     onLoad: (meta, ms, timing) => {
+      clearError(what);
       if (what !== "between") return;
-      clearError();
       $("#latency").textContent = `in-between on screen ${ms.toFixed(0)} ms after the request` +
         (timing ? ` (server, ms: ${timing.replaceAll(";dur=", " ")})` : "");
       if (state.playing) scheduleNextFrame(ms);
     },
     onError: (err) => {
-      showError(err.message);
+      showError(err.message, what);
       if (state.playing) togglePlay();
     },
   });
@@ -88,8 +96,9 @@ async function nextCurves() {
     drawCurves($("#first canvas"), c, on.inputs ? ["first"] : []);
     drawCurves($("#second canvas"), c, on.inputs ? ["second"] : []);
     $("#between canvas").dataset.key = JSON.stringify(v);
+    clearError("curves");
   } catch (err) {
-    showError(err.message);
+    showError(err.message, "curves");
   } finally {
     curvesBusy = false;
     if (curvesWanted) nextCurves();
@@ -185,10 +194,11 @@ async function saveRun() {
     status.textContent = job.state === "complete" ? `saved ${job.folder} (config ${job.config})` : `export failed: ${job.message}`;
     status.dataset.state = job.state;
     status.dataset.folder = job.folder;
-    if (job.state !== "complete") showError(`export failed: ${job.message}`);
+    if (job.state !== "complete") showError(`export failed: ${job.message}`, "export");
+    else clearError("export");
   } catch (err) {
     status.dataset.state = "refused";
-    showError(err.message);
+    showError(err.message, "export");
   }
 }
 

@@ -1,0 +1,253 @@
+"""clfluid studio's page in a real browser: Playwright for Python driving Debian's
+Chromium (``/usr/bin/chromium``, never a downloaded browser), headless, against a
+studio served in this process on a quick-grid pair (tests/test_studio.py's)."""
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from clfluid.deform.inbetween import Inbetween
+from clfluid.studio.server import StudioServer
+from clfluid.studio.session import Studio
+from tests.test_studio import QUICK, pair, pair_config, plume_run, rendered  # noqa: F401 - fixture
+
+sync_api = pytest.importorskip("playwright.sync_api", reason="Playwright for Python is not installed "
+                                                               "(pip install '.[test]')")
+
+REPO = Path(__file__).resolve().parents[1]
+CHROMIUM = next((p for p in (shutil.which("chromium"), "/usr/bin/chromium") if p and Path(p).is_file()), None)
+pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no chromium binary (Debian: apt-get install chromium; "
+                                                         ".ci/run installs it)")
+#: where test_the_page_as_a_user_sees_it saves its screenshot besides tmp_path (the docs' image)
+SCREENSHOT_ENV = "CLFLUID_STUDIO_SCREENSHOT"
+TIMEOUT_MS = 60_000
+
+
+@pytest.fixture(scope="module")
+def browser():
+    pw = sync_api.sync_playwright().start()
+    b = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=["--no-sandbox"])
+    yield b
+    b.close()
+    pw.stop()
+
+
+@pytest.fixture(scope="module")
+def server(rt, pair, tmp_path_factory):  # noqa: F811 - pair is the fixture imported above
+    s = StudioServer(Studio(pair_config(*pair), rt), root=tmp_path_factory.mktemp("browser_exports")).start()
+    yield s
+    s.stop()
+
+
+@pytest.fixture
+def page(browser, server):
+    context = browser.new_context(viewport={"width": 1400, "height": 900}, accept_downloads=True)
+    p = context.new_page()
+    p.set_default_timeout(TIMEOUT_MS)
+    errors = []
+    p.on("pageerror", lambda exc: errors.append(str(exc)))
+    yield p
+    context.close()
+    assert not errors, errors          # no script error on the page
+
+
+def open_page(page, server):
+    page.goto(server.url)
+    page.wait_for_selector("body[data-ready=true]")
+    wait_image(page, "between")
+    return page
+
+
+def wait_image(page, what, **meta):
+    """Wait until view ``what``'s image is loaded with the view ``meta`` (dataset values)."""
+    checks = " && ".join([f"img.dataset.state === 'ready'"] + [f"img.dataset.{k} === {json.dumps(str(v))}"
+                                                                 for k, v in meta.items()])
+    page.wait_for_function(f"() => {{ const img = document.querySelector('#{what} img'); return {checks}; }}")
+
+
+def shown(page, what="between") -> np.ndarray:
+    """The pixels of the image the page displays, read back through a canvas."""
+    data = page.evaluate("""(what) => {
+        const img = document.querySelector(`#${what} img`);
+        const c = document.createElement('canvas');
+        c.width = img.naturalWidth; c.height = img.naturalHeight;
+        const g = c.getContext('2d');
+        g.drawImage(img, 0, 0);
+        return {w: c.width, h: c.height, px: Array.from(g.getImageData(0, 0, c.width, c.height).data)};
+    }""", what)
+    return np.asarray(data["px"], np.uint8).reshape(data["h"], data["w"], 4)
+
+
+def test_moving_t_changes_the_image_and_it_is_the_inbetween(rt, page, server, pair):  # noqa: F811
+    open_page(page, server)
+    page.select_option("#size", "256")
+    page.locator("#frame").fill("7")
+    wait_image(page, "between", k=7, t=0.5, size=256)
+    before = shown(page)
+    page.locator("#t").fill("0.8")
+    wait_image(page, "between", k=7, t=0.8, size=256)
+    after = shown(page)
+    assert not np.array_equal(before, after)
+    inb = Inbetween(pair_config(*pair), rt)
+    for t, px in ((0.5, before), (0.8, after)):
+        want = rendered(inb.frame(7, t).density, QUICK, rt, size=256)
+        assert np.array_equal(px, want), f"t = {t}: {np.count_nonzero(px != want)} values differ"
+    assert page.locator("#t-value").inner_text() == "0.80"
+    # the method switch: the paper's MLS is another image
+    page.select_option("#method", "mls")
+    wait_image(page, "between", k=7, t=0.8, method="mls")
+    assert not np.array_equal(shown(page), after)
+
+
+def test_orbiting_by_drag_sends_the_camera(rt, page, server, pair):  # noqa: F811
+    open_page(page, server)
+    page.select_option("#size", "256")
+    wait_image(page, "between", size=256, yaw=0)
+    box = page.locator("#between .stage").bounding_box()
+    x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.move(x, y)
+    page.mouse.down()
+    page.mouse.move(x - box["width"] / 4, y + box["height"] / 8, steps=5)
+    page.mouse.up()
+    yaw, elevation = int(page.locator("#yaw").inner_text()), int(page.locator("#elevation").inner_text())
+    # a quarter of the image's width to the left: 45 degrees of yaw; an eighth down: 22.5 up
+    assert abs(yaw - 45) <= 1 and abs(elevation - 22.5) <= 1, (yaw, elevation)
+    wait_image(page, "between", yaw=yaw, elevation=elevation, size=256)
+    wait_image(page, "first", yaw=yaw, elevation=elevation, size=256)
+    k, t = 0, float(page.locator("#t").input_value())
+    want = rendered(Inbetween(pair_config(*pair), rt).frame(k, t).density, QUICK, rt, yaw=yaw, elevation=elevation,
+                    size=256)
+    assert np.array_equal(shown(page), want)
+    page.click("#camera-reset")
+    wait_image(page, "between", yaw=0, elevation=0)
+
+
+def test_play_steps_through_the_frames(page, server):
+    open_page(page, server)
+    page.select_option("#size", "128")
+    page.click("#play")
+    assert page.locator("#play").inner_text() == "Pause"
+    for k in (1, 2, 3):
+        wait_image(page, "between", k=k, size=128)
+    page.click("#play")
+    assert page.locator("#play").inner_text() == "Play"
+
+
+def test_overlays_draw_the_curves_and_turn_off(page, server):
+    open_page(page, server)
+
+    def inked():
+        return page.evaluate("""() => {
+            const c = document.querySelector('#between canvas');
+            return c.getContext('2d').getImageData(0, 0, c.width, c.height).data.filter((v, i) => i % 4 === 3 && v).length;
+        }""")
+
+    page.wait_for_function("() => document.querySelector('#between canvas').dataset.key !== undefined")
+    assert inked() > 100
+    page.uncheck("#overlay-inputs")
+    page.uncheck("#overlay-between")
+    page.wait_for_function("""() => { const c = document.querySelector('#between canvas');
+        return !c.getContext('2d').getImageData(0, 0, c.width, c.height).data.some((v, i) => i % 4 === 3 && v); }""")
+
+
+def test_without_the_token_the_page_is_refused(browser, server):
+    context = browser.new_context()
+    p = context.new_page()
+    response = p.goto(server.base + "/")
+    assert response.status == 403 and "token: missing" in p.content()
+    response = p.goto(server.base + "/?token=wrong")
+    assert response.status == 403 and "token: wrong" in p.content()
+    context.close()
+
+
+def test_bad_requests_are_400_and_the_page_serves_on(page, server):
+    open_page(page, server)
+    got = page.evaluate("""async () => {
+        const out = [];
+        for (const q of ['k=0&t=1.5', 'k=999&t=0.5', 'k=0&t=0.5&size=5000', 'k=0&t=0.5&file=/etc/passwd']) {
+            const r = await fetch('/api/image?' + q);
+            out.push([r.status, (await r.json()).error]);
+        }
+        const r = await fetch('/api/export', {method: 'POST', body: '{not json'});
+        out.push([r.status, (await r.json()).error]);
+        return out;
+    }""")
+    assert [s for s, _ in got] == [400] * 5, got
+    for (_, message), name in zip(got, ("t:", "k:", "size:", "file:", "body:")):
+        assert message.startswith(name), message
+    page.locator("#t").fill("0.3")
+    wait_image(page, "between", t=0.3)
+    assert page.locator("#error").is_hidden()
+
+
+def test_a_frame_that_fails_shows_its_error_and_the_page_recovers(browser, rt, pair, tmp_path):  # noqa: F811
+    broken = plume_run(tmp_path / "windy", 0.4, broken=(5,))
+    server = StudioServer(Studio(pair_config(pair[0], broken), rt), root=tmp_path / "exports").start()
+    context = browser.new_context()
+    try:
+        page = context.new_page()
+        page.set_default_timeout(TIMEOUT_MS)
+        open_page(page, server)
+        page.locator("#frame").fill("5")
+        page.wait_for_selector("#error:not([hidden])")
+        assert "frame 5" in page.locator("#error").inner_text() and "density_0005" in page.locator("#error").inner_text()
+        page.locator("#frame").fill("4")
+        for what in ("between", "first", "second"):
+            wait_image(page, what, k=4)
+        page.wait_for_selector("#error", state="hidden")     # once the curves of frame 4 are in too
+    finally:
+        context.close()
+        server.stop()
+
+
+def test_save_image_downloads_the_view(page, server):
+    open_page(page, server)
+    page.uncheck("#overlay-inputs")
+    page.uncheck("#overlay-between")
+    page.select_option("#size", "128")
+    wait_image(page, "between", size=128)
+    with page.expect_download() as info:
+        page.click("#save-image")
+    download = info.value
+    assert download.suggested_filename.startswith("clfluid_studio_k0_t0.500_") and download.suggested_filename.endswith(".png")
+    saved = np.asarray(Image.open(download.path()).convert("RGBA"))
+    assert np.array_equal(saved, shown(page))
+
+
+def test_save_as_run_shows_progress_and_writes_the_run(page, server):
+    open_page(page, server)
+    page.locator("#t").fill("0.6")
+    wait_image(page, "between", t=0.6)
+    page.fill("#export-name", "from_page")
+    page.click("#export")
+    page.wait_for_selector("#export-status[data-state=complete]", timeout=300_000)
+    assert page.locator("#export-progress").get_attribute("max") == str(server.studio.n_frames)
+    folder = server.exports.root / "from_page"
+    assert page.locator("#export-status").inner_text().startswith(f"saved {folder}")
+    assert len(list((folder / "frames").iterdir())) == server.studio.n_frames
+    assert "value: 0.6" in (server.exports.root / "from_page.yaml").read_text()
+    # a cross-fade is no interpolation config: refused, shown
+    page.select_option("#method", "crossfade")
+    page.click("#export")
+    page.wait_for_selector("#error:not([hidden])")
+    assert "method: expected tube or mls" in page.locator("#error").inner_text()
+
+
+def test_the_page_as_a_user_sees_it(page, server, tmp_path):
+    open_page(page, server)
+    page.locator("#frame").fill("9")
+    page.locator("#t").fill("0.6")
+    wait_image(page, "between", k=9, t=0.6)
+    wait_image(page, "first", k=9)
+    wait_image(page, "second", k=9)
+    page.wait_for_function("() => (document.querySelector('#between canvas').dataset.key || '').includes('\"t\":0.6')")
+    shot = tmp_path / "studio.png"
+    page.screenshot(path=str(shot), full_page=True)
+    assert Image.open(shot).size[0] >= 1000
+    if os.environ.get(SCREENSHOT_ENV):
+        shutil.copyfile(shot, REPO / os.environ[SCREENSHOT_ENV])
