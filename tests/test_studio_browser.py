@@ -133,9 +133,10 @@ def test_play_steps_through_the_frames(page, server):
     page.click("#play")
     assert page.locator("#play").inner_text() == "Pause"
     for k in (1, 2, 3):
-        wait_image(page, "between", k=k, size=128)
+        wait_image(page, "between", k=k, size=64)         # played as previews, half the edge
     page.click("#play")
     assert page.locator("#play").inner_text() == "Play"
+    wait_image(page, "between", size=128)                  # paused: the full size
 
 
 def test_overlays_draw_the_curves_and_turn_off(page, server):

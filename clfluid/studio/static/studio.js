@@ -31,17 +31,27 @@ function clearError(source) {
   if (errors.delete(source)) renderErrors();
 }
 
+// While a slider is dragged, the camera orbited or the frames played, the images come
+// at half the edge (a quarter of the pixels to render) and the full size follows once
+// the control is let go: a fast preview, then the refined view.
+function previewSize() {
+  return Math.max(session.size.min, Math.min(state.size, Math.round(state.size / 2)));
+}
+
 function view(extra = {}) {
   const { k, t, method, yaw, elevation, size } = state;
   return { k, t, method, yaw, elevation, size, ...extra };
 }
 
+window.studioLatency = [];
 const loaders = {};
 for (const what of ["first", "between", "second"]) {
   loaders[what] = new ImageLoader($(`#${what} img`), {
     onLoad: (meta, ms, timing) => {
       clearError(what);
       if (what !== "between") return;
+      // kept for clfluid bench studio: input event to image decoded, and the server's split
+      window.studioLatency.push({ ms, size: meta.size, k: meta.k, t: meta.t, server: timing });
       $("#latency").textContent = `in-between on screen ${ms.toFixed(0)} ms after the request` +
         (timing ? ` (server, ms: ${timing.replaceAll(";dur=", " ")})` : "");
       if (state.playing) scheduleNextFrame(ms);
@@ -53,17 +63,18 @@ for (const what of ["first", "between", "second"]) {
   });
 }
 
-function update() {
+function update(preview = false) {
   $("#frame-value").textContent = `${state.k} / ${session.frames - 1}`;
   $("#t-value").textContent = state.t.toFixed(2);
   $("#between .t").textContent = state.t.toFixed(2);
   $("#between .method").textContent = session.methods.find((m) => m.id === state.method).label;
   $("#yaw").textContent = state.yaw.toFixed(0);
   $("#elevation").textContent = state.elevation.toFixed(0);
-  const v = view();
+  const size = preview ? previewSize() : state.size;
+  const v = view({ size });
   loaders.between.request(`/api/image?${query({ what: "between", ...v })}`, v);
   for (const what of ["first", "second"]) {
-    const vi = view({ t: 0, method: "tube" });
+    const vi = view({ t: 0, method: "tube", size });
     loaders[what].request(`/api/image?${query({ what, ...vi })}`, { k: vi.k, yaw: vi.yaw, elevation: vi.elevation, size: vi.size });
   }
   requestCurves();
@@ -114,7 +125,7 @@ function scheduleNextFrame(ms) {
     if (!state.playing) return;
     state.k = (state.k + 1) % session.frames;
     $("#frame").value = String(state.k);
-    update();
+    update(true);
   }, Math.max(0, 1000 / PLAY_FPS - ms));
 }
 
@@ -122,7 +133,10 @@ function togglePlay() {
   state.playing = !state.playing;
   $("#play").textContent = state.playing ? "Pause" : "Play";
   if (state.playing) scheduleNextFrame(0);
-  else clearTimeout(playTimer);
+  else {
+    clearTimeout(playTimer);
+    update();
+  }
 }
 
 // ------------------------------------------------------------ camera orbit
@@ -142,10 +156,14 @@ function orbit(stage) {
     if (Math.round(yaw) !== state.yaw || Math.round(elevation) !== state.elevation) {
       state.yaw = Math.round(yaw);
       state.elevation = Math.round(elevation);
-      update();
+      update(true);
     }
   });
-  const end = () => { start = null; stage.classList.remove("dragging"); };
+  const end = () => {
+    if (start) update();
+    start = null;
+    stage.classList.remove("dragging");
+  };
   stage.addEventListener("pointerup", end);
   stage.addEventListener("pointercancel", end);
   stage.addEventListener("dblclick", resetCamera);
@@ -225,8 +243,10 @@ async function start() {
   for (const s of SIZES.filter((s) => s >= session.size.min && s <= session.size.max)) {
     size.add(new Option(`${s}²`, String(s), s === state.size, s === state.size));
   }
-  frame.addEventListener("input", () => { state.k = Number(frame.value); update(); });
-  t.addEventListener("input", () => { state.t = Number(t.value); update(); });
+  frame.addEventListener("input", () => { state.k = Number(frame.value); update(true); });
+  frame.addEventListener("change", () => update());
+  t.addEventListener("input", () => { state.t = Number(t.value); update(true); });
+  t.addEventListener("change", () => update());
   method.addEventListener("change", () => { state.method = method.value; update(); });
   size.addEventListener("change", () => { state.size = Number(size.value); update(); });
   $("#overlay-inputs").addEventListener("change", requestCurves);
