@@ -191,17 +191,26 @@ INLINE void velocity_at(VEL_ARGS, const realv px, const realv py, const realv pz
 
 /* u-face (i, j, k) at (i, j+.5, k+.5): u is stored there; v and w average the cells
  * i-1 and i, clamped to the domain on the boundary faces i = 0 and i = nx
- * (clamp-to-edge, as trilinear() would do); the clamped columns are gathered. */
+ * (clamp-to-edge, as trilinear() would do). Where no lane is clamped (faces 1 .. nx-1,
+ * all but the first and last work-item of a row) the columns i-1 and i are whole
+ * vectors from i0 - 1 and i0: the values the gathers of the clamped columns read. */
+#if VW > 1
+#define UFACE_COL(q, b, a, o) (unclamped ? VLOAD((q) + (b) + i0 + (o)) : GATHER(q, (b) + (a)))
+#else
+#define UFACE_COL(q, b, a, o) GATHER(q, (b) + (a))
+#endif
 #define VEL_AT_UFACE(ux, uy, uz)                                                    \
     do {                                                                            \
         const intv a0 = MAXF(i - 1, (intv)0), a1 = MINF(i, (intv)(nx - 1));         \
+        const bool unclamped = i0 >= 1 && i0 + VW <= nx;                            \
         const int bv = IDX3(0, j, k, nx, ny + 1), bw = IDX3(0, j, k, nx, ny);       \
         ux = LOADC(u, IDX3(i, j, k, nx + 1, ny));                                   \
-        uy = LERP(LERP(GATHER(v, bv + a0), GATHER(v, bv + a1), 0.5f),               \
-                  LERP(GATHER(v, bv + nx + a0), GATHER(v, bv + nx + a1), 0.5f), 0.5f); \
-        uz = LERP(LERP(GATHER(w, bw + a0), GATHER(w, bw + a1), 0.5f),               \
-                  LERP(GATHER(w, bw + nx * ny + a0), GATHER(w, bw + nx * ny + a1), 0.5f), \
+        uy = LERP(LERP(UFACE_COL(v, bv, a0, -1), UFACE_COL(v, bv, a1, 0), 0.5f),    \
+                  LERP(UFACE_COL(v, bv + nx, a0, -1), UFACE_COL(v, bv + nx, a1, 0), 0.5f), 0.5f); \
+        uz = LERP(LERP(UFACE_COL(w, bw, a0, -1), UFACE_COL(w, bw, a1, 0), 0.5f),    \
+                  LERP(UFACE_COL(w, bw + nx * ny, a0, -1), UFACE_COL(w, bw + nx * ny, a1, 0), 0.5f), \
                   0.5f);                                                            \
+        (void)unclamped;                                                            \
     } while (0)
 
 /* v-face (i, j, k) at (i+.5, j, k+.5): cells j-1 and j clamped */
