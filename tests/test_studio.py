@@ -6,7 +6,6 @@ clients at once, "Save as run" against clfluid interpolate, and the command line
 import dataclasses
 import io
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -21,47 +20,35 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from clfluid.config.interpolation import interpolation_config_from_dict, load_interpolation_config
+from clfluid.config.interpolation import load_interpolation_config
 from clfluid.config.render import RenderConfig
 from clfluid.deform.inbetween import Inbetween
-from clfluid.io.frames import frame_name, write_frame
-from clfluid.io.run_folder import RunFolder, write_json
+from clfluid.io.run_folder import RunFolder
 from clfluid.render.camera import make_camera
 from clfluid.render.images import to_display
 from clfluid.render.render import VolumeRenderer, render_frame
+from clfluid.studio.bench import plume_run as bench_plume_run
 from clfluid.studio.server import StudioServer
-from clfluid.studio.session import Studio, View
+from clfluid.studio.session import Studio
+from clfluid.studio.sources import source_config
 
 REPO = Path(__file__).resolve().parents[1]
 #: the quick grid (nz, ny, nx) of experiments/simulations/wind_quick.yaml
 QUICK = (24, 48, 48)
 FRAMES = 12
+#: the plumes' cell size, m
+VOXEL = 0.02
 
 
-def plume_run(folder, slope, count=FRAMES, shape=QUICK, broken=()):
-    """A run folder of a column rising from a source at x = 14 cells that grows three
-    cells a frame, leaning to +x by ``slope`` cells per row (the wind), as a simulation's
-    record says (its source, time step); frames in ``broken`` are written as garbage (a
-    frame that cannot be read)."""
-    nz, ny, nx = shape
-    z, y, x = np.meshgrid(*(np.arange(n) + 0.5 for n in shape), indexing="ij")
-    for k in range(count):
-        cx = 14.0 + slope * y
-        d = np.exp(-0.5 * ((x - cx) / 3.0) ** 2 - 0.5 * ((z - nz / 2) / 4.0) ** 2) / (1 + np.exp((y - 12 - 3 * k) / 1.5))
-        path = folder / "frames" / frame_name(k)
-        write_frame(path, d.astype(np.float32), voxel_size=0.02, frame=k, time=0.04 * (k + 1))
-        if k in broken:
-            path.write_bytes(b"not an OpenEXR file")
-    config = {"grid": {"cell_size": 0.02}, "time": {"dt": 0.04, "save_every": 1},
-              "sources": [{"centre": [0.28, 0.02, 0.24]}]}
-    write_json(folder / "run.json", {"kind": "simulation", "config": config, "probe": {"mean_speed_m_s": 0.3}})
-    return folder
+def plume_run(folder, slope, count=FRAMES, broken=()):
+    """A procedural plume on the quick grid (clfluid bench studio's), leaning by ``slope``
+    cells per row; frames in ``broken`` unreadable."""
+    return bench_plume_run(folder, slope, count=count, shape=QUICK, broken=broken, cell=VOXEL)
 
 
-def pair_config(a, b, **extra):
-    return interpolation_config_from_dict({"name": "studio_test", "inputs": {"first": str(a), "second": str(b)},
-                                           "t": {"kind": "constant", "value": 0.5}, "speed": {"mode": "none"},
-                                           **extra})
+def pair_config(a, b):
+    """The studio's config of two run folders, as ``clfluid studio A B`` makes it."""
+    return source_config([a, b])[0]
 
 
 @pytest.fixture(scope="module")
@@ -101,13 +88,16 @@ def pixels(png: bytes) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGBA"))
 
 
-def rendered(density, shape, rt, *, yaw=0.0, elevation=0.0, size=384):
+def rendered(density, shape, rt, *, yaw=0.0, elevation=0.0, size=384, shadows=True):
     """``density`` rendered by clfluid's renderer with the render defaults at that camera,
-    as the 8-bit sRGB pixels its PNGs hold: what the studio must show."""
+    as the 8-bit sRGB pixels its PNGs hold: what the studio must show. The voxel size is
+    the frames' (float32 in the file, as clfluid render takes it)."""
     base = RenderConfig()
     cfg = dataclasses.replace(base, image=dataclasses.replace(base.image, width=size, height=size),
-                              camera=dataclasses.replace(base.camera, yaw=yaw, elevation=elevation))
-    rgba, _ = render_frame(VolumeRenderer(rt, shape), density, 0.02, cfg, make_camera(cfg.camera, cfg.image, shape))
+                              camera=dataclasses.replace(base.camera, yaw=yaw, elevation=elevation),
+                              light=dataclasses.replace(base.light, shadows=shadows))
+    h = float(np.float32(VOXEL))
+    rgba, _ = render_frame(VolumeRenderer(rt, shape), density, h, cfg, make_camera(cfg.camera, cfg.image, shape))
     return to_display(rgba)
 
 
@@ -140,7 +130,7 @@ def test_the_image_is_the_inbetween_rendered_by_clfluid(rt, server, pair, method
     got = pixels(body)
     if method == "crossfade":
         d1, d2 = Inbetween(pair_config(*pair), rt).inputs(k)
-        density = ((1.0 - t) * d1.astype(np.float64) + t * d2).astype(np.float32)
+        density = ((1.0 - t) * d1.astype(np.float64) + t * d2.astype(np.float64)).astype(np.float32)
     else:
         cfg = server.studio.config(method)
         assert cfg.deformation.method == method
@@ -152,6 +142,13 @@ def test_the_image_is_the_inbetween_rendered_by_clfluid(rt, server, pair, method
     assert not np.array_equal(pixels(api(server, "/api/image", k=k, t=0.9, method=method, size=size)[2]), got)
     first = pixels(api(server, "/api/image", what="first", k=k, t=t, size=size)[2])
     assert np.array_equal(first, rendered(RunFolder(pair[0]).density(k), QUICK, rt, size=size))
+
+
+def test_the_preview_is_the_render_without_shadows(rt, server, studio):
+    body = api(server, "/api/image", k=4, t=0.6, size=96, shadows=0)[2]
+    density, _ = studio.frame(4, 0.6, "tube")
+    assert np.array_equal(pixels(body), rendered(density, QUICK, rt, size=96, shadows=False))
+    assert not np.array_equal(pixels(body), pixels(api(server, "/api/image", k=4, t=0.6, size=96)[2]))
 
 
 def test_the_paper_method_is_rows_and_rigid_mls(studio):
@@ -188,6 +185,7 @@ BAD = [
     ("/api/image", dict(k=3, t=0.5, elevation=90), "elevation: expected a number -89.0 <= elevation <= 89.0"),
     ("/api/image", dict(k=3, t=0.5, method="optical-flow"), "method: expected one of tube, mls, crossfade"),
     ("/api/image", dict(k=3, t=0.5, what="third"), "what: expected one of between, first, second"),
+    ("/api/image", dict(k=3, t=0.5, shadows="yes"), "shadows: expected one of 0, 1, got 'yes'"),
     ("/api/image", dict(k=3, t=0.5, run="/etc"), "run: unknown parameter"),
     ("/api/curves", dict(k=-1, t=0.5), "k: expected an integer 0 <= k <= 11, got '-1'"),
 ]

@@ -5,6 +5,8 @@ studio served in this process on a quick-grid pair (tests/test_studio.py's)."""
 import json
 import os
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -252,3 +254,13 @@ def test_the_page_as_a_user_sees_it(page, server, tmp_path):
     assert Image.open(shot).size[0] >= 1000
     if os.environ.get(SCREENSHOT_ENV):
         shutil.copyfile(shot, REPO / os.environ[SCREENSHOT_ENV])
+
+
+def test_bench_studio_runs_and_prints_its_table():
+    # in a process of its own: Playwright's sync API runs one driver per thread, and this
+    # module's browser holds this thread's
+    res = subprocess.run([sys.executable, "-m", "clfluid", "bench", "studio", "--resolution", "32,32,16", "--frames",
+                          "4", "--size", "128", "--moves", "2", "--play-s", "0.5", "--chromium", CHROMIUM],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert all(s in res.stdout for s in ("t let go (full)", "t dragged (preview)", "playback:")), res.stdout

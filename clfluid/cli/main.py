@@ -120,6 +120,24 @@ def _add_bench_parsers(sub):
     io.add_argument("--workdir", default=None, help="where the temporary frames go (default: the system's temp)")
     io.add_argument("--json", default=None, help="also write the results to this JSON file")
 
+    st = bsub.add_parser("studio", help="clfluid studio's latency in Chromium: t moved to image on screen, playback",
+                         description="Serve two procedural plume sequences with clfluid studio and drive its page "
+                                     "in headless Chromium (Playwright, the system's browser): the latency from "
+                                     "the input event to the decoded image when t is let go (full size) and while "
+                                     "it is dragged (preview, half the edge), playback frames per second, and the "
+                                     "server's split (frame: read + deform + blend, render, encode). Needs "
+                                     "pip install 'clfluid[studio]' playwright and a chromium binary.",
+                         epilog="example: clfluid bench studio --resolution 100,100,50 --size 384 --moves 15")
+    st.add_argument("--resolution", default=None, metavar="NX,NY,NZ", help="grid (default 100,100,50: the paper's wind grid)")
+    st.add_argument("--frames", type=int, default=24, help="frames of each input (default 24)")
+    st.add_argument("--size", type=int, default=384, help="image edge, pixels, one the page offers: 128, 256, 384, "
+                                                          "512, 768 or 1024 (default 384)")
+    st.add_argument("--moves", type=int, default=15, help="t moves timed per case (default 15)")
+    st.add_argument("--play-s", type=float, default=4.0, help="seconds of playback timed (default 4)")
+    st.add_argument("--chromium", default=None, help="the browser binary (default: chromium on PATH)")
+    st.add_argument("--json", default=None, help="also write the results to this JSON file")
+    _add_device(st)
+
     r = bsub.add_parser("render", help="the renderer per image (light and view pass), against NumPy",
                         description="Time the light pass and the view pass of one image of a procedural plume, "
                                     "against the NumPy reference renderer.",
@@ -320,6 +338,9 @@ def _dispatch(args) -> int:
         if args.what == "render":
             from clfluid.bench.render import main as bench_render
             return bench_render(args)
+        if args.what == "studio":
+            from clfluid.studio.bench import main as bench_studio   # the studio's extras and Playwright
+            return bench_studio(args)
         from clfluid.bench.sim import main as bench_sim
         return bench_sim(args)
     if args.command == "devices":

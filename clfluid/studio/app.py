@@ -10,7 +10,8 @@ token (so that its scripts and images need not repeat it). Without it: 403.
 ``GET /api/session``                   the source: frames, grid, inputs, methods, limits
 ``GET /api/image?what&k&t&method&...``  one view as PNG: ``what`` between (default),
                                        first or second; ``yaw``, ``elevation`` (degrees),
-                                       ``size`` (pixels); its cost in ``Server-Timing``
+                                       ``size`` (pixels), ``shadows`` (0: the preview's);
+                                       its cost in ``Server-Timing``
 ``GET /api/curves?k&t&method&...``     the centre curves of that view, image pixels
 ``POST /api/export``                   {t, method, name?, format?}: save as run (202)
 ``GET /api/export/{id}``               that export's progress

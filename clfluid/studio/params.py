@@ -49,7 +49,8 @@ def check_known(params, known):
 
 def view_of(params, n_frames) -> View:
     """A :class:`~clfluid.studio.session.View` from query parameters ``k``, ``t``,
-    ``method``, ``yaw``, ``elevation``, ``size`` (``k`` and ``t`` required)."""
+    ``method``, ``yaw``, ``elevation``, ``size``, ``shadows`` (0 or 1; ``k`` and ``t``
+    required)."""
     for name in ("k", "t"):
         if name not in params:
             raise BadRequest(name, None, message="missing (required)")
@@ -58,10 +59,11 @@ def view_of(params, n_frames) -> View:
                 method=_choice("method", params.get("method", "tube"), METHODS),
                 yaw=_number("yaw", params.get("yaw", 0.0), -360.0, 360.0),
                 elevation=_number("elevation", params.get("elevation", 0.0), -89.0, 89.0),
-                size=_number("size", params.get("size", 384), SIZE_MIN, SIZE_MAX, integer=True))
+                size=_number("size", params.get("size", 384), SIZE_MIN, SIZE_MAX, integer=True),
+                shadows=_choice("shadows", params.get("shadows", "1"), ("0", "1")) == "1")
 
 
-VIEW_PARAMS = ("k", "t", "method", "yaw", "elevation", "size")
+VIEW_PARAMS = ("k", "t", "method", "yaw", "elevation", "size", "shadows")
 
 
 def what_of(params) -> str:

@@ -108,7 +108,8 @@ def method_config(config: InterpolationConfig, method: str, src="<config>") -> I
 class View:
     """One image request, checked (:mod:`clfluid.studio.params`): output frame ``k``,
     ratio ``t``, ``method``, the camera's ``yaw`` and ``elevation`` (degrees, as the
-    render config's) and the image edge ``size`` in pixels."""
+    render config's), the image edge ``size`` in pixels, and ``shadows`` (False: the
+    preview's, without the light pass; as the render config's ``light.shadows``)."""
 
     k: int
     t: float
@@ -116,6 +117,7 @@ class View:
     yaw: float = 0.0
     elevation: float = 0.0
     size: int = DEFAULT_SIZE
+    shadows: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -244,10 +246,12 @@ class Studio:
 
     # ------------------------------------------------------------ images
     def render_config(self, view: View) -> RenderConfig:
-        """The render config of ``view``: the studio's, with its image size and camera."""
+        """The render config of ``view``: the studio's, with its image size and camera
+        (and no shadows where the view asks for none)."""
         c = self.render_cfg
         return dataclasses.replace(c, image=dataclasses.replace(c.image, width=view.size, height=view.size),
-                                   camera=dataclasses.replace(c.camera, yaw=view.yaw, elevation=view.elevation))
+                                   camera=dataclasses.replace(c.camera, yaw=view.yaw, elevation=view.elevation),
+                                   light=dataclasses.replace(c.light, shadows=c.light.shadows and view.shadows))
 
     def camera(self, view: View) -> Camera:
         cfg = self.render_config(view)

@@ -32,8 +32,9 @@ function clearError(source) {
 }
 
 // While a slider is dragged, the camera orbited or the frames played, the images come
-// at half the edge (a quarter of the pixels to render) and the full size follows once
-// the control is let go: a fast preview, then the refined view.
+// at half the edge (a quarter of the pixels to render) and without the shadows' light
+// pass, and the full view follows once the control is let go: a fast preview, then the
+// refined view.
 function previewSize() {
   return Math.max(session.size.min, Math.min(state.size, Math.round(state.size / 2)));
 }
@@ -71,10 +72,10 @@ function update(preview = false) {
   $("#yaw").textContent = state.yaw.toFixed(0);
   $("#elevation").textContent = state.elevation.toFixed(0);
   const size = preview ? previewSize() : state.size;
-  const v = view({ size });
+  const v = view({ size, shadows: preview ? 0 : 1 });
   loaders.between.request(`/api/image?${query({ what: "between", ...v })}`, v);
   for (const what of ["first", "second"]) {
-    const vi = view({ t: 0, method: "tube", size });
+    const vi = view({ t: 0, method: "tube", size, shadows: preview ? 0 : 1 });
     loaders[what].request(`/api/image?${query({ what, ...vi })}`, { k: vi.k, yaw: vi.yaw, elevation: vi.elevation, size: vi.size });
   }
   requestCurves();
@@ -244,9 +245,9 @@ async function start() {
     size.add(new Option(`${s}²`, String(s), s === state.size, s === state.size));
   }
   frame.addEventListener("input", () => { state.k = Number(frame.value); update(true); });
-  frame.addEventListener("change", () => update());
+  frame.addEventListener("change", () => { state.k = Number(frame.value); update(); });
   t.addEventListener("input", () => { state.t = Number(t.value); update(true); });
-  t.addEventListener("change", () => update());
+  t.addEventListener("change", () => { state.t = Number(t.value); update(); });
   method.addEventListener("change", () => { state.method = method.value; update(); });
   size.addEventListener("change", () => { state.size = Number(size.value); update(); });
   $("#overlay-inputs").addEventListener("change", requestCurves);
