@@ -241,19 +241,44 @@ def test_save_as_run_shows_progress_and_writes_the_run(page, server):
     assert "method: expected tube or mls" in page.locator("#error").inner_text()
 
 
-def test_the_page_as_a_user_sees_it(page, server, tmp_path):
-    open_page(page, server)
-    page.locator("#frame").fill("9")
-    page.locator("#t").fill("0.6")
-    wait_image(page, "between", k=9, t=0.6)
-    wait_image(page, "first", k=9)
-    wait_image(page, "second", k=9)
-    page.wait_for_function("() => (document.querySelector('#between canvas').dataset.key || '').includes('\"t\":0.6')")
-    shot = tmp_path / "studio.png"
-    page.screenshot(path=str(shot), full_page=True)
-    assert Image.open(shot).size[0] >= 1000
-    if os.environ.get(SCREENSHOT_ENV):
-        shutil.copyfile(shot, REPO / os.environ[SCREENSHOT_ENV])
+def test_the_page_as_a_user_sees_it(browser, rt, pair, tmp_path):  # noqa: F811
+    """A screenshot of the page at work; with CLFLUID_STUDIO_SCREENSHOT=docs/images/studio.png
+    the docs' picture, of a calm and a windy simulated plume (wind_quick.yaml, 40 steps)
+    instead of the procedural pair."""
+    target = os.environ.get(SCREENSHOT_ENV)
+    inputs = pair
+    if target:
+        from clfluid.config.simulation import load_simulation_config
+        from clfluid.sim.runner import run_simulation
+
+        inputs = []
+        for name, wind in (("calm", 0.0), ("windy", 0.6)):
+            cfg = load_simulation_config(REPO / "experiments" / "simulations" / "wind_quick.yaml",
+                                         ["time.steps=40", f"wind.strength={{kind: constant, value: {wind}}}"])
+            run_simulation(cfg, tmp_path / name, rt, progress=False)
+            inputs.append(tmp_path / name)
+    server = StudioServer(Studio(pair_config(*inputs), rt), root=tmp_path / "exports").start()
+    context = browser.new_context(viewport={"width": 1400, "height": 820})
+    try:
+        page = context.new_page()
+        page.set_default_timeout(TIMEOUT_MS)
+        open_page(page, server)
+        k = min(30, server.studio.n_frames - 1)
+        page.locator("#frame").fill(str(k))
+        page.locator("#t").fill("0.6")
+        for what in ("between", "first", "second"):
+            wait_image(page, what, k=k, size=384)
+        wait_image(page, "between", t=0.6)
+        page.wait_for_function("() => (document.querySelector('#between canvas').dataset.key || '')"
+                               ".includes('\"t\":0.6')")
+        shot = tmp_path / "studio.png"
+        page.screenshot(path=str(shot), full_page=True)
+        assert Image.open(shot).size[0] == 1400
+        if target:
+            shutil.copyfile(shot, REPO / target)
+    finally:
+        context.close()
+        server.stop()
 
 
 def test_bench_studio_runs_and_prints_its_table():
