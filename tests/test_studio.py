@@ -312,3 +312,74 @@ def test_the_command_refuses_a_bad_source_and_names_the_missing_extra(tmp_path):
     res = studio("studio", "a", "b", pre="sys.modules['uvicorn'] = None; ")
     assert res.returncode == 2 and "pip install 'clfluid[studio]'" in res.stderr and "uvicorn" in res.stderr
     assert "Traceback" not in res.stderr
+
+
+def post(server, path, body):
+    status, _, got = get(f"{server.base}{path}?token={server.token}", data=json.dumps(body).encode())
+    return status, json.loads(got)
+
+
+@pytest.fixture
+def edit_server(rt, pair, tmp_path):
+    s = StudioServer(Studio(pair_config(*pair), rt), root=tmp_path / "exports").start()
+    yield s
+    s.stop()
+
+
+def test_a_dragged_curve_point_is_key_frames_that_the_saved_run_reproduces(rt, edit_server, tmp_path):
+    server, k, t, size = edit_server, 6, 0.5, 384
+    before = pixels(api(server, "/api/image", k=k, t=t, size=size)[2])
+    c = json.loads(api(server, "/api/curves", k=k, t=t, size=size)[2])
+    station = len(c["between"]["pixels"]) * 2 // 3
+    x, y = c["between"]["pixels"][station]
+    grabbed = np.asarray(c["between"]["cells"][station])
+    status, state = post(server, "/api/edit", dict(k=k, t=t, size=size, station=station, x=x + 48, y=y))
+    assert status == 200 and state["revision"] == 1 and len(state["edits"]) == 1, state
+    # 48 pixels: 6 cells (the pixels sent are rounded to 1/1000)
+    assert state["edits"][0]["delta"] == pytest.approx([6.0, 0.0], abs=1e-3)
+    # both inputs' curves are key frames now, every frame of each; the curve moved there
+    cfg = server.studio.config("tube")
+    assert len(cfg.centre_lines.first) == len(cfg.centre_lines.second) == FRAMES
+    assert {"frame", "line"} == set(cfg.centre_lines.first[0])
+    moved = json.loads(api(server, "/api/curves", k=k, t=t, size=size)[2])["between"]["cells"]
+    near = min(np.linalg.norm(np.asarray(moved) - (grabbed + [6.0, 0.0]), axis=1))
+    assert near < 1.5, near
+    after = pixels(api(server, "/api/image", k=k, t=t, size=size)[2])
+    assert not np.array_equal(after, before)
+    # saved as run: the config holds the key frames and its frame k is what is shown
+    status, _, body = get(f"{server.base}/api/export?token={server.token}",
+                          data=json.dumps({"t": t, "method": "tube", "name": "edited"}).encode())
+    job = wait_export(server, json.loads(body))
+    assert job["state"] == "complete", job
+    saved = load_interpolation_config(server.exports.root / "edited.yaml")
+    assert saved.centre_lines.first == cfg.centre_lines.first
+    density, _ = server.studio.frame(k, t, "tube")
+    assert np.array_equal(RunFolder(server.exports.root / "edited").density(k), density)
+    assert np.array_equal(rendered(density, QUICK, rt, size=size), after)
+    # undo: the tracked curves again, the image of before
+    status, state = post(server, "/api/undo", {"method": "tube"})
+    assert status == 200 and state["edits"] == [] and state["revision"] == 2
+    assert np.array_equal(pixels(api(server, "/api/image", k=k, t=t, size=size)[2]), before)
+    assert server.studio.config("tube").centre_lines.first == "auto"
+    # two edits, reset: tracked again
+    for dx in (24, -16):
+        assert post(server, "/api/edit", dict(k=k, t=t, size=size, station=station, x=x + dx, y=y))[0] == 200
+    status, state = post(server, "/api/reset", {"method": "tube"})
+    assert status == 200 and state["edits"] == []
+    assert np.array_equal(pixels(api(server, "/api/image", k=k, t=t, size=size)[2]), before)
+
+
+@pytest.mark.parametrize("body, message", [
+    (dict(k=6, t=0.5, method="mls", station=3, x=10, y=10), "method: expected tube to edit the curve"),
+    (dict(k=6, t=0.5, station=999, x=10, y=10), "station: expected a point of the in-between curve 0 .."),
+    (dict(k=6, t=0.5, station=3, x=10, y=10, yaw=90), "yaw: the camera looks along the view plane"),
+    (dict(k=6, t=0.5, station=3, x=10), "y: missing (required)"),
+    (dict(k=6, t=2, station=3, x=10, y=10), "t: expected a number 0.0 <= t <= 1.0, got 2"),
+    (dict(k=6, t=0.5, station=3, x=10, y=10, file="x.yaml"), "file: unknown parameter"),
+])
+def test_bad_edits_are_400_and_change_nothing(server, body, message):
+    status, got = post(server, "/api/edit", body)
+    assert status == 400 and message in got["error"], got
+    assert server.studio.edits["tube"] == []
+    status, got = post(server, "/api/undo", {"method": "crossfade"})
+    assert status == 400 and "method: expected one of tube, got 'crossfade'" in got["error"]

@@ -158,6 +158,40 @@ def test_overlays_draw_the_curves_and_turn_off(page, server):
         return !c.getContext('2d').getImageData(0, 0, c.width, c.height).data.some((v, i) => i % 4 === 3 && v); }""")
 
 
+def test_dragging_a_curve_point_changes_the_inbetween_and_undo_restores_it(rt, page, server):
+    open_page(page, server)
+    page.select_option("#size", "256")
+    page.locator("#frame").fill("7")
+    wait_image(page, "between", k=7, size=256, rev=0)
+    page.wait_for_function("() => window.studioCurves && window.studioCurves.view.size === 256 "
+                           "&& window.studioCurves.view.k === 7")
+    before = shown(page)
+    points = page.evaluate("() => window.studioCurves.curves.between.pixels")
+    px, py = points[len(points) * 2 // 3]
+    box = page.locator("#between .stage").bounding_box()
+    scale = box["width"] / 256
+    x, y = box["x"] + px * scale, box["y"] + py * scale
+    try:
+        page.mouse.move(x, y)
+        page.mouse.down()
+        page.mouse.move(x + 40, y, steps=4)
+        page.mouse.up()
+        page.wait_for_selector("#edits[data-count='1']")
+        wait_image(page, "between", k=7, size=256, rev=1)
+        after = shown(page)
+        assert not np.array_equal(after, before)
+        assert int(page.locator("#yaw").inner_text()) == 0          # a curve drag is no orbit
+        density, _ = server.studio.frame(7, 0.5, "tube")
+        assert server.studio.config("tube").centre_lines.first != "auto"
+        assert np.array_equal(after, rendered(density, QUICK, rt, size=256))
+        page.click("#undo")
+        page.wait_for_selector("#edits[data-count='0']")
+        wait_image(page, "between", k=7, size=256, rev=2)
+        assert np.array_equal(shown(page), before)
+    finally:
+        server.studio.reset("tube")
+
+
 def test_without_the_token_the_page_is_refused(browser, server):
     context = browser.new_context()
     p = context.new_page()

@@ -186,6 +186,21 @@ class Inbetween:
         k = self._check_k(k)
         return tuple(self._field_at(j, k).get() for j in range(2))
 
+    def input_curve(self, j, i):
+        """Input ``j``'s (0: first, 1: second) centre curve at its frame ``i``, as the
+        in-betweens use it (the tube's :class:`~clfluid.deform.curves.Curve`; tracked once
+        and kept): what the studio bakes into hand-given key frames."""
+        if not isinstance(self.deformer, TubeFrames):
+            raise ValueError("input_curve: the tube deformation's curves; this config's deformation.method is "
+                             f"{self.cfg.deformation.method}")
+        if j not in (0, 1) or isinstance(i, bool) or not isinstance(i, (int, np.integer)) \
+                or not 0 <= i < len(self.seqs[j]):
+            raise ValueError(f"input_curve: expected input 0 or 1 and one of its frames 0 .. "
+                             f"{len(self.seqs[j if j in (0, 1) else 0]) - 1}, got ({j!r}, {i!r})")
+        needs = self.sources[j].needs
+        data = None if needs is None else blend_analyses(needs, [self._analysis_of(j, int(i))], 0.0)
+        return self.sources[j].curve(float(i), data)
+
     def frame(self, k, t) -> InbetweenFrame:
         """Output frame ``k`` (0 .. len - 1) at ratio ``t`` in [0, 1]."""
         k = self._check_k(k)

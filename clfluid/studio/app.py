@@ -15,6 +15,10 @@ token (so that its scripts and images need not repeat it). Without it: 403.
 ``GET /api/curves?k&t&method&...``     the centre curves of that view, image pixels
 ``POST /api/export``                   {t, method, name?, format?}: save as run (202)
 ``GET /api/export/{id}``               that export's progress
+``POST /api/edit``                     {k, t, method, camera, size, station, x, y}: the
+                                       in-between curve's station dragged to image point
+                                       (x, y); key frames of both inputs (clfluid.studio.edit)
+``POST /api/undo``, ``/api/reset``     {method}: the last edit taken back; all of them
 =====================================  ==============================================
 
 Requests name no file: only the source given at launch is served. A parameter that
@@ -40,7 +44,9 @@ from starlette.responses import FileResponse, JSONResponse, Response
 from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
 
-from clfluid.studio.params import VIEW_PARAMS, BadRequest, check_known, export_of, view_of, what_of
+from clfluid.studio.params import (VIEW_PARAMS, BadRequest, check_known, edit_of, export_of, method_of, view_of,
+                                   what_of)
+from clfluid.studio.session import EDITABLE
 
 logger = logging.getLogger(__name__)
 
@@ -123,20 +129,44 @@ def create_app(studio, token: str, *, exports, on_ready=None) -> Starlette:
         except Exception as exc:  # noqa: BLE001
             return _failed(f"curves of frame {view.k} at t = {view.t:g} ({view.method})", exc)
 
-    async def export(request):
+    async def _json_body(request):
         raw = await request.body()
         try:
-            try:
-                body = json.loads(raw)
-            except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-                raise BadRequest("body", None, message=f"expected a JSON object, got {raw[:40]!r} ({exc})") from None
-            req = export_of(body, studio.n_frames)
+            return json.loads(raw)
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise BadRequest("body", None, message=f"expected a JSON object, got {raw[:40]!r} ({exc})") from None
+
+    async def export(request):
+        try:
+            req = export_of(await _json_body(request), studio.n_frames)
             job = await run_in_threadpool(exports.start, req["t"], req["method"], req["format"], req["name"])
         except BadRequest as exc:
             return _bad(exc)
         except Exception as exc:  # noqa: BLE001
             return _failed("export", exc)
         return JSONResponse(job.to_dict(), status_code=202)
+
+    async def edit(request):
+        try:
+            view, station, to = edit_of(await _json_body(request), studio.n_frames)
+        except BadRequest as exc:
+            return _bad(exc)
+        try:
+            return JSONResponse(await run_in_threadpool(studio.edit, view, station, to))
+        except ValueError as exc:          # what cannot be edited, named (see Studio.edit)
+            parameter = str(exc).split(":", 1)[0]
+            return _bad(BadRequest(parameter, None, message=str(exc).split(": ", 1)[-1]))
+        except Exception as exc:  # noqa: BLE001
+            return _failed(f"curve edit of frame {view.k}", exc)
+
+    def _edits(change):
+        async def endpoint(request):
+            try:
+                method = method_of(await _json_body(request), EDITABLE)
+            except BadRequest as exc:
+                return _bad(exc)
+            return JSONResponse(await run_in_threadpool(change, method))
+        return endpoint
 
     def export_status(request):
         job = exports.get(request.path_params["job"])
@@ -155,6 +185,9 @@ def create_app(studio, token: str, *, exports, on_ready=None) -> Starlette:
     routes = [Route("/", index), Route("/api/session", session), Route("/api/image", image),
               Route("/api/curves", curves), Route("/api/export", export, methods=["POST"]),
               Route("/api/export/{job:int}", export_status),
+              Route("/api/edit", edit, methods=["POST"]),
+              Route("/api/undo", _edits(studio.undo), methods=["POST"]),
+              Route("/api/reset", _edits(studio.reset), methods=["POST"]),
               Mount("/static", StaticFiles(packages=[("clfluid.studio", "static")]), name="static")]
     return Starlette(routes=routes, middleware=[Middleware(TokenCheck, token=token)], lifespan=lifespan)
 

@@ -63,7 +63,39 @@ def view_of(params, n_frames) -> View:
                 shadows=_choice("shadows", params.get("shadows", "1"), ("0", "1")) == "1")
 
 
-VIEW_PARAMS = ("k", "t", "method", "yaw", "elevation", "size", "shadows")
+#: ``rev`` is the page's count of its curve edits: a marker of which image it waits
+#: for; the server serves its current edits whatever it says
+VIEW_PARAMS = ("k", "t", "method", "yaw", "elevation", "size", "shadows", "rev")
+
+
+def _body(body, known):
+    if not isinstance(body, dict):
+        raise BadRequest("body", f"a JSON object {{{', '.join(known)}}}", type(body).__name__)
+    check_known(body, known)
+    return body
+
+
+EDIT_PARAMS = VIEW_PARAMS + ("station", "x", "y")
+
+
+def edit_of(body, n_frames, size_max=SIZE_MAX):
+    """A curve edit (JSON object): the view's ``k``, ``t``, ``method``, camera and
+    ``size``, the in-between curve's ``station`` dragged and where to, ``x``, ``y`` (image
+    pixels of that view, from its top-left corner); ``(view, station, (x, y))``."""
+    body = _body(body, EDIT_PARAMS)
+    view = view_of(body, n_frames)
+    for name in ("station", "x", "y"):
+        if name not in body:
+            raise BadRequest(name, None, message="missing (required)")
+    station = _number("station", body["station"], 0, 100_000, integer=True)
+    x = _number("x", body["x"], -view.size, 2 * view.size)
+    y = _number("y", body["y"], -view.size, 2 * view.size)
+    return view, station, (x, y)
+
+
+def method_of(body, choices) -> str:
+    body = _body(body, ("method",))
+    return _choice("method", body.get("method", choices[0]), choices)
 
 
 def what_of(params) -> str:
@@ -73,9 +105,7 @@ def what_of(params) -> str:
 def export_of(body, n_frames) -> dict:
     """An export request (JSON object): ``t``, ``method`` (tube or mls), optional ``name``
     and ``format``."""
-    if not isinstance(body, dict):
-        raise BadRequest("body", "a JSON object {t, method, name?, format?}", type(body).__name__)
-    check_known(body, ("t", "method", "name", "format", "k"))
+    _body(body, ("t", "method", "name", "format", "k"))
     if "t" not in body:
         raise BadRequest("t", None, message="missing (required)")
     out = {"t": _number("t", body["t"], 0.0, 1.0),
@@ -95,4 +125,5 @@ def export_of(body, n_frames) -> dict:
     return out
 
 
-__all__ = ["BadRequest", "NAME_PATTERN", "VIEW_PARAMS", "check_known", "export_of", "view_of", "what_of"]
+__all__ = ["BadRequest", "EDIT_PARAMS", "NAME_PATTERN", "VIEW_PARAMS", "check_known", "edit_of", "export_of",
+           "method_of", "view_of", "what_of"]

@@ -40,6 +40,7 @@ from clfluid.deform.inbetween import Inbetween
 from clfluid.render.camera import Camera, make_camera
 from clfluid.render.images import to_display
 from clfluid.render.render import VolumeRenderer, render_frame
+from clfluid.studio.edit import CurveEdit, arc_fractions, edited_config
 from clfluid.validation.metrics import crossfade
 
 METHODS = ("tube", "mls", "crossfade")
@@ -55,6 +56,8 @@ METHOD_SETTINGS = {
             "deformation": {"method": "mls", "variant": "rigid", "alpha": 1.0}},
 }
 
+#: the methods whose in-between curve the page may edit
+EDITABLE = ("tube",)
 #: what an image can show
 WHATS = ("between", "first", "second")
 #: image edge in pixels: the smallest and the largest a request may ask for
@@ -163,6 +166,25 @@ def project(points, camera: Camera, depth: float) -> np.ndarray:
     return np.column_stack([col, row])
 
 
+def unproject(pixel, camera: Camera, depth: float):
+    """The view-plane point ``(x, y)`` in cells that image point ``pixel`` ``(column,
+    row)`` of ``camera`` shows at depth ``z = depth`` voxels (the inverse of
+    :func:`project`), or None where the camera looks along the view plane (within 15
+    degrees of it) and the point is ill-defined."""
+    col, row = (float(v) for v in pixel)
+    a, b = col - camera.width / 2.0, camera.height / 2.0 - row
+    o, f = np.asarray(camera.origin), np.asarray(camera.forward)
+    off = a * np.asarray(camera.du) + b * np.asarray(camera.dv)
+    if camera.projection == "perspective":
+        start, d = o, (f + off) / np.linalg.norm(f + off)
+    else:
+        start, d = o + off, f
+    if abs(d[2]) < np.sin(np.radians(15.0)):
+        return None
+    p = start + (depth - start[2]) / d[2] * d
+    return np.array([p[0], p[1]])
+
+
 def encode_png(pixels: np.ndarray) -> bytes:
     """8-bit RGBA pixels (H, W, 4) as PNG bytes (fast zlib level: the page decodes them)."""
     buf = io.BytesIO()
@@ -190,7 +212,10 @@ class Studio:
         self.render_cfg = render if render is not None else RenderConfig()
         self.default_method = config.deformation.method
         self.lock = threading.RLock()
-        self._inbetweens: dict = {}
+        self._inbetweens: dict = {}                     # method -> its Inbetween, curves tracked
+        self.edits = {m: [] for m in EDITABLE}           # method -> its curve edits, in order
+        self.revision = {m: 0 for m in METHODS}          # method -> changes of its edits so far
+        self._edited: dict = {}                          # method -> (revision, its edited Inbetween)
         with self.lock:
             inb = self.inbetween(self.default_method)      # the inputs checked now, not at a request
             self.n_frames, self.shape = len(inb), inb.shape
@@ -204,24 +229,90 @@ class Studio:
         self._images = _Kept(IMAGES_KEPT)
 
     # ------------------------------------------------------------ densities
-    def inbetween(self, method: str) -> Inbetween:
-        """The :class:`Inbetween` of ``method`` (``tube`` or ``mls``), made on first use."""
+    def tracked(self, method: str) -> Inbetween:
+        """The :class:`Inbetween` of ``method`` (``tube`` or ``mls``) without the page's
+        curve edits, made on first use."""
         with self.lock:
             if method not in self._inbetweens:
                 self._inbetweens[method] = Inbetween(method_config(self.base, method, self.src), self.rt,
                                                      src=self.src)
             return self._inbetweens[method]
 
+    def inbetween(self, method: str) -> Inbetween:
+        """The :class:`Inbetween` of ``method`` with its curve edits (:meth:`edit`)."""
+        with self.lock:
+            if not self.edits.get(method):
+                return self.tracked(method)
+            rev = self.revision[method]
+            if self._edited.get(method, (None,))[0] != rev:
+                cfg = edited_config(self.tracked(method), self.edits[method], src=self.src)
+                self._edited[method] = (rev, Inbetween(cfg, self.rt, src=self.src))
+            return self._edited[method][1]
+
     def config(self, method: str) -> InterpolationConfig:
-        """The interpolation config that ``method`` runs (``tube`` or ``mls``)."""
+        """The interpolation config that ``method`` runs now (``tube`` or ``mls``; with
+        the curve edits as key frames)."""
         return self.inbetween(method).cfg
+
+    def _rev(self, method: str) -> int:
+        return self.revision[self.default_method if method == "crossfade" else method]
+
+    # ------------------------------------------------------------ curve edits
+    def edit(self, view: View, station: int, to) -> dict:
+        """Move station ``station`` of the in-between curve of ``view`` (frame, t, method
+        ``tube``) to image point ``to`` (column, row) of ``view``'s camera, at the volume's
+        mid depth: a :class:`~clfluid.studio.edit.CurveEdit`; returns :meth:`edit_state`.
+        Raises ValueError naming what cannot be edited."""
+        if view.method not in EDITABLE:
+            raise ValueError(f"method: expected {' or '.join(EDITABLE)} to edit the curve (the tube's "
+                             f"in-between curve), got {view.method!r}")
+        _, curves = self.frame(view.k, view.t, view.method)
+        between = np.asarray(curves[2], np.float64)
+        if isinstance(station, bool) or not isinstance(station, (int, np.integer)) or not 0 <= station < len(between):
+            raise ValueError(f"station: expected a point of the in-between curve 0 .. {len(between) - 1}, got "
+                             f"{station!r}")
+        cells = unproject(to, self.camera(view), self.shape[0] / 2.0)
+        if cells is None:
+            raise ValueError(f"yaw: the camera looks along the view plane (yaw {view.yaw:g}, elevation "
+                             f"{view.elevation:g}); edit the curve in a view within 75 degrees of the default")
+        e = CurveEdit(view.k, float(arc_fractions(between)[station]), tuple(float(v) for v in cells - between[station]))
+        with self.lock:
+            self.edits[view.method].append(e)
+            self.revision[view.method] += 1
+            try:
+                self.inbetween(view.method)             # the key frames made now, refused now
+            except Exception:
+                self.edits[view.method].pop()
+                self.revision[view.method] += 1
+                raise
+        return self.edit_state(view.method)
+
+    def undo(self, method: str) -> dict:
+        """Take back the last curve edit of ``method``."""
+        return self._drop_edits(method, last_only=True)
+
+    def reset(self, method: str) -> dict:
+        """Back to the tracked curves of ``method``."""
+        return self._drop_edits(method, last_only=False)
+
+    def _drop_edits(self, method, last_only):
+        with self.lock:
+            edits = self.edits.get(method)
+            if edits:
+                del edits[-1 if last_only else 0:]
+                self.revision[method] += 1
+        return self.edit_state(method)
+
+    def edit_state(self, method: str) -> dict:
+        return {"method": method, "revision": self._rev(method),
+                "edits": [e.to_dict() for e in self.edits.get(method, [])]}
 
     def inputs(self, k: int) -> tuple:
         """The two inputs' densities at output frame ``k`` (host, float32)."""
         got = self._inputs.get(k)
         if got is None:
             with self.lock:
-                got = self._inputs.put(k, self.inbetween(self.default_method).inputs(k))
+                got = self._inputs.put(k, self.tracked(self.default_method).inputs(k))
         return got
 
     def frame(self, k: int, t: float, method: str):
@@ -229,7 +320,7 @@ class Studio:
         are the first input's, the second's and the in-between's centre curve (view-plane
         cells, (n, 2)); the cross-fade has no in-between curve (None) and shows the default
         method's input curves."""
-        key = (k, t, method)
+        key = (k, t, method, self._rev(method))
         got = self._frames.get(key)
         if got is None:
             if method == "crossfade":
@@ -262,7 +353,7 @@ class Studio:
         ``method`` do not change an input's image."""
         if what != "between":
             view = dataclasses.replace(view, t=0.0, method="")
-        key = (view, what)
+        key = (view, what, self._rev(view.method) if what == "between" else 0)
         got = self._images.get(key)
         if got is not None:
             return RenderedImage(got.png, {"cache": 1.0})
@@ -302,8 +393,9 @@ class Studio:
                 "name": c.name, "t": float(c.t.value) if c.t.kind == "constant" else 0.5,
                 "method": self.default_method, "methods": [{"id": m, "label": METHOD_LABELS[m]} for m in METHODS],
                 "speed_mode": c.speed.mode, "size": {"default": DEFAULT_SIZE, "min": SIZE_MIN, "max": SIZE_MAX},
-                "camera": {"yaw": self.render_cfg.camera.yaw, "elevation": self.render_cfg.camera.elevation}}
+                "camera": {"yaw": self.render_cfg.camera.yaw, "elevation": self.render_cfg.camera.elevation},
+                "editable": list(EDITABLE), "edits": {m: self.edit_state(m) for m in EDITABLE}}
 
 
-__all__ = ["DEFAULT_SIZE", "METHODS", "METHOD_SETTINGS", "SIZE_MAX", "SIZE_MIN", "Studio", "View", "WHATS",
-           "encode_png", "method_config", "project"]
+__all__ = ["DEFAULT_SIZE", "EDITABLE", "METHODS", "METHOD_SETTINGS", "SIZE_MAX", "SIZE_MIN", "Studio", "View", "WHATS",
+           "encode_png", "method_config", "project", "unproject"]

@@ -7,7 +7,9 @@ const $ = (sel) => document.querySelector(sel);
 const PLAY_FPS = 12;
 const SIZES = [128, 256, 384, 512, 768, 1024];
 
-const state = { k: 0, t: 0.5, method: "tube", yaw: 0, elevation: 0, size: 384, playing: false };
+const state = { k: 0, t: 0.5, method: "tube", yaw: 0, elevation: 0, size: 384, playing: false, rev: 0 };
+const GRAB_PX = 12;     // how near (screen pixels) a press must be to a curve point to drag it
+let lastCurves = null;  // the curves drawn last, and the view they belong to
 let session = null;
 let curvesWanted = null;
 let curvesBusy = false;
@@ -72,7 +74,7 @@ function update(preview = false) {
   $("#yaw").textContent = state.yaw.toFixed(0);
   $("#elevation").textContent = state.elevation.toFixed(0);
   const size = preview ? previewSize() : state.size;
-  const v = view({ size, shadows: preview ? 0 : 1 });
+  const v = view({ size, shadows: preview ? 0 : 1, rev: state.rev });
   loaders.between.request(`/api/image?${query({ what: "between", ...v })}`, v);
   for (const what of ["first", "second"]) {
     const vi = view({ t: 0, method: "tube", size, shadows: preview ? 0 : 1 });
@@ -91,7 +93,7 @@ function requestCurves() {
     for (const what of ["first", "between", "second"]) clear($(`#${what} canvas`));
     return;
   }
-  curvesWanted = view();
+  curvesWanted = view({ rev: state.rev });
   if (!curvesBusy) nextCurves();
 }
 
@@ -102,6 +104,8 @@ async function nextCurves() {
   curvesBusy = true;
   try {
     const c = await getJSON(`/api/curves?${query(v)}`);
+    lastCurves = { curves: c, view: v };
+    window.studioCurves = lastCurves;
     const on = overlaysOn();
     const inputs = on.inputs ? ["first", "second"] : [];
     drawCurves($("#between canvas"), c, [...inputs, ...(on.between ? ["between"] : [])]);
@@ -141,11 +145,77 @@ function togglePlay() {
 }
 
 // ------------------------------------------------------------ camera orbit
+// the in-between curve's point under a press, in image pixels: {station, x, y} or null
+function grabbed(stage, e) {
+  if (!lastCurves || !$("#overlay-between").checked || !session.editable.includes(state.method)) return null;
+  const c = lastCurves.curves;
+  if (!c.between) return null;
+  const rect = stage.getBoundingClientRect();
+  const scale = c.width / rect.width;
+  const x = (e.clientX - rect.left) * scale;
+  const y = (e.clientY - rect.top) * scale;
+  let best = null;
+  c.between.pixels.forEach(([px, py], i) => {
+    const d = Math.hypot(px - x, py - y) / scale;
+    if (d < GRAB_PX && (!best || d < best.d)) best = { station: i, d };
+  });
+  return best && { station: best.station, scale, rect };
+}
+
+function dragCurve(stage, grab) {
+  const c = lastCurves.curves;
+  const at = (e) => [(e.clientX - grab.rect.left) * grab.scale, (e.clientY - grab.rect.top) * grab.scale];
+  const move = (e) => {
+    const moved = structuredClone(c);
+    moved.between.pixels[grab.station] = at(e);
+    const on = overlaysOn();
+    drawCurves($("#between canvas"), moved, [...(on.inputs ? ["first", "second"] : []), "between"]);
+  };
+  const up = async (e) => {
+    stage.removeEventListener("pointermove", move);
+    stage.removeEventListener("pointerup", up);
+    const [x, y] = at(e);
+    try {
+      const edits = await postJSON("/api/edit", { ...lastCurves.view, station: grab.station, x, y });
+      showEdits(edits);
+      clearError("edit");
+    } catch (err) {
+      showError(err.message, "edit");
+    }
+    update();
+  };
+  stage.addEventListener("pointermove", move);
+  stage.addEventListener("pointerup", up);
+}
+
+function showEdits(edits) {
+  state.rev = edits.revision;
+  const n = edits.edits.length;
+  $("#edits").textContent = n ? `${n} edit${n > 1 ? "s" : ""} (key frames of both inputs' curves)` : "tracked curves";
+  $("#edits").dataset.revision = String(edits.revision);
+  $("#edits").dataset.count = String(n);
+}
+
+async function changeEdits(what) {
+  try {
+    showEdits(await postJSON(`/api/${what}`, { method: "tube" }));
+    clearError("edit");
+  } catch (err) {
+    showError(err.message, "edit");
+  }
+  update();
+}
+
 function orbit(stage) {
   let start = null;
   stage.addEventListener("pointerdown", (e) => {
-    start = { x: e.clientX, y: e.clientY, yaw: state.yaw, elevation: state.elevation };
     stage.setPointerCapture(e.pointerId);
+    const grab = grabbed(stage, e);
+    if (grab) {
+      dragCurve(stage, grab);
+      return;
+    }
+    start = { x: e.clientX, y: e.clientY, yaw: state.yaw, elevation: state.elevation };
     stage.classList.add("dragging");
   });
   stage.addEventListener("pointermove", (e) => {
@@ -256,6 +326,9 @@ async function start() {
   $("#camera-reset").addEventListener("click", resetCamera);
   $("#save-image").addEventListener("click", saveImage);
   $("#export").addEventListener("click", saveRun);
+  $("#undo").addEventListener("click", () => changeEdits("undo"));
+  $("#reset-curve").addEventListener("click", () => changeEdits("reset"));
+  showEdits(session.edits.tube);
   orbit($("#between .stage"));
   document.body.dataset.ready = "true";
   update();
