@@ -306,7 +306,8 @@ def test_the_command_refuses_a_bad_source_and_names_the_missing_extra(tmp_path):
         return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=tmp_path)
 
     res = studio("studio", str(tmp_path))
-    assert res.returncode == 2 and "SOURCE: expected RUN_A RUN_B" in res.stderr and "one folder" in res.stderr
+    assert res.returncode == 2 and "SOURCE: expected RUN_A RUN_B" in res.stderr
+    assert "a folder with neither run.json of an interpolation nor experiment.json" in res.stderr
     res = studio("studio", str(tmp_path), str(tmp_path / "absent"))
     assert res.returncode == 2 and "is not a folder" in res.stderr
     res = studio("studio", "a", "b", pre="sys.modules['uvicorn'] = None; ")
@@ -383,3 +384,36 @@ def test_bad_edits_are_400_and_change_nothing(server, body, message):
     assert server.studio.edits["tube"] == []
     status, got = post(server, "/api/undo", {"method": "crossfade"})
     assert status == 400 and "method: expected one of tube, got 'crossfade'" in got["error"]
+
+
+def test_sources_an_experiment_folder_and_an_interpolation_run_folder(pair, tmp_path):
+    from clfluid.config.loader import to_dict
+    from clfluid.errors import UsageError
+    from clfluid.io.run_folder import write_json
+
+    cfg = pair_config(*pair)
+    out = tmp_path / "exp"
+    out.mkdir()
+    for name, run in zip(("calm", "windy"), pair):
+        (out / name).symlink_to(run)
+    resolved = {**to_dict(cfg), "name": "interp", "inputs": {"first": "stage:calm", "second": "stage:windy"}}
+    members = {"inputs": {"members": [{"run": "stage:calm", "weight": 0.5}, {"run": "stage:windy", "weight": 0.5}]}}
+    write_json(out / "experiment.json", {"stages": {
+        "calm": {"kind": "simulate", "folder": "calm"}, "windy": {"kind": "simulate", "folder": "windy"},
+        "family_point": {"kind": "interpolate", "folder": "family_point", "resolved": {"config": members}},
+        "interp": {"kind": "interpolate", "folder": "interp", "resolved": {"config": resolved}}}})
+    got, src = source_config([out])
+    assert (got.name, got.inputs.first, got.inputs.second) == ("interp", str((out / "calm").resolve()),
+                                                              str((out / "windy").resolve()))
+    assert got.deformation == cfg.deformation and "stages.interp" in src
+    assert source_config([out], ["t.value=0.25"], stage="interp")[0].t.value == 0.25
+    with pytest.raises(UsageError, match=r"--stage: expected an interpolate stage of two inputs of .*: interp; "
+                                         r"got 'family_point'"):
+        source_config([out], stage="family_point")
+    with pytest.raises(UsageError, match="--stage: only with an experiment's output folder"):
+        source_config(list(pair), stage="interp")
+    run = tmp_path / "interp_run"
+    write_json(run / "run.json", {"kind": "interpolation", "config": to_dict(cfg)})
+    assert source_config([run])[0] == cfg
+    with pytest.raises(UsageError, match="a simulation run folder: give the second input too"):
+        source_config([pair[0]])

@@ -241,11 +241,17 @@ def _parser():
                                     "Ctrl-C stops it. Needs the extra: pip install 'clfluid[studio]'. "
                                     "docs/studio.md tells more.",
                         epilog="examples: clfluid studio runs/calm runs/windy\n"
-                               "          clfluid studio experiments/interpolations/wind_quick.yaml --port 0",
+                               "          clfluid studio experiments/interpolations/wind_quick.yaml --port 0\n"
+                               "          clfluid studio runs/wind_smoke-quick --stage interp_paper",
                         formatter_class=argparse.RawDescriptionHelpFormatter)
     st.add_argument("source", nargs="+", metavar="SOURCE",
                     help="two simulation run folders (RUN_A RUN_B: t = 0 and t = 1, clfluid's default "
-                         "interpolation) or an interpolation config (YAML) with inputs.first and inputs.second")
+                         "interpolation), an interpolation config (YAML) with inputs.first and inputs.second, an "
+                         "interpolation run folder (its run.json's config), or an experiment's output folder "
+                         "(an interpolate stage and its inputs, see --stage)")
+    st.add_argument("--stage", default=None, metavar="NAME",
+                    help="with an experiment's output folder: the interpolate stage to open (default: the first "
+                         "with two inputs)")
     st.add_argument("--port", type=int, default=8642, help="TCP port (default 8642; 0: any free port)")
     st.add_argument("--host", default="127.0.0.1",
                     help="address to listen on (default 127.0.0.1, this machine only; another one prints a warning)")

@@ -116,7 +116,7 @@ def main(args) -> int:
     from clfluid.studio.session import DEFAULT_SIZE, Studio, View
     from clfluid.studio.sources import source_config
 
-    cfg, src = source_config(args.source, args.overrides)
+    cfg, src = source_config(args.source, args.overrides, stage=args.stage)
     rt = get_runtime(args.device)
     print(f"clfluid studio: reading the inputs; {COMPILING} ...", end="", file=sys.stderr, flush=True)
     try:

@@ -15,7 +15,7 @@ The methods (:data:`METHODS`):
 * ``mls``: the paper's setting (one point per height row, the rigid MLS map);
 * ``crossfade``: ``(1 - t) D1 + t D2`` of the same input frames, no deformation.
 
-``tube`` and ``mls`` are the source's interpolation config with the method's keys set
+``tube`` and ``mls`` are the source's interpolation config with the method's settings
 (:data:`METHOD_SETTINGS`, those of the shipped configs); the source's own method keeps its
 config as given. Both keep the source's speed mode and frame count, so frame ``k`` blends
 the same input frames whatever the method.
@@ -32,9 +32,8 @@ from collections import OrderedDict
 import numpy as np
 from PIL import Image
 
-from clfluid.config.interpolation import (AutoLineConfig, DeformationConfig, InterpolationConfig,
-                                         interpolation_config_from_dict)
-from clfluid.config.loader import read_dict
+from clfluid.config.interpolation import InterpolationConfig, interpolation_config_from_dict
+from clfluid.config.loader import apply_overrides, read_dict
 from clfluid.config.render import RenderConfig
 from clfluid.deform.inbetween import Inbetween
 from clfluid.render.camera import Camera, make_camera
@@ -46,14 +45,14 @@ from clfluid.validation.metrics import crossfade
 METHODS = ("tube", "mls", "crossfade")
 METHOD_LABELS = {"tube": "clfluid default (tube)", "mls": "paper (rows + rigid MLS)", "crossfade": "cross-fade"}
 
-#: the keys a method sets in the source's config: those of
+#: what a method sets in the source's config, as ``--set`` overrides: the settings of
 #: experiments/interpolations/wind_quick.yaml (tube) and wind_smoke_paper.yaml (mls)
 METHOD_SETTINGS = {
-    "tube": {"centre_lines": {"auto": {"method": "track", "threshold": 0.1, "smooth": 2.0}},
-             "deformation": {"method": "tube"}},
-    "mls": {"centre_lines": {"auto": {"method": "rows", "threshold": 0.02, "smooth": 2.0, "axis": "y"},
-                             "control_points": 32},
-            "deformation": {"method": "mls", "variant": "rigid", "alpha": 1.0}},
+    "tube": ("centre_lines.auto.method=track", "centre_lines.auto.threshold=0.1", "centre_lines.auto.smooth=2.0",
+             "deformation.method=tube"),
+    "mls": ("centre_lines.auto.method=rows", "centre_lines.auto.threshold=0.02", "centre_lines.auto.smooth=2.0",
+            "centre_lines.auto.axis=y", "centre_lines.control_points=32", "deformation.method=mls",
+            "deformation.variant=rigid", "deformation.alpha=1.0"),
 }
 
 #: the methods whose in-between curve the page may edit
@@ -67,43 +66,16 @@ DEFAULT_SIZE = 384
 DENSITIES_KEPT, IMAGES_KEPT = 16, 512
 
 
-def _merge(base: dict, over: dict) -> dict:
-    out = dict(base)
-    for key, value in over.items():
-        out[key] = _merge(out.get(key) or {}, value) if isinstance(value, dict) else value
-    return out
-
-
-def _drop_unread(data: dict, section: tuple, reads: dict, chosen: str):
-    """Remove from ``data``'s ``section`` the keys that only the other choices of
-    ``reads`` (a schema's ``READS`` entry) read: the config would refuse them."""
-    where = data
-    for name in section:
-        where = where.get(name) or {}
-    keep = set(reads.get(chosen, ()))
-    for other, keys in reads.items():
-        for key in keys:
-            if other != chosen and key not in keep:
-                parent, _, leaf = key.rpartition(".")
-                d = where
-                for name in parent.split(".") if parent else ():
-                    d = d.get(name) or {}
-                d.pop(leaf, None)
-
-
 def method_config(config: InterpolationConfig, method: str, src="<config>") -> InterpolationConfig:
-    """``config`` with ``method``'s keys (:data:`METHOD_SETTINGS`) set, and the keys only
-    the other method reads dropped; ``config`` itself where it already uses that
-    deformation."""
+    """``config`` with ``method``'s settings (:data:`METHOD_SETTINGS`), applied as ``--set``
+    overrides are (a new kind drops the keys only the old one reads); ``config`` itself
+    where it already uses that deformation."""
     if method not in METHOD_SETTINGS:
         raise ValueError(f"method: expected one of {', '.join(METHOD_SETTINGS)}, got {method!r}")
     if config.deformation.method == method:
         return config
-    data = _merge(read_dict(config), METHOD_SETTINGS[method])
-    _drop_unread(data, ("centre_lines", "auto"), AutoLineConfig.READS["method"],
-                 METHOD_SETTINGS[method]["centre_lines"]["auto"]["method"])
-    _drop_unread(data, ("deformation",), DeformationConfig.READS["method"], method)
-    _drop_unread(data, (), InterpolationConfig.READS["deformation.method"], method)
+    data = apply_overrides(read_dict(config), METHOD_SETTINGS[method], src=f"the studio's {method}",
+                           schema=InterpolationConfig)
     return interpolation_config_from_dict(data, src=src)
 
 

@@ -1,25 +1,102 @@
-"""What ``clfluid studio SOURCE`` opens: two simulation run folders, or an interpolation
-config (YAML) with two inputs."""
+"""What ``clfluid studio SOURCE`` opens: two simulation run folders, an interpolation
+config (YAML) with two inputs, an interpolation run folder (the config in its run.json),
+or an experiment's output folder (one of its interpolate stages, with its inputs: the
+stages' folders there)."""
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+import typing
 from pathlib import Path
 
 from clfluid.config.interpolation import interpolation_config_from_dict, load_interpolation_config
 from clfluid.config.loader import apply_overrides
 from clfluid.config.interpolation import InterpolationConfig
 from clfluid.errors import UsageError
+from clfluid.io.run_folder import EXPERIMENT_JSON, RUN_JSON, read_json
 
-SOURCE_FORMS = ("RUN_A RUN_B (two simulation run folders)", "CONFIG.yaml (an interpolation config with two inputs)")
+SOURCE_FORMS = ("RUN_A RUN_B (two simulation run folders)", "CONFIG.yaml (an interpolation config with two inputs)",
+                "RUN (an interpolation run folder)", "OUT (an experiment's output folder, --stage NAME)")
 
 
-def source_config(source, overrides=()) -> tuple:
+def _sections(cls, at=()):
+    """``(path, class)`` of every config section of dataclass ``cls``, itself first."""
+    out = [(at, cls)]
+    for name, tp in typing.get_type_hints(cls).items():
+        if dataclasses.is_dataclass(tp):
+            out += _sections(tp, at + (name,))
+    return out
+
+
+def readable(data: dict, cls=InterpolationConfig) -> dict:
+    """A resolved config as ``run.json`` and ``experiment.json`` record it (every key:
+    :func:`~clfluid.config.loader.to_dict`) without the keys that its kinds and modes do
+    not read, which the loader refuses."""
+    data = copy.deepcopy(data)
+    for at, section_cls in _sections(cls):
+        section = data
+        for name in at:
+            section = section.get(name) if isinstance(section, dict) else None
+        for selector, table in getattr(section_cls, "READS", {}).items():
+            if not isinstance(section, dict):
+                continue
+            chosen = section
+            for name in selector.split("."):
+                chosen = chosen.get(name) if isinstance(chosen, dict) else None
+            read = set(table.get(chosen, ()))
+            for key in {k for keys in table.values() for k in keys} - read:
+                *parents, leaf = key.split(".")
+                node = section
+                for name in parents:
+                    node = node.get(name) if isinstance(node, dict) else None
+                if isinstance(node, dict):
+                    node.pop(leaf, None)
+    return data
+
+
+def _with_overrides(data, overrides, src):
+    data = apply_overrides(data, overrides, schema=InterpolationConfig)
+    return interpolation_config_from_dict(data, src=src), src
+
+
+def _experiment_stage(out: Path, stage, overrides) -> tuple:
+    """The config of interpolate stage ``stage`` (None: the first of two inputs) of the
+    experiment whose output folder is ``out``, its inputs the stages' folders there."""
+    rec = read_json(out / EXPERIMENT_JSON)
+    stages = rec.get("stages") or {}
+    pairs = [n for n, st in stages.items() if st.get("kind") == "interpolate"
+             and "members" not in ((st.get("resolved") or {}).get("config") or {}).get("inputs", {})]
+    if stage is None:
+        if not pairs:
+            raise UsageError(f"SOURCE: {out / EXPERIMENT_JSON} has no interpolate stage of two inputs "
+                             f"(stages: {', '.join(stages) or 'none'})")
+        stage = pairs[0]
+    elif stage not in pairs:
+        raise UsageError(f"--stage: expected an interpolate stage of two inputs of {out}: {', '.join(pairs) or 'none'}; "
+                         f"got {stage!r}")
+    data = readable(stages[stage]["resolved"]["config"])
+
+    def folder(value):
+        if isinstance(value, str) and value.startswith("stage:"):
+            name = value[len("stage:"):]
+            return str((out / (stages.get(name) or {}).get("folder", name)).resolve())
+        return value
+
+    data["inputs"] = {key: folder(v) for key, v in (data.get("inputs") or {}).items()}
+    return _with_overrides(data, overrides, f"{out / EXPERIMENT_JSON}: stages.{stage}")
+
+
+def source_config(source, overrides=(), stage=None) -> tuple:
     """``(config, src)``: the interpolation config of ``source`` (a list of one or two
     command-line words) with ``--set`` ``overrides``, and what messages name as its file.
     Two run folders get the defaults (clfluid's tube deformation, the same simulated time,
-    t = 0.5)."""
+    t = 0.5); an experiment's output folder its interpolate stage ``stage`` (default: the
+    first with two inputs)."""
     source = [str(s) for s in source]
     expected = " or ".join(SOURCE_FORMS)
+    if stage is not None and not (len(source) == 1 and (Path(source[0]) / EXPERIMENT_JSON).is_file()):
+        raise UsageError(f"--stage: only with an experiment's output folder as SOURCE, got {' '.join(source)}")
     if len(source) == 2:
         for word in source:
             if not Path(word).is_dir():
@@ -27,13 +104,19 @@ def source_config(source, overrides=()) -> tuple:
         data = {"name": "studio", "inputs": {"first": str(Path(source[0]).resolve()),
                                              "second": str(Path(source[1]).resolve())},
                 "t": {"kind": "constant", "value": 0.5}, "speed": {"mode": "none"}}
-        data = apply_overrides(data, overrides, schema=InterpolationConfig)
-        return interpolation_config_from_dict(data, src="SOURCE"), "SOURCE"
+        return _with_overrides(data, overrides, "SOURCE")
     if len(source) == 1 and Path(source[0]).suffix in (".yaml", ".yml"):
         return load_interpolation_config(source[0], overrides), source[0]
     got = " ".join(source) if source else "nothing"
     if len(source) == 1 and Path(source[0]).is_dir():
-        got += " (one folder: give the second input too)"
+        one = Path(source[0])
+        if (one / EXPERIMENT_JSON).is_file():
+            return _experiment_stage(one, stage, overrides)
+        rec = read_json(one / RUN_JSON) if (one / RUN_JSON).is_file() else {}
+        if rec.get("kind") == "interpolation" and isinstance(rec.get("config"), dict):
+            return _with_overrides(readable(rec["config"]), overrides, str(one / RUN_JSON))
+        got += (" (a simulation run folder: give the second input too)" if rec.get("kind") == "simulation"
+                else f" (a folder with neither {RUN_JSON} of an interpolation nor {EXPERIMENT_JSON})")
     raise UsageError(f"SOURCE: expected {expected}, got {got}")
 
 
