@@ -278,26 +278,31 @@ def test_save_as_run_is_the_run_clfluid_interpolate_gives_byte_for_byte(rt, serv
     assert status == 400 and "name: expected a name not yet taken" in json.loads(body)["error"]
 
 
-def test_the_command_prints_the_url_and_stops_on_ctrl_c(pair, tmp_path):
+@pytest.mark.parametrize("host, signum, code", [(None, signal.SIGINT, 130), ("0.0.0.0", signal.SIGTERM, 143)])
+def test_the_command_prints_the_url_and_stops_on_ctrl_c(pair, tmp_path, host, signum, code):
+    extra = ["--host", host] if host else []
     proc = subprocess.Popen([sys.executable, "-m", "clfluid", "studio", str(pair[0]), str(pair[1]), "--port", "0",
-                             "--out", str(tmp_path / "exports")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+                             "--out", str(tmp_path / "exports"), *extra], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
     try:
         url = None
         for line in proc.stdout:                      # blocks until the server says where it is
             if "?token=" in line:
                 url = line.split()[-1]
                 break
-        assert url and url.startswith("http://127.0.0.1:"), url
-        with urllib.request.urlopen(url.replace("/?", "/api/session?"), timeout=60) as r:
+        assert url and url.startswith(f"http://{host or '127.0.0.1'}:"), url
+        local = url.replace("0.0.0.0", "127.0.0.1")
+        with urllib.request.urlopen(local.replace("/?", "/api/session?"), timeout=60) as r:
             assert json.loads(r.read())["frames"] == FRAMES
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signum)
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 130, err
+    assert proc.returncode == code, err
     assert "clfluid studio: stopped" in err and "Traceback" not in err, err
+    warned = "warning: --host 0.0.0.0: the studio is reachable from other machines" in err
+    assert warned == (host is not None), err
 
 
 def test_the_command_refuses_a_bad_source_and_names_the_missing_extra(tmp_path):
