@@ -41,17 +41,32 @@ stages:
     config: interpolations/wind_smoke_paper.yaml
     inputs: {first: wind_calm, second: wind_windy}
     set: {t: {kind: constant, value: 0.5}}
+  # a guide: the 0.3 m/s plume simulated on a grid 1.5625x coarser over the same box (about a
+  # quarter of the full simulation's cost), and the in-between it guides (clfluid/deform/guide.py)
+  wind_guide:
+    kind: simulate
+    description: wind guide, constant 0.3 m/s inflow on (64, 64, 32)
+    config: simulations/wind_paper.yaml
+    set: {wind.strength: {kind: constant, value: 0.3}, grid.resolution: [64, 64, 32], grid.cell_size: 0.015,
+          time.dt: 0.03, time.steps: 120}
+  wind_interp_guided:
+    kind: interpolate
+    description: the interpolation config's own settings guided by the coarse 0.3 m/s simulation, t = 0.5
+    config: interpolations/wind_smoke.yaml
+    inputs: {first: wind_calm, second: wind_windy, guide: wind_guide}
+    set: {t: {kind: constant, value: 0.5}}
   wind_validate:
     kind: validate
     description: the wind interpolations against the 0.3 m/s simulation
-    inputs: {first: wind_calm, second: wind_windy, reference: wind_mid,
-             interpolation: [wind_interp, wind_interp_paper]}
+    inputs: {first: wind_calm, second: wind_windy, reference: wind_mid, guide: wind_guide,
+             interpolation: [wind_interp, wind_interp_paper, wind_interp_guided]}
     options:
       title: "wind 0 and 0.6 m/s at t = 0.5 vs 0.3 m/s"
       # before the smoke leaves the grid (30..75), and most of the run (30..177)
       windows: {early: [30, 75], late: [30, 177]}
       windows_at: 180
-      labels: {wind_interp: "interpolation (default)", wind_interp_paper: "interpolation (paper setting)"}
+      labels: {wind_interp: "interpolation (default)", wind_interp_paper: "interpolation (paper setting)",
+               wind_interp_guided: "interpolation guided by (64, 64, 32)"}
 
   # --- wind in a box that keeps its smoke: the same family, 1.8x wider and taller ----------
   # (smoke leaves the paper's box from frame 75 on and no method can recover it; here the
@@ -167,16 +182,28 @@ stages:
     description: the paper's setting (column-by-column lines, rigid MLS, frame k of both inputs), t = 0.5
     config: interpolations/locomotive_paper.yaml
     inputs: {first: loco_slow, second: loco_fast}
+  loco_guide:
+    kind: simulate
+    description: locomotive guide, train at 0.3 m/s on (128, 128, 64)
+    config: simulations/locomotive.yaml
+    set: {sources.0.moving_velocity: [0.3, 0.0, 0.0], grid.resolution: [128, 128, 64], grid.cell_size: 0.015,
+          time.dt: 0.03, time.steps: 120}
+  loco_interp_guided:
+    kind: interpolate
+    description: the interpolation config's own settings guided by the coarse 0.3 m/s simulation (t = 0.5)
+    config: interpolations/locomotive.yaml
+    inputs: {first: loco_slow, second: loco_fast, guide: loco_guide}
   loco_validate:
     kind: validate
     description: the locomotive interpolations against the 0.3 m/s simulation
-    inputs: {first: loco_slow, second: loco_fast, reference: loco_mid,
-             interpolation: [loco_interp, loco_interp_paper]}
+    inputs: {first: loco_slow, second: loco_fast, reference: loco_mid, guide: loco_guide,
+             interpolation: [loco_interp, loco_interp_paper, loco_interp_guided]}
     options:
       title: "locomotive 0.2 and 0.4 m/s at t = 0.5 vs 0.3 m/s"
       windows: {early: [30, 75], late: [30, 177]}
       windows_at: 180
-      labels: {loco_interp: "interpolation (default)", loco_interp_paper: "interpolation (paper setting)"}
+      labels: {loco_interp: "interpolation (default)", loco_interp_paper: "interpolation (paper setting)",
+               loco_interp_guided: "interpolation guided by (128, 128, 64)"}
 
   # --- all cases -------------------------------------------------------------------------
   validation_figure:
@@ -200,3 +227,12 @@ quick:
   loco_mid.grid.cell_size: 0.03
   loco_fast.grid.resolution: [64, 64, 32]
   loco_fast.grid.cell_size: 0.03
+  # the guides 1.5x coarser than the quick inputs, over the same boxes
+  wind_guide.grid.resolution: [32, 32, 16]
+  wind_guide.grid.cell_size: 0.03
+  wind_guide.time.dt: 0.06
+  wind_guide.time.steps: 60
+  loco_guide.grid.resolution: [48, 48, 24]
+  loco_guide.grid.cell_size: 0.04
+  loco_guide.time.dt: 0.05
+  loco_guide.time.steps: 72

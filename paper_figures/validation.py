@@ -20,7 +20,7 @@ from clfluid.validation.metrics import crossfade, depth_integrated
 from clfluid.validation.study import CROSSFADE, read_validation
 from paper_figures.common import density, figure_error, pyplot, save, save_json, show_column
 
-STYLES = {"interpolation": "-", "cross-fade": "--", "input": ":"}
+STYLES = {"interpolation": "-", "cross-fade": "--", "input": ":", "guide": "-."}
 
 
 def _frame(option, count) -> int:

@@ -15,12 +15,14 @@ EXPERIMENTS = sorted((REPO / "experiments").glob("*.yaml"))
 # cell sizes that keep each experiment's physical box on a (24, 24, 12) grid: one for all
 # simulate stages, or a mapping of override target (a stage kind or name) -> cell size
 TINY_CELL = {"wind_smoke": 0.04, "locomotive": 0.08, "wind_family": 0.04, "family_grid": 0.08, "family_density": 0.04,
-             "validation": {"simulate": 0.04, "loco_slow": 0.08, "loco_mid": 0.08, "loco_fast": 0.08}}
+             "validation": {"simulate": 0.04, "loco_slow": 0.08, "loco_mid": 0.08, "loco_fast": 0.08,
+                            # the guides: coarser grids over the same boxes, (cell, grid)
+                            "wind_guide": (0.06, [16, 16, 8]), "loco_guide": (0.12, [16, 16, 8])}}
 # the grid of every simulate stage at full size: one for all, or stage-name prefix -> grid
 PAPER_GRID = {"wind_smoke": (100, 100, 50), "locomotive": (200, 200, 100),
               "wind_family": (100, 100, 50), "family_grid": (200, 200, 100), "family_density": (100, 100, 50),
-              "validation": {"wind_": (100, 100, 50), "wide_": (180, 180, 50), "depth_": (100, 100, 50),
-                             "loco_": (200, 200, 100)}}
+              "validation": {"wind_guide": (64, 64, 32), "loco_guide": (128, 128, 64), "wind_": (100, 100, 50),
+                             "wide_": (180, 180, 50), "depth_": (100, 100, 50), "loco_": (200, 200, 100)}}
 # the figures (and report or validate stages) each experiment must have
 FIGURES = {"wind_smoke": {"overview", "strip"}, "locomotive": {"overview", "strip"}, "validation": {"validation"},
            "wind_family": set(), "family_grid": {"family_plane"}, "family_density": {"density"}}
@@ -32,7 +34,8 @@ def tiny(name):
     cells = TINY_CELL[name] if isinstance(TINY_CELL[name], dict) else {"simulate": TINY_CELL[name]}
     grid = []
     for target, cell in cells.items():
-        grid += ["--set", f"{target}.grid.resolution=[24, 24, 12]", "--set", f"{target}.grid.cell_size={cell}"]
+        cell, res = cell if isinstance(cell, tuple) else (cell, [24, 24, 12])
+        grid += ["--set", f"{target}.grid.resolution={res}", "--set", f"{target}.grid.cell_size={cell}"]
     return [*grid, "--set", "simulate.time.dt=0.08", "--set", "simulate.time.steps=8",
             "--set", "render.image.width=40", "--set", "render.image.height=32"]
 

@@ -10,6 +10,7 @@ lives in :func:`clfluid.errors.exit_code_of`; ``main`` catches :class:`ClfluidEr
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import os
 import signal
@@ -185,6 +186,12 @@ def _parser():
     i.add_argument("--at", metavar="VALUE[,VALUE]",
                    help="with --family: the parameter value (1D) or point (2D, in the order of the family's keys) "
                         "of the in-between, e.g. --at 0.2 or --at 0.15,0.25")
+    i.add_argument("--guide-grid", metavar="NX,NY,NZ",
+                   help="first simulate the target parameter on this coarser grid over the inputs' box (the "
+                        "number in which the inputs' configs differ, blended at t or at the members' weights; the "
+                        "time step scaled with the cells), into OUT-guide (kept when it is up to date), then "
+                        "interpolate guided by it: the guide sets the large-scale smoke, the inputs the detail "
+                        "(inputs.guide; docs/validation.md, \"Guided in-betweens\")")
     i.add_argument("--io-threads", action=argparse.BooleanOptionalAction, default=True,
                    help="read and write the OpenEXR frames in two threads beside the device work (default); "
                         "--no-io-threads does all I/O in the frame loop with the device idle, so compute_s is "
@@ -393,6 +400,8 @@ def _interpolate(args) -> int:
     from clfluid.sim.runner import COMPILING
 
     cfg = load_interpolation_config(args.config, args.overrides, members=_family_members(args))
+    if args.guide_grid is not None:
+        cfg = _with_guide(cfg, args)
     if args.print_config:
         return _print_config(cfg)
     rt = get_runtime(args.device)
@@ -425,6 +434,25 @@ def _interpolate(args) -> int:
           f"= compute {t['compute_s']:.2f} s ({t['compute_ms_per_frame']:.1f} ms/frame) + I/O wait "
           f"{t['io_wait_s']:.2f} s (kernel compilation before it: {warmup_s:.2f} s, not included)\n  {io}")
     return 0
+
+
+def _with_guide(cfg, args):
+    """``--guide-grid``: the guide simulated (or found up to date) beside ``--out``, and
+    ``cfg`` with ``inputs.guide`` set to it."""
+    from clfluid.deform.guide_run import guide_folder, guide_simulation, run_guide   # local: see _dispatch
+
+    try:
+        grid = tuple(int(v) for v in args.guide_grid.split(","))
+    except ValueError:
+        raise UsageError(f"--guide-grid: expected three cell counts NX,NY,NZ, got {args.guide_grid!r}") from None
+    if cfg.inputs.guide is not None:
+        raise UsageError(f"--guide-grid: the config already names a guide (inputs.guide: {cfg.inputs.guide})")
+    folder = guide_folder(args.out)
+    if args.print_config:    # the guide it would simulate is checked, nothing is run
+        guide_simulation(cfg, grid, src=args.config)
+    else:
+        run_guide(cfg, grid, folder, get_runtime(args.device), src=args.config, progress=not args.no_progress)
+    return dataclasses.replace(cfg, inputs=dataclasses.replace(cfg.inputs, guide=str(folder)))
 
 
 def _print_config(cfg) -> int:

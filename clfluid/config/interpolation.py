@@ -35,6 +35,7 @@ class InputsConfig:
     first: Optional[str] = _f(None, "run folder of D1 (t = 0), as written by clfluid simulate", path=True)
     second: Optional[str] = _f(None, "run folder of D2 (t = 1)", path=True)
     members: Optional[tuple[MemberConfig, ...]] = _f(None, "instead of first and second: two or more inputs with weights that sum to 1, e.g. the four members around a point of a 2D parameter family ([{run: DIR, weight: W}, ...]; the tube deformation only, t is not used, speed.mode none); `clfluid interpolate --family` fills it in")
+    guide: Optional[str] = _f(None, "a simulation of the target parameter on a coarser grid over the same box (a run folder of clfluid simulate; `clfluid interpolate --guide-grid` runs one): it sets the large-scale smoke and the inputs add the fine structure, frame by frame at the same simulated time (the `guide` section; clfluid/deform/guide.py)", path=True)
 
     def validate(self):
         if self.members is not None:
@@ -49,6 +50,12 @@ class InputsConfig:
         for name in ("first", "second"):
             if getattr(self, name) is None:
                 raise ValueError((name, "missing: give the run folder written by `clfluid simulate`"))
+
+    def roles(self) -> list[str]:
+        """The config keys of the inputs (``first``, ``second``, or ``members``), then ``guide``
+        where one is given."""
+        return (["members"] if self.members is not None else ["first", "second"]) + \
+            (["guide"] if self.guide is not None else [])
 
     def runs(self) -> list[str]:
         """Every input's run folder, in order (first, second; or the members)."""
@@ -134,6 +141,12 @@ class SpeedConfig:
 
 
 @dataclass(frozen=True)
+class GuideConfig:
+    sharpen: Optional[float] = _f(None, "a: how much contrast the guide gets back, g + a (g - G g) with G a Gaussian of 1.5 cells (null: 1.8 times the guide's coarseness h_guide / h - 1)", min=0.0)
+    detail: Optional[float] = _f(None, "lam: the weight of the in-between's structure finer than 1 cell, placed where the guide has smoke (null: the guide's coarseness, at most 1; 0: the sharpened guide alone)", min=0.0)
+
+
+@dataclass(frozen=True)
 class InterpolationConfig:
     """Deformation and interpolation of two simulated density sequences."""
 
@@ -145,6 +158,7 @@ class InterpolationConfig:
     speed: SpeedConfig = _f(SpeedConfig(), "which input frames are blended: the same simulated time (default) or speed-matched (the paper's)")
     frames: Optional[int] = _f(None, "number of output frames (null: as many as the inputs supply)", min=1)
     output: FrameOutputConfig = _f(FrameOutputConfig(), "how the output frames are stored")
+    guide: GuideConfig = _f(GuideConfig(), "how a guide (inputs.guide) and the in-between combine: out = max(0, g + a (g - G1.5 g) + lam (I - G1 I) G1 g / G1 I), scaled to the guide's mass")
 
     # the centre-line keys that only one deformation reads (half_width: the tube's
     # cross-sections, of tracked and of hand-given curves alike)
@@ -183,7 +197,9 @@ def load_interpolation_config(path, overrides=(), *, members=None) -> Interpolat
 def config_with_members(data: dict, members, src="<dict>") -> InterpolationConfig:
     """The interpolation config of mapping ``data`` with ``inputs.members`` set to
     ``members``, ``[(run folder, weight), ...]``, whatever inputs ``data`` names."""
-    data = {**data, "inputs": {"members": [{"run": str(run), "weight": float(w)} for run, w in members]}}
+    guide = (data.get("inputs") or {}).get("guide")
+    data = {**data, "inputs": {"members": [{"run": str(run), "weight": float(w)} for run, w in members],
+                               **({"guide": guide} if guide is not None else {})}}
     return interpolation_config_from_dict(data, src=src)
 
 

@@ -376,6 +376,41 @@ def read_dict(obj):
     return out
 
 
+def drop_unread(cls, data):
+    """A resolved config of dataclass ``cls`` as plain data (every key present, as
+    ``run.json`` records it: :func:`to_dict`) without the keys its kinds and modes do not
+    read: what :func:`build_dataclass` accepts again."""
+    if not isinstance(data, dict):
+        return data
+    hints = typing.get_type_hints(cls)
+    out = {name: _drop_unread_value(hints[name], value) if name in hints else value for name, value in data.items()}
+    for selector, table in _reads(cls).items():
+        found, value = _raw_at(out, selector.split("."))
+        read = _read_by(table, value) if found else ()
+        for key in _switched(table):
+            if key not in read:
+                _pop(out, key)
+    return out
+
+
+def _drop_unread_value(tp, value):
+    _, tp = _is_optional(tp)
+    if dataclasses.is_dataclass(tp):
+        return drop_unread(tp, value)
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType) and isinstance(value, dict):
+        for alt in typing.get_args(tp):
+            if dataclasses.is_dataclass(alt):
+                return drop_unread(alt, value)
+    if origin in (tuple, list) and isinstance(value, list):
+        args = [a for a in typing.get_args(tp) if a is not Ellipsis]
+        if len(args) == 1:
+            return [_drop_unread_value(args[0], v) for v in value]
+        if len(args) == len(value):
+            return [_drop_unread_value(a, v) for a, v in zip(args, value)]
+    return value
+
+
 def config_yaml(obj) -> str:
     """:func:`read_dict` of config ``obj`` as a YAML document, keys in schema order."""
     return yaml.safe_dump(read_dict(obj), sort_keys=False, default_flow_style=None, width=100)

@@ -48,6 +48,7 @@ from clfluid.deform import curves
 from clfluid.deform import speed as speed_mod
 from clfluid.deform.centroids import FrameKernels
 from clfluid.deform.depth_curve import DepthCurve
+from clfluid.deform.guide import Guide
 from clfluid.deform.interpolate import Interpolator, frame_handles
 from clfluid.deform.line_sources import TrackPerFrame, curves_at, line_source
 from clfluid.deform.members import member_geometry, pairs
@@ -283,6 +284,19 @@ def _schedule(cfg, n1, n2, v1, v2, intervals=(None, None)):
     return t, sched.index1, sched.index2
 
 
+def guide_of(cfg: InterpolationConfig, seq: InputSequence, rt, src):
+    """The :class:`~clfluid.deform.guide.Guide` of ``cfg.inputs.guide`` on the grid of the
+    input ``seq`` (checked: a simulation over the same box, coarser), or None."""
+    if cfg.inputs.guide is None:
+        return None
+    check_not_being_written(cfg.inputs.guide, what="input inputs.guide")
+    try:
+        h = float(seq.record["config"]["grid"]["cell_size"])
+    except (KeyError, TypeError, ValueError):
+        h = float(np.asarray(seq.voxel_size, np.float64).ravel()[0])
+    return Guide(cfg.inputs.guide, rt, seq.shape, h, sharpen=cfg.guide.sharpen, detail=cfg.guide.detail, src=src)
+
+
 def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", overwrite=False, progress=True,
                       io_threads=True) -> dict:
     """Deform and blend ``cfg.inputs`` into folder ``out``; returns the run record.
@@ -296,7 +310,8 @@ def run_interpolation(cfg: InterpolationConfig, out, rt, *, src="<config>", over
     docstring for what each timing means, docs/benchmarks.md for figures.
     """
     t_start = _time.perf_counter()
-    inputs = cfg.inputs.runs() + ([src] if Path(str(src)).is_file() else [])
+    inputs = cfg.inputs.runs() + ([cfg.inputs.guide] if cfg.inputs.guide is not None else []) \
+        + ([src] if Path(str(src)).is_file() else [])
     with staged_disk_full(out), \
             claim_output_folder(out, overwrite=overwrite, inputs=inputs, replaces_whole=True) as real:
         return _run_claimed(cfg, real, rt, src=src, progress=progress, io_threads=io_threads, t_start=t_start,
@@ -353,12 +368,13 @@ def _run_claimed(cfg, real, rt, *, src, progress, io_threads, t_start, label):
     fk = FrameKernels(rt)
     src1 = line_source(cfg.centre_lines.first, s1, cfg, "first", src)
     src2 = line_source(cfg.centre_lines.second, s2, cfg, "second", src)
+    guide = guide_of(cfg, s1, rt, src)
 
     # Frames go to a staging folder beside DIR, renamed into place only when every frame
     # is written: an input frame found broken half-way leaves DIR untouched.
     with staged_folder(real) as stage:
         rec = _interpolate_into(cfg, stage, rt, fk, s1, s2, v1, v2, t_all, index1, index2, src1, src2,
-                                progress, t_start, io_threads, label=label)
+                                progress, t_start, io_threads, label=label, guide=guide)
     return rec
 
 
@@ -385,9 +401,10 @@ def _run_members(cfg, real, rt, *, src, progress, io_threads, t_start, label):
     indices = [k] * len(seqs) if aligned is None else [idx[:n] for idx in aligned[0]]
     fk = FrameKernels(rt)
     sources = [line_source("auto", seq, cfg, key, src) for key, seq in zip(keys, seqs)]
+    guide = guide_of(cfg, seqs[0], rt, src)
     with staged_folder(real) as stage:
         loop = FrameLoop(cfg, rt, fk, seqs, np.zeros(n), indices, sources, weights=[m.weight for m in members],
-                         io_threads=io_threads)
+                         io_threads=io_threads, guide=guide)
         rec = _run_loop(loop, cfg, rt, stage, t_start, progress=progress, label=label,
                         inputs={"members": [{"dir": str(seq.dir), "frames": len(seq), "weight": m.weight}
                                             for seq, m in zip(seqs, members)]},
@@ -525,8 +542,9 @@ class FrameLoop:
     """
 
     def __init__(self, cfg, rt, fk, seqs, t_all, indices, sources, *, weights=None, io_threads=True,
-                 lookahead=None):
+                 lookahead=None, guide=None):
         self.cfg, self.rt, self.fk, self.q = cfg, rt, fk, rt.queue
+        self.guide = guide   # a clfluid.deform.guide.Guide, applied to every output frame, or None
         self.seqs, self.t_all, self.indices, self.sources = seqs, t_all, indices, sources
         # the simulated time of every output frame (s) and where it came from; ``weights``:
         # the members' (None: (1 - t, t) of two inputs)
@@ -677,6 +695,8 @@ class FrameLoop:
                 self.uploads[:] = [u for u in self.uploads
                                    if u[0].command_execution_status != cl.command_execution_status.COMPLETE]
                 self.deformer.deform(k, *self.fields(k), data)
+                if self.guide is not None:
+                    self.guide.apply(self.times[k], self.result)
                 self.emit(k, out_dir)
             self.deformer.finish()
             self.q.finish()
@@ -947,10 +967,10 @@ class MemberTubeFrames:
 
 
 def _interpolate_into(cfg, out, rt, fk, s1, s2, v1, v2, t_all, index1, index2, src1, src2,
-                      progress, t_start, io_threads=True, lookahead=None, label=None):
+                      progress, t_start, io_threads=True, lookahead=None, label=None, guide=None):
     """Run the :class:`FrameLoop` into staging folder ``out`` and write its run.json."""
     loop = FrameLoop(cfg, rt, fk, (s1, s2), t_all, (index1, index2), (src1, src2),
-                     io_threads=io_threads, lookahead=lookahead)
+                     io_threads=io_threads, lookahead=lookahead, guide=guide)
     return _run_loop(
         loop, cfg, rt, out, t_start, progress=progress, label=label,
         inputs={"first": {"dir": str(s1.dir), "frames": len(s1), "mean_speed_m_s": v1},
@@ -993,6 +1013,7 @@ def _run_loop(loop, cfg, rt, out, t_start, *, progress, label, centre_lines, **w
                                          time_from=loop.time_from),
         **what,
         "centre_lines": {**centre_lines, **lines},
+        **({"guide": loop.guide.record()} if loop.guide is not None else {}),
         "diagnostics": diagnostics,
         "timings": timings,
     }

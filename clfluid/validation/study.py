@@ -9,6 +9,10 @@ reference frame k the candidates are
 * the cross-fade ``(1 - t) D1 + t D2`` of the inputs' frames k, t that interpolation's t
   at frame k (what a user gets without any deformation);
 * D1 and D2 alone, frame k;
+* with a ``guide`` input (a simulation of the in-between parameter on a coarser grid over
+  the same box, as a guided interpolation reads it): the guide alone, its frames of the
+  reference frame's simulated time (two blended where the time falls between) resampled
+  trilinearly onto the reference's grid;
 
 and each is scored against reference frame k with :func:`clfluid.validation.metrics.frame_metrics`.
 Medians are taken over the frame windows of the stage's options; the mass-loss floor
@@ -47,7 +51,7 @@ logger = logging.getLogger(__name__)
 VALIDATION_JSON = "validation.json"
 OPTIONS = ("windows", "windows_at", "labels", "every", "title")
 DEFAULT_WINDOWS = {"all": None}          # None: every frame
-CROSSFADE, FIRST, SECOND = "cross-fade", "D1", "D2"
+CROSSFADE, FIRST, SECOND, GUIDE = "cross-fade", "D1", "D2", "guide"
 
 
 class ValidationError(ExperimentError):
@@ -139,6 +143,42 @@ class _Run:
         return [float(x) for x in ff]
 
 
+def _frame_interval(run: "_Run") -> float:
+    """Simulated seconds from one frame of a simulation run to the next."""
+    try:
+        t = run.record["config"]["time"]
+        return float(t["dt"]) * int(t.get("save_every", 1))
+    except (KeyError, TypeError, ValueError):
+        raise ValidationError(f"{run.folder / RUN_JSON}: no config.time.dt (input '{run.role}')") from None
+
+
+class _Guide:
+    """A guide run scored alone: its density at a reference frame's simulated time on the
+    reference's grid (frame i at (i + 1) * interval; between two frames their linear
+    blend; cell centres mapped box to box, the edge values continued)."""
+
+    def __init__(self, run: "_Run", reference: "_Run"):
+        self.run, self.interval, self.ref_interval = run, _frame_interval(run), _frame_interval(reference)
+        self.shape = None
+        self._coords = None
+
+    def density(self, k: int, shape):
+        from scipy import ndimage   # local: scoring is the only user (see metrics.high_frequency)
+        import numpy as np
+
+        pos = min(max((k + 1) * self.ref_interval / self.interval - 1.0, 0.0), self.run.count - 1.0)
+        i0 = int(math.floor(pos))
+        s = pos - i0
+        g = np.asarray(self.run.density(i0), np.float64)
+        if s > 1e-9 and i0 + 1 < self.run.count:
+            g = (1.0 - s) * g + s * np.asarray(self.run.density(i0 + 1), np.float64)
+        if self._coords is None or self.shape != tuple(shape):
+            self.shape = tuple(shape)
+            axes = [(np.arange(n) + 0.5) * (nc / n) - 0.5 for n, nc in zip(shape, g.shape)]
+            self._coords = np.meshgrid(*axes, indexing="ij")
+        return ndimage.map_coordinates(g, self._coords, order=1, mode="nearest")
+
+
 def _one(inputs: dict, role: str) -> Path:
     got = inputs.get(role) or []
     if len(got) != 1:
@@ -174,6 +214,7 @@ def validate(inputs: dict, options: dict, out, *, progress=False) -> dict:
     if not inputs.get("interpolation"):
         raise ValidationError("a validate stage needs at least one stage for input 'interpolation'")
     interps = [_Run("interpolation", Path(f), "interpolation") for f in inputs["interpolation"]]
+    guide = _Guide(_Run("guide", _one(inputs, "guide"), "simulation"), reference) if inputs.get("guide") else None
 
     count = reference.count
     frames = list(range(0, count, opts["every"]))
@@ -183,6 +224,10 @@ def validate(inputs: dict, options: dict, out, *, progress=False) -> dict:
     cands[CROSSFADE] = {"label": labels.get(CROSSFADE, "cross-fade (1 - t) D1 + t D2"), "kind": "cross-fade", "stage": None}
     cands[FIRST] = {"label": labels.get(FIRST, f"D1 alone ({first.name})"), "kind": "input", "stage": first.name}
     cands[SECOND] = {"label": labels.get(SECOND, f"D2 alone ({second.name})"), "kind": "input", "stage": second.name}
+    if guide is not None:
+        grid = " x ".join(map(str, guide.run.record.get("config", {}).get("grid", {}).get("resolution", [])))
+        cands[GUIDE] = {"label": labels.get(GUIDE, f"the guide alone ({guide.run.name}, {grid})"), "kind": "guide",
+                        "stage": guide.run.name}
     scores = {c: {m: [] for m in M.METRICS} for c in cands}
     masses = {"first": [], "second": [], "reference": []}
 
@@ -198,6 +243,8 @@ def validate(inputs: dict, options: dict, out, *, progress=False) -> dict:
         except ValueError as exc:
             raise ValidationError(f"frame {k} of {first.folder} and {second.folder}: {exc}") from None
         fields[FIRST], fields[SECOND] = d1, d2
+        if guide is not None:
+            fields[GUIDE] = guide.density(k, ref.shape) if ref is not None else None
         reference_k = M.Reference(ref)
         for c, f in fields.items():
             try:
@@ -222,8 +269,9 @@ def validate(inputs: dict, options: dict, out, *, progress=False) -> dict:
     for r in interps:
         ff = r.fold_fraction()
         folds[r.name] = None if ff is None else [ff[k] if k < len(ff) else None for k in frames]
-    for c in (CROSSFADE, FIRST, SECOND):
-        folds[c] = [0.0] * len(frames)
+    for c in (CROSSFADE, FIRST, SECOND, GUIDE):
+        if c in cands:
+            folds[c] = [0.0] * len(frames)
 
     windows = scale_windows(opts["windows"], opts["windows_at"], count)
     logger.info("validate %s: %d of %d reference frames, %d candidates, windows %s", Path(out).name, len(frames),
@@ -243,7 +291,8 @@ def validate(inputs: dict, options: dict, out, *, progress=False) -> dict:
         "case": Path(out).name,
         "title": opts["title"] or Path(out).name,
         "stages": {"first": first.name, "second": second.name, "reference": reference.name,
-                   "interpolation": [r.name for r in interps]},
+                   "interpolation": [r.name for r in interps],
+                   **({"guide": guide.run.name} if guide is not None else {})},
         "reference_frames": count,
         "frames": frames,
         "t": [t[k] for k in frames],

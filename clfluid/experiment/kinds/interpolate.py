@@ -1,7 +1,9 @@
 """``interpolate``: the deformation and blend of two simulate stages (``inputs: {first:
 STAGE, second: STAGE}``, ``config``: an interpolation YAML), or of two or more with
 weights (``inputs: {members: [STAGE, ...]}``, ``options: {weights: [W, ...]}``, summing
-to 1: a point inside a family, see :mod:`clfluid.deform.members`)."""
+to 1: a point inside a family, see :mod:`clfluid.deform.members`). Either form may add
+``guide: STAGE``: a simulation of the target parameter on a coarser grid over the same
+box (:mod:`clfluid.deform.guide`)."""
 
 from __future__ import annotations
 
@@ -10,6 +12,8 @@ from clfluid.config.loader import ConfigError
 from clfluid.experiment.kinds import StageKind
 
 PAIR = ("first", "second")
+#: an optional input of either form: a simulate stage of the target parameter on a coarser grid
+GUIDE = "guide"
 
 
 def _weights(spec):
@@ -22,7 +26,7 @@ class Interpolate(StageKind):
     needs_config = True
     has_config = True
     filled_keys = ("inputs",)
-    single_inputs = PAIR
+    single_inputs = (*PAIR, GUIDE)
     input_kinds = ("simulate",)
     warms_up = True
 
@@ -30,7 +34,7 @@ class Interpolate(StageKind):
         super().check_entry(spec)
         inputs = spec.inputs or {}
         if "members" in inputs:
-            extra = sorted(set(inputs) - {"members"})
+            extra = sorted(set(inputs) - {"members", GUIDE})
             if extra:
                 raise ValueError((f"inputs.{extra[0]}", "give either first and second or members, not both"))
             names = inputs["members"] if isinstance(inputs["members"], list) else [inputs["members"]]
@@ -43,6 +47,10 @@ class Interpolate(StageKind):
             if abs(sum(weights) - 1.0) > 1e-6:
                 raise ValueError(("options.weights", f"the weights must sum to 1, got {sum(weights):.9g}"))
             return
+        extra = sorted(set(inputs) - {*PAIR, GUIDE})
+        if extra:
+            raise ValueError((f"inputs.{extra[0]}", f"an interpolate stage reads first and second (or members) "
+                                                    f"and optionally a guide, got {extra[0]!r}"))
         for role in PAIR:
             if role not in inputs:
                 raise ValueError((f"inputs.{role}", "missing: an interpolate stage needs inputs first and second "
@@ -52,9 +60,10 @@ class Interpolate(StageKind):
 
     def check_inputs(self, src, stage, stages):
         # the interpolation needs one grid: found here, not after both simulations have run
-        grids = {n: list(stages[n].config.grid.resolution) for n in stage.upstream()}
+        guide = stage.inputs.get(GUIDE, [])
+        grids = {n: list(stages[n].config.grid.resolution) for n in stage.upstream() if n not in guide}
         if len({tuple(g) for g in grids.values()}) > 1:
-            names = [n for names in stage.inputs.values() for n in names]
+            names = [n for role, names in stage.inputs.items() if role != GUIDE for n in names]
             found = ", ".join(f"stage {n!r} simulates grid.resolution {grids[n]}" for n in names)
             raise ConfigError(src, f"stages.{stage.name}.inputs",
                               f"the inputs' grids differ: {found}; an interpolation needs inputs of one grid")
@@ -67,11 +76,12 @@ class Interpolate(StageKind):
 
     def config_data(self, data, inputs, out, spec=None):
         # the interpolation reads its inputs from the stage folders, not from paths in its YAML
+        guide = {GUIDE: str(out / inputs[GUIDE][0])} if GUIDE in inputs else {}
         if "members" in inputs:
             weights = _weights(spec) if spec is not None else []
             return {**data, "inputs": {"members": [{"run": str(out / n), "weight": w}
-                                                   for n, w in zip(inputs["members"], weights)]}}
-        return {**data, "inputs": {r: str(out / inputs[r][0]) for r in PAIR}}
+                                                   for n, w in zip(inputs["members"], weights)], **guide}}
+        return {**data, "inputs": {**{r: str(out / inputs[r][0]) for r in PAIR}, **guide}}
 
     def hashed_config(self, config, inputs):
         resolved = super().hashed_config(config, inputs)
@@ -80,6 +90,10 @@ class Interpolate(StageKind):
                                               for n, m in zip(inputs["members"], config.inputs.members)]}
         else:
             resolved["inputs"] = {r: f"stage:{inputs[r][0]}" for r in PAIR}
+        if GUIDE in inputs:
+            resolved["inputs"][GUIDE] = f"stage:{inputs[GUIDE][0]}"
+        else:   # an unguided stage hashes as it did before guides existed
+            resolved.pop(GUIDE, None)
         return resolved
 
     def warm_up(self, stage, plan, rt):

@@ -1,6 +1,7 @@
 """``validate``: interpolations scored against a held-out simulation, beside a cross-fade
 and the inputs (``inputs: {first, second, reference: STAGE, interpolation: STAGE or
-list}``, ``options``: frame windows and labels; see :mod:`clfluid.validation.study`)."""
+list}``, optionally ``guide: STAGE`` (scored alone too), ``options``: frame windows and
+labels; see :mod:`clfluid.validation.study`)."""
 
 from __future__ import annotations
 
@@ -14,9 +15,9 @@ class Validate(StageKind):
     name = "validate"
     description = "interpolations scored against a held-out simulation"
     required_inputs = ("first", "second", "reference", "interpolation")
-    single_inputs = ("first", "second", "reference")
+    single_inputs = ("first", "second", "reference", "guide")
     input_kinds = {"first": ("simulate",), "second": ("simulate",), "reference": ("simulate",),
-                   "interpolation": ("interpolate",)}
+                   "interpolation": ("interpolate",), "guide": ("simulate",)}
     lists_files = True
     redrawn_by = ("report",)
 

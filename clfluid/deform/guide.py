@@ -1,0 +1,265 @@
+"""Guided in-betweens: a coarse simulation of the target parameter sets the large-scale
+smoke, the deformed and blended inputs add the fine structure (issue 21).
+
+An in-between of a sparse pair cannot know where the in-between parameter's plume goes
+nor how much of its smoke is still in the box; a simulation of that parameter on a
+coarser grid over the same box (the *guide*, a fraction of a full simulation's cost)
+knows both, and lacks the fine structure the inputs have. Per output frame, on the
+device (``kernels/guide.cl``), with ``I`` the in-between and ``g`` the guide frame of the
+same simulated time (two guide frames blended linearly where the time falls between):
+
+    out = max(0, R g + a (R g - R G_s g) + lam (I - G_d I) (R G_d g + eps) / (G_d I + eps))
+
+then scaled to the guide frame's mass. ``R`` resamples trilinearly from the guide's grid
+onto the inputs' (cell centres mapped box to box, the edge values continued). ``G_s``,
+``G_d`` are Gaussian blurs of ``s`` = :data:`SHARPEN_SIGMA` and ``d`` = :data:`DETAIL_SIGMA`
+cells of the inputs' grid (those of ``g`` run on the guide's own grid, in its cells, a
+few times fewer of them). ``R g + a (R g - R G_s g)`` is an unsharp mask that gives back
+contrast the coarse grid smoothed away; the last term is the in-between's structure
+finer than ``d``, scaled by the ratio of the guide's smoke to the in-between's around
+it, so the detail sits where the guide puts the smoke; ``eps`` is :data:`EPS_FRACTION`
+of the guide frame's largest density. Nothing is negative, the mass is the guide's, and
+with ``lam = 0`` the in-between does not matter.
+
+The weights default to the guide's coarseness ``c = h_guide / h - 1`` (0.5625 for the
+(64, 64, 32) guide of the paper's wind grid): ``a = SHARPEN_PER_COARSENESS * c`` and
+``lam = min(1, c)``; ``SHARPEN_PER_COARSENESS`` was fitted on the wind case (an offline
+sweep, docs/validation.md "Guided in-betweens", which has the scores).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from clfluid.cl import load_kernels
+from clfluid.cl.launch import device_vector_width, work_group
+from clfluid.config.loader import ConfigError
+from clfluid.io.run_folder import RUN_JSON, RunFolder
+from clfluid.sim.grid import ndrange
+from clfluid.sim.reduce import Reducer
+
+#: sigma (cells of the inputs' grid) of the blur whose difference sharpens the guide
+SHARPEN_SIGMA = 1.5
+#: sigma (cells) below which the in-between's structure is the detail added
+DETAIL_SIGMA = 1.0
+#: the default sharpening per unit of coarseness (h_guide / h - 1), fitted on the wind case
+SHARPEN_PER_COARSENESS = 1.8
+#: eps of the ratio, as a fraction of the guide frame's largest density
+EPS_FRACTION = 1e-3
+#: the blur's taps reach int(TRUNCATE * sigma + 0.5) cells (scipy.ndimage's default)
+TRUNCATE = 4.0
+
+
+def gaussian_weights(sigma: float) -> np.ndarray:
+    """The normalised taps of a 1D Gaussian of ``sigma`` cells, radius
+    ``int(TRUNCATE * sigma + 0.5)`` (scipy.ndimage.gaussian_filter1d's)."""
+    if not (isinstance(sigma, (int, float)) and sigma > 0 and math.isfinite(sigma)):
+        raise ValueError(f"sigma: expected a positive number of cells, got {sigma!r}")
+    radius = int(TRUNCATE * float(sigma) + 0.5)
+    x = np.arange(-radius, radius + 1, dtype=np.float64)
+    w = np.exp(-0.5 * (x / sigma) ** 2)
+    return (w / w.sum()).astype(np.float32)
+
+
+def default_weights(coarseness: float, sharpen=None, detail=None):
+    """``(a, lam)``: the configured ones, or those of the guide's ``coarseness``
+    (``h_guide / h - 1``): ``a = SHARPEN_PER_COARSENESS * coarseness``, ``lam = min(1,
+    coarseness)``."""
+    a = SHARPEN_PER_COARSENESS * coarseness if sharpen is None else float(sharpen)
+    lam = min(1.0, coarseness) if detail is None else float(detail)
+    return a, lam
+
+
+class GuideKernels:
+    """``kernels/guide.cl``: separable Gaussian blurs of fields of any grid, and the
+    combination of a guide with an in-between."""
+
+    def __init__(self, rt):
+        self.rt = rt
+        self._vw = device_vector_width(rt.device)   # cells a work-item (common.h's row kernels)
+        self._ks = load_kernels(rt.context, "guide", {"RADIUS": 0, "VW": self._vw})
+        self._tmp = {}
+        self._blurs = {}
+
+    def _blur_of(self, sigma, shape):
+        """(kernels built for the radius of ``sigma``, its weights on the device)"""
+        import pyopencl.array as cla
+
+        if sigma not in self._blurs:
+            w = gaussian_weights(sigma)
+            self._blurs[sigma] = (load_kernels(self.rt.context, "guide", {"RADIUS": (w.size - 1) // 2, "VW": self._vw}),
+                                  cla.to_device(self.rt.queue, w))
+        ks, w = self._blurs[sigma]
+        radius = (w.size - 1) // 2
+        if radius >= min(shape):
+            raise ValueError(f"sigma: a blur of {sigma:g} cells reaches {radius} cells, more than a grid of "
+                             f"{shape[::-1]} cells can reflect at its smallest side")
+        return ks, w
+
+    def blur(self, a, sigma, out):
+        """``out`` = ``a`` (nz, ny, nx) blurred by a Gaussian of ``sigma`` cells along x, y
+        and z, reflected at the faces (``a`` and ``out`` distinct)."""
+        import pyopencl.array as cla
+
+        shape = a.shape
+        ks, w = self._blur_of(sigma, shape)
+        if shape not in self._tmp:
+            self._tmp[shape] = cla.empty(self.rt.queue, shape, np.float32)
+        tmp = self._tmp[shape]
+        nz, ny, nx = shape
+        res = (np.int32(nx), np.int32(ny), np.int32(nz))
+        rnd = (-(-nx // self._vw), ny, nz)
+        q, wg = self.rt.queue, work_group(rnd)
+        ks.blur_x(q, rnd, wg, a.data, out.data, w.data, *res)
+        ks.blur_y(q, rnd, wg, out.data, tmp.data, w.data, *res)
+        ks.blur_z(q, rnd, wg, tmp.data, out.data, w.data, *res)
+        return out
+
+    def resample_xy(self, coarse, fine_shape, tmp, out):
+        """The first two passes of the trilinear resampling of ``coarse`` (nzc, nyc, nxc)
+        onto a grid of ``fine_shape`` over the same box: ``tmp`` (nzc, nyc, nx), then
+        ``out`` (nzc, ny, nx); :meth:`combine` does the third, along z."""
+        nzc, nyc, nxc = coarse.shape
+        _, ny, nx = fine_shape
+        q = self.rt.queue
+        nd = (nx, nyc, nzc)
+        self._ks.resample_x(q, nd, work_group(nd), coarse.data, nxc, tmp.data, nx, nyc, nzc)
+        nd = (nx, ny, nzc)
+        self._ks.resample_y(q, nd, work_group(nd), tmp.data, nyc, out.data, nx, ny, nzc)
+        return out
+
+    def combine(self, g, gs, gd, inbetween, ind, out, a, lam, eps):
+        """``out = max(0, R g + a (R g - R gs) + lam (I - ind) (R gd + eps) / (ind + eps))``:
+        ``g, gs, gd`` the guide's fields after :meth:`resample_xy` (nzc, ny, nx), the
+        rest on the grid of ``inbetween``."""
+        nzc = g.shape[0]
+        nz, ny, nx = inbetween.shape
+        nd = ndrange(inbetween.shape)
+        self._ks.combine_guided(self.rt.queue, nd, work_group(nd), g.data, gs.data, gd.data, nzc,
+                                inbetween.data, ind.data, out.data, float(a), float(lam), float(eps), nx, ny, nz)
+        return out
+
+    def scale_into(self, a, out, factor):
+        """``out = factor a``."""
+        n = a.size
+        self._ks.scale_into(self.rt.queue, (n,), None, a.data, out.data, float(factor), n)
+        return out
+
+
+class Guide:
+    """The guide run of an interpolation, combined with each in-between frame.
+
+    Parameters
+    ----------
+    run_dir : path
+        A simulation run folder: the target parameter on a coarser grid over the same box.
+    rt : Runtime
+    shape, cell_size : the inputs' array shape ``(nz, ny, nx)`` and cell size (m).
+    sharpen, detail : float or None
+        ``a`` and ``lam`` of the module docstring (None: from the guide's coarseness).
+    src : str
+        The config file, for error messages.
+    """
+
+    def __init__(self, run_dir, rt, shape, cell_size, *, sharpen=None, detail=None, src="<config>"):
+        import pyopencl.array as cla
+
+        self.dir = Path(run_dir)
+        folder = RunFolder(self.dir)
+        if not folder.has_record():
+            raise ConfigError(src, "inputs.guide", f"{self.dir} is not a run folder (no {RUN_JSON}); "
+                                                  f"run `clfluid simulate` first")
+        rec = folder.record
+        if rec.get("kind") != "simulation":
+            raise ConfigError(src, "inputs.guide", f"{self.dir}: expected a simulation's run folder, got a "
+                                                  f"{rec.get('kind')!r} run")
+        try:
+            t = rec["config"]["time"]
+            self.interval = float(t["dt"]) * int(t.get("save_every", 1))
+            self.h = float(rec["config"]["grid"]["cell_size"])
+        except (KeyError, TypeError, ValueError):
+            raise ConfigError(src, "inputs.guide", f"{self.dir}/{RUN_JSON} records no time.dt or "
+                                                  f"grid.cell_size") from None
+        self.n = len(folder)
+        if not self.n:
+            raise ConfigError(src, "inputs.guide", f"{self.dir} has no frames ({folder.pattern})")
+        folder.check_numbered()
+        self.folder = folder
+        self.coarse_shape = tuple(folder.read(0).density.shape)
+        fine = np.asarray(shape[::-1], np.float64) * cell_size
+        box = np.asarray(self.coarse_shape[::-1], np.float64) * self.h
+        if np.any(np.abs(box - fine) > 0.5 * self.h):
+            raise ConfigError(src, "inputs.guide",
+                              f"{self.dir}: the guide must cover the inputs' box, "
+                              f"{' x '.join(f'{v:g}' for v in fine)} m; got {' x '.join(f'{v:g}' for v in box)} m "
+                              f"({self.coarse_shape[::-1]} cells of {self.h:g} m)")
+        if not self.h > cell_size * (1 + 1e-6):
+            raise ConfigError(src, "inputs.guide", f"{self.dir}: expected a grid coarser than the inputs' "
+                                                  f"(cell size > {cell_size:g} m), got {self.h:g} m")
+        self.rt, self.shape, self.cell_size = rt, tuple(shape), float(cell_size)
+        self.coarseness = self.h / cell_size - 1.0
+        self.sharpen, self.detail = default_weights(self.coarseness, sharpen, detail)
+        self.kernels = GuideKernels(rt)
+        self.reducer = Reducer(rt)
+        # the blurs of the guide run on its own grid: sigma in its cells
+        self.sigmas = (SHARPEN_SIGMA * self.cell_size / self.h, DETAIL_SIGMA * self.cell_size / self.h)
+        q = rt.queue
+        self._coarse, self._cs, self._cd = (cla.empty(q, self.coarse_shape, np.float32) for _ in range(3))
+        nzc, nyc, _ = self.coarse_shape
+        _, ny, nx = self.shape
+        self._rx = cla.empty(q, (nzc, nyc, nx), np.float32)
+        self._rxy = [cla.empty(q, (nzc, ny, nx), np.float32) for _ in range(3)]
+        self._ind, self._out = (cla.empty(q, self.shape, np.float32) for _ in range(2))
+        self._frames = {}
+
+    def _frame(self, i):
+        if i not in self._frames:
+            if len(self._frames) >= 2:
+                self._frames.pop(next(iter(self._frames)))
+            self._frames[i] = self.folder.density(i).astype(np.float32)
+        return self._frames[i]
+
+    def frame_at(self, time: float) -> np.ndarray:
+        """The guide's density at simulated ``time`` (s) on its own grid: frame ``i`` is
+        at ``(i + 1) * interval``; between two frames their linear blend, before the
+        first / after the last the first / last frame."""
+        pos = float(time) / self.interval - 1.0
+        pos = min(max(pos, 0.0), self.n - 1.0)
+        i0 = min(int(math.floor(pos)), self.n - 1)
+        s = pos - i0
+        lo = self._frame(i0)
+        if s < 1e-9 or i0 + 1 >= self.n:
+            return lo
+        return ((1.0 - s) * lo + s * self._frame(i0 + 1)).astype(np.float32)
+
+    def apply(self, time: float, inbetween):
+        """The guided frame at simulated ``time`` from the in-between ``inbetween`` (a
+        device array of the inputs' shape), written into ``inbetween``; returns it."""
+        coarse = self.frame_at(time)
+        self._coarse.set(coarse)
+        k = self.kernels
+        k.blur(self._coarse, self.sigmas[0], self._cs)
+        k.blur(self._coarse, self.sigmas[1], self._cd)
+        k.blur(inbetween, DETAIL_SIGMA, self._ind)
+        eps = max(EPS_FRACTION * float(coarse.max()), 1e-30)
+        rg, rgs, rgd = (k.resample_xy(a, self.shape, self._rx, out)
+                        for a, out in zip((self._coarse, self._cs, self._cd), self._rxy))
+        k.combine(rg, rgs, rgd, inbetween, self._ind, self._out, self.sharpen, self.detail, eps)
+        # the guide frame's mass, in the inputs' cells
+        target = float(coarse.sum(dtype=np.float64)) * (self.h / self.cell_size) ** 3
+        have = self.reducer.sum(self._out)
+        k.scale_into(self._out, inbetween, target / have if have > 0.0 else 1.0)
+        return inbetween
+
+    def record(self) -> dict:
+        """What run.json records of the guide: its folder, grid, weights and cost."""
+        rec = self.folder.record
+        timings = rec.get("timings") or {}
+        return {"dir": str(self.dir), "resolution": list(self.coarse_shape[::-1]), "cell_size": self.h,
+                "frames": self.n, "frame_interval_s": self.interval, "coarseness": self.coarseness,
+                "sharpen": self.sharpen, "detail": self.detail, "sharpen_sigma_cells": SHARPEN_SIGMA,
+                "detail_sigma_cells": DETAIL_SIGMA,
+                "simulation_compute_s": timings.get("simulate_s"), "simulation_ms_per_step": timings.get("ms_per_step")}

@@ -1,0 +1,142 @@
+/* A guided in-between (issue 21): a coarse simulation of the target parameter (the
+ * guide) sets the large-scale smoke, the deformed and blended inputs (the in-between)
+ * add fine structure (clfluid/deform/guide.py). With g the guide frame and I the
+ * in-between, per cell of the inputs' grid:
+ *
+ *     out = max(0, R g + a (R g - R G_s g) + lam (I - G_d I) (R G_d g + eps) / (G_d I + eps))
+ *
+ * R: trilinear resampling from the guide's grid (resample_x, resample_y, combine_guided); G_s, G_d: Gaussian
+ * blurs (blur_x, blur_y, blur_z, separable), those of g on the guide's own grid (a few
+ * times fewer cells; sigma in its cells), that of I on the inputs' grid. R g + a (R g -
+ * R G_s g) is an unsharp mask that gives back some of the contrast the coarse grid
+ * smoothed away; the last term is the in-between's structure finer than sigma d, scaled
+ * by how much smoke the guide has there relative to the in-between (so the detail sits
+ * where the guide puts the smoke, in proportion). The host then scales out to the
+ * guide's mass (scale_into).
+ *
+ * Positions in cell units, cell i's centre at i + 0.5 on either grid; both grids cover
+ * the same box, so fine cell i sits at coarse lattice coordinate (i + 0.5) nc / n - 0.5,
+ * clamped to [0, nc - 1] (the coarse edge values continue: scipy.ndimage.map_coordinates
+ * mode "nearest"). The blur reflects at the grid's faces (d c b a | a b c d | d c b a:
+ * scipy.ndimage's "reflect"), its taps up to radius = int(4 sigma + 0.5) cells (SciPy's
+ * truncate = 4), the weights normalised on the host.
+ */
+
+/* the lower lattice index and weight of fine cell i on a coarse axis of nc cells */
+INLINE int coarse_corner(const int i, const int n, const int nc, float *t)
+{
+    float c = (i + 0.5f) * ((float)nc / (float)n) - 0.5f;
+    c = c > 0.0f ? c : 0.0f;
+    c = c < (float)(nc - 1) ? c : (float)(nc - 1);
+    const int c0 = (int)c;
+    *t = c - (float)c0;
+    return c0;
+}
+
+/* Trilinear resampling R in three linear passes, x, then y, then z, the order of a
+ * trilinear lookup's lerps (so the same values): resample_x takes the guide's
+ * (nzc, nyc, nxc) cells to (nzc, nyc, nx), resample_y those to (nzc, ny, nx), and
+ * combine_guided does the last, along z, as it reads them. NDRange: the output's
+ * (x, y, z) extent. */
+#define RESAMPLE_AXIS(NAME, AT, N, STRIDE, IDX)                                       \
+__kernel void NAME(__global const float *restrict in, const int nc, __global float *restrict out, \
+                   const int nx, const int ny, const int nz)                             \
+{                                                                                       \
+    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);         \
+    if (i >= nx || j >= ny || k >= nz)                                                  \
+        return;                                                                         \
+    float t;                                                                            \
+    const int c0 = coarse_corner(AT, N, nc, &t), d = c0 < nc - 1 ? (STRIDE) : 0;        \
+    const int o = IDX;                                                                  \
+    out[IDX3(i, j, k, nx, ny)] = in[o] + t * (in[o + d] - in[o]);                       \
+}
+/* along x (the input: nc cells a row of the output's rows): the row of the output's own (j, k) */
+RESAMPLE_AXIS(resample_x, i, nx, 1, IDX3(c0, j, k, nc, ny))
+/* along y (the input: nc rows a slice): the column of the output's own (i, k) */
+RESAMPLE_AXIS(resample_y, j, ny, nx, IDX3(i, c0, k, nx, nc))
+
+#ifndef RADIUS
+#define RADIUS 1 /* the blur's taps on either side: clfluid.deform.guide builds one program per sigma */
+#endif
+
+/* reflect a (within RADIUS of [0, n - 1]) back into it */
+#define REFLECT(a, n) ((a) < 0 ? -(a) - 1 : ((a) >= (n) ? 2 * (n) - 1 - (a) : (a)))
+
+/* y and z: VW cells of a row a work-item (common.h's row kernels, NDRange (ceil(nx /
+ * VW), ny, nz)); a tap is the same row vector of another row or slice, reflected at the
+ * faces (the same for every lane). */
+#define BLUR_AXIS(NAME, AT, N, STRIDE)                                                  \
+__kernel void NAME(__global const float *restrict in, __global float *restrict out,      \
+                   __constant float *w, const int nx, const int ny, const int nz)        \
+{                                                                                       \
+    ROW_PROLOGUE_AT(nx, ny, get_global_id(0), get_global_id(1), get_global_id(2));      \
+    const int n = (N), at = (AT), stride = (STRIDE);                                    \
+    const intv base = c - at * stride;                                                  \
+    realv s = (realv)0.0f;                                                              \
+    _Pragma("unroll")                                                                   \
+    for (int t = -RADIUS; t <= RADIUS; ++t) {                                           \
+        const int a = REFLECT(at + t, n);                                               \
+        s += w[t + RADIUS] * LOADC(in, base + a * stride);                              \
+    }                                                                                   \
+    STORE(out, c, s);                                                                   \
+}
+BLUR_AXIS(blur_y, j, ny, nx)
+BLUR_AXIS(blur_z, k, nz, nx * ny)
+
+/* x: VW cells of a row a work-item (common.h's row kernels, NDRange (ceil(nx / VW), ny,
+ * nz)): away from the row's ends each tap is one unaligned vector; the first and last
+ * work-items of a row reflect lane by lane. The same sums in the same order either way. */
+__kernel void blur_x(__global const float *restrict in, __global float *restrict out,
+                     __constant float *w, const int nx, const int ny, const int nz)
+{
+    ROW_PROLOGUE_AT(nx, ny, get_global_id(0), get_global_id(1), get_global_id(2));
+    const int row = IDX3(0, j, k, nx, ny);
+    realv s = (realv)0.0f;
+#if VW > 1
+    if (full && i0 >= RADIUS && i0 + VW - 1 + RADIUS < nx) {
+        const __global float *p = in + row + i0 - RADIUS;
+        _Pragma("unroll")
+        for (int t = 0; t <= 2 * RADIUS; ++t)
+            s += w[t] * VLOAD(p + t);
+        STORE(out, c, s);
+        return;
+    }
+#endif
+    _Pragma("unroll")
+    for (int t = -RADIUS; t <= RADIUS; ++t) {
+        const intv a = i + t;
+        s += w[t + RADIUS] * GATHER(in, row + REFLECT(a, nx));
+    }
+    STORE(out, c, s);
+}
+
+/* The combination above: g, gs = G_s g, gd = G_d g resampled along x and y, (nzc, ny,
+ * nx) each (the lerp along z here); I and id = G_d I on the fine grid. NDRange (nx, ny,
+ * nz). */
+__kernel void combine_guided(__global const float *restrict g, __global const float *restrict gs,
+                             __global const float *restrict gd, const int nzc,
+                             __global const float *restrict in, __global const float *restrict id,
+                             __global float *restrict out, const float a, const float lam, const float eps,
+                             const int nx, const int ny, const int nz)
+{
+    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
+    if (i >= nx || j >= ny || k >= nz)
+        return;
+    float t;
+    const int z0 = coarse_corner(k, nz, nzc, &t), dz = z0 < nzc - 1 ? nx * ny : 0;
+    const int o = IDX3(i, j, z0, nx, ny), c = IDX3(i, j, k, nx, ny);
+    const float rg = g[o] + t * (g[o + dz] - g[o]);
+    const float rgs = gs[o] + t * (gs[o + dz] - gs[o]);
+    const float rgd = gd[o] + t * (gd[o + dz] - gd[o]);
+    const float v = rg + a * (rg - rgs) + lam * (in[c] - id[c]) * (rgd + eps) / (id[c] + eps);
+    out[c] = v > 0.0f ? v : 0.0f;
+}
+
+/* out = factor a, elementwise over n cells */
+__kernel void scale_into(__global const float *restrict a, __global float *restrict out, const float factor,
+                         const int n)
+{
+    const int c = get_global_id(0);
+    if (c < n)
+        out[c] = factor * a[c];
+}

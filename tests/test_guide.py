@@ -1,0 +1,202 @@
+"""Guided in-betweens (kernels/guide.cl, clfluid/deform/guide.py): the blur, the resampling
+and the combination against SciPy/NumPy, their invariants (a constant stays constant, the
+blur keeps the sum, the result is non-negative and has the guide's mass, the detail
+weight 0 ignores the in-between), the checks of a guide run, and `clfluid interpolate`
+with a guide end to end."""
+
+import json
+import textwrap
+
+import numpy as np
+import pyopencl.array as cla
+import pytest
+from scipy import ndimage
+
+from clfluid.config.loader import ConfigError
+from clfluid.deform.guide import (DETAIL_SIGMA, EPS_FRACTION, SHARPEN_SIGMA, Guide, GuideKernels, default_weights,
+                                  gaussian_weights)
+from clfluid.testing import assert_close
+from tests.test_interpolate_cli import SIM, clfluid, interp_config
+
+AWKWARD_SHAPES = [(7, 13, 29), (16, 33, 24)]          # (nz, ny, nx): rows not a multiple of 8
+
+
+def dev(rt, a):
+    return cla.to_device(rt.queue, np.ascontiguousarray(a, dtype=np.float32))
+
+
+def resampled(coarse, shape):
+    """trilinear at the fine cell centres, the edge values continued (the reference)"""
+    axes = [(np.arange(n) + 0.5) * (nc / n) - 0.5 for n, nc in zip(shape, coarse.shape)]
+    return ndimage.map_coordinates(np.asarray(coarse, np.float64), np.meshgrid(*axes, indexing="ij"), order=1,
+                                   mode="nearest")
+
+
+@pytest.mark.parametrize("sigma", [SHARPEN_SIGMA, DETAIL_SIGMA, 0.64])
+def test_the_weights_are_scipys_gaussian(sigma):
+    delta = np.zeros(41)
+    delta[20] = 1.0
+    w = gaussian_weights(sigma)
+    r = (w.size - 1) // 2
+    assert_close(w, ndimage.gaussian_filter1d(delta, sigma)[20 - r:21 + r], atol=1e-7, name="taps")
+    assert w.sum() == pytest.approx(1.0, abs=1e-6)
+    with pytest.raises(ValueError, match="sigma"):
+        gaussian_weights(0.0)
+
+
+@pytest.mark.parametrize("shape", AWKWARD_SHAPES)
+@pytest.mark.parametrize("sigma", [SHARPEN_SIGMA, DETAIL_SIGMA])
+def test_the_blur_matches_scipy_keeps_the_sum_and_a_constant(rt, rng, shape, sigma):
+    k = GuideKernels(rt)
+    a = rng.random(shape).astype(np.float32)
+    out = cla.empty(rt.queue, shape, np.float32)
+    got = k.blur(dev(rt, a), sigma, out).get()
+    assert_close(got, ndimage.gaussian_filter(a.astype(np.float64), sigma, mode="reflect"), atol=2e-6, name="blur")
+    assert got.sum(dtype=np.float64) == pytest.approx(a.sum(dtype=np.float64), rel=1e-5)   # reflection keeps mass
+    const = k.blur(dev(rt, np.full(shape, 0.75)), sigma, out).get()
+    assert np.abs(const - 0.75).max() < 1e-6
+    assert np.abs(got - a).max() > 0.05        # and a real field is changed
+
+
+def test_a_blur_wider_than_the_grid_is_refused(rt):
+    with pytest.raises(ValueError, match="sigma"):
+        GuideKernels(rt).blur(dev(rt, np.ones((3, 20, 20))), 1.5, cla.empty(rt.queue, (3, 20, 20), np.float32))
+
+
+def _combine(rt, coarse, shape, inbetween, a, lam, eps):
+    k = GuideKernels(rt)
+    g, gs, gd = (dev(rt, x) for x in (coarse, ndimage.gaussian_filter(coarse, 0.9, mode="reflect"),
+                                      ndimage.gaussian_filter(coarse, 0.6, mode="reflect")))
+    nzc, nyc, _ = coarse.shape
+    _, ny, nx = shape
+    tmp = cla.empty(rt.queue, (nzc, nyc, nx), np.float32)
+    rxy = [k.resample_xy(c, shape, tmp, cla.empty(rt.queue, (nzc, ny, nx), np.float32)) for c in (g, gs, gd)]
+    ind = dev(rt, ndimage.gaussian_filter(inbetween, 1.0, mode="reflect"))
+    out = cla.empty(rt.queue, shape, np.float32)
+    return k.combine(*rxy, dev(rt, inbetween), ind, out, a, lam, eps).get(), (g, gs, gd)
+
+
+@pytest.mark.parametrize("coarse_shape,shape", [((4, 9, 13), (7, 13, 29)), ((8, 16, 12), (16, 33, 24))])
+def test_the_combination_matches_numpy_and_resamples_exactly(rt, rng, coarse_shape, shape):
+    coarse = rng.random(coarse_shape).astype(np.float32)
+    inbetween = rng.random(shape).astype(np.float32)
+    a, lam, eps = 1.2, 0.6, 1e-3
+    got, _ = _combine(rt, coarse, shape, inbetween, a, lam, eps)
+    rg = resampled(coarse, shape)
+    rgs = resampled(ndimage.gaussian_filter(coarse, 0.9, mode="reflect").astype(np.float32), shape)
+    rgd = resampled(ndimage.gaussian_filter(coarse, 0.6, mode="reflect").astype(np.float32), shape)
+    i64 = inbetween.astype(np.float64)
+    ind = ndimage.gaussian_filter(inbetween, 1.0, mode="reflect").astype(np.float32).astype(np.float64)
+    want = np.maximum(rg + a * (rg - rgs) + lam * (i64 - ind) * (rgd + eps) / (ind + eps), 0.0)
+    assert_close(got, want, atol=5e-5, rtol=1e-4, name="combined")
+    assert got.min() >= 0.0
+    # a = lam = 0: the resampled guide itself; a constant guide resamples to the constant
+    got0, _ = _combine(rt, coarse, shape, inbetween, 0.0, 0.0, eps)
+    assert_close(got0, rg, atol=2e-6, name="R g")
+    const, _ = _combine(rt, np.full(coarse_shape, 0.4, np.float32), shape, inbetween, 0.0, 0.0, eps)
+    assert np.abs(const - 0.4).max() < 1e-6
+
+
+@pytest.mark.parametrize("coarseness,a,lam", [(0.5625, 1.0125, 0.5625), (1.0, 1.8, 1.0), (1.5, 2.7, 1.0)])
+def test_the_default_weights_follow_the_coarseness(coarseness, a, lam):
+    assert default_weights(coarseness) == pytest.approx((a, lam))
+    assert default_weights(coarseness, sharpen=0.3, detail=0.0) == (0.3, 0.0)
+
+
+# --- a guide run ---------------------------------------------------------------------------
+
+GUIDE_SIM = SIM.replace("resolution: [24, 24, 8], cell_size: 0.04", "resolution: [12, 12, 4], cell_size: 0.08") \
+               .replace("dt: 0.04, steps: 24", "dt: 0.08, steps: 12").replace("cell: [8, 8, 4]", "cell: [4, 4, 2]")
+
+
+@pytest.fixture(scope="module")
+def plumes_and_guide(tmp_path_factory):
+    """calm (0) and windy (0.6 m/s) on (24, 24, 8), the guide (0.3 m/s) on (12, 12, 4) over the same box"""
+    root = tmp_path_factory.mktemp("guided")
+    for name, wind, text in (("calm", 0.0, SIM), ("windy", 0.6, SIM), ("guide", 0.3, GUIDE_SIM),
+                             ("fine_guide", 0.3, SIM)):
+        cfg = root / f"{name}.yaml"
+        cfg.write_text(textwrap.dedent(text.format(name=name, wind=wind)))
+        res = clfluid("simulate", str(cfg), "--out", str(root / name), "--no-progress")
+        assert res.returncode == 0, res.stderr
+    return root
+
+
+def test_the_guided_frame_has_the_guides_mass_and_follows_the_formula(rt, rng, plumes_and_guide):
+    root = plumes_and_guide
+    shape = (8, 24, 24)
+    g = Guide(root / "guide", rt, shape, 0.04)
+    assert g.coarseness == pytest.approx(1.0) and (g.sharpen, g.detail) == pytest.approx((1.8, 1.0))
+    inbetween = (rng.random(shape) * 0.5).astype(np.float32)
+    time = 0.6                                   # between the guide's frames 6 (0.56 s) and 7 (0.64 s)
+    coarse = g.frame_at(time).astype(np.float64)
+    f6, f7 = (g.folder.density(i).astype(np.float64) for i in (6, 7))
+    assert_close(coarse, 0.5 * f6 + 0.5 * f7, atol=1e-6, name="the guide between two frames")
+    out = g.apply(time, dev(rt, inbetween)).get()
+    ss, sd = g.sigmas
+    assert (ss, sd) == pytest.approx((SHARPEN_SIGMA / 2, DETAIL_SIGMA / 2))
+    rg = resampled(coarse, shape)
+    rgs = resampled(ndimage.gaussian_filter(coarse, ss, mode="reflect"), shape)
+    rgd = resampled(ndimage.gaussian_filter(coarse, sd, mode="reflect"), shape)
+    ind = ndimage.gaussian_filter(inbetween.astype(np.float64), DETAIL_SIGMA, mode="reflect")
+    eps = EPS_FRACTION * coarse.max()
+    want = np.maximum(rg + 1.8 * (rg - rgs) + 1.0 * (inbetween - ind) * (rgd + eps) / (ind + eps), 0.0)
+    want *= coarse.sum() * 8.0 / want.sum()
+    assert_close(out, want, atol=1e-5 * want.max(), rtol=1e-4, name="guided")
+    assert out.min() >= 0.0
+    assert out.sum(dtype=np.float64) * 0.04 ** 3 == pytest.approx(coarse.sum() * 0.08 ** 3, rel=1e-5)
+    # times before the first frame and after the last take those frames
+    assert np.array_equal(g.frame_at(0.0), g.folder.density(0)) and np.array_equal(g.frame_at(99.0), g.folder.density(11))
+
+
+def test_without_detail_the_inbetween_does_not_matter_and_with_it_it_does(rt, rng, plumes_and_guide):
+    shape = (8, 24, 24)
+    a, b = (rng.random(shape).astype(np.float32) for _ in range(2))
+    plain = Guide(plumes_and_guide / "guide", rt, shape, 0.04, detail=0.0)
+    assert np.array_equal(plain.apply(0.6, dev(rt, a)).get(), plain.apply(0.6, dev(rt, b)).get())
+    detailed = Guide(plumes_and_guide / "guide", rt, shape, 0.04)
+    assert np.abs(detailed.apply(0.6, dev(rt, a)).get() - detailed.apply(0.6, dev(rt, b)).get()).max() > 1e-3
+
+
+def test_a_guide_that_does_not_fit_is_refused_naming_the_key(rt, plumes_and_guide, tmp_path):
+    root = plumes_and_guide
+    with pytest.raises(ConfigError, match=r"inputs\.guide.*coarser"):
+        Guide(root / "fine_guide", rt, (8, 24, 24), 0.04)
+    with pytest.raises(ConfigError, match=r"inputs\.guide.*box"):
+        Guide(root / "guide", rt, (8, 24, 30), 0.04)
+    with pytest.raises(ConfigError, match=r"inputs\.guide.*not a run folder"):
+        Guide(tmp_path, rt, (8, 24, 24), 0.04)
+
+
+def test_clfluid_interpolate_with_a_guide(plumes_and_guide, tmp_path):
+    """The guided run names its guide and weights in run.json, differs from the unguided
+    run, and keeps the guide's mass in every frame; a bad guide is refused before
+    anything is written."""
+    root = plumes_and_guide
+    cfg = interp_config(root)
+    plain, guided = tmp_path / "plain", tmp_path / "guided"
+    res = clfluid("interpolate", str(cfg), "--out", str(plain), "--no-progress")
+    assert res.returncode == 0, res.stderr
+    res = clfluid("interpolate", str(cfg), "--set", f"inputs.guide={root / 'guide'}", "--out", str(guided),
+                  "--no-progress")
+    assert res.returncode == 0, res.stderr
+    rec = json.loads((guided / "run.json").read_text())
+    assert rec["guide"]["resolution"] == [12, 12, 4] and rec["guide"]["sharpen"] == pytest.approx(1.8)
+    assert rec["config"]["inputs"]["guide"] == str(root / "guide")
+    assert "guide" not in json.loads((plain / "run.json").read_text())
+    from clfluid.io.run_folder import RunFolder
+
+    p, g, gd = RunFolder(plain), RunFolder(guided), RunFolder(root / "guide")
+    assert len(p) == len(g) == 24
+    for k in (5, 15, 23):
+        assert np.abs(p.density(k) - g.density(k)).max() > 1e-3
+    # each frame has the guide's mass at its time: output frame k (at (k + 1) 0.04 s) is guide
+    # frame (k - 1) / 2 (at (i + 1) 0.08 s), for odd k a whole frame
+    for k in (1, 11, 23):
+        assert g.density(k).sum(dtype=np.float64) * 0.04 ** 3 == pytest.approx(
+            gd.density((k - 1) // 2).sum(dtype=np.float64) * 0.08 ** 3, rel=1e-5)
+    bad = tmp_path / "bad"
+    res = clfluid("interpolate", str(cfg), "--set", f"inputs.guide={root / 'fine_guide'}", "--out", str(bad),
+                  "--no-progress")
+    assert res.returncode != 0 and "inputs.guide" in res.stderr and "coarser" in res.stderr
+    assert not bad.exists()
