@@ -52,8 +52,19 @@ __kernel void NAME(__global const float *restrict in, const int nc, __global flo
 }
 /* along x (the input: nc cells a row of the output's rows): the row of the output's own (j, k) */
 RESAMPLE_AXIS(resample_x, i, nx, 1, IDX3(c0, j, k, nc, ny))
-/* along y (the input: nc rows a slice): the column of the output's own (i, k) */
-RESAMPLE_AXIS(resample_y, j, ny, nx, IDX3(i, c0, k, nx, nc))
+/* along y (the input: nc rows a slice) as a row kernel (common.h: VW cells of a row a
+ * work-item, NDRange (ceil(nx / VW), ny, nz)): the two source rows are the same for every
+ * lane, whole vectors */
+__kernel void resample_y(__global const float *restrict in, const int nc, __global float *restrict out,
+                         const int nx, const int ny, const int nz)
+{
+    ROW_PROLOGUE_AT(nx, ny, get_global_id(0), get_global_id(1), get_global_id(2));
+    float t;
+    const int c0 = coarse_corner(j, ny, nc, &t), d = c0 < nc - 1 ? nx : 0;
+    const intv o = IDX3(i, c0, k, nx, nc);
+    const realv lo = LOADC(in, o);
+    STORE(out, c, lo + t * (LOADC(in, o + d) - lo));
+}
 
 #ifndef RADIUS
 #define RADIUS 1 /* the blur's taps on either side: clfluid.deform.guide builds one program per sigma */
@@ -111,32 +122,30 @@ __kernel void blur_x(__global const float *restrict in, __global float *restrict
 }
 
 /* The combination above: g, gs = G_s g, gd = G_d g resampled along x and y, (nzc, ny,
- * nx) each (the lerp along z here); I and id = G_d I on the fine grid. NDRange (nx, ny,
- * nz). */
+ * nx) each (the lerp along z here, its two slices the same for every lane); I and id =
+ * G_d I on the fine grid. A row kernel (NDRange (ceil(nx / VW), ny, nz)). */
 __kernel void combine_guided(__global const float *restrict g, __global const float *restrict gs,
                              __global const float *restrict gd, const int nzc,
                              __global const float *restrict in, __global const float *restrict id,
                              __global float *restrict out, const float a, const float lam, const float eps,
                              const int nx, const int ny, const int nz)
 {
-    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);
-    if (i >= nx || j >= ny || k >= nz)
-        return;
+    ROW_PROLOGUE_AT(nx, ny, get_global_id(0), get_global_id(1), get_global_id(2));
     float t;
     const int z0 = coarse_corner(k, nz, nzc, &t), dz = z0 < nzc - 1 ? nx * ny : 0;
-    const int o = IDX3(i, j, z0, nx, ny), c = IDX3(i, j, k, nx, ny);
-    const float rg = g[o] + t * (g[o + dz] - g[o]);
-    const float rgs = gs[o] + t * (gs[o + dz] - gs[o]);
-    const float rgd = gd[o] + t * (gd[o + dz] - gd[o]);
-    const float v = rg + a * (rg - rgs) + lam * (in[c] - id[c]) * (rgd + eps) / (id[c] + eps);
-    out[c] = v > 0.0f ? v : 0.0f;
+    const intv o = IDX3(i, j, z0, nx, ny);
+#define LERPZ(q) (LOADC(q, o) + t * (LOADC(q, o + dz) - LOADC(q, o)))
+    const realv rg = LERPZ(g), rgs = LERPZ(gs), rgd = LERPZ(gd);
+#undef LERPZ
+    const realv ic = LOADC(in, c), idc = LOADC(id, c);
+    const realv v = rg + a * (rg - rgs) + lam * (ic - idc) * (rgd + eps) / (idc + eps);
+    STORE(out, c, v > (realv)0.0f ? v : (realv)0.0f);
 }
 
-/* out = factor a, elementwise over n cells */
+/* out = factor a, a row kernel (NDRange (ceil(nx / VW), ny, nz)) */
 __kernel void scale_into(__global const float *restrict a, __global float *restrict out, const float factor,
-                         const int n)
+                         const int nx, const int ny, const int nz)
 {
-    const int c = get_global_id(0);
-    if (c < n)
-        out[c] = factor * a[c];
+    ROW_PROLOGUE_AT(nx, ny, get_global_id(0), get_global_id(1), get_global_id(2));
+    STORE(out, c, factor * LOADC(a, c));
 }

@@ -127,7 +127,7 @@ class GuideKernels:
         q = self.rt.queue
         nd = (nx, nyc, nzc)
         self._ks.resample_x(q, nd, work_group(nd), coarse.data, nxc, tmp.data, nx, nyc, nzc)
-        nd = (nx, ny, nzc)
+        nd = (-(-nx // self._vw), ny, nzc)
         self._ks.resample_y(q, nd, work_group(nd), tmp.data, nyc, out.data, nx, ny, nzc)
         return out
 
@@ -137,15 +137,16 @@ class GuideKernels:
         rest on the grid of ``inbetween``."""
         nzc = g.shape[0]
         nz, ny, nx = inbetween.shape
-        nd = ndrange(inbetween.shape)
+        nd = (-(-nx // self._vw), ny, nz)
         self._ks.combine_guided(self.rt.queue, nd, work_group(nd), g.data, gs.data, gd.data, nzc,
                                 inbetween.data, ind.data, out.data, float(a), float(lam), float(eps), nx, ny, nz)
         return out
 
     def scale_into(self, a, out, factor):
         """``out = factor a``."""
-        n = a.size
-        self._ks.scale_into(self.rt.queue, (n,), None, a.data, out.data, float(factor), n)
+        nz, ny, nx = a.shape
+        nd = (-(-nx // self._vw), ny, nz)
+        self._ks.scale_into(self.rt.queue, nd, work_group(nd), a.data, out.data, float(factor), nx, ny, nz)
         return out
 
 
