@@ -200,3 +200,68 @@ def test_clfluid_interpolate_with_a_guide(plumes_and_guide, tmp_path):
                   "--no-progress")
     assert res.returncode != 0 and "inputs.guide" in res.stderr and "coarser" in res.stderr
     assert not bad.exists()
+
+
+# --- the guide simulated for the user (--guide-grid) -----------------------------------------
+
+def test_configs_blend_numbers_keep_equal_values_and_refuse_the_rest():
+    from clfluid.deform.guide_run import blend_configs
+
+    a = {"wind": {"kind": "constant", "value": 0.0}, "centre": [0.1, 0.2], "steps": 10, "name": "x"}
+    b = {"wind": {"kind": "constant", "value": 0.6}, "centre": [0.3, 0.2], "steps": 10, "name": "x"}
+    got = blend_configs([a, b], [0.75, 0.25])
+    assert got == {"wind": {"kind": "constant", "value": pytest.approx(0.15)}, "centre": [pytest.approx(0.15), 0.2],
+                   "steps": 10, "name": "x"}
+    with pytest.raises(ConfigError, match=r"wind\.kind.*'constant', 'ramp'"):
+        blend_configs([a, {**b, "wind": {"kind": "ramp", "value": 0.6}}], [0.5, 0.5])
+
+
+def test_the_guide_simulation_is_the_target_parameter_on_the_coarser_grid(plumes_and_guide):
+    from clfluid.config.interpolation import load_interpolation_config
+    from clfluid.deform.guide_run import guide_simulation
+
+    root = plumes_and_guide
+    cfg = load_interpolation_config(interp_config(root), ["t={kind: constant, value: 0.25}"])
+    sim = guide_simulation(cfg, (12, 12, 4))
+    assert sim.wind.strength.kind == "constant" and sim.wind.strength.value == pytest.approx(0.15)
+    assert sim.grid.resolution == (12, 12, 4) and sim.grid.cell_size == pytest.approx(0.08)
+    # the same 0.96 s, the time step scaled with the cells; the probe cell moved with them
+    assert (sim.time.steps, sim.time.dt, sim.time.save_every) == (12, pytest.approx(0.08), 1)
+    assert sim.probe.cell == (4, 4, 2) and sim.sources == load_sim(root / "calm").sources
+    with pytest.raises(ConfigError, match=r"--guide-grid.*proportions.*\(24, 24, 8\)"):
+        guide_simulation(cfg, (12, 12, 5))
+    with pytest.raises(ConfigError, match=r"--guide-grid.*coarser"):
+        guide_simulation(cfg, (48, 48, 16))
+    ramp = load_interpolation_config(interp_config(root), ["t={kind: ramp}"])
+    with pytest.raises(ConfigError, match=r"'t'.*constant t"):
+        guide_simulation(ramp, (12, 12, 4))
+
+
+def load_sim(folder):
+    from clfluid.config.loader import drop_unread
+    from clfluid.config.simulation import SimulationConfig, simulation_config_from_dict
+    from clfluid.io.run_folder import RunFolder
+
+    return simulation_config_from_dict(drop_unread(SimulationConfig, RunFolder(folder).record["config"]))
+
+
+def test_clfluid_interpolate_guide_grid_simulates_the_guide_once(plumes_and_guide, tmp_path):
+    root = plumes_and_guide
+    cfg = interp_config(root)
+    out = tmp_path / "guided"
+    res = clfluid("interpolate", str(cfg), "--guide-grid", "12,12,4", "--out", str(out), "--no-progress")
+    assert res.returncode == 0, res.stderr
+    guide = tmp_path / "guided-guide"
+    rec = json.loads((out / "run.json").read_text())
+    sim = json.loads((guide / "run.json").read_text())
+    assert rec["guide"]["dir"] == str(guide) and rec["guide"]["resolution"] == [12, 12, 4]
+    assert rec["guide"]["simulation_compute_s"] == sim["timings"]["simulate_s"] > 0
+    assert sim["config"]["wind"]["strength"]["value"] == pytest.approx(0.3)
+    # the same guide again: kept as it is (its run.json untouched), the interpolation replaced
+    before = (guide / "run.json").stat().st_mtime_ns
+    res = clfluid("interpolate", str(cfg), "--guide-grid", "12,12,4", "--out", str(out), "--no-progress",
+                  "--overwrite")
+    assert res.returncode == 0, res.stderr
+    assert (guide / "run.json").stat().st_mtime_ns == before
+    bad = clfluid("interpolate", str(cfg), "--guide-grid", "12,x,4", "--out", str(tmp_path / "bad"))
+    assert bad.returncode != 0 and "--guide-grid" in bad.stderr and "NX,NY,NZ" in bad.stderr

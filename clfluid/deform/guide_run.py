@@ -4,7 +4,8 @@
 The guide's simulation config is derived from the inputs' own (their run.json, as
 resolved when they ran):
 
-* the target parameter: every number in which the inputs' configs differ is blended with
+* the target parameter: every number in which the inputs' configs differ (their names and
+  output settings aside: the first input's) is blended with
   the interpolation's weights, ``(1 - t, t)`` for two inputs at a constant ``t``, the
   members' weights for a family point (lists element by element); anything else in which
   they differ is refused, naming the key;
@@ -26,6 +27,8 @@ from clfluid.io.run_folder import RUN_JSON, RunFolder, config_hash
 
 #: how far apart the guide's cell size may come out on the three axes (relative)
 CELL_TOLERANCE = 1e-6
+#: top-level keys that are not the physics: the first input's are taken as they are
+NOT_BLENDED = ("name", "output")
 
 
 def _weights(cfg: InterpolationConfig, src):
@@ -73,7 +76,9 @@ def guide_simulation(cfg: InterpolationConfig, resolution, src="<config>") -> Si
             raise ConfigError(src, "inputs", f"{run}: a guide is derived from the inputs' simulations, and this is "
                                              f"not a simulation's run folder (no {RUN_JSON} of kind simulation)")
         configs.append(folder.record["config"])
-    data = blend_configs(configs, [w for _, w in runs], src=src)
+    data = blend_configs([{k: v for k, v in c.items() if k not in NOT_BLENDED} for c in configs],
+                         [w for _, w in runs], src=src)
+    data.update({k: configs[0][k] for k in NOT_BLENDED if k in configs[0]})
     grid = data["grid"]
     n, h = [int(v) for v in grid["resolution"]], float(grid["cell_size"])
     ng = [int(v) for v in resolution]
