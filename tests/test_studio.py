@@ -29,7 +29,8 @@ from clfluid.render.images import to_display
 from clfluid.render.render import VolumeRenderer, render_frame
 from clfluid.studio.bench import plume_run as bench_plume_run
 from clfluid.studio.server import StudioServer
-from clfluid.studio.session import Studio
+from clfluid.config.loader import ConfigError
+from clfluid.studio.session import Studio, View
 from clfluid.studio.sources import source_config
 
 REPO = Path(__file__).resolve().parents[1]
@@ -422,3 +423,44 @@ def test_sources_an_experiment_folder_and_an_interpolation_run_folder(pair, tmp_
     assert source_config([run])[0] == cfg
     with pytest.raises(UsageError, match="a simulation run folder: give the second input too"):
         source_config([pair[0]])
+
+
+@pytest.fixture(scope="module")
+def reference_server(rt, pair, tmp_path_factory):
+    """The pair with the first input as the reference: a cross-fade at t = 0 is it exactly."""
+    s = StudioServer(Studio(pair_config(*pair), rt, reference=pair[0]),
+                     root=tmp_path_factory.mktemp("reference_exports")).start()
+    yield s
+    s.stop()
+
+
+def test_the_reference_its_difference_and_image_l1(rt, reference_server, server, pair, tmp_path):
+    from clfluid.validation.metrics import image_rel_l1
+
+    s, k = reference_server, 7
+    info = json.loads(api(s, "/api/session")[2])
+    assert info["reference"] == {"name": pair[0].name, "frames": FRAMES}
+    assert json.loads(api(s, "/api/compare", k=k, t=0.0, method="crossfade")[2])["image_l1"] == 0.0
+    got = json.loads(api(s, "/api/compare", k=k, t=1.0, method="crossfade")[2])["image_l1"]
+    want = image_rel_l1(RunFolder(pair[1]).density(k), RunFolder(pair[0]).density(k))
+    assert got == pytest.approx(want, rel=1e-12) and got > 0.1
+    tube = json.loads(api(s, "/api/compare", k=k, t=0.5)[2])["image_l1"]
+    assert tube == pytest.approx(image_rel_l1(s.studio.frame(k, 0.5, "tube")[0], RunFolder(pair[0]).density(k)))
+    ref = pixels(api(s, "/api/image", what="reference", k=k, t=0.5, size=96, yaw=15)[2])
+    assert np.array_equal(ref, rendered(RunFolder(pair[0]).density(k), QUICK, rt, size=96, yaw=15))
+    same = pixels(api(s, "/api/image", what="difference", k=k, t=0.0, method="crossfade")[2])
+    assert same.shape == (48, 48, 4) and len(np.unique(same.reshape(-1, 4), axis=0)) == 1
+    apart = pixels(api(s, "/api/image", what="difference", k=k, t=1.0, method="crossfade")[2]).astype(int)
+    # the windy plume leans to +x: less smoke (blue) on the calm column, more (red) right of it, above the source
+    assert (apart[..., 2] - apart[..., 0]).max() > 50 and (apart[..., 0] - apart[..., 2]).max() > 50
+    # without a reference, or past its frames: refused, naming the parameter
+    status, _, body = api(server, "/api/image", what="reference", k=k, t=0.5)
+    assert status == 400 and "what: expected between, first or second: this studio has no reference" in \
+        json.loads(body)["error"]
+    assert api(server, "/api/compare", k=k, t=0.5)[0] == 400
+    short = Studio(pair_config(*pair), rt, reference=bench_plume_run(tmp_path / "short", 0.2, count=5, shape=QUICK))
+    with pytest.raises(ValueError, match=r"k: expected a frame of the reference 0 \.\. 4, got 7"):
+        short.compare(View(k, 0.5))
+    other = bench_plume_run(tmp_path / "other", 0.2, count=3, shape=(24, 48, 40))
+    with pytest.raises(ConfigError, match=r"--reference.*grid \(nz, ny, nx\) = \(24, 48, 40\) is not the inputs'"):
+        Studio(pair_config(*pair), rt, reference=other)

@@ -15,7 +15,7 @@ from PIL import Image
 
 from clfluid.deform.inbetween import Inbetween
 from clfluid.studio.server import StudioServer
-from clfluid.studio.session import Studio
+from clfluid.studio.session import Studio, View
 from tests.test_studio import QUICK, pair, pair_config, plume_run, rendered  # noqa: F401 - fixture
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="Playwright for Python is not installed "
@@ -41,7 +41,9 @@ def browser():
 
 @pytest.fixture(scope="module")
 def server(rt, pair, tmp_path_factory):  # noqa: F811 - pair is the fixture imported above
-    s = StudioServer(Studio(pair_config(*pair), rt), root=tmp_path_factory.mktemp("browser_exports")).start()
+    middle = plume_run(tmp_path_factory.mktemp("browser_reference") / "middle", 0.2)   # the parameter between
+    s = StudioServer(Studio(pair_config(*pair), rt, reference=middle),
+                     root=tmp_path_factory.mktemp("browser_exports")).start()
     yield s
     s.stop()
 
@@ -190,6 +192,23 @@ def test_dragging_a_curve_point_changes_the_inbetween_and_undo_restores_it(rt, p
         assert np.array_equal(shown(page), before)
     finally:
         server.studio.reset("tube")
+
+
+def test_the_reference_shows_beside_with_its_difference_and_image_l1(page, server):
+    open_page(page, server)
+    assert page.locator("#reference-row").is_hidden()
+    page.locator("#frame").fill("8")
+    page.check("#show-reference")
+    assert page.locator("#reference-row").is_visible()
+    wait_image(page, "reference", k=8)
+    wait_image(page, "difference", k=8, t=0.5)
+    page.wait_for_function("() => (document.querySelector('#l1').dataset.key || '').includes('\"k\":8')")
+    want = server.studio.compare(View(8, 0.5))["image_l1"]
+    assert page.locator("#l1").inner_text() == f"{want:.3f}"
+    page.locator("#t").fill("0.2")
+    page.wait_for_function("() => (document.querySelector('#l1').dataset.key || '').includes('\"t\":0.2')")
+    assert page.locator("#l1").inner_text() == f"{server.studio.compare(View(8, 0.2))['image_l1']:.3f}"
+    assert page.locator("#reference .name").inner_text() == "middle"
 
 
 def test_without_the_token_the_page_is_refused(browser, server):

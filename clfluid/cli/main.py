@@ -259,6 +259,10 @@ def _parser():
     st.add_argument("--stage", default=None, metavar="NAME",
                     help="with an experiment's output folder: the interpolate stage to open (default: the first "
                          "with two inputs)")
+    st.add_argument("--reference", default=None, metavar="RUN",
+                    help="a simulation of the in-between's parameter (e.g. a validation's held-out member): the "
+                         "page shows it beside the in-between, with the difference of their depth-integrated "
+                         "images and that frame's image L1 (frame k against frame k, as the validation scores)")
     st.add_argument("--port", type=int, default=8642, help="TCP port (default 8642; 0: any free port)")
     st.add_argument("--host", default="127.0.0.1",
                     help="address to listen on (default 127.0.0.1, this machine only; another one prints a warning)")

@@ -13,6 +13,9 @@ token (so that its scripts and images need not repeat it). Without it: 403.
                                        ``size`` (pixels), ``shadows`` (0: the preview's);
                                        its cost in ``Server-Timing``
 ``GET /api/curves?k&t&method&...``     the centre curves of that view, image pixels
+``GET /api/compare?k&t&method``        the in-between's image L1 against the reference
+                                       (``--reference``; ``what=reference`` and
+                                       ``what=difference`` are its images)
 ``POST /api/export``                   {t, method, name?, format?}: save as run (202)
 ``GET /api/export/{id}``               that export's progress
 ``POST /api/edit``                     {k, t, method, camera, size, station, x, y}: the
@@ -46,7 +49,7 @@ from starlette.staticfiles import StaticFiles
 
 from clfluid.studio.params import (VIEW_PARAMS, BadRequest, check_known, edit_of, export_of, method_of, view_of,
                                    what_of)
-from clfluid.studio.session import EDITABLE
+from clfluid.studio.session import EDITABLE, Refused
 
 logger = logging.getLogger(__name__)
 
@@ -79,7 +82,7 @@ class TokenCheck(BaseHTTPMiddleware):
         return response
 
 
-def _bad(exc: BadRequest) -> JSONResponse:
+def _bad(exc: BadRequest | Refused) -> JSONResponse:
     return JSONResponse({"error": str(exc), "parameter": exc.parameter}, status_code=400)
 
 
@@ -113,6 +116,8 @@ def create_app(studio, token: str, *, exports, on_ready=None) -> Starlette:
             return _bad(exc)
         try:
             got = studio.image(view, what)
+        except Refused as exc:
+            return _bad(exc)
         except Exception as exc:  # noqa: BLE001 - any failure of a frame is the page's to show
             return _failed(f"{what} image of frame {view.k} at t = {view.t:g} ({view.method})", exc)
         timing = ", ".join(f"{k};dur={v:.2f}" for k, v in got.timings.items())
@@ -128,6 +133,17 @@ def create_app(studio, token: str, *, exports, on_ready=None) -> Starlette:
             return JSONResponse(studio.curves(view))
         except Exception as exc:  # noqa: BLE001
             return _failed(f"curves of frame {view.k} at t = {view.t:g} ({view.method})", exc)
+
+    def compare(request):
+        try:
+            _, view = _view_request(request, studio)
+            return JSONResponse(studio.compare(view))
+        except BadRequest as exc:
+            return _bad(exc)
+        except Refused as exc:
+            return _bad(exc)
+        except Exception as exc:  # noqa: BLE001
+            return _failed(f"comparison of frame {view.k} with the reference", exc)
 
     async def _json_body(request):
         raw = await request.body()
@@ -153,9 +169,8 @@ def create_app(studio, token: str, *, exports, on_ready=None) -> Starlette:
             return _bad(exc)
         try:
             return JSONResponse(await run_in_threadpool(studio.edit, view, station, to))
-        except ValueError as exc:          # what cannot be edited, named (see Studio.edit)
-            parameter = str(exc).split(":", 1)[0]
-            return _bad(BadRequest(parameter, None, message=str(exc).split(": ", 1)[-1]))
+        except Refused as exc:          # what cannot be edited, named (see Studio.edit)
+            return _bad(exc)
         except Exception as exc:  # noqa: BLE001
             return _failed(f"curve edit of frame {view.k}", exc)
 
@@ -183,7 +198,7 @@ def create_app(studio, token: str, *, exports, on_ready=None) -> Starlette:
         exports.close()
 
     routes = [Route("/", index), Route("/api/session", session), Route("/api/image", image),
-              Route("/api/curves", curves), Route("/api/export", export, methods=["POST"]),
+              Route("/api/curves", curves), Route("/api/compare", compare), Route("/api/export", export, methods=["POST"]),
               Route("/api/export/{job:int}", export_status),
               Route("/api/edit", edit, methods=["POST"]),
               Route("/api/undo", _edits(studio.undo), methods=["POST"]),

@@ -120,7 +120,7 @@ def main(args) -> int:
     rt = get_runtime(args.device)
     print(f"clfluid studio: reading the inputs; {COMPILING} ...", end="", file=sys.stderr, flush=True)
     try:
-        studio = Studio(cfg, rt, src=src)
+        studio = Studio(cfg, rt, src=src, reference=args.reference)
         studio.image(View(0, studio.describe()["t"], studio.default_method, size=DEFAULT_SIZE))
     finally:
         print(file=sys.stderr, flush=True)

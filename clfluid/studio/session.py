@@ -35,12 +35,14 @@ from PIL import Image
 from clfluid.config.interpolation import InterpolationConfig, interpolation_config_from_dict
 from clfluid.config.loader import apply_overrides, read_dict
 from clfluid.config.render import RenderConfig
+from clfluid.config.loader import ConfigError
 from clfluid.deform.inbetween import Inbetween
+from clfluid.io.run_folder import RunFolder
 from clfluid.render.camera import Camera, make_camera
 from clfluid.render.images import to_display
 from clfluid.render.render import VolumeRenderer, render_frame
 from clfluid.studio.edit import CurveEdit, arc_fractions, edited_config
-from clfluid.validation.metrics import crossfade
+from clfluid.validation.metrics import crossfade, depth_integrated, image_rel_l1
 
 METHODS = ("tube", "mls", "crossfade")
 METHOD_LABELS = {"tube": "clfluid default (tube)", "mls": "paper (rows + rigid MLS)", "crossfade": "cross-fade"}
@@ -57,13 +59,27 @@ METHOD_SETTINGS = {
 
 #: the methods whose in-between curve the page may edit
 EDITABLE = ("tube",)
-#: what an image can show
-WHATS = ("between", "first", "second")
+#: what an image can show: the in-between, the inputs, the reference (a simulation of
+#: the in-between's parameter, ``--reference``) and the difference of the in-between's
+#: depth-integrated image from the reference's
+WHATS = ("between", "first", "second", "reference", "difference")
+#: the difference image's colours (linear 0..1 RGB): where the in-between lacks the
+#: reference's smoke, where it has more, and where they agree
+LESS, MORE, SAME = (0.25, 0.55, 1.0), (1.0, 0.35, 0.2), (0.02, 0.02, 0.03)
 #: image edge in pixels: the smallest and the largest a request may ask for
 SIZE_MIN, SIZE_MAX = 16, 1024
 DEFAULT_SIZE = 384
 #: in-between densities kept (each a grid's worth of float32) and encoded images kept
 DENSITIES_KEPT, IMAGES_KEPT = 16, 512
+
+
+class Refused(ValueError):
+    """A request the studio cannot serve as asked (not a failure): ``str(err)`` is
+    ``"PARAMETER: message"``, ``parameter`` the request's parameter it is about."""
+
+    def __init__(self, parameter, message):
+        self.parameter = parameter
+        super().__init__(f"{parameter}: {message}")
 
 
 def method_config(config: InterpolationConfig, method: str, src="<config>") -> InterpolationConfig:
@@ -179,7 +195,8 @@ class Studio:
         What messages name as the config.
     """
 
-    def __init__(self, config: InterpolationConfig, rt, *, render: RenderConfig | None = None, src="<config>"):
+    def __init__(self, config: InterpolationConfig, rt, *, render: RenderConfig | None = None, src="<config>",
+                 reference=None):
         self.base, self.rt, self.src = config, rt, src
         self.render_cfg = render if render is not None else RenderConfig()
         self.default_method = config.deformation.method
@@ -194,6 +211,15 @@ class Studio:
             voxel = inb.seqs[0].voxel_size
             self.h = float(voxel[0])
             self.renderer = VolumeRenderer(rt, self.shape, block=self.render_cfg.march.block)
+        self.reference = None
+        if reference is not None:
+            ref = RunFolder.with_frames(reference)
+            shape = ref.density(ref.indices()[0]).shape
+            if shape != self.shape:
+                raise ConfigError("--reference", None, f"{reference}: its grid (nz, ny, nx) = {shape} is not the "
+                                                       f"inputs' {self.shape}")
+            self.reference = ref
+        self._references = _Kept(DENSITIES_KEPT)
         self.input_dirs = tuple(str(s.dir) for s in inb.seqs)
         self.input_lengths = tuple(len(s) for s in inb.seqs)
         self._frames = _Kept(DENSITIES_KEPT)
@@ -234,19 +260,19 @@ class Studio:
         """Move station ``station`` of the in-between curve of ``view`` (frame, t, method
         ``tube``) to image point ``to`` (column, row) of ``view``'s camera, at the volume's
         mid depth: a :class:`~clfluid.studio.edit.CurveEdit`; returns :meth:`edit_state`.
-        Raises ValueError naming what cannot be edited."""
+        Raises :class:`Refused` naming what cannot be edited."""
         if view.method not in EDITABLE:
-            raise ValueError(f"method: expected {' or '.join(EDITABLE)} to edit the curve (the tube's "
-                             f"in-between curve), got {view.method!r}")
+            raise Refused("method", f"expected {' or '.join(EDITABLE)} to edit the curve (the tube's "
+                                    f"in-between curve), got {view.method!r}")
         _, curves = self.frame(view.k, view.t, view.method)
         between = np.asarray(curves[2], np.float64)
         if isinstance(station, bool) or not isinstance(station, (int, np.integer)) or not 0 <= station < len(between):
-            raise ValueError(f"station: expected a point of the in-between curve 0 .. {len(between) - 1}, got "
-                             f"{station!r}")
+            raise Refused("station", f"expected a point of the in-between curve 0 .. {len(between) - 1}, got "
+                                     f"{station!r}")
         cells = unproject(to, self.camera(view), self.shape[0] / 2.0)
         if cells is None:
-            raise ValueError(f"yaw: the camera looks along the view plane (yaw {view.yaw:g}, elevation "
-                             f"{view.elevation:g}); edit the curve in a view within 75 degrees of the default")
+            raise Refused("yaw", f"the camera looks along the view plane (yaw {view.yaw:g}, elevation "
+                                 f"{view.elevation:g}); edit the curve in a view within 75 degrees of the default")
         e = CurveEdit(view.k, float(arc_fractions(between)[station]), tuple(float(v) for v in cells - between[station]))
         with self.lock:
             self.edits[view.method].append(e)
@@ -320,18 +346,63 @@ class Studio:
         cfg = self.render_config(view)
         return make_camera(cfg.camera, cfg.image, self.shape)
 
+    def reference_density(self, k: int) -> np.ndarray:
+        """Frame ``k`` of the reference (the frame the validation scores output frame ``k``
+        against); :class:`Refused` naming ``k`` or ``what`` where there is none."""
+        if self.reference is None:
+            raise Refused("what", "expected between, first or second: this studio has no reference "
+                                  "(clfluid studio ... --reference RUN)")
+        n = len(self.reference)
+        if not 0 <= k < n:
+            raise Refused("k", f"expected a frame of the reference 0 .. {n - 1}, got {k}")
+        got = self._references.get(k)
+        return got if got is not None else self._references.put(k, self.reference.density(k))
+
+    def compare(self, view: View) -> dict:
+        """The in-between of ``view`` against the reference's frame ``k``: image relative L1
+        (:func:`clfluid.validation.metrics.image_rel_l1`, as the validation scores it)."""
+        ref = self.reference_density(view.k)
+        density, _ = self.frame(view.k, view.t, view.method)
+        l1 = image_rel_l1(density, ref)
+        return {"k": view.k, "t": view.t, "method": view.method,
+                "image_l1": l1 if np.isfinite(l1) else None}     # NaN: no smoke in the reference frame
+
+    def difference(self, view: View) -> np.ndarray:
+        """The difference of the in-between's depth-integrated image from the reference's,
+        (ny, nx, 4) 8-bit sRGB, row 0 at the top (y up): :data:`LESS` where the in-between
+        has less smoke, :data:`MORE` where it has more, scaled by the larger image's peak."""
+        ref = depth_integrated(self.reference_density(view.k))
+        density, _ = self.frame(view.k, view.t, view.method)
+        d = depth_integrated(density) - ref
+        peak = max(float(ref.max()), float(d.max() + ref.max()), 1e-30)
+        v = np.clip(d / peak, -1.0, 1.0)[::-1, :, None]
+        rgb = np.asarray(SAME) + np.where(v < 0, -v * (np.asarray(LESS) - SAME), v * (np.asarray(MORE) - SAME))
+        rgba = np.concatenate([rgb, np.ones(rgb.shape[:2] + (1,))], axis=-1).astype(np.float32)
+        return to_display(rgba)
+
     def image(self, view: View, what: str = "between") -> RenderedImage:
         """``what`` (:data:`WHATS`) of ``view`` as PNG; the in-between's ``t`` and
-        ``method`` do not change an input's image."""
-        if what != "between":
+        ``method`` do not change an input's or the reference's image, the camera not the
+        difference's (the view plane)."""
+        if what in ("first", "second", "reference"):
             view = dataclasses.replace(view, t=0.0, method="")
-        key = (view, what, self._rev(view.method) if what == "between" else 0)
+        elif what == "difference":
+            view = dataclasses.replace(view, yaw=0.0, elevation=0.0, size=0, shadows=True)
+        key = (view, what, self._rev(view.method) if what in ("between", "difference") else 0)
         got = self._images.get(key)
         if got is not None:
             return RenderedImage(got.png, {"cache": 1.0})
         t0 = time.perf_counter()
+        if what == "difference":
+            px = self.difference(view)
+            t1 = time.perf_counter()
+            png = encode_png(px)
+            timings = {"frame": 1e3 * (t1 - t0), "encode": 1e3 * (time.perf_counter() - t1)}
+            return self._images.put(key, RenderedImage(png, timings))
         if what == "between":
             density, _ = self.frame(view.k, view.t, view.method)
+        elif what == "reference":
+            density = self.reference_density(view.k)
         else:
             density = self.inputs(view.k)[WHATS.index(what) - 1]
         t1 = time.perf_counter()
@@ -351,7 +422,7 @@ class Studio:
         camera = self.camera(view)
         depth = self.shape[0] / 2.0
         out = {"width": view.size, "height": view.size}
-        for name, c in zip(WHATS[1:] + WHATS[:1], curves):
+        for name, c in zip(("first", "second", "between"), curves):
             out[name] = None if c is None else {"pixels": project(c, camera, depth).round(3).tolist(),
                                                 "cells": np.asarray(c, np.float64).round(4).tolist()}
         return out
@@ -366,8 +437,10 @@ class Studio:
                 "method": self.default_method, "methods": [{"id": m, "label": METHOD_LABELS[m]} for m in METHODS],
                 "speed_mode": c.speed.mode, "size": {"default": DEFAULT_SIZE, "min": SIZE_MIN, "max": SIZE_MAX},
                 "camera": {"yaw": self.render_cfg.camera.yaw, "elevation": self.render_cfg.camera.elevation},
-                "editable": list(EDITABLE), "edits": {m: self.edit_state(m) for m in EDITABLE}}
+                "editable": list(EDITABLE), "edits": {m: self.edit_state(m) for m in EDITABLE},
+                "reference": None if self.reference is None else {"name": self.reference.path.name,
+                                                                  "frames": len(self.reference)}}
 
 
-__all__ = ["DEFAULT_SIZE", "EDITABLE", "METHODS", "METHOD_SETTINGS", "SIZE_MAX", "SIZE_MIN", "Studio", "View", "WHATS",
+__all__ = ["DEFAULT_SIZE", "EDITABLE", "METHODS", "METHOD_SETTINGS", "Refused", "SIZE_MAX", "SIZE_MIN", "Studio", "View", "WHATS",
            "encode_png", "method_config", "project", "unproject"]

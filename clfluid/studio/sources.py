@@ -5,54 +5,16 @@ stages' folders there)."""
 
 from __future__ import annotations
 
-import copy
-import dataclasses
-import typing
 from pathlib import Path
 
 from clfluid.config.interpolation import interpolation_config_from_dict, load_interpolation_config
-from clfluid.config.loader import apply_overrides
+from clfluid.config.loader import apply_overrides, drop_unread
 from clfluid.config.interpolation import InterpolationConfig
 from clfluid.errors import UsageError
 from clfluid.io.run_folder import EXPERIMENT_JSON, RUN_JSON, read_json
 
 SOURCE_FORMS = ("RUN_A RUN_B (two simulation run folders)", "CONFIG.yaml (an interpolation config with two inputs)",
                 "RUN (an interpolation run folder)", "OUT (an experiment's output folder, --stage NAME)")
-
-
-def _sections(cls, at=()):
-    """``(path, class)`` of every config section of dataclass ``cls``, itself first."""
-    out = [(at, cls)]
-    for name, tp in typing.get_type_hints(cls).items():
-        if dataclasses.is_dataclass(tp):
-            out += _sections(tp, at + (name,))
-    return out
-
-
-def readable(data: dict, cls=InterpolationConfig) -> dict:
-    """A resolved config as ``run.json`` and ``experiment.json`` record it (every key:
-    :func:`~clfluid.config.loader.to_dict`) without the keys that its kinds and modes do
-    not read, which the loader refuses."""
-    data = copy.deepcopy(data)
-    for at, section_cls in _sections(cls):
-        section = data
-        for name in at:
-            section = section.get(name) if isinstance(section, dict) else None
-        for selector, table in getattr(section_cls, "READS", {}).items():
-            if not isinstance(section, dict):
-                continue
-            chosen = section
-            for name in selector.split("."):
-                chosen = chosen.get(name) if isinstance(chosen, dict) else None
-            read = set(table.get(chosen, ()))
-            for key in {k for keys in table.values() for k in keys} - read:
-                *parents, leaf = key.split(".")
-                node = section
-                for name in parents:
-                    node = node.get(name) if isinstance(node, dict) else None
-                if isinstance(node, dict):
-                    node.pop(leaf, None)
-    return data
 
 
 def _with_overrides(data, overrides, src):
@@ -75,7 +37,7 @@ def _experiment_stage(out: Path, stage, overrides) -> tuple:
     elif stage not in pairs:
         raise UsageError(f"--stage: expected an interpolate stage of two inputs of {out}: {', '.join(pairs) or 'none'}; "
                          f"got {stage!r}")
-    data = readable(stages[stage]["resolved"]["config"])
+    data = drop_unread(InterpolationConfig, stages[stage]["resolved"]["config"])
 
     def folder(value):
         if isinstance(value, str) and value.startswith("stage:"):
@@ -114,7 +76,7 @@ def source_config(source, overrides=(), stage=None) -> tuple:
             return _experiment_stage(one, stage, overrides)
         rec = read_json(one / RUN_JSON) if (one / RUN_JSON).is_file() else {}
         if rec.get("kind") == "interpolation" and isinstance(rec.get("config"), dict):
-            return _with_overrides(readable(rec["config"]), overrides, str(one / RUN_JSON))
+            return _with_overrides(drop_unread(InterpolationConfig, rec["config"]), overrides, str(one / RUN_JSON))
         got += (" (a simulation run folder: give the second input too)" if rec.get("kind") == "simulation"
                 else f" (a folder with neither {RUN_JSON} of an interpolation nor {EXPERIMENT_JSON})")
     raise UsageError(f"SOURCE: expected {expected}, got {got}")

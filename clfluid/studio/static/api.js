@@ -15,16 +15,15 @@ export function query(params) {
   return new URLSearchParams(Object.entries(params).map(([k, v]) => [k, String(v)])).toString();
 }
 
-// Loads one <img> from the server, latest request wins: while an image is on its way,
-// only the newest request waits, so dragging a slider never queues stale frames.
-export class ImageLoader {
-  constructor(img, { onLoad, onError }) {
-    this.img = img;
-    this.onLoad = onLoad;
+// Requests where the latest wins: while one is on its way only the newest waits, so
+// dragging a slider never queues stale frames. Subclasses say what a request does
+// (load(job)); onResult / onError hear of each request that was made.
+class Latest {
+  constructor({ onResult, onError }) {
+    this.onResult = onResult;
     this.onError = onError;
     this.want = null;
     this.busy = false;
-    this.objectURL = null;
   }
 
   request(url, meta) {
@@ -37,6 +36,34 @@ export class ImageLoader {
     this.want = null;
     if (!job) return;
     this.busy = true;
+    try {
+      await this.load(job);
+    } catch (err) {
+      this.onError(err, job.meta);
+    } finally {
+      this.busy = false;
+      if (this.want) this.next();
+    }
+  }
+}
+
+// JSON: onResult(body, meta).
+export class LatestJSON extends Latest {
+  async load(job) {
+    this.onResult(await getJSON(job.url), job.meta);
+  }
+}
+
+// One <img>: onResult(meta, ms from the request to the decoded image, Server-Timing);
+// the image's dataset gets the request's meta and state (loading, ready, error).
+export class ImageLoader extends Latest {
+  constructor(img, handlers) {
+    super(handlers);
+    this.img = img;
+    this.objectURL = null;
+  }
+
+  async load(job) {
     this.img.dataset.state = "loading";
     try {
       const r = await fetch(job.url);
@@ -44,21 +71,17 @@ export class ImageLoader {
         const body = await r.json().catch(() => ({ error: `${r.status} ${r.statusText}` }));
         throw new Error(body.error);
       }
-      const blob = await r.blob();
-      const url = URL.createObjectURL(blob);
+      const url = URL.createObjectURL(await r.blob());
       this.img.src = url;
       await this.img.decode();
       if (this.objectURL) URL.revokeObjectURL(this.objectURL);
       this.objectURL = url;
       for (const [k, v] of Object.entries(job.meta)) this.img.dataset[k] = String(v);
       this.img.dataset.state = "ready";
-      this.onLoad(job.meta, performance.now() - job.since, r.headers.get("Server-Timing") || "");
+      this.onResult(job.meta, performance.now() - job.since, r.headers.get("Server-Timing") || "");
     } catch (err) {
       this.img.dataset.state = "error";
-      this.onError(err, job.meta);
-    } finally {
-      this.busy = false;
-      if (this.want) this.next();
+      throw err;
     }
   }
 }

@@ -1,6 +1,6 @@
 // The studio page: the in-between beside its two inputs, the frame scrubber, t, the
 // method, overlays, the camera orbit, Save image and Save as run.
-import { getJSON, postJSON, query, ImageLoader } from "./api.js";
+import { getJSON, postJSON, query, ImageLoader, LatestJSON } from "./api.js";
 import { drawCurves, clear } from "./overlay.js";
 
 const $ = (sel) => document.querySelector(sel);
@@ -11,8 +11,6 @@ const state = { k: 0, t: 0.5, method: "tube", yaw: 0, elevation: 0, size: 384, p
 const GRAB_PX = 12;     // how near (screen pixels) a press must be to a curve point to drag it
 let lastCurves = null;  // the curves drawn last, and the view they belong to
 let session = null;
-let curvesWanted = null;
-let curvesBusy = false;
 
 // what failed, by source (a view, the curves, an export), shown together until each
 // source succeeds again
@@ -48,9 +46,9 @@ function view(extra = {}) {
 
 window.studioLatency = [];
 const loaders = {};
-for (const what of ["first", "between", "second"]) {
+for (const what of ["first", "between", "second", "reference", "difference"]) {
   loaders[what] = new ImageLoader($(`#${what} img`), {
-    onLoad: (meta, ms, timing) => {
+    onResult: (meta, ms, timing) => {
       clearError(what);
       if (what !== "between") return;
       // kept for clfluid bench studio: input event to image decoded, and the server's split
@@ -76,11 +74,34 @@ function update(preview = false) {
   const size = preview ? previewSize() : state.size;
   const v = view({ size, shadows: preview ? 0 : 1, rev: state.rev });
   loaders.between.request(`/api/image?${query({ what: "between", ...v })}`, v);
-  for (const what of ["first", "second"]) {
+  const shown = ["first", "second", ...(showingReference() ? ["reference"] : [])];
+  for (const what of shown) {
     const vi = view({ t: 0, method: "tube", size, shadows: preview ? 0 : 1 });
     loaders[what].request(`/api/image?${query({ what, ...vi })}`, { k: vi.k, yaw: vi.yaw, elevation: vi.elevation, size: vi.size });
   }
+  if (showingReference()) {
+    const vd = view({ rev: state.rev });
+    loaders.difference.request(`/api/image?${query({ what: "difference", ...vd })}`, vd);
+    requestCompare(vd);
+  }
   requestCurves();
+}
+
+function showingReference() {
+  return Boolean(session.reference) && $("#show-reference").checked;
+}
+
+const compare = new LatestJSON({
+  onResult: (c, v) => {
+    $("#l1").textContent = Number.isFinite(c.image_l1) ? c.image_l1.toFixed(3) : "– (no smoke in the reference)";
+    $("#l1").dataset.key = JSON.stringify(v);
+    clearError("compare");
+  },
+  onError: (err) => showError(err.message, "compare"),
+});
+
+function requestCompare(v) {
+  compare.request(`/api/compare?${query(v)}`, v);
 }
 
 function overlaysOn() {
@@ -93,17 +114,12 @@ function requestCurves() {
     for (const what of ["first", "between", "second"]) clear($(`#${what} canvas`));
     return;
   }
-  curvesWanted = view({ rev: state.rev });
-  if (!curvesBusy) nextCurves();
+  const v = view({ rev: state.rev });
+  curvesLoader.request(`/api/curves?${query(v)}`, v);
 }
 
-async function nextCurves() {
-  const v = curvesWanted;
-  curvesWanted = null;
-  if (!v) return;
-  curvesBusy = true;
-  try {
-    const c = await getJSON(`/api/curves?${query(v)}`);
+const curvesLoader = new LatestJSON({
+  onResult: (c, v) => {
     lastCurves = { curves: c, view: v };
     window.studioCurves = lastCurves;
     const on = overlaysOn();
@@ -113,13 +129,9 @@ async function nextCurves() {
     drawCurves($("#second canvas"), c, on.inputs ? ["second"] : []);
     $("#between canvas").dataset.key = JSON.stringify(v);
     clearError("curves");
-  } catch (err) {
-    showError(err.message, "curves");
-  } finally {
-    curvesBusy = false;
-    if (curvesWanted) nextCurves();
-  }
-}
+  },
+  onError: (err) => showError(err.message, "curves"),
+});
 
 // ------------------------------------------------------------ playback
 let playTimer = null;
@@ -326,6 +338,14 @@ async function start() {
   $("#camera-reset").addEventListener("click", resetCamera);
   $("#save-image").addEventListener("click", saveImage);
   $("#export").addEventListener("click", saveRun);
+  if (session.reference) {
+    $("#reference-toggle").hidden = false;
+    $("#reference .name").textContent = session.reference.name;
+  }
+  $("#show-reference").addEventListener("change", () => {
+    $("#reference-row").hidden = !showingReference();
+    update();
+  });
   $("#undo").addEventListener("click", () => changeEdits("undo"));
   $("#reset-curve").addEventListener("click", () => changeEdits("reset"));
   showEdits(session.edits.tube);
