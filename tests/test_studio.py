@@ -464,3 +464,22 @@ def test_the_reference_its_difference_and_image_l1(rt, reference_server, server,
     other = bench_plume_run(tmp_path / "other", 0.2, count=3, shape=(24, 48, 40))
     with pytest.raises(ConfigError, match=r"--reference.*grid \(nz, ny, nx\) = \(24, 48, 40\) is not the inputs'"):
         Studio(pair_config(*pair), rt, reference=other)
+
+
+def test_a_live_drag_is_one_edit_measured_from_where_it_started(rt, edit_server, pair):
+    server, k, t, size = edit_server, 5, 0.4, 384
+    c = json.loads(api(server, "/api/curves", k=k, t=t, size=size)[2])
+    station = len(c["between"]["pixels"]) // 2
+    x, y = c["between"]["pixels"][station]
+    for dx, live in ((8, True), (24, True), (40, False)):
+        status, state = post(server, "/api/edit", dict(k=k, t=t, size=size, station=station, x=x + dx, y=y,
+                                                       live=live))
+        assert status == 200 and len(state["edits"]) == 1, state
+    assert state["edits"][0]["delta"] == pytest.approx([5.0, 0.0], abs=1e-3)
+    # the same as one edit of the whole way, made in a studio of its own
+    alone = Studio(pair_config(*pair), rt)
+    alone.edit(View(k, t, size=size), station, (x + 40, y))
+    assert alone.config("tube") == server.studio.config("tube")
+    # the drag ended: the next edit is a new one
+    assert len(post(server, "/api/edit", dict(k=k, t=t, size=size, station=station, x=x, y=y))[1]["edits"]) == 2
+    assert post(server, "/api/edit", dict(k=k, t=t, station=1, x=1, y=1, live="yes"))[0] == 400

@@ -176,19 +176,24 @@ def test_dragging_a_curve_point_changes_the_inbetween_and_undo_restores_it(rt, p
     try:
         page.mouse.move(x, y)
         page.mouse.down()
-        page.mouse.move(x + 40, y, steps=4)
+        page.mouse.move(x + 40, y, steps=6)
         page.mouse.up()
-        page.wait_for_selector("#edits[data-count='1']")
-        wait_image(page, "between", k=7, size=256, rev=1)
+        page.wait_for_selector("#edits[data-count='1']")          # the drag's live points: one edit
+        settled = """() => { const img = document.querySelector('#between img');
+            return img.dataset.state === 'ready' && img.dataset.size === '256'
+                && img.dataset.rev === document.querySelector('#edits').dataset.revision; }"""
+        page.wait_for_function(settled)
         after = shown(page)
         assert not np.array_equal(after, before)
         assert int(page.locator("#yaw").inner_text()) == 0          # a curve drag is no orbit
         density, _ = server.studio.frame(7, 0.5, "tube")
         assert server.studio.config("tube").centre_lines.first != "auto"
         assert np.array_equal(after, rendered(density, QUICK, rt, size=256))
+        revision = int(page.locator("#edits").get_attribute("data-revision"))
+        assert revision >= 2                                        # live points sent before the release
         page.click("#undo")
         page.wait_for_selector("#edits[data-count='0']")
-        wait_image(page, "between", k=7, size=256, rev=2)
+        page.wait_for_function(settled)
         assert np.array_equal(shown(page), before)
     finally:
         server.studio.reset("tube")

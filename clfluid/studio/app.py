@@ -164,11 +164,11 @@ def create_app(studio, token: str, *, exports, on_ready=None) -> Starlette:
 
     async def edit(request):
         try:
-            view, station, to = edit_of(await _json_body(request), studio.n_frames)
+            view, station, to, live = edit_of(await _json_body(request), studio.n_frames)
         except BadRequest as exc:
             return _bad(exc)
         try:
-            return JSONResponse(await run_in_threadpool(studio.edit, view, station, to))
+            return JSONResponse(await run_in_threadpool(lambda: studio.edit(view, station, to, live=live)))
         except Refused as exc:          # what cannot be edited, named (see Studio.edit)
             return _bad(exc)
         except Exception as exc:  # noqa: BLE001

@@ -75,13 +75,14 @@ def _body(body, known):
     return body
 
 
-EDIT_PARAMS = VIEW_PARAMS + ("station", "x", "y")
+EDIT_PARAMS = VIEW_PARAMS + ("station", "x", "y", "live")
 
 
 def edit_of(body, n_frames, size_max=SIZE_MAX):
     """A curve edit (JSON object): the view's ``k``, ``t``, ``method``, camera and
     ``size``, the in-between curve's ``station`` dragged and where to, ``x``, ``y`` (image
-    pixels of that view, from its top-left corner); ``(view, station, (x, y))``."""
+    pixels of that view, from its top-left corner), ``live`` (a drag under way);
+    ``(view, station, (x, y), live)``."""
     body = _body(body, EDIT_PARAMS)
     view = view_of(body, n_frames)
     for name in ("station", "x", "y"):
@@ -90,7 +91,10 @@ def edit_of(body, n_frames, size_max=SIZE_MAX):
     station = _number("station", body["station"], 0, 100_000, integer=True)
     x = _number("x", body["x"], -view.size, 2 * view.size)
     y = _number("y", body["y"], -view.size, 2 * view.size)
-    return view, station, (x, y)
+    live = body.get("live", False)
+    if not isinstance(live, bool):
+        raise BadRequest("live", "true (a drag under way) or false", live)
+    return view, station, (x, y), live
 
 
 def method_of(body, choices) -> str:

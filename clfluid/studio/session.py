@@ -205,6 +205,7 @@ class Studio:
         self.edits = {m: [] for m in EDITABLE}           # method -> its curve edits, in order
         self.revision = {m: 0 for m in METHODS}          # method -> changes of its edits so far
         self._edited: dict = {}                          # method -> (revision, its edited Inbetween)
+        self._drags: dict = {}                           # method -> the live drag: (frame, t, station), curve
         with self.lock:
             inb = self.inbetween(self.default_method)      # the inputs checked now, not at a request
             self.n_frames, self.shape = len(inb), inb.shape
@@ -256,34 +257,47 @@ class Studio:
         return self.revision[self.default_method if method == "crossfade" else method]
 
     # ------------------------------------------------------------ curve edits
-    def edit(self, view: View, station: int, to) -> dict:
+    def edit(self, view: View, station: int, to, *, live=False) -> dict:
         """Move station ``station`` of the in-between curve of ``view`` (frame, t, method
         ``tube``) to image point ``to`` (column, row) of ``view``'s camera, at the volume's
         mid depth: a :class:`~clfluid.studio.edit.CurveEdit`; returns :meth:`edit_state`.
-        Raises :class:`Refused` naming what cannot be edited."""
-        if view.method not in EDITABLE:
+        Raises :class:`Refused` naming what cannot be edited.
+
+        ``live``: a point of a drag still under way. The next edit of the same station,
+        frame and t replaces it, measured from the curve the drag started on, so a drag is
+        one edit however many points it sent; the last (``live`` false) ends the drag."""
+        method = view.method
+        if method not in EDITABLE:
             raise Refused("method", f"expected {' or '.join(EDITABLE)} to edit the curve (the tube's "
-                                    f"in-between curve), got {view.method!r}")
-        _, curves = self.frame(view.k, view.t, view.method)
-        between = np.asarray(curves[2], np.float64)
-        if isinstance(station, bool) or not isinstance(station, (int, np.integer)) or not 0 <= station < len(between):
-            raise Refused("station", f"expected a point of the in-between curve 0 .. {len(between) - 1}, got "
-                                     f"{station!r}")
+                                    f"in-between curve), got {method!r}")
         cells = unproject(to, self.camera(view), self.shape[0] / 2.0)
         if cells is None:
             raise Refused("yaw", f"the camera looks along the view plane (yaw {view.yaw:g}, elevation "
                                  f"{view.elevation:g}); edit the curve in a view within 75 degrees of the default")
-        e = CurveEdit(view.k, float(arc_fractions(between)[station]), tuple(float(v) for v in cells - between[station]))
         with self.lock:
-            self.edits[view.method].append(e)
-            self.revision[view.method] += 1
+            edits, drag = self.edits[method], self._drags.get(method)
+            going_on = drag is not None and drag[0] == (view.k, view.t, station)   # its last point replaced
+            between = drag[1] if going_on else np.asarray(self.frame(view.k, view.t, method)[1][2], np.float64)
+            if isinstance(station, bool) or not isinstance(station, (int, np.integer)) \
+                    or not 0 <= station < len(between):
+                raise Refused("station", f"expected a point of the in-between curve 0 .. {len(between) - 1}, got "
+                                         f"{station!r}")
+            self._drags.pop(method, None)
+            replaced = edits.pop() if going_on else None
+            edits.append(CurveEdit(view.k, float(arc_fractions(between)[station]),
+                                   tuple(float(v) for v in cells - between[station])))
+            self.revision[method] += 1
             try:
-                self.inbetween(view.method)             # the key frames made now, refused now
+                self.inbetween(method)             # the key frames made now, refused now
             except Exception:
-                self.edits[view.method].pop()
-                self.revision[view.method] += 1
+                edits.pop()
+                if replaced is not None:
+                    edits.append(replaced)
+                self.revision[method] += 1
                 raise
-        return self.edit_state(view.method)
+            if live:
+                self._drags[method] = ((view.k, view.t, station), between)
+        return self.edit_state(method)
 
     def undo(self, method: str) -> dict:
         """Take back the last curve edit of ``method``."""
@@ -296,6 +310,7 @@ class Studio:
     def _drop_edits(self, method, last_only):
         with self.lock:
             edits = self.edits.get(method)
+            self._drags.pop(method, None)
             if edits:
                 del edits[-1 if last_only else 0:]
                 self.revision[method] += 1

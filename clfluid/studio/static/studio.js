@@ -174,27 +174,46 @@ function grabbed(stage, e) {
   return best && { station: best.station, scale, rect };
 }
 
+// A curve point dragged: each move is sent as a live edit (the newest only, once the
+// one before has answered) and the in-between follows as a preview; the release sends
+// the last point, which ends the drag (one edit), and the full view follows.
 function dragCurve(stage, grab) {
   const c = lastCurves.curves;
+  const base = lastCurves.view;
   const at = (e) => [(e.clientX - grab.rect.left) * grab.scale, (e.clientY - grab.rect.top) * grab.scale];
+  let pending = null;      // the newest point not yet sent: {x, y, live}
+  let sending = false;
+  const send = async () => {
+    if (sending || !pending) return;
+    sending = true;
+    const { x, y, live } = pending;
+    pending = null;
+    try {
+      showEdits(await postJSON("/api/edit", { ...base, station: grab.station, x, y, live }));
+      clearError("edit");
+      update(live);
+    } catch (err) {
+      showError(err.message, "edit");
+    } finally {
+      sending = false;
+      send();
+    }
+  };
   const move = (e) => {
+    const [x, y] = at(e);
     const moved = structuredClone(c);
-    moved.between.pixels[grab.station] = at(e);
+    moved.between.pixels[grab.station] = [x, y];
     const on = overlaysOn();
     drawCurves($("#between canvas"), moved, [...(on.inputs ? ["first", "second"] : []), "between"]);
+    pending = { x, y, live: true };
+    send();
   };
-  const up = async (e) => {
+  const up = (e) => {
     stage.removeEventListener("pointermove", move);
     stage.removeEventListener("pointerup", up);
     const [x, y] = at(e);
-    try {
-      const edits = await postJSON("/api/edit", { ...lastCurves.view, station: grab.station, x, y });
-      showEdits(edits);
-      clearError("edit");
-    } catch (err) {
-      showError(err.message, "edit");
-    }
-    update();
+    pending = { x, y, live: false };
+    send();
   };
   stage.addEventListener("pointermove", move);
   stage.addEventListener("pointerup", up);
