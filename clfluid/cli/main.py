@@ -48,6 +48,19 @@ docs/configuration.md.
 """
 
 
+STUDIO_HELP = """\
+Start a local web server that shows the in-between of two simulations beside them, every
+image rendered by clfluid's renderer: a frame scrubber with play, the t slider, the
+method (clfluid's tube, the paper's rows + rigid MLS, a cross-fade), the centre curves
+over the images (drag a point of the in-between curve to move it: key frames of both
+inputs' curves), the camera orbiting by drag, a reference simulation with the difference
+and its image L1 (--reference). 'Save as run' writes the settings as an interpolation
+config ROOT/NAME.yaml and runs clfluid interpolate on it into ROOT/NAME. Prints the URL
+to open, with a token (every request needs it); Ctrl-C stops it. Needs the extra:
+pip install 'clfluid[studio]'. docs/studio.md tells more.
+"""
+
+
 def _add_device(p):
     p.add_argument("--device", default=None,
                    help=f"OpenCL device: PLATFORM:DEVICE indices or a name substring (default: ${DEVICE_ENV}, else PoCL CPU)")
@@ -239,14 +252,7 @@ def _parser():
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     st = sub.add_parser("studio", help="look at in-betweens live in the browser: scrub, drag t, orbit, save as run",
-                        description="Start a local web server showing the in-between of two simulations beside "
-                                    "them, rendered by clfluid's renderer: a frame scrubber with play, the t slider, "
-                                    "the method (clfluid's tube, the paper's MLS, a cross-fade), the centre curves "
-                                    "over the images, the camera orbiting by drag; 'Save as run' writes the settings "
-                                    "as an interpolation config and runs clfluid interpolate on it into a new folder "
-                                    "under --out. Prints the URL to open, with a token (every request needs it); "
-                                    "Ctrl-C stops it. Needs the extra: pip install 'clfluid[studio]'. "
-                                    "docs/studio.md tells more.",
+                        description=STUDIO_HELP,
                         epilog="examples: clfluid studio runs/calm runs/windy\n"
                                "          clfluid studio experiments/interpolations/wind_quick.yaml --port 0\n"
                                "          clfluid studio runs/wind_smoke-quick --stage interp_paper",
