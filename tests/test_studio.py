@@ -31,7 +31,7 @@ from clfluid.studio.bench import plume_run as bench_plume_run
 from clfluid.studio.server import StudioServer
 from clfluid.config.loader import ConfigError
 from clfluid.studio.session import Studio, View
-from clfluid.studio.sources import source_config
+from clfluid.studio.sources import experiment_reference, source_config
 
 REPO = Path(__file__).resolve().parents[1]
 #: the quick grid (nz, ny, nx) of experiments/simulations/wind_quick.yaml
@@ -279,10 +279,13 @@ def test_save_as_run_is_the_run_clfluid_interpolate_gives_byte_for_byte(rt, serv
     assert status == 400 and "name: expected a name not yet taken" in json.loads(body)["error"]
 
 
-@pytest.mark.parametrize("host, signum, code", [(None, signal.SIGINT, 130), ("0.0.0.0", signal.SIGTERM, 143)])
-def test_the_command_prints_the_url_and_stops_on_ctrl_c(pair, tmp_path, host, signum, code):
+@pytest.mark.parametrize("host, signum, code, experiment", [(None, signal.SIGINT, 130, False),
+                                                            ("0.0.0.0", signal.SIGTERM, 143, False),
+                                                            (None, signal.SIGINT, 130, True)])
+def test_the_command_prints_the_url_and_stops_on_ctrl_c(pair, tmp_path, host, signum, code, experiment):
     extra = ["--host", host] if host else []
-    proc = subprocess.Popen([sys.executable, "-m", "clfluid", "studio", str(pair[0]), str(pair[1]), "--port", "0",
+    source = [str(fake_experiment(pair, tmp_path / "exp"))] if experiment else [str(pair[0]), str(pair[1])]
+    proc = subprocess.Popen([sys.executable, "-m", "clfluid", "studio", *source, "--port", "0",
                              "--out", str(tmp_path / "exports"), *extra], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
@@ -294,7 +297,9 @@ def test_the_command_prints_the_url_and_stops_on_ctrl_c(pair, tmp_path, host, si
         assert url and url.startswith(f"http://{host or '127.0.0.1'}:"), url
         local = url.replace("0.0.0.0", "127.0.0.1")
         with urllib.request.urlopen(local.replace("/?", "/api/session?"), timeout=60) as r:
-            assert json.loads(r.read())["frames"] == FRAMES
+            info = json.loads(r.read())
+        assert info["frames"] == FRAMES
+        assert info["reference"] == ({"name": "windy", "frames": FRAMES} if experiment else None)
         proc.send_signal(signum)
         _, err = proc.communicate(timeout=60)
     finally:
@@ -304,6 +309,7 @@ def test_the_command_prints_the_url_and_stops_on_ctrl_c(pair, tmp_path, host, si
     assert "clfluid studio: stopped" in err and "Traceback" not in err, err
     warned = "warning: --host 0.0.0.0: the studio is reachable from other machines" in err
     assert warned == (host is not None), err
+    assert ("the reference is" in err and "(validate stage scores;" in err) == experiment, err
 
 
 def test_the_command_refuses_a_bad_source_and_names_the_missing_extra(tmp_path):
@@ -392,27 +398,44 @@ def test_bad_edits_are_400_and_change_nothing(server, body, message):
     assert status == 400 and "method: expected one of tube, got 'crossfade'" in got["error"]
 
 
+def fake_experiment(pair, out):
+    """An experiment's output folder as clfluid run leaves it, as far as the studio reads
+    it: experiment.json's stages (two simulations, an interpolate stage of them, one of a
+    family point, a validate stage scoring the first against the windy input)."""
+    from clfluid.config.loader import to_dict
+    from clfluid.io.run_folder import write_json
+
+    out.mkdir()
+    for name, run in zip(("calm", "windy"), pair):
+        (out / name).symlink_to(run)
+    resolved = {**to_dict(pair_config(*pair)), "name": "interp", "inputs": {"first": "stage:calm",
+                                                                             "second": "stage:windy"}}
+    members = {"inputs": {"members": [{"run": "stage:calm", "weight": 0.5}, {"run": "stage:windy", "weight": 0.5}]}}
+    write_json(out / "experiment.json", {"stages": {
+        "calm": {"kind": "simulate", "folder": "calm"}, "windy": {"kind": "simulate", "folder": "windy"},
+        "family_point": {"kind": "interpolate", "folder": "family_point", "resolved": {"config": members}},
+        "interp": {"kind": "interpolate", "folder": "interp", "resolved": {"config": resolved}},
+        "scores": {"kind": "validate", "folder": "scores",
+                   "inputs": {"interpolation": ["interp"], "reference": ["windy"]}}}})
+    return out
+
+
 def test_sources_an_experiment_folder_and_an_interpolation_run_folder(pair, tmp_path):
     from clfluid.config.loader import to_dict
     from clfluid.errors import UsageError
     from clfluid.io.run_folder import write_json
 
     cfg = pair_config(*pair)
-    out = tmp_path / "exp"
-    out.mkdir()
-    for name, run in zip(("calm", "windy"), pair):
-        (out / name).symlink_to(run)
-    resolved = {**to_dict(cfg), "name": "interp", "inputs": {"first": "stage:calm", "second": "stage:windy"}}
-    members = {"inputs": {"members": [{"run": "stage:calm", "weight": 0.5}, {"run": "stage:windy", "weight": 0.5}]}}
-    write_json(out / "experiment.json", {"stages": {
-        "calm": {"kind": "simulate", "folder": "calm"}, "windy": {"kind": "simulate", "folder": "windy"},
-        "family_point": {"kind": "interpolate", "folder": "family_point", "resolved": {"config": members}},
-        "interp": {"kind": "interpolate", "folder": "interp", "resolved": {"config": resolved}}}})
+    out = fake_experiment(pair, tmp_path / "exp")
     got, src = source_config([out])
     assert (got.name, got.inputs.first, got.inputs.second) == ("interp", str((out / "calm").resolve()),
                                                               str((out / "windy").resolve()))
     assert got.deformation == cfg.deformation and "stages.interp" in src
     assert source_config([out], ["t.value=0.25"], stage="interp")[0].t.value == 0.25
+    # the validate stage that scores it names its reference
+    assert experiment_reference(out) == (str((out / "windy").resolve()), "scores")
+    (out / "experiment.json").write_text((out / "experiment.json").read_text().replace('"validate"', '"figure"'))
+    assert experiment_reference(out, "interp") is None
     with pytest.raises(UsageError, match=r"--stage: expected an interpolate stage of two inputs of .*: interp; "
                                          r"got 'family_point'"):
         source_config([out], stage="family_point")

@@ -69,7 +69,7 @@ def open_page(page, server):
 
 def wait_image(page, what, **meta):
     """Wait until view ``what``'s image is loaded with the view ``meta`` (dataset values)."""
-    checks = " && ".join([f"img.dataset.state === 'ready'"] + [f"img.dataset.{k} === {json.dumps(str(v))}"
+    checks = " && ".join(["img.dataset.state === 'ready'"] + [f"img.dataset.{k} === {json.dumps(str(v))}"
                                                                  for k, v in meta.items()])
     page.wait_for_function(f"() => {{ const img = document.querySelector('#{what} img'); return {checks}; }}")
 

@@ -13,10 +13,12 @@ import secrets
 import socket
 import sys
 import threading
+from pathlib import Path
 
 import uvicorn
 
 from clfluid.errors import UsageError, exit_code_of
+from clfluid.io.run_folder import EXPERIMENT_JSON
 from clfluid.studio.app import create_app
 from clfluid.studio.export import Exports
 
@@ -114,13 +116,20 @@ def main(args) -> int:
     from clfluid.cl import get_runtime
     from clfluid.sim.runner import COMPILING
     from clfluid.studio.session import DEFAULT_SIZE, Studio, View
-    from clfluid.studio.sources import source_config
+    from clfluid.studio.sources import experiment_reference, source_config
 
     cfg, src = source_config(args.source, args.overrides, stage=args.stage)
+    reference = args.reference
+    if reference is None and len(args.source) == 1 and (Path(args.source[0]) / EXPERIMENT_JSON).is_file():
+        found = experiment_reference(Path(args.source[0]), args.stage)
+        if found is not None:
+            reference = found[0]
+            print(f"clfluid studio: the reference is {reference} (validate stage {found[1]}; --reference "
+                  "gives another)", file=sys.stderr)
     rt = get_runtime(args.device)
     print(f"clfluid studio: reading the inputs; {COMPILING} ...", end="", file=sys.stderr, flush=True)
     try:
-        studio = Studio(cfg, rt, src=src, reference=args.reference)
+        studio = Studio(cfg, rt, src=src, reference=reference)
         studio.image(View(0, studio.describe()["t"], studio.default_method, size=DEFAULT_SIZE))
     finally:
         print(file=sys.stderr, flush=True)

@@ -22,27 +22,48 @@ def _with_overrides(data, overrides, src):
     return interpolation_config_from_dict(data, src=src), src
 
 
-def _experiment_stage(out: Path, stage, overrides) -> tuple:
-    """The config of interpolate stage ``stage`` (None: the first of two inputs) of the
-    experiment whose output folder is ``out``, its inputs the stages' folders there."""
-    rec = read_json(out / EXPERIMENT_JSON)
-    stages = rec.get("stages") or {}
+def experiment_stage(out: Path, stage=None) -> tuple:
+    """``(name, stages)``: interpolate stage ``stage`` of two inputs of the experiment
+    whose output folder is ``out`` (None: the first), refused naming the choices; its
+    ``experiment.json`` stages."""
+    stages = read_json(out / EXPERIMENT_JSON).get("stages") or {}
     pairs = [n for n, st in stages.items() if st.get("kind") == "interpolate"
              and "members" not in ((st.get("resolved") or {}).get("config") or {}).get("inputs", {})]
     if stage is None:
         if not pairs:
             raise UsageError(f"SOURCE: {out / EXPERIMENT_JSON} has no interpolate stage of two inputs "
                              f"(stages: {', '.join(stages) or 'none'})")
-        stage = pairs[0]
-    elif stage not in pairs:
+        return pairs[0], stages
+    if stage not in pairs:
         raise UsageError(f"--stage: expected an interpolate stage of two inputs of {out}: {', '.join(pairs) or 'none'}; "
                          f"got {stage!r}")
+    return stage, stages
+
+
+def _stage_folder(out: Path, stages: dict, name: str) -> str:
+    return str((out / (stages.get(name) or {}).get("folder", name)).resolve())
+
+
+def experiment_reference(out: Path, stage=None):
+    """``(folder, validate stage)`` of the reference that a validate stage of the experiment
+    in ``out`` scores interpolate stage ``stage`` (None: the first) against, or None."""
+    name, stages = experiment_stage(out, stage)
+    for vname, st in stages.items():
+        inputs = st.get("inputs") or {}
+        if st.get("kind") == "validate" and name in (inputs.get("interpolation") or []) and inputs.get("reference"):
+            return _stage_folder(out, stages, inputs["reference"][0]), vname
+    return None
+
+
+def _experiment_stage(out: Path, stage, overrides) -> tuple:
+    """The config of interpolate stage ``stage`` (see :func:`experiment_stage`), its
+    inputs the stages' folders in ``out``."""
+    stage, stages = experiment_stage(out, stage)
     data = drop_unread(InterpolationConfig, stages[stage]["resolved"]["config"])
 
     def folder(value):
         if isinstance(value, str) and value.startswith("stage:"):
-            name = value[len("stage:"):]
-            return str((out / (stages.get(name) or {}).get("folder", name)).resolve())
+            return _stage_folder(out, stages, value[len("stage:"):])
         return value
 
     data["inputs"] = {key: folder(v) for key, v in (data.get("inputs") or {}).items()}
@@ -82,4 +103,4 @@ def source_config(source, overrides=(), stage=None) -> tuple:
     raise UsageError(f"SOURCE: expected {expected}, got {got}")
 
 
-__all__ = ["SOURCE_FORMS", "source_config"]
+__all__ = ["SOURCE_FORMS", "experiment_reference", "experiment_stage", "source_config"]
