@@ -85,3 +85,6 @@ def test_bad_requests_are_named(rt, tmp_path, inputs):
         Inbetween(fam, rt)
     with pytest.raises(ConfigError, match="speed.mode.*interpolated"):
         Inbetween(_config(tmp_path, *inputs, method="tube", speed="{mode: interpolated, v1: 2.0, v2: 1.0}"), rt)
+    guided = dataclasses.replace(two, inputs=dataclasses.replace(two.inputs, guide=str(inputs[0])))
+    with pytest.raises(ConfigError, match="inputs.guide.*clfluid interpolate"):
+        Inbetween(guided, rt)

@@ -90,6 +90,9 @@ class Inbetween:
         if config.speed.mode == "interpolated":
             raise ConfigError(src, "speed.mode", "an Inbetween plays the inputs at a schedule that does not "
                                                  "depend on t: speed.mode none or paper, got interpolated")
+        if config.inputs.guide is not None:
+            raise ConfigError(src, "inputs.guide", "a guide is a simulation of one t, and an Inbetween moves t: "
+                                                   "a guided run is made by clfluid interpolate")
         self.cfg, self.rt, self.q = config, rt, rt.queue
         s1 = InputSequence(config.inputs.first, "first", src)
         s2 = InputSequence(config.inputs.second, "second", src)
