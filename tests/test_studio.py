@@ -506,3 +506,80 @@ def test_a_live_drag_is_one_edit_measured_from_where_it_started(rt, edit_server,
     # the drag ended: the next edit is a new one
     assert len(post(server, "/api/edit", dict(k=k, t=t, size=size, station=station, x=x, y=y))[1]["edits"]) == 2
     assert post(server, "/api/edit", dict(k=k, t=t, station=1, x=1, y=1, live="yes"))[0] == 400
+
+
+def fake_family(root, slopes=(0.0, 0.2, 0.4), values=(0.0, 0.3, 0.6), key="wind.strength.value"):
+    """An experiment's output folder holding a 1D family of plumes, as experiment.json
+    records one (its keys, values, members, their stages and complete runs)."""
+    from clfluid.io.run_folder import write_json
+
+    names = [f"wind_s{v:g}" for v in values]
+    for name, slope in zip(names, slopes):
+        plume_run(root / name, slope)
+    write_json(root / "experiment.json", {
+        "families": {"wind": {"keys": [key], "values": [list(values)], "labels": ["s"],
+                              "members": {n: {key: v} for n, v in zip(names, values)}}},
+        "stages": {n: {"kind": "simulate", "folder": n, "hash": f"h{i}"} for i, n in enumerate(names)},
+        "runs": {n: {"status": "complete", "hash": f"h{i}"} for i, n in enumerate(names)}})
+    return root, names
+
+
+@pytest.fixture(scope="module")
+def family_server(rt, tmp_path_factory):
+    from clfluid.studio.family import family_studio
+
+    root, names = fake_family(tmp_path_factory.mktemp("family"))
+    s = StudioServer(family_studio(str(root), rt), root=root / "exports").start()
+    yield s, root, names
+    s.stop()
+
+
+def test_a_family_the_slider_runs_over_its_values_each_pair_its_own(rt, family_server):
+    server, root, names = family_server
+    fs = server.studio
+    got = [(i, w, p) for i, _, w, p in map(fs.locate, (0.0, 0.25, 0.5, 0.75, 1.0))]
+    assert [i for i, _, _ in got] == [0, 0, 1, 1, 1]
+    np.testing.assert_allclose([(w, p) for _, w, p in got], [(0, 0), (0.5, 0.15), (0, 0.3), (0.5, 0.45), (1, 0.6)],
+                               atol=1e-12)
+    info = json.loads(api(server, "/api/session")[2])
+    assert info["family"]["key"] == "wind.strength.value" and info["family"]["members"] == names
+    k = 6
+    got = pixels(api(server, "/api/image", k=k, t=0.25, size=96)[2])
+    want = Inbetween(pair_config(root / names[0], root / names[1]), rt).frame(k, 0.5).density
+    assert np.array_equal(got, rendered(want, QUICK, rt, size=96))
+    for what, name in (("first", names[1]), ("second", names[2])):
+        shown_ = pixels(api(server, "/api/image", what=what, k=k, t=0.75, size=96)[2])
+        assert np.array_equal(shown_, rendered(RunFolder(root / name).density(k), QUICK, rt, size=96)), what
+    # saved as run: that pair at its own t, which clfluid interpolate reproduces
+    status, _, body = get(f"{server.base}/api/export?token={server.token}",
+                          data=json.dumps({"t": 0.75, "method": "tube", "name": "at045"}).encode())
+    job = wait_export(server, json.loads(body))
+    assert job["state"] == "complete", job
+    saved = load_interpolation_config(server.exports.root / "at045.yaml")
+    assert (saved.inputs.first, saved.inputs.second) == (str((root / names[1]).resolve()),
+                                                        str((root / names[2]).resolve()))
+    assert saved.t.value == pytest.approx(0.5)
+    density, _ = fs.frame(k, 0.75, "tube")
+    assert np.array_equal(RunFolder(server.exports.root / "at045").density(k), density)
+    # no curve editing, no reference over a family (yet): refused, naming why
+    status, got_ = post(server, "/api/edit", dict(k=k, t=0.5, station=1, x=10, y=10))
+    assert status == 400 and "curve editing is for two inputs" in got_["error"]
+    assert api(server, "/api/compare", k=k, t=0.5)[0] == 400
+
+
+def test_a_2d_family_is_refused_with_the_command_that_handles_it(rt, tmp_path):
+    from clfluid.errors import UsageError
+    from clfluid.io.run_folder import read_json, write_json
+    from clfluid.studio.family import family_studio
+
+    root, names = fake_family(tmp_path / "f")
+    rec = read_json(root / "experiment.json")
+    fam = rec["families"]["wind"]
+    fam["keys"].append("wind.direction")
+    fam["values"].append([0.0])
+    for values in fam["members"].values():
+        values["wind.direction"] = 0.0
+    write_json(root / "experiment.json", rec)
+    with pytest.raises(UsageError, match=r"--family: a family over one key; wind varies wind.strength.value, "
+                                         r"wind.direction \(a 2D family's in-between is clfluid interpolate"):
+        family_studio(f"{root}:wind", rt)

@@ -16,7 +16,7 @@ from PIL import Image
 from clfluid.deform.inbetween import Inbetween
 from clfluid.studio.server import StudioServer
 from clfluid.studio.session import Studio, View
-from tests.test_studio import QUICK, pair, pair_config, plume_run, rendered  # noqa: F401 - fixture
+from tests.test_studio import QUICK, fake_family, pair, pair_config, plume_run, rendered  # noqa: F401 - fixture
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="Playwright for Python is not installed "
                                                                "(pip install '.[test]')")
@@ -261,6 +261,35 @@ def test_a_frame_that_fails_shows_its_error_and_the_page_recovers(browser, rt, p
         for what in ("between", "first", "second"):
             wait_image(page, what, k=4)
         page.wait_for_selector("#error", state="hidden")     # once the curves of frame 4 are in too
+    finally:
+        context.close()
+        server.stop()
+
+
+def test_over_a_family_the_slider_names_the_value_and_its_members(browser, rt, tmp_path):
+    from clfluid.studio.family import family_studio
+
+    root, names = fake_family(tmp_path / "family")
+    server = StudioServer(family_studio(str(root), rt), root=tmp_path / "exports").start()
+    context = browser.new_context()
+    try:
+        page = context.new_page()
+        page.set_default_timeout(TIMEOUT_MS)
+        errors = []
+        page.on("pageerror", lambda exc: errors.append(str(exc)))
+        open_page(page, server)
+        page.locator("#t").fill("0.75")
+        for what in ("between", "first", "second"):
+            wait_image(page, what, k=0, size=384)
+        wait_image(page, "between", t=0.75)
+        assert page.locator("#t-value").inner_text() == "0.75: wind.strength.value = 0.45"
+        assert (page.locator("#first .name").inner_text(), page.locator("#second .name").inner_text()) == \
+            (names[1], names[2])
+        page.locator("#t").fill("0.2")
+        wait_image(page, "between", t=0.2)
+        assert page.locator("#first .name").inner_text() == names[0]
+        assert page.locator("#edits").inner_text() == "tracked curves"
+        assert not errors, errors
     finally:
         context.close()
         server.stop()

@@ -257,11 +257,15 @@ def _parser():
                                "          clfluid studio experiments/interpolations/wind_quick.yaml --port 0\n"
                                "          clfluid studio runs/wind_smoke-quick --stage interp_paper",
                         formatter_class=argparse.RawDescriptionHelpFormatter)
-    st.add_argument("source", nargs="+", metavar="SOURCE",
+    st.add_argument("source", nargs="*", metavar="SOURCE",
                     help="two simulation run folders (RUN_A RUN_B: t = 0 and t = 1, clfluid's default "
                          "interpolation), an interpolation config (YAML) with inputs.first and inputs.second, an "
                          "interpolation run folder (its run.json's config), or an experiment's output folder "
                          "(an interpolate stage and its inputs, see --stage)")
+    st.add_argument("--family", default=None, metavar="OUT[:NAME]",
+                    help="instead of SOURCE: a 1D family of simulations run by `clfluid run` (its output folder, "
+                         "and the family's name when it has several); the t slider runs over the family's values, "
+                         "each in-between made from the two members around it (docs/families.md)")
     st.add_argument("--stage", default=None, metavar="NAME",
                     help="with an experiment's output folder: the interpolate stage to open (default: the first "
                          "with two inputs)")

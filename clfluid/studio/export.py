@@ -53,8 +53,11 @@ class ExportJob:
 
 
 def export_config(studio, t: float, method: str, fmt: str, name: str):
-    """The interpolation config an export saves: ``method``'s with ``t`` constant."""
-    data = read_dict(studio.config(method))
+    """The interpolation config an export saves: ``method``'s with ``t`` constant (the
+    studio's :meth:`~clfluid.studio.session.Studio.export_settings`: over a family, the
+    pair around ``t`` at its own ratio)."""
+    cfg, t = studio.export_settings(t, method)
+    data = read_dict(cfg)
     data["name"] = name
     data["t"] = {"kind": "constant", "value": float(t)}
     data["output"] = {"format": fmt}

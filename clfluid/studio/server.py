@@ -114,25 +114,47 @@ class StudioServer:
 def main(args) -> int:
     """``clfluid studio`` (arguments: see :func:`clfluid.cli.main._parser`)."""
     from clfluid.cl import get_runtime
-    from clfluid.sim.runner import COMPILING
-    from clfluid.studio.session import DEFAULT_SIZE, Studio, View
+    from clfluid.studio.session import Studio
     from clfluid.studio.sources import experiment_reference, source_config
 
-    cfg, src = source_config(args.source, args.overrides, stage=args.stage)
+    if bool(args.source) == bool(args.family):
+        raise UsageError("studio: give SOURCE (run folders, a config, a run or an experiment folder) or "
+                         f"--family OUT[:NAME], one of them; got {'both' if args.source else 'neither'}")
     reference = args.reference
+    if args.family:
+        from clfluid.studio.family import family_studio
+
+        return _serve(_prepared("the family", lambda: family_studio(args.family, get_runtime(args.device),
+                                                                    overrides=args.overrides, reference=reference)),
+                      args)
+    cfg, src = source_config(args.source, args.overrides, stage=args.stage)
     if reference is None and len(args.source) == 1 and (Path(args.source[0]) / EXPERIMENT_JSON).is_file():
         found = experiment_reference(Path(args.source[0]), args.stage)
         if found is not None:
             reference = found[0]
             print(f"clfluid studio: the reference is {reference} (validate stage {found[1]}; --reference "
                   "gives another)", file=sys.stderr)
-    rt = get_runtime(args.device)
-    print(f"clfluid studio: reading the inputs; {COMPILING} ...", end="", file=sys.stderr, flush=True)
+    return _serve(_prepared("the inputs", lambda: Studio(cfg, get_runtime(args.device), src=src,
+                                                         reference=reference)), args)
+
+
+def _prepared(what, make):
+    """The studio ``make()`` returns, its first image made (the kernels compiled) before
+    the server starts, saying so."""
+    from clfluid.sim.runner import COMPILING
+    from clfluid.studio.session import DEFAULT_SIZE, View
+
+    print(f"clfluid studio: reading {what}; {COMPILING} ...", end="", file=sys.stderr, flush=True)
     try:
-        studio = Studio(cfg, rt, src=src, reference=reference)
+        studio = make()
         studio.image(View(0, studio.describe()["t"], studio.default_method, size=DEFAULT_SIZE))
     finally:
         print(file=sys.stderr, flush=True)
+    return studio
+
+
+def _serve(studio, args) -> int:
+    """Serve ``studio`` until Ctrl-C / SIGTERM (the exit status of either)."""
     if args.host not in LOCAL_HOSTS:
         print(f"clfluid studio: warning: --host {args.host}: the studio is reachable from other machines; whoever "
               "has the URL's token can see the runs and write runs under --out", file=sys.stderr)

@@ -253,6 +253,10 @@ class Studio:
         the curve edits as key frames)."""
         return self.inbetween(method).cfg
 
+    def export_settings(self, t: float, method: str) -> tuple:
+        """``(config, t)`` that "Save as run" saves for the page's ``t`` and ``method``."""
+        return self.config(method), t
+
     def _rev(self, method: str) -> int:
         return self.revision[self.default_method if method == "crossfade" else method]
 

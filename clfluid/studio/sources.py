@@ -17,7 +17,8 @@ SOURCE_FORMS = ("RUN_A RUN_B (two simulation run folders)", "CONFIG.yaml (an int
                 "RUN (an interpolation run folder)", "OUT (an experiment's output folder, --stage NAME)")
 
 
-def _with_overrides(data, overrides, src):
+def with_overrides(data, overrides, src):
+    """``(config, src)`` of mapping ``data`` with ``--set`` ``overrides``."""
     data = apply_overrides(data, overrides, schema=InterpolationConfig)
     return interpolation_config_from_dict(data, src=src), src
 
@@ -67,7 +68,7 @@ def _experiment_stage(out: Path, stage, overrides) -> tuple:
         return value
 
     data["inputs"] = {key: folder(v) for key, v in (data.get("inputs") or {}).items()}
-    return _with_overrides(data, overrides, f"{out / EXPERIMENT_JSON}: stages.{stage}")
+    return with_overrides(data, overrides, f"{out / EXPERIMENT_JSON}: stages.{stage}")
 
 
 def source_config(source, overrides=(), stage=None) -> tuple:
@@ -87,7 +88,7 @@ def source_config(source, overrides=(), stage=None) -> tuple:
         data = {"name": "studio", "inputs": {"first": str(Path(source[0]).resolve()),
                                              "second": str(Path(source[1]).resolve())},
                 "t": {"kind": "constant", "value": 0.5}, "speed": {"mode": "none"}}
-        return _with_overrides(data, overrides, "SOURCE")
+        return with_overrides(data, overrides, "SOURCE")
     if len(source) == 1 and Path(source[0]).suffix in (".yaml", ".yml"):
         return load_interpolation_config(source[0], overrides), source[0]
     got = " ".join(source) if source else "nothing"
@@ -97,10 +98,10 @@ def source_config(source, overrides=(), stage=None) -> tuple:
             return _experiment_stage(one, stage, overrides)
         rec = read_json(one / RUN_JSON) if (one / RUN_JSON).is_file() else {}
         if rec.get("kind") == "interpolation" and isinstance(rec.get("config"), dict):
-            return _with_overrides(drop_unread(InterpolationConfig, rec["config"]), overrides, str(one / RUN_JSON))
+            return with_overrides(drop_unread(InterpolationConfig, rec["config"]), overrides, str(one / RUN_JSON))
         got += (" (a simulation run folder: give the second input too)" if rec.get("kind") == "simulation"
                 else f" (a folder with neither {RUN_JSON} of an interpolation nor {EXPERIMENT_JSON})")
     raise UsageError(f"SOURCE: expected {expected}, got {got}")
 
 
-__all__ = ["SOURCE_FORMS", "experiment_reference", "experiment_stage", "source_config"]
+__all__ = ["SOURCE_FORMS", "experiment_reference", "experiment_stage", "source_config", "with_overrides"]

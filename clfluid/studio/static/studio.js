@@ -64,9 +64,23 @@ for (const what of ["first", "between", "second", "reference", "difference"]) {
   });
 }
 
+// Over a family the t slider runs from its first member's value to its last: the value
+// there, and the two members around it (as clfluid.studio.family.FamilyStudio.locate).
+function showFamilyPoint() {
+  const f = session.family;
+  const v = f.values;
+  const p = v[0] + state.t * (v[v.length - 1] - v[0]);
+  let i = 0;
+  while (i + 1 < v.length - 1 && v[i + 1] <= p) i++;
+  $("#t-value").textContent = `${state.t.toFixed(2)}: ${f.key} = ${Number(p.toPrecision(6))}`;
+  $("#first .name").textContent = f.members[i];
+  $("#second .name").textContent = f.members[i + 1];
+}
+
 function update(preview = false) {
   $("#frame-value").textContent = `${state.k} / ${session.frames - 1}`;
   $("#t-value").textContent = state.t.toFixed(2);
+  if (session.family) showFamilyPoint();
   $("#between .t").textContent = state.t.toFixed(2);
   $("#between .method").textContent = session.methods.find((m) => m.id === state.method).label;
   $("#yaw").textContent = state.yaw.toFixed(0);
@@ -367,7 +381,7 @@ async function start() {
   });
   $("#undo").addEventListener("click", () => changeEdits("undo"));
   $("#reset-curve").addEventListener("click", () => changeEdits("reset"));
-  showEdits(session.edits.tube);
+  showEdits(session.edits.tube || { revision: 0, edits: [] });
   orbit($("#between .stage"));
   document.body.dataset.ready = "true";
   update();
