@@ -9,7 +9,9 @@ it is ready.
 
 from __future__ import annotations
 
+import contextlib
 import secrets
+import signal
 import socket
 import sys
 import threading
@@ -17,7 +19,7 @@ from pathlib import Path
 
 import uvicorn
 
-from clfluid.errors import UsageError, exit_code_of
+from clfluid.errors import EXIT_SIGINT, EXIT_SIGTERM, UsageError, exit_code_of
 from clfluid.io.run_folder import EXPERIMENT_JSON
 from clfluid.studio.app import create_app
 from clfluid.studio.export import Exports
@@ -25,6 +27,33 @@ from clfluid.studio.export import Exports
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 DEFAULT_PORT = 8642
 DEFAULT_ROOT = "runs/studio"
+
+
+class _Server(uvicorn.Server):
+    """uvicorn's server, keeping the signal that stopped it (``signal_received``) instead
+    of raising it again after the shutdown, as uvicorn does: raised again inside asyncio's
+    runner, which has its own SIGINT handler, a Ctrl-C came out as an exit status of 0 or
+    130 by a race between the handler's cancellation and the end of the serving task."""
+
+    signal_received = None
+
+    @contextlib.contextmanager
+    def capture_signals(self):
+        if threading.current_thread() is not threading.main_thread():   # a test's thread: none to catch
+            yield
+            return
+
+        def handle(sig, frame):
+            if self.signal_received is None:
+                self.signal_received = sig
+            self.handle_exit(sig, frame)         # uvicorn's own: should_exit (a second Ctrl-C: force_exit)
+
+        original = {sig: signal.signal(sig, handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for sig, handler in original.items():
+                signal.signal(sig, handler)
 
 
 def bind(host: str, port: int) -> socket.socket:
@@ -78,7 +107,7 @@ class StudioServer:
                 on_ready(self)
 
         app = create_app(studio, self.token, exports=self.exports, on_ready=ready)
-        self.server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="on", access_log=False))
+        self.server = _Server(uvicorn.Config(app, log_level="warning", lifespan="on", access_log=False))
         self._thread = None
 
     @property
@@ -92,9 +121,10 @@ class StudioServer:
         return self.url.split("?", 1)[0].rstrip("/")
 
     def run(self):
-        """Serve in this thread until Ctrl-C / SIGTERM (uvicorn re-raises the signal after
-        shutting down)."""
+        """Serve in this thread until Ctrl-C / SIGTERM; returns the signal that stopped it
+        (None: stopped otherwise)."""
         self.server.run(sockets=[self.sock])
+        return self.server.signal_received
 
     def start(self, timeout=60.0) -> "StudioServer":
         """Serve in a thread; return once the server accepts requests."""
@@ -166,12 +196,12 @@ def _serve(studio, args) -> int:
     server = StudioServer(studio, host=args.host, port=args.port, root=args.out, device=args.device,
                           on_ready=announce)
     try:
-        server.run()
-    except KeyboardInterrupt as exc:
+        sig = server.run()
+    except KeyboardInterrupt as exc:     # before the server took the signals over
         print("clfluid studio: stopped", file=sys.stderr)
         return exit_code_of(exc)
     print("clfluid studio: stopped", file=sys.stderr)
-    return 0
+    return {signal.SIGINT: EXIT_SIGINT, signal.SIGTERM: EXIT_SIGTERM}.get(sig, 0)
 
 
 __all__ = ["DEFAULT_PORT", "DEFAULT_ROOT", "StudioServer", "bind", "main"]
