@@ -265,3 +265,26 @@ def test_clfluid_interpolate_guide_grid_simulates_the_guide_once(plumes_and_guid
     assert (guide / "run.json").stat().st_mtime_ns == before
     bad = clfluid("interpolate", str(cfg), "--guide-grid", "12,x,4", "--out", str(tmp_path / "bad"))
     assert bad.returncode != 0 and "--guide-grid" in bad.stderr and "NX,NY,NZ" in bad.stderr
+
+
+@pytest.mark.parametrize("form", ["members", "volume"])
+def test_a_guide_works_with_members_and_in_volume_space(plumes_and_guide, tmp_path, form):
+    """The guide step runs on the deformed result, whatever made it: members with weights
+    and the 3D tube map get the guide's mass in every frame too."""
+    root = plumes_and_guide
+    if form == "members":
+        extra = {"inputs": f"{{members: [{{run: {root / 'calm'}, weight: 0.5}}, {{run: {root / 'windy'}, weight: 0.5}}],"
+                           f" guide: {root / 'guide'}}}"}
+    else:
+        extra = {"inputs": f"{{first: {root / 'calm'}, second: {root / 'windy'}, guide: {root / 'guide'}}}",
+                 "deformation": "{space: volume}"}
+    out = tmp_path / form
+    res = clfluid("interpolate", str(interp_config(root, **extra)), "--out", str(out), "--no-progress")
+    assert res.returncode == 0, res.stderr
+    from clfluid.io.run_folder import RunFolder
+
+    g, gd = RunFolder(out), RunFolder(root / "guide")
+    assert json.loads((out / "run.json").read_text())["guide"]["resolution"] == [12, 12, 4]
+    for k in (1, 11, 23):
+        assert g.density(k).sum(dtype=np.float64) * 0.04 ** 3 == pytest.approx(
+            gd.density((k - 1) // 2).sum(dtype=np.float64) * 0.08 ** 3, rel=1e-5)
