@@ -370,7 +370,6 @@ class PressureSolver:
         block = RED_CHUNK if self._reducer.layout == "chunk" else UPD_WG * UPD_ITEMS
         ngroups = -(-grid.ncells // block)
         self._upd_part = cla.empty(q, (ngroups,), np.float32)  # partials of r.r
-        self._upd_host = np.empty(ngroups, np.float32)
         # CG's scalars on the device: the vector the update kernels read, the state the
         # scalar kernels keep, and its host copy (read once a solve)
         self._cg = cla.zeros(q, (CG_SLOTS,), np.float32)
