@@ -166,6 +166,9 @@ def test_a_guide_that_does_not_fit_is_refused_naming_the_key(rt, plumes_and_guid
         Guide(root / "guide", rt, (8, 24, 30), 0.04)
     with pytest.raises(ConfigError, match=r"inputs\.guide.*not a run folder"):
         Guide(tmp_path, rt, (8, 24, 24), 0.04)
+    # inputs barely finer than the guide: the sharpening blur, 1.5 of their cells, reaches 6 of the guide's
+    with pytest.raises(ConfigError, match=r"inputs\.guide.*\(12, 12, 4\) is too thin.*at least 7 cells"):
+        Guide(root / "guide", rt, (4, 12, 12), 0.0799)
 
 
 def test_clfluid_interpolate_with_a_guide(plumes_and_guide, tmp_path):

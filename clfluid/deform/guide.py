@@ -207,6 +207,13 @@ class Guide:
         self.reducer = Reducer(rt)
         # the blurs of the guide run on its own grid: sigma in its cells
         self.sigmas = (SHARPEN_SIGMA * self.cell_size / self.h, DETAIL_SIGMA * self.cell_size / self.h)
+        for sigma, grid, what in ((self.sigmas[0], self.coarse_shape, "the guide's"),
+                                  (DETAIL_SIGMA, self.shape, "the inputs'")):
+            radius = (gaussian_weights(sigma).size - 1) // 2
+            if radius >= min(grid):
+                raise ConfigError(src, "inputs.guide", f"{self.dir}: {what} grid {grid[::-1]} is too thin for the "
+                                                      f"guide's blur of {radius} cells: expected at least "
+                                                      f"{radius + 1} cells on every axis")
         q = rt.queue
         self._coarse, self._cs, self._cd = (cla.empty(q, self.coarse_shape, np.float32) for _ in range(3))
         nzc, nyc, _ = self.coarse_shape
