@@ -130,7 +130,10 @@ def test_the_guided_frame_has_the_guides_mass_and_follows_the_formula(rt, rng, p
     inbetween = (rng.random(shape) * 0.5).astype(np.float32)
     time = 0.6                                   # between the guide's frames 6 (0.56 s) and 7 (0.64 s)
     coarse = g.frame_at(time).astype(np.float64)
-    f6, f7 = (g.folder.density(i).astype(np.float64) for i in (6, 7))
+    from clfluid.io.run_folder import RunFolder
+
+    frames = RunFolder(root / "guide")
+    f6, f7 = (frames.density(i).astype(np.float64) for i in (6, 7))
     assert_close(coarse, 0.5 * f6 + 0.5 * f7, atol=1e-6, name="the guide between two frames")
     out = g.apply(time, dev(rt, inbetween)).get()
     ss, sd = g.sigmas
@@ -146,7 +149,7 @@ def test_the_guided_frame_has_the_guides_mass_and_follows_the_formula(rt, rng, p
     assert out.min() >= 0.0
     assert out.sum(dtype=np.float64) * 0.04 ** 3 == pytest.approx(coarse.sum() * 0.08 ** 3, rel=1e-5)
     # times before the first frame and after the last take those frames
-    assert np.array_equal(g.frame_at(0.0), g.folder.density(0)) and np.array_equal(g.frame_at(99.0), g.folder.density(11))
+    assert np.array_equal(g.frame_at(0.0), frames.density(0)) and np.array_equal(g.frame_at(99.0), frames.density(11))
 
 
 def test_without_detail_the_inbetween_does_not_matter_and_with_it_it_does(rt, rng, plumes_and_guide):

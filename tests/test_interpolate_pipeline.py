@@ -205,7 +205,7 @@ class _Seq:
         return self.n
 
     def split(self, index):
-        from clfluid.deform.runner import InputSequence
+        from clfluid.deform.sequences import InputSequence
         return InputSequence.split(self, index)
 
 

@@ -188,6 +188,34 @@ def test_validation_scores_against_independent_computations(case):
     assert [f.name for f in files] == ["validation.md", "validation_table.json"] and files[0].read_text() == md
 
 
+def test_a_guide_is_scored_alone_at_the_reference_frames_times(case):
+    """The guide candidate: its frames paired with the reference's by simulated time
+    (frame i at (i + 1) dt save_every), blended between two, the first before its
+    first; here a guide of the reference's own frames 1, 3, 5 saved every 0.2 s against
+    the reference's every 0.1 s, and a guide on a grid twice as coarse that is constant."""
+    root = case["root"]
+    sim = {"config": {"time": {"dt": 0.1, "save_every": 1}}}
+    ref = _run(root / "ref_t", case["ref"], "simulation", **sim)
+    guide = _run(root / "guide", [case["ref"][k] for k in (1, 3, 5)], "simulation",
+                 config={"time": {"dt": 0.2, "save_every": 1}, "grid": {"resolution": [17, 12, 5]}})
+    inputs = {**case["inputs"], "reference": [ref], "guide": [guide]}
+    rec = validate(inputs, {}, root / "guided")
+    c = rec["candidates"]["guide"]
+    assert c["kind"] == "guide" and c["label"] == "the guide alone (guide, 17 x 12 x 5)"
+    assert rec["stages"]["guide"] == "guide"
+    l1 = c["per_frame"]["image_l1"]
+    assert l1[1] == l1[3] == l1[5] == 0.0                       # the guide's frames are those times
+    r = [f.astype(np.float64) for f in case["ref"]]
+    for k, want in ((0, r[1]), (2, 0.5 * r[1] + 0.5 * r[3]), (4, 0.5 * r[3] + 0.5 * r[5])):
+        assert l1[k] == pytest.approx(np.abs(want.sum(0) - r[k].sum(0)).sum() / r[k].sum(0).sum(), rel=1e-6)
+    # a constant guide on half the cells resamples to the same constant on the reference's grid
+    flat = _run(root / "flat", [np.full((3, 6, 9), 0.25, np.float32)] * 3, "simulation",
+                config={"time": {"dt": 0.2, "save_every": 1}})
+    rec = validate({**inputs, "guide": [flat]}, {}, root / "flat_check")
+    mass = rec["candidates"]["guide"]["per_frame"]["mass_ratio"]
+    np.testing.assert_allclose(mass, [0.25 * np.prod(SHAPE) / f.sum() for f in r], rtol=1e-6)
+
+
 def test_validation_refuses_inputs_that_do_not_fit(case):
     inputs = dict(case["inputs"])
     with pytest.raises(ValidationError, match="input 'reference' must be a complete simulation run"):

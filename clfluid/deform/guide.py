@@ -30,14 +30,15 @@ sweep, docs/validation.md "Guided in-betweens", which has the scores).
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 
 from clfluid.cl import load_kernels
 from clfluid.cl.launch import device_vector_width, work_group
 from clfluid.config.loader import ConfigError
-from clfluid.io.run_folder import RUN_JSON, RunFolder
+from clfluid.deform import speed as speed_mod
+from clfluid.deform.sequences import InputSequence
+from clfluid.io.run_folder import RUN_JSON, split_index
 from clfluid.sim.grid import ndrange
 from clfluid.sim.reduce import Reducer
 
@@ -168,28 +169,19 @@ class Guide:
     def __init__(self, run_dir, rt, shape, cell_size, *, sharpen=None, detail=None, src="<config>"):
         import pyopencl.array as cla
 
-        self.dir = Path(run_dir)
-        folder = RunFolder(self.dir)
-        if not folder.has_record():
-            raise ConfigError(src, "inputs.guide", f"{self.dir} is not a run folder (no {RUN_JSON}); "
-                                                  f"run `clfluid simulate` first")
-        rec = folder.record
-        if rec.get("kind") != "simulation":
+        self.seq = InputSequence(run_dir, "guide", src)
+        self.dir = self.seq.dir
+        rec = self.seq.record
+        self.interval = self.seq.frame_interval()
+        if rec.get("kind") != "simulation" or self.interval is None:
             raise ConfigError(src, "inputs.guide", f"{self.dir}: expected a simulation's run folder, got a "
                                                   f"{rec.get('kind')!r} run")
         try:
-            t = rec["config"]["time"]
-            self.interval = float(t["dt"]) * int(t.get("save_every", 1))
             self.h = float(rec["config"]["grid"]["cell_size"])
         except (KeyError, TypeError, ValueError):
-            raise ConfigError(src, "inputs.guide", f"{self.dir}/{RUN_JSON} records no time.dt or "
-                                                  f"grid.cell_size") from None
-        self.n = len(folder)
-        if not self.n:
-            raise ConfigError(src, "inputs.guide", f"{self.dir} has no frames ({folder.pattern})")
-        folder.check_numbered()
-        self.folder = folder
-        self.coarse_shape = tuple(folder.read(0).density.shape)
+            raise ConfigError(src, "inputs.guide", f"{self.dir}/{RUN_JSON} records no grid.cell_size") from None
+        self.n = len(self.seq)
+        self.coarse_shape = tuple(self.seq.shape)
         fine = np.asarray(shape[::-1], np.float64) * cell_size
         box = np.asarray(self.coarse_shape[::-1], np.float64) * self.h
         if np.any(np.abs(box - fine) > 0.5 * self.h):
@@ -221,27 +213,14 @@ class Guide:
         self._rx = cla.empty(q, (nzc, nyc, nx), np.float32)
         self._rxy = [cla.empty(q, (nzc, ny, nx), np.float32) for _ in range(3)]
         self._ind, self._out = (cla.empty(q, self.shape, np.float32) for _ in range(2))
-        self._frames = {}
-
-    def _frame(self, i):
-        if i not in self._frames:
-            if len(self._frames) >= 2:
-                self._frames.pop(next(iter(self._frames)))
-            self._frames[i] = self.folder.density(i).astype(np.float32)
-        return self._frames[i]
 
     def frame_at(self, time: float) -> np.ndarray:
         """The guide's density at simulated ``time`` (s) on its own grid: frame ``i`` is
         at ``(i + 1) * interval``; between two frames their linear blend, before the
         first / after the last the first / last frame."""
-        pos = float(time) / self.interval - 1.0
-        pos = min(max(pos, 0.0), self.n - 1.0)
-        i0 = min(int(math.floor(pos)), self.n - 1)
-        s = pos - i0
-        lo = self._frame(i0)
-        if s < 1e-9 or i0 + 1 >= self.n:
-            return lo
-        return ((1.0 - s) * lo + s * self._frame(i0 + 1)).astype(np.float32)
+        i0, s = split_index(float(time) / self.interval - 1.0, self.n, speed_mod.INDEX_TOLERANCE)
+        lo = self.seq.frame(i0)
+        return lo if not s else ((1.0 - s) * lo + s * self.seq.frame(i0 + 1)).astype(np.float32)
 
     def apply(self, time: float, inbetween):
         """The guided frame at simulated ``time`` from the in-between ``inbetween`` (a
@@ -264,8 +243,7 @@ class Guide:
 
     def record(self) -> dict:
         """What run.json records of the guide: its folder, grid, weights and cost."""
-        rec = self.folder.record
-        timings = rec.get("timings") or {}
+        timings = self.seq.record.get("timings") or {}
         return {"dir": str(self.dir), "resolution": list(self.coarse_shape[::-1]), "cell_size": self.h,
                 "frames": self.n, "frame_interval_s": self.interval, "coarseness": self.coarseness,
                 "sharpen": self.sharpen, "detail": self.detail, "sharpen_sigma_cells": SHARPEN_SIGMA,

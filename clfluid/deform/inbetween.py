@@ -27,7 +27,8 @@ from clfluid.config.interpolation import InterpolationConfig
 from clfluid.config.loader import ConfigError
 from clfluid.deform.centroids import FrameKernels
 from clfluid.deform.line_sources import LineSource, line_source
-from clfluid.deform.runner import FoldRecord, InputSequence, MLSFrames, TubeFrames, _schedule, blend_analyses
+from clfluid.deform.runner import FoldRecord, MLSFrames, TubeFrames, _schedule, blend_analyses
+from clfluid.deform.sequences import InputSequence
 
 #: input frames kept on the device per input (least recently used out): a scrub back and
 #: forth over a few frames reads nothing again; images and curves are kept for all

@@ -43,7 +43,7 @@ from tqdm import tqdm
 
 from clfluid.errors import ExperimentError
 from clfluid.io.formats import FrameError
-from clfluid.io.run_folder import RUN_JSON, RunFolder, read_json, write_json
+from clfluid.io.run_folder import RUN_JSON, RunFolder, read_json, split_index, write_json
 from clfluid.validation import metrics as M
 
 logger = logging.getLogger(__name__)
@@ -166,11 +166,9 @@ class _Guide:
         from scipy import ndimage   # local: scoring is the only user (see metrics.high_frequency)
         import numpy as np
 
-        pos = min(max((k + 1) * self.ref_interval / self.interval - 1.0, 0.0), self.run.count - 1.0)
-        i0 = int(math.floor(pos))
-        s = pos - i0
+        i0, s = split_index((k + 1) * self.ref_interval / self.interval - 1.0, self.run.count, 1e-9)
         g = np.asarray(self.run.density(i0), np.float64)
-        if s > 1e-9 and i0 + 1 < self.run.count:
+        if s:
             g = (1.0 - s) * g + s * np.asarray(self.run.density(i0 + 1), np.float64)
         if self._coords is None or self.shape != tuple(shape):
             self.shape = tuple(shape)
