@@ -11,8 +11,9 @@
  * R G_s g) is an unsharp mask that gives back some of the contrast the coarse grid
  * smoothed away; the last term is the in-between's structure finer than sigma d, scaled
  * by how much smoke the guide has there relative to the in-between (so the detail sits
- * where the guide puts the smoke, in proportion). The host then scales out to the
- * guide's mass (scale_into).
+ * where the guide puts the smoke, in proportion). Then out is scaled to the guide
+ * frame's mass (mass_factor from the partial sums of out, scale_into), on the device:
+ * the frame loop does not wait for it.
  *
  * Positions in cell units, cell i's centre at i + 0.5 on either grid; both grids cover
  * the same box, so fine cell i sits at coarse lattice coordinate (i + 0.5) nc / n - 0.5,
@@ -142,10 +143,26 @@ __kernel void combine_guided(__global const float *restrict g, __global const fl
     STORE(out, c, v > (realv)0.0f ? v : (realv)0.0f);
 }
 
-/* out = factor a, a row kernel (NDRange (ceil(nx / VW), ny, nz)) */
-__kernel void scale_into(__global const float *restrict a, __global float *restrict out, const float factor,
-                         const int nx, const int ny, const int nz)
+/* NDRange (1): factor[0] = target / (the sum of the n partials), 1 where that sum is not
+ * positive (nothing to scale). The partials (kernels/reduce.cl's, a few thousand) are
+ * added with Kahan's compensation, so the float sum is good to about one rounding. */
+__kernel void mass_factor(__global const float *restrict part, const int n, const float target,
+                          __global float *restrict factor)
+{
+    float s = 0.0f, comp = 0.0f;
+    for (int i = 0; i < n; ++i) {
+        const float y = part[i] - comp;
+        const float t = s + y;
+        comp = (t - s) - y;
+        s = t;
+    }
+    factor[0] = s > 0.0f ? target / s : 1.0f;
+}
+
+/* out = factor[0] a, a row kernel (NDRange (ceil(nx / VW), ny, nz)) */
+__kernel void scale_into(__global const float *restrict a, __global float *restrict out,
+                         __global const float *restrict factor, const int nx, const int ny, const int nz)
 {
     ROW_PROLOGUE_AT(nx, ny, get_global_id(0), get_global_id(1), get_global_id(2));
-    STORE(out, c, factor * LOADC(a, c));
+    STORE(out, c, factor[0] * LOADC(a, c));
 }

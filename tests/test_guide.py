@@ -97,6 +97,20 @@ def test_the_combination_matches_numpy_and_resamples_exactly(rt, rng, coarse_sha
     assert np.abs(const - 0.4).max() < 1e-6
 
 
+def test_the_mass_factor_and_the_scaling_match_numpy(rt, rng):
+    k = GuideKernels(rt)
+    part = rng.random(3001).astype(np.float32)
+    factor = cla.empty(rt.queue, (1,), np.float32)
+    k.mass_factor(dev(rt, part).data, 3001, 7.5, factor)
+    assert factor.get()[0] == pytest.approx(7.5 / part.astype(np.float64).sum(), rel=1e-6)
+    k.mass_factor(dev(rt, np.zeros(8)).data, 8, 7.5, factor)     # nothing to scale: 1
+    assert factor.get()[0] == 1.0
+    a = rng.random((7, 13, 29)).astype(np.float32)
+    factor.set(np.array([0.3], np.float32))
+    out = k.scale_into(dev(rt, a), cla.empty(rt.queue, a.shape, np.float32), factor).get()
+    assert np.array_equal(out, np.float32(0.3) * a)
+
+
 @pytest.mark.parametrize("coarseness,a,lam", [(0.5625, 1.0125, 0.5625), (1.0, 1.8, 1.0), (1.5, 2.7, 1.0)])
 def test_the_default_weights_follow_the_coarseness(coarseness, a, lam):
     assert default_weights(coarseness) == pytest.approx((a, lam))

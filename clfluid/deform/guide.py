@@ -143,11 +143,17 @@ class GuideKernels:
                                 inbetween.data, ind.data, out.data, float(a), float(lam), float(eps), nx, ny, nz)
         return out
 
+    def mass_factor(self, part, n, target, factor):
+        """``factor[0] = target / sum(part[:n])`` on the device (1 where the sum is not
+        positive)."""
+        self._ks.mass_factor(self.rt.queue, (1,), None, part, n, float(target), factor.data)
+        return factor
+
     def scale_into(self, a, out, factor):
-        """``out = factor a``."""
+        """``out = factor[0] a``, ``factor`` a device array."""
         nz, ny, nx = a.shape
         nd = (-(-nx // self._vw), ny, nz)
-        self._ks.scale_into(self.rt.queue, nd, work_group(nd), a.data, out.data, float(factor), nx, ny, nz)
+        self._ks.scale_into(self.rt.queue, nd, work_group(nd), a.data, out.data, factor.data, nx, ny, nz)
         return out
 
 
@@ -213,6 +219,8 @@ class Guide:
         self._rx = cla.empty(q, (nzc, nyc, nx), np.float32)
         self._rxy = [cla.empty(q, (nzc, ny, nx), np.float32) for _ in range(3)]
         self._ind, self._out = (cla.empty(q, self.shape, np.float32) for _ in range(2))
+        self._factor = cla.empty(q, (1,), np.float32)
+        self._uploads = []      # (event, host frame): kept until the copy is done
 
     def frame_at(self, time: float) -> np.ndarray:
         """The guide's density at simulated ``time`` (s) on its own grid: frame ``i`` is
@@ -225,8 +233,11 @@ class Guide:
     def apply(self, time: float, inbetween):
         """The guided frame at simulated ``time`` from the in-between ``inbetween`` (a
         device array of the inputs' shape), written into ``inbetween``; returns it."""
+        import pyopencl as cl
+
         coarse = self.frame_at(time)
-        self._coarse.set(coarse)
+        self._uploads = [u for u in self._uploads if u[0].command_execution_status != cl.command_execution_status.COMPLETE]
+        self._uploads.append((cl.enqueue_copy(self.rt.queue, self._coarse.data, coarse, is_blocking=False), coarse))
         k = self.kernels
         k.blur(self._coarse, self.sigmas[0], self._cs)
         k.blur(self._coarse, self.sigmas[1], self._cd)
@@ -235,10 +246,10 @@ class Guide:
         rg, rgs, rgd = (k.resample_xy(a, self.shape, self._rx, out)
                         for a, out in zip((self._coarse, self._cs, self._cd), self._rxy))
         k.combine(rg, rgs, rgd, inbetween, self._ind, self._out, self.sharpen, self.detail, eps)
-        # the guide frame's mass, in the inputs' cells
+        # the guide frame's mass, in the inputs' cells; scaled on the device (nothing here waits)
         target = float(coarse.sum(dtype=np.float64)) * (self.h / self.cell_size) ** 3
-        have = self.reducer.sum(self._out)
-        k.scale_into(self._out, inbetween, target / have if have > 0.0 else 1.0)
+        part, n = self.reducer.partial_sum(self._out, slot=20)
+        k.scale_into(self._out, inbetween, k.mass_factor(part, n, target, self._factor))
         return inbetween
 
     def record(self) -> dict:
