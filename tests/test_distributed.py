@@ -200,3 +200,36 @@ def test_a_scheduler_that_is_not_there_is_a_clear_error(experiment, tmp_path):
     assert res.returncode == 2, detail(res)
     assert f"--scheduler tcp://127.0.0.1:{port}: cannot connect" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_the_local_workers_log_nothing_below_critical_unless_verbose(tmp_path):
+    """What Dask logs in a worker process at shutdown (a heartbeat meeting the closed scheduler, an
+    ERROR with its traceback) must not reach clfluid's stderr; the worker configures its logging when
+    it imports distributed, so this checks the process as it is spawned, not only its handlers."""
+    code = textwrap.dedent("""
+        import logging, sys
+        from clfluid.experiment.distributed import connect
+
+        def shout():
+            log = logging.getLogger("distributed.worker")
+            log.error("an error in the worker")
+            log.critical("a critical one in the worker")
+
+        if __name__ == "__main__":
+            if sys.argv[1] == "verbose":
+                logging.basicConfig(level=logging.DEBUG)
+            cluster = connect(workers=1)
+            try:
+                cluster.client.run(shout)
+            finally:
+                cluster.close()
+    """)
+    script = tmp_path / "probe.py"        # a file, not -c: the spawned workers import the main module
+    script.write_text(code)
+    runs = {mode: subprocess.run([sys.executable, str(script), mode], cwd=REPO, capture_output=True, text=True,
+                                 timeout=120) for mode in ("quiet", "verbose")}
+    quiet, verbose = runs["quiet"], runs["verbose"]
+    assert quiet.returncode == 0 and verbose.returncode == 0, (detail(quiet), detail(verbose))
+    assert "a critical one in the worker" in quiet.stderr          # the worker's stderr does reach ours
+    assert "an error in the worker" not in quiet.stderr, quiet.stderr[-2000:]
+    assert "an error in the worker" in verbose.stderr, verbose.stderr[-2000:]   # -v shows Dask's own log

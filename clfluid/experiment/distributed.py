@@ -101,6 +101,21 @@ class Cluster:
 
 
 @contextmanager
+def _environ(variables: dict[str, str]):
+    """``os.environ`` with ``variables`` set for the block (processes spawned in it inherit them)."""
+    before = {k: os.environ.get(k) for k in variables}
+    os.environ.update(variables)
+    try:
+        yield
+    finally:
+        for k, v in before.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+@contextmanager
 def _stop_signals_ignored():
     """SIGINT and SIGTERM ignored for the block (outside the main thread: left alone).
 
@@ -149,12 +164,14 @@ def connect(*, workers: int | None = None, scheduler: str | None = None, timeout
         logging.getLogger("distributed").setLevel(logging.ERROR)
     threads = max(1, (os.cpu_count() or 1) // workers)
     # the workers' own chatter (connections opened and closed; at shutdown, a heartbeat that meets the
-    # scheduler closing) stays out of clfluid's output: a stage's failure comes back as its record
-    quiet = {} if verbose else {"DASK_LOGGING__DISTRIBUTED": "critical"}
-    with _stop_signals_ignored():      # the worker processes start, and go on, ignoring them
+    # scheduler closing, which Dask logs as an ERROR with its traceback) stays out of clfluid's output:
+    # a stage's failure comes back as its record. The worker process configures its logging when it
+    # imports distributed, before LocalCluster's env= reaches it, so the level goes in through the
+    # environment it is spawned with; silence_logs covers the worker's own handlers while it runs
+    quiet = logging.WARNING if verbose else logging.CRITICAL
+    with _stop_signals_ignored(), _environ({} if verbose else {"DASK_LOGGING__DISTRIBUTED": "critical"}):
         local = distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                         env={**pocl_env(threads), **quiet}, dashboard_address=None,
-                                         silence_logs=logging.ERROR)
+                                         env=pocl_env(threads), dashboard_address=None, silence_logs=quiet)
     return Cluster(distributed.Client(local), local)
 
 
