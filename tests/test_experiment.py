@@ -68,6 +68,16 @@ def detail(res):
     return f"exit {res.returncode}\nstdout:\n{res.stdout[-3000:]}\nstderr:\n{res.stderr[-3000:]}"
 
 
+def run_experiment(tmp, text, *args, timeout=600):
+    """Write experiment ``text`` into folder ``tmp`` and run it whole into ``tmp/out`` (``args``:
+    more options, e.g. TINY); it must succeed. Returns the file and the output folder."""
+    exp = write(tmp, text)
+    out = tmp / "out"
+    res = clfluid("run", str(exp), "--out", str(out), "--no-progress", *args, timeout=timeout)
+    assert res.returncode == 0, detail(res)
+    return exp, out
+
+
 # --- the plan ------------------------------------------------------------------------------
 
 
@@ -107,7 +117,7 @@ def test_kind_overrides_reach_every_stage_of_that_kind(tmp_path):
     (lambda t: t.replace("kind: report", "kind: report\n    colour: red"), "stages.timing.colour", "unknown key"),
     (lambda t: t.replace(f"config: {INTERP}", "config: nowhere.yaml"), "stages.interp.config", "file not found"),
     (lambda t: t.replace("inputs: {first: calm, second: windy, interpolation", "inputs: {first: timing, second: windy, interpolation"),
-     "stages.fig1.inputs.first", "a figure stage reads simulate or interpolate or render or validate or family_study stages; 'timing' is a report stage"),
+     "stages.fig1.inputs.first", "a figure stage reads simulate or interpolate or render or validate or family_study or budget_study stages; 'timing' is a report stage"),
     (lambda t: t.replace("  calm:\n", "  render:\n").replace("calm,", "render,").replace("first: calm", "first: render"),
      "stages.render", "named like a stage kind"),
     (lambda t: t.replace("set: {wind.strength: {kind: constant, value: 0.0}}", "set: {time.dt: soon}"),

@@ -17,17 +17,24 @@ EXPERIMENTS = sorted((REPO / "experiments").glob("*.yaml"))
 TINY_CELL = {"wind_smoke": 0.04, "locomotive": 0.08, "wind_family": 0.04, "family_grid": 0.08, "family_density": 0.04,
              "validation": {"simulate": 0.04, "loco_slow": 0.08, "loco_mid": 0.08, "loco_fast": 0.08,
                             # the guides: coarser grids over the same boxes, (cell, grid)
-                            "wind_guide": (0.06, [16, 16, 8]), "loco_guide": (0.12, [16, 16, 8])}}
+                            "wind_guide": (0.06, [16, 16, 8]), "loco_guide": (0.12, [16, 16, 8])},
+             "budget": {"simulate": 0.04, "loco": 0.08,
+                        **{f"wind_c{n}": (0.06, [16, 16, 8]) for n in (48, 64, 80)},
+                        **{f"loco_c{n}": (0.12, [16, 16, 8]) for n in (96, 128, 160)}}}
 # the grid of every simulate stage at full size: one for all, or stage-name prefix -> grid
 PAPER_GRID = {"wind_smoke": (100, 100, 50), "locomotive": (200, 200, 100),
               "wind_family": (100, 100, 50), "family_grid": (200, 200, 100), "family_density": (100, 100, 50),
               "validation": {"wind_guide": (64, 64, 32), "loco_guide": (128, 128, 64), "wind_": (100, 100, 50),
-                             "wide_": (180, 180, 50), "depth_": (100, 100, 50), "loco_": (200, 200, 100)}}
+                             "wide_": (180, 180, 50), "depth_": (100, 100, 50), "loco_": (200, 200, 100)},
+              "budget": {"wind_c48": (48, 48, 24), "wind_c64": (64, 64, 32), "wind_c80": (80, 80, 40),
+                         "wind_": (100, 100, 50), "loco_c96": (96, 96, 48), "loco_c128": (128, 128, 64),
+                         "loco_c160": (160, 160, 80), "loco_": (200, 200, 100)}}
 # the figures (and report or validate stages) each experiment must have
 FIGURES = {"wind_smoke": {"overview", "strip"}, "locomotive": {"overview", "strip"}, "validation": {"validation"},
-           "wind_family": set(), "family_grid": {"family_plane"}, "family_density": {"density"}}
+           "wind_family": set(), "family_grid": {"family_plane"}, "family_density": {"density"}, "budget": {"budget"}}
 SUMMARY_KIND = {"wind_smoke": "report", "locomotive": "report", "validation": "validate",
-                "wind_family": "report", "family_grid": "report", "family_density": "family_study"}
+                "wind_family": "report", "family_grid": "report", "family_density": "family_study",
+                "budget": "budget_study"}
 
 
 def tiny(name):
@@ -57,7 +64,7 @@ def test_experiment_plans_at_paper_and_quick_size(path):
     full = load_plan(path)
     quick = load_plan(path, quick=True)
     sims = [s for s in full.stages.values() if s.kind == "simulate"]
-    assert len(sims) >= 3 and any(s.kind in ("interpolate", "family_study") for s in full.stages.values())
+    assert len(sims) >= 3 and any(s.kind in ("interpolate", "family_study", "budget_study") for s in full.stages.values())
     for s in sims:
         expected = paper_grid(path.stem, s.name)
         assert s.config.grid.resolution == expected
@@ -105,6 +112,12 @@ def test_experiment_runs_end_to_end_on_a_tiny_grid(tmp_path, path):
             study = json.loads((folder / "density.json").read_text())
             assert {r["spacing"] for r in study["rows"]} == {1, 2, 4}
             assert "| spacing | held out |" in (folder / "density.md").read_text()
+        elif st["kind"] == "budget_study":
+            study = json.loads((folder / "budget.json").read_text())
+            assert {r["route"] for r in study["routes"]} == {"coarse", "inbetween", "guided"}
+            assert len([r for r in study["routes"] if r["route"] == "coarse"]) == 3
+            assert all(r["cost_fraction"] > 0 for r in study["routes"])
+            assert "| route | compute (s) |" in (folder / "budget.md").read_text()
         else:
             assert "| deformation + interpolation |" in (folder / "timing.md").read_text()
 

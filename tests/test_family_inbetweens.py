@@ -10,7 +10,7 @@ import pytest
 from clfluid.config.loader import ConfigError
 from clfluid.experiment.plan import load_plan
 from clfluid.io.frames import list_frames, read_frame
-from tests.test_experiment import REPO, SIM, TINY, clfluid, detail, write
+from tests.test_experiment import REPO, SIM, TINY, clfluid, detail, run_experiment, write
 
 TRACK = REPO / "experiments" / "interpolations" / "wind_smoke.yaml"
 
@@ -52,12 +52,7 @@ def _frames(folder):
 
 @pytest.fixture(scope="module")
 def family_run(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("family_run")
-    exp = write(tmp, EXPERIMENT)
-    out = tmp / "out"
-    res = clfluid("run", str(exp), "--out", str(out), "--no-progress", *TINY, timeout=600)
-    assert res.returncode == 0, detail(res)
-    return exp, out
+    return run_experiment(tmp_path_factory.mktemp("family_run"), EXPERIMENT, *TINY)
 
 
 def test_members_stage_equals_the_pair_stage_and_is_recorded(family_run):

@@ -47,6 +47,7 @@ FIGURES = (
     "validation",     # the validation study's cases, one row each
     "density",        # the family-density study: error against the spacing
     "family_plane",   # in-betweens on a 2D family's plane beside held-out members
+    "budget",         # the budget study: error and detail against compute cost
 )
 
 

@@ -147,9 +147,10 @@ def entry_of(stage) -> dict:
 def _register_builtins():
     # here, not at the top: the kind modules import this package (StageKind) and are
     # imported once it is defined
-    from clfluid.experiment.kinds import family_study, figure, interpolate, render, report, simulate, validate
+    from clfluid.experiment.kinds import (budget_study, family_study, figure, interpolate, render, report, simulate,
+                                          validate)
 
-    for module in (simulate, interpolate, render, figure, report, validate, family_study):
+    for module in (simulate, interpolate, render, figure, report, validate, family_study, budget_study):
         register(module.KIND)
 
 

@@ -10,7 +10,7 @@ from clfluid.experiment.kinds import StageKind, entry_of, stage_inputs
 class Figure(StageKind):
     name = "figure"
     description = "a paper figure from saved outputs"
-    input_kinds = ("simulate", "interpolate", "render", "validate", "family_study")
+    input_kinds = ("simulate", "interpolate", "render", "validate", "family_study", "budget_study")
     fields = ("figure",)
     lists_files = True
     redrawn_by = ("figures",)
