@@ -175,6 +175,29 @@ def test_without_detail_the_inbetween_does_not_matter_and_with_it_it_does(rt, rn
     assert np.abs(detailed.apply(0.6, dev(rt, a)).get() - detailed.apply(0.6, dev(rt, b)).get()).max() > 1e-3
 
 
+@pytest.mark.parametrize("threaded", [True, False], ids=["thread", "serial"])
+def test_prefetched_guide_frames_give_the_frames_read_on_demand(rt, rng, plumes_and_guide, threaded):
+    """The frame loop reads the guide's frames ahead (Guide.prefetch); the guided frames are
+    those of reading each on demand, bit for bit, also for a time the reader does not have next."""
+    shape = (8, 24, 24)
+    fields = [rng.random(shape).astype(np.float32) for _ in range(3)]
+    times = [0.6, 0.64, 0.3]
+    plain = Guide(plumes_and_guide / "guide", rt, shape, 0.04)
+    want = [plain.apply(t, dev(rt, f)).get() for t, f in zip(times, fields)]
+    ahead = Guide(plumes_and_guide / "guide", rt, shape, 0.04)
+    ahead.prefetch(times, threaded=threaded)
+    try:
+        got = [ahead.apply(t, dev(rt, f)).get() for t, f in zip(times[:2], fields[:2])]
+        got.append(ahead.apply(0.3, dev(rt, fields[2])).get())
+        off_plan = ahead.apply(0.1, dev(rt, fields[0])).get()       # not the reader's next: read on demand
+    finally:
+        ahead.close()
+    for w, g in zip(want, got):
+        assert np.array_equal(w, g)
+    assert np.array_equal(off_plan, plain.apply(0.1, dev(rt, fields[0])).get())
+    assert ahead.read_s > 0.0 and ahead.wait_s >= 0.0
+
+
 def test_a_guide_that_does_not_fit_is_refused_naming_the_key(rt, plumes_and_guide, tmp_path):
     root = plumes_and_guide
     with pytest.raises(ConfigError, match=r"inputs\.guide.*coarser"):

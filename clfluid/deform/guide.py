@@ -30,6 +30,7 @@ sweep, docs/validation.md "Guided in-betweens", which has the scores).
 from __future__ import annotations
 
 import math
+import time as _time
 
 import numpy as np
 
@@ -38,6 +39,7 @@ from clfluid.cl.launch import device_vector_width, work_group
 from clfluid.config.loader import ConfigError
 from clfluid.deform import speed as speed_mod
 from clfluid.deform.sequences import InputSequence
+from clfluid.io.pipeline import FrameReader, SerialReader
 from clfluid.io.run_folder import RUN_JSON, split_index
 from clfluid.sim.grid import ndrange
 from clfluid.sim.reduce import Reducer
@@ -48,6 +50,8 @@ SHARPEN_SIGMA = 1.5
 DETAIL_SIGMA = 1.0
 #: the default sharpening per unit of coarseness (h_guide / h - 1), fitted on the wind case
 SHARPEN_PER_COARSENESS = 1.8
+#: guide frames read (and blended) ahead of the frame loop
+PREFETCH_DEPTH = 4
 #: eps of the ratio, as a fraction of the guide frame's largest density
 EPS_FRACTION = 1e-3
 #: the blur's taps reach int(TRUNCATE * sigma + 0.5) cells (scipy.ndimage's default)
@@ -221,6 +225,11 @@ class Guide:
         self._ind, self._out = (cla.empty(q, self.shape, np.float32) for _ in range(2))
         self._factor = cla.empty(q, (1,), np.float32)
         self._uploads = []      # (event, host frame): kept until the copy is done
+        self._reader = None     # prefetch(): the guide frames of the output frames to come
+        self._ahead = []        # their times, in the reader's order
+        self._serial = False
+        self.wait_s = 0.0       # seconds apply() waited for its guide frame (read and prepared)
+        self.read_s = 0.0       # seconds the reads and blends took, wherever they ran
 
     def frame_at(self, time: float) -> np.ndarray:
         """The guide's density at simulated ``time`` (s) on its own grid: frame ``i`` is
@@ -230,24 +239,63 @@ class Guide:
         lo = self.seq.frame(i0)
         return lo if not s else ((1.0 - s) * lo + s * self.seq.frame(i0 + 1)).astype(np.float32)
 
+    def _prepared(self, time: float):
+        """(the guide frame at ``time``, its largest density, its mass in the inputs' cells)."""
+        t0 = _time.perf_counter()
+        coarse = self.frame_at(time)
+        out = coarse, float(coarse.max()), float(coarse.sum(dtype=np.float64)) * (self.h / self.cell_size) ** 3
+        self.read_s += _time.perf_counter() - t0
+        return out
+
+    def prefetch(self, times, *, threaded=True):
+        """Read and blend the guide frames of output times ``times`` ahead, in a thread
+        (``threaded``; else on demand, after the device has finished, so that the read
+        does not count as compute), for the calls of :meth:`apply` at those times in
+        that order. Ends with :meth:`close`."""
+        self.close()
+        self._ahead = [float(t) for t in times]
+        self._serial = not threaded
+        plan = [(k, (lambda t=t: self._prepared(t))) for k, t in enumerate(self._ahead)]
+        self._reader = (FrameReader if threaded else SerialReader)(plan, depth=PREFETCH_DEPTH)
+        self._next = 0
+
+    def close(self):
+        """Stop the reader of :meth:`prefetch`, if any."""
+        if self._reader is not None:
+            self._reader.close()
+            self._reader = None
+
+    def _frame_for(self, time: float):
+        t0 = _time.perf_counter()
+        try:
+            if self._reader is not None and self._next < len(self._ahead) and self._ahead[self._next] == float(time):
+                if self._serial:
+                    self.rt.queue.finish()
+                    t0 = _time.perf_counter()
+                self._next += 1
+                return self._reader.get(self._next - 1)
+            return self._prepared(time)
+        finally:
+            self.wait_s += _time.perf_counter() - t0
+
     def apply(self, time: float, inbetween):
         """The guided frame at simulated ``time`` from the in-between ``inbetween`` (a
-        device array of the inputs' shape), written into ``inbetween``; returns it."""
+        device array of the inputs' shape), written into ``inbetween``; returns it. The
+        guide frame comes from :meth:`prefetch`'s reader when that has ``time`` next."""
         import pyopencl as cl
 
-        coarse = self.frame_at(time)
+        coarse, peak, target = self._frame_for(time)
         self._uploads = [u for u in self._uploads if u[0].command_execution_status != cl.command_execution_status.COMPLETE]
         self._uploads.append((cl.enqueue_copy(self.rt.queue, self._coarse.data, coarse, is_blocking=False), coarse))
         k = self.kernels
         k.blur(self._coarse, self.sigmas[0], self._cs)
         k.blur(self._coarse, self.sigmas[1], self._cd)
         k.blur(inbetween, DETAIL_SIGMA, self._ind)
-        eps = max(EPS_FRACTION * float(coarse.max()), 1e-30)
+        eps = max(EPS_FRACTION * peak, 1e-30)
         rg, rgs, rgd = (k.resample_xy(a, self.shape, self._rx, out)
                         for a, out in zip((self._coarse, self._cs, self._cd), self._rxy))
         k.combine(rg, rgs, rgd, inbetween, self._ind, self._out, self.sharpen, self.detail, eps)
-        # the guide frame's mass, in the inputs' cells; scaled on the device (nothing here waits)
-        target = float(coarse.sum(dtype=np.float64)) * (self.h / self.cell_size) ** 3
+        # the guide frame's mass (in the inputs' cells) scales it, on the device: nothing here waits
         part, n = self.reducer.partial_sum(self._out, slot=20)
         k.scale_into(self._out, inbetween, k.mass_factor(part, n, target, self._factor))
         return inbetween

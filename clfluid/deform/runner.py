@@ -22,8 +22,9 @@ Timings in run.json (seconds, wall clock):
   runs on during it and the codec threads compete for the 2 cores, so it is neither
   the computation's cost nor comparable with the serial figure; use the wall times;
 * ``read_s``, ``write_s``: busy time of the reader / writer (OpenEXR decoding and
-  encoding, checks); ``io_s`` their sum; ``io_hidden_s = io_s - io_wait_s``, the I/O
-  that ran beside the computation (0 without threads);
+  encoding, checks); with a guide, ``guide_read_s``: its frames' reads and blends, which
+  a reader of their own runs ahead as well; ``io_s`` their sum; ``io_hidden_s = io_s -
+  io_wait_s``, the I/O that ran beside the computation (0 without threads);
 * ``total_s``: the whole call, validation and run.json included.
 """
 
@@ -573,6 +574,8 @@ class FrameLoop:
         self.out = RunFolder(out_dir, format=self.cfg.output.format, codec=self.cfg.output.codec)
         self.out.format.prepare(out_dir, frames=self.n_out)
         t_loop = _time.perf_counter()
+        if self.guide is not None:      # its frames read ahead like the inputs'
+            self.guide.prefetch(self.times, threaded=self.threaded)
         try:
             for f in range(min(self.lookahead, self.n_out)):
                 self.issue(f)
@@ -599,14 +602,17 @@ class FrameLoop:
             raise
         finally:
             self.reader.close()
+            if self.guide is not None:
+                self.guide.close()
         loop_s = _time.perf_counter() - t_loop
-        io_s = self.reader.busy_s + self.writer.busy_s
-        io_wait_s = self.wait_s + tail_s
+        guide_read_s, guide_wait_s = (self.guide.read_s, self.guide.wait_s) if self.guide is not None else (0.0, 0.0)
+        io_s = self.reader.busy_s + self.writer.busy_s + guide_read_s
+        io_wait_s = self.wait_s + tail_s + guide_wait_s
         compute_s = loop_s - io_wait_s
         return {"compute_s": compute_s, "io_s": io_s, "compute_ms_per_frame": 1e3 * compute_s / max(self.n_out, 1),
                 "read_s": self.reader.busy_s, "write_s": self.writer.busy_s, "io_wait_s": io_wait_s,
                 "io_hidden_s": max(io_s - io_wait_s, 0.0), "frame_loop_wall_s": loop_s,
-                "io_threads": self.threaded}
+                "io_threads": self.threaded, **({"guide_read_s": guide_read_s} if self.guide is not None else {})}
 
 
 class FoldRecord:

@@ -11,7 +11,9 @@ the unit of cost. The routes:
   guide, :class:`clfluid.validation.study._Guide`). Cost: its own compute.
 * ``inbetween``: the default interpolation (the stage's ``config``) of members ``i - s`` and
   ``i + s`` with the linear weights of ``v_i`` between them, for each spacing ``s``. Cost:
-  the interpolation's compute; the members are taken as given (they are the family).
+  the interpolation's compute (``run.json`` ``timings.compute_s``, run without I/O
+  threads so that it is the computation alone, the queue finished before every read and
+  write); the members are taken as given (they are the family).
 * ``guided``: the same in-between with the coarse simulation as ``inputs.guide``
   (:mod:`clfluid.deform.guide`), for each coarse grid and each of the ``guided_spacings``.
   Cost: the coarse simulation's compute plus the guided interpolation's.
@@ -142,7 +144,9 @@ def study(values, members, coarse, interpolation, out, rt, *, target, spacings=(
         cfg = config_with_members(data, [(members[lo], 1.0 - w), (members[hi], w)], src=src)
         name = f"s{s}" if c is None else f"guided_{c.folder.name}_s{s}"
         logger.info("budget study: %s, members %g and %g, weight %.3f", name, values[lo], values[hi], w)
-        run_interpolation(cfg, out / name, rt, overwrite=True, progress=False)
+        # without I/O threads: the device finishes before every read and write, so compute_s
+        # is the computation alone, as a simulation's simulate_s is (clfluid/deform/runner.py)
+        run_interpolation(cfg, out / name, rt, overwrite=True, progress=False, io_threads=False)
         cost = _compute_s(out / name, "interpolation")
         row = {"route": "inbetween" if c is None else "guided", "spacing": s, "from_values": [values[lo], values[hi]],
                "folder": name, "interpolation_s": cost}
