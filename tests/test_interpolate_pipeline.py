@@ -196,7 +196,7 @@ def test_a_broken_input_frame_read_ahead_by_the_thread_is_reported(rt, tmp_path,
 
 
 class _Seq:
-    """Just what runner._load_plan asks of an input sequence."""
+    """Just what frame_loop._load_plan asks of an input sequence."""
 
     def __init__(self, n):
         self.n = n
@@ -215,7 +215,7 @@ def test_load_plan_keeps_every_frame_until_its_warp_under_lookahead(lookahead, r
     """Replay the runner's queue order: loads for frame k + L are queued after frame k's
     warp (L = lookahead; L = 0: at frame k's start), the queue is in order. Every frame
     must find both its input frames in the slots the plan names when its warp runs."""
-    from clfluid.deform.runner import _load_plan
+    from clfluid.deform.frame_loop import _load_plan
 
     n_out = 40
     seqs = (_Seq(int(np.ceil(rate * n_out)) + 2), _Seq(n_out))
@@ -256,12 +256,12 @@ def test_load_plan_keeps_every_frame_until_its_warp_under_lookahead(lookahead, r
 @pytest.mark.parametrize("per_frame", [True, False])
 def test_lookahead_does_not_change_the_frames(rt, tmp_path, inputs, monkeypatch, per_frame, method):
     """Loading ahead only reorders the queue: lookahead 0, 1 and 2 give the same bits."""
-    from clfluid.deform import runner
+    from clfluid.deform import frame_loop
 
     cfg = _config(tmp_path, *inputs, per_frame=per_frame, method=method)
     got = {}
     for la in (0, 1, 2):
-        monkeypatch.setattr(runner, "LOOKAHEAD", la)
+        monkeypatch.setattr(frame_loop, "LOOKAHEAD", la)
         out = tmp_path / f"la{la}"
         rec = run_interpolation(cfg, out, rt, progress=False, io_threads=la != 1)
         got[la] = ([read_frame(p).density for p in list_frames(out)], _lines(rec))
@@ -276,7 +276,7 @@ def test_blended_profile_is_the_profile_of_the_blended_frame(rt, rng):
     fractional frame: for non-negative fields that is the profile of the blended field
     (float64 reference), and w = 0 returns the first frame's profile unchanged."""
     from clfluid.deform.centroids import FrameKernels
-    from clfluid.deform.runner import blend_profiles
+    from clfluid.deform.frame_loop import blend_profiles
     from clfluid.reference import centroids as ref
 
     fk = FrameKernels(rt)
@@ -365,7 +365,7 @@ def test_row_order_warps_with_empty_rows_skipped_give_the_same_frames(rt, tmp_pa
 
 
 def test_same_time_indices_pair_frames_of_the_same_simulated_time():
-    from clfluid.deform.runner import same_time_indices
+    from clfluid.deform.schedules import same_time_indices
 
     (i1, i2), step = same_time_indices([0.1, 0.2], [10, 5])
     assert step == 0.2

@@ -3,8 +3,9 @@ notebook (and, later, the studio), without a run folder.
 
 ``Inbetween(config).frame(k, t)`` deforms and blends the inputs' frames of output frame
 ``k`` at ratio ``t``, with the config's centre lines and deformation, by the code the
-batch run uses (:mod:`clfluid.deform.runner`'s input sequences, schedule, line sources
-and deformers), so a frame equals the batch run's frame ``k`` at that ``t`` bit for bit.
+batch run uses (its input sequences, :mod:`~clfluid.deform.schedules`, line sources and
+:mod:`~clfluid.deform.deformers`), so a frame equals the batch run's frame ``k`` at that
+``t`` bit for bit.
 What a frame needs is kept: the last :data:`FIELDS_KEPT` input frames of each input on
 the device, and every input frame's depth-integrated image and centre curve. Moving ``t`` at a fixed ``k`` reads no
 file and tracks no curve again; only the maps, the warp and the blend run.
@@ -27,7 +28,9 @@ from clfluid.config.interpolation import InterpolationConfig
 from clfluid.config.loader import ConfigError
 from clfluid.deform.centroids import FrameKernels
 from clfluid.deform.line_sources import LineSource, line_source
-from clfluid.deform.runner import FoldRecord, MLSFrames, TubeFrames, _schedule, blend_analyses
+from clfluid.deform.deformers import FoldRecord, MLSFrames, TubeFrames
+from clfluid.deform.frame_loop import blend_analyses
+from clfluid.deform.schedules import schedule
 from clfluid.deform.sequences import InputSequence
 
 #: input frames kept on the device per input (least recently used out): a scrub back and
@@ -102,8 +105,8 @@ class Inbetween:
                                              f"{s1.shape}, {s2.dir} has {s2.shape}")
         v1 = config.speed.v1 if config.speed.v1 is not None else s1.mean_speed()
         v2 = config.speed.v2 if config.speed.v2 is not None else s2.mean_speed()
-        _, index1, index2 = _schedule(config, len(s1), len(s2), v1, v2,
-                                      intervals=(s1.frame_interval(), s2.frame_interval()))
+        _, index1, index2 = schedule(config, len(s1), len(s2), v1, v2,
+                                     intervals=(s1.frame_interval(), s2.frame_interval()))
         if index1 is None or not len(index1):
             raise ConfigError(src, "frames", f"no output frame: the inputs have {len(s1)} and {len(s2)} frames")
         self.seqs, self.shape = (s1, s2), s1.shape
@@ -144,7 +147,7 @@ class Inbetween:
 
     def _analysis_of(self, j, i):
         """Input ``j``'s frame ``i`` as its line source needs it, as the frame loop
-        computes it (:meth:`clfluid.deform.runner.FrameLoop._analyse`)."""
+        computes it (:meth:`clfluid.deform.frame_loop.FrameLoop._analyse`)."""
         key = (j, i)
         if key not in self._data:
             field, needs = self._field(j, i), self.sources[j].needs

@@ -145,7 +145,7 @@ def study(values, members, coarse, interpolation, out, rt, *, target, spacings=(
         name = f"s{s}" if c is None else f"guided_{c.folder.name}_s{s}"
         logger.info("budget study: %s, members %g and %g, weight %.3f", name, values[lo], values[hi], w)
         # without I/O threads: the device finishes before every read and write, so compute_s
-        # is the computation alone, as a simulation's simulate_s is (clfluid/deform/runner.py)
+        # is the computation alone, as a simulation's simulate_s is (clfluid/deform/frame_loop.py)
         run_interpolation(cfg, out / name, rt, overwrite=True, progress=False, io_threads=False)
         cost = _compute_s(out / name, "interpolation")
         row = {"route": "inbetween" if c is None else "guided", "spacing": s, "from_values": [values[lo], values[hi]],
