@@ -271,8 +271,14 @@ def test_the_guide_simulation_is_the_target_parameter_on_the_coarser_grid(plumes
     # the same 0.96 s, the time step scaled with the cells; the probe cell moved with them
     assert (sim.time.steps, sim.time.dt, sim.time.save_every) == (12, pytest.approx(0.08), 1)
     assert sim.probe.cell == (4, 4, 2) and sim.sources == load_sim(root / "calm").sources
-    with pytest.raises(ConfigError, match=r"--guide-grid.*proportions.*\(24, 24, 8\)"):
+    with pytest.raises(ConfigError, match=r"--guide-grid.*proportions.*\(24, 24, 8\).*got \(12, 12, 5\).*e\.g\. 12, 12, 4"):
         guide_simulation(cfg, (12, 12, 5))
+    # proportions kept to within half a cell, as a guide is accepted when it is read: 5 cells of
+    # 0.96 / 14 m cover the 0.32 m depth to 0.023 m; 4 cells miss it by 0.046, and the grid
+    # suggested instead is one that passes
+    assert guide_simulation(cfg, (14, 14, 5)).grid.cell_size == pytest.approx(0.96 / 14)
+    with pytest.raises(ConfigError, match=r"got \(14, 14, 4\) \(e\.g\. 14, 14, 5\)"):
+        guide_simulation(cfg, (14, 14, 4))
     with pytest.raises(ConfigError, match=r"--guide-grid.*coarser"):
         guide_simulation(cfg, (48, 48, 16))
     ramp = load_interpolation_config(interp_config(root), ["t={kind: ramp}"])

@@ -85,19 +85,21 @@ def guide_simulation(cfg: InterpolationConfig, resolution, src="<config>") -> Si
     if len(ng) != 3 or min(ng) < 2:
         raise ConfigError("--guide-grid", "NX,NY,NZ", f"expected three cell counts of at least 2, got {resolution!r}")
     box = [c * h for c in n]
-    hg = [b / c for b, c in zip(box, ng)]
-    if max(hg) - min(hg) > CELL_TOLERANCE * max(hg):
+    # cubic cells of the x axis's size; every axis must then cover the box to within half
+    # a cell, as the guide is checked when it is read (clfluid.deform.guide.Guide)
+    hg = box[0] / ng[0]
+    if any(abs(c * hg - b) > 0.5 * hg * (1 + CELL_TOLERANCE) for c, b in zip(ng, box)):
         keep = ", ".join(str(max(2, round(c * ng[0] / n[0]))) for c in n)
         raise ConfigError("--guide-grid", "NX,NY,NZ",
                           f"the guide covers the inputs' box of {' x '.join(f'{b:g}' for b in box)} m with cubic "
-                          f"cells, so its grid keeps the inputs' proportions {tuple(n)}: got {tuple(ng)} "
-                          f"(e.g. {keep})")
-    if not hg[0] > h * (1 + CELL_TOLERANCE):
+                          f"cells, so its grid keeps the inputs' proportions {tuple(n)} to within half a cell: "
+                          f"got {tuple(ng)} (e.g. {keep})")
+    if not hg > h * (1 + CELL_TOLERANCE):
         raise ConfigError("--guide-grid", "NX,NY,NZ", f"expected a grid coarser than the inputs' {tuple(n)}, got {tuple(ng)}")
     t = data["time"]
     duration = float(t["dt"]) * int(t["steps"])
-    steps = max(1, round(duration / (float(t["dt"]) * hg[0] / h)))
-    data["grid"] = {**grid, "resolution": ng, "cell_size": hg[0]}
+    steps = max(1, round(duration / (float(t["dt"]) * hg / h)))
+    data["grid"] = {**grid, "resolution": ng, "cell_size": hg}
     data["time"] = {**t, "dt": duration / steps, "steps": steps, "save_every": 1}
     probe = data.get("probe") or {}
     if probe.get("cell") is not None:
