@@ -17,8 +17,7 @@ from __future__ import annotations
 from clfluid.validation.budget import BudgetStudyError, read_budget
 from paper_figures.common import figure_error, pyplot, save, save_json
 
-STYLE = {"coarse": dict(marker="s", color="C2"), "inbetween": dict(marker="o", color="C0"),
-         "guided": dict(marker="^", color="C3")}
+MARKERS = {"coarse": "s", "inbetween": "o", "guided": "^"}
 NAMES = {"coarse": "coarse simulation", "inbetween": "in-between of members", "guided": "guided in-between"}
 
 
@@ -79,7 +78,7 @@ def draw(inputs, options, out, name="budget"):
             for route, label, colour, group in _lines(rec["routes"]):
                 xs = [r["cost_fraction"] for r in group]
                 ys = [r["median"][w][metric] for r in group]
-                line, = ax.plot(xs, ys, ls="none" if route == "inbetween" else "-", ms=6, marker=STYLE[route]["marker"],
+                line, = ax.plot(xs, ys, ls="none" if route == "inbetween" else "-", ms=6, marker=MARKERS[route],
                                 color=colour)
                 shown.setdefault(label, line)
                 if route == "inbetween":

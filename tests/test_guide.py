@@ -195,7 +195,9 @@ def test_prefetched_guide_frames_give_the_frames_read_on_demand(rt, rng, plumes_
     for w, g in zip(want, got):
         assert np.array_equal(w, g)
     assert np.array_equal(off_plan, plain.apply(0.1, dev(rt, fields[0])).get())
-    assert ahead.read_s > 0.0 and ahead.wait_s >= 0.0
+    assert ahead.read_s > 0.0
+    if not threaded:        # every read ran inside apply's wait, and counts as the wait's
+        assert ahead.wait_s >= ahead.read_s
 
 
 def test_a_guide_that_does_not_fit_is_refused_naming_the_key(rt, plumes_and_guide, tmp_path):

@@ -41,7 +41,6 @@ from clfluid.deform import speed as speed_mod
 from clfluid.deform.sequences import InputSequence
 from clfluid.io.pipeline import FrameReader, SerialReader
 from clfluid.io.run_folder import RUN_JSON, split_index
-from clfluid.sim.grid import ndrange
 from clfluid.sim.reduce import Reducer
 
 #: sigma (cells of the inputs' grid) of the blur whose difference sharpens the guide
@@ -227,6 +226,7 @@ class Guide:
         self._uploads = []      # (event, host frame): kept until the copy is done
         self._reader = None     # prefetch(): the guide frames of the output frames to come
         self._ahead = []        # their times, in the reader's order
+        self._next = 0          # the index in _ahead of the next one the reader hands out
         self._serial = False
         self.wait_s = 0.0       # seconds apply() waited for its guide frame (read and prepared)
         self.read_s = 0.0       # seconds the reads and blends took, wherever they ran

@@ -25,7 +25,7 @@ from clfluid.config.loader import ConfigError, drop_unread, to_dict
 from clfluid.config.simulation import SimulationConfig, simulation_config_from_dict
 from clfluid.io.run_folder import RUN_JSON, RunFolder, config_hash
 
-#: how far apart the guide's cell size may come out on the three axes (relative)
+#: the rounding slack (relative) of the half-cell fit of the guide's grid to the box and of "coarser"
 CELL_TOLERANCE = 1e-6
 #: top-level keys that are not the physics: the first input's are taken as they are
 NOT_BLENDED = ("name", "output")

@@ -20,7 +20,7 @@ import numpy as np
 
 from clfluid.errors import ExperimentError
 from clfluid.io.atomic import atomic_write_bytes
-from clfluid.io.run_folder import RUN_JSON, read_json
+from clfluid.io.run_folder import RUN_JSON, compute_seconds, read_json
 
 ROLE_LABELS = {
     "varying": "simulation with the parameter varying (the reference)",
@@ -42,12 +42,12 @@ def _stage_times(folder: Path) -> dict:
     t = rec.get("timings", {})
     compile_in_wall = 0.0
     if rec.get("kind") == "simulation":
-        compute, io_s = t["simulate_s"], t["frame_io_s"]
+        compute, io_s = compute_seconds(rec), t["frame_io_s"]
         own_total = t["simulate_s"] + t["frame_io_s"] + t.get("setup_s", 0.0)
         size = f"{rec['steps_done']} steps"
         compile_in_wall = float(t.get("compile_s", 0.0))
     elif rec.get("kind") == "interpolation":
-        compute, io_s = t["compute_s"], t["io_s"]
+        compute, io_s = compute_seconds(rec), t["io_s"]
         own_total = t["total_s"]
         size = f"{rec['frames']['count']} frames"
     else:

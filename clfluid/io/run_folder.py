@@ -289,6 +289,20 @@ class RunFolder:
         return load_checkpoint(self.checkpoint_path)
 
 
+#: where a run record keeps its compute seconds, by kind (run.json ``timings``)
+COMPUTE_KEYS = {"simulation": "simulate_s", "interpolation": "compute_s"}
+
+
+def compute_seconds(rec: dict) -> float:
+    """The compute seconds of a simulation's or an interpolation's run record (its
+    ``run.json``): the step loop's ``simulate_s``, the frame loop's ``compute_s``; KeyError
+    naming what is missing."""
+    key = COMPUTE_KEYS.get(rec.get("kind"))
+    if key is None:
+        raise KeyError(f"kind {rec.get('kind')!r} (expected one of {list(COMPUTE_KEYS)})")
+    return float(rec["timings"][key])
+
+
 def split_index(index: float, n: int, tolerance=0.0):
     """``(i0, w)`` of fractional position ``index`` in a sequence of ``n`` frames
     (clamped to ``0 .. n - 1``): the frame before it and the weight of the next one, 0

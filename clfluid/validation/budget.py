@@ -8,7 +8,7 @@ the unit of cost. The routes:
 * ``coarse``: a simulation of the target parameter on a coarser grid over the same box (a
   stage of ``inputs.coarse``), scored alone: its frames at each reference frame's simulated
   time, resampled trilinearly onto the reference's grid (as the validate stage scores a
-  guide, :class:`clfluid.validation.study._Guide`). Cost: its own compute.
+  guide, :class:`clfluid.validation.study.GuideOnReference`). Cost: its own compute.
 * ``inbetween``: the default interpolation (the stage's ``config``) of members ``i - s`` and
   ``i + s`` with the linear weights of ``v_i`` between them, for each spacing ``s``. Cost:
   the interpolation's compute (``run.json`` ``timings.compute_s``, run without I/O
@@ -38,10 +38,10 @@ from clfluid.config.interpolation import config_with_members
 from clfluid.config.loader import read_yaml
 from clfluid.errors import ClfluidError
 from clfluid.io.atomic import atomic_write_bytes
-from clfluid.io.run_folder import RUN_JSON, read_json, write_json
+from clfluid.io.run_folder import RUN_JSON, compute_seconds, read_json, write_json
 from clfluid.validation import metrics as M
-from clfluid.validation.density import linear_weight
-from clfluid.validation.study import ValidationError, _Guide, _Run
+from clfluid.validation.density import linear_weight, window_frames
+from clfluid.validation.study import GuideOnReference, RunInput, ValidationError
 
 logger = logging.getLogger(__name__)
 
@@ -76,18 +76,15 @@ def check_spacings(n: int, i: int, spacings, key: str = "spacings") -> list[int]
     return out
 
 
-def _compute_s(folder: Path, kind: str) -> float:
-    """The compute seconds a complete ``kind`` run recorded (a simulation's ``simulate_s``,
-    an interpolation's ``compute_s``)."""
-    rec = read_json(Path(folder) / RUN_JSON)
-    key = "simulate_s" if kind == "simulation" else "compute_s"
+def _compute_s(folder: Path) -> float:
+    """The compute seconds the complete run in ``folder`` recorded (:func:`~clfluid.io.run_folder.compute_seconds`)."""
     try:
-        return float(rec["timings"][key])
-    except (KeyError, TypeError, ValueError):
-        raise BudgetStudyError(f"{Path(folder) / RUN_JSON}: no timings.{key}") from None
+        return compute_seconds(read_json(Path(folder) / RUN_JSON))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise BudgetStudyError(f"{Path(folder) / RUN_JSON}: no compute time recorded ({exc})") from None
 
 
-def _grid(run: _Run) -> list[int]:
+def _grid(run: RunInput) -> list[int]:
     return list(run.record.get("config", {}).get("grid", {}).get("resolution", []))
 
 
@@ -115,47 +112,28 @@ def study(values, members, coarse, interpolation, out, rt, *, target, spacings=(
     guided_spacings = check_spacings(len(members), i, guided_spacings or [max(spacings)], "guided_spacings")
     if not coarse:
         raise BudgetStudyError("inputs.coarse: expected at least one simulation of the target on a coarser grid")
-    if not isinstance(interpolation, dict):
-        src = src or str(interpolation)
-        interpolation = read_yaml(interpolation)
-    src = src or "<interpolation config>"
-    guide_key = (interpolation.get("inputs") or {}).get("guide")
-    if guide_key is not None:
-        raise BudgetStudyError(f"{src}: inputs.guide: the study sets the guide itself (each of inputs.coarse); "
-                               f"got {guide_key!r}")
+    interpolation, src = _interpolation_mapping(interpolation, src)
     try:
-        reference = _Run("reference", members[i], "simulation")
-        coarse_runs = [_Run("coarse", c, "simulation") for c in coarse]
+        reference = RunInput("reference", members[i], "simulation")
+        coarse_runs = [RunInput("coarse", c, "simulation") for c in coarse]
     except ValidationError as exc:
         raise BudgetStudyError(str(exc)) from None
-    full_s = _compute_s(members[i], "simulation")
+    full_s = _compute_s(members[i])
+    coarse_s = {c.folder: _compute_s(c.folder) for c in coarse_runs}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
 
     routes = [{"route": "coarse", "label": f"coarse {tuple(_grid(c))}", "grid": _grid(c), "spacing": None,
-               "folder": str(c.folder), "cost_s": _compute_s(c.folder, "simulation")} for c in coarse_runs]
+               "folder": str(c.folder), "cost_s": coarse_s[c.folder]} for c in coarse_runs]
+    readers = [GuideOnReference(c, reference) for c in coarse_runs]     # one per route: what it scores
     jobs = [(s, None) for s in spacings] + [(s, c) for c in coarse_runs for s in guided_spacings]
     bar = tqdm(total=len(jobs), desc=f"budget study {out.name}", unit="run", dynamic_ncols=True) if progress else None
     for s, c in jobs:
-        lo, hi = i - s, i + s
-        w = linear_weight(np.asarray(values), lo, i, hi)
-        data = interpolation if c is None else {**interpolation,
-                                                "inputs": {**(interpolation.get("inputs") or {}), "guide": str(c.folder)}}
-        cfg = config_with_members(data, [(members[lo], 1.0 - w), (members[hi], w)], src=src)
-        name = f"s{s}" if c is None else f"guided_{c.folder.name}_s{s}"
-        logger.info("budget study: %s, members %g and %g, weight %.3f", name, values[lo], values[hi], w)
-        # without I/O threads: the device finishes before every read and write, so compute_s
-        # is the computation alone, as a simulation's simulate_s is (clfluid/deform/frame_loop.py)
-        run_interpolation(cfg, out / name, rt, overwrite=True, progress=False, io_threads=False)
-        cost = _compute_s(out / name, "interpolation")
-        row = {"route": "inbetween" if c is None else "guided", "spacing": s, "from_values": [values[lo], values[hi]],
-               "folder": name, "interpolation_s": cost}
-        if c is None:
-            row.update(label=f"in-between of {values[lo]:g} / {values[hi]:g}", grid=None, cost_s=cost)
-        else:
-            row.update(label=f"guided by {tuple(_grid(c))}, of {values[lo]:g} / {values[hi]:g}", grid=_grid(c),
-                       guide=str(c.folder), cost_s=cost + _compute_s(c.folder, "simulation"))
+        row, reader = _inbetween(run_interpolation, interpolation, src, values, members, i, s, c, out, rt)
+        if c is not None:
+            row["cost_s"] += coarse_s[c.folder]
         routes.append(row)
+        readers.append(reader)
         if bar is not None:
             bar.update()
     if bar is not None:
@@ -163,7 +141,7 @@ def study(values, members, coarse, interpolation, out, rt, *, target, spacings=(
     for r in routes:
         r["cost_fraction"] = r["cost_s"] / full_s if full_s > 0 else None
 
-    _score(routes, reference, coarse_runs, out, windows, every)
+    _score(routes, readers, reference, windows, every)
     rec = {"kind": "budget-study", "target": values[i], "target_member": str(members[i]), "values": values,
            "reference_compute_s": full_s, "reference_grid": _grid(reference), "spacings": spacings,
            "guided_spacings": guided_spacings, "windows": routes[0]["windows"], "routes": routes}
@@ -172,36 +150,65 @@ def study(values, members, coarse, interpolation, out, rt, *, target, spacings=(
     return rec
 
 
-def _score(routes, reference: _Run, coarse_runs, out: Path, windows, every):
-    """Each route's per-frame metrics against the reference and their window medians, in place."""
-    count = reference.count
-    readers = {}
-    for r in routes:
-        if r["route"] == "coarse":
-            run = next(c for c in coarse_runs if str(c.folder) == r["folder"])
-            readers[id(r)] = _Guide(run, reference)
-        else:
-            try:
-                readers[id(r)] = _Run(r["route"], out / r["folder"], "interpolation")
-            except ValidationError as exc:
-                raise BudgetStudyError(str(exc)) from None
-            count = min(count, readers[id(r)].count)
-    spans = {"all": [0, count - 1]} if not windows else {n: [int(a), min(int(b), count - 1)]
-                                                         for n, (a, b) in windows.items()}
-    frames = list(range(min(a for a, _ in spans.values()), max(b for _, b in spans.values()) + 1, max(int(every), 1)))
-    scores = {id(r): {m: [] for m in M.METRICS} for r in routes}
+def _interpolation_mapping(interpolation, src):
+    """(the interpolation config as a mapping, the name errors give it); a guide of its own
+    is refused: the study sets each coarse run as the guide."""
+    if not isinstance(interpolation, dict):
+        src = src or str(interpolation)
+        interpolation = read_yaml(interpolation)
+    src = src or "<interpolation config>"
+    guide = (interpolation.get("inputs") or {}).get("guide")
+    if guide is not None:
+        raise BudgetStudyError(f"{src}: inputs.guide: the study sets the guide itself (each of inputs.coarse); "
+                               f"got {guide!r}")
+    return interpolation, src
+
+
+def _inbetween(run_interpolation, interpolation, src, values, members, i, s, coarse, out, rt):
+    """The in-between of members ``i - s`` and ``i + s`` (guided by run ``coarse``, or None)
+    into ``out``: its route record, costed by its own compute, and its frames' reader."""
+    lo, hi = i - s, i + s
+    w = linear_weight(np.asarray(values), lo, i, hi)
+    data = interpolation if coarse is None else {
+        **interpolation, "inputs": {**(interpolation.get("inputs") or {}), "guide": str(coarse.folder)}}
+    cfg = config_with_members(data, [(members[lo], 1.0 - w), (members[hi], w)], src=src)
+    name = f"s{s}" if coarse is None else f"guided_{coarse.folder.name}_s{s}"
+    logger.info("budget study: %s, members %g and %g, weight %.3f", name, values[lo], values[hi], w)
+    # without I/O threads: the device finishes before every read and write, so compute_s
+    # is the computation alone, as a simulation's simulate_s is (clfluid/deform/frame_loop.py)
+    run_interpolation(cfg, out / name, rt, overwrite=True, progress=False, io_threads=False)
+    cost = _compute_s(out / name)
+    pair = f"{values[lo]:g} / {values[hi]:g}"
+    row = {"route": "inbetween" if coarse is None else "guided", "spacing": s, "from_values": [values[lo], values[hi]],
+           "folder": name, "interpolation_s": cost, "cost_s": cost}
+    if coarse is None:
+        row.update(label=f"in-between of {pair}", grid=None)
+    else:
+        row.update(label=f"guided by {tuple(_grid(coarse))}, of {pair}", grid=_grid(coarse), guide=str(coarse.folder))
+    try:
+        return row, RunInput(row["route"], out / name, "interpolation")
+    except ValidationError as exc:
+        raise BudgetStudyError(str(exc)) from None
+
+
+def _score(routes, readers, reference: RunInput, windows, every):
+    """Each route's per-frame metrics against the reference and their window medians, in
+    place; ``readers``: per route its frames (an interpolation's run, or a coarse run on
+    the reference's grid, :class:`~clfluid.validation.study.GuideOnReference`)."""
+    count = min([reference.count] + [x.count for x in readers if isinstance(x, RunInput)])
+    spans, frames = window_frames(windows, count, every)
+    scores = [{m: [] for m in M.METRICS} for _ in routes]
     for k in frames:
         ref = reference.density(k)
         ref_k = M.Reference(ref)
-        for r in routes:
-            reader = readers[id(r)]
-            field = reader.density(k, ref.shape) if r["route"] == "coarse" else reader.density(k)
+        for reader, score in zip(readers, scores):
+            field = reader.density(k, ref.shape) if isinstance(reader, GuideOnReference) else reader.density(k)
             got = M.frame_metrics(np.asarray(field, np.float64), ref_k)
             for m in M.METRICS:
-                scores[id(r)][m].append(got[m])
-    for r in routes:
-        r.update(frames=frames, windows=spans, per_frame=scores[id(r)],
-                 median={n: {m: M.window_median(v, frames, span) for m, v in scores[id(r)].items()}
+                score[m].append(got[m])
+    for r, score in zip(routes, scores):
+        r.update(frames=frames, windows=spans, per_frame=score,
+                 median={n: {m: M.window_median(v, frames, span) for m, v in score.items()}
                          for n, span in spans.items()})
 
 

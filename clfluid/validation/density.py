@@ -134,13 +134,21 @@ def study(values, members, interpolation, out, rt, *, spacings=(1, 2, 4), window
     return rec
 
 
-def _score(s, i, lo, hi, w, values, members, folder, windows, every):
-    ref_paths, lo_paths, hi_paths, out_paths = (_frames(f) for f in (members[i], members[lo], members[hi], folder))
-    count = min(len(ref_paths), len(lo_paths), len(hi_paths), len(out_paths))
+def window_frames(windows, count: int, every=1):
+    """``(windows, frames)`` for runs of ``count`` frames: each window ``[first, last]``
+    clamped to the run (default ``{"all": every frame}``), and every ``every``-th frame from
+    the first window's start to the last one's end, the frames scored."""
     windows = {"all": [0, count - 1]} if not windows else {n: [int(a), min(int(b), count - 1)]
                                                             for n, (a, b) in windows.items()}
     frames = list(range(min(a for a, _ in windows.values()), max(b for _, b in windows.values()) + 1,
                         max(int(every), 1)))
+    return windows, frames
+
+
+def _score(s, i, lo, hi, w, values, members, folder, windows, every):
+    ref_paths, lo_paths, hi_paths, out_paths = (_frames(f) for f in (members[i], members[lo], members[hi], folder))
+    count = min(len(ref_paths), len(lo_paths), len(hi_paths), len(out_paths))
+    windows, frames = window_frames(windows, count, every)
     scores = {c: {m: [] for m in M.METRICS} for c in CANDIDATES}
     for k in frames:
         ref = M.Reference(_density(ref_paths[k]))

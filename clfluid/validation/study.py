@@ -103,7 +103,7 @@ def scale_windows(windows: dict, windows_at, count: int) -> dict:
     return out
 
 
-class _Run:
+class RunInput:
     """The frames and record of one input run folder."""
 
     def __init__(self, role: str, folder: Path, kind: str):
@@ -143,7 +143,7 @@ class _Run:
         return [float(x) for x in ff]
 
 
-def _frame_interval(run: "_Run") -> float:
+def _frame_interval(run: "RunInput") -> float:
     """Simulated seconds from one frame of a simulation run to the next."""
     try:
         t = run.record["config"]["time"]
@@ -152,12 +152,12 @@ def _frame_interval(run: "_Run") -> float:
         raise ValidationError(f"{run.folder / RUN_JSON}: no config.time.dt (input '{run.role}')") from None
 
 
-class _Guide:
+class GuideOnReference:
     """A guide run scored alone: its density at a reference frame's simulated time on the
     reference's grid (frame i at (i + 1) * interval; between two frames their linear
     blend; cell centres mapped box to box, the edge values continued)."""
 
-    def __init__(self, run: "_Run", reference: "_Run"):
+    def __init__(self, run: "RunInput", reference: "RunInput"):
         self.run, self.interval, self.ref_interval = run, _frame_interval(run), _frame_interval(reference)
         self.shape = None
         self._coords = None
@@ -184,7 +184,7 @@ def _one(inputs: dict, role: str) -> Path:
     return Path(got[0])
 
 
-def _t_per_frame(interps: list[_Run], count: int) -> list:
+def _t_per_frame(interps: list[RunInput], count: int) -> list:
     """t at each reference frame from the first interpolation; the others must agree."""
     ts = [list(map(float, r.record.get("t", []))) for r in interps]
     if not ts[0]:
@@ -206,13 +206,15 @@ def _nan_to_none(x):
 def validate(inputs: dict, options: dict, out, *, progress=False) -> dict:
     """Score every candidate against the reference; write ``out/validation.json``; return its record."""
     opts = check_options(options)
-    first = _Run("first", _one(inputs, "first"), "simulation")
-    second = _Run("second", _one(inputs, "second"), "simulation")
-    reference = _Run("reference", _one(inputs, "reference"), "simulation")
+    first = RunInput("first", _one(inputs, "first"), "simulation")
+    second = RunInput("second", _one(inputs, "second"), "simulation")
+    reference = RunInput("reference", _one(inputs, "reference"), "simulation")
     if not inputs.get("interpolation"):
         raise ValidationError("a validate stage needs at least one stage for input 'interpolation'")
-    interps = [_Run("interpolation", Path(f), "interpolation") for f in inputs["interpolation"]]
-    guide = _Guide(_Run("guide", _one(inputs, "guide"), "simulation"), reference) if inputs.get("guide") else None
+    interps = [RunInput("interpolation", Path(f), "interpolation") for f in inputs["interpolation"]]
+    guide = None
+    if inputs.get("guide"):
+        guide = GuideOnReference(RunInput("guide", _one(inputs, "guide"), "simulation"), reference)
 
     count = reference.count
     frames = list(range(0, count, opts["every"]))
@@ -319,4 +321,5 @@ def read_validation(folder) -> dict:
     return rec
 
 
-__all__ = ["VALIDATION_JSON", "ValidationError", "check_options", "read_validation", "scale_windows", "validate"]
+__all__ = ["VALIDATION_JSON", "GuideOnReference", "RunInput", "ValidationError", "check_options", "read_validation",
+           "scale_windows", "validate"]

@@ -13,26 +13,16 @@ from __future__ import annotations
 import json
 
 from clfluid.config.loader import ConfigError, to_dict
-from clfluid.experiment.kinds.family_study import FamilyStudy
+from clfluid.experiment.kinds.family_study import FamilyStudy, spacing_list
 from clfluid.io.atomic import atomic_write_bytes
 from clfluid.io.run_folder import RunFolder
-from clfluid.validation.budget import BUDGET_JSON, BUDGET_MD, markdown, study
+from clfluid.validation.budget import BUDGET_JSON, BUDGET_MD, markdown, study, target_index
 from clfluid.validation.study import check_options as check_windows
 from clfluid.validation.study import scale_windows
 
 OPTIONS = ("target", "spacings", "guided_spacings", "windows", "windows_at", "every", "title")
 #: what a coarse simulation may change of its member's config: the grid and the time step
 GRID_KEYS = ("grid", "time")
-
-
-def _spacing_list(options, key, default):
-    got = options.get(key, default)
-    if got is None:
-        return None
-    if (not isinstance(got, list) or not got
-            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 1 for s in got)):
-        raise ValueError((key, f"expected a list of whole numbers >= 1, got {got!r}"))
-    return got
 
 
 def check_options(options) -> dict:
@@ -45,8 +35,8 @@ def check_options(options) -> dict:
     if not isinstance(target, (int, float)) or isinstance(target, bool):
         raise ValueError(("target", f"expected the held-out member's parameter value (a number), got {target!r}"))
     rest = check_windows({k: v for k, v in options.items() if k in ("windows", "windows_at", "every", "title")})
-    return {**rest, "target": float(target), "spacings": _spacing_list(options, "spacings", [1, 2, 4]),
-            "guided_spacings": _spacing_list(options, "guided_spacings", None)}
+    return {**rest, "target": float(target), "spacings": spacing_list(options),
+            "guided_spacings": spacing_list(options, "guided_spacings", None)}
 
 
 def _flat(d, prefix=""):
@@ -95,8 +85,8 @@ class BudgetStudy(FamilyStudy):
                                   f"from the nearest, {nearest!r}, in {diffs[nearest]} (only grid and time may differ)")
 
     def _check_target(self, plan, stage, values, target):
-        i = min(range(len(values)), key=lambda j: abs(values[j] - target))
-        member = plan.stages[stage.inputs["family"][i]]
+        """Every coarse stage simulates the target member (options.target) on another grid."""
+        member = plan.stages[stage.inputs["family"][target_index(values, target)]]
         for name in stage.inputs["coarse"]:
             diffs = differences(member.config, plan.stages[name].config)
             if diffs:
@@ -109,8 +99,6 @@ class BudgetStudy(FamilyStudy):
         values, key = self._values(plan, stage)
         members = [plan.stages[m].folder for m in stage.inputs["family"]]
         coarse = [plan.stages[c].folder for c in stage.inputs["coarse"]]
-        from clfluid.validation.budget import target_index
-        target_index(values, opts["target"])          # the target's own error first, naming the option
         self._check_target(plan, stage, values, opts["target"])
         count = len(RunFolder.with_frames(members[0]))
         windows = scale_windows(opts["windows"], opts["windows_at"], count)

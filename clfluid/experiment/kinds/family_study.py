@@ -20,16 +20,25 @@ from clfluid.validation.study import scale_windows
 OPTIONS = ("spacings", "windows", "windows_at", "every", "title")
 
 
+def spacing_list(options, key="spacings", default=(1, 2, 4)):
+    """Option ``key``: a list of member spacings (whole numbers >= 1), ``default`` where it
+    is not given (None: None); raises ``ValueError((key, message))``."""
+    got = options.get(key, None if default is None else list(default))
+    if got is None:
+        return None
+    if (not isinstance(got, list) or not got
+            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 1 for s in got)):
+        raise ValueError((key, f"expected a list of whole numbers >= 1, got {got!r}"))
+    return got
+
+
 def check_options(options) -> dict:
     """The stage's options, checked; raises ``ValueError((key, message))``."""
     options = dict(options or {})
     for key in options:
         if key not in OPTIONS:
             raise ValueError((key, f"unknown option; a family_study stage takes {list(OPTIONS)}"))
-    spacings = options.get("spacings", [1, 2, 4])
-    if (not isinstance(spacings, list) or not spacings
-            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 1 for s in spacings)):
-        raise ValueError(("spacings", f"expected a list of whole numbers >= 1, got {spacings!r}"))
+    spacings = spacing_list(options)
     rest = check_windows({k: v for k, v in options.items() if k in ("windows", "windows_at", "every", "title")})
     return {**rest, "spacings": spacings}
 
