@@ -174,3 +174,32 @@ def test_members_saved_at_different_intervals_are_paired_by_simulated_time(rt, t
     np.testing.assert_array_equal(times, np.float32([2 * 0.1, 4 * 0.1, 6 * 0.1]))   # a float32 in OpenEXR
     assert rec["frames"]["time_s"] == [2 * 0.1, 4 * 0.1, 6 * 0.1]
     assert rec["frames"]["time_from"] == "the inputs' simulated time"
+
+
+def test_a_member_inbetween_is_the_batch_run_frame_by_frame_whatever_weights_it_moves_to(rt, tmp_path, family):
+    """MemberInbetween (the studio's, one frame at a time) gives clfluid interpolate's
+    frames bit for bit, for the config's weights and for weights it is moved to later;
+    moving the weights reads no input frame again."""
+    from clfluid.deform.inbetween import MemberInbetween
+
+    w1 = [0.4 * 0.7, 0.6 * 0.7, 0.4 * 0.3, 0.6 * 0.3]
+    w2 = [0.1, 0.2, 0.3, 0.4]
+    inb = MemberInbetween(_members(tmp_path, family, w1, "m1"), rt)
+    assert len(inb) == 5
+    got1 = [inb.frame(k) for k in range(len(inb))]
+    reads = inb.reads
+    got2 = [inb.frame(k, w2) for k in range(len(inb))]
+    assert inb.reads == reads
+    for w, got, name in ((w1, got1, "b1"), (w2, got2, "b2")):
+        rec = run_interpolation(_members(tmp_path, family, w, name), tmp_path / name, rt, progress=False)
+        want = _frames(tmp_path / name)
+        for k, f in enumerate(got):
+            assert np.array_equal(f.density, want[k]), (name, k)
+            assert f.weights == tuple(w) and f.t is None and len(f.curves) == 5
+            np.testing.assert_allclose(f.curves[-1], rec["centre_lines"]["intermediate"][k], atol=1e-4)
+    assert not np.array_equal(got1[3].density, got2[3].density)
+    with pytest.raises(ValueError, match=r"weights: expected 4 numbers in \[0, 1\] summing to 1"):
+        inb.frame(0, [0.5, 0.5, 0.5, 0.0])
+    with pytest.raises(ConfigError, match="a MemberInbetween takes a family point"):
+        MemberInbetween(load_interpolation_config(_write(tmp_path, "pair", f"name: pair\ninputs: {{first: {family[0]}, "
+                                                                           f"second: {family[1]}}}\n")), rt)

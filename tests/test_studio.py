@@ -41,10 +41,11 @@ FRAMES = 12
 VOXEL = 0.02
 
 
-def plume_run(folder, slope, count=FRAMES, broken=()):
+def plume_run(folder, slope, count=FRAMES, broken=(), source_x=0.3):
     """A procedural plume on the quick grid (clfluid bench studio's), leaning by ``slope``
-    cells per row; frames in ``broken`` unreadable."""
-    return bench_plume_run(folder, slope, count=count, shape=QUICK, broken=broken, cell=VOXEL)
+    cells per row from a source at ``source_x`` of the width; frames in ``broken``
+    unreadable."""
+    return bench_plume_run(folder, slope, count=count, shape=QUICK, broken=broken, cell=VOXEL, source_x=source_x)
 
 
 def pair_config(a, b):
@@ -511,27 +512,39 @@ def test_a_live_drag_is_one_edit_measured_from_where_it_started(rt, edit_server,
 def fake_family(root, slopes=(0.0, 0.2, 0.4), values=(0.0, 0.3, 0.6), key="wind.strength.value"):
     """An experiment's output folder holding a 1D family of plumes, as experiment.json
     records one (its keys, values, members, their stages and complete runs)."""
-    from clfluid.io.run_folder import write_json
-
     names = [f"wind_s{v:g}" for v in values]
     for name, slope in zip(names, slopes):
         plume_run(root / name, slope)
-    write_json(root / "experiment.json", {
-        "families": {"wind": {"keys": [key], "values": [list(values)], "labels": ["s"],
-                              "members": {n: {key: v} for n, v in zip(names, values)}}},
-        "stages": {n: {"kind": "simulate", "folder": n, "hash": f"h{i}"} for i, n in enumerate(names)},
-        "runs": {n: {"status": "complete", "hash": f"h{i}"} for i, n in enumerate(names)}})
+    family_record(root, "wind", [key], [values], ["s"], {n: {key: v} for n, v in zip(names, values)})
     return root, names
+
+
+def family_record(root, name, keys, values, labels, members):
+    """``root/experiment.json`` as clfluid run records a family: its keys, values, labels
+    and members (name -> {key: value}), their simulate stages and complete runs."""
+    from clfluid.io.run_folder import write_json
+
+    write_json(root / "experiment.json", {
+        "families": {name: {"keys": list(keys), "values": [list(v) for v in values], "labels": list(labels),
+                            "members": members}},
+        "stages": {n: {"kind": "simulate", "folder": n, "hash": f"h{i}"} for i, n in enumerate(members)},
+        "runs": {n: {"status": "complete", "hash": f"h{i}"} for i, n in enumerate(members)}})
+
+
+def served_family(rt, made):
+    """``clfluid studio --family`` of ``made`` (a fake family's ``(root, names)``), served:
+    yields ``(server, root, names)``."""
+    from clfluid.studio.family import family_studio
+
+    root, names = made
+    s = StudioServer(family_studio(str(root), rt), root=root / "exports").start()
+    yield s, root, names
+    s.stop()
 
 
 @pytest.fixture(scope="module")
 def family_server(rt, tmp_path_factory):
-    from clfluid.studio.family import family_studio
-
-    root, names = fake_family(tmp_path_factory.mktemp("family"))
-    s = StudioServer(family_studio(str(root), rt), root=root / "exports").start()
-    yield s, root, names
-    s.stop()
+    yield from served_family(rt, fake_family(tmp_path_factory.mktemp("family")))
 
 
 def test_a_family_the_slider_runs_over_its_values_each_pair_its_own(rt, family_server):
@@ -567,7 +580,7 @@ def test_a_family_the_slider_runs_over_its_values_each_pair_its_own(rt, family_s
     assert api(server, "/api/compare", k=k, t=0.5)[0] == 400
 
 
-def test_a_2d_family_is_refused_with_the_command_that_handles_it(rt, tmp_path):
+def test_a_2d_family_with_one_value_of_a_key_is_refused(rt, tmp_path):
     from clfluid.errors import UsageError
     from clfluid.io.run_folder import read_json, write_json
     from clfluid.studio.family import family_studio
@@ -580,6 +593,104 @@ def test_a_2d_family_is_refused_with_the_command_that_handles_it(rt, tmp_path):
     for values in fam["members"].values():
         values["wind.direction"] = 0.0
     write_json(root / "experiment.json", rec)
-    with pytest.raises(UsageError, match=r"--family: a family over one key; wind varies wind.strength.value, "
-                                         r"wind.direction \(a 2D family's in-between is clfluid interpolate"):
+    with pytest.raises(UsageError, match=r"--family: wind has one value of wind.direction; a plane needs two or "
+                                         r"more of each key"):
         family_studio(f"{root}:wind", rt)
+
+
+#: the 2D family's keys, and the plume parameter each sets (plume_run's slope, source_x)
+PLANE_KEYS = ("wind.strength.value", "sources.0.centre.0")
+
+
+def fake_plane_family(root, strengths=(0.0, 0.3, 0.6), xs=(0.25, 0.35)):
+    """An experiment's output folder holding a 2D family of plumes (wind strength x
+    source position; the plume leans by 2/3 of the strength per row), as experiment.json
+    records one; ``(root, {(strength, x): member name})``."""
+    names = {(s, x): f"plane_s{s:g}_x{x:g}" for s in strengths for x in xs}
+    for (s, x), name in names.items():
+        plume_run(root / name, 2.0 * s / 3.0, source_x=x)
+    family_record(root, "plane", PLANE_KEYS, [strengths, xs], ["s", "x"],
+                  {n: dict(zip(PLANE_KEYS, sx)) for sx, n in names.items()})
+    return root, names
+
+
+@pytest.fixture(scope="module")
+def plane_server(rt, tmp_path_factory):
+    yield from served_family(rt, fake_plane_family(tmp_path_factory.mktemp("plane")))
+
+
+def test_a_2d_family_the_point_moves_on_its_plane_among_the_four_members_around_it(rt, plane_server):
+    from clfluid.deform.inbetween import MemberInbetween
+    from clfluid.experiment.family import Family
+    from clfluid.studio.family import PlaneStudio
+
+    server, root, names = plane_server
+    ps = server.studio
+    assert isinstance(ps, PlaneStudio)
+    info = json.loads(api(server, "/api/session")[2])
+    assert info["plane"]["keys"] == list(PLANE_KEYS) and info["plane"]["values"] == [[0.0, 0.3, 0.6], [0.25, 0.35]]
+    assert {m["name"]: tuple(m["at"]) for m in info["plane"]["members"]} == {n: sx for sx, n in names.items()}
+    assert [m["id"] for m in info["methods"]] == ["tube", "crossfade"]
+    # (t, s) = (0.75, 0.3): strength 0.45, x 0.28, between four members with bilinear weights
+    t, s, k = 0.75, 0.3, 6
+    np.testing.assert_allclose(ps.value(t, s), (0.45, 0.28), atol=1e-12)
+    members = ps.members_at(t, s)
+    assert [Path(d).name for d, _ in members] == [names[0.3, 0.25], names[0.3, 0.35], names[0.6, 0.25],
+                                                   names[0.6, 0.35]]
+    np.testing.assert_allclose([w for _, w in members], [0.5 * 0.7, 0.5 * 0.3, 0.5 * 0.7, 0.5 * 0.3], atol=1e-12)
+    assert members == Family(root).blend_at(list(ps.value(t, s)))
+    want = MemberInbetween(ps.config(members), rt).frame(k).density
+    got = pixels(api(server, "/api/image", k=k, t=t, s=s, size=96)[2])
+    assert np.array_equal(got, rendered(want, QUICK, rt, size=96))
+    # the inputs shown are those members
+    for i, (d, _) in enumerate(members):
+        shown_ = pixels(api(server, "/api/image", what=f"member{i}", k=k, t=t, s=s, size=96)[2])
+        assert np.array_equal(shown_, rendered(RunFolder(d).density(k), QUICK, rt, size=96)), i
+    curves = json.loads(api(server, "/api/curves", k=k, t=t, s=s, size=96)[2])
+    assert [m["name"] for m in curves["members"]] == [Path(d).name for d, _ in members]
+    assert all(curves[f"member{i}"]["pixels"] for i in range(4)) and curves["between"]["pixels"]
+    # moving inside the cell reads no member frame again, and changes the in-between
+    inb, _ = ps.locate(t, s)
+    reads = inb.reads
+    other = pixels(api(server, "/api/image", k=k, t=0.9, s=0.8, size=96)[2])
+    assert inb.reads == reads and not np.array_equal(other, got)
+    # on a grid line: two members, on a member: that member (and a copy of weight 0)
+    assert [w for _, w in ps.members_at(0.75, 1.0)] == pytest.approx([0.5, 0.5], abs=1e-12)
+    assert api(server, "/api/image", what="member2", k=k, t=0.75, s=1.0)[0] == 400
+    on = ps.members_at(0.5, 0.0)
+    assert [(Path(d).name, w) for d, w in on] == [(names[0.3, 0.25], 1.0), (names[0.3, 0.25], 0.0)]
+    np.testing.assert_allclose(ps.frame(k, 0.5, "tube", 0.0)[0], RunFolder(on[0][0]).density(k),
+                               rtol=0, atol=2e-3)
+    # the cross-fade is the weighted sum of the members
+    fade, curves_ = ps.frame(k, t, "crossfade", s)
+    np.testing.assert_allclose(fade, sum(w * RunFolder(d).density(k) for d, w in members), rtol=1e-5, atol=1e-7)
+    assert curves_[-1] is None
+    # saved as run: those members and weights, which clfluid interpolate reproduces
+    status, _, body = get(f"{server.base}/api/export?token={server.token}",
+                          data=json.dumps({"t": t, "s": s, "method": "tube", "name": "at045_028"}).encode())
+    assert status == 202, body
+    job = wait_export(server, json.loads(body))
+    assert job["state"] == "complete", job
+    saved = load_interpolation_config(server.exports.root / "at045_028.yaml")
+    assert [(m.run, m.weight) for m in saved.inputs.members] == [(str(Path(d).resolve()), w) for d, w in members]
+    for kk in (0, k, FRAMES - 1):
+        assert np.array_equal(RunFolder(server.exports.root / "at045_028").density(kk), ps.frame(kk, t, "tube", s)[0])
+
+
+@pytest.mark.parametrize("path, params, message", [
+    ("/api/image", dict(k=0, t=0.5), "s: missing (required"),
+    ("/api/image", dict(k=0, t=0.5, s=1.5), "s: expected a number 0.0 <= s <= 1.0, got '1.5'"),
+    ("/api/image", dict(k=0, t=0.5, s=0.5, method="mls"), "method: expected tube or crossfade: a 2D family's"),
+    ("/api/image", dict(k=0, t=0.5, s=0.5, what="first"), "what: expected one of between, member0"),
+    ("/api/compare", dict(k=0, t=0.5, s=0.5), "what: expected between or member0 .. member3: a family studio"),
+])
+def test_bad_requests_over_a_2d_family_are_400_naming_the_parameter(plane_server, path, params, message):
+    server, _, _ = plane_server
+    status, _, body = api(server, path, **params)
+    assert status == 400 and message in json.loads(body)["error"], body
+    assert api(server, "/api/image", k=0, t=0.5, s=0.5, size=32)[0] == 200
+
+
+def test_s_is_refused_where_the_parameter_is_t_alone(server):
+    status, _, body = api(server, "/api/image", k=0, t=0.5, s=0.5)
+    assert status == 400 and "s: this studio's parameter is t alone" in json.loads(body)["error"]

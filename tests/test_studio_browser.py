@@ -16,7 +16,10 @@ from PIL import Image
 from clfluid.deform.inbetween import Inbetween
 from clfluid.studio.server import StudioServer
 from clfluid.studio.session import Studio, View
-from tests.test_studio import QUICK, fake_family, pair, pair_config, plume_run, rendered  # noqa: F401 - fixture
+from clfluid.config.interpolation import load_interpolation_config
+from clfluid.io.run_folder import RunFolder
+from tests.test_studio import (QUICK, fake_family, fake_plane_family, pair, pair_config, plume_run,  # noqa: F401 - fixture
+                               rendered)
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="Playwright for Python is not installed "
                                                                "(pip install '.[test]')")
@@ -27,6 +30,8 @@ pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no chromium binary (De
                                                          ".ci/run installs it)")
 #: where test_the_page_as_a_user_sees_it saves its screenshot besides tmp_path (the docs' image)
 SCREENSHOT_ENV = "CLFLUID_STUDIO_SCREENSHOT"
+#: the same for the 2D family's page (docs/images/studio_plane.png)
+PLANE_SCREENSHOT_ENV = "CLFLUID_STUDIO_PLANE_SCREENSHOT"
 TIMEOUT_MS = 60_000
 
 
@@ -58,6 +63,15 @@ def page(browser, server):
     yield p
     context.close()
     assert not errors, errors          # no script error on the page
+
+
+def page_of(context):
+    """A new page of ``context`` with the tests' timeout, and the list its script errors go to."""
+    page = context.new_page()
+    page.set_default_timeout(TIMEOUT_MS)
+    errors = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    return page, errors
 
 
 def open_page(page, server):
@@ -273,10 +287,7 @@ def test_over_a_family_the_slider_names_the_value_and_its_members(browser, rt, t
     server = StudioServer(family_studio(str(root), rt), root=tmp_path / "exports").start()
     context = browser.new_context()
     try:
-        page = context.new_page()
-        page.set_default_timeout(TIMEOUT_MS)
-        errors = []
-        page.on("pageerror", lambda exc: errors.append(str(exc)))
+        page, errors = page_of(context)
         open_page(page, server)
         page.locator("#t").fill("0.75")
         for what in ("between", "first", "second"):
@@ -288,7 +299,80 @@ def test_over_a_family_the_slider_names_the_value_and_its_members(browser, rt, t
         page.locator("#t").fill("0.2")
         wait_image(page, "between", t=0.2)
         assert page.locator("#first .name").inner_text() == names[0]
-        assert page.locator("#edits").inner_text() == "tracked curves"
+        assert page.locator("#curve-row").is_hidden()          # no curve editing over a family
+        assert not errors, errors
+    finally:
+        context.close()
+        server.stop()
+
+
+def test_over_a_2d_family_the_point_is_dragged_on_the_plane_among_its_members(browser, rt, tmp_path):
+    """A 2D family: the point dragged on the parameter plane; the in-between shown is the
+    members' (MemberInbetween) at the point's weights, the members around it are shown with
+    their weights, and Save as run saves them. With CLFLUID_STUDIO_PLANE_SCREENSHOT=PATH the
+    screenshot is also saved there (docs/images/studio_plane.png)."""
+    from clfluid.deform.inbetween import MemberInbetween
+    from clfluid.studio.family import family_studio
+
+    root, names = fake_plane_family(tmp_path / "plane")
+    server = StudioServer(family_studio(str(root), rt), root=tmp_path / "exports").start()
+    ps = server.studio
+    context = browser.new_context(viewport={"width": 1400, "height": 1000})
+    try:
+        page, errors = page_of(context)
+        open_page(page, server)
+        assert page.locator("#first").is_hidden() and page.locator("#members-row").is_visible()
+        page.locator("#frame").fill("6")
+        wait_image(page, "between", k=6, t=0.5, s=0.5)
+        before = shown(page)
+        # drag the point from the centre to near (0.75, 0.3) of the plane
+        page.locator("#plane").scroll_into_view_if_needed()
+        box = page.locator("#plane").bounding_box()
+        w, h = page.evaluate("() => [document.querySelector('#plane').width, document.querySelector('#plane').height]")
+        pad = 18
+
+        def at(t, s):
+            return (box["x"] + (pad + t * (w - 2 * pad)) * box["width"] / w,
+                    box["y"] + (h - pad - s * (h - 2 * pad)) * box["height"] / h)
+
+        page.mouse.move(*at(0.5, 0.5))
+        page.mouse.down()
+        page.mouse.move(*at(0.6, 0.4), steps=3)
+        page.mouse.move(*at(0.75, 0.3), steps=3)
+        page.mouse.up()
+        page.wait_for_function("() => { const i = document.querySelector('#between img');"
+                               " return i.dataset.state === 'ready' && i.dataset.size === '384'"
+                               " && i.dataset.t !== '0.5' && i.dataset.s !== '0.5'; }")
+        t, s = (float(page.evaluate(f"() => document.querySelector('#between img').dataset.{a}")) for a in "ts")
+        assert abs(t - 0.75) < 0.02 and abs(s - 0.3) < 0.03, (t, s)
+        after = shown(page)
+        assert not np.array_equal(before, after)
+        members = ps.members_at(t, s)
+        want = rendered(MemberInbetween(ps.config(members), rt).frame(6).density, QUICK, rt, size=384)
+        assert np.array_equal(after, want), f"{np.count_nonzero(after != want)} values differ"
+        # the members around the point, with their weights, each shown as it is
+        assert len(members) == 4
+        for i, (d, wgt) in enumerate(members):
+            wait_image(page, f"member{i}", k=6, t=t, s=s)
+            assert page.locator(f"#member{i} .name").inner_text() == f"{Path(d).name} × {wgt:.3f}"
+            assert np.array_equal(shown(page, f"member{i}"), rendered(RunFolder(d).density(6), QUICK, rt)), i
+        page.wait_for_function("() => (document.querySelector('#between canvas').dataset.key || '')"
+                               f".includes('\"s\":{s}')")
+        shot = tmp_path / "plane.png"
+        page.screenshot(path=str(shot), full_page=True)
+        if os.environ.get(PLANE_SCREENSHOT_ENV):
+            shutil.copyfile(shot, REPO / os.environ[PLANE_SCREENSHOT_ENV])
+        # Save as run: those members and weights
+        page.fill("#export-name", "plane_point")
+        page.click("#export")
+        page.wait_for_selector("#export-status[data-state=complete]", timeout=300_000)
+        saved = load_interpolation_config(server.exports.root / "plane_point.yaml")
+        assert [(m.run, m.weight) for m in saved.inputs.members] == [(str(Path(d).resolve()), wgt) for d, wgt in members]
+        assert np.array_equal(RunFolder(server.exports.root / "plane_point").density(6), ps.frame(6, t, "tube", s)[0])
+        # the s slider moves the point along the second key: on a grid line, two members
+        page.locator("#s").fill("1")
+        wait_image(page, "between", s=1)
+        assert page.locator("#member2").is_hidden() and page.locator("#member1").is_visible()
         assert not errors, errors
     finally:
         context.close()

@@ -495,9 +495,7 @@ def _family_members(args):
     members = fam.bracket(point[0] if len(point) == 1 else point)
     print(f"family {fam.name} at {', '.join(f'{k} = {v:g}' for k, v in zip(fam.keys, point))}: "
           + ", ".join(f"{Path(d).name} x {w:.3g}" for d, w in members), file=sys.stderr)
-    if len(members) == 1:     # on a member: itself, as an in-between of two copies
-        members = [members[0], (members[0][0], 0.0)]
-    return members
+    return fam.blend_at(point[0] if len(point) == 1 else point)   # on a member: itself and a copy of weight 0
 
 
 def _export(args) -> int:

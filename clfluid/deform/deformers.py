@@ -235,6 +235,16 @@ class MemberTubeFrames:
         self.unfold_steps = []
         self.stretch = []
 
+    def use_weights(self, weights) -> None:
+        """Blend with ``weights`` (one per member, summing to 1) from the next frame on:
+        the studio moves a point among the same members without tracking them again."""
+        self.weights = np.asarray(weights, np.float64)
+        self.pairs = pairs(self.weights)
+        while len(self.tds) < len(self.pairs):
+            self.tds.append(TubeDeform(self.loop.rt, self.loop.shape))
+        if len(self.pairs) > 1 and self.part is None:
+            self.part = cla.empty(self.loop.q, self.loop.shape, np.float32)
+
     def deform(self, k, fields, occupied, data):
         loop, cfg = self.loop, self.cfg
         cs = curves_at(loop.sources, [loop.indices[j][k] for j in range(len(loop.seqs))], data)   # one launch

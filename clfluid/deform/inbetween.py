@@ -10,9 +10,12 @@ What a frame needs is kept: the last :data:`FIELDS_KEPT` input frames of each in
 the device, and every input frame's depth-integrated image and centre curve. Moving ``t`` at a fixed ``k`` reads no
 file and tracks no curve again; only the maps, the warp and the blend run.
 
-Two inputs (``inputs.first``, ``inputs.second``) for now; ``inputs.members`` (a family
-point) and ``speed.mode: interpolated`` (whose playback schedule depends on ``t``) are
-refused with a message naming the key.
+Two inputs (``inputs.first``, ``inputs.second``): :class:`Inbetween`. A point of a
+family (``inputs.members``, two or more inputs with weights):
+:class:`MemberInbetween`, whose :meth:`~MemberInbetween.frame` takes the weights, so
+that moving the point among the same members reads and tracks nothing again either.
+``speed.mode: interpolated`` (whose playback schedule depends on ``t``) and a guide
+are refused with a message naming the key.
 """
 
 from __future__ import annotations
@@ -24,13 +27,13 @@ import numpy as np
 import pyopencl.array as cla
 
 from clfluid.cl.checks import check_fraction
-from clfluid.config.interpolation import InterpolationConfig
+from clfluid.config.interpolation import WEIGHT_SUM_TOLERANCE, InterpolationConfig
 from clfluid.config.loader import ConfigError
 from clfluid.deform.centroids import FrameKernels
 from clfluid.deform.line_sources import LineSource, line_source
-from clfluid.deform.deformers import FoldRecord, MLSFrames, TubeFrames
+from clfluid.deform.deformers import FoldRecord, MemberTubeFrames, MLSFrames, TubeFrames
 from clfluid.deform.frame_loop import blend_analyses
-from clfluid.deform.schedules import schedule
+from clfluid.deform.schedules import member_indices, schedule
 from clfluid.deform.sequences import InputSequence
 
 #: input frames kept on the device per input (least recently used out): a scrub back and
@@ -43,13 +46,16 @@ class InbetweenFrame:
     """One in-between frame: ``density`` (nz, ny, nx) float32 on the host; ``t``; the
     input frame indices it was made from (fractional: blended); ``curves``: the first
     input's, the second's and the in-between's centre curve in view-plane cells (x, y)
-    as (n, 2) arrays (the tube) or their control points (MLS)."""
+    as (n, 2) arrays (the tube) or their control points (MLS). Of a family point
+    (:class:`MemberInbetween`): ``t`` None, ``weights`` the members', and ``curves``
+    every member's, then the in-between's."""
 
     k: int
-    t: float
+    t: float | None
     source_index: tuple
     density: np.ndarray
     curves: tuple
+    weights: tuple | None = None
 
 
 class _CachedCurves(LineSource):
@@ -74,59 +80,29 @@ class _CachedCurves(LineSource):
         return self._lines[key]
 
 
-class Inbetween:
-    """In-between frames of ``config``'s two inputs, one at a time (see the module doc).
+class _InputFrames:
+    """What both kinds of in-between keep of their inputs: the last input frames on the
+    device, every frame's analysis (its image or profile) and curve, and the device
+    buffers the deformers write into. A subclass sets ``seqs``, ``indices``, ``n_out``
+    and the line ``sources``, then calls :meth:`_setup`."""
 
-    Parameters
-    ----------
-    config : InterpolationConfig
-        As for ``clfluid interpolate`` (:func:`clfluid.config.interpolation.load_interpolation_config`);
-        its ``t`` is replaced by the ``t`` given to :meth:`frame`, its output section unused.
-    rt : clfluid.cl.runtime.Runtime
-    src : str
-        What messages name as the config (its file).
-    """
-
-    def __init__(self, config: InterpolationConfig, rt, *, src="<config>"):
-        if config.inputs.members is not None:
-            raise ConfigError(src, "inputs.members", "an Inbetween takes two inputs (inputs.first, inputs.second); "
-                                                     "a family point is interpolated by clfluid interpolate")
+    def _refuse(self, config, src):
         if config.speed.mode == "interpolated":
             raise ConfigError(src, "speed.mode", "an Inbetween plays the inputs at a schedule that does not "
                                                  "depend on t: speed.mode none or paper, got interpolated")
         if config.inputs.guide is not None:
             raise ConfigError(src, "inputs.guide", "a guide is a simulation of one t, and an Inbetween moves t: "
                                                    "a guided run is made by clfluid interpolate")
-        self.cfg, self.rt, self.q = config, rt, rt.queue
-        s1 = InputSequence(config.inputs.first, "first", src)
-        s2 = InputSequence(config.inputs.second, "second", src)
-        if s1.shape != s2.shape:
-            raise ConfigError(src, "inputs", f"the two inputs' grids differ: {s1.dir} has (nz, ny, nx) = "
-                                             f"{s1.shape}, {s2.dir} has {s2.shape}")
-        v1 = config.speed.v1 if config.speed.v1 is not None else s1.mean_speed()
-        v2 = config.speed.v2 if config.speed.v2 is not None else s2.mean_speed()
-        _, index1, index2 = schedule(config, len(s1), len(s2), v1, v2,
-                                     intervals=(s1.frame_interval(), s2.frame_interval()))
-        if index1 is None or not len(index1):
-            raise ConfigError(src, "frames", f"no output frame: the inputs have {len(s1)} and {len(s2)} frames")
-        self.seqs, self.shape = (s1, s2), s1.shape
-        self.indices = (np.asarray(index1, np.float64), np.asarray(index2, np.float64))
-        self.n_out = len(index1)
+
+    def _setup(self):
+        self.shape = self.seqs[0].shape
         self.t_all = np.zeros(self.n_out)       # the deformers read t_all[k]; frame() sets it
-        self.fk = FrameKernels(rt)
-        self.sources = [line_source(config.centre_lines.first, s1, config, "first", src),
-                        line_source(config.centre_lines.second, s2, config, "second", src)]
+        self.fk = FrameKernels(self.rt)
         _, ny, nx = self.shape
-        self.axis = config.centre_lines.auto.axis
+        self.axis = self.cfg.centre_lines.auto.axis
         self.n_lines = ny if self.axis == "y" else nx
         self.result = cla.empty(self.q, self.shape, np.float32)
         self.image = cla.empty(self.q, (ny, nx), np.float32)
-        if config.deformation.method == "tube":
-            self.deformer = TubeFrames(self)     # (puts per-frame tracking on the device)
-        else:
-            self.deformer = MLSFrames(self)
-            self.deformer.static = None          # its handles depend on t: made per frame
-        self.sources = [_CachedCurves(s) for s in self.sources]
         self._fields = OrderedDict()             # (input, frame) -> device field, most recent last
         self._data: dict = {}                    # (input, frame) -> its image or profile (host)
         self.reads = 0                           # input frames read from disk so far
@@ -176,9 +152,9 @@ class Inbetween:
         return self._field(j, i0)
 
     def _inputs_at(self, k):
-        """The two inputs at output frame ``k`` on the device and their analyses."""
+        """The inputs at output frame ``k`` on the device and their analyses."""
         fields, data = [], []
-        for j in range(2):
+        for j in range(len(self.seqs)):
             i0, w = self.seqs[j].split(self.indices[j][k])
             parts = [self._analysis_of(j, i) for i in ([i0, i0 + 1] if w else [i0])]
             fields.append(self._field_at(j, k))
@@ -187,11 +163,55 @@ class Inbetween:
         return fields, data
 
     def inputs(self, k) -> tuple:
-        """The two inputs' densities that output frame ``k`` blends, (nz, ny, nx) float32
+        """The inputs' densities that output frame ``k`` blends, (nz, ny, nx) float32
         on the host (fractional frames blended): what a cross-fade mixes and what the
         studio shows beside the in-between."""
         k = self._check_k(k)
-        return tuple(self._field_at(j, k).get() for j in range(2))
+        return tuple(self._field_at(j, k).get() for j in range(len(self.seqs)))
+
+
+class Inbetween(_InputFrames):
+    """In-between frames of ``config``'s two inputs, one at a time (see the module doc).
+
+    Parameters
+    ----------
+    config : InterpolationConfig
+        As for ``clfluid interpolate`` (:func:`clfluid.config.interpolation.load_interpolation_config`);
+        its ``t`` is replaced by the ``t`` given to :meth:`frame`, its output section unused.
+    rt : clfluid.cl.runtime.Runtime
+    src : str
+        What messages name as the config (its file).
+    """
+
+    def __init__(self, config: InterpolationConfig, rt, *, src="<config>"):
+        if config.inputs.members is not None:
+            raise ConfigError(src, "inputs.members", "an Inbetween takes two inputs (inputs.first, inputs.second); "
+                                                     "a family point is a MemberInbetween")
+        self._refuse(config, src)
+        self.cfg, self.rt, self.q = config, rt, rt.queue
+        s1 = InputSequence(config.inputs.first, "first", src)
+        s2 = InputSequence(config.inputs.second, "second", src)
+        if s1.shape != s2.shape:
+            raise ConfigError(src, "inputs", f"the two inputs' grids differ: {s1.dir} has (nz, ny, nx) = "
+                                             f"{s1.shape}, {s2.dir} has {s2.shape}")
+        v1 = config.speed.v1 if config.speed.v1 is not None else s1.mean_speed()
+        v2 = config.speed.v2 if config.speed.v2 is not None else s2.mean_speed()
+        _, index1, index2 = schedule(config, len(s1), len(s2), v1, v2,
+                                     intervals=(s1.frame_interval(), s2.frame_interval()))
+        if index1 is None or not len(index1):
+            raise ConfigError(src, "frames", f"no output frame: the inputs have {len(s1)} and {len(s2)} frames")
+        self.seqs = (s1, s2)
+        self.indices = (np.asarray(index1, np.float64), np.asarray(index2, np.float64))
+        self.n_out = len(index1)
+        self._setup()
+        self.sources = [line_source(config.centre_lines.first, s1, config, "first", src),
+                        line_source(config.centre_lines.second, s2, config, "second", src)]
+        if config.deformation.method == "tube":
+            self.deformer = TubeFrames(self)     # (puts per-frame tracking on the device)
+        else:
+            self.deformer = MLSFrames(self)
+            self.deformer.static = None          # its handles depend on t: made per frame
+        self.sources = [_CachedCurves(s) for s in self.sources]
 
     def input_curve(self, j, i):
         """Input ``j``'s (0: first, 1: second) centre curve at its frame ``i``, as the
@@ -230,4 +250,71 @@ class Inbetween:
         return InbetweenFrame(k, float(t), (float(self.indices[0][k]), float(self.indices[1][k])), density, curves)
 
 
-__all__ = ["Inbetween", "InbetweenFrame"]
+class MemberInbetween(_InputFrames):
+    """In-between frames of a family point, ``config``'s ``inputs.members``, one at a
+    time, with the weights given to :meth:`frame` (the config's by default): frame ``k``
+    with the config's weights is ``clfluid interpolate``'s frame ``k`` bit for bit.
+
+    Parameters
+    ----------
+    config : InterpolationConfig
+        With ``inputs.members`` (the tube deformation, curves tracked per frame).
+    rt : clfluid.cl.runtime.Runtime
+    src : str
+        What messages name as the config.
+    """
+
+    def __init__(self, config: InterpolationConfig, rt, *, src="<config>"):
+        if config.inputs.members is None:
+            raise ConfigError(src, "inputs.members", "a MemberInbetween takes a family point (inputs.members); "
+                                                     "two inputs are an Inbetween")
+        self._refuse(config, src)
+        self.cfg, self.rt, self.q = config, rt, rt.queue
+        members = config.inputs.members
+        keys = [f"members[{i}].run" for i in range(len(members))]
+        self.seqs = [InputSequence(m.run, key, src) for key, m in zip(keys, members)]
+        for key, seq in zip(keys[1:], self.seqs[1:]):
+            if seq.shape != self.seqs[0].shape:
+                raise ConfigError(src, f"inputs.{key}", f"the inputs' grids differ: {self.seqs[0].dir} has "
+                                                        f"(nz, ny, nx) = {self.seqs[0].shape}, {seq.dir} has {seq.shape}")
+        self.indices = [np.asarray(i, np.float64) for i in member_indices(config, self.seqs, src)]
+        self.n_out = len(self.indices[0])
+        if not self.n_out:
+            raise ConfigError(src, "frames", "no output frame: a member has no frame")
+        self._setup()
+        self.sources = [line_source("auto", seq, config, key, src) for key, seq in zip(keys, self.seqs)]
+        self.weights = tuple(float(m.weight) for m in members)
+        self.deformer = MemberTubeFrames(self)   # (puts per-frame tracking on the device)
+        self.sources = [_CachedCurves(s) for s in self.sources]
+
+    def check_weights(self, weights) -> tuple:
+        """``weights`` as a tuple of floats, one per member in [0, 1] summing to 1."""
+        n = len(self.seqs)
+        try:
+            w = tuple(float(x) for x in weights)
+        except (TypeError, ValueError):
+            w = None
+        if w is None or len(w) != n or not all(0.0 <= x <= 1.0 for x in w) \
+                or abs(sum(w) - 1.0) > WEIGHT_SUM_TOLERANCE:
+            raise ValueError(f"weights: expected {n} numbers in [0, 1] summing to 1 (one per member), got {weights!r}")
+        return w
+
+    def frame(self, k, weights=None) -> InbetweenFrame:
+        """Output frame ``k`` (0 .. len - 1) with ``weights`` (one per member; None: the
+        config's)."""
+        k = self._check_k(k)
+        w = self.weights if weights is None else self.check_weights(weights)
+        d = self.deformer
+        d.use_weights(w)
+        fields, data = self._inputs_at(k)
+        d.deform(k, fields, (None,) * len(self.seqs), data)
+        density = self.result.get()
+        d.finish()
+        cs, r = d.curves[-1]
+        curves = tuple(np.asarray(c.points) for c in cs) + (np.asarray(r),)
+        d.curves, d.stretch, d.unfold_steps = d.curves[-1:], d.stretch[-1:], d.unfold_steps[-1:]
+        d.folds = FoldRecord()
+        return InbetweenFrame(k, None, tuple(float(ix[k]) for ix in self.indices), density, curves, weights=w)
+
+
+__all__ = ["Inbetween", "InbetweenFrame", "MemberInbetween"]

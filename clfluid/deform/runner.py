@@ -31,7 +31,7 @@ from clfluid.deform.centroids import FrameKernels
 from clfluid.deform.frame_loop import FrameLoop
 from clfluid.deform.guide import Guide
 from clfluid.deform.line_sources import line_source
-from clfluid.deform.schedules import same_time_indices, schedule, time_alignment
+from clfluid.deform.schedules import member_indices, schedule, time_alignment
 from clfluid.deform.sequences import InputSequence
 from clfluid.io.atomic import staged_folder
 from clfluid.io.guard import check_not_being_written, claim_output_folder, staged_disk_full
@@ -148,14 +148,8 @@ def _run_members(cfg, real, rt, *, src, progress, io_threads, t_start, label):
         if seq.shape != seqs[0].shape:
             raise ConfigError(src, key, f"the inputs' grids differ: {seqs[0].dir} has (nz, ny, nx) = "
                                         f"{seqs[0].shape}, {seq.dir} has {seq.shape}")
-    aligned = same_time_indices([seq.frame_interval() for seq in seqs], [len(seq) for seq in seqs])
-    available = min(len(seq) for seq in seqs) if aligned is None else len(aligned[0][0])
-    n = available if cfg.frames is None else cfg.frames
-    if n > available:
-        raise ConfigError(src, "frames", f"{n} output frames: the inputs cover {available} frames "
-                                         "(the shortest input, at the coarsest input's frame interval)")
-    k = np.arange(n, dtype=np.float64)
-    indices = [k] * len(seqs) if aligned is None else [idx[:n] for idx in aligned[0]]
+    indices = member_indices(cfg, seqs, src)
+    n = len(indices[0])
     fk = FrameKernels(rt)
     sources = [line_source("auto", seq, cfg, key, src) for key, seq in zip(keys, seqs)]
     guide = guide_of(cfg, seqs[0], rt, src)

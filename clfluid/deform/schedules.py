@@ -3,7 +3,8 @@
 :func:`schedule` gives every output frame's ``t`` (:func:`t_values`) and the inputs'
 (fractional) frame indices it is made from: frames of the same simulated time
 (:func:`same_time_indices`), or the inputs played at a ratio of their speeds
-(:mod:`clfluid.deform.speed`). :func:`frame_times` gives the simulated time each output
+(:mod:`clfluid.deform.speed`); :func:`member_indices` the same for the members of a
+family point. :func:`frame_times` gives the simulated time each output
 frame stands for (:func:`output_times`), :func:`time_alignment` what run.json records of
 how the inputs were aligned. The batch run (:mod:`clfluid.deform.runner`) and the
 studio's in-betweens (:mod:`clfluid.deform.inbetween`) both schedule with these.
@@ -14,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from clfluid.config.interpolation import InterpolationConfig
+from clfluid.config.loader import ConfigError
 from clfluid.deform import speed as speed_mod
 
 
@@ -76,6 +78,21 @@ def output_times(clocks, at, weights):
     blend = np.sum(np.asarray(weights, np.float64) * per, axis=0)
     agree = np.all(np.isclose(per, per[0], rtol=1e-9, atol=0.0), axis=0)
     return np.where(agree, per[0], blend)
+
+
+def member_indices(cfg, seqs, src="<config>") -> list:
+    """The (fractional) frame index of every member (``inputs.members``) at each output
+    frame: frames of the same simulated time (:func:`same_time_indices`), or frame ``k``
+    of each where every member saves at the same interval; ``cfg.frames`` of them (None:
+    as many as every member covers)."""
+    aligned = same_time_indices([seq.frame_interval() for seq in seqs], [len(seq) for seq in seqs])
+    available = min(len(seq) for seq in seqs) if aligned is None else len(aligned[0][0])
+    n = available if cfg.frames is None else cfg.frames
+    if n > available:
+        raise ConfigError(src, "frames", f"{n} output frames: the inputs cover {available} frames "
+                                         "(the shortest input, at the coarsest input's frame interval)")
+    k = np.arange(n, dtype=np.float64)
+    return [k] * len(seqs) if aligned is None else [idx[:n] for idx in aligned[0]]
 
 
 def frame_times(cfg, seqs, t_all, indices, weights=None):

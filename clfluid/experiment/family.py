@@ -268,6 +268,12 @@ class Family:
             out.append((self._folders[member], weight))
         return out
 
+    def blend_at(self, point) -> list[tuple[Path, float]]:
+        """:meth:`bracket`, as an interpolation's ``inputs.members`` takes it: on a member
+        (one entry) that member twice, the second with weight 0 (members come two or more)."""
+        members = self.bracket(point)
+        return members + [(members[0][0], 0.0)] if len(members) == 1 else members
+
 
 __all__ = ["Family", "FamilyError", "FamilySpec", "check_family_keys", "expand_families", "format_value",
            "parse_family"]

@@ -9,14 +9,15 @@ token (so that its scripts and images need not repeat it). Without it: 403.
 ``GET /static/...``                    its scripts and style sheet
 ``GET /api/session``                   the source: frames, grid, inputs, methods, limits
 ``GET /api/image?what&k&t&method&...``  one view as PNG: ``what`` between (default),
-                                       first or second; ``yaw``, ``elevation`` (degrees),
+                                       first or second (over a 2D family member0 ..
+                                       member3, and ``s`` with t); ``yaw``, ``elevation`` (degrees),
                                        ``size`` (pixels), ``shadows`` (0: the preview's);
                                        its cost in ``Server-Timing``
 ``GET /api/curves?k&t&method&...``     the centre curves of that view, image pixels
 ``GET /api/compare?k&t&method``        the in-between's image L1 against the reference
                                        (``--reference``; ``what=reference`` and
                                        ``what=difference`` are its images)
-``POST /api/export``                   {t, method, name?, format?}: save as run (202)
+``POST /api/export``                   {t, s?, method, name?, format?}: save as run (202)
 ``GET /api/export/{id}``               that export's progress
 ``POST /api/edit``                     {k, t, method, camera, size, station, x, y}: the
                                        in-between curve's station dragged to image point
@@ -94,7 +95,11 @@ def _failed(what: str, exc: BaseException) -> JSONResponse:
 def _view_request(request, studio, extra=()):
     params = dict(request.query_params)
     check_known(params, VIEW_PARAMS + tuple(extra))
-    return params, view_of(params, studio.n_frames)
+    return params, view_of(params, studio.n_frames, studio.axes)
+
+
+def _where(view) -> str:
+    return f"t = {view.t:g}" + (f", s = {view.s:g}" if view.s is not None else "")
 
 
 def create_app(studio, token: str, *, exports, on_ready=None) -> Starlette:
@@ -111,7 +116,7 @@ def create_app(studio, token: str, *, exports, on_ready=None) -> Starlette:
     def image(request):
         try:
             params, view = _view_request(request, studio, extra=("what",))
-            what = what_of(params)
+            what = what_of(params, studio.whats)
         except BadRequest as exc:
             return _bad(exc)
         try:
@@ -119,7 +124,7 @@ def create_app(studio, token: str, *, exports, on_ready=None) -> Starlette:
         except Refused as exc:
             return _bad(exc)
         except Exception as exc:  # noqa: BLE001 - any failure of a frame is the page's to show
-            return _failed(f"{what} image of frame {view.k} at t = {view.t:g} ({view.method})", exc)
+            return _failed(f"{what} image of frame {view.k} at {_where(view)} ({view.method})", exc)
         timing = ", ".join(f"{k};dur={v:.2f}" for k, v in got.timings.items())
         return Response(got.png, media_type="image/png",
                         headers={"Server-Timing": timing, "Cache-Control": "no-store"})
@@ -132,7 +137,7 @@ def create_app(studio, token: str, *, exports, on_ready=None) -> Starlette:
         try:
             return JSONResponse(studio.curves(view))
         except Exception as exc:  # noqa: BLE001
-            return _failed(f"curves of frame {view.k} at t = {view.t:g} ({view.method})", exc)
+            return _failed(f"curves of frame {view.k} at {_where(view)} ({view.method})", exc)
 
     def compare(request):
         try:
@@ -154,9 +159,10 @@ def create_app(studio, token: str, *, exports, on_ready=None) -> Starlette:
 
     async def export(request):
         try:
-            req = export_of(await _json_body(request), studio.n_frames)
-            job = await run_in_threadpool(exports.start, req["t"], req["method"], req["format"], req["name"])
-        except BadRequest as exc:
+            req = export_of(await _json_body(request), studio.n_frames, studio.axes)
+            job = await run_in_threadpool(exports.start, req["t"], req["method"], req["format"], req["name"],
+                                          s=req["s"])
+        except (BadRequest, Refused) as exc:
             return _bad(exc)
         except Exception as exc:  # noqa: BLE001
             return _failed("export", exc)
@@ -164,7 +170,8 @@ def create_app(studio, token: str, *, exports, on_ready=None) -> Starlette:
 
     async def edit(request):
         try:
-            view, station, to, live = edit_of(await _json_body(request), studio.n_frames)
+            view, station, to, live = edit_of(await _json_body(request), studio.n_frames,
+                                              axes=studio.axes)
         except BadRequest as exc:
             return _bad(exc)
         try:

@@ -37,11 +37,11 @@ GRID = (100, 100, 50)
 PAGE_SIZES = (128, 256, 384, 512, 768, 1024)
 
 
-def plume_run(folder, slope, count=24, shape=(24, 48, 48), broken=(), cell=0.02, dt=0.04):
+def plume_run(folder, slope, count=24, shape=(24, 48, 48), broken=(), cell=0.02, dt=0.04, source_x=0.3):
     """Write ``count`` frames of a procedural plume on grid ``shape`` (nz, ny, nx) into run
     folder ``folder`` and return it.
 
-    A column rises from a source at 30 % of the width: Gaussian across (1/16 of the width)
+    A column rises from a source at ``source_x`` of the width (30 %): Gaussian across (1/16 of the width)
     and in depth (1/6 of it), leaning to +x by ``slope`` cells per row (the wind), its top
     at a quarter of the height at frame 0 and 1/16 of it higher each frame. The record says
     what a simulation's says of its source and time step, so curves are tracked from the
@@ -51,7 +51,7 @@ def plume_run(folder, slope, count=24, shape=(24, 48, 48), broken=(), cell=0.02,
     folder = Path(folder)
     nz, ny, nx = shape
     z, y, x = np.meshgrid(*(np.arange(n) + 0.5 for n in shape), indexing="ij")
-    x0, width, depth = 0.3 * nx, nx / 16.0, nz / 6.0
+    x0, width, depth = source_x * nx, nx / 16.0, nz / 6.0
     for k in range(count):
         top = ny / 4.0 + k * ny / 16.0
         d = (np.exp(-0.5 * ((x - x0 - slope * y) / width) ** 2 - 0.5 * ((z - nz / 2) / depth) ** 2)

@@ -52,14 +52,16 @@ class ExportJob:
                 "returncode": self.returncode}
 
 
-def export_config(studio, t: float, method: str, fmt: str, name: str):
+def export_config(studio, t: float, method: str, fmt: str, name: str, s=None):
     """The interpolation config an export saves: ``method``'s with ``t`` constant (the
     studio's :meth:`~clfluid.studio.session.Studio.export_settings`: over a family, the
-    pair around ``t`` at its own ratio)."""
-    cfg, t = studio.export_settings(t, method)
+    pair around ``t`` at its own ratio; over a 2D family, the members around ``(t, s)``
+    with their weights, where ``t`` is not read)."""
+    cfg, t = studio.export_settings(t, method) if s is None else studio.export_settings(t, method, s=s)
     data = read_dict(cfg)
     data["name"] = name
-    data["t"] = {"kind": "constant", "value": float(t)}
+    if t is not None:
+        data["t"] = {"kind": "constant", "value": float(t)}
     data["output"] = {"format": fmt}
     return interpolation_config_from_dict(data, src=f"{name}.yaml")
 
@@ -73,22 +75,23 @@ class Exports:
         self._lock = threading.Lock()
         self._ids = itertools.count(1)
 
-    def _name(self, method, t):
+    def _name(self, method, t, s=None):
         for n in itertools.count(1):
-            name = f"{method}_t{t:.3f}" + (f"_{n}" if n > 1 else "")
+            name = f"{method}_t{t:.3f}" + (f"_s{s:.3f}" if s is not None else "") + (f"_{n}" if n > 1 else "")
             if not (self.root / name).exists() and not (self.root / f"{name}.yaml").exists():
                 return name
 
-    def start(self, t: float, method: str, fmt: str = "exr", name: str | None = None) -> ExportJob:
-        """Write the config and start the command; refuse a name already taken."""
+    def start(self, t: float, method: str, fmt: str = "exr", name: str | None = None, *, s=None) -> ExportJob:
+        """Write the config and start the command; refuse a name already taken. ``s``:
+        the position along a 2D family's second key (None elsewhere)."""
         with self._lock:
-            name = name or self._name(method, t)
+            name = name or self._name(method, t, s)
             folder, path = self.root / name, self.root / f"{name}.yaml"
             for p in (folder, path):
                 if p.exists():
                     raise BadRequest("name", f"a name not yet taken under {self.root} (the studio writes only "
                                              "new runs)", name)
-            cfg = export_config(self.studio, t, method, fmt, name)
+            cfg = export_config(self.studio, t, method, fmt, name, s=s)
             self.root.mkdir(parents=True, exist_ok=True)
             with open(path, "x") as f:     # exclusive: a second tab cannot take the same name
                 f.write(f"# written by clfluid studio; the same run: clfluid interpolate {path} --out DIR\n")

@@ -47,15 +47,29 @@ def check_known(params, known):
             raise BadRequest(key, None, message=f"unknown parameter; expected only {', '.join(known)}")
 
 
-def view_of(params, n_frames) -> View:
+def _position_s(params, axes):
+    """``s``: required of a 2D family (``axes`` 2), refused elsewhere."""
+    if axes == 2:
+        if "s" not in params:
+            raise BadRequest("s", None, message="missing (required: the position along the 2D family's second key)")
+        return _number("s", params["s"], 0.0, 1.0)
+    if "s" in params:
+        raise BadRequest("s", None, message="this studio's parameter is t alone (s is the second key of a 2D "
+                                            "family, clfluid studio --family)")
+    return None
+
+
+def view_of(params, n_frames, axes=1) -> View:
     """A :class:`~clfluid.studio.session.View` from query parameters ``k``, ``t``,
     ``method``, ``yaw``, ``elevation``, ``size``, ``shadows`` (0 or 1; ``k`` and ``t``
-    required)."""
+    required), and ``s`` over a 2D family (``axes`` 2: required there, refused
+    elsewhere)."""
     for name in ("k", "t"):
         if name not in params:
             raise BadRequest(name, None, message="missing (required)")
     return View(k=_number("k", params["k"], 0, n_frames - 1, integer=True),
                 t=_number("t", params["t"], 0.0, 1.0),
+                s=_position_s(params, axes),
                 method=_choice("method", params.get("method", "tube"), METHODS),
                 yaw=_number("yaw", params.get("yaw", 0.0), -360.0, 360.0),
                 elevation=_number("elevation", params.get("elevation", 0.0), -89.0, 89.0),
@@ -65,7 +79,7 @@ def view_of(params, n_frames) -> View:
 
 #: ``rev`` is the page's count of its curve edits: a marker of which image it waits
 #: for; the server serves its current edits whatever it says
-VIEW_PARAMS = ("k", "t", "method", "yaw", "elevation", "size", "shadows", "rev")
+VIEW_PARAMS = ("k", "t", "s", "method", "yaw", "elevation", "size", "shadows", "rev")
 
 
 def _body(body, known):
@@ -78,13 +92,13 @@ def _body(body, known):
 EDIT_PARAMS = VIEW_PARAMS + ("station", "x", "y", "live")
 
 
-def edit_of(body, n_frames, size_max=SIZE_MAX):
+def edit_of(body, n_frames, size_max=SIZE_MAX, axes=1):
     """A curve edit (JSON object): the view's ``k``, ``t``, ``method``, camera and
     ``size``, the in-between curve's ``station`` dragged and where to, ``x``, ``y`` (image
     pixels of that view, from its top-left corner), ``live`` (a drag under way);
     ``(view, station, (x, y), live)``."""
     body = _body(body, EDIT_PARAMS)
-    view = view_of(body, n_frames)
+    view = view_of(body, n_frames, axes)
     for name in ("station", "x", "y"):
         if name not in body:
             raise BadRequest(name, None, message="missing (required)")
@@ -102,17 +116,17 @@ def method_of(body, choices) -> str:
     return _choice("method", body.get("method", choices[0]), choices)
 
 
-def what_of(params) -> str:
-    return _choice("what", params.get("what", "between"), WHATS)
+def what_of(params, whats=WHATS) -> str:
+    return _choice("what", params.get("what", "between"), whats)
 
 
-def export_of(body, n_frames) -> dict:
-    """An export request (JSON object): ``t``, ``method`` (tube or mls), optional ``name``
-    and ``format``."""
-    _body(body, ("t", "method", "name", "format", "k"))
+def export_of(body, n_frames, axes=1) -> dict:
+    """An export request (JSON object): ``t`` (and ``s`` over a 2D family), ``method``
+    (tube or mls), optional ``name`` and ``format``."""
+    _body(body, ("t", "s", "method", "name", "format", "k"))
     if "t" not in body:
         raise BadRequest("t", None, message="missing (required)")
-    out = {"t": _number("t", body["t"], 0.0, 1.0),
+    out = {"t": _number("t", body["t"], 0.0, 1.0), "s": _position_s(body, axes),
            "method": _choice("method", body.get("method", "tube"), [m for m in METHODS if m != "crossfade"])
            if body.get("method") != "crossfade" else None,
            "format": _choice("format", body.get("format", "exr"), FORMAT_NAMES)}

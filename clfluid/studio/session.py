@@ -98,13 +98,15 @@ def method_config(config: InterpolationConfig, method: str, src="<config>") -> I
 @dataclasses.dataclass(frozen=True)
 class View:
     """One image request, checked (:mod:`clfluid.studio.params`): output frame ``k``,
-    ratio ``t``, ``method``, the camera's ``yaw`` and ``elevation`` (degrees, as the
+    ratio ``t``, ``method``, ``s`` (a 2D family's position along its second key, None
+    elsewhere: :class:`~clfluid.studio.family.PlaneStudio`), the camera's ``yaw`` and ``elevation`` (degrees, as the
     render config's), the image edge ``size`` in pixels, and ``shadows`` (False: the
     preview's, without the light pass; as the render config's ``light.shadows``)."""
 
     k: int
     t: float
     method: str = "tube"
+    s: float | None = None
     yaw: float = 0.0
     elevation: float = 0.0
     size: int = DEFAULT_SIZE
@@ -180,7 +182,59 @@ def encode_png(pixels: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-class Studio:
+class RenderedViews:
+    """What every studio shares: the renderer, the render config of a view, and the
+    encoded images by view (:meth:`_rendered`). A subclass calls :meth:`_init_views`."""
+
+    def _init_views(self, rt, shape, h, render):
+        self.render_cfg = render if render is not None else RenderConfig()
+        self.shape, self.h = tuple(shape), float(h)
+        self.renderer = VolumeRenderer(rt, self.shape, block=self.render_cfg.march.block)
+        self._images = _Kept(IMAGES_KEPT)
+
+    def render_config(self, view: View) -> RenderConfig:
+        """The render config of ``view``: the studio's, with its image size and camera
+        (and no shadows where the view asks for none)."""
+        c = self.render_cfg
+        return dataclasses.replace(c, image=dataclasses.replace(c.image, width=view.size, height=view.size),
+                                   camera=dataclasses.replace(c.camera, yaw=view.yaw, elevation=view.elevation),
+                                   light=dataclasses.replace(c.light, shadows=c.light.shadows and view.shadows))
+
+    def camera(self, view: View) -> Camera:
+        cfg = self.render_config(view)
+        return make_camera(cfg.camera, cfg.image, self.shape)
+
+    def _rendered(self, key, view: View, density_of) -> RenderedImage:
+        """The image of ``density_of()`` seen by ``view``'s camera, kept under ``key``."""
+        got = self._images.get(key)
+        if got is not None:
+            return RenderedImage(got.png, {"cache": 1.0})
+        t0 = time.perf_counter()
+        density = density_of()
+        t1 = time.perf_counter()
+        cfg = self.render_config(view)
+        with self.lock:
+            rgba, _ = render_frame(self.renderer, density, self.h, cfg, make_camera(cfg.camera, cfg.image, self.shape))
+        t2 = time.perf_counter()
+        png = encode_png(to_display(rgba, cfg.output.exposure))
+        t3 = time.perf_counter()
+        timings = {"frame": 1e3 * (t1 - t0), "render": 1e3 * (t2 - t1), "encode": 1e3 * (t3 - t2)}
+        return self._images.put(key, RenderedImage(png, timings))
+
+    def _curves_out(self, view: View, named) -> dict:
+        """Curves ``named`` ((name, (n, 2) view-plane cells or None), ...) in ``view``'s
+        image pixels (``(column, row)`` lists, top-left origin) and in cells, placed at
+        the volume's mid depth."""
+        camera = self.camera(view)
+        depth = self.shape[0] / 2.0
+        out = {"width": view.size, "height": view.size}
+        for name, c in named:
+            out[name] = None if c is None else {"pixels": project(c, camera, depth).round(3).tolist(),
+                                                "cells": np.asarray(c, np.float64).round(4).tolist()}
+        return out
+
+
+class Studio(RenderedViews):
     """The in-betweens of one source, rendered (see the module doc).
 
     Parameters
@@ -195,10 +249,12 @@ class Studio:
         What messages name as the config.
     """
 
+    #: the page's parameter: t alone (a 2D family's studio has two); what its images show
+    axes, whats = 1, WHATS
+
     def __init__(self, config: InterpolationConfig, rt, *, render: RenderConfig | None = None, src="<config>",
                  reference=None):
         self.base, self.rt, self.src = config, rt, src
-        self.render_cfg = render if render is not None else RenderConfig()
         self.default_method = config.deformation.method
         self.lock = threading.RLock()
         self._inbetweens: dict = {}                     # method -> its Inbetween, curves tracked
@@ -208,10 +264,8 @@ class Studio:
         self._drags: dict = {}                           # method -> the live drag: (frame, t, station), curve
         with self.lock:
             inb = self.inbetween(self.default_method)      # the inputs checked now, not at a request
-            self.n_frames, self.shape = len(inb), inb.shape
-            voxel = inb.seqs[0].voxel_size
-            self.h = float(voxel[0])
-            self.renderer = VolumeRenderer(rt, self.shape, block=self.render_cfg.march.block)
+            self.n_frames = len(inb)
+            self._init_views(rt, inb.shape, inb.seqs[0].voxel_size[0], render)
         self.reference = None
         if reference is not None:
             ref = RunFolder.with_frames(reference)
@@ -225,7 +279,6 @@ class Studio:
         self.input_lengths = tuple(len(s) for s in inb.seqs)
         self._frames = _Kept(DENSITIES_KEPT)
         self._inputs = _Kept(DENSITIES_KEPT)
-        self._images = _Kept(IMAGES_KEPT)
 
     # ------------------------------------------------------------ densities
     def tracked(self, method: str) -> Inbetween:
@@ -353,18 +406,6 @@ class Studio:
         return got
 
     # ------------------------------------------------------------ images
-    def render_config(self, view: View) -> RenderConfig:
-        """The render config of ``view``: the studio's, with its image size and camera
-        (and no shadows where the view asks for none)."""
-        c = self.render_cfg
-        return dataclasses.replace(c, image=dataclasses.replace(c.image, width=view.size, height=view.size),
-                                   camera=dataclasses.replace(c.camera, yaw=view.yaw, elevation=view.elevation),
-                                   light=dataclasses.replace(c.light, shadows=c.light.shadows and view.shadows))
-
-    def camera(self, view: View) -> Camera:
-        cfg = self.render_config(view)
-        return make_camera(cfg.camera, cfg.image, self.shape)
-
     def reference_density(self, k: int) -> np.ndarray:
         """Frame ``k`` of the reference (the frame the validation scores output frame ``k``
         against); :class:`Refused` naming ``k`` or ``what`` where there is none."""
@@ -408,43 +449,27 @@ class Studio:
         elif what == "difference":
             view = dataclasses.replace(view, yaw=0.0, elevation=0.0, size=0, shadows=True)
         key = (view, what, self._rev(view.method) if what in ("between", "difference") else 0)
-        got = self._images.get(key)
-        if got is not None:
-            return RenderedImage(got.png, {"cache": 1.0})
-        t0 = time.perf_counter()
         if what == "difference":
+            got = self._images.get(key)
+            if got is not None:
+                return RenderedImage(got.png, {"cache": 1.0})
+            t0 = time.perf_counter()
             px = self.difference(view)
             t1 = time.perf_counter()
             png = encode_png(px)
             timings = {"frame": 1e3 * (t1 - t0), "encode": 1e3 * (time.perf_counter() - t1)}
             return self._images.put(key, RenderedImage(png, timings))
         if what == "between":
-            density, _ = self.frame(view.k, view.t, view.method)
-        elif what == "reference":
-            density = self.reference_density(view.k)
-        else:
-            density = self.inputs(view.k)[WHATS.index(what) - 1]
-        t1 = time.perf_counter()
-        cfg = self.render_config(view)
-        with self.lock:
-            rgba, _ = render_frame(self.renderer, density, self.h, cfg, make_camera(cfg.camera, cfg.image, self.shape))
-        t2 = time.perf_counter()
-        png = encode_png(to_display(rgba, cfg.output.exposure))
-        t3 = time.perf_counter()
-        timings = {"frame": 1e3 * (t1 - t0), "render": 1e3 * (t2 - t1), "encode": 1e3 * (t3 - t2)}
-        return self._images.put(key, RenderedImage(png, timings))
+            return self._rendered(key, view, lambda: self.frame(view.k, view.t, view.method)[0])
+        if what == "reference":
+            return self._rendered(key, view, lambda: self.reference_density(view.k))
+        return self._rendered(key, view, lambda: self.inputs(view.k)[WHATS.index(what) - 1])
 
     def curves(self, view: View) -> dict:
         """The centre curves of ``view`` in its image's pixels (``(column, row)`` lists,
         top-left origin) and in view-plane cells, placed at the volume's mid depth."""
         _, curves = self.frame(view.k, view.t, view.method)
-        camera = self.camera(view)
-        depth = self.shape[0] / 2.0
-        out = {"width": view.size, "height": view.size}
-        for name, c in zip(("first", "second", "between"), curves):
-            out[name] = None if c is None else {"pixels": project(c, camera, depth).round(3).tolist(),
-                                                "cells": np.asarray(c, np.float64).round(4).tolist()}
-        return out
+        return self._curves_out(view, zip(("first", "second", "between"), curves))
 
     def describe(self) -> dict:
         """What the page needs to know of the source."""
@@ -461,5 +486,6 @@ class Studio:
                                                                   "frames": len(self.reference)}}
 
 
-__all__ = ["DEFAULT_SIZE", "EDITABLE", "METHODS", "METHOD_SETTINGS", "Refused", "SIZE_MAX", "SIZE_MIN", "Studio", "View", "WHATS",
+__all__ = ["DEFAULT_SIZE", "EDITABLE", "METHODS", "METHOD_SETTINGS", "Refused", "RenderedViews", "SIZE_MAX", "SIZE_MIN",
+           "Studio", "View", "WHATS",
            "encode_png", "method_config", "project", "unproject"]

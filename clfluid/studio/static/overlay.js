@@ -1,6 +1,7 @@
 // Centre curves drawn on a canvas over an image, in the image's pixels.
 
-export const COLOURS = { first: "#4fc3f7", second: "#ffb74d", between: "#e57373" };
+export const COLOURS = { first: "#4fc3f7", second: "#ffb74d", between: "#e57373",
+                          member0: "#4fc3f7", member1: "#81c784", member2: "#ffb74d", member3: "#ba68c8" };
 
 export function drawCurves(canvas, curves, which) {
   canvas.width = curves.width;

@@ -1,13 +1,17 @@
 // The studio page: the in-between beside its two inputs, the frame scrubber, t, the
-// method, overlays, the camera orbit, Save image and Save as run.
+// method, overlays, the camera orbit, Save image and Save as run. Over a 2D family the
+// point (t, s) is dragged on the parameter plane, and the inputs shown are the members
+// around it (plane.js).
 import { getJSON, postJSON, query, ImageLoader, LatestJSON } from "./api.js";
 import { drawCurves, clear } from "./overlay.js";
+import { drawPlane, dragPlane, planeMembers, planeValue } from "./plane.js";
 
 const $ = (sel) => document.querySelector(sel);
 const PLAY_FPS = 12;
 const SIZES = [128, 256, 384, 512, 768, 1024];
 
-const state = { k: 0, t: 0.5, method: "tube", yaw: 0, elevation: 0, size: 384, playing: false, rev: 0 };
+const state = { k: 0, t: 0.5, s: 0.5, method: "tube", yaw: 0, elevation: 0, size: 384, playing: false, rev: 0 };
+const MEMBERS = ["member0", "member1", "member2", "member3"];
 const GRAB_PX = 12;     // how near (screen pixels) a press must be to a curve point to drag it
 let lastCurves = null;  // the curves drawn last, and the view they belong to
 let session = null;
@@ -40,13 +44,13 @@ function previewSize() {
 }
 
 function view(extra = {}) {
-  const { k, t, method, yaw, elevation, size } = state;
-  return { k, t, method, yaw, elevation, size, ...extra };
+  const { k, t, s, method, yaw, elevation, size } = state;
+  return { k, t, ...(session.plane ? { s } : {}), method, yaw, elevation, size, ...extra };
 }
 
 window.studioLatency = [];
 const loaders = {};
-for (const what of ["first", "between", "second", "reference", "difference"]) {
+for (const what of ["first", "between", "second", "reference", "difference", ...MEMBERS]) {
   loaders[what] = new ImageLoader($(`#${what} img`), {
     onResult: (meta, ms, timing) => {
       clearError(what);
@@ -77,17 +81,48 @@ function showFamilyPoint() {
   $("#second .name").textContent = f.members[i + 1];
 }
 
+// Over a 2D family: the point's values, the members around it and their weights, the plane.
+function planeUsed() {
+  return planeMembers(session.plane, state.t, state.s);
+}
+
+function showPlanePoint() {
+  const p = session.plane;
+  const [x, y] = planeValue(p, state.t, state.s);
+  $("#t-value").textContent = `${state.t.toFixed(2)}: ${p.keys[0]} = ${Number(x.toPrecision(6))}`;
+  $("#s-value").textContent = `${state.s.toFixed(2)}: ${p.keys[1]} = ${Number(y.toPrecision(6))}`;
+  const used = planeUsed();
+  MEMBERS.forEach((id, i) => {
+    const fig = $(`#${id}`);
+    fig.hidden = i >= used.length;
+    if (i < used.length) fig.querySelector(".name").textContent = `${used[i].name} × ${used[i].weight.toFixed(3)}`;
+  });
+  $("#plane-members").textContent = used.filter((u) => u.weight > 0).map((u) => `${u.name} × ${u.weight.toFixed(3)}`).join(", ");
+  $("#between .t").textContent = `(${Number(x.toPrecision(6))}, ${Number(y.toPrecision(6))})`;
+  drawPlane($("#plane"), p, state.t, state.s, used);
+}
+
 function update(preview = false) {
   $("#frame-value").textContent = `${state.k} / ${session.frames - 1}`;
   $("#t-value").textContent = state.t.toFixed(2);
   if (session.family) showFamilyPoint();
   $("#between .t").textContent = state.t.toFixed(2);
+  if (session.plane) showPlanePoint();
   $("#between .method").textContent = session.methods.find((m) => m.id === state.method).label;
   $("#yaw").textContent = state.yaw.toFixed(0);
   $("#elevation").textContent = state.elevation.toFixed(0);
   const size = preview ? previewSize() : state.size;
   const v = view({ size, shadows: preview ? 0 : 1, rev: state.rev });
   loaders.between.request(`/api/image?${query({ what: "between", ...v })}`, v);
+  if (session.plane) {
+    MEMBERS.forEach((what) => {
+      if ($(`#${what}`).hidden) return;
+      const vi = view({ method: "tube", size, shadows: preview ? 0 : 1 });
+      loaders[what].request(`/api/image?${query({ what, ...vi })}`, { k: vi.k, t: vi.t, s: vi.s, size: vi.size });
+    });
+    requestCurves();
+    return;
+  }
   const shown = ["first", "second", ...(showingReference() ? ["reference"] : [])];
   for (const what of shown) {
     const vi = view({ t: 0, method: "tube", size, shadows: preview ? 0 : 1 });
@@ -125,7 +160,7 @@ function overlaysOn() {
 function requestCurves() {
   const on = overlaysOn();
   if (!on.inputs && !on.between) {
-    for (const what of ["first", "between", "second"]) clear($(`#${what} canvas`));
+    for (const what of ["first", "between", "second", ...MEMBERS]) clear($(`#${what} canvas`));
     return;
   }
   const v = view({ rev: state.rev });
@@ -137,10 +172,10 @@ const curvesLoader = new LatestJSON({
     lastCurves = { curves: c, view: v };
     window.studioCurves = lastCurves;
     const on = overlaysOn();
-    const inputs = on.inputs ? ["first", "second"] : [];
+    const names = session.plane ? MEMBERS.filter((m) => c[m]) : ["first", "second"];
+    const inputs = on.inputs ? names : [];
     drawCurves($("#between canvas"), c, [...inputs, ...(on.between ? ["between"] : [])]);
-    drawCurves($("#first canvas"), c, on.inputs ? ["first"] : []);
-    drawCurves($("#second canvas"), c, on.inputs ? ["second"] : []);
+    for (const name of names) drawCurves($(`#${name} canvas`), c, on.inputs ? [name] : []);
     $("#between canvas").dataset.key = JSON.stringify(v);
     clearError("curves");
   },
@@ -303,7 +338,8 @@ function saveImage() {
   canvas.toBlob((blob) => {
     const a = document.createElement("a");
     a.href = URL.createObjectURL(blob);
-    a.download = `clfluid_studio_k${state.k}_t${state.t.toFixed(3)}_${state.method}.png`;
+    const s = session.plane ? `_s${state.s.toFixed(3)}` : "";
+    a.download = `clfluid_studio_k${state.k}_t${state.t.toFixed(3)}${s}_${state.method}.png`;
     a.click();
     setTimeout(() => URL.revokeObjectURL(a.href), 10000);
   }, "image/png");
@@ -314,7 +350,8 @@ async function saveRun() {
   const bar = $("#export-progress");
   const name = $("#export-name").value.trim();
   try {
-    let job = await postJSON("/api/export", { t: state.t, method: state.method, format: $("#export-format").value, ...(name ? { name } : {}) });
+    let job = await postJSON("/api/export", { t: state.t, ...(session.plane ? { s: state.s } : {}), method: state.method,
+                                              format: $("#export-format").value, ...(name ? { name } : {}) });
     bar.hidden = false;
     bar.max = job.total;
     status.dataset.state = job.state;
@@ -337,6 +374,26 @@ async function saveRun() {
 }
 
 // ------------------------------------------------------------ start
+// a 2D family: the members' row instead of the two inputs, the s slider, the plane
+function startPlane() {
+  const p = session.plane;
+  for (const id of ["first", "second"]) $(`#${id}`).hidden = true;
+  $("#members-row").hidden = false;
+  $("#plane-row").hidden = false;
+  $("#s-control").hidden = false;
+  $("#t-label").textContent = p.keys[0];
+  $("#s-label").textContent = p.keys[1];
+  $("#s").value = String(state.s);
+  $("#between figcaption").innerHTML = 'in-between, <span class="method"></span>, at <span class="t"></span>';
+  dragPlane($("#plane"), (t, s, final) => {
+    state.t = t;
+    state.s = s;
+    $("#t").value = String(t);
+    $("#s").value = String(s);
+    update(!final);
+  });
+}
+
 async function start() {
   try {
     session = await getJSON("/api/session");
@@ -344,11 +401,14 @@ async function start() {
     showError(err.message);
     return;
   }
-  Object.assign(state, { t: session.t, method: session.method, yaw: session.camera.yaw,
+  Object.assign(state, { t: session.t, s: session.s ?? 0.5, method: session.method, yaw: session.camera.yaw,
                          elevation: session.camera.elevation, size: session.size.default });
   $("#source").textContent = `${session.name}: ${session.frames} frames, grid (nz, ny, nx) = (${session.grid_zyx.join(", ")})`;
-  $("#first .name").textContent = session.inputs[0].name;
-  $("#second .name").textContent = session.inputs[1].name;
+  if (session.plane) startPlane();
+  else {
+    $("#first .name").textContent = session.inputs[0].name;
+    $("#second .name").textContent = session.inputs[1].name;
+  }
   const frame = $("#frame");
   frame.max = String(session.frames - 1);
   const t = $("#t");
@@ -363,6 +423,9 @@ async function start() {
   frame.addEventListener("change", () => { state.k = Number(frame.value); update(); });
   t.addEventListener("input", () => { state.t = Number(t.value); update(true); });
   t.addEventListener("change", () => { state.t = Number(t.value); update(); });
+  const sl = $("#s");
+  sl.addEventListener("input", () => { state.s = Number(sl.value); update(true); });
+  sl.addEventListener("change", () => { state.s = Number(sl.value); update(); });
   method.addEventListener("change", () => { state.method = method.value; update(); });
   size.addEventListener("change", () => { state.size = Number(size.value); update(); });
   $("#overlay-inputs").addEventListener("change", requestCurves);
@@ -382,6 +445,7 @@ async function start() {
   $("#undo").addEventListener("click", () => changeEdits("undo"));
   $("#reset-curve").addEventListener("click", () => changeEdits("reset"));
   showEdits(session.edits.tube || { revision: 0, edits: [] });
+  $("#curve-row").hidden = session.editable.length === 0;     // a family's curves are not edited here
   orbit($("#between .stage"));
   document.body.dataset.ready = "true";
   update();
