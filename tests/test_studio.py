@@ -574,10 +574,66 @@ def test_a_family_the_slider_runs_over_its_values_each_pair_its_own(rt, family_s
     assert saved.t.value == pytest.approx(0.5)
     density, _ = fs.frame(k, 0.75, "tube")
     assert np.array_equal(RunFolder(server.exports.root / "at045").density(k), density)
-    # no curve editing, no reference over a family (yet): refused, naming why
-    status, got_ = post(server, "/api/edit", dict(k=k, t=0.5, station=1, x=10, y=10))
-    assert status == 400 and "curve editing is for two inputs" in got_["error"]
-    assert api(server, "/api/compare", k=k, t=0.5)[0] == 400
+
+
+def test_over_a_family_a_member_held_out_is_the_reference_of_its_neighbours_inbetween(rt, family_server, server):
+    from clfluid.validation.metrics import image_rel_l1
+
+    family, root, names = family_server
+    info = json.loads(api(family, "/api/session")[2])
+    assert info["reference"]["held_out"] == [{"t": 0.5, "name": names[1], "value": 0.3}]
+    k = 7
+    member = RunFolder(root / names[1]).density(k)
+    between = Inbetween(pair_config(root / names[0], root / names[2]), rt).frame(k, 0.5).density
+    got = {what: pixels(api(family, "/api/image", what=what, k=k, t=0.5, held_out=1, size=96)[2])
+           for what in ("between", "reference", "first", "second")}
+    assert np.array_equal(got["between"], rendered(between, QUICK, rt, size=96))
+    assert np.array_equal(got["reference"], rendered(member, QUICK, rt, size=96))
+    assert np.array_equal(got["second"], rendered(RunFolder(root / names[2]).density(k), QUICK, rt, size=96))
+    # without held_out, t = 0.5 is member 1 itself (the pair it starts, at t 0): another image
+    on_member = pixels(api(family, "/api/image", k=k, t=0.5, size=96)[2])
+    assert not np.array_equal(on_member, got["between"])
+    compared = json.loads(api(family, "/api/compare", k=k, t=0.5, held_out=1)[2])
+    assert compared["held_out"] == names[1]
+    assert compared["image_l1"] == pytest.approx(image_rel_l1(between, member), rel=1e-6) and compared["image_l1"] > 0.01
+    assert api(family, "/api/image", what="difference", k=k, t=0.5, held_out=1)[0] == 200
+    # refused, naming why: no held_out; a t that is no member's; held_out where there is no family
+    for params, message in ((dict(t=0.5), "held_out: a family's reference is one of its members held out"),
+                            (dict(t=0.3, held_out=1), "t: expected the position of a member to hold out with "
+                                                      f"held_out=1: 0.5 ({names[1]}); got 0.3"),
+                            (dict(t=0.5, held_out=2), "held_out: expected 0 or 1, got '2'")):
+        status, _, body = api(family, "/api/compare", k=k, **params)
+        assert status == 400 and message in json.loads(body)["error"], body
+    status, _, body = api(server, "/api/image", k=k, t=0.5, held_out=1)
+    assert status == 400 and "held_out: only over a 1D family" in json.loads(body)["error"]
+
+
+def test_over_a_family_each_pair_has_its_own_curve_edits_and_saves_them(rt, family_server):
+    server, root, names = family_server
+    fs = server.studio
+    k, size = 5, 192
+    curves = json.loads(api(server, "/api/curves", k=k, t=0.75, size=size)[2])
+    assert curves["edits"]["edits"] == []
+    station = len(curves["between"]["pixels"]) // 2
+    x, y = curves["between"]["pixels"][station]
+    status, state = post(server, "/api/edit", dict(k=k, t=0.75, size=size, station=station, x=x + 12, y=y))
+    assert status == 200 and len(state["edits"]) == 1, state
+    # the pair of members 1 and 2 has it, the pair of 0 and 1 not; the page sees each
+    assert len(fs.pair(1).edits["tube"]) == 1 and fs.pair(0).edits["tube"] == []
+    assert len(json.loads(api(server, "/api/curves", k=k, t=0.75, size=size)[2])["edits"]["edits"]) == 1
+    assert json.loads(api(server, "/api/curves", k=k, t=0.25, size=size)[2])["edits"]["edits"] == []
+    moved = fs.frame(k, 0.75, "tube")[0]
+    # saved as run: the pair at its own t with the key frames, which clfluid interpolate reproduces
+    status, _, body = get(f"{server.base}/api/export?token={server.token}",
+                          data=json.dumps({"t": 0.75, "method": "tube", "name": "edited045"}).encode())
+    job = wait_export(server, json.loads(body))
+    assert job["state"] == "complete", job
+    saved = load_interpolation_config(server.exports.root / "edited045.yaml")
+    assert saved.centre_lines.first != "auto" and saved.centre_lines.second != "auto"
+    assert np.array_equal(RunFolder(server.exports.root / "edited045").density(k), moved)
+    # undo takes it back, from the pair edited last
+    assert post(server, "/api/undo", dict(method="tube"))[1]["edits"] == []
+    assert not np.array_equal(fs.frame(k, 0.75, "tube")[0], moved)
 
 
 def test_a_2d_family_with_one_value_of_a_key_is_refused(rt, tmp_path):

@@ -299,7 +299,22 @@ def test_over_a_family_the_slider_names_the_value_and_its_members(browser, rt, t
         page.locator("#t").fill("0.2")
         wait_image(page, "between", t=0.2)
         assert page.locator("#first .name").inner_text() == names[0]
-        assert page.locator("#curve-row").is_hidden()          # no curve editing over a family
+        # the reference: the member between two others held out, t stops at it, the
+        # in-between is its neighbours'; with its difference and image L1
+        page.check("#show-reference")
+        wait_image(page, "between", t=0.5, held_out=1)
+        wait_image(page, "reference", k=0, size=384)
+        page.wait_for_function("() => document.querySelector('#l1').dataset.key !== undefined")
+        assert (page.locator("#first .name").inner_text(), page.locator("#second .name").inner_text()) == \
+            (names[0], names[2])
+        assert page.locator("#reference .name").inner_text().startswith(f"{names[1]} (held out")
+        want = Inbetween(pair_config(root / names[0], root / names[2]), rt).frame(0, 0.5).density
+        assert np.array_equal(shown(page), rendered(want, QUICK, rt))
+        assert np.array_equal(shown(page, "reference"), rendered(RunFolder(root / names[1]).density(0), QUICK, rt))
+        assert float(page.locator("#l1").inner_text()) > 0
+        page.locator("#t").fill("0.9")                       # snaps back to the one member held out
+        wait_image(page, "between", t=0.5, held_out=1)
+        assert page.locator("#t-value").inner_text() == "0.50: wind.strength.value = 0.3"
         assert not errors, errors
     finally:
         context.close()

@@ -95,7 +95,15 @@ def _failed(what: str, exc: BaseException) -> JSONResponse:
 def _view_request(request, studio, extra=()):
     params = dict(request.query_params)
     check_known(params, VIEW_PARAMS + tuple(extra))
-    return params, view_of(params, studio.n_frames, studio.axes)
+    return params, _checked(studio, view_of(params, studio.n_frames, studio.axes))
+
+
+def _checked(studio, view):
+    """``view``, where ``studio`` can serve it (``held_out`` only over a 1D family)."""
+    if view.held_out and not studio.holds_out:
+        raise BadRequest("held_out", None, message="only over a 1D family (clfluid studio --family): a member held "
+                                                   "out as the reference of its neighbours' in-between")
+    return view
 
 
 def _where(view) -> str:
@@ -172,6 +180,7 @@ def create_app(studio, token: str, *, exports, on_ready=None) -> Starlette:
         try:
             view, station, to, live = edit_of(await _json_body(request), studio.n_frames,
                                               axes=studio.axes)
+            _checked(studio, view)
         except BadRequest as exc:
             return _bad(exc)
         try:

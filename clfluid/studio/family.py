@@ -18,8 +18,12 @@ of members, so that moving the point inside a cell of the grid reads and tracks 
 again. "Save as run" saves those members and weights. The inputs shown are those
 members.
 
-Curve editing and a reference over a family are not in this version: refused with a
-message.
+Over a 1D family the curve is edited per pair of neighbouring members (each pair's
+:class:`Studio` keeps its key frames, and "Save as run" saves them with the pair), and a
+member between two others can be held out (``held_out=1`` at its slider position): the
+in-between of its neighbours at its value, with the member as the reference, its
+difference image and image L1, as the family study scores it. Over a 2D family curve
+editing and a reference are not in this version: refused with a message.
 """
 
 from __future__ import annotations
@@ -34,8 +38,8 @@ import numpy as np
 from clfluid.deform.inbetween import MemberInbetween
 from clfluid.errors import UsageError
 from clfluid.experiment.family import Family, FamilyError, format_value
-from clfluid.studio.session import (DEFAULT_SIZE, DENSITIES_KEPT, METHOD_LABELS, SIZE_MAX, SIZE_MIN, WHATS, Refused,
-                                    RenderedViews, Studio, View, _Kept)
+from clfluid.studio.session import (DEFAULT_SIZE, DENSITIES_KEPT, EDITABLE, METHOD_LABELS, SIZE_MAX, SIZE_MIN, WHATS,
+                                    Refused, RenderedViews, Studio, View, _Kept)
 from clfluid.studio.sources import with_overrides
 
 #: what a 2D family's images show: the in-between and the members around the point
@@ -47,8 +51,8 @@ SETS_KEPT = 4
 
 
 class _WithoutEdits:
-    """What a studio over a family does not do in this version: edit the curve, or show a
-    reference (both refused, naming why); ``showable`` is what its images can show."""
+    """What the studio over a 2D family does not do in this version: edit the curve, or
+    show a reference (both refused, naming why); ``showable`` is what its images can show."""
 
     showable = "between, first or second"
 
@@ -67,7 +71,7 @@ class _WithoutEdits:
         return {"method": method, "revision": 0, "edits": []}
 
 
-class FamilyStudio(_WithoutEdits):
+class FamilyStudio:
     """A :class:`Studio` per pair of neighbouring members of a 1D family (see the module doc).
 
     Parameters
@@ -79,14 +83,15 @@ class FamilyStudio(_WithoutEdits):
         clfluid's tube deformation, the same simulated time).
     """
 
-    axes, whats = 1, WHATS
+    axes, whats, holds_out = 1, WHATS, True
 
     def __init__(self, family: Family, rt, *, overrides=(), reference=None):
         if len(family.keys) != 1:
             raise UsageError(f"--family: a 1D family here; {family.name} varies {', '.join(family.keys)} "
                              "(clfluid.studio.family.PlaneStudio serves a 2D one)")
         if reference is not None:
-            raise UsageError("--reference: not with --family (the reference depends on where t is)")
+            raise UsageError("--reference: not with --family (a family's reference is a member held out: the "
+                             "page's reference toggle)")
         self.family, self.rt, self.overrides = family, rt, list(overrides)
         self.key = family.keys[0]
         by_value = {v[self.key]: m for m, v in family.members.items()}
@@ -97,31 +102,43 @@ class FamilyStudio(_WithoutEdits):
         self.dirs = [family.member_dir(m) for m in self.member_names]
         self._pairs: dict = {}
         self._lock = threading.Lock()
+        self._edited = None              # the pair studio edited last (undo and reset go there)
         first = self.pair(0)
         self.n_frames, self.shape, self.h = first.n_frames, first.shape, first.h
         self.default_method = first.default_method
         self.reference = None
 
     # ------------------------------------------------------------ where t is
-    def pair(self, i: int) -> Studio:
-        """The studio of members ``i`` and ``i + 1``."""
+    def pair(self, i: int, j: int | None = None, held_out: int | None = None) -> Studio:
+        """The studio of members ``i`` and ``j`` (default ``i + 1``); with ``held_out``,
+        that member (between them) is its reference."""
+        j = i + 1 if j is None else j
         with self._lock:
-            if i not in self._pairs:
-                data = {"name": f"{self.family.name}_{self.member_names[i]}_{self.member_names[i + 1]}",
-                        "inputs": {"first": str(self.dirs[i].resolve()), "second": str(self.dirs[i + 1].resolve())},
+            if (i, j) not in self._pairs:
+                data = {"name": f"{self.family.name}_{self.member_names[i]}_{self.member_names[j]}",
+                        "inputs": {"first": str(self.dirs[i].resolve()), "second": str(self.dirs[j].resolve())},
                         "t": {"kind": "constant", "value": 0.5}, "speed": {"mode": "none"}}
                 cfg, src = with_overrides(data, self.overrides, f"--family {self.family.name}")
-                studio = Studio(cfg, self.rt, src=src)
-                if i and studio.n_frames != self.n_frames:
+                studio = Studio(cfg, self.rt, src=src, reference=None if held_out is None else self.dirs[held_out])
+                if (i, j) != (0, 1) and studio.n_frames != self.n_frames:
                     raise FamilyError(f"family {self.family.name}: {self.member_names[i]} and "
-                                      f"{self.member_names[i + 1]} give {studio.n_frames} frames, the first pair "
+                                      f"{self.member_names[j]} give {studio.n_frames} frames, the first pair "
                                       f"{self.n_frames}")
-                self._pairs[i] = studio
-            return self._pairs[i]
+                self._pairs[i, j] = studio
+            return self._pairs[i, j]
 
     def value(self, t: float) -> float:
         """The parameter value at slider position ``t`` (0: the first member, 1: the last)."""
         return self.values[0] + t * (self.values[-1] - self.values[0])
+
+    def position(self, i: int) -> float:
+        """The slider position of member ``i``."""
+        return (self.values[i] - self.values[0]) / (self.values[-1] - self.values[0])
+
+    def held_out(self) -> list:
+        """The members that can be held out (every one but the ends): ``[(index, slider
+        position), ...]``."""
+        return [(i, self.position(i)) for i in range(1, len(self.values) - 1)]
 
     def locate(self, t: float):
         """``(pair index, studio, t within the pair, parameter value)`` of slider position ``t``."""
@@ -132,33 +149,87 @@ class FamilyStudio(_WithoutEdits):
             return (i, self.pair(i), 0.0, p) if i + 1 < len(self.dirs) else (i - 1, self.pair(i - 1), 1.0, p)
         return i, self.pair(i), float(rest[0][1]), p
 
+    def _held_out_at(self, t: float) -> int:
+        for i, pos in self.held_out():
+            if abs(t - pos) <= 1e-6:
+                return i
+        where = ", ".join(f"{pos:.6g} ({self.member_names[i]})" for i, pos in self.held_out()) or "none: the family " \
+            "has no member between two others"
+        raise Refused("t", f"expected the position of a member to hold out with held_out=1: {where}; got {t:g}")
+
     def _inner(self, view: View):
+        """The pair studio of ``view`` and the view it takes: with ``held_out``, member
+        ``i`` at ``t`` held out, the in-between of its neighbours at its value with it as
+        the reference; else the two members around ``t``."""
+        if view.held_out:
+            i = self._held_out_at(view.t)
+            v = self.values
+            inner = (v[i] - v[i - 1]) / (v[i + 1] - v[i - 1])
+            return self.pair(i - 1, i + 1, held_out=i), dataclasses.replace(view, t=inner, held_out=False)
         i, studio, w, _ = self.locate(view.t)
         return studio, dataclasses.replace(view, t=w)
 
+    def _needs_held_out(self, view: View, what: str):
+        if not view.held_out and what in ("reference", "difference"):
+            raise Refused("held_out", "a family's reference is one of its members held out: ask with held_out=1 at "
+                                      "that member's position")
+
     # ------------------------------------------------------------ what the app asks
     def image(self, view: View, what: str = "between"):
+        self._needs_held_out(view, what)
         studio, inner = self._inner(view)
         return studio.image(inner, what)
 
     def curves(self, view: View) -> dict:
         studio, inner = self._inner(view)
-        return studio.curves(inner)
+        out = studio.curves(inner)
+        if inner.method in EDITABLE:           # that pair's edits: the page shows them as it moves along
+            out["edits"] = studio.edit_state(inner.method)
+        return out
 
-    def frame(self, k: int, t: float, method: str):
-        studio, inner = self._inner(View(k, t, method))
+    def compare(self, view: View) -> dict:
+        self._needs_held_out(view, "reference")
+        studio, inner = self._inner(view)
+        return {**studio.compare(inner), "t": view.t, "held_out": self.member_names[self._held_out_at(view.t)]}
+
+    def frame(self, k: int, t: float, method: str, held_out=False):
+        studio, inner = self._inner(View(k, t, method, held_out=held_out))
         return studio.frame(k, inner.t, method)
 
     def export_settings(self, t: float, method: str) -> tuple:
-        """``(config, t)`` that "Save as run" saves for slider position ``t``."""
+        """``(config, t)`` that "Save as run" saves for slider position ``t``: the pair
+        around it at its own ratio, with that pair's curve edits."""
         studio, inner = self._inner(View(0, t, method))
         return studio.config(method), inner.t
 
+    # ------------------------------------------------------------ curve edits, per pair
+    def edit(self, view: View, station: int, to, *, live=False) -> dict:
+        """A curve edit of the pair at ``view`` (:meth:`Studio.edit`): each pair of
+        neighbouring members has its own key frames."""
+        studio, inner = self._inner(view)
+        got = studio.edit(inner, station, to, live=live)
+        self._edited = studio
+        return got
+
+    def undo(self, method: str) -> dict:
+        """Take back the last edit of the pair edited last."""
+        return (self._edited or self.pair(0)).undo(method)
+
+    def reset(self, method: str) -> dict:
+        """Back to the tracked curves of the pair edited last."""
+        return (self._edited or self.pair(0)).reset(method)
+
+    def edit_state(self, method: str) -> dict:
+        return (self._edited or self.pair(0)).edit_state(method)
+
     def describe(self) -> dict:
         """The first pair's description, with the family: its key, its members' values
-        and names (the page labels the slider with the parameter)."""
+        and names (the page labels the slider with the parameter), and the members that
+        can be held out as the reference."""
         info = self.pair(0).describe()
-        info.update(name=self.family.name, t=0.5, editable=[], edits={}, reference=None,
+        held = [{"t": pos, "name": self.member_names[i], "value": self.values[i]} for i, pos in self.held_out()]
+        info.update(name=self.family.name, t=0.5,
+                    reference={"name": "a member held out", "frames": self.n_frames, "held_out": held} if held else None,
                     inputs=[{"name": f"{self.member_names[0]} ..", "frames": info["inputs"][0]["frames"]},
                             {"name": f".. {self.member_names[-1]}", "frames": info["inputs"][1]["frames"]}],
                     family={"key": self.key, "values": self.values, "members": self.member_names,
@@ -183,7 +254,7 @@ class PlaneStudio(_WithoutEdits, RenderedViews):
         ``--set`` overrides of the interpolation config every point gets.
     """
 
-    axes, whats = 2, ("between",) + MEMBER_WHATS
+    axes, whats, holds_out = 2, ("between",) + MEMBER_WHATS, False
     showable = "between or member0 .. member3"
 
     def __init__(self, family: Family, rt, *, overrides=(), reference=None, render=None):

@@ -34,6 +34,13 @@ def _number(name, raw, lo, hi, integer=False):
     return x
 
 
+def _flag(name, raw) -> bool:
+    """0 or 1 (a query's "0" / "1", or a JSON body's number or boolean)."""
+    if raw in ("0", "1") or (isinstance(raw, (int, bool)) and raw in (0, 1)):
+        return str(int(raw)) == "1"
+    raise BadRequest(name, "0 or 1", raw)
+
+
 def _choice(name, raw, choices):
     if raw not in choices:
         raise BadRequest(name, f"one of {', '.join(choices)}", raw)
@@ -62,8 +69,8 @@ def _position_s(params, axes):
 def view_of(params, n_frames, axes=1) -> View:
     """A :class:`~clfluid.studio.session.View` from query parameters ``k``, ``t``,
     ``method``, ``yaw``, ``elevation``, ``size``, ``shadows`` (0 or 1; ``k`` and ``t``
-    required), and ``s`` over a 2D family (``axes`` 2: required there, refused
-    elsewhere)."""
+    required), ``s`` over a 2D family (``axes`` 2: required there, refused
+    elsewhere) and ``held_out`` (0 or 1: over a 1D family, the member at ``t`` held out)."""
     for name in ("k", "t"):
         if name not in params:
             raise BadRequest(name, None, message="missing (required)")
@@ -74,12 +81,13 @@ def view_of(params, n_frames, axes=1) -> View:
                 yaw=_number("yaw", params.get("yaw", 0.0), -360.0, 360.0),
                 elevation=_number("elevation", params.get("elevation", 0.0), -89.0, 89.0),
                 size=_number("size", params.get("size", 384), SIZE_MIN, SIZE_MAX, integer=True),
-                shadows=_choice("shadows", params.get("shadows", "1"), ("0", "1")) == "1")
+                shadows=_choice("shadows", params.get("shadows", "1"), ("0", "1")) == "1",
+                held_out=_flag("held_out", params.get("held_out", "0")))
 
 
 #: ``rev`` is the page's count of its curve edits: a marker of which image it waits
 #: for; the server serves its current edits whatever it says
-VIEW_PARAMS = ("k", "t", "s", "method", "yaw", "elevation", "size", "shadows", "rev")
+VIEW_PARAMS = ("k", "t", "s", "method", "yaw", "elevation", "size", "shadows", "held_out", "rev")
 
 
 def _body(body, known):

@@ -100,8 +100,10 @@ class View:
     """One image request, checked (:mod:`clfluid.studio.params`): output frame ``k``,
     ratio ``t``, ``method``, ``s`` (a 2D family's position along its second key, None
     elsewhere: :class:`~clfluid.studio.family.PlaneStudio`), the camera's ``yaw`` and ``elevation`` (degrees, as the
-    render config's), the image edge ``size`` in pixels, and ``shadows`` (False: the
-    preview's, without the light pass; as the render config's ``light.shadows``)."""
+    render config's), the image edge ``size`` in pixels, ``shadows`` (False: the
+    preview's, without the light pass; as the render config's ``light.shadows``), and
+    ``held_out`` (over a 1D family: the member at ``t`` held out, the reference of the
+    in-between of its neighbours: :class:`~clfluid.studio.family.FamilyStudio`)."""
 
     k: int
     t: float
@@ -111,6 +113,7 @@ class View:
     elevation: float = 0.0
     size: int = DEFAULT_SIZE
     shadows: bool = True
+    held_out: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -250,7 +253,7 @@ class Studio(RenderedViews):
     """
 
     #: the page's parameter: t alone (a 2D family's studio has two); what its images show
-    axes, whats = 1, WHATS
+    axes, whats, holds_out = 1, WHATS, False
 
     def __init__(self, config: InterpolationConfig, rt, *, render: RenderConfig | None = None, src="<config>",
                  reference=None):

@@ -45,7 +45,22 @@ function previewSize() {
 
 function view(extra = {}) {
   const { k, t, s, method, yaw, elevation, size } = state;
-  return { k, t, ...(session.plane ? { s } : {}), method, yaw, elevation, size, ...extra };
+  return { k, t, ...(session.plane ? { s } : {}), ...(heldOut() ? { held_out: 1 } : {}), method, yaw, elevation,
+           size, ...extra };
+}
+
+// Over a 1D family the reference is a member held out: the t slider then stops at the
+// members between two others, and the in-between is that of its neighbours.
+function heldOut() {
+  return Boolean(session.family && session.reference) && $("#show-reference").checked;
+}
+
+function snapHeldOut() {
+  let best = session.reference.held_out[0];
+  for (const m of session.reference.held_out) if (Math.abs(m.t - state.t) < Math.abs(best.t - state.t)) best = m;
+  state.t = best.t;
+  $("#t").value = String(best.t);
+  return best;
 }
 
 window.studioLatency = [];
@@ -73,12 +88,19 @@ for (const what of ["first", "between", "second", "reference", "difference", ...
 function showFamilyPoint() {
   const f = session.family;
   const v = f.values;
+  const held = heldOut() ? snapHeldOut() : null;
   const p = v[0] + state.t * (v[v.length - 1] - v[0]);
   let i = 0;
   while (i + 1 < v.length - 1 && v[i + 1] <= p) i++;
   $("#t-value").textContent = `${state.t.toFixed(2)}: ${f.key} = ${Number(p.toPrecision(6))}`;
-  $("#first .name").textContent = f.members[i];
-  $("#second .name").textContent = f.members[i + 1];
+  let [lo, hi] = [i, i + 1];
+  if (held) {
+    const m = f.members.indexOf(held.name);
+    [lo, hi] = [m - 1, m + 1];
+    $("#reference .name").textContent = `${held.name} (held out: the in-between is of its neighbours)`;
+  }
+  $("#first .name").textContent = f.members[lo];
+  $("#second .name").textContent = f.members[hi];
 }
 
 // Over a 2D family: the point's values, the members around it and their weights, the plane.
@@ -125,7 +147,7 @@ function update(preview = false) {
   }
   const shown = ["first", "second", ...(showingReference() ? ["reference"] : [])];
   for (const what of shown) {
-    const vi = view({ t: 0, method: "tube", size, shadows: preview ? 0 : 1 });
+    const vi = view({ t: session.family ? state.t : 0, method: "tube", size, shadows: preview ? 0 : 1 });
     loaders[what].request(`/api/image?${query({ what, ...vi })}`, { k: vi.k, yaw: vi.yaw, elevation: vi.elevation, size: vi.size });
   }
   if (showingReference()) {
@@ -170,6 +192,7 @@ function requestCurves() {
 const curvesLoader = new LatestJSON({
   onResult: (c, v) => {
     lastCurves = { curves: c, view: v };
+    if (c.edits) showEdits(c.edits);             // over a family: the edits of the pair shown
     window.studioCurves = lastCurves;
     const on = overlaysOn();
     const names = session.plane ? MEMBERS.filter((m) => c[m]) : ["first", "second"];
@@ -422,7 +445,7 @@ async function start() {
   frame.addEventListener("input", () => { state.k = Number(frame.value); update(true); });
   frame.addEventListener("change", () => { state.k = Number(frame.value); update(); });
   t.addEventListener("input", () => { state.t = Number(t.value); update(true); });
-  t.addEventListener("change", () => { state.t = Number(t.value); update(); });
+  t.addEventListener("change", () => { state.t = Number(t.value); update(); });   // (update snaps a held-out t)
   const sl = $("#s");
   sl.addEventListener("input", () => { state.s = Number(sl.value); update(true); });
   sl.addEventListener("change", () => { state.s = Number(sl.value); update(); });
