@@ -289,6 +289,8 @@ def test_over_a_family_the_slider_names_the_value_and_its_members(browser, rt, t
     try:
         page, errors = page_of(context)
         open_page(page, server)
+        wait_image(page, "first", k=0, size=384)          # t = 0.5 is member 1: the pair of 1 and 2
+        assert np.array_equal(shown(page, "first"), rendered(RunFolder(root / names[1]).density(0), QUICK, rt))
         page.locator("#t").fill("0.75")
         for what in ("between", "first", "second"):
             wait_image(page, what, k=0, size=384)
