@@ -84,7 +84,7 @@ def test_a_staged_folder_replaces_the_output_whole_or_not_at_all(tmp_path):
     assert [p.name for p in out.iterdir()] == ["new.txt"]
 
 
-@pytest.mark.parametrize("codec", ["zip", "zips", "piz", "none"])
+@pytest.mark.parametrize("codec", ["zip", "zips", "piz", "rle", "none"])
 def test_a_truncated_exr_is_told_from_a_whole_one_by_its_chunk_table(tmp_path, rng, codec):
     """clfluid.io.exr.exr_is_whole (what write_exr checks before it renames a frame into
     place): a whole frame passes; cut anywhere, in the header, the offset table or the

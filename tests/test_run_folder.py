@@ -17,7 +17,7 @@ from clfluid.io.run_folder import RunFolder, split_index, write_json
 
 REPO = Path(__file__).resolve().parents[1]
 SHAPE = (5, 7, 6)          # (nz, ny, nx): no two sides alike, so a transposed read cannot pass
-LOSSLESS = [("exr", "zip"), ("exr", "none"), ("exr", "piz"), ("zarr", "lz4"), ("zarr", "zstd"), ("zarr", "none")]
+LOSSLESS = [("exr", "zip"), ("exr", "none"), ("exr", "piz"), ("exr", "rle"), ("zarr", "lz4"), ("zarr", "zstd"), ("zarr", "none")]
 
 
 def _frames(rng, n=4):

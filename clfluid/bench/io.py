@@ -27,7 +27,7 @@ from clfluid.io.formats import FormatError
 from clfluid.io.run_folder import RunFolder
 
 #: (format, codec) cases, in the printed order
-CASES = [("exr", "none"), ("exr", "zips"), ("exr", "zip"), ("exr", "piz"), ("exr", "zip-half"),
+CASES = [("exr", "none"), ("exr", "rle"), ("exr", "zips"), ("exr", "zip"), ("exr", "piz"), ("exr", "zip-half"),
          ("exr", "piz-half"), ("zarr", "none"), ("zarr", "lz4"), ("zarr", "zstd")]
 
 

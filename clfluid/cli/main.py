@@ -243,7 +243,7 @@ def _parser():
     e.add_argument("run_dir", metavar="RUN", help="run folder written by clfluid simulate or clfluid interpolate")
     e.add_argument("--format", required=True, choices=FORMAT_NAMES, help="the frame format to write")
     e.add_argument("--codec", default=None,
-                   help="the format's codec (default: its own, lossless): exr zip, zips, piz, none, zip-half, "
+                   help="the format's codec (default: its own, lossless): exr zip, zips, piz, rle, none, zip-half, "
                         "piz-half; zarr lz4, zstd, none")
     e.add_argument("--out", required=True, help="output run folder (created)")
     e.add_argument("--frames", default=None, metavar="A:B:STEP",

@@ -160,7 +160,8 @@ def check_frame_format(fmt, codec):
 FORMAT_DOC = ("how the frames are stored: exr, one OpenEXR file per frame (frames/density_NNNN.exr, float32); "
               "zarr, one Zarr store per run (frames.zarr, one chunk per frame, opened lazily by xarray and Dask); "
               "vdb, one OpenVDB file per frame (frames/density_NNNN.vdb); docs/run-folders.md")
-CODEC_DOC = ("the format's compression (null: its default, lossless): exr zip (default), zips, piz, none, or "
+CODEC_DOC = ("the format's compression (null: its default, lossless): exr zip (default), zips, piz, rle (twice as fast to write as zip, a "
+             "little larger), none, or "
              "zip-half / piz-half (half floats: lossy, ~3 significant digits); zarr lz4 (default), zstd, none; "
              "sizes and speeds in docs/benchmarks.md")
 

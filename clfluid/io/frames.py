@@ -34,6 +34,7 @@ CODECS = {
     "zips": ("ZIPS_COMPRESSION", np.float32),
     "piz": ("PIZ_COMPRESSION", np.float32),
     "none": ("NO_COMPRESSION", np.float32),
+    "rle": ("RLE_COMPRESSION", np.float32),
     "zip-half": ("ZIP_COMPRESSION", np.float16),
     "piz-half": ("PIZ_COMPRESSION", np.float16),
 }

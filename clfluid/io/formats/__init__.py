@@ -10,7 +10,7 @@ through it.
 name       where the frames are                        codecs (first: the default)
 =========  ==========================================  ================================
 ``exr``    ``frames/density_NNNN.exr``, one per frame  ``zip``, ``zips``, ``piz``,
-                                                       ``none``, ``zip-half``,
+                                                       ``rle``, ``none``, ``zip-half``,
                                                        ``piz-half`` (half: lossy)
 ``zarr``   ``frames.zarr``, one store per run, one     ``lz4``, ``zstd``, ``none``
            chunk per frame
