@@ -97,7 +97,10 @@
  *
  * The view march has a data-dependent trip count per work-item, so PoCL runs it one
  * work-item at a time (no vectorisation across pixels; a variant with a uniform trip
- * count and no skipping stayed scalar and was 3x slower). Its cost is per step taken:
+ * count and no skipping stayed scalar and was 3x slower). On a CPU, view_march_rows
+ * (below) marches VW pixels of a row as the lanes of explicit vectors instead, each
+ * lane its own ray with view_march's steps and arithmetic (the same image bit for bit,
+ * 1.7-2.5x faster at 384^2 and 512^2: docs/benchmarks.md). Its cost is per step taken:
  * about 70 cycles (8 float2 gathers, 3 clamped axis set-ups, 7 float2 lerps, an exp),
  * so the work saved is in steps: the block test runs once per block crossed, not per
  * step (an inner loop over the steps inside an occupied block, -8 %), exp is inlined
@@ -114,35 +117,44 @@
  * ulp), 2^n by building the exponent bits. exp(0) is exactly 1 (an empty volume leaves
  * the background untouched); arguments below -87 give 2^-126, not 0, harmless for a
  * transmittance. */
-INLINE float exp_inline(const float x)
-{
-    float y = x * 1.44269504089f;
-    y = MINF(MAXF(y, -126.0f), 126.0f); /* also NaN -> -126 */
-    const float r = y + (y < 0.0f ? -0.5f : 0.5f);
-    const int n = (int)r;                /* round half away from zero */
-    const float f = (y - (float)n) * 0.69314718056f;
-    float p = 1.0f / 720.0f;
-    p = p * f + 1.0f / 120.0f;
-    p = p * f + 1.0f / 24.0f;
-    p = p * f + 1.0f / 6.0f;
-    p = p * f + 0.5f;
-    p = p * f + 1.0f;
-    p = p * f + 1.0f;
-    return p * as_float((n + 127) << 23);
-}
+/* (R, I: the float and int types, scalar or vector; TO_I, TO_R: conversions between
+ * them; AS_R: reinterpretation of I's bits as R. One body for the scalar function and
+ * the vector one of view_march_rows, so the two do the same arithmetic.) */
+#define DEFINE_EXP_INLINE(NAME, R, I, TO_I, TO_R, AS_R)                           \
+    INLINE R NAME(const R x)                                                      \
+    {                                                                             \
+        R y = x * 1.44269504089f;                                                 \
+        y = MINF(MAXF(y, (R)-126.0f), (R)126.0f); /* also NaN -> -126 */          \
+        const R r = y + (y < 0.0f ? (R)-0.5f : (R)0.5f);                          \
+        const I n = TO_I(r);                 /* round half away from zero */      \
+        const R f = (y - TO_R(n)) * 0.69314718056f;                               \
+        R p = (R)(1.0f / 720.0f);                                                 \
+        p = p * f + 1.0f / 120.0f;                                                \
+        p = p * f + 1.0f / 24.0f;                                                 \
+        p = p * f + 1.0f / 6.0f;                                                  \
+        p = p * f + 0.5f;                                                         \
+        p = p * f + 1.0f;                                                         \
+        p = p * f + 1.0f;                                                         \
+        return p * AS_R((n + 127) << 23);                                         \
+    }
+#define SCALAR_INT(x) ((int)(x))
+#define SCALAR_FLOAT(x) ((float)(x))
+DEFINE_EXP_INLINE(exp_inline, float, int, SCALAR_INT, SCALAR_FLOAT, as_float)
 
 /* Clamp-to-edge set-up of one axis for position p (voxel units) on n >= 1 voxels:
  * the two lattice indices and the weight of the upper one. */
-INLINE float axis_clamped(const float p, const int n, int *i0, int *i1)
-{
-    float c = p - 0.5f;
-    c = c > 0.0f ? c : 0.0f; /* also NaN -> 0 */
-    c = MINF(c, (float)(n - 1));
-    const int i = (int)c;    /* c >= 0: truncation is floor */
-    *i0 = i;
-    *i1 = MINF(i + 1, n - 1);
-    return c - (float)i;
-}
+#define DEFINE_AXIS_CLAMPED(NAME, R, I, TO_I, TO_R)                               \
+    INLINE R NAME(const R p, const int n, I *i0, I *i1)                           \
+    {                                                                             \
+        R c = p - 0.5f;                                                           \
+        c = c > 0.0f ? c : (R)0.0f; /* also NaN -> 0 */                           \
+        c = MINF(c, (R)(float)(n - 1));                                           \
+        const I i = TO_I(c);        /* c >= 0: truncation is floor */             \
+        *i0 = i;                                                                  \
+        *i1 = MINF(i + 1, (I)(n - 1));                                            \
+        return c - TO_R(i);                                                       \
+    }
+DEFINE_AXIS_CLAMPED(axis_clamped, float, int, SCALAR_INT, SCALAR_FLOAT)
 
 /* ---------------------------------------------------------------- light pass */
 
@@ -331,25 +343,15 @@ INLINE int box_edges(const float3 o, const float3 dir, const int nx, const int n
  *   z0, x1, y1, z1; voxels), (sr, sg, sb) their diffuse colour; edge: the box edges'
  *   width (voxels, per unit distance in perspective; 0: no edges), (er, eg, eb) their
  *   colour; out: (height, width, 4) RGBA float32. */
-__kernel void view_march(__global const float2 *restrict vol,
-                         __global const uchar *restrict occ,
-                         const int nx, const int ny, const int nz, const int bs,
-                         const int nbx, const int nby, const int nbz,
-                         __global const float *restrict cam,
-                         const int width, const int height,
-                         const float ds, const float sig, const float albedo, const float g,
-                         const float lx, const float ly, const float lz, const float t_min,
-                         const float lr, const float lg, const float lb,
-                         const float ar, const float ag, const float ab,
-                         const float bgr, const float bgg, const float bgb, const float bga,
-                         __global const float *restrict solids, const int n_solids,
-                         const float sr, const float sg, const float sb,
-                         const float edge, const float er, const float eg, const float eb,
-                         __global float *restrict out)
+/* A pixel's ray (see the header comment): origin o, unit direction d, the parameters
+ * [*t0, *t1) it is marched over (to the nearest solid's surface), where it leaves the
+ * volume (*t_exit), and the solid it meets (*t_solid, *solid_axis; t_solid 3e38 when none). */
+INLINE void pixel_ray(__global const float *restrict cam, const int col, const int row, const int width,
+                      const int height, const int nx, const int ny, const int nz,
+                      __global const float *restrict solids, const int n_solids,
+                      float3 *o3, float3 *d3, float *t0_, float *t1_, float *t_exit, float *t_solid_,
+                      int *solid_axis_)
 {
-    const int col = get_global_id(0), row = get_global_id(1);
-    if (col >= width || row >= height)
-        return;
     const float a = (float)col + 0.5f - 0.5f * (float)width;
     const float b = 0.5f * (float)height - (float)row - 0.5f;
     float ox = cam[0], oy = cam[1], oz = cam[2];
@@ -369,21 +371,115 @@ __kernel void view_march(__global const float2 *restrict vol,
     slab(ox, dx, (float)nx, &t0, &t1);
     slab(oy, dy, (float)ny, &t0, &t1);
     slab(oz, dz, (float)nz, &t0, &t1);
-    const float t_exit = t1;               /* where the ray leaves the volume */
-    const float3 o3 = (float3)(ox, oy, oz), d3 = (float3)(dx, dy, dz);
+    *t_exit = t1;                          /* where the ray leaves the volume */
+    *o3 = (float3)(ox, oy, oz);
+    *d3 = (float3)(dx, dy, dz);
     float t_solid = 3.0e38f;
     int solid_axis = -1;
     for (int i = 0; i < n_solids; ++i) {
         int axis;
-        const float t = solid_entry(o3, d3, solids + 6 * i, &axis);
+        const float t = solid_entry(*o3, *d3, solids + 6 * i, &axis);
         if (t < t_solid) {
             t_solid = t;
             solid_axis = axis;
         }
     }
-    const int solid = t_solid < t1;
-    t1 = solid ? t_solid : t1;
+    *t0_ = t0;
+    *t1_ = t_solid < t1 ? t_solid : t1;
+    *t_solid_ = t_solid;
+    *solid_axis_ = solid_axis;
+}
 
+/* The colour of a pixel whose ray (o3, d3, marched over [t0, t1), leaving the volume at
+ * t_exit, meeting a solid at t_solid) ended with transmittance T and the sums
+ * sum_light, sum_amb: the phase, what lies behind the smoke, the box's edges. */
+INLINE void pixel_colour(__global const float2 *restrict vol, const int nx, const int ny, const int nz,
+                         const float3 o3, const float3 d3, const float t0, const float t1, const float t_exit,
+                         const float t_solid, const int solid_axis,
+                         const float T, const float sum_light, const float sum_amb,
+                         const float albedo, const float g, const float lx, const float ly, const float lz,
+                         const float lr, const float lg, const float lb,
+                         const float ar, const float ag, const float ab,
+                         const float bgr, const float bgg, const float bgb, const float bga,
+                         const float sr, const float sg, const float sb,
+                         const float edge, const float er, const float eg, const float eb,
+                         const float perspective, __global float *restrict px)
+{
+    const float dx = d3.x, dy = d3.y, dz = d3.z;
+    const int solid = t_solid < t_exit;
+    /* Henyey-Greenstein, scaled so that the isotropic phase is 1; the scattering angle
+     * is between the light's travel (-l) and the way to the camera (-dir) */
+    const float mu = lx * dx + ly * dy + lz * dz;
+    const float den = 1.0f + g * g - 2.0f * g * mu;
+    const float phase = (1.0f - g * g) / (den * sqrt(den));
+    const float kl = albedo * phase * sum_light, ka = albedo * sum_amb;
+    /* what lies behind the smoke: a solid's lit surface, a back edge of the box, or the
+     * background */
+    float br = bgr, bg = bgg, bb = bgb, ba = bga;
+    const int edges = edge > 0.0f ? box_edges(o3, d3, nx, ny, nz, edge, perspective != 0.0f,
+                                              t0 < t_exit ? 0.5f * (t0 + t_exit) : 3.0e38f) : 0;
+    if (solid) {
+        const float3 p = o3 + t_solid * d3;
+        const float dn = solid_axis == 0 ? dx : (solid_axis == 1 ? dy : dz);
+        const float ln = solid_axis == 0 ? lx : (solid_axis == 1 ? ly : lz);
+        const float diffuse = solid_axis < 0 ? 0.0f : MAXF(dn < 0.0f ? ln : -ln, 0.0f);
+        int x0, x1, y0, y1, z0, z1;
+        const float tx = axis_clamped(p.x, nx, &x0, &x1);
+        const float ty = axis_clamped(p.y, ny, &y0, &y1);
+        const float tz = axis_clamped(p.z, nz, &z0, &z1);
+        const float t_l = LERP(LERP(LERP(vol[IDX3(x0, y0, z0, nx, ny)].y, vol[IDX3(x1, y0, z0, nx, ny)].y, tx),
+                                    LERP(vol[IDX3(x0, y1, z0, nx, ny)].y, vol[IDX3(x1, y1, z0, nx, ny)].y, tx), ty),
+                               LERP(LERP(vol[IDX3(x0, y0, z1, nx, ny)].y, vol[IDX3(x1, y0, z1, nx, ny)].y, tx),
+                                    LERP(vol[IDX3(x0, y1, z1, nx, ny)].y, vol[IDX3(x1, y1, z1, nx, ny)].y, tx), ty),
+                               tz);
+        const float lit = diffuse * t_l;
+        br = sr * (lr * lit + ar);
+        bg = sg * (lg * lit + ag);
+        bb = sb * (lb * lit + ab);
+        ba = 1.0f;
+    } else if (edges & 2) {                /* a back edge */
+        br = er; bg = eg; bb = eb; ba = 1.0f;
+    }
+    float r = kl * lr + ka * ar + T * br, gr = kl * lg + ka * ag + T * bg, bl = kl * lb + ka * ab + T * bb;
+    float al = (1.0f - T) + T * ba;
+    if (edges & 1) {                       /* a front edge: over the smoke */
+        r = er; gr = eg; bl = eb; al = 1.0f;
+    }
+    px[0] = r;
+    px[1] = gr;
+    px[2] = bl;
+    px[3] = al;
+}
+
+#define VIEW_ARGS __global const float2 *restrict vol,                                          \
+                  __global const uchar *restrict occ,                                           \
+                  const int nx, const int ny, const int nz, const int bs,                       \
+                  const int nbx, const int nby, const int nbz,                                  \
+                  __global const float *restrict cam,                                           \
+                  const int width, const int height,                                            \
+                  const float ds, const float sig, const float albedo, const float g,           \
+                  const float lx, const float ly, const float lz, const float t_min,            \
+                  const float lr, const float lg, const float lb,                               \
+                  const float ar, const float ag, const float ab,                               \
+                  const float bgr, const float bgg, const float bgb, const float bga,           \
+                  __global const float *restrict solids, const int n_solids,                    \
+                  const float sr, const float sg, const float sb,                               \
+                  const float edge, const float er, const float eg, const float eb,             \
+                  __global float *restrict out
+#define COLOUR_ARGS albedo, g, lx, ly, lz, lr, lg, lb, ar, ag, ab, bgr, bgg, bgb, bga, sr, sg, sb, \
+                    edge, er, eg, eb, cam[12]
+
+__kernel void view_march(VIEW_ARGS)
+{
+    const int col = get_global_id(0), row = get_global_id(1);
+    if (col >= width || row >= height)
+        return;
+    float3 o3, d3;
+    float t0, t1, t_exit, t_solid;
+    int solid_axis;
+    pixel_ray(cam, col, row, width, height, nx, ny, nz, solids, n_solids, &o3, &d3, &t0, &t1, &t_exit,
+              &t_solid, &solid_axis);
+    const float ox = o3.x, oy = o3.y, oz = o3.z, dx = d3.x, dy = d3.y, dz = d3.z;
     float T = 1.0f, sum_light = 0.0f, sum_amb = 0.0f;
     if (t0 < t1) {
         const int nsteps = (int)ceil((t1 - t0) / ds);
@@ -444,47 +540,113 @@ __kernel void view_march(__global const float2 *restrict vol,
             }
         }
     }
-    /* Henyey-Greenstein, scaled so that the isotropic phase is 1; the scattering angle
-     * is between the light's travel (-l) and the way to the camera (-dir) */
-    const float mu = lx * dx + ly * dy + lz * dz;
-    const float den = 1.0f + g * g - 2.0f * g * mu;
-    const float phase = (1.0f - g * g) / (den * sqrt(den));
-    const float kl = albedo * phase * sum_light, ka = albedo * sum_amb;
-    /* what lies behind the smoke: a solid's lit surface, a back edge of the box, or the
-     * background */
-    float br = bgr, bg = bgg, bb = bgb, ba = bga;
-    const int edges = edge > 0.0f ? box_edges(o3, d3, nx, ny, nz, edge, cam[12] != 0.0f,
-                                              t0 < t_exit ? 0.5f * (t0 + t_exit) : 3.0e38f) : 0;
-    if (solid) {
-        const float3 p = o3 + t_solid * d3;
-        const float dn = solid_axis == 0 ? dx : (solid_axis == 1 ? dy : dz);
-        const float ln = solid_axis == 0 ? lx : (solid_axis == 1 ? ly : lz);
-        const float diffuse = solid_axis < 0 ? 0.0f : MAXF(dn < 0.0f ? ln : -ln, 0.0f);
-        int x0, x1, y0, y1, z0, z1;
-        const float tx = axis_clamped(p.x, nx, &x0, &x1);
-        const float ty = axis_clamped(p.y, ny, &y0, &y1);
-        const float tz = axis_clamped(p.z, nz, &z0, &z1);
-        const float t_l = LERP(LERP(LERP(vol[IDX3(x0, y0, z0, nx, ny)].y, vol[IDX3(x1, y0, z0, nx, ny)].y, tx),
-                                    LERP(vol[IDX3(x0, y1, z0, nx, ny)].y, vol[IDX3(x1, y1, z0, nx, ny)].y, tx), ty),
-                               LERP(LERP(vol[IDX3(x0, y0, z1, nx, ny)].y, vol[IDX3(x1, y0, z1, nx, ny)].y, tx),
-                                    LERP(vol[IDX3(x0, y1, z1, nx, ny)].y, vol[IDX3(x1, y1, z1, nx, ny)].y, tx), ty),
-                               tz);
-        const float lit = diffuse * t_l;
-        br = sr * (lr * lit + ar);
-        bg = sg * (lg * lit + ag);
-        bb = sb * (lb * lit + ab);
-        ba = 1.0f;
-    } else if (edges & 2) {                /* a back edge */
-        br = er; bg = eg; bb = eb; ba = 1.0f;
-    }
-    float r = kl * lr + ka * ar + T * br, gr = kl * lg + ka * ag + T * bg, bl = kl * lb + ka * ab + T * bb;
-    float al = (1.0f - T) + T * ba;
-    if (edges & 1) {                       /* a front edge: over the smoke */
-        r = er; gr = eg; bl = eb; al = 1.0f;
-    }
-    const int o = 4 * (col + width * row);
-    out[o + 0] = r;
-    out[o + 1] = gr;
-    out[o + 2] = bl;
-    out[o + 3] = al;
+    pixel_colour(vol, nx, ny, nz, o3, d3, t0, t1, t_exit, t_solid, solid_axis, T, sum_light, sum_amb,
+                 COLOUR_ARGS, out + 4 * (col + width * row));
 }
+
+#if VW > 1
+/* The view march of VW neighbouring pixels of a row at once (-DVW, the device's vector
+ * width: clfluid.cl.launch.device_vector_width), work-item (gx, row) doing columns
+ * gx VW .. gx VW + VW - 1 (lanes past the image's edge clamped onto its last column:
+ * computed, not stored). PoCL runs view_march one work-item at a time (its trip count
+ * depends on the data), so its arithmetic is scalar; here every lane is one pixel's
+ * ray as a vector lane, in lockstep. Each lane takes exactly view_march's steps, in
+ * its order and with its arithmetic (a lane whose block is empty skips it, a lane
+ * whose ray is done or in another block waits, masked): the image is view_march's bit
+ * for bit (tests/test_render.py). The rays' set-up and their colours are per pixel
+ * (pixel_ray, pixel_colour). */
+#define ANY_LANES(m) (!ALL_LANES((m) == 0))
+#define GATHER_X(ix) GATHER(volf, 2 * (ix))
+#define GATHER_Y(ix) GATHER(volf, 2 * (ix) + 1)
+
+DEFINE_EXP_INLINE(exp_inline_v, realv, intv, TO_INT, TO_REAL, CAT(as_float, VW))
+DEFINE_AXIS_CLAMPED(axis_clamped_v, realv, intv, TO_INT, TO_REAL)
+
+INLINE realv block_exit_v(const realv o, const realv dir, const intv lo, const int bs)
+{
+    return dir > 0.0f ? (TO_REAL(lo + bs) - o) / dir : (dir < 0.0f ? (TO_REAL(lo) - o) / dir : (realv)3.0e38f);
+}
+
+__kernel void view_march_rows(VIEW_ARGS)
+{
+    const int col0 = get_global_id(0) * VW, row = get_global_id(1);
+    if (col0 >= width || row >= height)
+        return;
+    __global const float *volf = (__global const float *)vol;
+    float3 o3[VW], d3[VW];
+    float t0_[VW], t1_[VW], t_exit[VW], t_solid[VW];
+    int solid_axis[VW];
+    realv ox, oy, oz, dx, dy, dz, t0, t1;
+    for (int l = 0; l < VW; ++l) {
+        pixel_ray(cam, MINF(col0 + l, width - 1), row, width, height, nx, ny, nz, solids, n_solids,
+                  &o3[l], &d3[l], &t0_[l], &t1_[l], &t_exit[l], &t_solid[l], &solid_axis[l]);
+        ((float *)&ox)[l] = o3[l].x; ((float *)&oy)[l] = o3[l].y; ((float *)&oz)[l] = o3[l].z;
+        ((float *)&dx)[l] = d3[l].x; ((float *)&dy)[l] = d3[l].y; ((float *)&dz)[l] = d3[l].z;
+        ((float *)&t0)[l] = t0_[l]; ((float *)&t1)[l] = t1_[l];
+    }
+    realv T = (realv)1.0f, sum_light = (realv)0.0f, sum_amb = (realv)0.0f;
+    const intv nsteps = t0 < t1 ? TO_INT(ceil((t1 - t0) / ds)) : (intv)0;
+    const int slice = nx * ny;
+    const float inv_bs = 1.0f / (float)bs;
+    intv step = (intv)0, kend = (intv)0, occupied = (intv)0, done = (intv)0;
+    while (1) {
+        const intv active = (done == 0) & (step < nsteps);
+        if (!ANY_LANES(active))
+            break;
+        const intv need = active & (step >= kend);
+        if (ANY_LANES(need)) {       /* a new block for these lanes (view_march's outer loop) */
+            const realv tm0 = t0 + (TO_REAL(step) + 0.5f) * ds;
+            const realv qx = MAXF(ox + tm0 * dx, (realv)0.0f);
+            const realv qy = MAXF(oy + tm0 * dy, (realv)0.0f);
+            const realv qz = MAXF(oz + tm0 * dz, (realv)0.0f);
+            const intv bx = MINF(TO_INT(qx * inv_bs), (intv)(nbx - 1));
+            const intv by = MINF(TO_INT(qy * inv_bs), (intv)(nby - 1));
+            const intv bz = MINF(TO_INT(qz * inv_bs), (intv)(nbz - 1));
+            realv te = block_exit_v(ox, dx, bx * bs, bs);
+            te = MINF(te, block_exit_v(oy, dy, by * bs, bs));
+            te = MINF(te, block_exit_v(oz, dz, bz * bs, bs));
+            const realv kf = ceil((te - t0) / ds - 0.5f);
+            intv ke = kf > TO_REAL(nsteps) ? nsteps : TO_INT(kf);
+            ke = ke > step ? ke : step + 1;
+            const intv ob = GATHER_INT(occ, bx + nbx * (by + nby * bz)) != 0;
+            kend = need ? ke : kend;
+            occupied = need ? ob : occupied;
+            step = (need & (ob == 0)) ? ke : step;     /* empty block: skipped */
+            continue;
+        }
+        const intv go = active & occupied;            /* (step < kend for every active lane here) */
+        const realv ta = t0 + TO_REAL(step) * ds;
+        const realv tb = MINF(ta + ds, t1);
+        const realv tm = 0.5f * (ta + tb);
+        const realv px = ox + tm * dx, py = oy + tm * dy, pz = oz + tm * dz;
+        intv x0, x1, y0, y1, z0, z1;
+        const realv tx = axis_clamped_v(px, nx, &x0, &x1);
+        const realv ty = axis_clamped_v(py, ny, &y0, &y1);
+        const realv tz = axis_clamped_v(pz, nz, &z0, &z1);
+        const intv r00 = nx * y0 + slice * z0, r10 = nx * y1 + slice * z0;
+        const intv r01 = nx * y0 + slice * z1, r11 = nx * y1 + slice * z1;
+        const realv s0x = LERP(LERP(GATHER_X(r00 + x0), GATHER_X(r00 + x1), tx),
+                               LERP(GATHER_X(r10 + x0), GATHER_X(r10 + x1), tx), ty);
+        const realv s1x = LERP(LERP(GATHER_X(r01 + x0), GATHER_X(r01 + x1), tx),
+                               LERP(GATHER_X(r11 + x0), GATHER_X(r11 + x1), tx), ty);
+        const realv s0y = LERP(LERP(GATHER_Y(r00 + x0), GATHER_Y(r00 + x1), tx),
+                               LERP(GATHER_Y(r10 + x0), GATHER_Y(r10 + x1), tx), ty);
+        const realv s1y = LERP(LERP(GATHER_Y(r01 + x0), GATHER_Y(r01 + x1), tx),
+                               LERP(GATHER_Y(r11 + x0), GATHER_Y(r11 + x1), tx), ty);
+        const realv sx = LERP(s0x, s1x, tz), sy = LERP(s0y, s1y, tz);
+        const realv dens = MAXF(sx, (realv)0.0f);
+        const intv upd = go & (dens > 0.0f);
+        const realv dT = exp_inline_v(-sig * dens * (tb - ta));
+        const realv w = T * (1.0f - dT);
+        sum_light = upd ? sum_light + w * sy : sum_light;
+        sum_amb = upd ? sum_amb + w : sum_amb;
+        T = upd ? T * dT : T;
+        done = done | (upd & (T < t_min));
+        step = go ? step + 1 : step;
+    }
+    for (int l = 0; l < VW && col0 + l < width; ++l)
+        pixel_colour(vol, nx, ny, nz, o3[l], d3[l], t0_[l], t1_[l], t_exit[l], t_solid[l], solid_axis[l],
+                     ((float *)&T)[l], ((float *)&sum_light)[l], ((float *)&sum_amb)[l],
+                     COLOUR_ARGS, out + 4 * (col0 + l + width * row));
+}
+#endif

@@ -189,6 +189,28 @@ def test_solids_and_box_edges_match_reference(rt, rng, case):
     assert np.abs(img - plain).max() > 0.1                          # scene.* off: nothing drawn
 
 
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_every_vector_width_of_the_view_march_is_the_scalar_march_bit_for_bit(rt, rng, case):
+    """view_march_rows (VW pixels of a row a work-item, in lockstep) takes each ray's own
+    steps with view_march's arithmetic: the same image bit for bit, on an image whose
+    width is no multiple of VW (the last work-item's lanes clamped), with haze skipped,
+    early termination, solids and the box's edges."""
+    d = _blobby(rng, (9, 14, 19), 0.3)
+    d[:, 5:9, 10:14] *= 40.0                     # dense enough to stop rays early
+    cfg = _cfg("smoke.extinction=15", "march.block=4", "march.min_transmittance=0.05", "scene.obstacles=true",
+               "scene.box=true", *CASES[case], w=45, h=29)
+    cam = make_camera(cfg.camera, cfg.image, d.shape)
+    images = {}
+    for vw in (1, 2, 4, 8):
+        r = VolumeRenderer(rt, d.shape, block=cfg.march.block, vector_width=vw)
+        images[vw], _ = render_frame(r, d, H, cfg, cam, solids=SOLIDS)
+    for vw in (2, 4, 8):
+        assert np.array_equal(images[vw], images[1]), f"VW={vw}: {np.count_nonzero(images[vw] != images[1])} values differ"
+    assert np.ptp(images[1][..., 0]) > 0.05 and (images[1][..., 3] == 1.0).any()
+    with pytest.raises(ValueError, match="vector_width: expected one of"):
+        VolumeRenderer(rt, d.shape, vector_width=3)
+
+
 def test_solids_change_exactly_the_pixels_whose_rays_meet_them(rt, rng):
     """With solids, only the rays that meet one change (they stop there); every other
     pixel is the same bits as without."""

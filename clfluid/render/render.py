@@ -29,7 +29,7 @@ import pyopencl as cl
 import pyopencl.array as cla
 
 from clfluid.cl import load_kernels
-from clfluid.cl.launch import work_group
+from clfluid.cl.launch import VECTOR_WIDTHS, device_vector_width, work_group
 from clfluid.cl.loader import FLUSH_DENORMALS
 from clfluid.render.camera import Camera
 from clfluid.cl.checks import check_field, check_fraction, check_scalar
@@ -69,9 +69,13 @@ class VolumeRenderer:
         Volume shape, cells.
     block : int
         Edge of the empty-space-skipping blocks, voxels (>= 2).
+    vector_width : int, optional
+        Pixels a work-item of the view pass marches at once (1, 2, 4 or 8; 1: the
+        scalar ``view_march``); None chooses :func:`~clfluid.cl.launch.device_vector_width`
+        of the device. The image does not depend on it.
     """
 
-    def __init__(self, rt, shape, *, block=8):
+    def __init__(self, rt, shape, *, block=8, vector_width=None):
         shape = tuple(int(s) for s in shape)
         if len(shape) != 3 or min(shape) < 1:
             raise ValueError(f"shape: expected (nz, ny, nx) with every size >= 1, got {shape}")
@@ -85,7 +89,11 @@ class VolumeRenderer:
         nz, ny, nx = shape
         b = self.block
         self.blocks = (-(-nz // b), -(-ny // b), -(-nx // b))     # (nbz, nby, nbx)
-        self.k = load_kernels(rt.context, "render", options=(FLUSH_DENORMALS,))   # see clfluid.cl.loader
+        vw = device_vector_width(rt.device) if vector_width is None else vector_width
+        if vw not in VECTOR_WIDTHS:
+            raise ValueError(f"vector_width: expected one of {VECTOR_WIDTHS}, got {vector_width!r}")
+        self.vector_width = vw
+        self.k = load_kernels(rt.context, "render", {"VW": vw}, options=(FLUSH_DENORMALS,))   # see clfluid.cl.loader
         q = rt.queue
         self.vol = cla.empty(q, shape + (2,), np.float32)
         self._tau = None        # optical depths of the light sweep, allocated on first use
@@ -231,8 +239,10 @@ class VolumeRenderer:
         cam = cla.to_device(self.rt.queue, camera.params())
         nz, ny, nx = self.shape
         nbz, nby, nbx = self.blocks
-        gsize = (w, h)
-        self.k.view_march(self.rt.queue, gsize, _view_group(gsize), self.vol.data, self.occ.data,
+        vw = self.vector_width
+        gsize = (-(-w // vw), h)
+        march = self.k.view_march if vw == 1 else self.k.view_march_rows     # VW pixels of a row a work-item
+        march(self.rt.queue, gsize, _view_group(gsize), self.vol.data, self.occ.data,
                           nx, ny, nz, self.block, nbx, nby, nbz, cam.data, w, h,
                           step, sigma, albedo, g, l[0], l[1], l[2], t_min,
                           *lc, *ac, *bg, boxes.data, len(self._solids[0]), *sc, edge, *ec, out.data)
