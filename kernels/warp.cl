@@ -326,6 +326,122 @@ __kernel void warp_blend_weighted_rows(__global const float *restrict field1,
                    MINF(k0 + kchunk, nz), out);
 }
 
+#if VW > 1
+/* warp_blend_weighted (and warp_blend, w1 NULL: the constants wa, wb) with VW
+ * neighbouring columns of a row a work-item (-DVW, the device's vector width on a CPU:
+ * clfluid.cl.launch.device_vector_width), NDRange (ceil(nx / VW), ny, ceil(nz /
+ * kchunk)). PoCL's implicit vectorisation left the column kernels scalar on AVX2 Zen
+ * (gathers judged dear), so here the lanes are explicit: per lane the same set-up,
+ * samples, lerps and blend as warp_blend_column, so the result is bit for bit the
+ * scalar kernel's (FP contraction is off). Where the lanes' four corners are the same
+ * offsets from consecutive cells, all inside the grid (a smooth map over the grid's
+ * inside: most of a tube map), each corner is one unaligned vector load of exactly the
+ * values the gathers would read. Lanes past the row's end are clamped onto its last
+ * column (computed, not stored). */
+#define ANY_LANES(m) (!ALL_LANES((m) == 0))
+
+INLINE realv axis_setup_v(const realv p, const int n, intv *lo, intv *hi, intv *vlo, intv *vhi)
+{
+    realv c = p - 0.5f;
+    c = c > -1.0f ? c : (realv)-1.0f; /* also NaN -> -1 */
+    c = MINF(c, (realv)(float)n);
+    intv i = TO_INT(c);
+    i = c < TO_REAL(i) ? i - 1 : i;  /* floor */
+    const realv t = c - TO_REAL(i);
+    *vlo = (i >= 0) & (i <= n - 1);
+    *vhi = i + 1 <= n - 1;
+    *lo = i < 0 ? (intv)0 : (i > n - 1 ? (intv)(n - 1) : i);
+    *hi = i + 1 > n - 1 ? (intv)(n - 1) : i + 1;
+    return t;
+}
+
+typedef struct {
+    intv o00, o10, o01, o11;
+    intv v00, v10, v01, v11;
+    realv tx, ty;
+    int whole;       /* the four corners are vectors of consecutive cells, all inside */
+} bilinear_v;
+
+INLINE bilinear_v bilinear_setup_v(const __global float *restrict map, const intv i, const int j,
+                                   const int nx, const int ny)
+{
+    bilinear_v b;
+    const intv m = 2 * (i + nx * j);
+    const realv px = GATHER(map, m), py = GATHER(map, m + 1);
+    intv x0, x1, vx0, vx1, y0, y1, vy0, vy1;
+    b.tx = axis_setup_v(px, nx, &x0, &x1, &vx0, &vx1);
+    b.ty = axis_setup_v(py, ny, &y0, &y1, &vy0, &vy1);
+    b.o00 = x0 + nx * y0;
+    b.o10 = x1 + nx * y0;
+    b.o01 = x0 + nx * y1;
+    b.o11 = x1 + nx * y1;
+    b.v00 = vx0 & vy0;
+    b.v10 = vx1 & vy0;
+    b.v01 = vx0 & vy1;
+    b.v11 = vx1 & vy1;
+    b.whole = ALL_LANES((b.o00 == (intv)(b.o00.s0) + LANES) & (b.o10 - b.o00 == (intv)(b.o10.s0 - b.o00.s0)) &
+                        (b.o01 - b.o00 == (intv)(b.o01.s0 - b.o00.s0)) &
+                        (b.o11 - b.o00 == (intv)(b.o11.s0 - b.o00.s0)) & b.v00 & b.v10 & b.v01 & b.v11);
+    return b;
+}
+
+INLINE realv bilinear_sample_v(const __global float *restrict q, const int s, const bilinear_v b)
+{
+    realv c00, c10, c01, c11;
+    if (b.whole) {
+        const __global float *p = q + s + b.o00.s0;
+        c00 = VLOAD(p);
+        c10 = VLOAD(p + (b.o10.s0 - b.o00.s0));
+        c01 = VLOAD(p + (b.o01.s0 - b.o00.s0));
+        c11 = VLOAD(p + (b.o11.s0 - b.o00.s0));
+    } else {
+        const realv a00 = GATHER(q, s + b.o00), a10 = GATHER(q, s + b.o10);
+        const realv a01 = GATHER(q, s + b.o01), a11 = GATHER(q, s + b.o11);
+        c00 = b.v00 ? a00 : (realv)0.0f;
+        c10 = b.v10 ? a10 : (realv)0.0f;
+        c01 = b.v01 ? a01 : (realv)0.0f;
+        c11 = b.v11 ? a11 : (realv)0.0f;
+    }
+    return LERP(LERP(c00, c10, b.tx), LERP(c01, c11, b.tx), b.ty);
+}
+
+__kernel void warp_blend_weighted_vec(__global const float *restrict field1,
+                                      __global const float *restrict map1,
+                                      __global const float *restrict w1,
+                                      __global const float *restrict field2,
+                                      __global const float *restrict map2,
+                                      __global const float *restrict w2, const float wa, const float wb,
+                                      const int nx, const int ny, const int nz, const int kchunk,
+                                      __global float *restrict out)
+{
+    const int i0 = get_global_id(0) * VW, j = get_global_id(1);
+    const int k0 = get_global_id(2) * kchunk;
+    if (i0 >= nx || j >= ny || k0 >= nz)
+        return;
+    const int k1 = MINF(k0 + kchunk, nz);
+    const intv i = MINF((intv)i0 + LANES, (intv)(nx - 1));
+    const int full = i0 + VW <= nx;
+    const bilinear_v b1 = bilinear_setup_v(map1, i, j, nx, ny);
+    const bilinear_v b2 = bilinear_setup_v(map2, i, j, nx, ny);
+    const realv ua = w1 ? GATHER(w1, i + nx * j) : (realv)wa;
+    const realv ub = w1 ? GATHER(w2, i + nx * j) : (realv)wb;
+    const int slice = nx * ny;
+    for (int k = k0; k < k1; ++k) {
+        const int o = k * slice;
+        const realv a = bilinear_sample_v(field1, o, b1);
+        const realv c = bilinear_sample_v(field2, o, b2);
+        const realv v = ua * a + ub * c;
+        __global float *dst = out + o + i0 + nx * j;
+        if (full) {
+            VSTORE(dst, v);
+        } else {
+            for (int l = 0; l < nx - i0; ++l)
+                dst[l] = ((const float *)&v)[l];
+        }
+    }
+}
+#endif
+
 /* out = (1 - t) a + t b elementwise over n floats; 1D NDRange, contiguous. */
 __kernel void blend(__global const float *restrict a, __global const float *restrict b,
                     const float t, const int n, __global float *restrict out)

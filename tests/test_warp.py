@@ -285,3 +285,30 @@ def test_row_order_occupancy_is_checked(rt, sw):
         sw.warp_blend(d, m, d, m, 0.5, occupied=(cla.zeros(rt.queue, (3, 4), np.float32),) * 2)
     with pytest.raises(ValueError, match="occupied: expected the flags of both fields"):
         sw.warp_blend(d, m, d, m, 0.5, occupied=(cla.zeros(rt.queue, (3, 4), np.uint8),))
+
+
+@pytest.mark.parametrize("res", AWKWARD)
+def test_every_vector_width_of_the_column_blends_is_the_scalar_kernel_bit_for_bit(rt, rng, res):
+    """warp_blend_weighted_vec (VW columns a work-item, whole-vector loads where the
+    corners are consecutive cells inside the grid) against the scalar warp_blend_weighted
+    and warp_blend: the same values bit for bit, with a smooth map over most of the grid
+    (the vector loads), positions outside it and NaNs (the gathers), and a width that is
+    no multiple of VW."""
+    nx, ny, nz = res
+    f1, f2 = (random_field(rng, (nz, ny, nx), 0.0, 1.0) for _ in range(2))
+    y, x = np.mgrid[0:ny, 0:nx] + 0.5
+    smooth = np.stack([x + 0.4 * np.sin(y / 5.0) + 0.25, y + 0.3], axis=-1).astype(np.float32)
+    wild = _random_map(rng, nx, ny)
+    wild[::3, ::4] = np.nan
+    w1, w2 = (rng.uniform(0.0, 1.5, (ny, nx)).astype(np.float32) for _ in range(2))
+    args = [_dev(rt, a) for a in (f1, smooth, w1, f2, wild, w2)]
+    scalar = SliceWarp(rt, vector_width=1)
+    want = scalar.warp_blend_weighted(*args).get()
+    want_t = scalar.warp_blend(args[0], args[1], args[3], args[4], 0.3).get()
+    for vw in (2, 4, 8):
+        sw_v = SliceWarp(rt, vector_width=vw)
+        assert np.array_equal(sw_v.warp_blend_weighted(*args).get(), want), f"VW={vw}"
+        assert np.array_equal(sw_v.warp_blend(args[0], args[1], args[3], args[4], 0.3).get(), want_t), f"VW={vw}"
+    assert np.abs(want - (w1 * f1 + w2 * f2)).max() > 0.01         # the maps moved something
+    with pytest.raises(ValueError, match="vector_width: expected one of"):
+        SliceWarp(rt, vector_width=5)

@@ -36,7 +36,7 @@ import numpy as np
 import pyopencl.array as cla
 
 from clfluid.cl import load_kernels
-from clfluid.cl.launch import work_group
+from clfluid.cl.launch import VECTOR_WIDTHS, device_vector_width, work_group
 from clfluid.cl.loader import FLUSH_DENORMALS
 from clfluid.cl.checks import check_distinct, check_field, check_fraction
 
@@ -110,9 +110,13 @@ class SliceWarp:
         Fields of at least this many cells, given ``occupied``, are blended in row
         order; None (default): :data:`ROW_ORDER_MIN_CELLS` as it is at the call; 0:
         always (tests).
+    vector_width : int or None
+        Columns one work-item of the column-order blends does at once (1, 2, 4 or 8; 1:
+        the scalar kernels); None: :func:`~clfluid.cl.launch.device_vector_width` of the
+        device. The result does not depend on it.
     """
 
-    def __init__(self, rt, *, slices_per_item=None, row_order_min_cells=None):
+    def __init__(self, rt, *, slices_per_item=None, row_order_min_cells=None, vector_width=None):
         if slices_per_item is not None and (
             isinstance(slices_per_item, bool) or not isinstance(slices_per_item, (int, np.integer))
             or slices_per_item < 1
@@ -121,7 +125,11 @@ class SliceWarp:
         self.rt = rt
         self.slices_per_item = None if slices_per_item is None else int(slices_per_item)
         self.row_order_min_cells = None if row_order_min_cells is None else int(row_order_min_cells)
-        self.k = load_kernels(rt.context, "warp", options=(FLUSH_DENORMALS,))   # see clfluid.cl.loader
+        vw = device_vector_width(rt.device) if vector_width is None else vector_width
+        if vw not in VECTOR_WIDTHS:
+            raise ValueError(f"vector_width: expected one of {VECTOR_WIDTHS}, got {vector_width!r}")
+        self.vector_width = vw
+        self.k = load_kernels(rt.context, "warp", {"VW": vw}, options=(FLUSH_DENORMALS,))   # see clfluid.cl.loader
 
     def _launch_geometry(self, shape):
         nz, ny, nx = shape
@@ -206,9 +214,24 @@ class SliceWarp:
             self.k.warp_blend_rows(self.rt.queue, gsize, (1, 1), field1.data, map1.data, occupied[0].data,
                                    field2.data, map2.data, occupied[1].data, t, nx, ny, nz, chunk, out.data)
             return out
+        if self.vector_width > 1:        # (1 - t) in float32, as warp_blend computes it
+            return self._blend_columns(field1, map1, None, field2, map2, None, shape, out,
+                                       np.float32(1.0) - np.float32(t), np.float32(t))
         chunk, gsize, lsize = self._launch_geometry(shape)
         self.k.warp_blend(self.rt.queue, gsize, lsize, field1.data, map1.data,
                           field2.data, map2.data, t, nx, ny, nz, chunk, out.data)
+        return out
+
+    def _blend_columns(self, field1, map1, w1, field2, map2, w2, shape, out, wa=0.0, wb=0.0):
+        """The column-order blend as explicit vectors (``warp_blend_weighted_vec``:
+        :attr:`vector_width` columns a work-item), the weights ``w1``, ``w2`` per column
+        or, where they are None, the constants ``wa``, ``wb``."""
+        nz, ny, nx = shape
+        chunk, (gx, gy, gz), _ = self._launch_geometry(shape)
+        gsize = (-(-gx // self.vector_width), gy, gz)
+        self.k.warp_blend_weighted_vec(self.rt.queue, gsize, split_groups(gsize), field1.data, map1.data,
+                                       None if w1 is None else w1.data, field2.data, map2.data,
+                                       None if w2 is None else w2.data, wa, wb, nx, ny, nz, chunk, out.data)
         return out
 
     def _occupancy(self, occupied, shape):
@@ -252,6 +275,8 @@ class SliceWarp:
                                             occupied[0].data, w1.data, field2.data, map2.data,
                                             occupied[1].data, w2.data, nx, ny, nz, chunk, out.data)
             return out
+        if self.vector_width > 1:
+            return self._blend_columns(field1, map1, w1, field2, map2, w2, shape, out)
         chunk, gsize, lsize = self._launch_geometry(shape)
         self.k.warp_blend_weighted(self.rt.queue, gsize, lsize, field1.data, map1.data, w1.data,
                                    field2.data, map2.data, w2.data, nx, ny, nz, chunk, out.data)
