@@ -440,65 +440,6 @@ __kernel void warp_blend_weighted_vec(__global const float *restrict field1,
         }
     }
 }
-
-/* warp_blend_row with VW columns at a time (the row kernels' vector form, for fields
- * larger than the cache): per slice and piece of the row, the same emptiness test and,
- * where it holds smoke, the lanes' set-up, samples and blend as warp_blend_row's
- * columns, so the result is its bit for bit. Lanes past the piece's end are clamped onto
- * its last column (computed, not stored: the next piece may be written as zeros). */
-__kernel void warp_blend_weighted_rows_vec(__global const float *restrict field1,
-                                           __global const float *restrict map1,
-                                           __global const uchar *restrict occupied1,
-                                           __global const float *restrict w1,
-                                           __global const float *restrict field2,
-                                           __global const float *restrict map2,
-                                           __global const uchar *restrict occupied2,
-                                           __global const float *restrict w2, const float wa, const float wb,
-                                           const int nx, const int ny, const int nz, const int kchunk,
-                                           __global float *restrict out)
-{
-    const int j = get_global_id(0);
-    const int k0 = get_global_id(1) * kchunk;
-    if (j >= ny || k0 >= nz)
-        return;
-    const int k1 = MINF(k0 + kchunk, nz);
-    const int seg = (nx + ROW_SEGMENTS - 1) / ROW_SEGMENTS;
-    int lo1[ROW_SEGMENTS], hi1[ROW_SEGMENTS], lo2[ROW_SEGMENTS], hi2[ROW_SEGMENTS];
-    for (int g = 0; g < ROW_SEGMENTS; ++g) {
-        const int i0 = MINF(g * seg, nx), i1 = MINF(i0 + seg, nx);
-        source_rows(map1, j, i0, i1, nx, ny, &lo1[g], &hi1[g]);
-        source_rows(map2, j, i0, i1, nx, ny, &lo2[g], &hi2[g]);
-    }
-    const int slice = nx * ny;
-    for (int k = k0; k < k1; ++k) {
-        const int o = k * slice;
-        __global float *restrict row = out + o + nx * j;
-        for (int g = 0; g < ROW_SEGMENTS; ++g) {
-            const int i0 = MINF(g * seg, nx), i1 = MINF(i0 + seg, nx);
-            if (!any_occupied(occupied1, k, ny, lo1[g], hi1[g]) && !any_occupied(occupied2, k, ny, lo2[g], hi2[g])) {
-                for (int i = i0; i < i1; ++i)
-                    row[i] = 0.0f;
-                continue;
-            }
-            for (int ib = i0; ib < i1; ib += VW) {
-                const intv i = MINF((intv)ib + LANES, (intv)(i1 - 1));
-                const bilinear_v b1 = bilinear_setup_v(map1, i, j, nx, ny);
-                const bilinear_v b2 = bilinear_setup_v(map2, i, j, nx, ny);
-                const realv a = bilinear_sample_v(field1, o, b1);
-                const realv c = bilinear_sample_v(field2, o, b2);
-                const realv ua = w1 ? GATHER(w1, i + nx * j) : (realv)wa;
-                const realv ub = w1 ? GATHER(w2, i + nx * j) : (realv)wb;
-                const realv v = ua * a + ub * c;
-                if (ib + VW <= i1) {
-                    VSTORE(row + ib, v);
-                } else {
-                    for (int l = 0; l < i1 - ib; ++l)
-                        row[ib + l] = ((const float *)&v)[l];
-                }
-            }
-        }
-    }
-}
 #endif
 
 /* out = (1 - t) a + t b elementwise over n floats; 1D NDRange, contiguous. */

@@ -231,15 +231,12 @@ def _bent_map(rng, nx, ny):
     return m
 
 
-@pytest.mark.parametrize("vw", [1, 4, 8])
 @pytest.mark.parametrize("res", AWKWARD)
-def test_row_order_blends_equal_the_column_order_bit_for_bit(rt, rng, res, vw):
-    """The row kernels (scalar, or VW columns at a time) against the scalar column kernels."""
+def test_row_order_blends_equal_the_column_order_bit_for_bit(rt, rng, sw, res):
     from clfluid.deform.centroids import FrameKernels
 
     nx, ny, nz = res
-    sw = SliceWarp(rt, vector_width=1)
-    rows_sw = SliceWarp(rt, row_order_min_cells=0, vector_width=vw)
+    rows_sw = SliceWarp(rt, row_order_min_cells=0)
     fk = FrameKernels(rt)
     f1, f2 = _plume_like(rng, (nz, ny, nx)), _plume_like(rng, (nz, ny, nx), 0.1)
     m1, m2 = _bent_map(rng, nx, ny), _random_map(rng, nx, ny, reach=2.0)

@@ -211,9 +211,6 @@ class SliceWarp:
         occupied = self._occupancy(occupied, shape)
         if occupied is not None:
             chunk, gsize = self._row_geometry(shape)
-            if self.vector_width > 1:
-                return self._blend_rows(field1, map1, None, field2, map2, None, occupied, shape, out,
-                                        np.float32(1.0) - np.float32(t), np.float32(t))
             self.k.warp_blend_rows(self.rt.queue, gsize, (1, 1), field1.data, map1.data, occupied[0].data,
                                    field2.data, map2.data, occupied[1].data, t, nx, ny, nz, chunk, out.data)
             return out
@@ -223,17 +220,6 @@ class SliceWarp:
         chunk, gsize, lsize = self._launch_geometry(shape)
         self.k.warp_blend(self.rt.queue, gsize, lsize, field1.data, map1.data,
                           field2.data, map2.data, t, nx, ny, nz, chunk, out.data)
-        return out
-
-    def _blend_rows(self, field1, map1, w1, field2, map2, w2, occupied, shape, out, wa=0.0, wb=0.0):
-        """The row-order blend as explicit vectors (``warp_blend_weighted_rows_vec``), the
-        weights as for :meth:`_blend_columns`."""
-        nz, ny, nx = shape
-        chunk, gsize = self._row_geometry(shape)
-        self.k.warp_blend_weighted_rows_vec(self.rt.queue, gsize, (1, 1), field1.data, map1.data, occupied[0].data,
-                                            None if w1 is None else w1.data, field2.data, map2.data,
-                                            occupied[1].data, None if w2 is None else w2.data, wa, wb,
-                                            nx, ny, nz, chunk, out.data)
         return out
 
     def _blend_columns(self, field1, map1, w1, field2, map2, w2, shape, out, wa=0.0, wb=0.0):
@@ -285,8 +271,6 @@ class SliceWarp:
         occupied = self._occupancy(occupied, shape)
         if occupied is not None:
             chunk, gsize = self._row_geometry(shape)
-            if self.vector_width > 1:
-                return self._blend_rows(field1, map1, w1, field2, map2, w2, occupied, shape, out)
             self.k.warp_blend_weighted_rows(self.rt.queue, gsize, (1, 1), field1.data, map1.data,
                                             occupied[0].data, w1.data, field2.data, map2.data,
                                             occupied[1].data, w2.data, nx, ny, nz, chunk, out.data)
