@@ -263,9 +263,12 @@ def _parser():
                          "interpolation run folder (its run.json's config), or an experiment's output folder "
                          "(an interpolate stage and its inputs, see --stage)")
     st.add_argument("--family", default=None, metavar="OUT[:NAME]",
-                    help="instead of SOURCE: a 1D family of simulations run by `clfluid run` (its output folder, "
-                         "and the family's name when it has several); the t slider runs over the family's values, "
-                         "each in-between made from the two members around it (docs/families.md)")
+                    help="instead of SOURCE: a family of simulations run by `clfluid run` (its output folder, "
+                         "and the family's name when it has several). Over one key the t slider runs over the "
+                         "family's values, each in-between made from the two members around it, and a member "
+                         "between two others can be held out as the reference; over two keys a point dragged on "
+                         "the parameter plane, the in-between of the members around it with their bilinear "
+                         "weights (docs/studio.md)")
     st.add_argument("--stage", default=None, metavar="NAME",
                     help="with an experiment's output folder: the interpolate stage to open (default: the first "
                          "with two inputs)")
