@@ -34,7 +34,7 @@ from clfluid.deform.line_sources import LineSource, line_source
 from clfluid.deform.deformers import FoldRecord, MemberTubeFrames, MLSFrames, TubeFrames
 from clfluid.deform.frame_loop import blend_analyses
 from clfluid.deform.schedules import member_indices, schedule
-from clfluid.deform.sequences import InputSequence
+from clfluid.deform.sequences import InputSequence, member_sequences
 
 #: input frames kept on the device per input (least recently used out): a scrub back and
 #: forth over a few frames reads nothing again; images and curves are kept for all
@@ -271,12 +271,7 @@ class MemberInbetween(_InputFrames):
         self._refuse(config, src)
         self.cfg, self.rt, self.q = config, rt, rt.queue
         members = config.inputs.members
-        keys = [f"members[{i}].run" for i in range(len(members))]
-        self.seqs = [InputSequence(m.run, key, src) for key, m in zip(keys, members)]
-        for key, seq in zip(keys[1:], self.seqs[1:]):
-            if seq.shape != self.seqs[0].shape:
-                raise ConfigError(src, f"inputs.{key}", f"the inputs' grids differ: {self.seqs[0].dir} has "
-                                                        f"(nz, ny, nx) = {self.seqs[0].shape}, {seq.dir} has {seq.shape}")
+        self.seqs, keys = member_sequences(config, src)
         self.indices = [np.asarray(i, np.float64) for i in member_indices(config, self.seqs, src)]
         self.n_out = len(self.indices[0])
         if not self.n_out:

@@ -32,7 +32,7 @@ from clfluid.deform.frame_loop import FrameLoop
 from clfluid.deform.guide import Guide
 from clfluid.deform.line_sources import line_source
 from clfluid.deform.schedules import member_indices, schedule, time_alignment
-from clfluid.deform.sequences import InputSequence
+from clfluid.deform.sequences import InputSequence, member_keys, member_sequences
 from clfluid.io.atomic import staged_folder
 from clfluid.io.guard import check_not_being_written, claim_output_folder, staged_disk_full
 from clfluid.io.run_folder import config_hash, provenance
@@ -139,15 +139,10 @@ def _run_members(cfg, real, rt, *, src, progress, io_threads, t_start, label):
     """:func:`_run_claimed` for ``inputs.members``: two or more inputs with weights, frame
     k of each (:class:`~clfluid.deform.deformers.MemberTubeFrames`)."""
     members = cfg.inputs.members
-    keys = [f"inputs.members[{i}].run" for i in range(len(members))]
-    for key, m in zip(keys, members):
+    for key, m in zip(member_keys(cfg), members):
         check_not_being_written(m.run, what=f"input {key}")
-    seqs = [InputSequence(m.run, key.removeprefix("inputs."), src) for key, m in zip(keys, members)]
+    seqs, keys = member_sequences(cfg, src)
     check_fits(interpolation_memory(seqs[0].shape, inputs=len(seqs)), rt, hint="interpolate smaller inputs")
-    for key, seq in zip(keys[1:], seqs[1:]):
-        if seq.shape != seqs[0].shape:
-            raise ConfigError(src, key, f"the inputs' grids differ: {seqs[0].dir} has (nz, ny, nx) = "
-                                        f"{seqs[0].shape}, {seq.dir} has {seq.shape}")
     indices = member_indices(cfg, seqs, src)
     n = len(indices[0])
     fk = FrameKernels(rt)

@@ -123,3 +123,20 @@ class InputSequence:
         pos = (centre + moving * time) / h
         _, ny, nx = self.shape
         return np.array([min(max(pos[0], 0.0), nx), min(max(pos[1], 0.0), ny)])
+
+
+def member_keys(cfg) -> list[str]:
+    """The config keys of ``inputs.members``' runs, as messages name them."""
+    return [f"inputs.members[{i}].run" for i in range(len(cfg.inputs.members))]
+
+
+def member_sequences(cfg, src="<config>") -> tuple[list, list[str]]:
+    """``(an InputSequence per member of inputs.members, their config keys)``; members
+    on different grids are a :class:`ConfigError` naming the first that differs."""
+    keys = member_keys(cfg)
+    seqs = [InputSequence(m.run, key.removeprefix("inputs."), src) for key, m in zip(keys, cfg.inputs.members)]
+    for key, seq in zip(keys[1:], seqs[1:]):
+        if seq.shape != seqs[0].shape:
+            raise ConfigError(src, key, f"the inputs' grids differ: {seqs[0].dir} has (nz, ny, nx) = "
+                                        f"{seqs[0].shape}, {seq.dir} has {seq.shape}")
+    return seqs, keys

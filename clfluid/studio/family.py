@@ -50,27 +50,6 @@ PLANE_METHODS = ("tube", "crossfade")
 SETS_KEPT = 4
 
 
-class _WithoutEdits:
-    """What the studio over a 2D family does not do in this version: edit the curve, or
-    show a reference (both refused, naming why); ``showable`` is what its images can show."""
-
-    showable = "between, first or second"
-
-    def compare(self, view: View) -> dict:
-        raise Refused("what", f"expected {self.showable}: a family studio has no reference")
-
-    def edit(self, view: View, station: int, to, *, live=False) -> dict:
-        raise Refused("method", "curve editing is for two inputs; over a family it is not in this version")
-
-    def undo(self, method: str) -> dict:
-        return self.edit_state(method)
-
-    reset = undo
-
-    def edit_state(self, method: str) -> dict:
-        return {"method": method, "revision": 0, "edits": []}
-
-
 class FamilyStudio:
     """A :class:`Studio` per pair of neighbouring members of a 1D family (see the module doc).
 
@@ -192,8 +171,8 @@ class FamilyStudio:
         studio, inner = self._inner(view)
         return {**studio.compare(inner), "t": view.t, "held_out": self.member_names[self._held_out_at(view.t)]}
 
-    def frame(self, k: int, t: float, method: str, held_out=False):
-        studio, inner = self._inner(View(k, t, method, held_out=held_out))
+    def frame(self, k: int, t: float, method: str):
+        studio, inner = self._inner(View(k, t, method))
         return studio.frame(k, inner.t, method)
 
     def export_settings(self, t: float, method: str) -> tuple:
@@ -241,7 +220,7 @@ class FamilyStudio:
         return tuple(str(d) for d in self.dirs)
 
 
-class PlaneStudio(_WithoutEdits, RenderedViews):
+class PlaneStudio(RenderedViews):
     """The studio over a 2D family: the members around a point ``(t, s)`` of its plane,
     with their bilinear weights (see the module doc).
 
@@ -255,7 +234,6 @@ class PlaneStudio(_WithoutEdits, RenderedViews):
     """
 
     axes, whats, holds_out = 2, ("between",) + MEMBER_WHATS, False
-    showable = "between or member0 .. member3"
 
     def __init__(self, family: Family, rt, *, overrides=(), reference=None, render=None):
         if len(family.keys) != 2:
@@ -380,11 +358,27 @@ class PlaneStudio(_WithoutEdits, RenderedViews):
     def export_settings(self, t: float, method: str, s: float = None) -> tuple:
         """``(config, None)`` that "Save as run" saves at ``(t, s)``: the members around
         the point with their weights (a members config reads no t)."""
-        if self._method(method) != "tube" or s is None:
-            raise Refused("method" if s is not None else "s",
-                          "expected tube: a 2D family's run is the tube deformation of its members"
-                          if s is not None else "missing (required: the position along the second key)")
+        if s is None:
+            raise Refused("s", "missing (required: the position along the second key)")
+        if self._method(method) != "tube":
+            raise Refused("method", "expected tube: a 2D family's run is the tube deformation of its members")
         return self.config(self.members_at(t, s)), None
+
+    # ------------------------------------------------------------ not over a 2D family (yet)
+    def compare(self, view: View) -> dict:
+        raise Refused("what", "expected between or member0 .. member3: a family studio has no reference")
+
+    def edit(self, view: View, station: int, to, *, live=False) -> dict:
+        raise Refused("method", "curve editing is for two inputs or a 1D family; over a 2D family it is not in "
+                                "this version")
+
+    def undo(self, method: str) -> dict:
+        return self.edit_state(method)
+
+    reset = undo
+
+    def edit_state(self, method: str) -> dict:
+        return {"method": method, "revision": 0, "edits": []}
 
     def describe(self) -> dict:
         """What the page needs: the frames, grid, methods and camera, and the plane: the

@@ -99,8 +99,9 @@ def method_config(config: InterpolationConfig, method: str, src="<config>") -> I
 class View:
     """One image request, checked (:mod:`clfluid.studio.params`): output frame ``k``,
     ratio ``t``, ``method``, ``s`` (a 2D family's position along its second key, None
-    elsewhere: :class:`~clfluid.studio.family.PlaneStudio`), the camera's ``yaw`` and ``elevation`` (degrees, as the
-    render config's), the image edge ``size`` in pixels, ``shadows`` (False: the
+    elsewhere: :class:`~clfluid.studio.family.PlaneStudio`), the camera's ``yaw`` and
+    ``elevation`` (degrees, as the render config's), the image edge ``size`` in pixels,
+    ``shadows`` (False: the
     preview's, without the light pass; as the render config's ``light.shadows``), and
     ``held_out`` (over a 1D family: the member at ``t`` held out, the reference of the
     in-between of its neighbours: :class:`~clfluid.studio.family.FamilyStudio`)."""
@@ -207,22 +208,29 @@ class RenderedViews:
         cfg = self.render_config(view)
         return make_camera(cfg.camera, cfg.image, self.shape)
 
-    def _rendered(self, key, view: View, density_of) -> RenderedImage:
-        """The image of ``density_of()`` seen by ``view``'s camera, kept under ``key``."""
+    def _kept(self, key, make) -> RenderedImage:
+        """The image kept under ``key``, else ``make()`` (a :class:`RenderedImage`), kept."""
         got = self._images.get(key)
         if got is not None:
             return RenderedImage(got.png, {"cache": 1.0})
-        t0 = time.perf_counter()
-        density = density_of()
-        t1 = time.perf_counter()
-        cfg = self.render_config(view)
-        with self.lock:
-            rgba, _ = render_frame(self.renderer, density, self.h, cfg, make_camera(cfg.camera, cfg.image, self.shape))
-        t2 = time.perf_counter()
-        png = encode_png(to_display(rgba, cfg.output.exposure))
-        t3 = time.perf_counter()
-        timings = {"frame": 1e3 * (t1 - t0), "render": 1e3 * (t2 - t1), "encode": 1e3 * (t3 - t2)}
-        return self._images.put(key, RenderedImage(png, timings))
+        return self._images.put(key, make())
+
+    def _rendered(self, key, view: View, density_of) -> RenderedImage:
+        """The image of ``density_of()`` seen by ``view``'s camera, kept under ``key``."""
+        def make():
+            t0 = time.perf_counter()
+            density = density_of()
+            t1 = time.perf_counter()
+            cfg = self.render_config(view)
+            with self.lock:
+                rgba, _ = render_frame(self.renderer, density, self.h, cfg,
+                                       make_camera(cfg.camera, cfg.image, self.shape))
+            t2 = time.perf_counter()
+            png = encode_png(to_display(rgba, cfg.output.exposure))
+            t3 = time.perf_counter()
+            return RenderedImage(png, {"frame": 1e3 * (t1 - t0), "render": 1e3 * (t2 - t1),
+                                       "encode": 1e3 * (t3 - t2)})
+        return self._kept(key, make)
 
     def _curves_out(self, view: View, named) -> dict:
         """Curves ``named`` ((name, (n, 2) view-plane cells or None), ...) in ``view``'s
@@ -453,15 +461,13 @@ class Studio(RenderedViews):
             view = dataclasses.replace(view, yaw=0.0, elevation=0.0, size=0, shadows=True)
         key = (view, what, self._rev(view.method) if what in ("between", "difference") else 0)
         if what == "difference":
-            got = self._images.get(key)
-            if got is not None:
-                return RenderedImage(got.png, {"cache": 1.0})
-            t0 = time.perf_counter()
-            px = self.difference(view)
-            t1 = time.perf_counter()
-            png = encode_png(px)
-            timings = {"frame": 1e3 * (t1 - t0), "encode": 1e3 * (time.perf_counter() - t1)}
-            return self._images.put(key, RenderedImage(png, timings))
+            def make():
+                t0 = time.perf_counter()
+                px = self.difference(view)
+                t1 = time.perf_counter()
+                png = encode_png(px)
+                return RenderedImage(png, {"frame": 1e3 * (t1 - t0), "encode": 1e3 * (time.perf_counter() - t1)})
+            return self._kept(key, make)
         if what == "between":
             return self._rendered(key, view, lambda: self.frame(view.k, view.t, view.method)[0])
         if what == "reference":
