@@ -37,25 +37,26 @@ INLINE int coarse_corner(const int i, const int n, const int nc, float *t)
 /* Trilinear resampling R in three linear passes, x, then y, then z, the order of a
  * trilinear lookup's lerps (so the same values): resample_x takes the guide's
  * (nzc, nyc, nxc) cells to (nzc, nyc, nx), resample_y those to (nzc, ny, nx), and
- * combine_guided does the last, along z, as it reads them. NDRange: the output's
- * (x, y, z) extent. */
-#define RESAMPLE_AXIS(NAME, AT, N, STRIDE, IDX)                                       \
-__kernel void NAME(__global const float *restrict in, const int nc, __global float *restrict out, \
-                   const int nx, const int ny, const int nz)                             \
-{                                                                                       \
-    const int i = get_global_id(0), j = get_global_id(1), k = get_global_id(2);         \
-    if (i >= nx || j >= ny || k >= nz)                                                  \
-        return;                                                                         \
-    float t;                                                                            \
-    const int c0 = coarse_corner(AT, N, nc, &t), d = c0 < nc - 1 ? (STRIDE) : 0;        \
-    const int o = IDX;                                                                  \
-    out[IDX3(i, j, k, nx, ny)] = in[o] + t * (in[o + d] - in[o]);                       \
+ * combine_guided does the last, along z, as it reads them. Row kernels (common.h: VW
+ * cells of a row a work-item, NDRange (ceil(nx / VW), rows, nzc)). */
+
+/* along x: each lane has its own coarse columns (gathered), coarse_corner lane by lane */
+__kernel void resample_x(__global const float *restrict in, const int nxc, __global float *restrict out,
+                         const int nx, const int ny, const int nz)
+{
+    ROW_PROLOGUE_AT(nx, ny, get_global_id(0), get_global_id(1), get_global_id(2));
+    realv cx = (TO_REAL(i) + 0.5f) * ((float)nxc / (float)nx) - 0.5f;
+    cx = cx > (realv)0.0f ? cx : (realv)0.0f;
+    cx = cx < (realv)(float)(nxc - 1) ? cx : (realv)(float)(nxc - 1);
+    const intv x0 = TO_INT(cx);
+    const realv t = cx - TO_REAL(x0);
+    const intv o = IDX3(x0, j, k, nxc, ny);
+    const intv d = x0 < (intv)(nxc - 1) ? (intv)1 : (intv)0;
+    const realv lo = GATHER(in, o);
+    STORE(out, c, lo + t * (GATHER(in, o + d) - lo));
 }
-/* along x (the input: nc cells a row of the output's rows): the row of the output's own (j, k) */
-RESAMPLE_AXIS(resample_x, i, nx, 1, IDX3(c0, j, k, nc, ny))
-/* along y (the input: nc rows a slice) as a row kernel (common.h: VW cells of a row a
- * work-item, NDRange (ceil(nx / VW), ny, nz)): the two source rows are the same for every
- * lane, whole vectors */
+
+/* along y: the two source rows are the same for every lane, whole vectors */
 __kernel void resample_y(__global const float *restrict in, const int nc, __global float *restrict out,
                          const int nx, const int ny, const int nz)
 {
@@ -95,6 +96,26 @@ __kernel void NAME(__global const float *restrict in, __global float *restrict o
 BLUR_AXIS(blur_y, j, ny, nx)
 BLUR_AXIS(blur_z, k, nz, nx * ny)
 
+/* The last pass (z) of G_s g, with the unsharp mask applied as it is stored:
+ * out = g + a (g - G_s g). It is linear, so R of it is R g + a (R g - R G_s g), the
+ * formula's first two terms, with one field resampled instead of two. */
+__kernel void blur_z_unsharp(__global const float *restrict in, __global const float *restrict g,
+                             __global float *restrict out, __constant float *w, const float a,
+                             const int nx, const int ny, const int nz)
+{
+    ROW_PROLOGUE_AT(nx, ny, get_global_id(0), get_global_id(1), get_global_id(2));
+    const int stride = nx * ny;
+    const intv base = c - k * stride;
+    realv s = (realv)0.0f;
+    _Pragma("unroll")
+    for (int t = -RADIUS; t <= RADIUS; ++t) {
+        const int b = REFLECT(k + t, nz);
+        s += w[t + RADIUS] * LOADC(in, base + b * stride);
+    }
+    const realv gc = LOADC(g, c);
+    STORE(out, c, gc + a * (gc - s));
+}
+
 /* x: VW cells of a row a work-item (common.h's row kernels, NDRange (ceil(nx / VW), ny,
  * nz)): away from the row's ends each tap is one unaligned vector; the first and last
  * work-items of a row reflect lane by lane. The same sums in the same order either way. */
@@ -122,13 +143,13 @@ __kernel void blur_x(__global const float *restrict in, __global float *restrict
     STORE(out, c, s);
 }
 
-/* The combination above: g, gs = G_s g, gd = G_d g resampled along x and y, (nzc, ny,
- * nx) each (the lerp along z here, its two slices the same for every lane); I and id =
- * G_d I on the fine grid. A row kernel (NDRange (ceil(nx / VW), ny, nz)). */
-__kernel void combine_guided(__global const float *restrict g, __global const float *restrict gs,
-                             __global const float *restrict gd, const int nzc,
-                             __global const float *restrict in, __global const float *restrict id,
-                             __global float *restrict out, const float a, const float lam, const float eps,
+/* The combination above: h = g + a (g - G_s g) (blur_z_unsharp) and gd = G_d g
+ * resampled along x and y, (nzc, ny, nx) each (the lerp along z here, its two slices the
+ * same for every lane); I and id = G_d I on the fine grid. A row kernel (NDRange
+ * (ceil(nx / VW), ny, nz)). */
+__kernel void combine_guided(__global const float *restrict h, __global const float *restrict gd,
+                             const int nzc, __global const float *restrict in, __global const float *restrict id,
+                             __global float *restrict out, const float lam, const float eps,
                              const int nx, const int ny, const int nz)
 {
     ROW_PROLOGUE_AT(nx, ny, get_global_id(0), get_global_id(1), get_global_id(2));
@@ -136,10 +157,10 @@ __kernel void combine_guided(__global const float *restrict g, __global const fl
     const int z0 = coarse_corner(k, nz, nzc, &t), dz = z0 < nzc - 1 ? nx * ny : 0;
     const intv o = IDX3(i, j, z0, nx, ny);
 #define LERPZ(q) (LOADC(q, o) + t * (LOADC(q, o + dz) - LOADC(q, o)))
-    const realv rg = LERPZ(g), rgs = LERPZ(gs), rgd = LERPZ(gd);
+    const realv rh = LERPZ(h), rgd = LERPZ(gd);
 #undef LERPZ
     const realv ic = LOADC(in, c), idc = LOADC(id, c);
-    const realv v = rg + a * (rg - rgs) + lam * (ic - idc) * (rgd + eps) / (idc + eps);
+    const realv v = rh + lam * (ic - idc) * (rgd + eps) / (idc + eps);
     STORE(out, c, v > (realv)0.0f ? v : (realv)0.0f);
 }
 

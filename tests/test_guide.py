@@ -64,34 +64,48 @@ def test_a_blur_wider_than_the_grid_is_refused(rt):
 
 
 def _combine(rt, coarse, shape, inbetween, a, lam, eps):
+    """the device chain of Guide.apply before the mass scaling: the unsharp mask and G_d
+    of the coarse field on its grid, both resampled, the in-between's blur, combined"""
     k = GuideKernels(rt)
-    g, gs, gd = (dev(rt, x) for x in (coarse, ndimage.gaussian_filter(coarse, 0.9, mode="reflect"),
-                                      ndimage.gaussian_filter(coarse, 0.6, mode="reflect")))
+    g = dev(rt, coarse)
+    h, gd = (k.blur(g, sigma, cla.empty(rt.queue, coarse.shape, np.float32), unsharp=s)
+             for sigma, s in ((0.7, a), (0.5, None)))
     nzc, nyc, _ = coarse.shape
     _, ny, nx = shape
     tmp = cla.empty(rt.queue, (nzc, nyc, nx), np.float32)
-    rxy = [k.resample_xy(c, shape, tmp, cla.empty(rt.queue, (nzc, ny, nx), np.float32)) for c in (g, gs, gd)]
-    ind = dev(rt, ndimage.gaussian_filter(inbetween, 1.0, mode="reflect"))
+    rh, rgd = (k.resample_xy(c, shape, tmp, cla.empty(rt.queue, (nzc, ny, nx), np.float32)) for c in (h, gd))
+    inb = dev(rt, inbetween)
+    ind = k.blur(inb, 1.0, cla.empty(rt.queue, shape, np.float32))
     out = cla.empty(rt.queue, shape, np.float32)
-    return k.combine(*rxy, dev(rt, inbetween), ind, out, a, lam, eps).get(), (g, gs, gd)
+    return k.combine(rh, rgd, inb, ind, out, lam, eps).get(), h.get()
 
 
-@pytest.mark.parametrize("coarse_shape,shape", [((4, 9, 13), (7, 13, 29)), ((8, 16, 12), (16, 33, 24))])
+@pytest.mark.parametrize("coarse_shape,shape", [((4, 9, 13), (7, 13, 29)), ((8, 16, 12), (16, 33, 24)),
+                                                ((6, 10, 40), (12, 20, 77))])
 def test_the_combination_matches_numpy_and_resamples_exactly(rt, rng, coarse_shape, shape):
     coarse = rng.random(coarse_shape).astype(np.float32)
     inbetween = rng.random(shape).astype(np.float32)
-    a, lam, eps = 1.2, 0.6, 1e-3
-    got, _ = _combine(rt, coarse, shape, inbetween, a, lam, eps)
+    lam, eps = 0.6, 1e-3
+    c64 = coarse.astype(np.float64)
     rg = resampled(coarse, shape)
-    rgs = resampled(ndimage.gaussian_filter(coarse, 0.9, mode="reflect").astype(np.float32), shape)
-    rgd = resampled(ndimage.gaussian_filter(coarse, 0.6, mode="reflect").astype(np.float32), shape)
+    rgs = resampled(ndimage.gaussian_filter(c64, 0.7, mode="reflect"), shape)
+    rgd = resampled(ndimage.gaussian_filter(c64, 0.5, mode="reflect"), shape)
     i64 = inbetween.astype(np.float64)
-    ind = ndimage.gaussian_filter(inbetween, 1.0, mode="reflect").astype(np.float32).astype(np.float64)
-    want = np.maximum(rg + a * (rg - rgs) + lam * (i64 - ind) * (rgd + eps) / (ind + eps), 0.0)
-    assert_close(got, want, atol=5e-5, rtol=1e-4, name="combined")
-    assert got.min() >= 0.0
+    ind = ndimage.gaussian_filter(i64, 1.0, mode="reflect")
+    for a in (1.2, 6.0):                      # 6: a sharpening strong enough to go below 0
+        got, h = _combine(rt, coarse, shape, inbetween, a, lam, eps)
+        want_h = c64 + a * (c64 - ndimage.gaussian_filter(c64, 0.7, mode="reflect"))
+        assert_close(h, want_h, atol=1e-5 * a, name="the unsharp mask")
+        rh = resampled(want_h, shape)
+        # the formula as written: R of the unsharp mask is the unsharp mask of R g (R is linear)
+        assert_close(rh, rg + a * (rg - rgs), atol=1e-12, name="R h")
+        raw = rh + lam * (i64 - ind) * (rgd + eps) / (ind + eps)
+        assert_close(got, np.maximum(raw, 0.0), atol=5e-5 * a, rtol=1e-4, name="combined")
+        assert got.min() >= 0.0
+    assert (raw < -0.01).any()                # the clamp was exercised
     # a = lam = 0: the resampled guide itself; a constant guide resamples to the constant
-    got0, _ = _combine(rt, coarse, shape, inbetween, 0.0, 0.0, eps)
+    got0, h0 = _combine(rt, coarse, shape, inbetween, 0.0, 0.0, eps)
+    assert np.array_equal(h0, coarse)
     assert_close(got0, rg, atol=2e-6, name="R g")
     const, _ = _combine(rt, np.full(coarse_shape, 0.4, np.float32), shape, inbetween, 0.0, 0.0, eps)
     assert np.abs(const - 0.4).max() < 1e-6

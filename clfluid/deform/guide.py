@@ -103,9 +103,10 @@ class GuideKernels:
                              f"{shape[::-1]} cells can reflect at its smallest side")
         return ks, w
 
-    def blur(self, a, sigma, out):
+    def blur(self, a, sigma, out, *, unsharp=None):
         """``out`` = ``a`` (nz, ny, nx) blurred by a Gaussian of ``sigma`` cells along x, y
-        and z, reflected at the faces (``a`` and ``out`` distinct)."""
+        and z, reflected at the faces (``a`` and ``out`` distinct). With ``unsharp`` = a
+        number ``s``, ``out`` is the unsharp mask ``a + s (a - blur(a))`` instead."""
         import pyopencl.array as cla
 
         shape = a.shape
@@ -119,7 +120,10 @@ class GuideKernels:
         q, wg = self.rt.queue, work_group(rnd)
         ks.blur_x(q, rnd, wg, a.data, out.data, w.data, *res)
         ks.blur_y(q, rnd, wg, out.data, tmp.data, w.data, *res)
-        ks.blur_z(q, rnd, wg, tmp.data, out.data, w.data, *res)
+        if unsharp is None:
+            ks.blur_z(q, rnd, wg, tmp.data, out.data, w.data, *res)
+        else:
+            ks.blur_z_unsharp(q, rnd, wg, tmp.data, a.data, out.data, w.data, np.float32(unsharp), *res)
         return out
 
     def resample_xy(self, coarse, fine_shape, tmp, out):
@@ -128,22 +132,25 @@ class GuideKernels:
         ``out`` (nzc, ny, nx); :meth:`combine` does the third, along z."""
         nzc, nyc, nxc = coarse.shape
         _, ny, nx = fine_shape
-        q = self.rt.queue
-        nd = (nx, nyc, nzc)
-        self._ks.resample_x(q, nd, work_group(nd), coarse.data, nxc, tmp.data, nx, nyc, nzc)
-        nd = (-(-nx // self._vw), ny, nzc)
-        self._ks.resample_y(q, nd, work_group(nd), tmp.data, nyc, out.data, nx, ny, nzc)
+        q, rows = self.rt.queue, -(-nx // self._vw)
+        nd = (rows, nyc, nzc)
+        self._ks.resample_x(q, nd, work_group(nd), coarse.data, np.int32(nxc), tmp.data,
+                            np.int32(nx), np.int32(nyc), np.int32(nzc))
+        nd = (rows, ny, nzc)
+        self._ks.resample_y(q, nd, work_group(nd), tmp.data, np.int32(nyc), out.data,
+                            np.int32(nx), np.int32(ny), np.int32(nzc))
         return out
 
-    def combine(self, g, gs, gd, inbetween, ind, out, a, lam, eps):
-        """``out = max(0, R g + a (R g - R gs) + lam (I - ind) (R gd + eps) / (ind + eps))``:
-        ``g, gs, gd`` the guide's fields after :meth:`resample_xy` (nzc, ny, nx), the
-        rest on the grid of ``inbetween``."""
-        nzc = g.shape[0]
+    def combine(self, h, gd, inbetween, ind, out, lam, eps):
+        """``out = max(0, R h + lam (I - ind) (R gd + eps) / (ind + eps))``: ``h`` (the
+        guide's unsharp mask, :meth:`blur` with ``unsharp``) and ``gd`` after
+        :meth:`resample_xy` (nzc, ny, nx), the rest on the grid of ``inbetween``."""
+        nzc = h.shape[0]
         nz, ny, nx = inbetween.shape
         nd = (-(-nx // self._vw), ny, nz)
-        self._ks.combine_guided(self.rt.queue, nd, work_group(nd), g.data, gs.data, gd.data, nzc,
-                                inbetween.data, ind.data, out.data, float(a), float(lam), float(eps), nx, ny, nz)
+        self._ks.combine_guided(self.rt.queue, nd, work_group(nd), h.data, gd.data, np.int32(nzc),
+                                inbetween.data, ind.data, out.data, np.float32(lam), np.float32(eps),
+                                np.int32(nx), np.int32(ny), np.int32(nz))
         return out
 
     def mass_factor(self, part, n, target, factor):
@@ -220,7 +227,7 @@ class Guide:
         nzc, nyc, _ = self.coarse_shape
         _, ny, nx = self.shape
         self._rx = cla.empty(q, (nzc, nyc, nx), np.float32)
-        self._rxy = [cla.empty(q, (nzc, ny, nx), np.float32) for _ in range(3)]
+        self._rxy = [cla.empty(q, (nzc, ny, nx), np.float32) for _ in range(2)]
         self._ind, self._out = (cla.empty(q, self.shape, np.float32) for _ in range(2))
         self._factor = cla.empty(q, (1,), np.float32)
         self._uploads = []      # (event, host frame): kept until the copy is done
@@ -288,13 +295,12 @@ class Guide:
         self._uploads = [u for u in self._uploads if u[0].command_execution_status != cl.command_execution_status.COMPLETE]
         self._uploads.append((cl.enqueue_copy(self.rt.queue, self._coarse.data, coarse, is_blocking=False), coarse))
         k = self.kernels
-        k.blur(self._coarse, self.sigmas[0], self._cs)
+        k.blur(self._coarse, self.sigmas[0], self._cs, unsharp=self.sharpen)
         k.blur(self._coarse, self.sigmas[1], self._cd)
         k.blur(inbetween, DETAIL_SIGMA, self._ind)
         eps = max(EPS_FRACTION * peak, 1e-30)
-        rg, rgs, rgd = (k.resample_xy(a, self.shape, self._rx, out)
-                        for a, out in zip((self._coarse, self._cs, self._cd), self._rxy))
-        k.combine(rg, rgs, rgd, inbetween, self._ind, self._out, self.sharpen, self.detail, eps)
+        rh, rgd = (k.resample_xy(a, self.shape, self._rx, out) for a, out in zip((self._cs, self._cd), self._rxy))
+        k.combine(rh, rgd, inbetween, self._ind, self._out, self.detail, eps)
         # the guide frame's mass (in the inputs' cells) scales it, on the device: nothing here waits
         part, n = self.reducer.partial_sum(self._out, slot=20)
         k.scale_into(self._out, inbetween, k.mass_factor(part, n, target, self._factor))
