@@ -102,6 +102,30 @@ def test_interpolate_from_the_family_at_a_value(family_run, tmp_path):
     np.testing.assert_allclose(_frames(tmp_path / "on"), want, rtol=0, atol=2e-3 * want.max())
 
 
+def test_a_guided_in_between_of_the_family_simulates_the_point_asked_for(family_run, tmp_path):
+    """--family --at 0.3 --guide-grid: the guide is the 0.3 m/s plume (the point, not a
+    member) on the coarser grid over the same box, and its frames set the in-between's
+    mass at the same simulated time."""
+    from clfluid.io.run_folder import RunFolder
+
+    _, out = family_run
+    res = clfluid("interpolate", str(TRACK), "--family", str(out), "--at", "0.3", "--guide-grid", "12,12,6",
+                  "--out", str(tmp_path / "g"), "--no-progress")
+    assert res.returncode == 0, detail(res)
+    rec = json.loads((tmp_path / "g" / "run.json").read_text())
+    assert [m["weight"] for m in rec["inputs"]["members"]] == pytest.approx([0.5, 0.5])
+    guide = RunFolder(rec["guide"]["dir"])
+    cfg = guide.record["config"]
+    assert cfg["wind"]["strength"]["value"] == pytest.approx(0.3)
+    assert cfg["grid"]["resolution"] == [12, 12, 6] and cfg["grid"]["cell_size"] == pytest.approx(0.08)
+    # the inputs' dt 0.08 s doubled with the cell: output frame k (at (k + 1) 0.08 s) is guide frame (k - 1) / 2
+    assert rec["guide"]["frame_interval_s"] == pytest.approx(0.16) and len(guide) == 4
+    frames = RunFolder(tmp_path / "g")
+    for k in (1, 5, 7):
+        assert frames.density(k).sum(dtype=np.float64) * 0.04 ** 3 == pytest.approx(
+            guide.density((k - 1) // 2).sum(dtype=np.float64) * 0.08 ** 3, rel=1e-5)
+
+
 @pytest.mark.parametrize("args, words", [
     (["--at", "0.3"], "--at: needs --family"),
     (["--family", "OUT"], "--family: needs --at"),
