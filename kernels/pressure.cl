@@ -176,6 +176,32 @@ INLINE bool row_interior(__global const uchar* mask, const int nx, const int ny,
         res_ = VDIAG(m) * RL(x, c) - VCOUPLED_SUM(m, n_);                      \
     }
 
+/* The sum over a row vector's own cells (lanes past the row's end, clamped copies of
+ * its last cell, excluded): a work-item's partial of a dot product that its kernel
+ * computes beside its stores ("the fused dots" below), in float32 like the chunk
+ * reductions' partials (kernels/reduce.cl). */
+INLINE float lanes_sum(const realv a, const int nlanes)
+{
+#if VW == 1
+    (void)nlanes;
+    return a;
+#else
+    const realv v = (LANES < (intv)nlanes) ? a : (realv)0.0f;
+#if VW == 2
+    return v.x + v.y;
+#elif VW == 4
+    const float2 h2 = v.lo + v.hi;
+    return h2.x + h2.y;
+#else
+    float out;
+    HSUM8(v, out);
+    return out;
+#endif
+#endif
+}
+/* the index of row vector (gx, gy, gz) among a row kernel's work-items: its partial's slot */
+#define ROW_ITEM(gx, gy, gz, nx, ny) ((gx) + ((nx) + VW - 1) / VW * ((gy) + (ny) * (gz)))
+
 /* ------------------------------------------------------------------------------ */
 /* Setup: masks and coarse flags (run when the obstacle flags change).            */
 
@@ -254,12 +280,14 @@ __kernel void divergence(__global const float* u, __global const float* v,
 }
 
 /* First CG pass, one read of the velocities: b = -div u on system cells (0 elsewhere)
- * and r = b - L x for the warm start x. */
-INLINE void divergence_residual_row(__global const float* u, __global const float* v,
-                                    __global const float* w, __global const uchar* mask,
-                                    __global const float* x, __global float* b,
-                                    __global float* r, int nx, int ny, int nz,
-                                    ROW_POS, const bool vec, const bool inner)
+ * and r = b - L x for the warm start x, and the work-item's partials of b.b and r.r
+ * (the fused dots: a pass over b and r fewer than reducing them afterwards). */
+INLINE void divergence_residual_dots_row(__global const float* u, __global const float* v,
+                                         __global const float* w, __global const uchar* mask,
+                                         __global const float* x, __global float* b,
+                                         __global float* r, __global float* bb, __global float* rr,
+                                         int nx, int ny, int nz,
+                                         ROW_POS, const bool vec, const bool inner)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;
@@ -267,15 +295,20 @@ INLINE void divergence_residual_row(__global const float* u, __global const floa
     VDIVERGENCE(d);
     const realv bc = FACES_SET(m) ? -d : (realv)0.0f;
     VAPPLY(x, m, lx);
+    const realv rc = bc - lx;
     STORE(b, c, bc);
-    STORE(r, c, bc - lx);
+    STORE(r, c, rc);
+    const int item = ROW_ITEM(gx, gy, gz, nx, ny);
+    bb[item] = lanes_sum(bc * bc, nlanes);
+    rr[item] = lanes_sum(rc * rc, nlanes);
 }
-__kernel void divergence_residual(__global const float* u, __global const float* v,
-                                  __global const float* w, __global const uchar* mask,
-                                  __global const float* x, __global float* b,
-                                  __global float* r, int nx, int ny, int nz)
+__kernel void divergence_residual_dots(__global const float* u, __global const float* v,
+                                       __global const float* w, __global const uchar* mask,
+                                       __global const float* x, __global float* b,
+                                       __global float* r, __global float* bb, __global float* rr,
+                                       int nx, int ny, int nz)
 {
-    ROW_DISPATCH(divergence_residual_row, u, v, w, mask, x, b, r, nx, ny, nz);
+    ROW_DISPATCH(divergence_residual_dots_row, u, v, w, mask, x, b, r, bb, rr, nx, ny, nz);
 }
 
 /* the lane of a vector that holds the last cell of the row (i == nx - 1) */
@@ -442,11 +475,14 @@ __kernel void cg_alpha(__global const float* pq_part, int n, __global CG_REAL* s
  *     p <- (z - zmean) + beta p,   q <- L z + beta q   (= L p: L 1 = 0 in the
  * pure-Neumann case, the only one where zmean != 0).
  * first != 0: p and q are not read (they may hold anything) and beta is ignored.
- * Cells outside the system get p = q = 0. */
-INLINE void update_search_row(__global const float* z, __global const uchar* mask,
-                              __global float* p, __global float* q,
-                              float beta, float zmean, int first, int nx, int ny, int nz,
-                              ROW_POS, const bool vec, const bool inner)
+ * Cells outside the system get p = q = 0. And the work-item's partial of the new p.q
+ * (the fused dots: CG's alpha without a pass over p and q). beta and zmean come from
+ * CG's scalars (cg_search below), as the whole iteration does: the host enqueues
+ * iterations without waiting for their scalars. */
+INLINE void update_search_dot_row(__global const float* z, __global const uchar* mask,
+                                  __global float* p, __global float* q, __global float* pq,
+                                  float beta, float zmean, int first, int nx, int ny, int nz,
+                                  ROW_POS, const bool vec, const bool inner)
 {
     ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
     const int sxy = nx * ny, ntot = sxy * nz;
@@ -455,19 +491,20 @@ INLINE void update_search_row(__global const float* z, __global const uchar* mas
     const realv pold = first ? (realv)0.0f : RL(p, c);
     const realv qold = first ? (realv)0.0f : RL(q, c);
     const realv in_system = FACES_SET(m) ? (realv)1.0f : (realv)0.0f;
-    STORE(p, c, in_system * ((RL(z, c) - zmean) + beta * pold));
-    STORE(q, c, lz + beta * qold);
+    const realv pn = in_system * ((RL(z, c) - zmean) + beta * pold);
+    const realv qn = lz + beta * qold;
+    STORE(p, c, pn);
+    STORE(q, c, qn);
+    pq[ROW_ITEM(gx, gy, gz, nx, ny)] = lanes_sum(pn * qn, nlanes);
 }
-/* beta and zmean from CG's scalars (cg_search below), as the whole iteration is: the
- * host enqueues iterations without waiting for their scalars */
-__kernel void update_search(__global const float* z, __global const uchar* mask,
-                            __global float* p, __global float* q,
-                            __global const float* cg, int first, int nx, int ny, int nz)
+__kernel void update_search_dot(__global const float* z, __global const uchar* mask,
+                                __global float* p, __global float* q, __global float* pq,
+                                __global const float* cg, int first, int nx, int ny, int nz)
 {
     if (cg[CG_SKIP] != 0.0f)
         return;
     const float beta = cg[CG_BETA], zmean = cg[CG_ZMEAN];
-    ROW_DISPATCH(update_search_row, z, mask, p, q, beta, zmean, first, nx, ny, nz);
+    ROW_DISPATCH(update_search_dot_row, z, mask, p, q, pq, beta, zmean, first, nx, ny, nz);
 }
 
 /* x += alpha p, r -= alpha q, with partial sums of r.r for CG's stopping test.
@@ -677,6 +714,32 @@ __kernel void jacobi_sweep(__global const float* x, __global const float* b,
                            __global float* out, int nx, int ny, int nz)
 {
     ROW_DISPATCH(jacobi_sweep_row, x, b, winv, mask, out, nx, ny, nz);
+}
+
+/* The finest level's last sweep of the preconditioner, z = jacobi_sweep(x) with b = r,
+ * and the work-item's partials of r.z and sum(z) (the fused dots: CG's beta and the
+ * pure-Neumann mean of z without a pass over r and z). */
+INLINE void jacobi_sweep_dots_row(__global const float* x, __global const float* b,
+                                  __global const float* winv, __global const uchar* mask,
+                                  __global float* out, __global float* bz, __global float* zs,
+                                  int nx, int ny, int nz,
+                                  ROW_POS, const bool vec, const bool inner)
+{
+    ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
+    const int sxy = nx * ny, ntot = sxy * nz;
+    const intv m = RLU8(mask, c);
+    VJACOBI(x, b, winv, m, sweep);
+    STORE(out, c, sweep);
+    const int item = ROW_ITEM(gx, gy, gz, nx, ny);
+    bz[item] = lanes_sum(RL(b, c) * sweep, nlanes);
+    zs[item] = lanes_sum(sweep, nlanes);
+}
+__kernel void jacobi_sweep_dots(__global const float* x, __global const float* b,
+                                __global const float* winv, __global const uchar* mask,
+                                __global float* out, __global float* bz, __global float* zs,
+                                int nx, int ny, int nz)
+{
+    ROW_DISPATCH(jacobi_sweep_dots_row, x, b, winv, mask, out, bz, zs, nx, ny, nz);
 }
 
 /* --- trilinear transfer ---------------------------------------------------------

@@ -143,8 +143,8 @@ def test_divergence_and_first_residual_match_the_reference(rt, rng, res, bc, obs
     system = ref.system_cells(fluid, b)
     phi = on_system(rng, g.shape, system)
     s.phi.set(phi)
-    launch(s, "divergence_residual", s._nd, du.data, dv.data, dw.data, s.levels[0].mask.data, s.phi.data,
-           s._b.data, s._r.data, *s._res)
+    launch(s, "divergence_residual_dots", s._rnd, du.data, dv.data, dw.data, s.levels[0].mask.data, s.phi.data,
+           s._b.data, s._r.data, s._bb_items.data, s._rr_items.data, *s._res)
     rhs = -ref.divergence(u, v, w, fluid) * system
     assert_close(s._b.get(), rhs, atol=1e-5, name="b")
     assert_close(s._r.get(), rhs - ref.apply_operator(phi, fluid, b), atol=1e-5, name="r")
@@ -177,23 +177,23 @@ def test_operator_and_cg_updates_match_the_reference(rt, rng, res, bc, obst):
     x = on_system(rng, g.shape, system)
     assert_close(s.apply_operator(dev(rt, x)).get(), ref.apply_operator(x, fluid, b), atol=1e-5, name="Lx")
     mask = s.levels[0].mask.data
-    # update_search: p = (z - zmean) + beta p on the system, q = L z + beta q
+    # update_search_dot: p = (z - zmean) + beta p on the system, q = L z + beta q
     z, p, qv = (on_system(rng, g.shape, system) for _ in range(3))
     dz, dp, dq = dev(rt, z), dev(rt, p), dev(rt, qv)
     set_scalars(s, beta=0.7, zmean=0.25)
-    launch(s, "update_search", s._rnd, dz.data, mask, dp.data, dq.data, s._cg.data, 0, *s._res)
+    launch(s, "update_search_dot", s._rnd, dz.data, mask, dp.data, dq.data, s._pq_items.data, s._cg.data, 0, *s._res)
     assert_close(dp.get(), ((z - 0.25) + 0.7 * p) * system, atol=1e-6, name="p")
     assert_close(dq.get(), ref.apply_operator(z, fluid, b) + 0.7 * qv, atol=1e-5, name="q")
     dp.fill(np.float32(np.nan))  # first iteration: old p and q are never read
     dq.fill(np.float32(np.nan))
     set_scalars(s, beta=0.7)
-    launch(s, "update_search", s._rnd, dz.data, mask, dp.data, dq.data, s._cg.data, 1, *s._res)
+    launch(s, "update_search_dot", s._rnd, dz.data, mask, dp.data, dq.data, s._pq_items.data, s._cg.data, 1, *s._res)
     assert_close(dp.get(), z, atol=0, name="p (first)")
     assert_close(dq.get(), ref.apply_operator(z, fluid, b), atol=1e-5, name="q (first)")
     # once CG has stopped (cg's skip flag) the update leaves p and q alone
     before = dp.get(), dq.get()
     set_scalars(s, beta=0.7, skip=1.0)
-    launch(s, "update_search", s._rnd, dz.data, mask, dp.data, dq.data, s._cg.data, 0, *s._res)
+    launch(s, "update_search_dot", s._rnd, dz.data, mask, dp.data, dq.data, s._pq_items.data, s._cg.data, 0, *s._res)
     assert np.array_equal(dp.get(), before[0]) and np.array_equal(dq.get(), before[1])
     # update_solution: phi += alpha p, r -= alpha q, returns r.r
     phi, r = (on_system(rng, g.shape, system) for _ in range(2))
@@ -212,6 +212,81 @@ def test_operator_and_cg_updates_match_the_reference(rt, rng, res, bc, obst):
     d = ref.diagonal(fluid, b)
     launch(s, "jacobi_precondition", s._nd, dev(rt, r).data, mask, dz.data, *s._res)
     assert_close(dz.get(), np.where(d > 0, r / np.maximum(d, 1), 0), atol=1e-6, name="z jacobi")
+
+
+@pytest.mark.parametrize("res,bc,obst", CASES, ids=CASE_IDS)
+def test_the_fused_dots_match_numpy(rt, rng, res, bc, obst):
+    """divergence_residual_dots, update_search_dot and jacobi_sweep_dots write a partial
+    per work-item whose sum is the dot product (the lanes past a row's end, copies of its
+    last cell, left out: the grids' rows are not multiples of 8); jacobi_sweep_dots'
+    z is jacobi_sweep's, bit for bit."""
+    s = solver_for(rt, res, bc, obst)
+    g, fluid, b = s.grid, fluid_of(res, obst), BOUNDARIES[bc]
+    system = ref.system_cells(fluid, b)
+    mask = s.levels[0].mask.data
+    items = int(np.prod(s._rnd))
+    part = [cla.empty(rt.queue, (items,), np.float32) for _ in range(2)]
+
+    def total(a):
+        return float(a.get().astype(np.float64).sum())
+
+    def dot(x, y):
+        return float(np.sum(x.astype(np.float64) * y.astype(np.float64)))
+
+    # b = -div u, r = b - L phi (their values: test_divergence_and_first_residual_match_the_reference), and b.b, r.r
+    du, dv, dw = (dev(rt, a) for a in random_velocity(rng, g))
+    s.phi.set(on_system(rng, g.shape, system))
+    launch(s, "divergence_residual_dots", s._rnd, du.data, dv.data, dw.data, mask, s.phi.data, s._b.data,
+           s._r.data, part[0].data, part[1].data, *s._res)
+    bvec, rvec = s._b.get(), s._r.get()
+    assert total(part[0]) == pytest.approx(dot(bvec, bvec), rel=1e-5)
+    assert total(part[1]) == pytest.approx(dot(rvec, rvec), rel=1e-5)
+    assert dot(rvec, rvec) > 0
+    # p = (z - zmean) + beta p, q = L z + beta q (test_operator_and_cg_updates_match_the_reference), and p.q
+    z, p, qv = (on_system(rng, g.shape, system) for _ in range(3))
+    set_scalars(s, beta=0.7, zmean=0.25)
+    dz, dp, dq = dev(rt, z), dev(rt, p), dev(rt, qv)
+    launch(s, "update_search_dot", s._rnd, dz.data, mask, dp.data, dq.data, part[0].data, s._cg.data, 0, *s._res)
+    pn, qn = dp.get(), dq.get()
+    assert_close(pn, ((z - 0.25) + 0.7 * p) * system, atol=1e-6, name="p")
+    assert total(part[0]) == pytest.approx(dot(pn, qn), rel=1e-5, abs=1e-6 * math.sqrt(dot(pn, pn) * dot(qn, qn)))
+    # the preconditioner's last sweep z = x + winv (r - L x), and r.z, sum(z)
+    fine = s.levels[0]
+    x, r = on_system(rng, g.shape, system), on_system(rng, g.shape, system)
+    dx, dr = dev(rt, x), dev(rt, r)
+    zs = {}
+    for name, extra in (("jacobi_sweep", ()), ("jacobi_sweep_dots", (part[0].data, part[1].data))):
+        dzz = dev(rt, np.full(g.shape, np.nan))
+        launch(s, name, s._rnd, dx.data, dr.data, fine.winv.data, mask, dzz.data, *extra, *s._res)
+        zs[name] = dzz.get()
+    assert np.array_equal(zs["jacobi_sweep"], zs["jacobi_sweep_dots"])
+    zz = zs["jacobi_sweep_dots"]
+    assert_close(zz, ref.jacobi_sweep(x, r, fluid, b, s.smoother_weight), atol=1e-5, name="z")
+    assert total(part[0]) == pytest.approx(dot(r, zz), rel=1e-5, abs=1e-6 * math.sqrt(dot(r, r) * dot(zz, zz)))
+    assert total(part[1]) == pytest.approx(float(zz.astype(np.float64).sum()), rel=1e-4, abs=1e-4 * float(np.abs(zz).sum()))
+
+
+def test_cg_takes_its_dots_from_the_fused_partials_and_solves_as_before(rt, rng):
+    """The projection with the fused dots (the partials of the vector kernels) converges
+    to the tolerance in the iterations of the same solve with each dot a pass of its own."""
+    res = (37, 21, 19)
+    s = solver_for(rt, res, "open_top_right", True, tolerance=1e-5)
+    assert s._fused_rz
+    g = s.grid
+    vel = random_velocity(rng, g)
+    a = [dev(rt, x) for x in vel]
+    fused = s.project(*a)
+    s.reset()
+    s._fused_rz = False      # r.z and sum(z) by passes of their own (update_search_dot's p.q stays)
+    s._schedule = None
+    b_ = [dev(rt, x) for x in vel]
+    plain = s.project(*b_)
+    assert fused.converged and plain.converged and fused.residual <= 1e-5
+    assert abs(fused.iterations - plain.iterations) <= 1
+    before = s.max_divergence(*(dev(rt, x) for x in vel))
+    assert s.max_divergence(*a) < 1e-3 * before and s.max_divergence(*b_) < 1e-3 * before
+    for x, y in zip(a, b_):
+        assert_close(x.get(), y.get(), atol=1e-4 * np.abs(y.get()).max(), name="projected velocity")
 
 
 @pytest.mark.parametrize("layout", ["chunk", "group"])

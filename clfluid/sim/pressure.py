@@ -391,6 +391,15 @@ class PressureSolver:
             self.levels.append(lev)
         self._ainv = None
         self._schedule, self._schedule_key = None, None
+        # the fused dots: a partial per work-item of the finest level's row kernels (one
+        # float per VW cells), written by the kernels that produce the vectors
+        # (divergence_residual_dots, update_search_dot and, when the cycle ends in a
+        # finest-level sweep, jacobi_sweep_dots), reduced by the Reducer's sum
+        items = int(np.prod(self._rnd))
+        self._bb_items, self._rr_items, self._pq_items, self._rz_items, self._zs_items = (
+            cla.zeros(q, (items,), np.float32) for _ in range(5))
+        self._fused_rz = (preconditioner == "multigrid" and len(self.levels) > 1
+                          and not self._visit_in_one(0))
         self.set_flags(flags)
 
     # --- configuration -------------------------------------------------------------
@@ -610,24 +619,27 @@ class PressureSolver:
             ks = self._ks
             try:
                 self._schedule = LaunchSchedule(ks, lambda rec: self._cycle_with(rec, 0, self._r, self._z))
+                # (with the fused dots when the cycle ends in a finest-level sweep: _cycle_with)
             finally:
                 self._ks = ks
             self._schedule_key = key
         return self._schedule
 
     def _cycle_with(self, kernels, li, b, x):
-        """_cycle with ``kernels`` standing in for the program (LaunchSchedule)."""
+        """_cycle with ``kernels`` standing in for the program (LaunchSchedule), CG's
+        r into z with the fused dots where the cycle allows them."""
         self._ks = kernels
-        self._cycle(li, b, x)
+        self._cycle(li, b, x, dots=self._fused_rz)
 
     def _dense_solve(self, b, x):
         n = self.levels[-1].ncells
         self._ks.dense_solve(self.rt.queue, (self._ainv.shape[1] // 8,), None, self._ainv.data,
                              b.data, x.data, n, self._ainv.shape[1])
 
-    def _cycle(self, li, b, x, accumulate=False):
+    def _cycle(self, li, b, x, accumulate=False, dots=False):
         """Multigrid cycle on level li: x ~= L^-1 b (see the module docstring);
-        ``accumulate``: x += that instead."""
+        ``accumulate``: x += that instead; ``dots`` (the finest level, CG's own r and z):
+        the last sweep also writes the partials of b.x and sum(x) (jacobi_sweep_dots)."""
         q = self.rt.queue
         ks = self._ks
         levels = self.levels
@@ -661,6 +673,10 @@ class PressureSolver:
                 *fine.resolution, *coarse.resolution)
         pnd = fine.prolong_nd(self._vw)
         ks.prolong(q, pnd, work_group(pnd), *args)
+        if dots:
+            ks.jacobi_sweep_dots(q, fnd, work_group(fnd), t.data, b.data, fine.winv.data, fine.mask.data,
+                                 x.data, self._rz_items.data, self._zs_items.data, *fine.resolution)
+            return
         sweep = ks.jacobi_sweep_add if accumulate else ks.jacobi_sweep
         sweep(q, fnd, work_group(fnd), t.data, b.data, fine.winv.data, fine.mask.data,
               x.data, *fine.resolution)
@@ -709,15 +725,25 @@ class PressureSolver:
         z = r if none else self._z
         if not none:
             self._precondition(r, z)
-        rz_part, n_rz = (self._upd_part.data, 0) if none else red.partial_dot(r, z, slot=10)
+        # the partials of r.z and sum(z): from the cycle's last sweep (the fused dots) or a pass of their own
+        fused = self._fused_rz and not none
         singular = self.singular and self._n_system > 0
-        z_part, n_z = red.partial_sum(z, slot=11) if singular else (self._upd_part.data, 0)
+        if none:
+            rz_part, n_rz = self._upd_part.data, 0
+        elif fused:
+            rz_part, n_rz = red.partial_sum(self._rz_items, slot=10)
+        else:
+            rz_part, n_rz = red.partial_dot(r, z, slot=10)
+        if not singular:
+            z_part, n_z = self._upd_part.data, 0
+        else:
+            z_part, n_z = red.partial_sum(self._zs_items if fused else z, slot=11)
         n_rr = self._upd_part.size
         ks.cg_search(q, (1,), None, self._upd_part.data, n_rr, rz_part, n_rz, z_part, n_z, self._n_system,
                      int(first), st, cg)
-        ks.update_search(q, self._rnd, work_group(self._rnd), z.data, self.levels[0].mask.data, p.data, qv.data,
-                         cg, int(first), *self._res)
-        pq_part, n_pq = red.partial_dot(p, qv, slot=12)
+        ks.update_search_dot(q, self._rnd, work_group(self._rnd), z.data, self.levels[0].mask.data, p.data,
+                             qv.data, self._pq_items.data, cg, int(first), *self._res)
+        pq_part, n_pq = red.partial_sum(self._pq_items, slot=12)
         ks.cg_alpha(q, (1,), None, pq_part, n_pq, st, cg)
         self._enqueue_update_solution()
 
@@ -756,6 +782,20 @@ class PressureSolver:
         self._recent_iterations = [*self._recent_iterations[-1:], it]
         return it, float(st[CGS_RR]), bool(st[CGS_CONVERGED])
 
+    def _divergence_residual(self, u, v, w):
+        """b = -div u, r = b - L phi and their squared norms, from the partials the same
+        pass writes (one blocking read-back for both)."""
+        from clfluid.cl.profile import read_back_all
+
+        self._ks.divergence_residual_dots(self.rt.queue, self._rnd, work_group(self._rnd), u.data, v.data, w.data,
+                                          self.levels[0].mask.data, self._phi.data, self._b.data, self._r.data,
+                                          self._bb_items.data, self._rr_items.data, *self._res)
+        red = self._reducer
+        parts = [red.partial_sum(a, slot=s) for a, s in ((self._bb_items, 13), (self._rr_items, 14))]
+        hosts = [(np.empty(n, np.float32), buf) for buf, n in parts]
+        read_back_all(self.rt.queue, hosts)
+        return tuple(float(h.sum(dtype=np.float64)) for h, _ in hosts)
+
     def _residual(self, u, v, w):
         """b = -div u, r = b - L phi (after the warm-start check and the pure-Neumann
         projection); returns (b.b, r.r)."""
@@ -764,15 +804,11 @@ class PressureSolver:
         q = self.rt.queue
         red = self._reducer
         mask = self.levels[0].mask
-        self._ks.divergence_residual(q, self._rnd, work_group(self._rnd), u.data, v.data, w.data, mask.data,
-                                     self._phi.data, self._b.data, self._r.data, *self._res)
-        bb, rr = red.dot(self._b, self._b), red.dot(self._r, self._r)
+        bb, rr = self._divergence_residual(u, v, w)
         if rr > bb and self._phi_prev is not None and self._prev_valid:
             # the extrapolated guess is worse than zero: try the plain previous solution
             cl.enqueue_copy(q, self._phi.data, self._phi_prev.data, byte_count=self._phi.nbytes)
-            self._ks.divergence_residual(q, self._rnd, work_group(self._rnd), u.data, v.data, w.data, mask.data,
-                                         self._phi.data, self._b.data, self._r.data, *self._res)
-            rr = red.dot(self._r, self._r)
+            _, rr = self._divergence_residual(u, v, w)
         if rr > bb:  # the warm start is worse than starting from zero
             self._phi.fill(np.float32(0))
             cl.enqueue_copy(q, self._r.data, self._b.data, byte_count=self._b.nbytes)
