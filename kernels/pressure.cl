@@ -199,6 +199,30 @@ INLINE float lanes_sum(const realv a, const int nlanes)
 #endif
 #endif
 }
+/* The maximum of a row vector's own cells' values (lanes past the row's end
+ * excluded), NaNs skipped and never below 0: values not above 0 (and NaNs, for which
+ * every comparison is false) count as 0. */
+#define VMAX_(x, y) (((x) > (y)) ? (x) : (y))
+INLINE float lanes_max(const realv a, const int nlanes)
+{
+#if VW == 1
+    (void)nlanes;
+    return a > 0.0f ? a : 0.0f;
+#else
+    const realv v = ((LANES < (intv)nlanes) & (a > (realv)0.0f)) ? a : (realv)0.0f;
+#if VW == 2
+    return VMAX_(v.x, v.y);
+#elif VW == 4
+    const float2 h2 = VMAX_(v.lo, v.hi);
+    return VMAX_(h2.x, h2.y);
+#else
+    const float4 h4 = VMAX_(v.lo, v.hi);
+    const float2 h2 = VMAX_(h4.lo, h4.hi);
+    return VMAX_(h2.x, h2.y);
+#endif
+#endif
+}
+#undef VMAX_
 /* the index of row vector (gx, gy, gz) among a row kernel's work-items: its partial's slot */
 #define ROW_ITEM(gx, gy, gz, nx, ny) ((gx) + ((nx) + VW - 1) / VW * ((gy) + (ny) * (gz)))
 
@@ -277,6 +301,28 @@ __kernel void divergence(__global const float* u, __global const float* v,
                          __global float* div, int nx, int ny, int nz)
 {
     ROW_DISPATCH_EDGES(divergence_row, u, v, w, mask, div, nx, ny, nz);
+}
+
+/* max |div| of the work-item's fluid cells into its slot of part (PressureSolver's
+ * max_divergence: the reducer's max over the slots, one float per VW cells, instead of
+ * storing div and reducing it). NaNs are skipped and infinities count, as in
+ * kernels/reduce.cl's max_abs, so the maximum is the same number. */
+INLINE void divergence_max_row(__global const float* u, __global const float* v,
+                               __global const float* w, __global const uchar* mask,
+                               __global float* part, int nx, int ny, int nz,
+                               ROW_POS, const bool vec, const bool inner)
+{
+    ROW_PROLOGUE_AT(nx, ny, gx, gy, gz);
+    VDIVERGENCE(d);
+    const realv a = ((RLU8(mask, c) & (int)M_FLUID) != 0) ? d : (realv)0.0f;
+    const realv m = (a < (realv)0.0f) ? -a : a;
+    part[ROW_ITEM(gx, gy, gz, nx, ny)] = lanes_max(m, nlanes);
+}
+__kernel void divergence_max(__global const float* u, __global const float* v,
+                             __global const float* w, __global const uchar* mask,
+                             __global float* part, int nx, int ny, int nz)
+{
+    ROW_DISPATCH_EDGES(divergence_max_row, u, v, w, mask, part, nx, ny, nz);
 }
 
 /* First CG pass, one read of the velocities: b = -div u on system cells (0 elsewhere)

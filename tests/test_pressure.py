@@ -139,6 +139,16 @@ def test_divergence_and_first_residual_match_the_reference(rt, rng, res, bc, obs
     du, dv, dw = (dev(rt, a) for a in (u, v, w))
     assert_close(s.divergence(du, dv, dw).get(), ref.divergence(u, v, w, fluid), atol=1e-5, name="div")
     assert s.max_divergence(du, dv, dw) == pytest.approx(np.abs(ref.divergence(u, v, w, fluid)).max(), abs=1e-5)
+    # the per-work-item maxima (divergence_max) give the maximum of the stored divergence, exactly
+    assert s.max_divergence(du, dv, dw) == float(np.abs(s.divergence(du, dv, dw).get()).max())
+    # as the reducer's max_abs: a NaN is skipped, an infinity counts
+    k, j, i = (n // 2 for n in g.shape)
+    un = u.copy()
+    un[k, j, i] = np.nan
+    got = s.max_divergence(dev(rt, un), dv, dw)
+    assert np.isfinite(got) and got == float(np.nanmax(np.abs(s.divergence(dev(rt, un), dv, dw).get())))
+    un[k, j, i] = np.inf
+    assert s.max_divergence(dev(rt, un), dv, dw) == np.inf or not fluid[k, j, i]
     # divergence_residual: b = -div on system cells, r = b - L phi
     system = ref.system_cells(fluid, b)
     phi = on_system(rng, g.shape, system)

@@ -396,8 +396,8 @@ class PressureSolver:
         # (divergence_residual_dots, update_search_dot and, when the cycle ends in a
         # finest-level sweep, jacobi_sweep_dots), reduced by the Reducer's sum
         items = int(np.prod(self._rnd))
-        self._bb_items, self._rr_items, self._pq_items, self._rz_items, self._zs_items = (
-            cla.zeros(q, (items,), np.float32) for _ in range(5))
+        self._bb_items, self._rr_items, self._pq_items, self._rz_items, self._zs_items, self._dmax_items = (
+            cla.zeros(q, (items,), np.float32) for _ in range(6))
         self._fused_rz = (preconditioner == "multigrid" and len(self.levels) > 1
                           and not self._visit_in_one(0))
         self.set_flags(flags)
@@ -542,9 +542,12 @@ class PressureSolver:
         return out
 
     def max_divergence(self, u, v, w) -> float:
-        """``max |div|`` over the fluid cells (m/s), see :meth:`divergence`."""
-        self.divergence(u, v, w, out=self._t)
-        return self._reducer.max_abs(self._t)
+        """``max |div|`` over the fluid cells (m/s), see :meth:`divergence`: each
+        work-item's maximum (``divergence_max``), then the maximum of those."""
+        self._check_velocity(u, v, w)
+        self._ks.divergence_max(self.rt.queue, self._rnd, work_group(self._rnd), u.data, v.data, w.data,
+                                self.levels[0].mask.data, self._dmax_items.data, *self._res)
+        return self._reducer.max_abs(self._dmax_items)
 
     def apply_operator(self, x, *, out=None):
         """``L x`` (7-point negative Laplacian with the solver's boundary rules).
