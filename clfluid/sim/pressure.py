@@ -53,8 +53,15 @@ prolongation needed 19-26, trilinear 10-11; the W-cycle 6 (the two-grid rate;
 grids whose coarse levels have odd sizes suffer most from the approximate coarse
 solves of a V-cycle). A W-cycle costs ~1.4 V-cycles here (the extra visits are to
 small, launch-bound levels), so it is the default. Details and the reasons for the
-kernel shapes are in ``kernels/pressure.cl``; the dot products go through
-:class:`~clfluid.sim.reduce.Reducer`.
+kernel shapes are in ``kernels/pressure.cl``.
+
+The fused dots. CG's dot products are not passes of their own: the kernels that write
+the vectors write a float32 partial per work-item beside them (one per VW cells), and
+:class:`~clfluid.sim.reduce.Reducer` sums those. ``divergence_residual_dots`` gives
+b.b and r.r, the cycle's last finest-level sweep (``jacobi_sweep_dots``) r.z and
+sum(z), ``update_search_dot`` p.q, and ``divergence_max`` the maximum of |div u| after
+the projection. At (200, 200, 100) each such pass had read two arrays of 16 MB
+(docs/benchmarks.md, "A fifth round").
 
 Warm start: ``phi`` of the previous :meth:`PressureSolver.project` is the initial
 guess of the next one (a smoothly changing flow needs few iterations). With
