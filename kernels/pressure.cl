@@ -1231,19 +1231,24 @@ __kernel void dense_solve(__global const float* ainv, __global const float* b,
             const int gy_ = r_ % (ny_), gz_ = r_ / (ny_);                         \
             body;                                                                 \
         }
-INLINE void visit_above_coarsest(__global const float* b, __global float* x, __global float* t,
-                                 __global const float* winv, __global const uchar* mask,
-                                 __global const float* pw, __global const float* sysc,
-                                 __global float* bc, __global float* ec, __global const float* ainv,
-                                 int nx, int ny, int nz, int nxc, int nyc, int nzc,
-                                 float omega, float scale, int n8, int accumulate)
+/* A visit's steps on its own level f, looped over the row vectors: down, 1 and 2 (t =
+ * the smoothed residual of b, restricted into bc on the level below); up, 4 and 5 (t =
+ * w D^-1 b + P ec, then the sweep into x, or added to x). */
+INLINE void visit_down(__global const float* b, __global const float* winv, __global const uchar* mask,
+                       __global float* t, __global const float* pw, __global const float* sysc,
+                       __global float* bc, int nx, int ny, int nz, int nxc, int nyc, int nzc,
+                       float omega, float scale)
 {
-    const int rows = ny * nz, gx_cells = (nx + VW - 1) / VW;
-    FOR_ROWS(gx_cells, rows, ny, ROW_DISPATCH_AT(g_, gy_, gz_, smoothed_residual_row, b, winv, mask, t, nx, ny, nz, omega));
+    FOR_ROWS((nx + VW - 1) / VW, ny * nz, ny,
+             ROW_DISPATCH_AT(g_, gy_, gz_, smoothed_residual_row, b, winv, mask, t, nx, ny, nz, omega));
     FOR_ROWS((nxc + VW - 1) / VW, nyc * nzc, nyc,
              restrict_residual_row(t, pw, sysc, bc, nx, ny, nz, nxc, nyc, nzc, scale, g_, gy_, gz_));
-    for (int g_ = 0; g_ < n8 / 8; ++g_)
-        dense_rows(ainv, bc, ec, nxc * nyc * nzc, n8, g_);
+}
+INLINE void visit_up(__global const float* b, __global const float* winv, __global const uchar* mask,
+                     __global const float* pw, __global const float* ec, __global float* t, __global float* x,
+                     int nx, int ny, int nz, int nxc, int nyc, int nzc, int accumulate)
+{
+    const int rows = ny * nz, gx_cells = (nx + VW - 1) / VW;
     FOR_ROWS(MAXF((nx / 2 + VW - 1) / VW, 1), rows, ny,
              prolong_row(b, winv, mask, pw, ec, t, nx, ny, nz, nxc, nyc, nzc, g_, gy_, gz_));
     if (accumulate) {
@@ -1251,6 +1256,25 @@ INLINE void visit_above_coarsest(__global const float* b, __global float* x, __g
     } else {
         FOR_ROWS(gx_cells, rows, ny, ROW_DISPATCH_AT(g_, gy_, gz_, jacobi_sweep_row, t, b, winv, mask, x, nx, ny, nz));
     }
+}
+/* the residual b2 = b - L x of a level, looped over its row vectors */
+INLINE void visit_residual(__global const float* b, __global const float* x, __global const uchar* mask,
+                           __global float* b2, int nx, int ny, int nz)
+{
+    FOR_ROWS((nx + VW - 1) / VW, ny * nz, ny, ROW_DISPATCH_AT(g_, gy_, gz_, residual_row, b, x, mask, b2, nx, ny, nz));
+}
+
+INLINE void visit_above_coarsest(__global const float* b, __global float* x, __global float* t,
+                                 __global const float* winv, __global const uchar* mask,
+                                 __global const float* pw, __global const float* sysc,
+                                 __global float* bc, __global float* ec, __global const float* ainv,
+                                 int nx, int ny, int nz, int nxc, int nyc, int nzc,
+                                 float omega, float scale, int n8, int accumulate)
+{
+    visit_down(b, winv, mask, t, pw, sysc, bc, nx, ny, nz, nxc, nyc, nzc, omega, scale);
+    for (int g_ = 0; g_ < n8 / 8; ++g_)
+        dense_rows(ainv, bc, ec, nxc * nyc * nzc, n8, g_);
+    visit_up(b, winv, mask, pw, ec, t, x, nx, ny, nz, nxc, nyc, nzc, accumulate);
 }
 
 /* One work-item (global size 1): the visit above, and with twice != 0 (the W-cycle's
@@ -1266,10 +1290,65 @@ __kernel void coarse_visit(__global const float* b, __global float* x, __global 
     visit_above_coarsest(b, x, t, winv, mask, pw, sysc, bc, ec, ainv, nx, ny, nz, nxc, nyc, nzc,
                          omega, scale, n8, accumulate);
     if (twice) {
-        FOR_ROWS((nx + VW - 1) / VW, ny * nz, ny,
-                 ROW_DISPATCH_AT(g_, gy_, gz_, residual_row, b, x, mask, b2, nx, ny, nz));
+        visit_residual(b, x, mask, b2, nx, ny, nz);
         visit_above_coarsest(b2, x, t, winv, mask, pw, sysc, bc, ec, ainv, nx, ny, nz, nxc, nyc, nzc,
                              omega, scale, n8, 1);
+    }
+}
+/* A whole visit of the level two above the coarsest (f), by one work-item: its steps
+ * as in visit_above_coarsest, with the visit of the level below it (m, the level above
+ * the coarsest) done in between as coarse_visit does it, twice for the W-cycle (twice_m):
+ *   1. t = smoothed_residual(b),   2. bm = restrict(t),
+ *   3. the visit of m on bm into xm (and, twice_m, bm2 = bm - L xm and an accumulating
+ *      second visit on bm2),
+ *   4. t = w D^-1 b + P xm (prolong),  5. x = jacobi_sweep(t) or x += it (accumulate).
+ * The same row functions in the same order as the separate launches: the same bits.
+ * On levels of a few thousand cells (25 x 25 x 13 at the paper's wind grid) its ~22
+ * launches a W-cycle visit cost more between kernels than their work. */
+INLINE void visit_two_above_coarsest(__global const float* b, __global float* x, __global float* t,
+                                     __global const float* winv, __global const uchar* mask,
+                                     __global const float* pw, __global const float* sysm,
+                                     __global float* bm, __global float* xm, __global float* tm,
+                                     __global const float* winvm, __global const uchar* maskm,
+                                     __global const float* pwm, __global float* bm2,
+                                     __global const float* sysc, __global float* bc, __global float* ec,
+                                     __global const float* ainv,
+                                     int nx, int ny, int nz, int nxm, int nym, int nzm,
+                                     int nxc, int nyc, int nzc, float omega, float scale, int n8,
+                                     int accumulate, int twice_m)
+{
+    visit_down(b, winv, mask, t, pw, sysm, bm, nx, ny, nz, nxm, nym, nzm, omega, scale);
+    visit_above_coarsest(bm, xm, tm, winvm, maskm, pwm, sysc, bc, ec, ainv, nxm, nym, nzm, nxc, nyc, nzc,
+                         omega, scale, n8, 0);
+    if (twice_m) {
+        visit_residual(bm, xm, maskm, bm2, nxm, nym, nzm);
+        visit_above_coarsest(bm2, xm, tm, winvm, maskm, pwm, sysc, bc, ec, ainv, nxm, nym, nzm, nxc, nyc, nzc,
+                             omega, scale, n8, 1);
+    }
+    visit_up(b, winv, mask, pw, xm, t, x, nx, ny, nz, nxm, nym, nzm, accumulate);
+}
+
+/* One work-item (global size 1): the visit above, and with twice != 0 (the W-cycle's
+ * two visits from the level above) b2 = b - L x and a second, accumulating visit on b2. */
+__kernel void coarse_visit2(__global const float* b, __global float* x, __global float* t,
+                            __global const float* winv, __global const uchar* mask,
+                            __global const float* pw, __global float* b2, __global const float* sysm,
+                            __global float* bm, __global float* xm, __global float* tm,
+                            __global const float* winvm, __global const uchar* maskm,
+                            __global const float* pwm, __global float* bm2,
+                            __global const float* sysc, __global float* bc, __global float* ec,
+                            __global const float* ainv,
+                            int nx, int ny, int nz, int nxm, int nym, int nzm, int nxc, int nyc, int nzc,
+                            float omega, float scale, int n8, int accumulate, int twice, int twice_m)
+{
+    visit_two_above_coarsest(b, x, t, winv, mask, pw, sysm, bm, xm, tm, winvm, maskm, pwm, bm2, sysc, bc, ec,
+                             ainv, nx, ny, nz, nxm, nym, nzm, nxc, nyc, nzc, omega, scale, n8, accumulate,
+                             twice_m);
+    if (twice) {
+        visit_residual(b, x, mask, b2, nx, ny, nz);
+        visit_two_above_coarsest(b2, x, t, winv, mask, pw, sysm, bm, xm, tm, winvm, maskm, pwm, bm2, sysc, bc,
+                                 ec, ainv, nx, ny, nz, nxm, nym, nzm, nxc, nyc, nzc, omega, scale, n8, 1,
+                                 twice_m);
     }
 }
 #undef FOR_ROWS

@@ -737,6 +737,28 @@ def test_the_one_work_item_coarse_visit_gives_the_bits_of_the_separate_launches(
     assert np.abs(one - r.get()).max() > 1e-3
 
 
+@pytest.mark.parametrize("cycle", ["W", "V"])
+@pytest.mark.parametrize("bc,obst", [("walls", False), ("open_top_right", True)])
+def test_the_two_level_coarse_visit_gives_the_bits_of_the_separate_launches(rt, rng, monkeypatch, bc, obst, cycle):
+    """The visit of the level two above the coarsest, with its visits of the level below,
+    runs as one work-item (coarse_visit2) where it is small; with its threshold at 0 the
+    same cycle runs as one coarse_visit launch per visit of the level below and separate
+    launches on it. The preconditioner's output is the same bit for bit."""
+    import clfluid.sim.pressure as pressure
+
+    res = (50, 42, 26)   # levels (50, 42, 26), (25, 21, 13), (13, 11, 7), (7, 6, 4)
+    s = solver_for(rt, res, bc, obst, cycle=cycle)
+    assert len(s.levels) == 4 and s._visit2_in_one(1) and not s._visit2_in_one(0)
+    system = ref.system_cells(fluid_of(res, obst), BOUNDARIES[bc])
+    r = dev(rt, on_system(rng, s.grid.shape, system))
+    one = s.apply_preconditioner(r).get()
+    monkeypatch.setattr(pressure, "COARSE_VISIT2_CELLS", 0)
+    assert not s._visit2_in_one(1)
+    separate = s.apply_preconditioner(r).get()
+    assert np.array_equal(one, separate), f"differs by {np.abs(one - separate).max()}"
+    assert np.abs(one - r.get()).max() > 1e-3
+
+
 @pytest.mark.parametrize("bc,obst", [("open_top_right", True)])   # open faces on two axes and an obstacle
 def test_the_interior_copies_of_the_stencils_give_the_bits_of_the_general_ones(rt, rng, monkeypatch, bc, obst):
     """Row vectors of interior cells (all six faces coupled, none on the grid's faces) run

@@ -34,7 +34,9 @@ diagonal (``"jacobi"``) or nothing (``"none"``) for comparison. The cycle on lev
 Launches. On the small levels a launch costs the device more time (~20 us between
 kernels) than its work, so a visit of the level above the coarsest (13 x 13 x 7 at both
 paper grids), with the W-cycle's second visit, runs as one work-item in one launch
-(``coarse_visit``, the same row functions looped: the same bits), and the ~60 launches
+(``coarse_visit``, the same row functions looped: the same bits); so does a visit of
+the level above that (25 x 25 x 13) with its visits of the level below
+(``coarse_visit2``, up to ``COARSE_VISIT2_CELLS``), and the ~60 launches
 of a cycle from CG's own vectors are bound once as a
 :class:`~clfluid.cl.schedule.LaunchSchedule` (no Python argument setting per launch).
 
@@ -117,6 +119,9 @@ COARSEST_CELLS = 512
 #: a visit of the level above the coarsest with at most this many cells runs as one
 #: work-item (``coarse_visit``): launches there were dearer than their work
 COARSE_VISIT_CELLS = 4096
+#: a visit of the level above that one, with at most this many cells, runs as one
+#: work-item too, with its visits of the level below inside (``coarse_visit2``)
+COARSE_VISIT2_CELLS = 10000
 #: damped-Jacobi weight of the multigrid smoother (6/7: best smoothing factor of
 #: damped Jacobi for the 7-point Laplacian)
 SMOOTHER_WEIGHT = 6.0 / 7.0
@@ -662,6 +667,9 @@ class PressureSolver:
         if self._visit_in_one(li):
             self._coarse_visit(li, b, x, accumulate=accumulate, twice=False)
             return
+        if self._visit2_in_one(li):
+            self._coarse_visit2(li, b, x, accumulate=accumulate, twice=False)
+            return
         fnd = fine.row_nd(self._vw)
         ks.smoothed_residual(q, fnd, work_group(fnd), b.data, fine.winv.data, fine.mask.data, t.data,
                              *fine.resolution, omega)
@@ -672,6 +680,8 @@ class PressureSolver:
         second = self.cycle == "W" and li + 1 < len(levels) - 1
         if self._visit_in_one(li + 1):
             self._coarse_visit(li + 1, coarse.b, coarse.x, accumulate=False, twice=second)
+        elif self._visit2_in_one(li + 1):
+            self._coarse_visit2(li + 1, coarse.b, coarse.x, accumulate=False, twice=second)
         else:
             self._cycle(li + 1, coarse.b, coarse.x)
             if second:
@@ -695,6 +705,27 @@ class PressureSolver:
         """Whether a visit of level li runs as one work-item (coarse_visit): li is the
         level above the coarsest and small."""
         return li == len(self.levels) - 2 and self.levels[li].ncells <= COARSE_VISIT_CELLS
+
+    def _visit2_in_one(self, li) -> bool:
+        """Whether a visit of level li runs as one work-item with its visits of the
+        level below (coarse_visit2): li is two above the coarsest, small, and the level
+        below it runs as one work-item itself. Not the finest level (the CG's dots
+        come from its last sweep, and its visit is not repeated)."""
+        return (li > 0 and li == len(self.levels) - 3 and self.levels[li].ncells <= COARSE_VISIT2_CELLS
+                and self._visit_in_one(li + 1))
+
+    def _coarse_visit2(self, li, b, x, *, accumulate, twice):
+        """The visit of level li (two above the coarsest) in one launch, with the
+        W-cycle's visits of the level below; ``twice``: its own second, accumulating
+        visit on ``b - L x`` as well."""
+        f, m, c = self.levels[li], self.levels[li + 1], self.levels[li + 2]
+        twice_m = self.cycle == "W"       # (li + 1 < len(levels) - 1: the level below is not the coarsest)
+        self._ks.coarse_visit2(self.rt.queue, (1,), (1,), b.data, x.data, f.t.data, f.winv.data, f.mask.data,
+                               f.pw.data, f.b2.data, m.sysf.data, m.b.data, m.x.data, m.t.data, m.winv.data,
+                               m.mask.data, m.pw.data, m.b2.data, c.sysf.data, c.b.data, c.x.data,
+                               self._ainv.data, *f.resolution, *m.resolution, *c.resolution,
+                               self.smoother_weight, RESTRICTION_SCALE, self._ainv.shape[1], int(accumulate),
+                               int(twice), int(twice_m))
 
     def _coarse_visit(self, li, b, x, *, accumulate, twice):
         """The visit of level li (above the coarsest) in one launch; ``twice``: the
