@@ -162,9 +162,33 @@ INLINE realv trilinear_minmax(const __global float *restrict q, const corner_t r
 INLINE void velocity_at(VEL_ARGS, const realv px, const realv py, const realv pz,
                         realv *vx, realv *vy, realv *vz)
 {
-    *vx = trilinear(u, lattice_corner(px, py - 0.5f, pz - 0.5f, nx + 1, ny, nz));
-    *vy = trilinear(v, lattice_corner(px - 0.5f, py, pz - 0.5f, nx, ny + 1, nz));
-    *vz = trilinear(w, lattice_corner(px - 0.5f, py - 0.5f, pz, nx, ny, nz + 1));
+    /* Each axis has two lattice coordinates among the three lattices: the component's
+     * own (p, on n + 1 samples) and the others' (p - 0.5, on n); each is clamped and
+     * split once here, not once per lattice: the same corners lattice_corner gives. */
+    corner_t cu, cv, cw;
+    intv d;
+    const intv iu = axis_corner(px, nx + 1, &cu.dx, &cu.tx);
+    const intv ic = axis_corner(px - 0.5f, nx, &cv.dx, &cv.tx);
+    cw.dx = cv.dx;
+    cw.tx = cv.tx;
+    const intv jv = axis_corner(py, ny + 1, &d, &cv.ty);
+    cv.dy = d * nx;
+    const intv jc = axis_corner(py - 0.5f, ny, &d, &cu.ty);
+    cu.dy = d * (nx + 1);
+    cw.dy = d * nx;
+    cw.ty = cu.ty;
+    const intv kw = axis_corner(pz, nz + 1, &d, &cw.tz);
+    cw.dz = d * (nx * ny);
+    const intv kc = axis_corner(pz - 0.5f, nz, &d, &cu.tz);
+    cu.dz = d * ((nx + 1) * ny);
+    cv.dz = d * (nx * (ny + 1));
+    cv.tz = cu.tz;
+    cu.base = IDX3(iu, jc, kc, nx + 1, ny);
+    cv.base = IDX3(ic, jv, kc, nx, ny + 1);
+    cw.base = IDX3(ic, jc, kw, nx, ny);
+    *vx = trilinear(u, cu);
+    *vy = trilinear(v, cv);
+    *vz = trilinear(w, cw);
 }
 
 /* The velocity at a sample of a lattice only needs the faces next to it (2 or 4 values
