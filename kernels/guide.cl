@@ -78,19 +78,23 @@ __kernel void resample_y(__global const float *restrict in, const int nc, __glob
 /* y and z: VW cells of a row a work-item (common.h's row kernels, NDRange (ceil(nx /
  * VW), ny, nz)); a tap is the same row vector of another row or slice, reflected at the
  * faces (the same for every lane). */
+/* s = the taps of the row vector c along the axis of its index AT (N cells, STRIDE
+ * apart), reflected at the faces; the caller has c, full and nlanes (ROW_PROLOGUE_AT) */
+#define BLUR_TAPS(s, in, AT, N, STRIDE)                                                 \
+    realv s = (realv)0.0f;                                                              \
+    {                                                                                   \
+        const int n_ = (N), at_ = (AT), stride_ = (STRIDE);                             \
+        const intv base_ = c - at_ * stride_;                                           \
+        _Pragma("unroll")                                                               \
+        for (int t_ = -RADIUS; t_ <= RADIUS; ++t_)                                      \
+            s += w[t_ + RADIUS] * LOADC(in, base_ + REFLECT(at_ + t_, n_) * stride_);  \
+    }
 #define BLUR_AXIS(NAME, AT, N, STRIDE)                                                  \
 __kernel void NAME(__global const float *restrict in, __global float *restrict out,      \
                    __constant float *w, const int nx, const int ny, const int nz)        \
 {                                                                                       \
     ROW_PROLOGUE_AT(nx, ny, get_global_id(0), get_global_id(1), get_global_id(2));      \
-    const int n = (N), at = (AT), stride = (STRIDE);                                    \
-    const intv base = c - at * stride;                                                  \
-    realv s = (realv)0.0f;                                                              \
-    _Pragma("unroll")                                                                   \
-    for (int t = -RADIUS; t <= RADIUS; ++t) {                                           \
-        const int a = REFLECT(at + t, n);                                               \
-        s += w[t + RADIUS] * LOADC(in, base + a * stride);                              \
-    }                                                                                   \
+    BLUR_TAPS(s, in, AT, N, STRIDE)                                                     \
     STORE(out, c, s);                                                                   \
 }
 BLUR_AXIS(blur_y, j, ny, nx)
@@ -104,14 +108,7 @@ __kernel void blur_z_unsharp(__global const float *restrict in, __global const f
                              const int nx, const int ny, const int nz)
 {
     ROW_PROLOGUE_AT(nx, ny, get_global_id(0), get_global_id(1), get_global_id(2));
-    const int stride = nx * ny;
-    const intv base = c - k * stride;
-    realv s = (realv)0.0f;
-    _Pragma("unroll")
-    for (int t = -RADIUS; t <= RADIUS; ++t) {
-        const int b = REFLECT(k + t, nz);
-        s += w[t + RADIUS] * LOADC(in, base + b * stride);
-    }
+    BLUR_TAPS(s, in, k, nz, nx * ny)
     const realv gc = LOADC(g, c);
     STORE(out, c, gc + a * (gc - s));
 }

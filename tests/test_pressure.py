@@ -224,13 +224,32 @@ def test_operator_and_cg_updates_match_the_reference(rt, rng, res, bc, obst):
     assert_close(dz.get(), np.where(d > 0, r / np.maximum(d, 1), 0), atol=1e-6, name="z jacobi")
 
 
+@pytest.mark.parametrize("vw", [8, 4, 2, 1])
+def test_the_fused_dots_match_numpy_at_every_vector_width(rt, rng, monkeypatch, vw):
+    """The partials' lane sums and maxima of every width (a GPU builds VW = 1)."""
+    import clfluid.sim.pressure as pressure
+
+    monkeypatch.setattr(pressure, "device_vector_width", lambda device: vw)
+    res, bc, obst = CASES[-1]
+    s = PressureSolver(rt, Grid(*res), BOUNDARIES[bc], obstacle_flags(res, obst))   # not the cached ones
+    assert s._vw == vw
+    _check_fused_dots(rt, rng, s, res, bc, obst)
+    u, v, w = random_velocity(rng, s.grid)
+    fluid = fluid_of(res, obst)
+    assert s.max_divergence(*(dev(rt, a) for a in (u, v, w))) == pytest.approx(
+        np.abs(ref.divergence(u, v, w, fluid)).max(), abs=1e-5)
+
+
 @pytest.mark.parametrize("res,bc,obst", CASES, ids=CASE_IDS)
 def test_the_fused_dots_match_numpy(rt, rng, res, bc, obst):
     """divergence_residual_dots, update_search_dot and jacobi_sweep_dots write a partial
     per work-item whose sum is the dot product (the lanes past a row's end, copies of its
     last cell, left out: the grids' rows are not multiples of 8); jacobi_sweep_dots'
     z is jacobi_sweep's, bit for bit."""
-    s = solver_for(rt, res, bc, obst)
+    _check_fused_dots(rt, rng, solver_for(rt, res, bc, obst), res, bc, obst)
+
+
+def _check_fused_dots(rt, rng, s, res, bc, obst):
     g, fluid, b = s.grid, fluid_of(res, obst), BOUNDARIES[bc]
     system = ref.system_cells(fluid, b)
     mask = s.levels[0].mask.data

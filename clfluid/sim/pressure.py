@@ -102,7 +102,7 @@ from clfluid.cl import load_kernels
 from clfluid.cl.constants import (CG_SLOTS, CGS_BREAKDOWN, CGS_CONVERGED, CGS_ITERATIONS, CGS_RR,
                                   CGS_SLOTS, CGS_TARGET, RED_CHUNK, UPD_ITEMS, UPD_WG)
 from clfluid.cl.launch import device_vector_width, work_group
-from clfluid.cl.profile import read_back
+from clfluid.cl.profile import read_back, read_back_all
 from clfluid.cl.schedule import LaunchSchedule
 from clfluid.sim.grid import Boundaries, Grid, ndrange
 from clfluid.sim.reduce import Reducer
@@ -766,8 +766,9 @@ class PressureSolver:
         z = r if none else self._z
         if not none:
             self._precondition(r, z)
-        # the partials of r.z and sum(z): from the cycle's last sweep (the fused dots) or a pass of their own
-        fused = self._fused_rz and not none
+        # the partials of r.z and sum(z): from the cycle's last sweep (the fused dots: multigrid
+        # only) or a pass of their own
+        fused = self._fused_rz
         singular = self.singular and self._n_system > 0
         if none:
             rz_part, n_rz = self._upd_part.data, 0
@@ -826,8 +827,6 @@ class PressureSolver:
     def _divergence_residual(self, u, v, w):
         """b = -div u, r = b - L phi and their squared norms, from the partials the same
         pass writes (one blocking read-back for both)."""
-        from clfluid.cl.profile import read_back_all
-
         self._ks.divergence_residual_dots(self.rt.queue, self._rnd, work_group(self._rnd), u.data, v.data, w.data,
                                           self.levels[0].mask.data, self._phi.data, self._b.data, self._r.data,
                                           self._bb_items.data, self._rr_items.data, *self._res)
