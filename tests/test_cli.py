@@ -197,3 +197,12 @@ def test_ctrl_c_leaves_complete_frames_and_resume_matches_an_uninterrupted_run(t
     assert len(a) == len(b) == 40
     for fa, fb in zip(a, b):
         np.testing.assert_array_equal(read_frame(fa).density, read_frame(fb).density)
+
+
+@pytest.mark.parametrize("value", ["0", "-3", "soon", "inf"])
+def test_a_connect_timeout_that_is_no_positive_number_is_refused(tmp_path, value):
+    res = clfluid("run", "experiments/wind_smoke.yaml", "--out", str(tmp_path / "o"), "--scheduler",
+                  "tcp://127.0.0.1:1", "--connect-timeout", value)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert f"--connect-timeout: expected a positive number of seconds, got '{value}'" in res.stderr
+    assert not (tmp_path / "o").exists()

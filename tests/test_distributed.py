@@ -106,9 +106,13 @@ def dask_cluster(tmp_path):
             client.wait_for_workers(2, timeout=60)
         yield address
     finally:
-        for p in procs[::-1]:
+        # workers first, each waited for, then the scheduler: a worker stopped while the scheduler
+        # closes beside it retries the closed connection for seconds before it exits
+        for p in procs[:0:-1]:
             p.terminate()
-        for p in procs[::-1]:
+        for p in [*procs[:0:-1], procs[0]]:
+            if p is procs[0]:
+                p.terminate()
             try:
                 p.wait(timeout=20)
             except subprocess.TimeoutExpired:
@@ -196,7 +200,8 @@ def test_a_scheduler_that_is_not_there_is_a_clear_error(experiment, tmp_path):
     with socket.socket() as s:            # a free port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    res = clfluid("run", exp, "--out", tmp_path / "o", "--scheduler", f"tcp://127.0.0.1:{port}", timeout=120)
+    res = clfluid("run", exp, "--out", tmp_path / "o", "--scheduler", f"tcp://127.0.0.1:{port}",
+                  "--connect-timeout", "1", timeout=120)
     assert res.returncode == 2, detail(res)
     assert f"--scheduler tcp://127.0.0.1:{port}: cannot connect" in res.stderr and "Traceback" not in res.stderr
     assert not (tmp_path / "o").exists()

@@ -58,6 +58,9 @@ def add_parsers(sub, add_device):
     dask.add_argument("--scheduler", default=None, metavar="ADDRESS",
                       help="run the stages on the Dask cluster whose scheduler is at ADDRESS "
                            "(e.g. tcp://10.0.0.5:8786); see docs/dask.md")
+    r.add_argument("--connect-timeout", type=_seconds, default=10.0, metavar="SECONDS",
+                   help="with --scheduler: how long to wait for the scheduler to answer before giving up "
+                        "(default 10)")
     add_device(r)
 
     f = sub.add_parser("figures", help="redraw the figures of experiments from their saved outputs",
@@ -79,6 +82,17 @@ def add_parsers(sub, add_device):
                                    "from its saved validation.json; print the tables.",
                        epilog="example: clfluid report runs/wind_smoke-quick")
     p.add_argument("run_dir", metavar="RUN_DIR", help="an experiment output folder (holding experiment.json)")
+
+
+def _seconds(text: str) -> float:
+    """--connect-timeout's value: a positive number of seconds."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
+    return value
 
 
 def _add_location(p):
@@ -104,7 +118,8 @@ def run(args) -> int:
     rt = get_runtime(args.device)
     try:
         rec = run_experiment(plan, rt, stages=args.stages, force=args.force, progress=not args.no_progress,
-                             workers=args.workers, scheduler=args.scheduler, device=args.device)
+                             workers=args.workers, scheduler=args.scheduler, device=args.device,
+                             connect_timeout=args.connect_timeout)
     except Interrupted as exc:      # the command that resumes is this one again
         raise Interrupted(f"{exc}: {plan.command}", exc.signum) from None
     done = [n for n, r in rec["runs"].items() if r.get("status") == "complete"]

@@ -34,14 +34,16 @@ def downstream(plan: Plan, names) -> set[str]:
 
 
 def run_experiment(plan: Plan, rt, *, stages=None, force=None, progress=True, log=print,
-                   workers: int | None = None, scheduler: str | None = None, device: str | None = None) -> dict:
+                   workers: int | None = None, scheduler: str | None = None, device: str | None = None,
+                   connect_timeout: float = 10.0) -> dict:
     """Run ``plan`` (or the ``stages`` named and what they need); return experiment.json's record.
 
     ``force``: stage names to re-run even when up to date (with everything downstream of
     them); an empty list forces every selected stage. ``workers`` (a local Dask cluster of
     that many processes) or ``scheduler`` (the address of a running one) run the stages
     on Dask distributed, each as soon as what it reads is done
-    (:mod:`clfluid.experiment.distributed`); ``device`` is what each worker selects.
+    (:mod:`clfluid.experiment.distributed`); ``device`` is what each worker selects;
+    ``connect_timeout`` is how many seconds the scheduler has to answer.
     """
     todo = plan.order(stages)
     if force is not None:
@@ -50,7 +52,7 @@ def run_experiment(plan: Plan, rt, *, stages=None, force=None, progress=True, lo
     else:
         forced = set()
     if workers is not None or scheduler is not None:
-        cluster = connect(workers=workers, scheduler=scheduler)   # before the lock: a bad address leaves nothing
+        cluster = connect(workers=workers, scheduler=scheduler, timeout=connect_timeout)   # before the lock: a bad address leaves nothing
     else:
         cluster = None
     try:
