@@ -2,6 +2,7 @@
 a real `dask scheduler` with two `dask worker` processes gives the same frames, byte for byte,
 the same records, skips what is done, and stops cleanly on Ctrl-C, as the serial runner does."""
 
+import contextlib
 import json
 import os
 import signal
@@ -137,8 +138,11 @@ def ctrl_c_when_held(cmd, gate: Path, count: int):
     send SIGINT to the whole group, as Ctrl-C does. Return the exit status, the simulations that
     were held, stdout and stderr."""
     gate.mkdir()
+    # unbuffered, and with faulthandler: a run that does not stop is made to print where each of
+    # its threads waits (SIGABRT below), so that a failure says more than "timed out"
+    env = {**os.environ, "CLFLUID_TEST_HOLD": f"{HOLD}:{gate}", "PYTHONUNBUFFERED": "1", "PYTHONFAULTHANDLER": "1"}
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True, env={**os.environ, "CLFLUID_TEST_HOLD": f"{HOLD}:{gate}"})
+                            start_new_session=True, env=env)
     deadline = time.monotonic() + 120
     while len(list(gate.glob("*.held"))) < count:
         if proc.poll() is not None or time.monotonic() > deadline:
@@ -147,7 +151,17 @@ def ctrl_c_when_held(cmd, gate: Path, count: int):
             pytest.fail(f"{count} simulation(s) never held at step {HOLD}:\n{stdout}\n{stderr[-3000:]}")
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=120)
+    try:
+        stdout, stderr = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        os.kill(proc.pid, signal.SIGABRT)
+        try:
+            stdout, stderr = proc.communicate(timeout=30)
+        finally:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+        pytest.fail(f"the run did not stop within 120 s of SIGINT; its output, then its threads:\n{stdout}\n"
+                    f"{stderr[-6000:]}")
     return proc.returncode, sorted(p.stem for p in gate.glob("*.held")), stdout, stderr
 
 
