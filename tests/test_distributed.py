@@ -141,8 +141,10 @@ def ctrl_c_when_held(cmd, gate: Path, count: int):
     # unbuffered, and with faulthandler: a run that does not stop is made to print where each of
     # its threads waits (SIGABRT below), so that a failure says more than "timed out"
     env = {**os.environ, "CLFLUID_TEST_HOLD": f"{HOLD}:{gate}", "PYTHONUNBUFFERED": "1", "PYTHONFAULTHANDLER": "1"}
+    # started with SIGINT ignored, as a script's background job is: clfluid stops on it all the same
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True, env=env)
+                            start_new_session=True, env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     deadline = time.monotonic() + 120
     while len(list(gate.glob("*.held"))) < count:
         if proc.poll() is not None or time.monotonic() > deadline:

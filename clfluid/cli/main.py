@@ -316,8 +316,12 @@ def main(argv=None) -> int:
 
     try:
         previous = signal.signal(signal.SIGTERM, terminate)
-    except ValueError:               # not in the main thread: leave SIGTERM alone
-        previous = None
+        # SIGINT as Ctrl-C, also where it was inherited ignored (a background job of a script, whose
+        # shell ignores SIGINT for it): the serial simulation's own handler stops it after a step
+        # either way, and a run on Dask workers must stop alike
+        previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
+    except ValueError:               # not in the main thread: leave the signals alone
+        previous = previous_int = None
     try:
         return _dispatch(args)
     except Interrupted as exc:
@@ -341,6 +345,7 @@ def main(argv=None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+            signal.signal(signal.SIGINT, previous_int)
 
 
 def _dispatch(args) -> int:
