@@ -141,10 +141,12 @@ def ctrl_c_when_held(cmd, gate: Path, count: int):
     # unbuffered, and with faulthandler: a run that does not stop is made to print where each of
     # its threads waits (SIGABRT below), so that a failure says more than "timed out"
     env = {**os.environ, "CLFLUID_TEST_HOLD": f"{HOLD}:{gate}", "PYTHONUNBUFFERED": "1", "PYTHONFAULTHANDLER": "1"}
-    # started with SIGINT ignored, as a script's background job is: clfluid stops on it all the same
-    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True, env=env,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    # started with SIGINT ignored, as a script's background job is (an ignored signal stays ignored
+    # across exec; a preexec_fn would not be safe in this process's threads): clfluid stops on it
+    # all the same
+    ignoring = "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); os.execv(sys.argv[1], sys.argv[1:])"
+    proc = subprocess.Popen([sys.executable, "-c", ignoring, *map(str, cmd)], cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, env=env)
     deadline = time.monotonic() + 120
     while len(list(gate.glob("*.held"))) < count:
         if proc.poll() is not None or time.monotonic() > deadline:
