@@ -125,3 +125,21 @@ def test_counting_several_arrays_at_once_matches_one_by_one(rt, red, rng):
     assert got == expected == [1, 4, 0, 7, 10]
     assert got == [red.count_nonfinite(a) for a in arrays]
     assert prof.read_backs == 1
+
+
+def test_summing_several_arrays_at_once_matches_one_by_one(rt, red, rng):
+    """The pressure solver's b.b and r.r: sums of arrays of different sizes with one
+    read-back, each that array's own sum (an empty array sums to 0)."""
+    from clfluid.cl.profile import KernelProfile
+
+    hosts = [random_field(rng, (nz, ny, nx), -1.0, 2.0) for nx, ny, nz in (AWKWARD[1], (14, 11, 7), (13, 12, 7))]
+    hosts.append(random_field(rng, (3 * RED_CHUNK + 33,)))
+    arrays = [cla.to_device(rt.queue, a) for a in hosts]
+    arrays.insert(1, cla.empty(rt.queue, (0,), np.float32))
+    with KernelProfile() as prof:
+        got = red.sum_each(arrays)
+    assert prof.read_backs == 1
+    assert got[1] == 0.0
+    assert got == [red.sum(a) for a in arrays]
+    expected = [float(a.sum(dtype=np.float64)) for a in hosts]
+    np.testing.assert_allclose([g for i, g in enumerate(got) if i != 1], expected, rtol=1e-5)

@@ -102,7 +102,7 @@ from clfluid.cl import load_kernels
 from clfluid.cl.constants import (CG_SLOTS, CGS_BREAKDOWN, CGS_CONVERGED, CGS_ITERATIONS, CGS_RR,
                                   CGS_SLOTS, CGS_TARGET, RED_CHUNK, UPD_ITEMS, UPD_WG)
 from clfluid.cl.launch import device_vector_width, work_group
-from clfluid.cl.profile import read_back, read_back_all
+from clfluid.cl.profile import read_back
 from clfluid.cl.schedule import LaunchSchedule
 from clfluid.sim.grid import Boundaries, Grid, ndrange
 from clfluid.sim.reduce import Reducer
@@ -830,11 +830,7 @@ class PressureSolver:
         self._ks.divergence_residual_dots(self.rt.queue, self._rnd, work_group(self._rnd), u.data, v.data, w.data,
                                           self.levels[0].mask.data, self._phi.data, self._b.data, self._r.data,
                                           self._bb_items.data, self._rr_items.data, *self._res)
-        red = self._reducer
-        parts = [red.partial_sum(a, slot=s) for a, s in ((self._bb_items, 13), (self._rr_items, 14))]
-        hosts = [(np.empty(n, np.float32), buf) for buf, n in parts]
-        read_back_all(self.rt.queue, hosts)
-        return tuple(float(h.sum(dtype=np.float64)) for h, _ in hosts)
+        return tuple(self._reducer.sum_each([self._bb_items, self._rr_items]))
 
     def _residual(self, u, v, w):
         """b = -div u, r = b - L phi (after the warm-start check and the pure-Neumann

@@ -199,11 +199,20 @@ class Reducer:
     def count_nonfinite_each(self, arrays) -> list[int]:
         """:meth:`count_nonfinite` of each array, with one read-back (one wait on the
         queue) for all of them: the simulator checks five fields every step."""
+        names = ("partial_count_nonfinite", "partial_count_nonfinite_tail", "chunk_count_nonfinite")
+        return [int(h.sum(dtype=np.int64)) if h is not None else 0 for h in self._each(names, arrays, np.uint32)]
+
+    def sum_each(self, arrays) -> list[float]:
+        """:meth:`sum` of each array, with one read-back for all of them (the pressure
+        solver's b.b and r.r from their fused partials)."""
+        names = ("partial_sum", "partial_sum_tail", "chunk_sum")
+        return [float(h.sum(dtype=np.float64)) if h is not None else 0.0 for h in self._each(names, arrays, np.float32)]
+
+    def _each(self, names, arrays, dtype) -> list:
+        """The host partials of one stage-1 kernel over each array (None for an empty
+        one), each in a slot of its own, read back together."""
         for i, a in enumerate(arrays):
             _check_array(a, f"arrays[{i}]")
-        names = ("partial_count_nonfinite", "partial_count_nonfinite_tail", "chunk_count_nonfinite")
-        launched = [self._launch(names, (a,), np.uint32, slot=i)
-                    for i, a in enumerate(arrays) if a.size]
-        read_back_all(self.rt.queue, launched)
-        counts = iter(int(h.sum(dtype=np.int64)) for h, _ in launched)
-        return [next(counts) if a.size else 0 for a in arrays]
+        launched = {i: self._launch(names, (a,), dtype, slot=i) for i, a in enumerate(arrays) if a.size}
+        read_back_all(self.rt.queue, list(launched.values()))
+        return [launched[i][0] if i in launched else None for i in range(len(arrays))]
