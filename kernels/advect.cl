@@ -280,7 +280,7 @@ INLINE void backtrace(VEL_ARGS, const realv x, const realv y, const realv z,
  * (SX, SY, SZ) samples; the work-item's lanes i (clamped onto the row), its row j, k,
  * the sample indices idx, whether its lanes are all inside the row (full) and how many
  * are (nlanes), the sample positions (x, y, z) and the velocity (ux, uy, uz) there. */
-#define PROLOGUE(VEL_AT, OFFX, OFFY, OFFZ, SX, SY)                                  \
+#define POSITIONS(OFFX, OFFY, OFFZ, SX, SY)                                         \
     const int i0 = get_global_id(0) * VW, j = get_global_id(1), k = get_global_id(2); \
     if (i0 >= (SX)) return; /* padding work-items */                                \
     const int nlanes = (SX) - i0 < VW ? (SX) - i0 : VW;                             \
@@ -289,9 +289,11 @@ INLINE void backtrace(VEL_ARGS, const realv x, const realv y, const realv z,
     const intv idx = IDX3(i, j, k, SX, SY);                                         \
     const realv x = TO_REAL(i) + (OFFX);                                            \
     const realv y = (realv)((float)j + (OFFY)), z = (realv)((float)k + (OFFZ));     \
-    realv ux, uy, uz;                                                               \
-    VEL_AT(ux, uy, uz);                                                             \
     (void)full; (void)nlanes
+#define PROLOGUE(VEL_AT, OFFX, OFFY, OFFZ, SX, SY)                                  \
+    POSITIONS(OFFX, OFFY, OFFZ, SX, SY);                                            \
+    realv ux, uy, uz;                                                               \
+    VEL_AT(ux, uy, uz)
 
 #define SCALAR_PROLOGUE PROLOGUE(VEL_AT_CELL, 0.5f, 0.5f, 0.5f, nx, ny)
 
@@ -380,6 +382,107 @@ __kernel void NAME(VEL_ARGS, OUT_ARG(out), OUT_ARG(lo), OUT_ARG(hi),            
 ADVECT_FACE(advect_u, VEL_AT_UFACE, 0.0f, 0.5f, 0.5f, nx + 1, ny, nz, u)
 ADVECT_FACE(advect_v, VEL_AT_VFACE, 0.5f, 0.0f, 0.5f, nx, ny + 1, nz, v)
 ADVECT_FACE(advect_w, VEL_AT_WFACE, 0.5f, 0.5f, 0.0f, nx, ny, nz + 1, w)
+
+/* ------------------------------------------------ velocity faces traced by the cells */
+
+/* velocity_trace "cells" (semi-Lagrangian only). The RK2 trace's costly part is the
+ * velocity at the midpoint: 24 gathered reads on three lattices per sample. Traced per
+ * face, the 3 velocity lattices and the cells make 4 such traces per cell; here only the
+ * cells trace it,
+ *     M_c = U(x_c - 0.5 dt_h U(x_c))                  (the scalars' own midpoint velocity)
+ * and a face takes as its midpoint velocity the mean of M over the two cells it
+ * separates (the one cell inside on a domain face, clamp-to-edge):
+ *     x_src = x_f - dt_h * (M_lo + M_hi) / 2,        q_new(x_f) = trilinear(q, x_src)
+ * The mean differs from U at the face's own midpoint by O(h^2) in a smooth flow, so the
+ * trace stays second order; it reads 6 values of the cells' rows instead of gathering 24.
+ * The scalars keep their own trace bit for bit: advect_scalars2_mid is advect_scalars2
+ * storing M as well; midpoint_velocity stores M alone (advecting the velocity without the
+ * scalars). */
+#define MID_ARGS const __global float *restrict mid_x, const __global float *restrict mid_y, \
+                 const __global float *restrict mid_z
+
+/* M of the sample's cell (i, j, k): the trace's midpoint velocity */
+/* M of the work-item's cells, (mx, my, mz), also stored into out_x, out_y, out_z */
+#define CELL_MIDPOINT_STORED(dt)                                                    \
+    realv mx, my, mz;                                                               \
+    {                                                                               \
+        const float hdt_ = 0.5f * (dt);                                             \
+        velocity_at(VEL_PASS, x - hdt_ * ux, y - hdt_ * uy, z - hdt_ * uz, &mx, &my, &mz); \
+    }                                                                               \
+    STORE(out_x, idx, mx);                                                          \
+    STORE(out_y, idx, my);                                                          \
+    STORE(out_z, idx, mz)
+
+/* NDRange (ceil(nx / VW), ny, nz). */
+__kernel void midpoint_velocity(VEL_ARGS, OUT_ARG(out_x), OUT_ARG(out_y), OUT_ARG(out_z),
+                                const float dt_h)
+{
+    SCALAR_PROLOGUE;
+    CELL_MIDPOINT_STORED(dt_h);
+}
+
+/* advect_scalars2 (the same arithmetic, so the same bits) that also stores M.
+ * NDRange (ceil(nx / VW), ny, nz). */
+__kernel void advect_scalars2_mid(const __global float *restrict q1,
+                                  const __global float *restrict q2,
+                                  VEL_ARGS,
+                                  OUT_ARG(out1), OUT_ARG(out2),
+                                  OUT_ARG(out_x), OUT_ARG(out_y), OUT_ARG(out_z),
+                                  const __global uchar *restrict flags,
+                                  const float dt_h)
+{
+    SCALAR_PROLOGUE;
+    CELL_MIDPOINT_STORED(dt_h);
+    const corner_t r = lattice_corner(x - dt_h * mx - 0.5f, y - dt_h * my - 0.5f,
+                                      z - dt_h * mz - 0.5f, nx, ny, nz);
+    const realv a = trilinear(q1, r), b = trilinear(q2, r);
+    const intv solid = SOLID_MASK;
+    STORE(out1, idx, UNLESS_SOLID(a));
+    STORE(out2, idx, UNLESS_SOLID(b));
+}
+
+/* The mean of M over a face's two cells; the cells' rows are read like the velocity in
+ * VEL_AT_UFACE (columns i-1 and i) and VEL_AT_VFACE / VEL_AT_WFACE (rows j-1 and j,
+ * slices k-1 and k), clamped to the domain. */
+#define MEAN_COLS(q, bc) LERP(UFACE_COL(q, bc, a0, -1), UFACE_COL(q, bc, a1, 0), 0.5f)
+#define MID_AT_UFACE(mx, my, mz)                                                    \
+    do {                                                                            \
+        const intv a0 = MAXF(i - 1, (intv)0), a1 = MINF(i, (intv)(nx - 1));         \
+        const bool unclamped = i0 >= 1 && i0 + VW <= nx;                            \
+        const int bc = IDX3(0, j, k, nx, ny);                                       \
+        mx = MEAN_COLS(mid_x, bc);                                                  \
+        my = MEAN_COLS(mid_y, bc);                                                  \
+        mz = MEAN_COLS(mid_z, bc);                                                  \
+        (void)unclamped;                                                            \
+    } while (0)
+/* the mean of M over the cells c0 and c1 (index vectors of the work-item's lanes) */
+#define MEAN_OVER(c0, c1)                                                           \
+    do {                                                                            \
+        mx = LERP(LOADC(mid_x, c0), LOADC(mid_x, c1), 0.5f);                        \
+        my = LERP(LOADC(mid_y, c0), LOADC(mid_y, c1), 0.5f);                        \
+        mz = LERP(LOADC(mid_z, c0), LOADC(mid_z, c1), 0.5f);                        \
+    } while (0)
+/* v-face (i, j, k): rows j-1 and j; w-face (i, j, k): slices k-1 and k */
+#define MID_AT_VFACE(mx, my, mz)                                                    \
+    MEAN_OVER(IDX3(i, j > 0 ? j - 1 : 0, k, nx, ny), IDX3(i, j < ny ? j : ny - 1, k, nx, ny))
+#define MID_AT_WFACE(mx, my, mz)                                                    \
+    MEAN_OVER(IDX3(i, j, k > 0 ? k - 1 : 0, nx, ny), IDX3(i, j, k < nz ? k : nz - 1, nx, ny))
+
+/* One component at its faces, FIELD the old component; NDRange as for ADVECT_FACE. */
+#define ADVECT_FACE_CELLS(NAME, MID_AT, OFFX, OFFY, OFFZ, SX, SY, SZ, FIELD)        \
+__kernel void NAME(VEL_ARGS, MID_ARGS, OUT_ARG(out), const float dt_h)              \
+{                                                                                   \
+    POSITIONS(OFFX, OFFY, OFFZ, SX, SY);                                            \
+    realv mx, my, mz;                                                               \
+    MID_AT(mx, my, mz);                                                             \
+    const corner_t r = lattice_corner(x - dt_h * mx - (OFFX), y - dt_h * my - (OFFY), \
+                                      z - dt_h * mz - (OFFZ), SX, SY, SZ);          \
+    STORE(out, idx, trilinear(FIELD, r));                                           \
+}
+
+ADVECT_FACE_CELLS(advect_u_cells, MID_AT_UFACE, 0.0f, 0.5f, 0.5f, nx + 1, ny, nz, u)
+ADVECT_FACE_CELLS(advect_v_cells, MID_AT_VFACE, 0.5f, 0.0f, 0.5f, nx, ny + 1, nz, v)
+ADVECT_FACE_CELLS(advect_w_cells, MID_AT_WFACE, 0.5f, 0.5f, 0.0f, nx, ny, nz + 1, w)
 
 /* ---------------------------------------------------------------------- MacCormack */
 

@@ -316,3 +316,112 @@ def test_vector_width_is_checked_and_chosen_from_the_device(rt):
         Advector(rt, g, Boundaries(), vector_width=3)
     assert device_vector_width(rt.device) in VECTOR_WIDTHS
     assert Advector(rt, g, Boundaries()).vector_width == device_vector_width(rt.device)
+
+
+# ------------------------------------------------------------------ velocity_trace "cells"
+
+def _cells_fields(rt, g, vel, q1, q2, flags=None, vector_width=None):
+    """advect_fields under velocity_trace="cells": the scalars and the velocity (NumPy)."""
+    adv = Advector(rt, g, Boundaries(), velocity_trace="cells", flags=flags,
+                   vector_width=vector_width)
+    dvel = [_dev(rt, c) for c in vel]
+    outs = dict(out1=cla.empty(rt.queue, g.shape, np.float32),
+                out2=cla.empty(rt.queue, g.shape, np.float32),
+                out_u=cla.empty(rt.queue, g.u_shape, np.float32),
+                out_v=cla.empty(rt.queue, g.v_shape, np.float32),
+                out_w=cla.empty(rt.queue, g.w_shape, np.float32))
+    got = adv.advect_fields(_dev(rt, q1), _dev(rt, q2), *dvel, DT, **outs)
+    return adv, dvel, [a.get() for a in got]
+
+
+@pytest.mark.parametrize("res", AWKWARD)
+@pytest.mark.parametrize("flow", ["random", "smooth"])
+def test_cells_trace_matches_reference_and_keeps_the_scalars_bits(rt, rng, res, flow):
+    """The faces depart along the mean of their two cells' midpoint velocities (the
+    reference pads the cells by their edges, the kernels clamp indices); the scalars'
+    launch that stores those midpoint velocities gives the scalars of velocity_trace
+    "faces" bit for bit, and advect_velocity alone (its own midpoint launch) the same
+    velocity as advect_fields."""
+    g = Grid(*res, h=H)
+    q1, q2 = random_field(rng, g.shape), random_field(rng, g.shape, 0.0, 300.0)
+    vel = _velocity(rng, g) if flow == "random" else _smooth_velocity(g)
+    adv, dvel, (o1, o2, *uvw) = _cells_fields(rt, g, vel, q1, q2)
+    exp = ref.advect_velocity(*vel, DT, H, velocity_trace="cells")
+    for name, a, e in zip("uvw", uvw, exp):
+        _compare(a, e, f"cells {name} {res} {flow}")
+    faces = Advector(rt, g, Boundaries())
+    s1, s2 = faces.advect_scalars(_dev(rt, q1), _dev(rt, q2), *dvel, DT)
+    assert np.array_equal(o1, s1.get()) and np.array_equal(o2, s2.get())
+    for a, b in zip(uvw, adv.advect_velocity(*dvel, DT)):
+        assert np.array_equal(a, b.get())
+    # a different trace from the faces' own: the velocity does change
+    own = [a.get() for a in faces.advect_velocity(*dvel, DT)]
+    assert max(np.abs(a - b).max() for a, b in zip(uvw, own)) > 1e-3
+
+
+def test_cells_trace_is_second_order_in_a_smooth_flow(rt):
+    """In a smooth rotating flow the cells' trace departs from the faces' own by O(h^2):
+    halving h (same flow in metres, dt scaled with h) shrinks the gap between the two
+    self-advections by about 4 (at least 3), while each still moves the velocity."""
+    gaps, moves = [], []
+    for n in (16, 32):
+        g = Grid(n, n, n, h=1.0 / n)
+        dt = 0.5 * g.h  # 0.5 cells per step at 1 m/s
+        vel = []
+        for name, shape in zip("uvw", (g.u_shape, g.v_shape, g.w_shape)):
+            x, y, z = (c * g.h for c in ref.sample_positions(shape, ref.OFFSETS[name]))
+            comp = {"u": np.sin(2 * np.pi * y) * np.cos(2 * np.pi * z),
+                    "v": np.sin(2 * np.pi * z) * np.cos(2 * np.pi * x),
+                    "w": np.sin(2 * np.pi * x) * np.cos(2 * np.pi * y)}[name]
+            vel.append(comp.astype(np.float32))
+        dvel = [_dev(rt, c) for c in vel]
+        own = [a.get() for a in Advector(rt, g, Boundaries()).advect_velocity(*dvel, dt)]
+        cells = [a.get() for a in Advector(rt, g, Boundaries(), velocity_trace="cells")
+                 .advect_velocity(*dvel, dt)]
+        inner = (slice(2, -2),) * 3  # away from the clamped domain faces
+        gaps.append(max(np.abs(a - b)[inner].max() for a, b in zip(cells, own)))
+        moves.append(max(np.abs(a - c)[inner].max() for a, c in zip(own, vel)))
+    assert gaps[1] < gaps[0] / 3, gaps
+    assert min(moves) > 20 * max(gaps), (moves, gaps)
+
+
+def test_cells_trace_invariants(rt, rng):
+    """A uniform velocity carries itself unchanged, a zero one stays zero, dt = 0 is the
+    identity; every vector width gives the same bits, with obstacles."""
+    from clfluid.cl.launch import VECTOR_WIDTHS
+
+    g = Grid(33, 17, 13, h=H)
+    shapes = (g.u_shape, g.v_shape, g.w_shape)
+    adv = Advector(rt, g, Boundaries(), velocity_trace="cells")
+    uni = [np.full(s, val, np.float32) for s, val in zip(shapes, (1.1, -0.6, 0.3))]
+    for got, a in zip(adv.advect_velocity(*(_dev(rt, a) for a in uni), DT), uni):
+        assert np.array_equal(got.get(), a)
+    zero = [_dev(rt, np.zeros(s, np.float32)) for s in shapes]
+    assert not any(np.any(got.get()) for got in adv.advect_velocity(*zero, DT))
+    vel = _velocity(rng, g)
+    for got, c in zip(adv.advect_velocity(*(_dev(rt, a) for a in vel), 0.0), vel):
+        assert np.array_equal(got.get(), c)
+    flags = (rng.random(g.shape) < 0.1).astype(np.uint8)
+    q1, q2 = random_field(rng, g.shape), random_field(rng, g.shape, 0.0, 300.0)
+    for flow in (vel, _smooth_velocity(g)):
+        runs = [_cells_fields(rt, g, flow, q1, q2, flags=flags, vector_width=vw)[2]
+                for vw in (1, max(VECTOR_WIDTHS))]
+        for name, a, b in zip(("q1", "q2", "u", "v", "w"), *runs):
+            assert np.array_equal(a, b), f"{name} differs between vector widths"
+
+
+def test_cells_trace_arguments_are_checked(rt, rng):
+    g = Grid(13, 11, 7, h=H)
+    with pytest.raises(ValueError, match="velocity_trace: expected one of"):
+        Advector(rt, g, Boundaries(), velocity_trace="centres")
+    with pytest.raises(ValueError, match="velocity_trace: 'cells' needs scheme 'semi-lagrangian'"):
+        Advector(rt, g, Boundaries(), scheme="maccormack", velocity_trace="cells")
+    adv = Advector(rt, g, Boundaries(), velocity_trace="cells")
+    q = _dev(rt, random_field(rng, g.shape))
+    vel = [_dev(rt, a) for a in _velocity(rng, g)]
+    outs = dict(out1=cla.empty_like(q), out2=cla.empty_like(q), out_u=cla.empty_like(vel[0]),
+                out_v=cla.empty_like(vel[1]), out_w=cla.empty_like(vel[2]))
+    with pytest.raises(ValueError, match="out_u: must not be the same array as input u"):
+        adv.advect_fields(q, q, *vel, DT, **dict(outs, out_u=vel[0]))
+    with pytest.raises(ValueError, match=r"out_w: expected shape \(8, 11, 13\)"):
+        adv.advect_fields(q, q, *vel, DT, **dict(outs, out_w=vel[1]))

@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from tests.test_interpolate_cli import two_plumes  # noqa: F401 (a fixture)
 
 REPO = Path(__file__).resolve().parents[1]
@@ -23,6 +25,8 @@ def test_bench_sim_prints_stages_and_writes_json(tmp_path):
     assert set(grid["stages_ms"]) >= {"advection", "forces", "projection"}
     assert grid["ms_per_step"] > 0 and data["copy_bandwidth_GBs"] > 0
     assert grid["numpy_reference"]["speedup"] > 0 and "NumPy reference" in res.stdout
+    # the schema's default trace (auto) under semi-Lagrangian, said in the legend
+    assert grid["velocity_trace"] == "cells" and "advection.velocity_trace: cells" in res.stdout
 
 
 def test_bench_rejects_a_malformed_resolution():
@@ -83,17 +87,27 @@ def test_print_table_aligns_titles_to_the_column_widths(capsys):
     assert row == "  (100, 100, 50)   32   12.30" and len(row) == len(head)
 
 
-def test_bench_sim_profile_lists_every_kernel_with_its_launches(tmp_path):
+@pytest.mark.parametrize("trace, advection_kernels", [
+    ("faces", ("advect_u", "advect_v", "advect_w", "advect_scalars2")),
+    # the scalars' launch stores the cells' midpoint velocity: no launch of its own
+    ("cells", ("advect_u_cells", "advect_v_cells", "advect_w_cells", "advect_scalars2_mid")),
+])
+def test_bench_sim_profile_lists_every_kernel_with_its_launches(tmp_path, trace, advection_kernels):
     out = tmp_path / "bench.json"
     res = subprocess.run([sys.executable, "-m", "clfluid", "bench", "sim", "--resolution", "20,20,10",
-                          "--steps", "2", "--warmup", "1", "--profile", "--json", str(out)],
+                          "--steps", "2", "--warmup", "1", "--profile", "--velocity-trace", trace,
+                          "--json", str(out)],
                          cwd=REPO, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
     assert "profile at (20, 20, 10)" in res.stdout and "blocking read-backs" in res.stdout
-    (prof,) = json.loads(out.read_text())["profiles"]
+    data = json.loads(out.read_text())
+    assert data["grids"][0]["velocity_trace"] == trace
+    (prof,) = data["profiles"]
     kernels = prof["kernels"]
     # one launch a step of each advection kernel, the solver's kernels at least once
-    for name in ("advect.advect_u", "advect.advect_v", "advect.advect_w", "advect.advect_scalars2"):
+    advect = {name for name in kernels if name.startswith("advect.")}
+    assert advect == {f"advect.{k}" for k in advection_kernels}, advect
+    for name in sorted(advect):
         assert kernels[name]["launches_per_step"] == 1.0, name
         assert kernels[name]["ms_per_step"] > 0 and kernels[name]["bytes_per_step"] > 0, name
         assert name in res.stdout

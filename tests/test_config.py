@@ -44,6 +44,9 @@ def test_null_t1_ramps_to_the_end_of_the_run():
     ({"sources": [{"shape": "cone"}]}, "sources[0].shape", "one of"),
     ({"pressure": {"preconditioner": "ilu"}}, "pressure.preconditioner", "one of"),
     ({"wind": {"mode": "inflow"}, "boundaries": {"xlo": "open"}}, "wind.mode", "xlo: wall"),
+    ({"advection": {"velocity_trace": "centres"}}, "advection.velocity_trace", "one of"),
+    ({"advection": {"scheme": "maccormack", "velocity_trace": "cells"}}, "advection.velocity_trace",
+     "cells needs scheme: semi-lagrangian, got scheme: maccormack"),
 ])
 def test_bad_values_name_the_key(bad, key, expected):
     data = {**SMALL, **bad}
@@ -84,6 +87,14 @@ def test_exponent_without_a_dot_is_a_number_not_a_string(tmp_path):
     assert load_simulation_config(path, ["pressure.tolerance=2E-4"]).pressure.tolerance == 2e-4
     with pytest.raises(ConfigError, match="expected a number, got str 'e-3'"):
         load_simulation_config(path, ["pressure.tolerance=e-3"])
+
+
+def test_the_velocity_trace_auto_is_cells_under_semi_lagrangian_and_faces_under_maccormack():
+    assert simulation_config_from_dict(SMALL).advection.resolved_velocity_trace() == "cells"
+    mc = simulation_config_from_dict({**SMALL, "advection": {"scheme": "maccormack"}})
+    assert mc.advection.resolved_velocity_trace() == "faces"
+    faces = simulation_config_from_dict({**SMALL, "advection": {"velocity_trace": "faces"}})
+    assert faces.advection.resolved_velocity_trace() == "faces"
 
 
 def test_probe_position_in_metres_picks_the_same_point_at_any_resolution():

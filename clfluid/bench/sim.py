@@ -37,11 +37,12 @@ FIELDS_PER_STEP_NO_SOLVER = 18
 FIELDS_PER_CG_ITERATION = 10
 
 
-def bench_config(res, tolerance=None):
+def bench_config(res, tolerance=None, velocity_trace=None):
     """The wind plume of ``experiments/simulations/wind_paper.yaml`` at resolution ``res``:
     the same 0.96 m wide box and source, the inflow wind ramping from 0 to 0.6 m/s over
     3.6 s, dt = 2.08 h s (0.02 s at the paper's grid, 180 steps for the ramp), so every
-    grid sees the same flow in cells per step."""
+    grid sees the same flow in cells per step. ``velocity_trace`` sets
+    ``advection.velocity_trace`` (None: the schema's default)."""
     nx, ny, nz = res
     h = 0.96 / nx
     data = {
@@ -55,11 +56,13 @@ def bench_config(res, tolerance=None):
                      "density_rate": 4.0, "temperature": 1.0}],
         "pressure": {"tolerance": 1e-3 if tolerance is None else tolerance, "max_iterations": 100},
     }
+    if velocity_trace is not None:
+        data["advection"] = {"velocity_trace": velocity_trace}
     return simulation_config_from_dict(data, src="bench")
 
 
-def bench_grid(rt, res, *, steps, warmup, tolerance=None, progress=True) -> dict:
-    cfg = bench_config(res, tolerance)
+def bench_grid(rt, res, *, steps, warmup, tolerance=None, velocity_trace=None, progress=True) -> dict:
+    cfg = bench_config(res, tolerance, velocity_trace)
     sim = Simulation(cfg, rt)
     for _ in tqdm(range(warmup), desc=f"warm-up {res}", disable=not progress, leave=False):
         sim.step()
@@ -88,6 +91,7 @@ def bench_grid(rt, res, *, steps, warmup, tolerance=None, progress=True) -> dict
         "mcells_per_s": ncells / med / 1e6,
         "projected_180_steps_s": PAPER_STEPS * med,
         "tolerance": cfg.pressure.tolerance,
+        "velocity_trace": cfg.advection.resolved_velocity_trace(),
         "ncells": ncells,
         "numpy_reference": ratio,
     }
@@ -134,20 +138,22 @@ def _table(results, bw):
         n = r["numpy_reference"]
         lines.append(f"advection of one scalar at {tuple(r['resolution'])}: kernel {n['advect_scalar_kernel_ms']:.1f} ms, "
                      f"NumPy reference {n['advect_scalar_numpy_ms']:.0f} ms: {n['speedup']:.0f}x")
-    lines += ["", "ms are medians over the timed steps; max|div| is after projection, in cells per step "
+    traces = sorted({r["velocity_trace"] for r in results})
+    lines += ["", "ms are medians over the timed steps (advection.velocity_trace: " + ", ".join(traces)
+              + "); max|div| is after projection, in cells per step "
               "(Mantaflow's default CG accuracy bounds it by 1e-3); BW frac = modelled minimal traffic "
               f"({FIELDS_PER_STEP_NO_SOLVER} fields + {FIELDS_PER_CG_ITERATION} per CG iteration, read+write) "
               "over step time, relative to the copy kernel."]
     return "\n".join(lines)
 
 
-def profile_grid(res, *, device, steps, warmup, tolerance=None, progress=True) -> dict:
+def profile_grid(res, *, device, steps, warmup, tolerance=None, velocity_trace=None, progress=True) -> dict:
     """Per-kernel device time over ``steps`` steps (after ``warmup``), from OpenCL
     profiling events on a profiling queue of its own: launches, ms and buffer bytes
     per step for each kernel, the device's busy time (union of the kernels' intervals)
     against the step's wall time, and the blocking read-backs per step."""
     rt = get_runtime(device, profiling=True)
-    sim = Simulation(bench_config(res, tolerance), rt)
+    sim = Simulation(bench_config(res, tolerance, velocity_trace), rt)
     for _ in tqdm(range(warmup), desc=f"warm-up {res} (profile)", disable=not progress, leave=False):
         sim.step()
     rt.queue.finish()
@@ -209,15 +215,16 @@ def main(args) -> int:
     for g in grids:                  # every grid checked before the first one runs
         check_fits(memory_estimate(bench_config(g, args.tolerance)), rt, hint="use a smaller --resolution")
     bw = copy_bandwidth(rt)
-    results = [bench_grid(rt, g, steps=args.steps, warmup=args.warmup, tolerance=args.tolerance)
-               for g in grids]
+    results = [bench_grid(rt, g, steps=args.steps, warmup=args.warmup, tolerance=args.tolerance,
+                          velocity_trace=args.velocity_trace) for g in grids]
     bw = (bw + copy_bandwidth(rt)) / 2
     print(f"device: {rt.describe()['device']} ({rt.describe()['platform_version']})")
     print(_table(results, bw))
     profiles = []
     if args.profile:
         profiles = [profile_grid(g, device=args.device, steps=args.steps, warmup=args.warmup,
-                                 tolerance=args.tolerance) for g in grids]
+                                 tolerance=args.tolerance, velocity_trace=args.velocity_trace)
+                    for g in grids]
         for p in profiles:
             _profile_table(p, bw)
     if args.json:

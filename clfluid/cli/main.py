@@ -103,6 +103,9 @@ def _add_bench_parsers(sub):
     s.add_argument("--steps", type=int, default=20, help="timed steps per grid after warm-up (default 20)")
     s.add_argument("--warmup", type=int, default=30, help="untimed steps first, so the plume develops (default 30)")
     s.add_argument("--tolerance", type=float, default=None, help="pressure relative-residual tolerance (default: config)")
+    s.add_argument("--velocity-trace", choices=("faces", "cells"), default=None,
+                   help="advection.velocity_trace: each velocity face traces its own RK2 midpoint (faces) or takes "
+                        "the mean of its two cells' (cells); default: the config's (auto: cells)")
     s.add_argument("--profile", action="store_true",
                    help="also time every kernel with OpenCL profiling events over the timed steps: launches "
                         "and ms per step, the GB/s of its buffers beside the copy kernel's, the device's idle "

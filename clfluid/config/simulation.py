@@ -50,6 +50,21 @@ class BoundaryConfig:
 @dataclass(frozen=True)
 class AdvectionConfig:
     scheme: str = _f("semi-lagrangian", "semi-lagrangian (RK2 back-trace, trilinear) or maccormack (with clamping)", choices=("semi-lagrangian", "maccormack"))
+    velocity_trace: str = _f("auto", "where the velocity faces' RK2 midpoint velocity comes from: faces, each face interpolates it at its own midpoint "
+                             "(the trace of clfluid before 2026-12-25); cells (semi-lagrangian only), the mean of its two cells' midpoint velocities, "
+                             "traced once per cell with the scalars (second order still, the advection about 40 % cheaper; docs/benchmarks.md); "
+                             "auto, cells under semi-lagrangian and faces under maccormack", choices=("auto", "faces", "cells"))
+
+    def validate(self):
+        if self.velocity_trace == "cells" and self.scheme != "semi-lagrangian":
+            raise ValueError(("velocity_trace", f"cells needs scheme: semi-lagrangian, got scheme: {self.scheme} "
+                              "(MacCormack traces every face both ways; use velocity_trace: faces or auto)"))
+
+    def resolved_velocity_trace(self) -> str:
+        """``faces`` or ``cells``: what ``auto`` stands for under this scheme."""
+        if self.velocity_trace != "auto":
+            return self.velocity_trace
+        return "cells" if self.scheme == "semi-lagrangian" else "faces"
 
 
 @dataclass(frozen=True)

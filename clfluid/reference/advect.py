@@ -100,10 +100,50 @@ def advect_scalar(q, u, v, w, dt, h, *, scheme="semi-lagrangian", flags=None):
     return _advect(np.asarray(q, np.float64), OFFSETS["scalar"], u, v, w, dt / h, scheme, solid)
 
 
-def advect_velocity(u, v, w, dt, h, *, scheme="semi-lagrangian"):
-    """Self-advection of the MAC velocity; returns the new ``(u, v, w)``."""
+def cell_midpoint_velocity(u, v, w, dt_h):
+    """``velocity_trace="cells"``: the velocity at every cell's RK2 midpoint,
+    ``M = U(x_c - dt_h / 2 * U(x_c))``, three arrays of the cells' shape."""
+    nz, ny, nx = np.shape(w)[0] - 1, np.shape(u)[1], np.shape(v)[2]
+    pos = sample_positions((nz, ny, nx), OFFSETS["scalar"])
+    vel = velocity_at(u, v, w, pos)
+    return velocity_at(u, v, w, tuple(p - 0.5 * dt_h * c for p, c in zip(pos, vel)))
+
+
+def face_midpoint_velocity(mid, name):
+    """The midpoint velocity of every face of lattice ``name`` ("u", "v" or "w") under
+    ``velocity_trace="cells"``: the mean of the cells' ``mid`` over the two cells the face
+    separates, the cells padded by their edge values (a domain face has one cell)."""
+    axis = {"u": 2, "v": 1, "w": 0}[name]
+    out = []
+    for m in mid:
+        width = [(0, 0)] * 3
+        width[axis] = (1, 1)
+        p = np.pad(np.asarray(m, np.float64), width, mode="edge")
+        lo = [slice(None)] * 3
+        hi = [slice(None)] * 3
+        lo[axis], hi[axis] = slice(0, -1), slice(1, None)
+        out.append(0.5 * (p[tuple(lo)] + p[tuple(hi)]))
+    return tuple(out)
+
+
+def advect_velocity(u, v, w, dt, h, *, scheme="semi-lagrangian", velocity_trace="faces"):
+    """Self-advection of the MAC velocity; returns the new ``(u, v, w)``.
+
+    ``velocity_trace="faces"``: each face traces its own RK2 path; ``"cells"``
+    (semi-Lagrangian): each face departs from ``x - dt/h * F`` with ``F`` its
+    :func:`face_midpoint_velocity`."""
     u, v, w = (np.asarray(c, np.float64) for c in (u, v, w))
-    return tuple(
-        _advect(c, OFFSETS[name], u, v, w, dt / h, scheme)
-        for c, name in ((u, "u"), (v, "v"), (w, "w"))
-    )
+    if velocity_trace == "faces":
+        return tuple(
+            _advect(c, OFFSETS[name], u, v, w, dt / h, scheme)
+            for c, name in ((u, "u"), (v, "v"), (w, "w"))
+        )
+    if velocity_trace != "cells" or scheme != "semi-lagrangian":
+        raise ValueError(f"velocity_trace {velocity_trace!r} with scheme {scheme!r}")
+    mid = cell_midpoint_velocity(u, v, w, dt / h)
+    out = []
+    for c, name in ((u, "u"), (v, "v"), (w, "w")):
+        pos = sample_positions(c.shape, OFFSETS[name])
+        face = face_midpoint_velocity(mid, name)
+        out.append(sample(c, tuple(p - dt / h * f for p, f in zip(pos, face)), OFFSETS[name]))
+    return tuple(out)

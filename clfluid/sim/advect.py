@@ -2,7 +2,9 @@
 
 Both schemes back-trace every sample with RK2 (midpoint) through the velocity
 interpolated trilinearly from the MAC components, then sample the advected field
-trilinearly at the departure point. A departure point outside the domain reads the
+trilinearly at the departure point. With ``velocity_trace="cells"`` (semi-Lagrangian)
+only the cells trace their midpoint, and a velocity face takes the mean of its two
+cells' midpoint velocities (:class:`Advector`). A departure point outside the domain reads the
 nearest sample of the field's lattice (clamp-to-edge per axis), so a constant field
 stays exactly constant. MacCormack (Selle et al. 2008) adds a backward step with
 ``-dt`` and corrects by half the round-trip error, then clamps the result into the
@@ -24,6 +26,8 @@ from clfluid.cl.checks import check_distinct, check_field, check_scalar, device_
 logger = logging.getLogger(__name__)
 
 SCHEMES = ("semi-lagrangian", "maccormack")
+#: how the velocity faces get their RK2 midpoint velocity (see :class:`Advector`)
+VELOCITY_TRACES = ("faces", "cells")
 
 class Advector:
     """Advects cell-centred scalars and the MAC velocity on one grid.
@@ -47,14 +51,28 @@ class Advector:
     vector_width : int, optional
         Samples per work-item (1, 2, 4 or 8); None chooses :func:`device_vector_width` of
         the device. The results do not depend on it.
+    velocity_trace : {"faces", "cells"}
+        ``"faces"``: every velocity face traces its own RK2 midpoint (the velocity
+        interpolated at it: 24 gathered reads). ``"cells"`` (semi-Lagrangian only): the
+        cells trace theirs, ``M_c = U(x_c - dt/2 U(x_c))``, and a face takes the mean of
+        ``M`` over its two cells (the one inside on a domain face) as its midpoint
+        velocity: second order still, a sixth of the reads. The scalars' trace is the
+        same in both. :meth:`advect_fields` shares ``M`` with the scalars' launch.
     """
 
     def __init__(self, rt, grid: Grid, boundaries: Boundaries, *, scheme="semi-lagrangian",
-                 flags=None, vector_width=None):
+                 flags=None, vector_width=None, velocity_trace="faces"):
         import pyopencl.array as cla
 
         if scheme not in SCHEMES:
             raise ValueError(f"scheme: expected one of {SCHEMES}, got {scheme!r}")
+        if velocity_trace not in VELOCITY_TRACES:
+            raise ValueError(
+                f"velocity_trace: expected one of {VELOCITY_TRACES}, got {velocity_trace!r}")
+        if velocity_trace == "cells" and scheme != "semi-lagrangian":
+            raise ValueError(
+                "velocity_trace: 'cells' needs scheme 'semi-lagrangian', "
+                f"got scheme {scheme!r} (MacCormack traces every face both ways)")
         if not isinstance(grid, Grid):
             raise TypeError(f"grid: expected a clfluid.sim.grid.Grid, got {type(grid).__name__}")
         if not isinstance(boundaries, Boundaries):
@@ -66,6 +84,7 @@ class Advector:
         self.grid = grid
         self.boundaries = boundaries
         self.scheme = scheme
+        self.velocity_trace = velocity_trace
         q = rt.queue
         self.flags = device_flags(q, grid.shape, flags)
         # with no flags the kernels get a placeholder argument that they never read
@@ -87,7 +106,11 @@ class Advector:
             tuple(cla.empty(q, shape, np.float32) for _ in range(3)) if mc else (dummy,) * 3
             for shape in (grid.shape, grid.shape, grid.u_shape, grid.v_shape, grid.w_shape)
         )
-        logger.debug("Advector %s on %s, flags=%s", scheme, grid.resolution, flags is not None)
+        # velocity_trace "cells": the cells' midpoint velocity M, one array per component
+        self._mid = (tuple(cla.empty(q, grid.shape, np.float32) for _ in range(3))
+                     if velocity_trace == "cells" else None)
+        logger.debug("Advector %s (%s trace) on %s, flags=%s", scheme, velocity_trace,
+                     grid.resolution, flags is not None)
 
     def _range(self, shape):
         """Global size of a launch over an array of ``shape``: x in vectors of
@@ -235,6 +258,12 @@ class Advector:
         queue, dt_h = self.rt.queue, float(dt) / g.h
         vel = self._vel_args(u, v, w)
         k = self._k
+        if self.velocity_trace == "cells":
+            mid = tuple(m.data for m in self._mid)
+            k.midpoint_velocity(queue, self._range(g.shape), self._local(g.shape), *vel, *mid,
+                                dt_h)
+            self._advect_faces_cells(vel, mid, dt_h, out_u, out_v, out_w)
+            return out_u, out_v, out_w
         comps = (
             (k.advect_u, k.maccormack_u, g.u_shape, out_u, self._su),
             (k.advect_v, k.maccormack_v, g.v_shape, out_v, self._sv),
@@ -248,3 +277,44 @@ class Advector:
                 sl(queue, rng, loc, *vel, fwd.data, lo.data, hi.data, dt_h)
                 mc(queue, rng, loc, *vel, fwd.data, lo.data, hi.data, out.data, dt_h)
         return out_u, out_v, out_w
+
+    def _advect_faces_cells(self, vel, mid, dt_h, out_u, out_v, out_w):
+        g, k, queue = self.grid, self._k, self.rt.queue
+        for kern, shape, out in ((k.advect_u_cells, g.u_shape, out_u),
+                                 (k.advect_v_cells, g.v_shape, out_v),
+                                 (k.advect_w_cells, g.w_shape, out_w)):
+            kern(queue, self._range(shape), self._local(shape), *vel, *mid, out.data, dt_h)
+
+    def advect_fields(self, q1, q2, u, v, w, dt, *, out1, out2, out_u, out_v, out_w):
+        """One advection of a simulation step: the two scalars (:meth:`advect_scalars`)
+        and the velocity (:meth:`advect_velocity`), all by the old ``u, v, w``. With
+        ``velocity_trace="cells"`` the scalars' launch also stores the cells' midpoint
+        velocity, which the faces then use (4 launches, 1 velocity trace); the results
+        equal the two calls'. Arguments as there; every output is required.
+
+        Returns
+        -------
+        (out1, out2, out_u, out_v, out_w) : tuple of pyopencl.array.Array
+        """
+        if self.velocity_trace == "faces":
+            self.advect_velocity(u, v, w, dt, out_u=out_u, out_v=out_v, out_w=out_w)
+            self.advect_scalars(q1, q2, u, v, w, dt, out1=out1, out2=out2)
+            return out1, out2, out_u, out_v, out_w
+        g = self.grid
+        for name, a, shape in (("q1", q1, g.shape), ("q2", q2, g.shape),
+                               ("out1", out1, g.shape), ("out2", out2, g.shape),
+                               ("out_u", out_u, g.u_shape), ("out_v", out_v, g.v_shape),
+                               ("out_w", out_w, g.w_shape)):
+            check_field(name, a, shape)
+        self._check_velocity(u, v, w)
+        check_scalar("dt", dt)
+        check_distinct({"out1": out1, "out2": out2, "out_u": out_u, "out_v": out_v,
+                        "out_w": out_w}, {"q1": q1, "q2": q2, "u": u, "v": v, "w": w})
+        queue, dt_h = self.rt.queue, float(dt) / g.h
+        vel = self._vel_args(u, v, w)
+        mid = tuple(m.data for m in self._mid)
+        self._k.advect_scalars2_mid(queue, self._range(g.shape), self._local(g.shape),
+                                    q1.data, q2.data, *vel, out1.data, out2.data, *mid,
+                                    self._flags_buf.data, dt_h)
+        self._advect_faces_cells(vel, mid, dt_h, out_u, out_v, out_w)
+        return out1, out2, out_u, out_v, out_w

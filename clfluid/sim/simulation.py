@@ -124,7 +124,8 @@ class Simulation:
         self._d2 = cla.empty_like(self.density)
         self._t2 = cla.empty_like(self.temperature)
 
-        self.advector = Advector(rt, g, b, scheme=config.advection.scheme, flags=self.flags)
+        self.advector = Advector(rt, g, b, scheme=config.advection.scheme, flags=self.flags,
+                                 velocity_trace=config.advection.resolved_velocity_trace())
         self.forces = Forces(rt, g, b, flags=self.flags)
         self.sources = Sources(rt, g)
         self.bc = BoundaryConditions(rt, g, b, flags=self.flags)
@@ -195,9 +196,9 @@ class Simulation:
     def _substep(self, dt, t, timer):
         cfg = self.config
         timer.start("advection")
-        self.advector.advect_velocity(self.u, self.v, self.w, dt, out_u=self._u2, out_v=self._v2, out_w=self._w2)
-        self.advector.advect_scalars(self.density, self.temperature, self.u, self.v, self.w, dt,
-                                     out1=self._d2, out2=self._t2)
+        self.advector.advect_fields(self.density, self.temperature, self.u, self.v, self.w, dt,
+                                    out1=self._d2, out2=self._t2,
+                                    out_u=self._u2, out_v=self._v2, out_w=self._w2)
         self.u, self._u2 = self._u2, self.u
         self.v, self._v2 = self._v2, self.v
         self.w, self._w2 = self._w2, self.w
@@ -289,7 +290,8 @@ def memory_estimate(config: SimulationConfig):
     nx, ny, nz = (int(n) for n in config.grid.resolution)
     cells = nx * ny * nz
     faces = (nx + 1) * ny * nz + nx * (ny + 1) * nz + nx * ny * (nz + 1)
-    per_cell = 120 + (64 if config.advection.scheme == "maccormack" else 0)
+    per_cell = (120 + (64 if config.advection.scheme == "maccormack" else 0)
+                + (12 if config.advection.resolved_velocity_trace() == "cells" else 0))
     device = cells * per_cell + 8 * (faces - 3 * cells) + 4 * config.time.steps + (1 << 20)
     largest = 4 * max((nx + 1) * ny * nz, nx * (ny + 1) * nz, nx * ny * (nz + 1))
     host = cells * (4 * (4 if config.output.save_velocity else 1) + 96) + 16 * config.time.steps
