@@ -401,7 +401,6 @@ ADVECT_FACE(advect_w, VEL_AT_WFACE, 0.5f, 0.5f, 0.0f, nx, ny, nz + 1, w)
 #define MID_ARGS const __global float *restrict mid_x, const __global float *restrict mid_y, \
                  const __global float *restrict mid_z
 
-/* M of the sample's cell (i, j, k): the trace's midpoint velocity */
 /* M of the work-item's cells, (mx, my, mz), also stored into out_x, out_y, out_z */
 #define CELL_MIDPOINT_STORED(dt)                                                    \
     realv mx, my, mz;                                                               \
@@ -412,6 +411,12 @@ ADVECT_FACE(advect_w, VEL_AT_WFACE, 0.5f, 0.5f, 0.0f, nx, ny, nz + 1, w)
     STORE(out_x, idx, mx);                                                          \
     STORE(out_y, idx, my);                                                          \
     STORE(out_z, idx, mz)
+
+/* Lattice corner of the departure point x - dt_h M of the samples at (x, y, z), given
+ * their midpoint velocity M = (mx, my, mz): backtrace()'s last step, in its order. */
+#define DEPARTURE_CORNER_VIA(mx, my, mz, dt, offx, offy, offz, SX, SY, SZ)          \
+    lattice_corner(x - (dt) * (mx) - (offx), y - (dt) * (my) - (offy),              \
+                   z - (dt) * (mz) - (offz), SX, SY, SZ)
 
 /* NDRange (ceil(nx / VW), ny, nz). */
 __kernel void midpoint_velocity(VEL_ARGS, OUT_ARG(out_x), OUT_ARG(out_y), OUT_ARG(out_z),
@@ -433,8 +438,7 @@ __kernel void advect_scalars2_mid(const __global float *restrict q1,
 {
     SCALAR_PROLOGUE;
     CELL_MIDPOINT_STORED(dt_h);
-    const corner_t r = lattice_corner(x - dt_h * mx - 0.5f, y - dt_h * my - 0.5f,
-                                      z - dt_h * mz - 0.5f, nx, ny, nz);
+    const corner_t r = DEPARTURE_CORNER_VIA(mx, my, mz, dt_h, 0.5f, 0.5f, 0.5f, nx, ny, nz);
     const realv a = trilinear(q1, r), b = trilinear(q2, r);
     const intv solid = SOLID_MASK;
     STORE(out1, idx, UNLESS_SOLID(a));
@@ -455,8 +459,9 @@ __kernel void advect_scalars2_mid(const __global float *restrict q1,
         mz = MEAN_COLS(mid_z, bc);                                                  \
         (void)unclamped;                                                            \
     } while (0)
-/* the mean of M over the cells c0 and c1 (index vectors of the work-item's lanes) */
-#define MEAN_OVER(c0, c1)                                                           \
+/* (mx, my, mz) = the mean of M over the cells c0 and c1 (index vectors of the
+ * work-item's lanes) */
+#define MEAN_OVER(mx, my, mz, c0, c1)                                               \
     do {                                                                            \
         mx = LERP(LOADC(mid_x, c0), LOADC(mid_x, c1), 0.5f);                        \
         my = LERP(LOADC(mid_y, c0), LOADC(mid_y, c1), 0.5f);                        \
@@ -464,9 +469,9 @@ __kernel void advect_scalars2_mid(const __global float *restrict q1,
     } while (0)
 /* v-face (i, j, k): rows j-1 and j; w-face (i, j, k): slices k-1 and k */
 #define MID_AT_VFACE(mx, my, mz)                                                    \
-    MEAN_OVER(IDX3(i, j > 0 ? j - 1 : 0, k, nx, ny), IDX3(i, j < ny ? j : ny - 1, k, nx, ny))
+    MEAN_OVER(mx, my, mz, IDX3(i, j > 0 ? j - 1 : 0, k, nx, ny), IDX3(i, j < ny ? j : ny - 1, k, nx, ny))
 #define MID_AT_WFACE(mx, my, mz)                                                    \
-    MEAN_OVER(IDX3(i, j, k > 0 ? k - 1 : 0, nx, ny), IDX3(i, j, k < nz ? k : nz - 1, nx, ny))
+    MEAN_OVER(mx, my, mz, IDX3(i, j, k > 0 ? k - 1 : 0, nx, ny), IDX3(i, j, k < nz ? k : nz - 1, nx, ny))
 
 /* One component at its faces, FIELD the old component; NDRange as for ADVECT_FACE. */
 #define ADVECT_FACE_CELLS(NAME, MID_AT, OFFX, OFFY, OFFZ, SX, SY, SZ, FIELD)        \
@@ -475,8 +480,7 @@ __kernel void NAME(VEL_ARGS, MID_ARGS, OUT_ARG(out), const float dt_h)          
     POSITIONS(OFFX, OFFY, OFFZ, SX, SY);                                            \
     realv mx, my, mz;                                                               \
     MID_AT(mx, my, mz);                                                             \
-    const corner_t r = lattice_corner(x - dt_h * mx - (OFFX), y - dt_h * my - (OFFY), \
-                                      z - dt_h * mz - (OFFZ), SX, SY, SZ);          \
+    const corner_t r = DEPARTURE_CORNER_VIA(mx, my, mz, dt_h, OFFX, OFFY, OFFZ, SX, SY, SZ); \
     STORE(out, idx, trilinear(FIELD, r));                                           \
 }
 

@@ -213,7 +213,8 @@ def main(args) -> int:
     rt = get_runtime(args.device)
     grids = parse_resolutions(args.resolution) if args.resolution else PAPER_GRIDS
     for g in grids:                  # every grid checked before the first one runs
-        check_fits(memory_estimate(bench_config(g, args.tolerance)), rt, hint="use a smaller --resolution")
+        check_fits(memory_estimate(bench_config(g, args.tolerance, args.velocity_trace)), rt,
+                   hint="use a smaller --resolution")
     bw = copy_bandwidth(rt)
     results = [bench_grid(rt, g, steps=args.steps, warmup=args.warmup, tolerance=args.tolerance,
                           velocity_trace=args.velocity_trace) for g in grids]
