@@ -146,6 +146,16 @@ typedef float realv_u __attribute__((ext_vector_type(VW), aligned(4)));
     const intv c = IDX3(i, j, k, NX, NY);                                         \
     (void)full; (void)nlanes
 
+/* The statements given, compiled twice after a ROW_PROLOGUE: once for full vectors and
+ * once for the last of a row, with `full` a literal in each, so that LOADC's and STORE's
+ * test folds away instead of branching at every load (the blurs of kernels/guide.cl:
+ * 20-30 % faster; the advection's kernels, dominated by their gathers, were not). */
+#define FULL_SPLIT(...)                                                                  \
+    do {                                                                                \
+        if (full) { const bool full = true; __VA_ARGS__ }                               \
+        else { const bool full = false; __VA_ARGS__ }                                   \
+    } while (0)
+
 /* The loads of a row function (x_row), which takes `vec`: true where every whole
  * vector it reads lies inside the arrays (a fit test of the kernel's program), so that the x neighbours
  * (c - 1, c + 1), the rows above and below and the partial vector at a row's end are

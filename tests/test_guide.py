@@ -68,16 +68,34 @@ def _combine(rt, coarse, shape, inbetween, a, lam, eps):
     of the coarse field on its grid, both resampled, the in-between's blur, combined"""
     k = GuideKernels(rt)
     g = dev(rt, coarse)
-    h, gd = (k.blur(g, sigma, cla.empty(rt.queue, coarse.shape, np.float32), unsharp=s)
-             for sigma, s in ((0.7, a), (0.5, None)))
+    h, gd = k.blur_pair(g, (0.7, 0.5), a, *(cla.empty(rt.queue, coarse.shape, np.float32) for _ in range(2)))
     nzc, nyc, _ = coarse.shape
     _, ny, nx = shape
-    tmp = cla.empty(rt.queue, (nzc, nyc, nx), np.float32)
-    rh, rgd = (k.resample_xy(c, shape, tmp, cla.empty(rt.queue, (nzc, ny, nx), np.float32)) for c in (h, gd))
+    tmp = [cla.empty(rt.queue, (nzc, nyc, nx), np.float32) for _ in range(2)]
+    rh, rgd = k.resample_pair_xy(h, gd, shape, *tmp, *(cla.empty(rt.queue, (nzc, ny, nx), np.float32) for _ in range(2)))
     inb = dev(rt, inbetween)
-    ind = k.blur(inb, 1.0, cla.empty(rt.queue, shape, np.float32))
+    ixy = k.blur_xy(inb, 1.0, cla.empty(rt.queue, shape, np.float32))
     out = cla.empty(rt.queue, shape, np.float32)
-    return k.combine(rh, rgd, inb, ind, out, lam, eps).get(), h.get()
+    return k.combine(rh, rgd, inb, ixy, out, lam, eps, sigma=1.0).get(), h.get()
+
+
+@pytest.mark.parametrize("shape", AWKWARD_SHAPES)
+def test_the_pair_blur_gives_each_blur_bit_for_bit(rt, rng, shape):
+    """blur_pair's two outputs are blur()'s of each sigma, and blur_xy its first two
+    passes (blur along z of them, done in combine_guided, is blur()'s last)"""
+    k = GuideKernels(rt)
+    a = dev(rt, rng.random(shape).astype(np.float32))
+    one, two = (cla.empty(rt.queue, shape, np.float32) for _ in range(2))
+    for sigmas, s in (((SHARPEN_SIGMA, DETAIL_SIGMA), 1.8), ((1.0, 1.0), 0.5), ((1.2, 0.4), 0.0)):
+        p1, p2 = k.blur_pair(a, sigmas, s, one, two)
+        assert np.array_equal(p1.get(), k.blur(a, sigmas[0], cla.empty_like(a), unsharp=s).get())
+        assert np.array_equal(p2.get(), k.blur(a, sigmas[1], cla.empty_like(a)).get())
+    with pytest.raises(ValueError, match="sigmas"):
+        k.blur_pair(a, (0.5, 1.0), 1.0, one, two)
+    xy = k.blur_xy(a, DETAIL_SIGMA, one).get()
+    want = ndimage.gaussian_filter1d(ndimage.gaussian_filter1d(a.get().astype(np.float64), DETAIL_SIGMA, axis=2,
+                                                               mode="reflect"), DETAIL_SIGMA, axis=1, mode="reflect")
+    assert_close(xy, want, atol=2e-6, name="blur along x and y")
 
 
 @pytest.mark.parametrize("coarse_shape,shape", [((4, 9, 13), (7, 13, 29)), ((8, 16, 12), (16, 33, 24)),

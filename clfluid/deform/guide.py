@@ -103,21 +103,41 @@ class GuideKernels:
                              f"{shape[::-1]} cells can reflect at its smallest side")
         return ks, w
 
+    def _pair_of(self, sigmas, shape):
+        """(kernels built for the radii of the two ``sigmas``, their weights on the device)"""
+        import pyopencl.array as cla
+
+        key = tuple(float(s) for s in sigmas)
+        if key not in self._blurs:
+            ws = [gaussian_weights(s) for s in key]
+            radii = [(w.size - 1) // 2 for w in ws]
+            self._blurs[key] = (load_kernels(self.rt.context, "guide", {"RADIUS": radii[0], "RADIUS2": radii[1],
+                                                                         "VW": self._vw}),
+                                [cla.to_device(self.rt.queue, w) for w in ws])
+        for sigma in key:
+            self._blur_of(sigma, shape)     # (the size check)
+        return self._blurs[key]
+
+    def _scratch(self, shape, n=1):
+        import pyopencl.array as cla
+
+        if len(self._tmp.get(shape, ())) < n:
+            self._tmp[shape] = [cla.empty(self.rt.queue, shape, np.float32) for _ in range(n)]
+        return self._tmp[shape]
+
+    def _row_launch(self, shape):
+        nz, ny, nx = shape
+        rnd = (-(-nx // self._vw), ny, nz)
+        return rnd, work_group(rnd), (np.int32(nx), np.int32(ny), np.int32(nz))
+
     def blur(self, a, sigma, out, *, unsharp=None):
         """``out`` = ``a`` (nz, ny, nx) blurred by a Gaussian of ``sigma`` cells along x, y
         and z, reflected at the faces (``a`` and ``out`` distinct). With ``unsharp`` = a
         number ``s``, ``out`` is the unsharp mask ``a + s (a - blur(a))`` instead."""
-        import pyopencl.array as cla
-
-        shape = a.shape
-        ks, w = self._blur_of(sigma, shape)
-        if shape not in self._tmp:
-            self._tmp[shape] = cla.empty(self.rt.queue, shape, np.float32)
-        tmp = self._tmp[shape]
-        nz, ny, nx = shape
-        res = (np.int32(nx), np.int32(ny), np.int32(nz))
-        rnd = (-(-nx // self._vw), ny, nz)
-        q, wg = self.rt.queue, work_group(rnd)
+        ks, w = self._blur_of(sigma, a.shape)
+        tmp = self._scratch(a.shape)[0]
+        rnd, wg, res = self._row_launch(a.shape)
+        q = self.rt.queue
         ks.blur_x(q, rnd, wg, a.data, out.data, w.data, *res)
         ks.blur_y(q, rnd, wg, out.data, tmp.data, w.data, *res)
         if unsharp is None:
@@ -126,31 +146,58 @@ class GuideKernels:
             ks.blur_z_unsharp(q, rnd, wg, tmp.data, a.data, out.data, w.data, np.float32(unsharp), *res)
         return out
 
-    def resample_xy(self, coarse, fine_shape, tmp, out):
-        """The first two passes of the trilinear resampling of ``coarse`` (nzc, nyc, nxc)
-        onto a grid of ``fine_shape`` over the same box: ``tmp`` (nzc, nyc, nx), then
-        ``out`` (nzc, ny, nx); :meth:`combine` does the third, along z."""
-        nzc, nyc, nxc = coarse.shape
+    def blur_pair(self, a, sigmas, unsharp, out1, out2):
+        """Both blurs of a guide frame in the same passes, the same values as :meth:`blur`
+        gives each: ``out1`` = ``blur(a, sigmas[0], unsharp=unsharp)``, ``out2`` =
+        ``blur(a, sigmas[1])`` (``sigmas[1] <= sigmas[0]``)."""
+        if not sigmas[1] <= sigmas[0]:
+            raise ValueError(f"sigmas: expected the second no wider than the first, got {sigmas}")
+        ks, (w1, w2) = self._pair_of(sigmas, a.shape)
+        t1, t2 = self._scratch(a.shape, 2)[:2]
+        rnd, wg, res = self._row_launch(a.shape)
+        q = self.rt.queue
+        ks.blur_pair_x(q, rnd, wg, a.data, out1.data, out2.data, w1.data, w2.data, *res)
+        ks.blur_pair_y(q, rnd, wg, out1.data, out2.data, t1.data, t2.data, w1.data, w2.data, *res)
+        ks.blur_pair_z_unsharp(q, rnd, wg, t1.data, t2.data, a.data, out1.data, out2.data, w1.data, w2.data,
+                               np.float32(unsharp), *res)
+        return out1, out2
+
+    def blur_xy(self, a, sigma, out):
+        """The first two passes (x, y) of :meth:`blur` into ``out``; :meth:`combine` does
+        the third, along z."""
+        ks, w = self._blur_of(sigma, a.shape)
+        tmp = self._scratch(a.shape)[0]
+        rnd, wg, res = self._row_launch(a.shape)
+        ks.blur_x(self.rt.queue, rnd, wg, a.data, tmp.data, w.data, *res)
+        ks.blur_y(self.rt.queue, rnd, wg, tmp.data, out.data, w.data, *res)
+        return out
+
+    def resample_pair_xy(self, coarse1, coarse2, fine_shape, tmp1, tmp2, out1, out2):
+        """The first two passes of the trilinear resampling of ``coarse1`` and ``coarse2``
+        (nzc, nyc, nxc) onto a grid of ``fine_shape`` over the same box: ``tmp1``, ``tmp2``
+        (nzc, nyc, nx), then ``out1``, ``out2`` (nzc, ny, nx); :meth:`combine` does the
+        third, along z."""
+        nzc, nyc, nxc = coarse1.shape
         _, ny, nx = fine_shape
         q, rows = self.rt.queue, -(-nx // self._vw)
         nd = (rows, nyc, nzc)
-        self._ks.resample_x(q, nd, work_group(nd), coarse.data, np.int32(nxc), tmp.data,
-                            np.int32(nx), np.int32(nyc), np.int32(nzc))
+        self._ks.resample_pair_x(q, nd, work_group(nd), coarse1.data, coarse2.data, np.int32(nxc), tmp1.data,
+                                 tmp2.data, np.int32(nx), np.int32(nyc), np.int32(nzc))
         nd = (rows, ny, nzc)
-        self._ks.resample_y(q, nd, work_group(nd), tmp.data, np.int32(nyc), out.data,
-                            np.int32(nx), np.int32(ny), np.int32(nzc))
-        return out
+        self._ks.resample_pair_y(q, nd, work_group(nd), tmp1.data, tmp2.data, np.int32(nyc), out1.data,
+                                 out2.data, np.int32(nx), np.int32(ny), np.int32(nzc))
+        return out1, out2
 
-    def combine(self, h, gd, inbetween, ind, out, lam, eps):
-        """``out = max(0, R h + lam (I - ind) (R gd + eps) / (ind + eps))``: ``h`` (the
-        guide's unsharp mask, :meth:`blur` with ``unsharp``) and ``gd`` after
-        :meth:`resample_xy` (nzc, ny, nx), the rest on the grid of ``inbetween``."""
+    def combine(self, h, gd, inbetween, ixy, out, lam, eps, sigma=DETAIL_SIGMA):
+        """``out = max(0, R h + lam (I - id) (R gd + eps) / (id + eps))``: ``h`` (the
+        guide's unsharp mask) and ``gd`` after :meth:`resample_pair_xy` (nzc, ny, nx);
+        ``ixy`` the in-between blurred by ``sigma`` along x and y (:meth:`blur_xy`), whose
+        blur along z, ``id``, is taken here; the rest on the grid of ``inbetween``."""
+        ks, w = self._blur_of(sigma, inbetween.shape)
         nzc = h.shape[0]
-        nz, ny, nx = inbetween.shape
-        nd = (-(-nx // self._vw), ny, nz)
-        self._ks.combine_guided(self.rt.queue, nd, work_group(nd), h.data, gd.data, np.int32(nzc),
-                                inbetween.data, ind.data, out.data, np.float32(lam), np.float32(eps),
-                                np.int32(nx), np.int32(ny), np.int32(nz))
+        rnd, wg, (nx, ny, nz) = self._row_launch(inbetween.shape)
+        ks.combine_guided(self.rt.queue, rnd, wg, h.data, gd.data, np.int32(nzc), inbetween.data, ixy.data,
+                          w.data, out.data, np.float32(lam), np.float32(eps), nx, ny, nz)
         return out
 
     def mass_factor(self, part, n, target, factor):
@@ -226,7 +273,7 @@ class Guide:
         self._coarse, self._cs, self._cd = (cla.empty(q, self.coarse_shape, np.float32) for _ in range(3))
         nzc, nyc, _ = self.coarse_shape
         _, ny, nx = self.shape
-        self._rx = cla.empty(q, (nzc, nyc, nx), np.float32)
+        self._rx = [cla.empty(q, (nzc, nyc, nx), np.float32) for _ in range(2)]
         self._rxy = [cla.empty(q, (nzc, ny, nx), np.float32) for _ in range(2)]
         self._ind, self._out = (cla.empty(q, self.shape, np.float32) for _ in range(2))
         self._factor = cla.empty(q, (1,), np.float32)
@@ -295,11 +342,10 @@ class Guide:
         self._uploads = [u for u in self._uploads if u[0].command_execution_status != cl.command_execution_status.COMPLETE]
         self._uploads.append((cl.enqueue_copy(self.rt.queue, self._coarse.data, coarse, is_blocking=False), coarse))
         k = self.kernels
-        k.blur(self._coarse, self.sigmas[0], self._cs, unsharp=self.sharpen)
-        k.blur(self._coarse, self.sigmas[1], self._cd)
-        k.blur(inbetween, DETAIL_SIGMA, self._ind)
+        k.blur_pair(self._coarse, self.sigmas, self.sharpen, self._cs, self._cd)
+        k.blur_xy(inbetween, DETAIL_SIGMA, self._ind)
         eps = max(EPS_FRACTION * peak, 1e-30)
-        rh, rgd = (k.resample_xy(a, self.shape, self._rx, out) for a, out in zip((self._cs, self._cd), self._rxy))
+        rh, rgd = k.resample_pair_xy(self._cs, self._cd, self.shape, *self._rx, *self._rxy)
         k.combine(rh, rgd, inbetween, self._ind, self._out, self.detail, eps)
         # the guide frame's mass (in the inputs' cells) scales it, on the device: nothing here waits
         part, n = self.reducer.partial_sum(self._out, slot=20)
