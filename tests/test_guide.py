@@ -92,6 +92,9 @@ def test_the_pair_blur_gives_each_blur_bit_for_bit(rt, rng, shape):
         assert np.array_equal(p2.get(), k.blur(a, sigmas[1], cla.empty_like(a)).get())
     with pytest.raises(ValueError, match="sigmas"):
         k.blur_pair(a, (0.5, 1.0), 1.0, one, two)
+    thin = [cla.empty(rt.queue, (3, 20, 20), np.float32) for _ in range(3)]
+    with pytest.raises(ValueError, match="reaches 6 cells"):    # the second blur's reach, 3 cells, would fit
+        k.blur_pair(thin[0], (1.5, 0.7), 1.0, thin[1], thin[2])
     xy = k.blur_xy(a, DETAIL_SIGMA, one).get()
     want = ndimage.gaussian_filter1d(ndimage.gaussian_filter1d(a.get().astype(np.float64), DETAIL_SIGMA, axis=2,
                                                                mode="reflect"), DETAIL_SIGMA, axis=1, mode="reflect")

@@ -88,6 +88,14 @@ class GuideKernels:
         self._tmp = {}
         self._blurs = {}
 
+    @staticmethod
+    def _check_reach(sigma, w, shape):
+        """Refuse a blur of taps ``w`` (of ``sigma``) that reaches past what ``shape`` reflects."""
+        radius = (w.size - 1) // 2
+        if radius >= min(shape):
+            raise ValueError(f"sigma: a blur of {sigma:g} cells reaches {radius} cells, more than a grid of "
+                             f"{shape[::-1]} cells can reflect at its smallest side")
+
     def _blur_of(self, sigma, shape):
         """(kernels built for the radius of ``sigma``, its weights on the device)"""
         import pyopencl.array as cla
@@ -97,10 +105,7 @@ class GuideKernels:
             self._blurs[sigma] = (load_kernels(self.rt.context, "guide", {"RADIUS": (w.size - 1) // 2, "VW": self._vw}),
                                   cla.to_device(self.rt.queue, w))
         ks, w = self._blurs[sigma]
-        radius = (w.size - 1) // 2
-        if radius >= min(shape):
-            raise ValueError(f"sigma: a blur of {sigma:g} cells reaches {radius} cells, more than a grid of "
-                             f"{shape[::-1]} cells can reflect at its smallest side")
+        self._check_reach(sigma, w, shape)
         return ks, w
 
     def _pair_of(self, sigmas, shape):
@@ -114,9 +119,10 @@ class GuideKernels:
             self._blurs[key] = (load_kernels(self.rt.context, "guide", {"RADIUS": radii[0], "RADIUS2": radii[1],
                                                                          "VW": self._vw}),
                                 [cla.to_device(self.rt.queue, w) for w in ws])
-        for sigma in key:
-            self._blur_of(sigma, shape)     # (the size check)
-        return self._blurs[key]
+        ks, ws = self._blurs[key]
+        for sigma, w in zip(key, ws):
+            self._check_reach(sigma, w, shape)
+        return ks, ws
 
     def _scratch(self, shape, n=1):
         import pyopencl.array as cla
