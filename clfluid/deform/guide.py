@@ -281,7 +281,7 @@ class Guide:
         _, ny, nx = self.shape
         self._rx = [cla.empty(q, (nzc, nyc, nx), np.float32) for _ in range(2)]
         self._rxy = [cla.empty(q, (nzc, ny, nx), np.float32) for _ in range(2)]
-        self._ind, self._out = (cla.empty(q, self.shape, np.float32) for _ in range(2))
+        self._ixy, self._out = (cla.empty(q, self.shape, np.float32) for _ in range(2))
         self._factor = cla.empty(q, (1,), np.float32)
         self._uploads = []      # (event, host frame): kept until the copy is done
         self._reader = None     # prefetch(): the guide frames of the output frames to come
@@ -349,10 +349,10 @@ class Guide:
         self._uploads.append((cl.enqueue_copy(self.rt.queue, self._coarse.data, coarse, is_blocking=False), coarse))
         k = self.kernels
         k.blur_pair(self._coarse, self.sigmas, self.sharpen, self._cs, self._cd)
-        k.blur_xy(inbetween, DETAIL_SIGMA, self._ind)
+        k.blur_xy(inbetween, DETAIL_SIGMA, self._ixy)
         eps = max(EPS_FRACTION * peak, 1e-30)
         rh, rgd = k.resample_pair_xy(self._cs, self._cd, self.shape, *self._rx, *self._rxy)
-        k.combine(rh, rgd, inbetween, self._ind, self._out, self.detail, eps)
+        k.combine(rh, rgd, inbetween, self._ixy, self._out, self.detail, eps)
         # the guide frame's mass (in the inputs' cells) scales it, on the device: nothing here waits
         part, n = self.reducer.partial_sum(self._out, slot=20)
         k.scale_into(self._out, inbetween, k.mass_factor(part, n, target, self._factor))
